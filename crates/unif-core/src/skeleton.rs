@@ -1,0 +1,481 @@
+//! Kinematic trees, poses and forward kinematics.
+//!
+//! Positions are in metres in the world frame (y up, +x the body's left for
+//! SMPL). A [`Pose`] holds one local axis-angle per joint (joint 0's is the
+//! global orientation) and a root translation.
+
+use glam::{Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::rotation::rodrigues;
+
+/// Number of joints of the SMPL skeleton.
+pub const SMPL_JOINT_COUNT: usize = 24;
+
+/// SMPL joint names, in index order.
+pub const SMPL_JOINT_NAMES: [&str; SMPL_JOINT_COUNT] = [
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hand",
+    "right_hand",
+];
+
+/// SMPL parents (`None` for the root).
+pub const SMPL_PARENTS: [Option<usize>; SMPL_JOINT_COUNT] = [
+    None,
+    Some(0),
+    Some(0),
+    Some(0),
+    Some(1),
+    Some(2),
+    Some(3),
+    Some(4),
+    Some(5),
+    Some(6),
+    Some(7),
+    Some(8),
+    Some(9),
+    Some(9),
+    Some(9),
+    Some(12),
+    Some(13),
+    Some(14),
+    Some(16),
+    Some(17),
+    Some(18),
+    Some(19),
+    Some(20),
+    Some(21),
+];
+
+/// Approximate rest (T-pose) joints of the mean SMPL body, metres.
+pub const SMPL_MEAN_REST_JOINTS: [[f32; 3]; SMPL_JOINT_COUNT] = [
+    [0.00, -0.22, 0.03],
+    [0.07, -0.31, 0.02],
+    [-0.07, -0.31, 0.02],
+    [0.00, -0.11, 0.00],
+    [0.105, -0.68, 0.02],
+    [-0.105, -0.68, 0.02],
+    [0.005, 0.03, 0.00],
+    [0.09, -1.08, -0.03],
+    [-0.09, -1.08, -0.03],
+    [0.00, 0.08, 0.03],
+    [0.12, -1.14, 0.095],
+    [-0.12, -1.14, 0.095],
+    [0.00, 0.29, -0.015],
+    [0.077, 0.195, -0.01],
+    [-0.077, 0.195, -0.01],
+    [0.005, 0.39, 0.04],
+    [0.195, 0.238, -0.019],
+    [-0.195, 0.238, -0.019],
+    [0.45, 0.222, -0.04],
+    [-0.45, 0.222, -0.04],
+    [0.716, 0.233, -0.04],
+    [-0.716, 0.233, -0.04],
+    [0.805, 0.224, -0.05],
+    [-0.805, 0.224, -0.05],
+];
+
+/// Why a skeleton or pose was rejected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SkeletonError {
+    #[error("skeleton has no joints")]
+    Empty,
+    #[error("skeleton lists {names} names, {parents} parents and {rest} rest joints; they must agree")]
+    LengthMismatch {
+        names: usize,
+        parents: usize,
+        rest: usize,
+    },
+    #[error("joint {joint} ('{name}') has parent {parent}, which is not an earlier joint")]
+    BadParent {
+        joint: usize,
+        name: String,
+        parent: usize,
+    },
+    #[error("joint {joint} ('{name}') has no parent, but only joint 0 may be the root")]
+    ExtraRoot { joint: usize, name: String },
+    #[error("joint 0 ('{0}') must be the root (no parent)")]
+    RootHasParent(String),
+    #[error("rest joint {joint} ('{name}') is not finite: {value:?}")]
+    NonFinite {
+        joint: usize,
+        name: String,
+        value: [f32; 3],
+    },
+    #[error("pose has {got} joint rotations, the skeleton has {expected} joints")]
+    PoseJointCount { expected: usize, got: usize },
+    #[error("pose value is not finite at joint {joint}: {value:?}")]
+    PoseNonFinite { joint: usize, value: [f32; 3] },
+}
+
+/// A kinematic tree: joint names, parents (each before its children) and
+/// rest-pose joint positions in metres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Skeleton {
+    names: Vec<String>,
+    parents: Vec<Option<usize>>,
+    rest_joints: Vec<Vec3>,
+}
+
+impl Skeleton {
+    /// Builds and validates a skeleton: joint 0 is the only root and every
+    /// parent index is smaller than its child's.
+    pub fn new(
+        names: Vec<String>,
+        parents: Vec<Option<usize>>,
+        rest_joints: Vec<Vec3>,
+    ) -> Result<Self, SkeletonError> {
+        if names.is_empty() {
+            return Err(SkeletonError::Empty);
+        }
+        if names.len() != parents.len() || names.len() != rest_joints.len() {
+            return Err(SkeletonError::LengthMismatch {
+                names: names.len(),
+                parents: parents.len(),
+                rest: rest_joints.len(),
+            });
+        }
+        if parents[0].is_some() {
+            return Err(SkeletonError::RootHasParent(names[0].clone()));
+        }
+        for (j, p) in parents.iter().enumerate().skip(1) {
+            match *p {
+                None => {
+                    return Err(SkeletonError::ExtraRoot {
+                        joint: j,
+                        name: names[j].clone(),
+                    });
+                }
+                Some(p) if p >= j => {
+                    return Err(SkeletonError::BadParent {
+                        joint: j,
+                        name: names[j].clone(),
+                        parent: p,
+                    });
+                }
+                _ => {}
+            }
+        }
+        for (j, r) in rest_joints.iter().enumerate() {
+            if !r.is_finite() {
+                return Err(SkeletonError::NonFinite {
+                    joint: j,
+                    name: names[j].clone(),
+                    value: r.to_array(),
+                });
+            }
+        }
+        Ok(Self {
+            names,
+            parents,
+            rest_joints,
+        })
+    }
+
+    /// The SMPL tree with the given rest joints (metres).
+    pub fn smpl_with_rest(rest_joints: Vec<Vec3>) -> Result<Self, SkeletonError> {
+        Self::new(
+            SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+            SMPL_PARENTS.to_vec(),
+            rest_joints,
+        )
+    }
+
+    /// The SMPL tree with the approximate mean-body rest joints.
+    pub fn smpl_mean() -> Self {
+        Self::smpl_with_rest(
+            SMPL_MEAN_REST_JOINTS
+                .iter()
+                .map(|a| Vec3::from_array(*a))
+                .collect(),
+        )
+        .expect("the built-in SMPL table is valid")
+    }
+
+    pub fn len(&self) -> usize {
+        self.names.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.names.is_empty()
+    }
+
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    pub fn parents(&self) -> &[Option<usize>] {
+        &self.parents
+    }
+
+    pub fn parent(&self, joint: usize) -> Option<usize> {
+        self.parents[joint]
+    }
+
+    /// Rest-pose joint positions, metres, world frame.
+    pub fn rest_joints(&self) -> &[Vec3] {
+        &self.rest_joints
+    }
+
+    /// Children of `joint`, in index order.
+    pub fn children(&self, joint: usize) -> Vec<usize> {
+        (0..self.len())
+            .filter(|&c| self.parents[c] == Some(joint))
+            .collect()
+    }
+
+    /// Index of the joint with this name.
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.names.iter().position(|n| n == name)
+    }
+
+    /// True when this tree has SMPL's 24 joints and parents.
+    pub fn is_smpl_tree(&self) -> bool {
+        self.len() == SMPL_JOINT_COUNT && self.parents == SMPL_PARENTS
+    }
+
+    /// Forward kinematics: global rotations and posed joint positions.
+    pub fn forward_kinematics(&self, pose: &Pose) -> Result<PosedSkeleton, SkeletonError> {
+        pose.validate(self.len())?;
+        Ok(forward_kinematics(
+            &self.parents,
+            &self.rest_joints,
+            &pose.local_axis_angles,
+            pose.root_translation,
+        ))
+    }
+}
+
+/// One pose: local axis-angle per joint (radians; joint 0's is the global
+/// orientation) and the root translation (metres, world frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub local_axis_angles: Vec<Vec3>,
+    pub root_translation: Vec3,
+}
+
+impl Pose {
+    /// The rest pose (all rotations zero, no translation).
+    pub fn rest(joint_count: usize) -> Self {
+        Self {
+            local_axis_angles: vec![Vec3::ZERO; joint_count],
+            root_translation: Vec3::ZERO,
+        }
+    }
+
+    /// Checks joint count and finiteness.
+    pub fn validate(&self, joint_count: usize) -> Result<(), SkeletonError> {
+        if self.local_axis_angles.len() != joint_count {
+            return Err(SkeletonError::PoseJointCount {
+                expected: joint_count,
+                got: self.local_axis_angles.len(),
+            });
+        }
+        for (j, a) in self.local_axis_angles.iter().enumerate() {
+            if !a.is_finite() {
+                return Err(SkeletonError::PoseNonFinite {
+                    joint: j,
+                    value: a.to_array(),
+                });
+            }
+        }
+        if !self.root_translation.is_finite() {
+            return Err(SkeletonError::PoseNonFinite {
+                joint: usize::MAX,
+                value: self.root_translation.to_array(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Result of forward kinematics, world frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PosedSkeleton {
+    /// G_j: rotation of joint j's frame, world from joint.
+    pub global_rotations: Vec<Mat3>,
+    /// J_j: posed joint positions, metres.
+    pub joints: Vec<Vec3>,
+    /// θ_j: the local axis-angles the pose was made from (radians).
+    pub local_axis_angles: Vec<Vec3>,
+}
+
+/// Forward kinematics as a free function (the smplx `lbs` way):
+/// `G_j = G_parent · Rot(θ_j)`, `J_j = J_parent + G_parent (rest_j − rest_parent)`,
+/// `J_0 = rest_0 + translation`. Parents must precede children.
+pub fn forward_kinematics(
+    parents: &[Option<usize>],
+    rest_joints: &[Vec3],
+    local_axis_angles: &[Vec3],
+    root_translation: Vec3,
+) -> PosedSkeleton {
+    let n = parents.len();
+    let mut g = Vec::with_capacity(n);
+    let mut joints = Vec::with_capacity(n);
+    for j in 0..n {
+        let local = rodrigues(local_axis_angles[j]);
+        match parents[j] {
+            None => {
+                g.push(local);
+                joints.push(rest_joints[j] + root_translation);
+            }
+            Some(p) => {
+                let gp: Mat3 = g[p];
+                joints.push(joints[p] + gp * (rest_joints[j] - rest_joints[p]));
+                g.push(gp * local);
+            }
+        }
+    }
+    PosedSkeleton {
+        global_rotations: g,
+        joints,
+        local_axis_angles: local_axis_angles.to_vec(),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+    pub(crate) fn random_pose(rng: &mut StdRng, joints: usize, max_angle: f32) -> Pose {
+        Pose {
+            local_axis_angles: (0..joints)
+                .map(|_| {
+                    Vec3::new(
+                        rng.random_range(-max_angle..max_angle),
+                        rng.random_range(-max_angle..max_angle),
+                        rng.random_range(-max_angle..max_angle),
+                    )
+                })
+                .collect(),
+            root_translation: Vec3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            ),
+        }
+    }
+
+    #[test]
+    fn smpl_tables_are_consistent() {
+        let s = Skeleton::smpl_mean();
+        assert_eq!(s.len(), 24);
+        assert!(s.is_smpl_tree());
+        assert_eq!(s.children(9), vec![12, 13, 14]);
+        assert_eq!(s.children(0), vec![1, 2, 3]);
+        assert!(s.children(15).is_empty());
+        assert_eq!(s.joint_index("left_elbow"), Some(18));
+        // Left joints have x > 0.
+        for (i, name) in SMPL_JOINT_NAMES.iter().enumerate() {
+            if name.starts_with("left_") {
+                assert!(s.rest_joints()[i].x > 0.0, "{name}");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_skeletons_are_rejected() {
+        let names = vec!["a".to_string(), "b".to_string()];
+        assert!(matches!(
+            Skeleton::new(names.clone(), vec![None, Some(1)], vec![Vec3::ZERO; 2]),
+            Err(SkeletonError::BadParent { joint: 1, .. })
+        ));
+        assert!(matches!(
+            Skeleton::new(names.clone(), vec![None, None], vec![Vec3::ZERO; 2]),
+            Err(SkeletonError::ExtraRoot { joint: 1, .. })
+        ));
+        assert!(matches!(
+            Skeleton::new(names.clone(), vec![None], vec![Vec3::ZERO; 2]),
+            Err(SkeletonError::LengthMismatch { .. })
+        ));
+        assert!(matches!(
+            Skeleton::new(
+                names,
+                vec![None, Some(0)],
+                vec![Vec3::ZERO, Vec3::new(f32::NAN, 0.0, 0.0)]
+            ),
+            Err(SkeletonError::NonFinite { joint: 1, .. })
+        ));
+        let s = Skeleton::smpl_mean();
+        let err = s.forward_kinematics(&Pose::rest(23)).unwrap_err();
+        assert_eq!(
+            err,
+            SkeletonError::PoseJointCount {
+                expected: 24,
+                got: 23
+            }
+        );
+        let mut p = Pose::rest(24);
+        p.local_axis_angles[5].y = f32::INFINITY;
+        assert!(matches!(
+            s.forward_kinematics(&p),
+            Err(SkeletonError::PoseNonFinite { joint: 5, .. })
+        ));
+    }
+
+    #[test]
+    fn rest_pose_reproduces_rest_joints() {
+        let s = Skeleton::smpl_mean();
+        let posed = s.forward_kinematics(&Pose::rest(24)).unwrap();
+        for j in 0..24 {
+            assert!((posed.joints[j] - s.rest_joints()[j]).length() < 1e-6);
+            assert!(posed.global_rotations[j].abs_diff_eq(Mat3::IDENTITY, 1e-7));
+        }
+    }
+
+    #[test]
+    fn random_poses_keep_bone_lengths_and_frames() {
+        let s = Skeleton::smpl_mean();
+        let mut rng = StdRng::seed_from_u64(11);
+        for _ in 0..100 {
+            let pose = random_pose(&mut rng, 24, 1.5);
+            let posed = s.forward_kinematics(&pose).unwrap();
+            assert!((posed.joints[0] - s.rest_joints()[0] - pose.root_translation).length() < 1e-6);
+            for j in 1..24 {
+                let p = s.parent(j).unwrap();
+                let rest_len = (s.rest_joints()[j] - s.rest_joints()[p]).length();
+                let len = (posed.joints[j] - posed.joints[p]).length();
+                assert!((rest_len - len).abs() < 1e-5, "bone {j}: {rest_len} vs {len}");
+                // Round trip: the local rotation is recovered from the globals.
+                let local = posed.global_rotations[p].transpose() * posed.global_rotations[j];
+                assert!(local.abs_diff_eq(rodrigues(pose.local_axis_angles[j]), 1e-5));
+            }
+        }
+    }
+
+    #[test]
+    fn rotating_one_joint_moves_only_its_subtree() {
+        let s = Skeleton::smpl_mean();
+        let mut pose = Pose::rest(24);
+        pose.local_axis_angles[18] = Vec3::new(0.0, 0.0, 1.0); // left elbow
+        let posed = s.forward_kinematics(&pose).unwrap();
+        for j in 0..24 {
+            let moved = (posed.joints[j] - s.rest_joints()[j]).length() > 1e-6;
+            assert_eq!(moved, j == 20 || j == 22, "joint {j}");
+        }
+        // The forearm (elbow→wrist along +x) turned by +1 rad about +z: wrist goes up.
+        assert!(posed.joints[20].y > s.rest_joints()[20].y + 0.1);
+    }
+}

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Mirrors CI, cheapest first: fmt, clippy, tests. Same target dir as .ci/run.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/unif-target}"
+cargo fmt --all --check
+cargo clippy --release --workspace --all-targets -- -D warnings
+cargo test --release --workspace
