@@ -67,7 +67,12 @@ fn chord(g: &LocalGroup) -> (Vec3, Vec3, Vec3) {
 }
 
 /// The neighbour's blending weight w at p and its gradient ∂w/∂p.
-pub fn competing_weight(g: &LocalGroup, own: PairParams, other: PairParams, p: Vec3) -> (f32, Vec3) {
+pub fn competing_weight(
+    g: &LocalGroup,
+    own: PairParams,
+    other: PairParams,
+    p: Vec3,
+) -> (f32, Vec3) {
     let (q, a_s, a_n) = chord(g);
     let rho_s = (p - q).dot(a_s);
     let rho_n = (p - q).dot(a_n);
@@ -113,7 +118,12 @@ fn group_offset(
 /// APS for one part: x̄ = p + Σ δ_g, and ∂x̄/∂p (column k = ∂x̄/∂p_k).
 ///
 /// `params` is indexed by ordered-pair index (`LocalGroup::pair`).
-pub fn aps(groups: &[LocalGroup], params: &[PairParams], p: Vec3, grad: WeightGradient) -> (Vec3, Mat3) {
+pub fn aps(
+    groups: &[LocalGroup],
+    params: &[PairParams],
+    p: Vec3,
+    grad: WeightGradient,
+) -> (Vec3, Mat3) {
     let mut x = p;
     let mut jac = Mat3::IDENTITY;
     for g in groups {
@@ -182,7 +192,13 @@ mod tests {
                     let g_back = &groups[m][back];
                     for _ in 0..10 {
                         let x = posed.joints[0] + random_point(&mut rng, 1.0);
-                        let w_nm = competing_weight(g, params[g.pair], params[g.reverse_pair], frames[n].point_to_local(x)).0;
+                        let w_nm = competing_weight(
+                            g,
+                            params[g.pair],
+                            params[g.reverse_pair],
+                            frames[n].point_to_local(x),
+                        )
+                        .0;
                         let w_mn = competing_weight(
                             g_back,
                             params[g_back.pair],
@@ -190,7 +206,10 @@ mod tests {
                             frames[m].point_to_local(x),
                         )
                         .0;
-                        assert!((w_nm + w_mn - 1.0).abs() < 1e-4, "pair ({n},{m}): {w_nm} + {w_mn}");
+                        assert!(
+                            (w_nm + w_mn - 1.0).abs() < 1e-4,
+                            "pair ({n},{m}): {w_nm} + {w_mn}"
+                        );
                     }
                 }
             }

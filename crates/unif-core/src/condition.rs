@@ -15,7 +15,11 @@ pub fn condition_len(parts: usize) -> usize {
 }
 
 /// c_n for every part, `[part][12·parts]`.
-pub fn pose_conditions(table: &PartTable, posed: &PosedSkeleton, frames: &[PartFrame]) -> Vec<Vec<f32>> {
+pub fn pose_conditions(
+    table: &PartTable,
+    posed: &PosedSkeleton,
+    frames: &[PartFrame],
+) -> Vec<Vec<f32>> {
     let parts = table.part_count();
     frames
         .iter()
@@ -44,9 +48,9 @@ pub fn pose_conditions(table: &PartTable, posed: &PosedSkeleton, frames: &[PartF
 mod tests {
     use super::*;
     use crate::parts::part_frames;
+    use crate::rotation::rodrigues;
     use crate::skeleton::tests::random_pose;
     use crate::skeleton::{Pose, Skeleton};
-    use crate::rotation::rodrigues;
     use glam::Vec3;
     use rand::{SeedableRng, rngs::StdRng};
 

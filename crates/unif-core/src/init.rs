@@ -91,7 +91,10 @@ pub fn geometric_init(mlp: &mut GroupedMlp, rng: &mut SplitMix64, radius: f32, s
     for (l, layer) in mlp.layers.iter_mut().enumerate() {
         if l < last {
             let std = (2.0 / layer.out_dim as f64).sqrt();
-            layer.weight.iter_mut().for_each(|w| *w = (rng.normal() * std) as f32);
+            layer
+                .weight
+                .iter_mut()
+                .for_each(|w| *w = (rng.normal() * std) as f32);
             layer.bias.iter_mut().for_each(|b| *b = 0.0);
         } else {
             let mean = std::f64::consts::PI.sqrt() / (layer.in_dim as f64).sqrt();
@@ -155,7 +158,14 @@ mod tests {
     fn model(sphere: SphereInit) -> UnifModel {
         let s = Skeleton::smpl_mean();
         let t = PartTable::smpl(&s).unwrap();
-        init_model(s, t, &InitConfig { sphere, ..Default::default() })
+        init_model(
+            s,
+            t,
+            &InitConfig {
+                sphere,
+                ..Default::default()
+            },
+        )
     }
 
     #[test]
@@ -167,7 +177,10 @@ mod tests {
         assert_eq!(xs, ys);
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / xs.len() as f64;
-        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
+            "{mean} {var}"
+        );
     }
 
     #[test]
@@ -178,7 +191,10 @@ mod tests {
         for n in 0..20 {
             let c = posed.frames[n].translation;
             let at_centre = posed.part_sdf(n, c).sdf;
-            assert!((at_centre + 0.01).abs() < 1e-3, "part {n}: f(t_n) = {at_centre}");
+            assert!(
+                (at_centre + 0.01).abs() < 1e-3,
+                "part {n}: f(t_n) = {at_centre}"
+            );
             // Distance-like: grows monotonically away from the centre and is
             // outside by 0.5 m (width-64 softplus nets give a rounded bowl,
             // not an exact cone; measured slopes 0.3–1.5 at 1 m).

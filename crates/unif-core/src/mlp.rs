@@ -117,7 +117,11 @@ impl GroupedMlp {
                 bias: vec![0.0; parts * o],
             })
             .collect();
-        Self { arch, parts, layers }
+        Self {
+            arch,
+            parts,
+            layers,
+        }
     }
 
     /// Checks that every layer matches the architecture.
@@ -147,7 +151,12 @@ impl GroupedMlp {
                     layer.bias.len()
                 ));
             }
-            if layer.weight.iter().chain(&layer.bias).any(|v| !v.is_finite()) {
+            if layer
+                .weight
+                .iter()
+                .chain(&layer.bias)
+                .any(|v| !v.is_finite())
+            {
                 return Err(format!("layer {l} has non-finite weights"));
             }
         }
@@ -219,12 +228,23 @@ pub(crate) mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng, rngs::StdRng};
 
-    pub(crate) fn random_mlp(rng: &mut StdRng, arch: MlpArchitecture, parts: usize, scale: f32) -> GroupedMlp {
+    pub(crate) fn random_mlp(
+        rng: &mut StdRng,
+        arch: MlpArchitecture,
+        parts: usize,
+        scale: f32,
+    ) -> GroupedMlp {
         let mut m = GroupedMlp::zeros(arch, parts);
         for layer in &mut m.layers {
             let s = scale / (layer.in_dim as f32).sqrt();
-            layer.weight.iter_mut().for_each(|w| *w = rng.random_range(-s..s));
-            layer.bias.iter_mut().for_each(|b| *b = rng.random_range(-0.1..0.1));
+            layer
+                .weight
+                .iter_mut()
+                .for_each(|w| *w = rng.random_range(-s..s));
+            layer
+                .bias
+                .iter_mut()
+                .for_each(|b| *b = rng.random_range(-0.1..0.1));
         }
         m
     }
@@ -274,8 +294,13 @@ pub(crate) mod tests {
                 let mut xm = x.clone();
                 xp[k] += h;
                 xm[k] -= h;
-                let fd = (m.forward(part, &xp, &[]).0[0] - m.forward(part, &xm, &[]).0[0]) / (2.0 * h);
-                assert!((fd - t[k][0]).abs() < 1e-3 * (1.0 + fd.abs()), "part {part} dir {k}: {fd} vs {}", t[k][0]);
+                let fd =
+                    (m.forward(part, &xp, &[]).0[0] - m.forward(part, &xm, &[]).0[0]) / (2.0 * h);
+                assert!(
+                    (fd - t[k][0]).abs() < 1e-3 * (1.0 + fd.abs()),
+                    "part {part} dir {k}: {fd} vs {}",
+                    t[k][0]
+                );
             }
         }
     }

@@ -75,7 +75,9 @@ impl UnifModel {
     /// Checks that all shapes agree with each other.
     pub fn validate(&self) -> Result<(), ModelError> {
         let parts = self.part_count();
-        self.sdf.check_shapes().map_err(|e| ModelError::Shape(format!("sdf: {e}")))?;
+        self.sdf
+            .check_shapes()
+            .map_err(|e| ModelError::Shape(format!("sdf: {e}")))?;
         self.projector
             .check_shapes()
             .map_err(|e| ModelError::Shape(format!("projector: {e}")))?;
@@ -295,15 +297,28 @@ pub(crate) mod tests {
             let posed = m.pose(&pose).unwrap();
             for _ in 0..10 {
                 let x = posed.joints[rng.random_range(0..24)]
-                    + Vec3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
+                    + Vec3::new(
+                        rng.random_range(-0.1..0.1),
+                        rng.random_range(-0.1..0.1),
+                        rng.random_range(-0.1..0.1),
+                    );
                 let e = posed.evaluate(x);
                 for k in 0..3 {
                     let d = Vec3::AXES[k] * h;
                     let fd = (posed.sdf(x + d).0 - posed.sdf(x - d).0) / (2.0 * h);
-                    assert!((fd - e.gradient[k]).abs() < 2e-2 * (1.0 + fd.abs()), "dir {k}: {fd} vs {}", e.gradient[k]);
+                    assert!(
+                        (fd - e.gradient[k]).abs() < 2e-2 * (1.0 + fd.abs()),
+                        "dir {k}: {fd} vs {}",
+                        e.gradient[k]
+                    );
                     for (n, p) in e.parts.iter().enumerate().take(20) {
-                        let fdn = (posed.part_sdf(n, x + d).sdf - posed.part_sdf(n, x - d).sdf) / (2.0 * h);
-                        assert!((fdn - p.gradient[k]).abs() < 1e-2 * (1.0 + fdn.abs()), "part {n} dir {k}: {fdn} vs {}", p.gradient[k]);
+                        let fdn = (posed.part_sdf(n, x + d).sdf - posed.part_sdf(n, x - d).sdf)
+                            / (2.0 * h);
+                        assert!(
+                            (fdn - p.gradient[k]).abs() < 1e-2 * (1.0 + fdn.abs()),
+                            "part {n} dir {k}: {fdn} vs {}",
+                            p.gradient[k]
+                        );
                     }
                 }
             }
@@ -316,7 +331,11 @@ pub(crate) mod tests {
         let posed = m.pose(&Pose::rest(24)).unwrap();
         let mut rng = StdRng::seed_from_u64(64);
         for _ in 0..50 {
-            let x = Vec3::new(rng.random_range(-0.8..0.8), rng.random_range(-1.2..0.6), rng.random_range(-0.3..0.3));
+            let x = Vec3::new(
+                rng.random_range(-0.8..0.8),
+                rng.random_range(-1.2..0.6),
+                rng.random_range(-0.3..0.3),
+            );
             let e = posed.evaluate(x);
             let min = e.parts.iter().map(|p| p.sdf).fold(f32::INFINITY, f32::min);
             assert!(e.sdf >= min - 1e-6);
@@ -335,8 +354,12 @@ pub(crate) mod tests {
         let posed = m.pose(&pose).unwrap();
         let forearm = m.parts.joint_part[18].unwrap();
         let local = Vec3::new(0.05, 0.03, -0.02);
-        let a = rest.part_sdf(forearm, rest.frames[forearm].point_to_world(local)).sdf;
-        let b = posed.part_sdf(forearm, posed.frames[forearm].point_to_world(local)).sdf;
+        let a = rest
+            .part_sdf(forearm, rest.frames[forearm].point_to_world(local))
+            .sdf;
+        let b = posed
+            .part_sdf(forearm, posed.frames[forearm].point_to_world(local))
+            .sdf;
         assert!((a - b).abs() < 1e-5);
     }
 

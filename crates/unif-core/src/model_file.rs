@@ -24,7 +24,9 @@ pub enum ModelFileError {
     BadMagic,
     #[error("model file is truncated: {0}")]
     Truncated(String),
-    #[error("model file format version {0} is not supported (this build reads version {FORMAT_VERSION})")]
+    #[error(
+        "model file format version {0} is not supported (this build reads version {FORMAT_VERSION})"
+    )]
     Version(u32),
     #[error("model file header is not valid: {0}")]
     Header(#[from] serde_json::Error),
@@ -145,13 +147,20 @@ fn take_mlp(
             })
         })
         .collect::<Result<Vec<_>, ModelFileError>>()?;
-    Ok(GroupedMlp { arch, parts, layers })
+    Ok(GroupedMlp {
+        arch,
+        parts,
+        layers,
+    })
 }
 
 /// Parses a model file; returns the model and its metadata.
 pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileError> {
     if bytes.len() < 16 {
-        return Err(ModelFileError::Truncated(format!("only {} bytes", bytes.len())));
+        return Err(ModelFileError::Truncated(format!(
+            "only {} bytes",
+            bytes.len()
+        )));
     }
     if &bytes[..8] != MAGIC {
         return Err(ModelFileError::BadMagic);
@@ -161,14 +170,16 @@ pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileE
         return Err(ModelFileError::Version(version));
     }
     let header_len = read_u32(bytes, 12)? as usize;
-    let json = bytes
-        .get(16..16 + header_len)
-        .ok_or_else(|| ModelFileError::Truncated(format!("header of {header_len} bytes is cut off")))?;
+    let json = bytes.get(16..16 + header_len).ok_or_else(|| {
+        ModelFileError::Truncated(format!("header of {header_len} bytes is cut off"))
+    })?;
     let header: Header = serde_json::from_slice(json)?;
     let start = (16 + header_len).div_ceil(4) * 4;
     let body = bytes.get(start..).unwrap_or(&[]);
     if body.len() % 4 != 0 {
-        return Err(ModelFileError::Truncated("weight block is not a whole number of floats".into()));
+        return Err(ModelFileError::Truncated(
+            "weight block is not a whole number of floats".into(),
+        ));
     }
     let data: Vec<f32> = body
         .chunks_exact(4)
@@ -176,7 +187,13 @@ pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileE
         .collect();
     let parts = header.parts.part_count();
     let sdf = take_mlp("sdf", header.sdf_arch, parts, &header.tensors, &data)?;
-    let projector = take_mlp("projector", header.projector_arch, parts, &header.tensors, &data)?;
+    let projector = take_mlp(
+        "projector",
+        header.projector_arch,
+        parts,
+        &header.tensors,
+        &data,
+    )?;
     let model = UnifModel {
         skeleton: header.skeleton,
         parts: header.parts,
@@ -210,8 +227,14 @@ mod tests {
     fn bad_files_are_rejected_with_reasons() {
         let m = random_model(72, 100.0);
         let bytes = encode(&m, serde_json::Value::Null);
-        assert!(matches!(decode(&bytes[..10]), Err(ModelFileError::Truncated(_))));
-        assert!(matches!(decode(&bytes[..bytes.len() - 8]), Err(ModelFileError::Truncated(_))));
+        assert!(matches!(
+            decode(&bytes[..10]),
+            Err(ModelFileError::Truncated(_))
+        ));
+        assert!(matches!(
+            decode(&bytes[..bytes.len() - 8]),
+            Err(ModelFileError::Truncated(_))
+        ));
         let mut bad = bytes.clone();
         bad[0] = b'X';
         assert!(matches!(decode(&bad), Err(ModelFileError::BadMagic)));

@@ -58,7 +58,9 @@ pub enum PartError {
     DroppedOutOfRange(usize),
     #[error("the root joint cannot be dropped")]
     RootDropped,
-    #[error("joint {joint} is kept but its parent {parent} is dropped; only leaf chains may be dropped")]
+    #[error(
+        "joint {joint} is kept but its parent {parent} is dropped; only leaf chains may be dropped"
+    )]
     KeptUnderDropped { joint: usize, parent: usize },
     #[error(transparent)]
     Skeleton(#[from] SkeletonError),
@@ -84,7 +86,10 @@ impl PartTable {
                 if let Some(p) = skeleton.parent(j)
                     && dropped.contains(&p)
                 {
-                    return Err(PartError::KeptUnderDropped { joint: j, parent: p });
+                    return Err(PartError::KeptUnderDropped {
+                        joint: j,
+                        parent: p,
+                    });
                 }
                 joint_part[j] = Some(part_joint.len());
                 part_joint.push(j);
@@ -209,7 +214,11 @@ impl PartFrame {
 }
 
 /// Frames (R_n, t_n) of every part for one posed skeleton.
-pub fn part_frames(skeleton: &Skeleton, table: &PartTable, posed: &PosedSkeleton) -> Vec<PartFrame> {
+pub fn part_frames(
+    skeleton: &Skeleton,
+    table: &PartTable,
+    posed: &PosedSkeleton,
+) -> Vec<PartFrame> {
     table
         .part_joint
         .iter()
@@ -382,7 +391,11 @@ mod tests {
         assert_eq!(t.pair_count(), 38);
         assert_eq!(t.limit_point_count(), 38);
         for (part, g) in t.groups.iter().enumerate() {
-            assert!((1..=4).contains(&g.len()), "part {part} has {} groups", g.len());
+            assert!(
+                (1..=4).contains(&g.len()),
+                "part {part} has {} groups",
+                g.len()
+            );
         }
         // Part of joint 9 (spine3) has 4 groups; head and ankles 1; pelvis 3.
         let count = |joint: usize| t.groups[t.joint_part[joint].unwrap()].len();
@@ -409,9 +422,15 @@ mod tests {
         let s = Skeleton::smpl_mean();
         assert!(matches!(
             PartTable::new(&s, &[18]),
-            Err(PartError::KeptUnderDropped { joint: 20, parent: 18 })
+            Err(PartError::KeptUnderDropped {
+                joint: 20,
+                parent: 18
+            })
         ));
-        assert!(matches!(PartTable::new(&s, &[0]), Err(PartError::RootDropped)));
+        assert!(matches!(
+            PartTable::new(&s, &[0]),
+            Err(PartError::RootDropped)
+        ));
         assert!(matches!(
             PartTable::new(&s, &[99]),
             Err(PartError::DroppedOutOfRange(99))

@@ -98,7 +98,19 @@ mod tests {
     fn axis_angle_round_trip_including_near_zero_and_pi() {
         let mut rng = StdRng::seed_from_u64(2);
         use std::f32::consts::PI;
-        let angles = [0.0, 1e-7, 1e-4, 0.5, 1.0, 2.0, 3.0, PI - 1e-2, PI - 1e-3, PI - 1e-5, PI];
+        let angles = [
+            0.0,
+            1e-7,
+            1e-4,
+            0.5,
+            1.0,
+            2.0,
+            3.0,
+            PI - 1e-2,
+            PI - 1e-3,
+            PI - 1e-5,
+            PI,
+        ];
         for &angle in &angles {
             for _ in 0..50 {
                 let aa = random_unit(&mut rng) * angle;

@@ -101,7 +101,9 @@ pub const SMPL_MEAN_REST_JOINTS: [[f32; 3]; SMPL_JOINT_COUNT] = [
 pub enum SkeletonError {
     #[error("skeleton has no joints")]
     Empty,
-    #[error("skeleton lists {names} names, {parents} parents and {rest} rest joints; they must agree")]
+    #[error(
+        "skeleton lists {names} names, {parents} parents and {rest} rest joints; they must agree"
+    )]
     LengthMismatch {
         names: usize,
         parents: usize,
@@ -457,7 +459,10 @@ pub(crate) mod tests {
                 let p = s.parent(j).unwrap();
                 let rest_len = (s.rest_joints()[j] - s.rest_joints()[p]).length();
                 let len = (posed.joints[j] - posed.joints[p]).length();
-                assert!((rest_len - len).abs() < 1e-5, "bone {j}: {rest_len} vs {len}");
+                assert!(
+                    (rest_len - len).abs() < 1e-5,
+                    "bone {j}: {rest_len} vs {len}"
+                );
                 // Round trip: the local rotation is recovered from the globals.
                 let local = posed.global_rotations[p].transpose() * posed.global_rotations[j];
                 assert!(local.abs_diff_eq(rodrigues(pose.local_axis_angles[j]), 1e-5));

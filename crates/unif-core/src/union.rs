@@ -5,11 +5,14 @@
 
 /// The value F, the softmax weights s_n and the argmin label.
 pub fn soft_union(f: &[f32], k: f32) -> (f32, Vec<f32>, usize) {
-    let (label, min) = f
-        .iter()
-        .copied()
-        .enumerate()
-        .fold((0, f32::INFINITY), |(bi, bv), (i, v)| if v < bv { (i, v) } else { (bi, bv) });
+    let (label, min) =
+        f.iter()
+            .copied()
+            .enumerate()
+            .fold(
+                (0, f32::INFINITY),
+                |(bi, bv), (i, v)| if v < bv { (i, v) } else { (bi, bv) },
+            );
     let mut s: Vec<f32> = f.iter().map(|&v| (-k * (v - min)).exp()).collect();
     let total: f32 = s.iter().sum();
     s.iter_mut().for_each(|v| *v /= total);
@@ -20,7 +23,10 @@ pub fn soft_union(f: &[f32], k: f32) -> (f32, Vec<f32>, usize) {
 /// `∂F/∂f_i` for every part.
 pub fn soft_union_partials(f: &[f32], k: f32) -> Vec<f32> {
     let (value, s, _) = soft_union(f, k);
-    s.iter().zip(f).map(|(&si, &fi)| si * (1.0 - k * (fi - value))).collect()
+    s.iter()
+        .zip(f)
+        .map(|(&si, &fi)| si * (1.0 - k * (fi - value)))
+        .collect()
 }
 
 #[cfg(test)]
