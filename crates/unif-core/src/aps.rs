@@ -55,8 +55,9 @@ pub enum WeightGradient {
     Exclude,
 }
 
-/// The split point Q on the chord S–N and the two normalised axes.
-fn chord(g: &LocalGroup) -> (Vec3, Vec3, Vec3) {
+/// The split point Q on the chord S–N and the two axes `a_s = (S − Q)/|S − Q|²`,
+/// `a_n = (N − Q)/|N − Q|²`, so that `ρ_s = a_s·(p − Q)` and `ρ_n = a_n·(p − Q)`.
+pub fn chord_axes(g: &LocalGroup) -> (Vec3, Vec3, Vec3) {
     let ls = (g.s - g.c).length();
     let ln = (g.n - g.c).length();
     let q = g.s + (g.n - g.s) * (ls / (ls + ln));
@@ -73,7 +74,7 @@ pub fn competing_weight(
     other: PairParams,
     p: Vec3,
 ) -> (f32, Vec3) {
-    let (q, a_s, a_n) = chord(g);
+    let (q, a_s, a_n) = chord_axes(g);
     let rho_s = (p - q).dot(a_s);
     let rho_n = (p - q).dot(a_n);
     // w = r_n / (r_n + r_s) = sigmoid(log r_n − log r_s), computed stably.

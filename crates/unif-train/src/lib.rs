@@ -1,1 +1,4 @@
-pub fn placeholder() {}
+//! `unif-train`: the UNIF model and its training in burn.
+
+pub mod frame;
+pub mod net;

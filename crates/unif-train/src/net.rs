@@ -1,0 +1,479 @@
+//! The UNIF network in burn: 20 part MLPs as grouped matmuls, the pose
+//! projector, Competing Parts parameters, APS and the soft union, with
+//! spatial gradients carried forward as tangents inside the graph (burn has
+//! no double backward), so one reverse pass trains every loss.
+//!
+//! Rows of every MLP batch are `[values (M) | tangent x (M) | tangent y (M) |
+//! tangent z (M)]`; a linear layer is one matmul over all 4M rows (bias on
+//! the value rows only) and Softplus(β) scales tangents by sigmoid(βy).
+
+use burn::module::{Module, Param, ParamId, Parameter};
+use burn::tensor::activation::{sigmoid, softmax, softplus};
+use burn::tensor::{Device, Tensor, TensorData};
+use unif_core::WeightGradient;
+use unif_core::mlp::{GroupedLinear, GroupedMlp, MlpArchitecture};
+use unif_core::model::UnifModel;
+
+use crate::frame::{FrameTensors, MAX_GROUPS, V3};
+
+/// One grouped linear layer: `W = g·V/‖V‖_F` per part (weight normalisation
+/// with one gain per part per layer) or `W = V`.
+#[derive(Module, Debug)]
+pub struct GroupedLayer {
+    /// `[P, in, out]`
+    pub v: Param<Tensor<3>>,
+    /// `[P, 1, 1]` gains (weight normalisation) or none.
+    pub g: Option<Param<Tensor<3>>>,
+    /// `[P, 1, out]`
+    pub b: Param<Tensor<3>>,
+}
+
+impl GroupedLayer {
+    /// Effective weight `[P, in, out]`.
+    pub fn weight(&self) -> Tensor<3> {
+        let v = self.v.val();
+        match &self.g {
+            None => v,
+            Some(g) => {
+                let norm = v.clone().powi_scalar(2).sum_dim(1).sum_dim(2).sqrt();
+                v * (g.val() / norm)
+            }
+        }
+    }
+}
+
+/// All learnable parameters.
+#[derive(Module, Debug)]
+pub struct UnifNet {
+    pub sdf: Vec<GroupedLayer>,
+    pub projector: Vec<GroupedLayer>,
+    /// Raw α per ordered adjacent pair: α = ELU(a − 1) + 1.
+    pub alpha_raw: Param<Tensor<1>>,
+    /// β per ordered adjacent pair.
+    pub beta: Param<Tensor<1>>,
+}
+
+/// The parts of the model that are not parameters.
+#[derive(Debug, Clone)]
+pub struct NetSpec {
+    pub parts: usize,
+    pub sdf_arch: MlpArchitecture,
+    pub projector_arch: MlpArchitecture,
+    pub aps: bool,
+    pub pose_condition: bool,
+    pub union_k: f32,
+    pub weight_gradient: WeightGradient,
+    pub weight_norm: bool,
+}
+
+/// Inputs of one frame: its constants and world points `[B, 3]` (metres).
+#[derive(Debug, Clone)]
+pub struct FrameInput {
+    pub constants: FrameTensors,
+    pub points: Tensor<2>,
+}
+
+/// Outputs of one frame.
+#[derive(Debug, Clone)]
+pub struct FrameOutput {
+    /// f_n at the points `[P, B]` and ∇ₓ f_n (world) per component `[P, B]`.
+    pub part_sdf: Tensor<2>,
+    pub part_grad: V3<2>,
+    /// F `[1, B]` and ∇ₓF (world) per component `[1, B]`.
+    pub sdf: Tensor<2>,
+    pub grad: V3<2>,
+    /// f_n at its limit points `[P, G]` and the part-local gradient `[P, G, 3]`.
+    pub limit_sdf: Tensor<2>,
+    pub limit_grad: Tensor<3>,
+}
+
+fn param<const D: usize>(id: &mut u64, t: Tensor<D>) -> Param<Tensor<D>> {
+    *id += 1;
+    Param::initialized(ParamId::from(*id), Parameter::set_require_grad(t, true))
+}
+
+fn layer_from_core(
+    l: &GroupedLinear,
+    parts: usize,
+    wn: bool,
+    id: &mut u64,
+    device: &Device,
+) -> GroupedLayer {
+    let v = Tensor::<3>::from_data(
+        TensorData::new(l.weight.clone(), [parts, l.in_dim, l.out_dim]),
+        device,
+    );
+    let g = wn.then(|| {
+        let norms: Vec<f32> = (0..parts)
+            .map(|n| {
+                let s = &l.weight[n * l.in_dim * l.out_dim..(n + 1) * l.in_dim * l.out_dim];
+                s.iter().map(|w| w * w).sum::<f32>().sqrt()
+            })
+            .collect();
+        param(
+            id,
+            Tensor::<3>::from_data(TensorData::new(norms, [parts, 1, 1]), device),
+        )
+    });
+    let v = param(id, v);
+    let b = param(
+        id,
+        Tensor::<3>::from_data(
+            TensorData::new(l.bias.clone(), [parts, 1, l.out_dim]),
+            device,
+        ),
+    );
+    GroupedLayer { v, g, b }
+}
+
+/// Inverse of α = ELU(a − 1) + 1 (for α > 0).
+pub fn raw_from_alpha(alpha: f32) -> f32 {
+    if alpha > 1.0 { alpha } else { alpha.ln() + 1.0 }
+}
+
+fn alpha_from_raw(raw: Tensor<1>) -> Tensor<1> {
+    let x = raw.sub_scalar(1.0);
+    // ELU(x) + 1 = relu(x) + exp(−relu(−x))
+    x.clone().clamp_min(0.0) + x.neg().clamp_min(0.0).neg().exp()
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("f32 tensor")
+}
+
+impl UnifNet {
+    /// Parameters from a unif-core model (e.g. `unif_core::init::init_model`).
+    /// Parameter ids are fixed (1, 2, …) so optimiser state can be resumed.
+    pub fn from_core(model: &UnifModel, weight_norm: bool, device: &Device) -> Self {
+        let parts = model.part_count();
+        let mut id = 0;
+        let sdf = model
+            .sdf
+            .layers
+            .iter()
+            .map(|l| layer_from_core(l, parts, weight_norm, &mut id, device))
+            .collect();
+        let projector = model
+            .projector
+            .layers
+            .iter()
+            .map(|l| layer_from_core(l, parts, false, &mut id, device))
+            .collect();
+        let raw: Vec<f32> = model
+            .pair_params
+            .iter()
+            .map(|p| raw_from_alpha(p.alpha))
+            .collect();
+        let beta: Vec<f32> = model.pair_params.iter().map(|p| p.beta).collect();
+        let n = raw.len();
+        let alpha_raw = param(
+            &mut id,
+            Tensor::from_data(TensorData::new(raw, [n]), device),
+        );
+        let beta = param(
+            &mut id,
+            Tensor::from_data(TensorData::new(beta, [n]), device),
+        );
+        Self {
+            sdf,
+            projector,
+            alpha_raw,
+            beta,
+        }
+    }
+
+    /// Writes the effective weights back into a unif-core model (export).
+    pub fn to_core(&self, template: &UnifModel) -> UnifModel {
+        let mut m = template.clone();
+        let fill = |mlp: &mut GroupedMlp, layers: &[GroupedLayer]| {
+            for (dst, src) in mlp.layers.iter_mut().zip(layers) {
+                dst.weight = to_vec(src.weight());
+                dst.bias = to_vec(src.b.val());
+            }
+        };
+        fill(&mut m.sdf, &self.sdf);
+        fill(&mut m.projector, &self.projector);
+        let alpha = to_vec(alpha_from_raw(self.alpha_raw.val()));
+        let beta = to_vec(self.beta.val());
+        for ((p, a), b) in m.pair_params.iter_mut().zip(alpha).zip(beta) {
+            p.alpha = a;
+            p.beta = b;
+        }
+        m
+    }
+
+    /// z_n for a frame `[P, 1, latent]`.
+    fn latent(&self, spec: &NetSpec, c: &FrameTensors) -> Tensor<3> {
+        let z = grouped_mlp_values(&self.projector, &spec.projector_arch, c.condition.clone());
+        if spec.pose_condition {
+            z
+        } else {
+            z.zeros_like()
+        }
+    }
+
+    /// Canonical points x̄ `[P, B]` per component and their tangents for the
+    /// three world directions, from world points `[1, B]` per component.
+    fn canonical(&self, spec: &NetSpec, c: &FrameTensors, x: &V3<2>) -> (V3<2>, [V3<2>; 3]) {
+        let r = &c.rotation;
+        let d = x.sub(&c.translation); // [P, B]
+        // p_i = Σ_j R_ji d_j
+        let p = V3 {
+            x: r[0][0].clone() * d.x.clone()
+                + r[1][0].clone() * d.y.clone()
+                + r[2][0].clone() * d.z.clone(),
+            y: r[0][1].clone() * d.x.clone()
+                + r[1][1].clone() * d.y.clone()
+                + r[2][1].clone() * d.z.clone(),
+            z: r[0][2].clone() * d.x.clone()
+                + r[1][2].clone() * d.y.clone()
+                + r[2][2].clone() * d.z.clone(),
+        };
+        // ∂p/∂x_k = R_nᵀ e_k: component i is R_ki, each [P, 1].
+        let dp: [V3<2>; 3] = std::array::from_fn(|k| V3 {
+            x: r[k][0].clone(),
+            y: r[k][1].clone(),
+            z: r[k][2].clone(),
+        });
+        let b = x.x.dims()[1];
+        let parts = spec.parts;
+        if !spec.aps {
+            let dp = dp.map(|t| V3 {
+                x: t.x.expand([parts, b]),
+                y: t.y.expand([parts, b]),
+                z: t.z.expand([parts, b]),
+            });
+            return (p, dp);
+        }
+        let g = MAX_GROUPS;
+        let alpha = alpha_from_raw(self.alpha_raw.val());
+        let beta = self.beta.val();
+        let pick = |t: &Tensor<1>, idx| t.clone().select(0, idx).reshape([parts, g, 1]);
+        let a_own = pick(&alpha, c.pair.clone());
+        let b_own = pick(&beta, c.pair.clone());
+        let a_oth = pick(&alpha, c.reverse_pair.clone());
+        let b_oth = pick(&beta, c.reverse_pair.clone());
+
+        let u3 = |t: Tensor<2>| t.unsqueeze_dim::<3>(1); // [P, 1, B]
+        let p3 = V3 {
+            x: u3(p.x.clone()),
+            y: u3(p.y.clone()),
+            z: u3(p.z.clone()),
+        };
+        let pq = p3.sub(&c.q); // [P, G, B]
+        let rho_s = pq.dot(&c.a_s);
+        let rho_n = pq.dot(&c.a_n);
+        let logit = a_oth.clone() * rho_n + b_oth - a_own.clone() * rho_s - b_own;
+        let w = sigmoid(logit);
+        let psi = w.clone() * c.angle.clone();
+        let (cs, sn) = (psi.clone().cos(), psi.sin());
+        let one_minus_c = cs.clone().neg().add_scalar(1.0);
+        let rotate = |v: &V3<3>| -> V3<3> {
+            // Rot(−ψ about axis) v = v cosψ − sinψ (a × v) + (1 − cosψ)(a·v) a
+            let axv = c.axis.cross(v);
+            let adv = c.axis.dot(v);
+            v.scale(&cs)
+                .sub(&axv.scale(&sn))
+                .add(&c.axis.scale(&(one_minus_c.clone() * adv)))
+        };
+        let v = p3.sub(&c.c);
+        let u = rotate(&v);
+        let delta = u.sub(&v).sum_dim(1); // [P, 1, B]
+        let sq = |t: Tensor<3>| t.squeeze_dim::<2>(1);
+        let xbar = V3 {
+            x: p.x + sq(delta.x),
+            y: p.y + sq(delta.y),
+            z: p.z + sq(delta.z),
+        };
+        // Weight-gradient pieces: ∂w/∂p = w(1−w)(α_mn a_n − α_nm a_s), ∂u/∂w = −θ a × u.
+        let wg = (spec.weight_gradient == WeightGradient::Include).then(|| {
+            let dwdp = c.a_n.scale(&a_oth).sub(&c.a_s.scale(&a_own));
+            let ww = w.clone() * w.clone().neg().add_scalar(1.0);
+            let dudw = c.axis.cross(&u).scale(&c.angle.clone().neg());
+            (dwdp, ww, dudw)
+        });
+        let tangents = dp.map(|dpk| {
+            let d3 = V3 {
+                x: dpk.x.clone().unsqueeze_dim::<3>(2), // [P, 1, 1]
+                y: dpk.y.clone().unsqueeze_dim::<3>(2),
+                z: dpk.z.clone().unsqueeze_dim::<3>(2),
+            };
+            let mut term = rotate(&d3).sub(&d3); // [P, G, B]
+            if let Some((dwdp, ww, dudw)) = &wg {
+                let dw = ww.clone() * dwdp.dot(&d3);
+                term = term.add(&dudw.scale(&dw));
+            }
+            let s = term.sum_dim(1);
+            V3 {
+                x: dpk.x + sq(s.x),
+                y: dpk.y + sq(s.y),
+                z: dpk.z + sq(s.z),
+            }
+        });
+        (xbar, tangents)
+    }
+
+    /// Evaluates frames in one grouped-MLP pass (points of all frames and the
+    /// limit points of each frame are rows of the same batch).
+    pub fn forward(&self, spec: &NetSpec, frames: &[FrameInput]) -> Vec<FrameOutput> {
+        let parts = spec.parts;
+        let g = MAX_GROUPS;
+        let device = frames[0].points.device();
+        let mut values = Vec::new();
+        let mut tangents: [Vec<Tensor<3>>; 3] = [Vec::new(), Vec::new(), Vec::new()];
+        let mut sizes = Vec::new();
+        for f in frames {
+            let b = f.points.dims()[0];
+            sizes.push(b);
+            let cols = f.points.clone().swap_dims(0, 1); // [3, B]
+            let comp = |i: usize| cols.clone().slice([i..i + 1, 0..b]); // [1, B]
+            let x = V3 {
+                x: comp(0),
+                y: comp(1),
+                z: comp(2),
+            };
+            let (xbar, dx) = self.canonical(spec, &f.constants, &x);
+            let z = self.latent(spec, &f.constants); // [P, 1, L]
+            let latent = z.dims()[2];
+            let zb = z.clone().expand([parts, b, latent]);
+            let zl = z.expand([parts, g, latent]);
+            let u = |t: Tensor<2>| t.unsqueeze_dim::<3>(2); // [P, B, 1]
+            // Points, then limit points (part-local, no APS, as in the authors' code).
+            values.push(Tensor::cat(vec![u(xbar.x), u(xbar.y), u(xbar.z), zb], 2));
+            values.push(Tensor::cat(vec![f.constants.limit_points.clone(), zl], 2));
+            let zeros_b = Tensor::<3>::zeros([parts, b, latent], &device);
+            let zeros_l = Tensor::<3>::zeros([parts, g, latent], &device);
+            for (k, t) in dx.into_iter().enumerate() {
+                tangents[k].push(Tensor::cat(
+                    vec![u(t.x), u(t.y), u(t.z), zeros_b.clone()],
+                    2,
+                ));
+                let mut e = vec![0.0f32; 3];
+                e[k] = 1.0;
+                let ek = Tensor::<3>::from_data(TensorData::new(e, [1, 1, 3]), &device)
+                    .expand([parts, g, 3]);
+                tangents[k].push(Tensor::cat(vec![ek, zeros_l.clone()], 2));
+            }
+        }
+        let v = Tensor::cat(values, 1); // [P, M, 3 + L]
+        let m = v.dims()[1];
+        let [t0, t1, t2] = tangents;
+        let t = Tensor::cat(
+            vec![Tensor::cat(t0, 1), Tensor::cat(t1, 1), Tensor::cat(t2, 1)],
+            1,
+        );
+        let (fv, ft) = grouped_mlp_tangents(&self.sdf, &spec.sdf_arch, v, t);
+        let fv: Tensor<2> = fv.squeeze_dim(2); // [P, M]
+        let ft: Tensor<3> = ft.squeeze_dim::<2>(2).reshape([parts, 3, m]); // [P, 3, M]
+        let mut outputs = Vec::with_capacity(frames.len());
+        let mut offset = 0;
+        for &b in &sizes {
+            let rows = |t: &Tensor<2>, a: usize, n: usize| t.clone().slice([0..parts, a..a + n]);
+            let trow = |k: usize, a: usize, n: usize| {
+                ft.clone()
+                    .slice([0..parts, k..k + 1, a..a + n])
+                    .squeeze_dim::<2>(1)
+            };
+            let part_sdf = rows(&fv, offset, b);
+            let part_grad = V3 {
+                x: trow(0, offset, b),
+                y: trow(1, offset, b),
+                z: trow(2, offset, b),
+            };
+            let limit_sdf = rows(&fv, offset + b, g);
+            let limit_grad = Tensor::stack::<3>(
+                vec![
+                    trow(0, offset + b, g),
+                    trow(1, offset + b, g),
+                    trow(2, offset + b, g),
+                ],
+                2,
+            );
+            offset += b + g;
+            let (sdf, grad) = soft_union(&part_sdf, &part_grad, spec.union_k);
+            outputs.push(FrameOutput {
+                part_sdf,
+                part_grad,
+                sdf,
+                grad,
+                limit_sdf,
+                limit_grad,
+            });
+        }
+        outputs
+    }
+}
+
+/// Soft union over parts (dim 0): F = Σ s_n f_n with s = softmax(−k f), and
+/// ∇F = Σ s_n (1 − k (f_n − F)) ∇f_n.
+pub fn soft_union(f: &Tensor<2>, grad: &V3<2>, k: f32) -> (Tensor<2>, V3<2>) {
+    let s = softmax(f.clone().mul_scalar(-k), 0);
+    let value = (s.clone() * f.clone()).sum_dim(0); // [1, B]
+    let coef = s * (f.clone() - value.clone()).mul_scalar(-k).add_scalar(1.0);
+    let g = grad.scale(&coef).sum_dim(0);
+    (value, g)
+}
+
+fn skip_concat(h: Tensor<3>, input: &Tensor<3>) -> Tensor<3> {
+    Tensor::cat(vec![h, input.clone()], 2).mul_scalar(std::f32::consts::FRAC_1_SQRT_2)
+}
+
+/// Grouped MLP on values only: `[P, M, in]` → `[P, M, out]`.
+pub fn grouped_mlp_values(
+    layers: &[GroupedLayer],
+    arch: &MlpArchitecture,
+    input: Tensor<3>,
+) -> Tensor<3> {
+    let last = layers.len() - 1;
+    let mut h = input.clone();
+    for (l, layer) in layers.iter().enumerate() {
+        if arch.skip_layers.contains(&l) {
+            h = skip_concat(h, &input);
+        }
+        h = h.matmul(layer.weight()) + layer.b.val();
+        if l < last {
+            h = softplus(h, arch.softplus_beta as f64);
+        }
+    }
+    h
+}
+
+/// Grouped MLP with three tangents: values `[P, M, in]`, tangents
+/// `[P, 3M, in]` (direction-major) → values `[P, M, out]`, tangents `[P, 3M, out]`.
+pub fn grouped_mlp_tangents(
+    layers: &[GroupedLayer],
+    arch: &MlpArchitecture,
+    values: Tensor<3>,
+    tangents: Tensor<3>,
+) -> (Tensor<3>, Tensor<3>) {
+    let [parts, m, _] = values.dims();
+    let beta = arch.softplus_beta;
+    let last = layers.len() - 1;
+    let input = Tensor::cat(vec![values, tangents], 1); // [P, 4M, in]
+    let mut h = input.clone();
+    for (l, layer) in layers.iter().enumerate() {
+        if arch.skip_layers.contains(&l) {
+            h = skip_concat(h, &input);
+        }
+        let y = h.matmul(layer.weight());
+        let out = y.dims()[2];
+        let yv = y.clone().slice([0..parts, 0..m, 0..out]) + layer.b.val();
+        let yt = y.slice([0..parts, m..4 * m, 0..out]);
+        if l < last {
+            let hv = softplus(yv.clone(), beta as f64);
+            let sg = sigmoid(yv.mul_scalar(beta)).unsqueeze_dim::<4>(1); // [P, 1, M, out]
+            let ht = (yt.reshape([parts, 3, m, out]) * sg).reshape([parts, 3 * m, out]);
+            h = Tensor::cat(vec![hv, ht], 1);
+        } else {
+            h = Tensor::cat(vec![yv, yt], 1);
+        }
+    }
+    let out = h.dims()[2];
+    (
+        h.clone().slice([0..parts, 0..m, 0..out]),
+        h.slice([0..parts, m..4 * m, 0..out]),
+    )
+}

@@ -1,0 +1,188 @@
+//! The burn forward pass (values and forward-mode gradients) equals the
+//! unif-core reference evaluator on random models, poses and points.
+//! Tolerances (f32): SDF 2e-5 m absolute, gradients 2e-4 absolute.
+
+use burn::tensor::{Device, Tensor, TensorData};
+use glam::Vec3;
+use rand::{RngExt, SeedableRng, rngs::StdRng};
+use unif_core::init::{InitConfig, init_model};
+use unif_core::parts::section_normals;
+use unif_core::{PartTable, Pose, Skeleton, UnifModel, WeightGradient};
+use unif_train::frame::{FrameConstants, FrameTensors};
+use unif_train::net::{FrameInput, NetSpec, UnifNet};
+
+fn random_model(seed: u64, weight_gradient: WeightGradient, aps: bool) -> UnifModel {
+    let s = Skeleton::smpl_mean();
+    let t = PartTable::smpl(&s).unwrap();
+    let mut m = init_model(
+        s,
+        t,
+        &InitConfig {
+            seed,
+            width: 32,
+            ..Default::default()
+        },
+    );
+    let mut rng = StdRng::seed_from_u64(seed);
+    for layer in m.sdf.layers.iter_mut().chain(m.projector.layers.iter_mut()) {
+        let s = 0.3 / (layer.in_dim as f32).sqrt();
+        layer
+            .weight
+            .iter_mut()
+            .for_each(|w| *w += rng.random_range(-s..s));
+        layer
+            .bias
+            .iter_mut()
+            .for_each(|b| *b += rng.random_range(-0.02..0.02));
+    }
+    for p in &mut m.pair_params {
+        p.alpha = rng.random_range(0.5..4.0);
+        p.beta = rng.random_range(-0.5..0.5);
+    }
+    m.options.aps_weight_gradient = weight_gradient;
+    m.options.aps = aps;
+    m
+}
+
+fn spec(m: &UnifModel) -> NetSpec {
+    NetSpec {
+        parts: m.part_count(),
+        sdf_arch: m.sdf.arch.clone(),
+        projector_arch: m.projector.arch.clone(),
+        aps: m.options.aps,
+        pose_condition: m.options.pose_condition,
+        union_k: m.options.union_k,
+        weight_gradient: m.options.aps_weight_gradient,
+        weight_norm: true,
+    }
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
+}
+
+fn random_pose(rng: &mut StdRng) -> Pose {
+    Pose {
+        local_axis_angles: (0..24)
+            .map(|_| {
+                Vec3::new(
+                    rng.random_range(-0.7..0.7),
+                    rng.random_range(-0.7..0.7),
+                    rng.random_range(-0.7..0.7),
+                )
+            })
+            .collect(),
+        root_translation: Vec3::new(
+            rng.random_range(-0.5..0.5),
+            0.1,
+            rng.random_range(-0.5..0.5),
+        ),
+    }
+}
+
+fn check(weight_gradient: WeightGradient, aps: bool, seed: u64) {
+    let device = Device::flex();
+    let m = random_model(seed, weight_gradient, aps);
+    let net = UnifNet::from_core(&m, true, &device);
+    // Export round trip: effective weights survive weight normalisation.
+    let exported = net.to_core(&m);
+    for (a, b) in exported.sdf.layers.iter().zip(&m.sdf.layers) {
+        for (x, y) in a.weight.iter().zip(&b.weight) {
+            assert!((x - y).abs() < 1e-5);
+        }
+    }
+    let normals = section_normals(&m.skeleton, &m.parts);
+    let mut rng = StdRng::seed_from_u64(seed + 100);
+    let mut frames = Vec::new();
+    let mut cases = Vec::new();
+    for _ in 0..2 {
+        let pose = random_pose(&mut rng);
+        let posed = m.pose(&pose).unwrap();
+        let pts: Vec<Vec3> = (0..40)
+            .map(|_| {
+                posed.joints[rng.random_range(0..24)]
+                    + Vec3::new(
+                        rng.random_range(-0.15..0.15),
+                        rng.random_range(-0.15..0.15),
+                        rng.random_range(-0.15..0.15),
+                    )
+            })
+            .collect();
+        let c = FrameConstants::new(&m.skeleton, &m.parts, &pose, &normals).unwrap();
+        let flat: Vec<f32> = pts.iter().flat_map(|p| p.to_array()).collect();
+        frames.push(FrameInput {
+            constants: FrameTensors::new(&c, &device),
+            points: Tensor::from_data(TensorData::new(flat, [pts.len(), 3]), &device),
+        });
+        cases.push((pose, pts, c));
+    }
+    let out = net.forward(&spec(&m), &frames);
+    let (mut worst_f, mut worst_g) = (0.0f32, 0.0f32);
+    for ((pose, pts, c), o) in cases.iter().zip(out) {
+        let posed = m.pose(pose).unwrap();
+        let b = pts.len();
+        let f = to_vec(o.part_sdf);
+        let gx = to_vec(o.part_grad.x);
+        let gy = to_vec(o.part_grad.y);
+        let gz = to_vec(o.part_grad.z);
+        let uf = to_vec(o.sdf);
+        let ug = [to_vec(o.grad.x), to_vec(o.grad.y), to_vec(o.grad.z)];
+        for (i, x) in pts.iter().enumerate() {
+            let e = posed.evaluate(*x);
+            for n in 0..20 {
+                let r = &e.parts[n];
+                worst_f = worst_f.max((f[n * b + i] - r.sdf).abs());
+                let g = Vec3::new(gx[n * b + i], gy[n * b + i], gz[n * b + i]);
+                worst_g = worst_g.max((g - r.gradient).abs().max_element());
+            }
+            worst_f = worst_f.max((uf[i] - e.sdf).abs());
+            let g = Vec3::new(ug[0][i], ug[1][i], ug[2][i]);
+            worst_g = worst_g.max((g - e.gradient).abs().max_element());
+        }
+        // Limit points: f_n at its adjacent joints in its own frame (no APS).
+        let lf = to_vec(o.limit_sdf);
+        let lg = to_vec(o.limit_grad);
+        for n in 0..20 {
+            for k in 0..4 {
+                if c.limit_mask[n * 4 + k] == 0.0 {
+                    continue;
+                }
+                let i = (n * 4 + k) * 3;
+                let mut input = c.limit_points[i..i + 3].to_vec();
+                input.extend_from_slice(&posed.latents[n]);
+                let tang: Vec<Vec<f32>> = (0..3)
+                    .map(|d| {
+                        (0..input.len())
+                            .map(|j| if j == d { 1.0 } else { 0.0 })
+                            .collect()
+                    })
+                    .collect();
+                let (v, t) = m.sdf.forward(n, &input, &tang);
+                worst_f = worst_f.max((lf[n * 4 + k] - v[0]).abs());
+                for d in 0..3 {
+                    worst_g = worst_g.max((lg[i + d] - t[d][0]).abs());
+                }
+            }
+        }
+    }
+    println!(
+        "{weight_gradient:?} aps={aps}: worst |Δf| = {worst_f:.2e} m, worst |Δ∇f| = {worst_g:.2e}"
+    );
+    assert!(worst_f < 2e-5, "sdf differs by {worst_f}");
+    assert!(worst_g < 2e-4, "gradient differs by {worst_g}");
+}
+
+#[test]
+fn burn_matches_reference_with_exact_aps_jacobian() {
+    check(WeightGradient::Include, true, 1);
+}
+
+#[test]
+fn burn_matches_reference_without_weight_gradient() {
+    check(WeightGradient::Exclude, true, 2);
+}
+
+#[test]
+fn burn_matches_reference_without_aps() {
+    check(WeightGradient::Include, false, 3);
+}
