@@ -1,0 +1,40 @@
+//! Errors of the GPU crate.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter (Vulkan/Metal/DX12; install mesa-vulkan-drivers for lavapipe): {0}")]
+    NoAdapter(String),
+    #[error("could not open the GPU device: {0}")]
+    Device(String),
+    #[error("GPU buffer readback failed: {0}")]
+    Readback(String),
+    #[error("model does not fit the shader: {0}")]
+    Model(String),
+    #[error("pose: {0}")]
+    Pose(#[from] unif_core::model::ModelError),
+    #[error("bad mesh config: {0}")]
+    Config(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: image encoding failed: {source}")]
+    Image {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
+}
+
+impl GpuError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Self::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,553 @@
+//! The union SDF as a field over batches of world points: the WGSL compute
+//! pipeline ([`SdfPipeline`], [`GpuField`]) and two CPU fields with the same
+//! interface ([`CpuField`]: the unif-core reference; [`AnalyticField`]:
+//! closed-form part SDFs), so that extraction runs the same code on all.
+
+use glam::Vec3;
+use unif_core::{PosedModel, UnifModel};
+use wgpu::util::DeviceExt;
+
+use crate::GpuContext;
+use crate::GpuError;
+use crate::layout::{
+    GpuLayer, GpuParams, GpuPartPose, GpuPointResult, MAX_PARTS, MAX_WIDTH, WORKGROUP_SIZE,
+    part_poses,
+};
+
+/// Part value stored where a point's mask skipped the part.
+pub const SKIPPED: f32 = 3.0e38;
+
+/// Mask with the first `parts` bits set.
+pub fn all_parts(parts: usize) -> u32 {
+    if parts >= 32 {
+        u32::MAX
+    } else {
+        (1u32 << parts) - 1
+    }
+}
+
+/// Values of a field at a batch of points.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FieldValues {
+    /// F per point (metres).
+    pub sdf: Vec<f32>,
+    /// argmin part per point.
+    pub label: Vec<u32>,
+    /// f_n per point, `[point][part]`; [`SKIPPED`] where the mask bit is clear.
+    pub parts: Vec<f32>,
+}
+
+/// A union of part SDFs that can be evaluated on a batch of world points,
+/// each with a mask of the parts to evaluate (bit n: part n).
+pub trait UnionField {
+    fn part_count(&self) -> usize;
+    /// Soft-union sharpness k (per metre) used to combine the parts.
+    fn union_k(&self) -> f32;
+    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError>;
+}
+
+/// Soft union over the masked entries of one point's part values, exactly
+/// as the shader's `soft_union` (and `unif_core::union::soft_union`).
+pub fn masked_soft_union(values: &[f32], mask: u32, k: f32) -> (f32, u32) {
+    let mut min = SKIPPED;
+    let mut label = 0u32;
+    for (n, &f) in values.iter().enumerate() {
+        if mask & (1 << n) != 0 && f < min {
+            min = f;
+            label = n as u32;
+        }
+    }
+    let (mut total, mut weighted) = (0.0f32, 0.0f32);
+    for (n, &f) in values.iter().enumerate() {
+        if mask & (1 << n) != 0 {
+            let s = (-k * (f - min)).exp();
+            total += s;
+            weighted += s * f;
+        }
+    }
+    (weighted / total, label)
+}
+
+/// Most points per dispatch (bounded by the part-value buffer size).
+const MAX_CHUNK_POINTS: usize = 1 << 18;
+
+/// The compute pipelines and the weights of one model on the device.
+pub struct SdfPipeline {
+    ctx: GpuContext,
+    part_pipeline: wgpu::ComputePipeline,
+    union_pipeline: wgpu::ComputePipeline,
+    layers_buf: wgpu::Buffer,
+    weights_buf: wgpu::Buffer,
+    poses_buf: wgpu::Buffer,
+    latents_buf: wgpu::Buffer,
+    params: GpuParams,
+    parts: usize,
+    chunk: Option<ChunkBuffers>,
+    posed: bool,
+    /// Jobs (point, part) evaluated since creation.
+    pub part_evaluations: u64,
+    /// Points evaluated since creation.
+    pub points_evaluated: u64,
+}
+
+struct ChunkBuffers {
+    capacity: usize,
+    params: wgpu::Buffer,
+    points: wgpu::Buffer,
+    jobs: wgpu::Buffer,
+    masks: wgpu::Buffer,
+    part_values: wgpu::Buffer,
+    results: wgpu::Buffer,
+    read_values: wgpu::Buffer,
+    read_results: wgpu::Buffer,
+    part_group: wgpu::BindGroup,
+    union_group: wgpu::BindGroup,
+}
+
+/// The grouped layers of a model as (layer table, one flat f32 buffer).
+pub fn pack_weights(model: &UnifModel) -> Result<(Vec<GpuLayer>, Vec<f32>), GpuError> {
+    let mlp = &model.sdf;
+    let parts = mlp.parts;
+    if parts > MAX_PARTS {
+        return Err(GpuError::Model(format!(
+            "{parts} parts; the shader holds at most {MAX_PARTS}"
+        )));
+    }
+    let mut table = Vec::with_capacity(mlp.layers.len());
+    let mut flat = Vec::new();
+    let last = mlp.layers.len() - 1;
+    for (l, layer) in mlp.layers.iter().enumerate() {
+        if layer.in_dim > MAX_WIDTH || layer.out_dim > MAX_WIDTH {
+            return Err(GpuError::Model(format!(
+                "layer {l} is {}→{}; the shader holds at most {MAX_WIDTH} wide activations",
+                layer.in_dim, layer.out_dim
+            )));
+        }
+        let weight_offset = flat.len() as u32;
+        flat.extend_from_slice(&layer.weight);
+        let bias_offset = flat.len() as u32;
+        flat.extend_from_slice(&layer.bias);
+        table.push(GpuLayer {
+            in_dim: layer.in_dim as u32,
+            out_dim: layer.out_dim as u32,
+            weight_offset,
+            bias_offset,
+            skip: mlp.arch.skip_layers.contains(&l) as u32,
+            activation: (l < last) as u32,
+            _pad: [0; 2],
+        });
+    }
+    if mlp.arch.output_dim != 1 {
+        return Err(GpuError::Model(format!(
+            "part networks output {} values, not 1",
+            mlp.arch.output_dim
+        )));
+    }
+    Ok((table, flat))
+}
+
+fn storage(ctx: &GpuContext, label: &str, bytes: &[u8]) -> wgpu::Buffer {
+    // Zero-length bindings are invalid: keep at least 16 bytes.
+    let mut data = bytes.to_vec();
+    data.resize(data.len().max(16), 0);
+    ctx.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: &data,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        })
+}
+
+/// Workgroup counts (x, y) and the invocations per row for `n` invocations.
+fn dispatch_grid(n: usize) -> (u32, u32, u32) {
+    let groups = n.div_ceil(WORKGROUP_SIZE as usize).max(1) as u32;
+    let x = groups.min(65535);
+    let y = groups.div_ceil(x);
+    (x, y, x * WORKGROUP_SIZE)
+}
+
+impl SdfPipeline {
+    /// Compiles `shaders/union_sdf.wgsl` and uploads the model's weights.
+    pub fn new(ctx: &GpuContext, model: &UnifModel) -> Result<Self, GpuError> {
+        model
+            .validate()
+            .map_err(|e| GpuError::Model(e.to_string()))?;
+        let (table, flat) = pack_weights(model)?;
+        if 3 + model.latent_dim() > MAX_WIDTH {
+            return Err(GpuError::Model(format!(
+                "latent of {} does not fit",
+                model.latent_dim()
+            )));
+        }
+        let module = ctx
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("union_sdf.wgsl"),
+                source: wgpu::ShaderSource::Wgsl(
+                    include_str!("../../../shaders/union_sdf.wgsl").into(),
+                ),
+            });
+        let make = |entry: &str| {
+            ctx.device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(entry),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: Default::default(),
+                    cache: None,
+                })
+        };
+        let part_pipeline = make("part_sdf");
+        let union_pipeline = make("soft_union");
+        let parts = model.part_count();
+        let poses = vec![bytemuck::Zeroable::zeroed(); parts];
+        let poses: Vec<GpuPartPose> = poses;
+        Ok(Self {
+            layers_buf: storage(ctx, "layers", bytemuck::cast_slice(&table)),
+            weights_buf: storage(ctx, "weights", bytemuck::cast_slice(&flat)),
+            poses_buf: storage(ctx, "part poses", bytemuck::cast_slice(&poses)),
+            latents_buf: storage(
+                ctx,
+                "latents",
+                bytemuck::cast_slice(&vec![0.0f32; parts * model.latent_dim()]),
+            ),
+            params: GpuParams {
+                point_count: 0,
+                job_count: 0,
+                part_count: parts as u32,
+                latent_dim: model.latent_dim() as u32,
+                layer_count: table.len() as u32,
+                dispatch_row: 0,
+                union_k: model.options.union_k,
+                softplus_beta: model.sdf.arch.softplus_beta,
+            },
+            ctx: ctx.clone(),
+            part_pipeline,
+            union_pipeline,
+            parts,
+            chunk: None,
+            posed: false,
+            part_evaluations: 0,
+            points_evaluated: 0,
+        })
+    }
+
+    pub fn part_count(&self) -> usize {
+        self.parts
+    }
+
+    /// Uploads the pose-dependent data (frames, APS groups, latents z_n)
+    /// computed on the CPU by unif-core.
+    pub fn set_pose(&mut self, posed: &PosedModel<'_>) -> Result<(), GpuError> {
+        if posed.frames.len() != self.parts {
+            return Err(GpuError::Model(format!(
+                "posed model has {} parts, the pipeline {}",
+                posed.frames.len(),
+                self.parts
+            )));
+        }
+        let poses = part_poses(posed).map_err(|part| {
+            GpuError::Model(format!(
+                "part {part} has more than {} APS groups",
+                crate::layout::MAX_GROUPS
+            ))
+        })?;
+        let latents: Vec<f32> = posed.latents.iter().flatten().copied().collect();
+        self.ctx
+            .queue
+            .write_buffer(&self.poses_buf, 0, bytemuck::cast_slice(&poses));
+        if !latents.is_empty() {
+            self.ctx
+                .queue
+                .write_buffer(&self.latents_buf, 0, bytemuck::cast_slice(&latents));
+        }
+        self.posed = true;
+        Ok(())
+    }
+
+    fn chunk_buffers(&mut self, points: usize) -> &ChunkBuffers {
+        if self.chunk.as_ref().is_none_or(|c| c.capacity < points) {
+            let capacity = points.next_power_of_two().clamp(1024, MAX_CHUNK_POINTS);
+            let d = &self.ctx.device;
+            let buf = |label: &str, size: usize, usage: wgpu::BufferUsages| {
+                d.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(label),
+                    size: size as u64,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            };
+            use wgpu::BufferUsages as U;
+            let jobs_len = capacity * self.parts;
+            let params = buf("params", 32, U::UNIFORM | U::COPY_DST);
+            let points_b = buf("points", capacity * 16, U::STORAGE | U::COPY_DST);
+            let jobs = buf("jobs", jobs_len * 4, U::STORAGE | U::COPY_DST);
+            let masks = buf("masks", capacity * 4, U::STORAGE | U::COPY_DST);
+            let part_values = buf("part values", jobs_len * 4, U::STORAGE | U::COPY_SRC);
+            let results = buf("results", capacity * 8, U::STORAGE | U::COPY_SRC);
+            let read_values = buf("read values", jobs_len * 4, U::MAP_READ | U::COPY_DST);
+            let read_results = buf("read results", capacity * 8, U::MAP_READ | U::COPY_DST);
+            fn entry(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
+                wgpu::BindGroupEntry {
+                    binding,
+                    resource: buffer.as_entire_binding(),
+                }
+            }
+            let part_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("part_sdf"),
+                layout: &self.part_pipeline.get_bind_group_layout(0),
+                entries: &[
+                    entry(0, &params),
+                    entry(1, &self.poses_buf),
+                    entry(2, &self.layers_buf),
+                    entry(3, &self.weights_buf),
+                    entry(4, &self.latents_buf),
+                    entry(5, &points_b),
+                    entry(6, &jobs),
+                    entry(7, &part_values),
+                ],
+            });
+            let union_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("soft_union"),
+                layout: &self.union_pipeline.get_bind_group_layout(0),
+                entries: &[
+                    entry(0, &params),
+                    entry(7, &part_values),
+                    entry(8, &masks),
+                    entry(9, &results),
+                ],
+            });
+            self.chunk = Some(ChunkBuffers {
+                capacity,
+                params,
+                points: points_b,
+                jobs,
+                masks,
+                part_values,
+                results,
+                read_values,
+                read_results,
+                part_group,
+                union_group,
+            });
+        }
+        self.chunk.as_ref().expect("just created")
+    }
+
+    /// Evaluates up to [`MAX_CHUNK_POINTS`] points in one submission.
+    fn evaluate_chunk(
+        &mut self,
+        points: &[Vec3],
+        masks: &[u32],
+        out: &mut FieldValues,
+    ) -> Result<(), GpuError> {
+        let parts = self.parts;
+        let n = points.len();
+        // Jobs sorted by part, so that a workgroup mostly reads one network.
+        let mut jobs = Vec::with_capacity(n * 3);
+        for part in 0..parts {
+            let bit = 1u32 << part;
+            for (i, &m) in masks.iter().enumerate() {
+                if m & bit != 0 {
+                    jobs.push(((i as u32) << 5) | part as u32);
+                }
+            }
+        }
+        self.part_evaluations += jobs.len() as u64;
+        self.points_evaluated += n as u64;
+        let (jx, jy, jrow) = dispatch_grid(jobs.len());
+        let (px, py, prow) = dispatch_grid(n);
+        let base = GpuParams {
+            point_count: n as u32,
+            job_count: jobs.len() as u32,
+            ..self.params
+        };
+        let ctx = self.ctx.clone();
+        let part_pipeline = self.part_pipeline.clone();
+        let union_pipeline = self.union_pipeline.clone();
+        let chunk = self.chunk_buffers(n);
+        let q = &ctx.queue;
+        let pts: Vec<[f32; 4]> = points.iter().map(|p| [p.x, p.y, p.z, 1.0]).collect();
+        q.write_buffer(&chunk.points, 0, bytemuck::cast_slice(&pts));
+        if !jobs.is_empty() {
+            q.write_buffer(&chunk.jobs, 0, bytemuck::cast_slice(&jobs));
+        }
+        q.write_buffer(&chunk.masks, 0, bytemuck::cast_slice(masks));
+        let values_bytes = (n * parts * 4) as u64;
+        let result_bytes = (n * 8) as u64;
+        // The two passes use different dispatch rows: two submissions, each
+        // with its own parameters (write_buffer is ordered with submits).
+        let p1 = GpuParams {
+            dispatch_row: jrow,
+            ..base
+        };
+        q.write_buffer(&chunk.params, 0, bytemuck::bytes_of(&p1));
+        let mut enc = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        if !jobs.is_empty() {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+            pass.set_pipeline(&part_pipeline);
+            pass.set_bind_group(0, &chunk.part_group, &[]);
+            pass.dispatch_workgroups(jx, jy, 1);
+        }
+        q.submit([enc.finish()]);
+        let p2 = GpuParams {
+            dispatch_row: prow,
+            ..base
+        };
+        q.write_buffer(&chunk.params, 0, bytemuck::bytes_of(&p2));
+        let mut enc = ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+            pass.set_pipeline(&union_pipeline);
+            pass.set_bind_group(0, &chunk.union_group, &[]);
+            pass.dispatch_workgroups(px, py, 1);
+        }
+        enc.copy_buffer_to_buffer(&chunk.part_values, 0, &chunk.read_values, 0, values_bytes);
+        enc.copy_buffer_to_buffer(&chunk.results, 0, &chunk.read_results, 0, result_bytes);
+        q.submit([enc.finish()]);
+        let values = ctx.read_buffer(&chunk.read_values, values_bytes)?;
+        let results = ctx.read_buffer(&chunk.read_results, result_bytes)?;
+        let start = out.parts.len();
+        out.parts
+            .extend_from_slice(bytemuck::cast_slice::<u8, f32>(&values));
+        // The shader wrote only the masked parts; the rest hold stale data.
+        for (i, &m) in masks.iter().enumerate() {
+            for (n, v) in out.parts[start + i * parts..start + (i + 1) * parts]
+                .iter_mut()
+                .enumerate()
+            {
+                if m & (1 << n) == 0 {
+                    *v = SKIPPED;
+                }
+            }
+        }
+        for r in bytemuck::cast_slice::<u8, GpuPointResult>(&results) {
+            out.sdf.push(r.sdf);
+            out.label.push(r.label);
+        }
+        Ok(())
+    }
+
+    /// F, labels and part values at world points (metres) for the current
+    /// pose; `masks[i]` selects the parts evaluated at point i (at least one).
+    pub fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
+        if !self.posed {
+            return Err(GpuError::Model("set_pose was not called".into()));
+        }
+        if points.len() != masks.len() {
+            return Err(GpuError::Model(format!(
+                "{} points but {} masks",
+                points.len(),
+                masks.len()
+            )));
+        }
+        let full = all_parts(self.parts);
+        if let Some(i) = masks.iter().position(|&m| m & full == 0) {
+            return Err(GpuError::Model(format!("point {i} has an empty part mask")));
+        }
+        let mut out = FieldValues {
+            sdf: Vec::with_capacity(points.len()),
+            label: Vec::with_capacity(points.len()),
+            parts: Vec::with_capacity(points.len() * self.parts),
+        };
+        for (p, m) in points
+            .chunks(MAX_CHUNK_POINTS)
+            .zip(masks.chunks(MAX_CHUNK_POINTS))
+        {
+            self.evaluate_chunk(p, m, &mut out)?;
+        }
+        Ok(out)
+    }
+}
+
+/// The GPU pipeline posed once, as a [`UnionField`].
+pub struct GpuField<'a> {
+    pub pipeline: &'a mut SdfPipeline,
+}
+
+impl<'a> GpuField<'a> {
+    pub fn new(pipeline: &'a mut SdfPipeline, posed: &PosedModel<'_>) -> Result<Self, GpuError> {
+        pipeline.set_pose(posed)?;
+        Ok(Self { pipeline })
+    }
+}
+
+impl UnionField for GpuField<'_> {
+    fn part_count(&self) -> usize {
+        self.pipeline.parts
+    }
+    fn union_k(&self) -> f32 {
+        self.pipeline.params.union_k
+    }
+    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
+        self.pipeline.evaluate(points, masks)
+    }
+}
+
+/// The unif-core reference evaluator as a [`UnionField`] (CPU, slow; the
+/// ground truth of the parity tests and a fallback without a GPU).
+pub struct CpuField<'a, 'm> {
+    pub posed: &'a PosedModel<'m>,
+}
+
+impl UnionField for CpuField<'_, '_> {
+    fn part_count(&self) -> usize {
+        self.posed.model.part_count()
+    }
+    fn union_k(&self) -> f32 {
+        self.posed.model.options.union_k
+    }
+    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
+        let parts = self.part_count();
+        let k = self.union_k();
+        let mut out = FieldValues::default();
+        for (&x, &m) in points.iter().zip(masks) {
+            let start = out.parts.len();
+            for n in 0..parts {
+                out.parts.push(if m & (1 << n) != 0 {
+                    self.posed.part_sdf(n, x).sdf
+                } else {
+                    SKIPPED
+                });
+            }
+            let (f, l) = masked_soft_union(&out.parts[start..], m, k);
+            out.sdf.push(f);
+            out.label.push(l);
+        }
+        Ok(out)
+    }
+}
+
+/// Closed-form part SDFs (metres) combined with the soft union.
+pub struct AnalyticField {
+    pub parts: Vec<Box<dyn Fn(Vec3) -> f32 + Send + Sync>>,
+    pub union_k: f32,
+}
+
+impl UnionField for AnalyticField {
+    fn part_count(&self) -> usize {
+        self.parts.len()
+    }
+    fn union_k(&self) -> f32 {
+        self.union_k
+    }
+    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
+        let mut out = FieldValues::default();
+        for (&x, &m) in points.iter().zip(masks) {
+            let start = out.parts.len();
+            for (n, f) in self.parts.iter().enumerate() {
+                out.parts
+                    .push(if m & (1 << n) != 0 { f(x) } else { SKIPPED });
+            }
+            let (f, l) = masked_soft_union(&out.parts[start..], m, self.union_k);
+            out.sdf.push(f);
+            out.label.push(l);
+        }
+        Ok(out)
+    }
+}

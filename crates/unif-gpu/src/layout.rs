@@ -1,0 +1,121 @@
+//! Host mirrors of the structs in `shaders/union_sdf.wgsl`: `#[repr(C)]`,
+//! Pod, explicit padding, sizes checked at compile time against WGSL's
+//! storage layout rules (vec4 aligned to 16 bytes).
+
+use bytemuck::{Pod, Zeroable};
+use glam::Vec3;
+use unif_core::PosedModel;
+
+/// APS groups per part the shader holds (`MAX_GROUPS` in WGSL).
+pub const MAX_GROUPS: usize = 8;
+/// Widest activation a layer may have (`MAX_WIDTH` in WGSL).
+pub const MAX_WIDTH: usize = 128;
+/// Parts per model: a job packs the part in 5 bits, a mask in 32.
+pub const MAX_PARTS: usize = 32;
+/// Invocations per workgroup of both entry points.
+pub const WORKGROUP_SIZE: u32 = 64;
+
+/// `Params` (uniform).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct GpuParams {
+    pub point_count: u32,
+    pub job_count: u32,
+    pub part_count: u32,
+    pub latent_dim: u32,
+    pub layer_count: u32,
+    /// Invocations per row of the 2-D dispatch grid.
+    pub dispatch_row: u32,
+    /// Soft-union k, per metre.
+    pub union_k: f32,
+    pub softplus_beta: f32,
+}
+
+/// `Group`: one APS group in part-local coordinates (metres); the `w`
+/// lanes hold α_nm, β_nm, α_mn, β_mn.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct GpuGroup {
+    pub s: [f32; 4],
+    pub c: [f32; 4],
+    pub n: [f32; 4],
+    pub phi: [f32; 4],
+}
+
+/// `PartPose`: world-from-part rotation columns, translation (metres) and
+/// the part's APS groups.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct GpuPartPose {
+    pub rot_x: [f32; 4],
+    pub rot_y: [f32; 4],
+    pub rot_z: [f32; 4],
+    pub translation: [f32; 4],
+    pub group_count: u32,
+    pub _pad: [u32; 3],
+    pub groups: [GpuGroup; MAX_GROUPS],
+}
+
+/// `Layer`: offsets (in f32s) of a grouped layer inside the weight buffer.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable)]
+pub struct GpuLayer {
+    pub in_dim: u32,
+    pub out_dim: u32,
+    pub weight_offset: u32,
+    pub bias_offset: u32,
+    pub skip: u32,
+    pub activation: u32,
+    pub _pad: [u32; 2],
+}
+
+/// `PointResult`: F (metres) and the argmin part.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct GpuPointResult {
+    pub sdf: f32,
+    pub label: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<GpuParams>() == 32);
+const _: () = assert!(std::mem::size_of::<GpuGroup>() == 64);
+const _: () = assert!(std::mem::size_of::<GpuPartPose>() == 80 + 64 * MAX_GROUPS);
+const _: () = assert!(std::mem::size_of::<GpuLayer>() == 32);
+const _: () = assert!(std::mem::size_of::<GpuPointResult>() == 8);
+
+fn v4(v: Vec3, w: f32) -> [f32; 4] {
+    [v.x, v.y, v.z, w]
+}
+
+/// The pose-dependent part data of a posed model, or the first part whose
+/// APS group count exceeds [`MAX_GROUPS`].
+pub fn part_poses(posed: &PosedModel<'_>) -> Result<Vec<GpuPartPose>, usize> {
+    let model = posed.model;
+    let mut out = Vec::with_capacity(posed.frames.len());
+    for (part, frame) in posed.frames.iter().enumerate() {
+        let mut pose = GpuPartPose::zeroed();
+        pose.rot_x = v4(frame.rotation.x_axis, 0.0);
+        pose.rot_y = v4(frame.rotation.y_axis, 0.0);
+        pose.rot_z = v4(frame.rotation.z_axis, 0.0);
+        pose.translation = v4(frame.translation, 1.0);
+        if model.options.aps {
+            let groups = &posed.groups[part];
+            if groups.len() > MAX_GROUPS {
+                return Err(part);
+            }
+            pose.group_count = groups.len() as u32;
+            for (slot, g) in pose.groups.iter_mut().zip(groups) {
+                let own = model.pair_params[g.pair];
+                let other = model.pair_params[g.reverse_pair];
+                *slot = GpuGroup {
+                    s: v4(g.s, own.alpha),
+                    c: v4(g.c, own.beta),
+                    n: v4(g.n, other.alpha),
+                    phi: v4(g.phi, other.beta),
+                };
+            }
+        }
+        out.push(pose);
+    }
+    Ok(out)
+}
