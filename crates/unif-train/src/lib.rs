@@ -1,4 +1,18 @@
 //! `unif-train`: the UNIF model and its training in burn.
+//!
+//! - [`frame`]: per-frame pose constants (from unif-core) as tensors.
+//! - [`net`]: the grouped part MLPs, APS, soft union, forward-mode ∇ₓ.
+//! - [`losses`]: reconstruction, unit gradient, bone limit, section normal,
+//!   minimal perimeter.
+//! - [`config`], [`trainer`], [`checkpoint`], [`log`]: the run.
 
+pub mod checkpoint;
+pub mod config;
+pub mod data;
 pub mod frame;
+pub mod log;
+pub mod losses;
 pub mod net;
+pub mod runtime;
+pub mod toy;
+pub mod trainer;

@@ -1,0 +1,316 @@
+//! The training configuration (TOML). Unknown keys are rejected with the
+//! key's name; relative paths are relative to the config file's folder.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use unif_core::WeightGradient;
+use unif_core::init::SphereInit;
+use unif_data::{SamplingConfig, SplitConfig};
+
+use crate::losses::LossConfig;
+
+/// Where the training scans come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DataConfig {
+    /// The embedded synthetic default, generated deterministically on first
+    /// use into `dir` (relative to the config file) or, without `dir`, into
+    /// the user cache (`$UNIF_DEMO_DIR`, else `~/.cache/unif/demo-v<N>`).
+    SyntheticDemo {
+        #[serde(default)]
+        dir: Option<PathBuf>,
+    },
+    /// A sequence in the project's manifest format (`docs/data-format.md`).
+    Sequence { manifest: PathBuf },
+    /// CAPE raw scans of one subject and clothing type.
+    Cape {
+        root: PathBuf,
+        subject: String,
+        /// Clothing type, e.g. "longlong" / "shortlong"; clips are those
+        /// whose name contains it.
+        clothing: String,
+        /// User-converted SMPL model (`.npz`: v_template, shapedirs,
+        /// J_regressor, kintree_table).
+        smpl_model: PathBuf,
+    },
+    /// One ClothSeq sequence folder.
+    Clothseq { dir: PathBuf },
+}
+
+/// Model shape and the options that change the function.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Hidden width of each part MLP (64 in the paper).
+    pub width: usize,
+    /// Length of the pose code z (4).
+    pub latent: usize,
+    pub aps: bool,
+    pub pose_condition: bool,
+    /// Soft-union sharpness k, per metre.
+    pub union_k: f32,
+    /// Whether ∇ₓ includes ∂w/∂x inside APS (`exclude` = the authors' code).
+    pub aps_weight_gradient: WeightGradient,
+    /// One weight-normalisation gain per part per layer (authors' code).
+    pub weight_norm: bool,
+    /// `exact_radius` (default) or `authors` (bias −r, no surface at init).
+    pub init: SphereInit,
+    /// Radius of the initial spheres, metres.
+    pub init_radius: f32,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            width: 64,
+            latent: 4,
+            aps: true,
+            pose_condition: true,
+            union_k: 200.0,
+            aps_weight_gradient: WeightGradient::Include,
+            weight_norm: true,
+            init: SphereInit::ExactRadius,
+            init_radius: 0.01,
+        }
+    }
+}
+
+/// Optimisation schedule; `Default` is the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScheduleConfig {
+    /// An epoch is one pass over the training frames.
+    pub epochs: usize,
+    pub frames_per_batch: usize,
+    pub lr: f64,
+    /// The learning rate is multiplied by this after each milestone epoch.
+    pub lr_decay: f64,
+    pub lr_milestones: Vec<usize>,
+    pub adam_epsilon: f32,
+}
+
+impl Default for ScheduleConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 5000,
+            frames_per_batch: 4,
+            lr: 1e-3,
+            lr_decay: 0.3,
+            lr_milestones: vec![1000, 2000, 3000],
+            adam_epsilon: 1e-8,
+        }
+    }
+}
+
+impl ScheduleConfig {
+    /// Learning rate during `epoch` (0-based).
+    pub fn lr_at(&self, epoch: usize) -> f64 {
+        let passed = self.lr_milestones.iter().filter(|&&m| epoch >= m).count();
+        self.lr * self.lr_decay.powi(passed as i32)
+    }
+}
+
+/// Compute device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum DeviceChoice {
+    /// burn's pure-Rust CPU backend (Flex).
+    #[default]
+    Cpu,
+    /// wgpu (needs the `wgpu` cargo feature).
+    Wgpu,
+    /// CUDA (needs the `cuda` cargo feature).
+    Cuda,
+}
+
+/// Output, seeds and checkpoints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    pub name: String,
+    /// Run folder (relative to the config file).
+    pub out_dir: PathBuf,
+    pub seed: u64,
+    /// Write a checkpoint every this many epochs (and at the end).
+    pub checkpoint_every: usize,
+    pub device: DeviceChoice,
+    /// Use at most this many training frames (0: all), evenly spaced.
+    pub max_train_frames: usize,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            name: "unif".into(),
+            out_dir: PathBuf::from("../runs/unif"),
+            seed: 0,
+            checkpoint_every: 100,
+            device: DeviceChoice::Cpu,
+            max_train_frames: 0,
+        }
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub data: DataConfig,
+    #[serde(default)]
+    pub split: Option<SplitConfig>,
+    #[serde(default)]
+    pub sampling: SamplingConfig,
+    #[serde(default)]
+    pub model: ModelConfig,
+    #[serde(default)]
+    pub loss: LossConfig,
+    #[serde(default)]
+    pub schedule: ScheduleConfig,
+    #[serde(default)]
+    pub run: RunConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("config {path} is not valid: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config {path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+}
+
+impl TrainConfig {
+    /// Reads, parses and validates a config; paths become absolute.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut cfg: TrainConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        cfg.resolve_paths(&base);
+        cfg.validate().map_err(|message| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        })?;
+        Ok(cfg)
+    }
+
+    fn resolve_paths(&mut self, base: &Path) {
+        let abs = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        match &mut self.data {
+            DataConfig::SyntheticDemo { dir } => {
+                if let Some(d) = dir {
+                    abs(d)
+                }
+            }
+            DataConfig::Sequence { manifest } => abs(manifest),
+            DataConfig::Cape {
+                root, smpl_model, ..
+            } => {
+                abs(root);
+                abs(smpl_model);
+            }
+            DataConfig::Clothseq { dir } => abs(dir),
+        }
+        abs(&mut self.run.out_dir);
+    }
+
+    /// Checks value ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        self.loss.validate()?;
+        self.sampling
+            .validate()
+            .map_err(|e| format!("sampling: {e}"))?;
+        if let Some(s) = &self.split {
+            s.validate().map_err(|e| format!("split: {e}"))?;
+        }
+        let s = &self.schedule;
+        if s.frames_per_batch == 0 {
+            return Err("schedule.frames_per_batch must be ≥ 1".into());
+        }
+        if !(s.lr.is_finite() && s.lr > 0.0) {
+            return Err(format!("schedule.lr = {} must be > 0", s.lr));
+        }
+        if self.model.width < 8 || self.model.latent == 0 {
+            return Err("model.width must be ≥ 8 and model.latent ≥ 1".into());
+        }
+        if self.sampling.surface_points == 0 {
+            return Err("sampling.surface_points must be ≥ 1".into());
+        }
+        if self.sampling.near_points + self.sampling.uniform_points == 0 {
+            return Err(
+                "sampling needs near or uniform points for the unit and perimeter terms".into(),
+            );
+        }
+        if self.run.checkpoint_every == 0 {
+            return Err("run.checkpoint_every must be ≥ 1".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<TrainConfig, String> {
+        toml::from_str::<TrainConfig>(text)
+            .map_err(|e| e.to_string())
+            .and_then(|c| c.validate().map(|_| c))
+    }
+
+    #[test]
+    fn minimal_config_gets_the_paper_defaults() {
+        let c = parse("[data]\nkind = \"synthetic_demo\"\n").unwrap();
+        assert_eq!(c.schedule.epochs, 5000);
+        assert_eq!(c.schedule.frames_per_batch, 4);
+        assert_eq!(c.loss.unit, 0.1);
+        assert_eq!(c.loss.perimeter, 0.001);
+        assert_eq!(c.sampling.surface_points, 5000);
+        assert_eq!(c.schedule.lr_at(0), 1e-3);
+        assert!((c.schedule.lr_at(1000) - 3e-4).abs() < 1e-12);
+        assert!((c.schedule.lr_at(3500) - 1e-3 * 0.027).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let e =
+            parse("[data]\nkind = \"synthetic_demo\"\n[loss]\nunit_weight = 0.1\n").unwrap_err();
+        assert!(e.contains("unit_weight"), "{e}");
+        let e =
+            parse("[data]\nkind = \"sequence\"\nmanifest = \"a.json\"\nextra = 1\n").unwrap_err();
+        assert!(e.contains("extra"), "{e}");
+        let e = parse("[data]\nkind = \"nope\"\n").unwrap_err();
+        assert!(e.contains("nope"), "{e}");
+        let e = parse("[data]\nkind = \"synthetic_demo\"\n[schedule]\nframes_per_batch = 0\n")
+            .unwrap_err();
+        assert!(e.contains("frames_per_batch"), "{e}");
+    }
+
+    #[test]
+    fn shipped_configs_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                TrainConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                seen += 1;
+            }
+        }
+        assert!(seen >= 4, "expected the four shipped configs, found {seen}");
+    }
+}

@@ -1,0 +1,65 @@
+//! Loading the training frames a config names (train split only).
+
+use unif_core::PartTable;
+use unif_data::{Sequence, load_sequence};
+
+use crate::config::{DataConfig, TrainConfig};
+use crate::trainer::TrainData;
+
+/// The loaded sequence and the indices of its training frames.
+pub struct LoadedData {
+    pub sequence: Sequence,
+    pub train: Vec<usize>,
+}
+
+/// Loads the sequence of `cfg.data` and its train split.
+pub fn load(cfg: &TrainConfig) -> anyhow::Result<LoadedData> {
+    use anyhow::Context;
+    let sequence = match &cfg.data {
+        DataConfig::SyntheticDemo { dir } => {
+            let manifest = match dir {
+                Some(dir) => {
+                    unif_data::synthetic::ensure_demo_sequence(dir).with_context(|| {
+                        format!("preparing the synthetic demo sequence in {}", dir.display())
+                    })?
+                }
+                None => unif_data::synthetic::demo_manifest()
+                    .context("preparing the synthetic demo sequence")?,
+            };
+            load_sequence(&manifest)?
+        }
+        DataConfig::Sequence { manifest } => load_sequence(manifest)?,
+        DataConfig::Cape { .. } | DataConfig::Clothseq { .. } => {
+            anyhow::bail!("this data kind is wired in by the dataset loaders of unif-data")
+        }
+    };
+    let split = sequence.split(cfg.split.as_ref());
+    let mut train = split.train.clone();
+    if cfg.run.max_train_frames > 0 && train.len() > cfg.run.max_train_frames {
+        let n = cfg.run.max_train_frames;
+        train = (0..n).map(|i| train[i * train.len() / n]).collect();
+    }
+    anyhow::ensure!(
+        !train.is_empty(),
+        "the split of {} has no training frames",
+        sequence.manifest_path.display()
+    );
+    Ok(LoadedData { sequence, train })
+}
+
+impl LoadedData {
+    /// The training frames with their constants.
+    pub fn train_data(&self) -> anyhow::Result<TrainData> {
+        let table = PartTable::smpl(&self.sequence.skeleton)?;
+        let frames = self
+            .train
+            .iter()
+            .map(|&i| self.sequence.frames[i].clone())
+            .collect();
+        Ok(TrainData::new(
+            self.sequence.skeleton.clone(),
+            table,
+            frames,
+        )?)
+    }
+}

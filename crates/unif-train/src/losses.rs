@@ -1,0 +1,264 @@
+//! The UNIF losses (paper Eq. 8–12, 22) on one batch of frames.
+//!
+//! Rows of each frame's points are `[surface (S) | near (Nn) | uniform (U)]`.
+//! Gradients are the forward-mode ∇ₓ from [`crate::net`], so every term is an
+//! ordinary function of tensors and one backward pass trains them all.
+
+use burn::tensor::Tensor;
+use burn::tensor::activation::sigmoid;
+use serde::{Deserialize, Serialize};
+
+use crate::frame::V3;
+use crate::net::FrameOutput;
+
+/// How the section normal loss reduces its residuals.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SectionReduction {
+    /// Mean of ‖∇f_n − n‖ over the limit points (paper Eq. 11; default).
+    #[default]
+    Mean,
+    /// One L2 norm over all residuals of the batch (the authors' code;
+    /// about 12× larger at batch 4).
+    AuthorsL2,
+}
+
+/// Loss weights and switches; `Default` is the paper's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossConfig {
+    /// λ_normal inside the reconstruction term.
+    pub normal_weight: f32,
+    /// λ_unit (0 switches the term off).
+    pub unit: f32,
+    /// Include the per-part unit term.
+    pub unit_per_part: bool,
+    /// λ_lim (bone limit loss).
+    pub limit: f32,
+    /// λ_sec (section normal loss).
+    pub section: f32,
+    pub section_reduction: SectionReduction,
+    /// λ_perim (minimal perimeter loss).
+    pub perimeter: f32,
+    pub perimeter_per_part: bool,
+    /// β of σ(x) = 1/(1 + e^(−βx)) in the perimeter loss, per metre.
+    pub perimeter_beta: f32,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self {
+            normal_weight: 0.01,
+            unit: 0.1,
+            unit_per_part: true,
+            limit: 1.0,
+            section: 0.01,
+            section_reduction: SectionReduction::Mean,
+            perimeter: 0.001,
+            perimeter_per_part: true,
+            perimeter_beta: 10.0,
+        }
+    }
+}
+
+impl LossConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("normal_weight", self.normal_weight),
+            ("unit", self.unit),
+            ("limit", self.limit),
+            ("section", self.section),
+            ("perimeter", self.perimeter),
+            ("perimeter_beta", self.perimeter_beta),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("loss.{name} = {v} must be finite and ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Target data of one frame for the losses.
+#[derive(Debug, Clone)]
+pub struct FrameTargets {
+    /// Surface normals per component, each `[1, S]`.
+    pub normals: V3<2>,
+    pub surface: usize,
+    /// near + uniform rows after the surface rows.
+    pub free: usize,
+    /// 1 where part n has its k-th limit point `[P, G]`.
+    pub limit_mask: Tensor<2>,
+    /// Section normals, part-local `[P, G, 3]`.
+    pub section_normals: Tensor<3>,
+}
+
+/// Every loss term of a batch (unweighted) and the weighted total.
+#[derive(Debug, Clone)]
+pub struct LossTerms {
+    pub total: Tensor<1>,
+    pub recon_sdf: Tensor<1>,
+    pub recon_normal: Tensor<1>,
+    pub unit: Tensor<1>,
+    pub unit_parts: Tensor<1>,
+    pub limit: Tensor<1>,
+    pub section: Tensor<1>,
+    pub perimeter: Tensor<1>,
+    pub perimeter_parts: Tensor<1>,
+}
+
+/// Names of [`LossTerms`] fields in log order.
+pub const TERM_NAMES: [&str; 9] = [
+    "total",
+    "recon_sdf",
+    "recon_normal",
+    "unit",
+    "unit_parts",
+    "limit",
+    "section",
+    "perimeter",
+    "perimeter_parts",
+];
+
+impl LossTerms {
+    pub fn tensors(&self) -> [&Tensor<1>; 9] {
+        [
+            &self.total,
+            &self.recon_sdf,
+            &self.recon_normal,
+            &self.unit,
+            &self.unit_parts,
+            &self.limit,
+            &self.section,
+            &self.perimeter,
+            &self.perimeter_parts,
+        ]
+    }
+}
+
+fn cols<const D: usize>(v: &V3<D>, from: usize, len: usize) -> V3<D> {
+    V3 {
+        x: v.x.clone().narrow(D - 1, from, len),
+        y: v.y.clone().narrow(D - 1, from, len),
+        z: v.z.clone().narrow(D - 1, from, len),
+    }
+}
+
+/// ‖v‖ with a tiny floor inside the root so its gradient stays finite at 0.
+fn norm<const D: usize>(v: &V3<D>) -> Tensor<D> {
+    v.norm_sq().add_scalar(1e-12).sqrt()
+}
+
+/// (σ'(x))² with σ(x) = 1/(1 + e^(−βx)): σ' = β σ (1 − σ).
+fn sigmoid_slope_sq<const D: usize>(x: Tensor<D>, beta: f32) -> Tensor<D> {
+    let s = sigmoid(x.mul_scalar(beta));
+    let d = s.clone() * s.neg().add_scalar(1.0);
+    d.powi_scalar(2).mul_scalar(beta * beta)
+}
+
+/// Computes all terms, each averaged over the frames of the batch (the
+/// authors' section reduction takes one L2 norm over the whole batch).
+pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets]) -> LossTerms {
+    let frames = outputs.len() as f32;
+    let mut sums: Option<[Tensor<1>; 8]> = None;
+    for (o, t) in outputs.iter().zip(targets) {
+        let (s, f) = (t.surface, t.free);
+        // Reconstruction on surface points.
+        let recon_sdf = o.sdf.clone().narrow(1, 0, s).abs().mean();
+        let recon_normal = norm(&cols(&o.grad, 0, s).sub(&t.normals)).mean();
+        // Unit gradient and minimal perimeter on near + uniform points.
+        let gf = cols(&o.grad, s, f);
+        let unit = norm(&gf).sub_scalar(1.0).powi_scalar(2).mean();
+        let pf = cols(&o.part_grad, s, f);
+        let unit_parts = norm(&pf).sub_scalar(1.0).powi_scalar(2).mean();
+        let ff = o.sdf.clone().narrow(1, s, f);
+        let perimeter = (sigmoid_slope_sq(ff, cfg.perimeter_beta) * gf.norm_sq()).mean();
+        let pff = o.part_sdf.clone().narrow(1, s, f);
+        let perimeter_parts = (sigmoid_slope_sq(pff, cfg.perimeter_beta) * pf.norm_sq()).mean();
+        // Bone limit and section normals at each part's adjacent joints.
+        let count = t.limit_mask.clone().sum();
+        let limit = (o.limit_sdf.clone().abs() * t.limit_mask.clone()).sum() / count.clone();
+        let residual_sq: Tensor<2> = (o.limit_grad.clone() - t.section_normals.clone())
+            .powi_scalar(2)
+            .sum_dim(2)
+            .squeeze_dim(2);
+        let section = match cfg.section_reduction {
+            SectionReduction::Mean => {
+                (residual_sq.add_scalar(1e-12).sqrt() * t.limit_mask.clone()).sum() / count
+            }
+            // Sum of squares here; the root is taken over the batch below.
+            SectionReduction::AuthorsL2 => (residual_sq * t.limit_mask.clone()).sum(),
+        };
+        let terms = [
+            recon_sdf,
+            recon_normal,
+            unit,
+            unit_parts,
+            limit,
+            section,
+            perimeter,
+            perimeter_parts,
+        ];
+        sums = Some(match sums {
+            None => terms,
+            Some(acc) => {
+                let mut it = terms.into_iter();
+                acc.map(|a| a + it.next().expect("8 terms"))
+            }
+        });
+    }
+    let [
+        recon_sdf,
+        recon_normal,
+        unit,
+        unit_parts,
+        limit,
+        section,
+        perimeter,
+        perimeter_parts,
+    ] = sums.expect("at least one frame");
+    let mean = |t: Tensor<1>| t.div_scalar(frames);
+    let (recon_sdf, recon_normal, unit, unit_parts) = (
+        mean(recon_sdf),
+        mean(recon_normal),
+        mean(unit),
+        mean(unit_parts),
+    );
+    let (limit, perimeter, perimeter_parts) = (mean(limit), mean(perimeter), mean(perimeter_parts));
+    let section = match cfg.section_reduction {
+        SectionReduction::Mean => mean(section),
+        SectionReduction::AuthorsL2 => section.add_scalar(1e-12).sqrt(),
+    };
+    let mut total = recon_sdf.clone() + recon_normal.clone().mul_scalar(cfg.normal_weight);
+    if cfg.unit > 0.0 {
+        let mut u = unit.clone();
+        if cfg.unit_per_part {
+            u = u + unit_parts.clone();
+        }
+        total = total + u.mul_scalar(cfg.unit);
+    }
+    if cfg.limit > 0.0 {
+        total = total + limit.clone().mul_scalar(cfg.limit);
+    }
+    if cfg.section > 0.0 {
+        total = total + section.clone().mul_scalar(cfg.section);
+    }
+    if cfg.perimeter > 0.0 {
+        let mut p = perimeter.clone();
+        if cfg.perimeter_per_part {
+            p = p + perimeter_parts.clone();
+        }
+        total = total + p.mul_scalar(cfg.perimeter);
+    }
+    LossTerms {
+        total,
+        recon_sdf,
+        recon_normal,
+        unit,
+        unit_parts,
+        limit,
+        section,
+        perimeter,
+        perimeter_parts,
+    }
+}

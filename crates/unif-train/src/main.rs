@@ -1,0 +1,155 @@
+//! `unif-train <config.toml>`: trains a UNIF model, with a progress bar,
+//! a per-epoch CSV log, atomic checkpoints (resumed automatically) and the
+//! exported `.unif` model in the run folder.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use burn::tensor::Device;
+use clap::Parser;
+use indicatif::{ProgressBar, ProgressStyle};
+use unif_train::config::{DeviceChoice, TrainConfig};
+use unif_train::losses::TERM_NAMES;
+use unif_train::trainer::Trainer;
+
+#[derive(Parser)]
+#[command(version, about = "Train a UNIF avatar from a scan sequence")]
+struct Args {
+    /// Training configuration (TOML).
+    config: PathBuf,
+    /// Compute device (overrides `run.device`).
+    #[arg(long, value_enum)]
+    device: Option<DeviceChoice>,
+    /// Ignore an existing checkpoint and start over.
+    #[arg(long)]
+    fresh: bool,
+    /// Override `schedule.epochs`.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Override `run.out_dir`.
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+}
+
+fn device(choice: DeviceChoice) -> Result<Device> {
+    Ok(match choice {
+        DeviceChoice::Cpu => Device::flex(),
+        #[cfg(feature = "wgpu")]
+        DeviceChoice::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
+        #[cfg(feature = "cuda")]
+        DeviceChoice::Cuda => Device::cuda(0),
+        #[allow(unreachable_patterns)]
+        other => anyhow::bail!(
+            "device {other:?} needs unif-train built with `--features {}`",
+            format!("{other:?}").to_lowercase()
+        ),
+    })
+}
+
+fn run(args: Args) -> Result<()> {
+    unif_train::runtime::init_cpu_runtime();
+    let mut cfg = TrainConfig::load(&args.config)?;
+    if let Some(e) = args.epochs {
+        cfg.schedule.epochs = e;
+    }
+    if let Some(d) = args.out_dir {
+        cfg.run.out_dir = std::env::current_dir()?.join(d);
+    }
+    if let Some(d) = args.device {
+        cfg.run.device = d;
+    }
+    let out = cfg.run.out_dir.clone();
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("creating run folder {}", out.display()))?;
+    std::fs::write(out.join("config.toml"), toml::to_string(&cfg)?).context("saving config")?;
+
+    let loaded = unif_train::data::load(&cfg)?;
+    let data = loaded.train_data()?;
+    eprintln!(
+        "data: {} ({} frames, {} for training); device {:?}",
+        loaded.sequence.manifest_path.display(),
+        loaded.sequence.frames.len(),
+        data.frames.len(),
+        cfg.run.device
+    );
+    let mut trainer = Trainer::new(cfg.clone(), data, device(cfg.run.device)?.autodiff());
+    let ckpt = Trainer::checkpoint_path(&out);
+    if ckpt.exists() && !args.fresh {
+        trainer
+            .resume(&ckpt)
+            .with_context(|| format!("resuming from {}", ckpt.display()))?;
+        eprintln!("resumed from {} at epoch {}", ckpt.display(), trainer.epoch);
+    }
+    let epochs = cfg.schedule.epochs;
+    let steps = trainer.steps_per_epoch();
+    let bar = ProgressBar::new((epochs * steps) as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] epoch {prefix} ETA {eta} {msg}",
+        )?
+        .progress_chars("=> "),
+    );
+    bar.set_position((trainer.epoch * steps) as u64);
+    let csv = out.join("log.csv");
+    while trainer.epoch < epochs {
+        let e = trainer.epoch;
+        bar.set_prefix(format!("{}/{}", e + 1, epochs));
+        let row = trainer
+            .run_epoch(|_, v| {
+                bar.inc(1);
+                bar.set_message(format!(
+                    "loss {:.4} recon {:.4} lim {:.4}",
+                    v[0], v[1], v[5]
+                ));
+            })
+            .map_err(|err| {
+                bar.abandon();
+                err
+            })?
+            .clone();
+        unif_train::log::write_csv(&csv, &trainer.log)?;
+        if (e + 1) % cfg.run.checkpoint_every == 0 || e + 1 == epochs {
+            trainer.save_checkpoint(&ckpt)?;
+        }
+        tracing::debug!(epoch = row.epoch, total = row.terms[0]);
+    }
+    bar.finish();
+    let model_path = out.join(format!("{}.unif", cfg.run.name));
+    trainer
+        .write_model(&model_path)
+        .with_context(|| format!("writing {}", model_path.display()))?;
+    let first = trainer
+        .log
+        .first()
+        .map(|r| r.terms.clone())
+        .unwrap_or_default();
+    let last = trainer
+        .log
+        .last()
+        .map(|r| r.terms.clone())
+        .unwrap_or_default();
+    println!("trained {} epochs ({} steps)", trainer.epoch, trainer.step);
+    for (k, name) in TERM_NAMES.iter().enumerate() {
+        if let (Some(a), Some(b)) = (first.get(k), last.get(k)) {
+            println!("  {name:<16} first epoch {a:>10.5}   last epoch {b:>10.5}");
+        }
+    }
+    println!("model: {}", model_path.display());
+    println!("log:   {}", csv.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,482 @@
+//! The training loop: per-epoch shuffling, per-frame sampling, one reverse
+//! pass per batch, Adam with the step schedule, atomic checkpoints, exact
+//! resume, NaN/Inf guard, export to a `.unif` model.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::{Module, Param, Parameter};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use glam::Vec3;
+use unif_core::init::{InitConfig, SplitMix64, init_model};
+use unif_core::model::ModelOptions;
+use unif_core::parts::section_normals;
+use unif_core::{PartTable, Skeleton, UnifModel};
+use unif_data::{SamplingConfig, ScanFrame, sample_training_points};
+
+use crate::checkpoint::{Checkpoint, NamedTensor};
+use crate::config::TrainConfig;
+use crate::frame::{FrameConstants, FrameTensors, V3};
+use crate::log::EpochLog;
+use crate::losses::{FrameTargets, LossTerms, TERM_NAMES, losses};
+use crate::net::{FrameInput, GroupedLayer, NetSpec, UnifNet};
+
+/// The frames a run trains on, with their pose-dependent constants.
+#[derive(Debug, Clone)]
+pub struct TrainData {
+    pub skeleton: Skeleton,
+    pub table: PartTable,
+    pub frames: Vec<ScanFrame>,
+    pub constants: Vec<FrameConstants>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("no training frames")]
+    NoFrames,
+    #[error("frame {index} ('{name}'): {message}")]
+    Frame {
+        index: usize,
+        name: String,
+        message: String,
+    },
+    #[error(
+        "loss became {value} at epoch {epoch}, step {step} (term '{term}'); stopped, the last good checkpoint is kept"
+    )]
+    NonFinite {
+        epoch: usize,
+        step: u64,
+        term: &'static str,
+        value: f64,
+    },
+    #[error(transparent)]
+    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    #[error("resume: {0}")]
+    Resume(String),
+}
+
+impl TrainData {
+    /// Checks the frames and computes their constants.
+    pub fn new(
+        skeleton: Skeleton,
+        table: PartTable,
+        frames: Vec<ScanFrame>,
+    ) -> Result<Self, TrainError> {
+        if frames.is_empty() {
+            return Err(TrainError::NoFrames);
+        }
+        let normals = section_normals(&skeleton, &table);
+        let mut constants = Vec::with_capacity(frames.len());
+        for (index, f) in frames.iter().enumerate() {
+            let err = |message: String| TrainError::Frame {
+                index,
+                name: f.name.clone(),
+                message,
+            };
+            if f.points.is_empty() {
+                return Err(err("scan has no points".into()));
+            }
+            if f.points.len() != f.normals.len() {
+                return Err(err(format!(
+                    "{} points but {} normals",
+                    f.points.len(),
+                    f.normals.len()
+                )));
+            }
+            if let Some(i) = f.points.iter().position(|p| !p.is_finite()) {
+                return Err(err(format!("point {i} is not finite")));
+            }
+            constants.push(
+                FrameConstants::new(&skeleton, &table, &f.pose, &normals)
+                    .map_err(|e| err(e.to_string()))?,
+            );
+        }
+        Ok(Self {
+            skeleton,
+            table,
+            frames,
+            constants,
+        })
+    }
+}
+
+/// Seed of the samples of `frame` in `epoch` (independent of batching).
+pub fn sample_seed(run_seed: u64, epoch: usize, frame: usize) -> u64 {
+    let mut r = SplitMix64::new(
+        run_seed ^ ((epoch as u64) << 32) ^ (frame as u64).wrapping_mul(0x9E37_79B9),
+    );
+    r.next_u64()
+}
+
+/// The order of the training frames in `epoch` (Fisher–Yates, seeded).
+pub fn epoch_order(run_seed: u64, epoch: usize, frames: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..frames).collect();
+    let mut r = SplitMix64::new(
+        run_seed
+            .wrapping_add(0xA5A5_0000)
+            .wrapping_add(epoch as u64),
+    );
+    for i in (1..frames).rev() {
+        let j = (r.next_u64() % (i as u64 + 1)) as usize;
+        order.swap(i, j);
+    }
+    order
+}
+
+fn tensor_of(points: &[Vec3], device: &Device) -> Tensor<2> {
+    let flat: Vec<f32> = points.iter().flat_map(|p| p.to_array()).collect();
+    Tensor::from_data(TensorData::new(flat, [points.len(), 3]), device)
+}
+
+fn row_components(v: &[Vec3], device: &Device) -> V3<2> {
+    let n = v.len();
+    let c = |f: fn(&Vec3) -> f32| {
+        Tensor::from_data(
+            TensorData::new(v.iter().map(f).collect::<Vec<f32>>(), [1, n]),
+            device,
+        )
+    };
+    V3 {
+        x: c(|p| p.x),
+        y: c(|p| p.y),
+        z: c(|p| p.z),
+    }
+}
+
+/// A training run in memory.
+pub struct Trainer {
+    pub cfg: TrainConfig,
+    pub spec: NetSpec,
+    pub net: UnifNet,
+    optim: ModuleOptimizer,
+    pub template: UnifModel,
+    pub data: TrainData,
+    pub device: Device,
+    /// Epochs completed.
+    pub epoch: usize,
+    pub step: u64,
+    pub log: Vec<EpochLog>,
+}
+
+fn spec_of(cfg: &TrainConfig, m: &UnifModel) -> NetSpec {
+    NetSpec {
+        parts: m.part_count(),
+        sdf_arch: m.sdf.arch.clone(),
+        projector_arch: m.projector.arch.clone(),
+        aps: cfg.model.aps,
+        pose_condition: cfg.model.pose_condition,
+        union_k: cfg.model.union_k,
+        weight_gradient: cfg.model.aps_weight_gradient,
+        weight_norm: cfg.model.weight_norm,
+    }
+}
+
+impl Trainer {
+    /// A fresh run: bone-centred initialisation from the run seed.
+    pub fn new(cfg: TrainConfig, data: TrainData, device: Device) -> Self {
+        let init = InitConfig {
+            seed: cfg.run.seed,
+            radius: cfg.model.init_radius,
+            sphere: cfg.model.init,
+            width: cfg.model.width,
+            latent: cfg.model.latent,
+            ..Default::default()
+        };
+        let mut template = init_model(data.skeleton.clone(), data.table.clone(), &init);
+        template.options = ModelOptions {
+            aps: cfg.model.aps,
+            pose_condition: cfg.model.pose_condition,
+            union_k: cfg.model.union_k,
+            aps_weight_gradient: cfg.model.aps_weight_gradient,
+        };
+        let net = UnifNet::from_core(&template, cfg.model.weight_norm, &device);
+        let optim = AdamConfig::new()
+            .with_epsilon(cfg.schedule.adam_epsilon)
+            .init();
+        Self {
+            spec: spec_of(&cfg, &template),
+            cfg,
+            net,
+            optim,
+            template,
+            data,
+            device,
+            epoch: 0,
+            step: 0,
+            log: Vec::new(),
+        }
+    }
+
+    /// Steps per epoch.
+    pub fn steps_per_epoch(&self) -> usize {
+        self.data
+            .frames
+            .len()
+            .div_ceil(self.cfg.schedule.frames_per_batch)
+    }
+
+    /// The inputs and targets of one batch of frames in an epoch.
+    fn batch(&self, epoch: usize, frame_ids: &[usize]) -> (Vec<FrameInput>, Vec<FrameTargets>) {
+        let s: &SamplingConfig = &self.cfg.sampling;
+        let mut inputs = Vec::with_capacity(frame_ids.len());
+        let mut targets = Vec::with_capacity(frame_ids.len());
+        for &i in frame_ids {
+            let samples = sample_training_points(
+                &self.data.frames[i],
+                s,
+                sample_seed(self.cfg.run.seed, epoch, i),
+            );
+            let mut pts = samples.surface.clone();
+            pts.extend_from_slice(&samples.near);
+            pts.extend_from_slice(&samples.uniform);
+            let constants = FrameTensors::new(&self.data.constants[i], &self.device);
+            targets.push(FrameTargets {
+                normals: row_components(&samples.surface_normals, &self.device),
+                surface: samples.surface.len(),
+                free: samples.near.len() + samples.uniform.len(),
+                limit_mask: constants.limit_mask.clone(),
+                section_normals: constants.section_normals.clone(),
+            });
+            inputs.push(FrameInput {
+                constants,
+                points: tensor_of(&pts, &self.device),
+            });
+        }
+        (inputs, targets)
+    }
+
+    /// Loss terms of a batch with the current parameters (no update).
+    pub fn evaluate_losses(&self, epoch: usize, frame_ids: &[usize]) -> LossTerms {
+        let (inputs, targets) = self.batch(epoch, frame_ids);
+        let outputs = self.net.forward(&self.spec, &inputs);
+        losses(&self.cfg.loss, &outputs, &targets)
+    }
+
+    /// One optimisation step; returns the loss terms before the update.
+    pub fn train_step(
+        &mut self,
+        epoch: usize,
+        frame_ids: &[usize],
+    ) -> Result<[f64; 9], TrainError> {
+        let terms = self.evaluate_losses(epoch, frame_ids);
+        // One read of all nine scalars.
+        let all = Tensor::cat(terms.tensors().iter().map(|t| (*t).clone()).collect(), 0);
+        let values: Vec<f64> = to_vec(all).into_iter().map(f64::from).collect();
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return Err(TrainError::NonFinite {
+                epoch,
+                step: self.step,
+                term: TERM_NAMES[k],
+                value: values[k],
+            });
+        }
+        let grads = GradientsParams::from_grads(terms.total.backward(), &self.net);
+        let lr = self.cfg.schedule.lr_at(epoch);
+        let net = std::mem::replace(
+            &mut self.net,
+            UnifNet::from_core(&self.template, self.spec.weight_norm, &self.device),
+        );
+        self.net = self.optim.step(lr, net, grads);
+        self.step += 1;
+        Ok(values.try_into().expect("9 terms"))
+    }
+
+    /// Runs one epoch (all training frames once) and appends its log row.
+    pub fn run_epoch(
+        &mut self,
+        mut on_step: impl FnMut(usize, &[f64; 9]),
+    ) -> Result<&EpochLog, TrainError> {
+        let start = Instant::now();
+        let epoch = self.epoch;
+        let order = epoch_order(self.cfg.run.seed, epoch, self.data.frames.len());
+        let mut sums = [0.0f64; 9];
+        let mut steps = 0;
+        for (k, chunk) in order.chunks(self.cfg.schedule.frames_per_batch).enumerate() {
+            let v = self.train_step(epoch, chunk)?;
+            for (s, x) in sums.iter_mut().zip(v) {
+                *s += x;
+            }
+            steps += 1;
+            on_step(k, &v);
+        }
+        self.epoch += 1;
+        self.log.push(EpochLog {
+            epoch,
+            lr: self.cfg.schedule.lr_at(epoch),
+            terms: sums.iter().map(|s| s / steps as f64).collect(),
+            seconds: start.elapsed().as_secs_f64(),
+        });
+        Ok(self.log.last().expect("just pushed"))
+    }
+
+    /// Current parameters as named tensors (stable order).
+    pub fn named_params(&self) -> Vec<NamedTensor> {
+        let mut out = Vec::new();
+        let mut push = |name: String, t: Tensor<3>| {
+            out.push(NamedTensor {
+                name,
+                shape: t.dims().to_vec(),
+                data: to_vec(t),
+            })
+        };
+        for (prefix, layers) in [("sdf", &self.net.sdf), ("projector", &self.net.projector)] {
+            for (l, layer) in layers.iter().enumerate() {
+                push(format!("{prefix}.{l}.v"), layer.v.val());
+                if let Some(g) = &layer.g {
+                    push(format!("{prefix}.{l}.g"), g.val());
+                }
+                push(format!("{prefix}.{l}.b"), layer.b.val());
+            }
+        }
+        for (name, t) in [
+            ("alpha_raw", self.net.alpha_raw.val()),
+            ("beta", self.net.beta.val()),
+        ] {
+            out.push(NamedTensor {
+                name: name.into(),
+                shape: t.dims().to_vec(),
+                data: to_vec(t),
+            });
+        }
+        out
+    }
+
+    /// Writes a checkpoint atomically.
+    pub fn save_checkpoint(&self, path: &Path) -> Result<(), TrainError> {
+        let optimizer = self
+            .optim
+            .into_bytes()
+            .map_err(|e| TrainError::Resume(format!("optimizer state: {e:?}")))?
+            .to_vec();
+        Checkpoint {
+            epoch: self.epoch,
+            step: self.step,
+            config: serde_json::to_value(&self.cfg).expect("config serialises"),
+            log: self.log.clone(),
+            params: self.named_params(),
+            optimizer,
+        }
+        .save(path)?;
+        Ok(())
+    }
+
+    /// Restores parameters, optimiser state, epoch, step and log.
+    pub fn resume(&mut self, path: &Path) -> Result<(), TrainError> {
+        let c = Checkpoint::load(path)?;
+        let saved: crate::config::TrainConfig = serde_json::from_value(c.config.clone())
+            .map_err(|e| TrainError::Resume(format!("config in checkpoint: {e}")))?;
+        if saved.model != self.cfg.model || saved.run.seed != self.cfg.run.seed {
+            return Err(TrainError::Resume(format!(
+                "{} was written by a run with another model or seed; use a fresh out_dir",
+                path.display()
+            )));
+        }
+        let mine = self.named_params();
+        if mine.len() != c.params.len() {
+            return Err(TrainError::Resume(format!(
+                "{} parameters, checkpoint has {}",
+                mine.len(),
+                c.params.len()
+            )));
+        }
+        for (a, b) in mine.iter().zip(&c.params) {
+            if a.name != b.name || a.shape != b.shape {
+                return Err(TrainError::Resume(format!(
+                    "parameter {} {:?} vs {} {:?}",
+                    a.name, a.shape, b.name, b.shape
+                )));
+            }
+        }
+        let mut it = c.params.into_iter();
+        let device = self.device.clone();
+        let mut next = |p: &Param<Tensor<3>>| -> Param<Tensor<3>> {
+            let t = it.next().expect("checked count");
+            let value = Tensor::<3>::from_data(
+                TensorData::new(t.data, [t.shape[0], t.shape[1], t.shape[2]]),
+                &device,
+            );
+            Param::initialized(p.id, Parameter::set_require_grad(value, true))
+        };
+        let mut relayer = |layers: &[GroupedLayer]| -> Vec<GroupedLayer> {
+            layers
+                .iter()
+                .map(|l| {
+                    let v = next(&l.v);
+                    let g = l.g.as_ref().map(&mut next);
+                    let b = next(&l.b);
+                    GroupedLayer { v, g, b }
+                })
+                .collect()
+        };
+        let sdf = relayer(&self.net.sdf);
+        let projector = relayer(&self.net.projector);
+        let mut one = |p: &Param<Tensor<1>>| -> Param<Tensor<1>> {
+            let t = it.next().expect("checked count");
+            let n = t.data.len();
+            Param::initialized(
+                p.id,
+                Parameter::set_require_grad(
+                    Tensor::<1>::from_data(TensorData::new(t.data, [n]), &device),
+                    true,
+                ),
+            )
+        };
+        let alpha_raw = one(&self.net.alpha_raw);
+        let beta = one(&self.net.beta);
+        self.net = UnifNet {
+            sdf,
+            projector,
+            alpha_raw,
+            beta,
+        };
+        let optim = AdamConfig::new()
+            .with_epsilon(self.cfg.schedule.adam_epsilon)
+            .init();
+        self.optim = optim
+            .from_bytes(Bytes::from_bytes_vec(c.optimizer))
+            .map_err(|e| TrainError::Resume(format!("optimizer state: {e:?}")))?;
+        self.epoch = c.epoch;
+        self.step = c.step;
+        self.log = c.log;
+        Ok(())
+    }
+
+    /// The current model as a unif-core model (effective weights).
+    pub fn export(&self) -> UnifModel {
+        self.net.to_core(&self.template)
+    }
+
+    /// Writes the exported `.unif` file atomically, with the config as metadata.
+    pub fn write_model(&self, path: &Path) -> std::io::Result<()> {
+        let meta = serde_json::json!({
+            "config": self.cfg,
+            "epochs": self.epoch,
+            "steps": self.step,
+            "units": "metres",
+            "frames": self.data.frames.iter().map(|f| f.name.clone()).collect::<Vec<_>>(),
+            "producer": concat!("unif-train ", env!("CARGO_PKG_VERSION")),
+        });
+        let bytes = unif_core::model_file::encode(&self.export(), meta);
+        let tmp = path.with_extension("unif.tmp");
+        std::fs::write(&tmp, bytes)?;
+        std::fs::rename(tmp, path)
+    }
+
+    /// Paths inside the run folder.
+    pub fn checkpoint_path(out_dir: &Path) -> PathBuf {
+        out_dir.join("checkpoint.ckpt")
+    }
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("f32 tensor")
+}
+
+/// Number of learnable scalars.
+pub fn parameter_count(net: &UnifNet) -> usize {
+    net.num_params()
+}
