@@ -1,0 +1,44 @@
+//! `unif-data`: everything of UNIF that touches files or makes data.
+//!
+//! - [`manifest`], [`sequence`]: the versioned on-disk sequence format
+//!   (`sequence.json` + PLY/OBJ scans) and its in-memory form
+//!   ([`Sequence`], [`ScanFrame`]); see `docs/data-format.md`.
+//! - [`mesh`], [`ply`], [`obj`], [`normals`]: meshes and point clouds, their
+//!   files, and the normals policy (file → faces → kNN estimate).
+//! - [`cape`], [`clothseq`], [`smpl`], [`npz`]: loaders for the two real
+//!   datasets and the user-supplied SMPL model.
+//! - [`splits`], [`sampling`]: the paper's train/test splits and training
+//!   point sampling.
+//! - [`synthetic`]: a deterministic synthetic clothed human (body, clothing,
+//!   motions, scan simulation) and the embedded demo sequence.
+//!
+//! Units: metres inside, world frame (y up, +x the body's left).
+
+pub mod error;
+pub mod manifest;
+pub mod mesh;
+pub mod normals;
+pub mod obj;
+pub mod ply;
+pub mod rng;
+pub mod sampling;
+pub mod sequence;
+pub mod splits;
+pub mod synthetic;
+
+pub use error::DataError;
+pub use mesh::Mesh;
+pub use sampling::{SamplingConfig, TrainingSamples, sample_training_points};
+pub use sequence::{Clip, FrameInfo, ScanFrame, Sequence, SequenceWriter, load_sequence};
+pub use splits::{Split, SplitConfig};
+
+/// A fresh, empty scratch folder for a test (under the system temp dir).
+#[doc(hidden)]
+pub fn test_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir()
+        .join(format!("unif-data-test-{}", std::process::id()))
+        .join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create test dir");
+    dir
+}

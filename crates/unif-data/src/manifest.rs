@@ -1,0 +1,160 @@
+//! The on-disk sequence manifest (`sequence.json`, format version 1). See
+//! `docs/data-format.md` for the full description and an example.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::DataError;
+use crate::splits::SplitConfig;
+
+/// Value of the manifest's `format` field.
+pub const MANIFEST_FORMAT: &str = "unif-sequence";
+/// The manifest version this crate reads and writes.
+pub const MANIFEST_VERSION: u32 = 1;
+
+/// Length unit of the scan files (poses and skeleton are always metres).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Units {
+    #[default]
+    #[serde(rename = "m")]
+    Metres,
+    #[serde(rename = "cm")]
+    Centimetres,
+    #[serde(rename = "mm")]
+    Millimetres,
+}
+
+impl Units {
+    /// Factor that turns a length in these units into metres.
+    pub fn to_metres(self) -> f32 {
+        match self {
+            Self::Metres => 1.0,
+            Self::Centimetres => 0.01,
+            Self::Millimetres => 0.001,
+        }
+    }
+}
+
+/// Whether a clip is used for training or held out for extrapolation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClipRole {
+    Train,
+    Extrapolation,
+}
+
+/// The skeleton as stored: names, parents (`null` for the root), rest
+/// joints in metres, world frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkeletonEntry {
+    pub joint_names: Vec<String>,
+    pub parents: Vec<Option<usize>>,
+    pub rest_joints_m: Vec<[f32; 3]>,
+}
+
+/// One frame: its scan (path relative to the manifest), optional
+/// ground-truth mesh, the pose (one local axis-angle per joint, radians) and
+/// the root translation (metres).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameEntry {
+    pub name: String,
+    pub scan: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<String>,
+    pub pose: Vec<[f32; 3]>,
+    pub root_translation_m: [f32; 3],
+}
+
+/// A clip: consecutive frames of one motion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClipEntry {
+    pub name: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub role: Option<ClipRole>,
+    pub frames: Vec<FrameEntry>,
+}
+
+/// The whole manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    pub format: String,
+    pub version: u32,
+    pub name: String,
+    pub units: Units,
+    /// Total number of frames over all clips (checked on load).
+    pub frame_count: usize,
+    pub skeleton: SkeletonEntry,
+    /// The split this sequence suggests (stride etc.); see [`crate::splits`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split: Option<SplitConfig>,
+    pub clips: Vec<ClipEntry>,
+}
+
+impl Manifest {
+    /// Reads and checks a manifest (format, version, counts, finiteness).
+    pub fn read(path: &Path) -> Result<Self, DataError> {
+        let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+        let m: Manifest = serde_json::from_str(&text)
+            .map_err(|e| DataError::malformed(path, "manifest JSON", e.to_string()))?;
+        m.check(path)?;
+        Ok(m)
+    }
+
+    /// Writes the manifest as pretty JSON.
+    pub fn write(&self, path: &Path) -> Result<(), DataError> {
+        self.check(path)?;
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| DataError::invalid(path, e.to_string()))?;
+        std::fs::write(path, text + "\n").map_err(|e| DataError::io(path, e))
+    }
+
+    fn check(&self, path: &Path) -> Result<(), DataError> {
+        let bad = |m: String| DataError::invalid(path, m);
+        if self.format != MANIFEST_FORMAT {
+            return Err(bad(format!("format is '{}', expected '{MANIFEST_FORMAT}'", self.format)));
+        }
+        if self.version != MANIFEST_VERSION {
+            return Err(bad(format!(
+                "manifest version {} is not supported (this build reads version {MANIFEST_VERSION})",
+                self.version
+            )));
+        }
+        let joints = self.skeleton.joint_names.len();
+        let total: usize = self.clips.iter().map(|c| c.frames.len()).sum();
+        if total != self.frame_count {
+            return Err(bad(format!(
+                "frame_count says {} frames, the clips list {total}",
+                self.frame_count
+            )));
+        }
+        if total == 0 {
+            return Err(bad("the sequence has no frames".into()));
+        }
+        for (j, r) in self.skeleton.rest_joints_m.iter().enumerate() {
+            if !r.iter().all(|x| x.is_finite()) {
+                return Err(bad(format!("rest joint {j} is not finite")));
+            }
+        }
+        for clip in &self.clips {
+            for f in &clip.frames {
+                if f.pose.len() != joints {
+                    return Err(bad(format!(
+                        "frame '{}' of clip '{}' has {} joint rotations, the skeleton has {joints} joints",
+                        f.name,
+                        clip.name,
+                        f.pose.len()
+                    )));
+                }
+                if !f.pose.iter().flatten().chain(&f.root_translation_m).all(|x| x.is_finite()) {
+                    return Err(bad(format!("frame '{}' of clip '{}' has a non-finite pose", f.name, clip.name)));
+                }
+            }
+        }
+        Ok(())
+    }
+}

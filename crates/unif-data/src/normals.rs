@@ -1,0 +1,296 @@
+//! Normals policy for scans: the file's own normals, else area-weighted
+//! normals from its faces, else a k-nearest-neighbour plane fit oriented
+//! outward (away from the nearest bone when a posed skeleton is known,
+//! otherwise away from the centroid).
+
+use glam::{Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::mesh::Mesh;
+
+/// Where a scan's normals came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NormalSource {
+    /// Stored in the file.
+    File,
+    /// Area-weighted from the file's faces.
+    Faces,
+    /// Estimated from the k nearest neighbours, oriented outward.
+    Estimated,
+}
+
+/// Neighbours used by the plane fit.
+pub const DEFAULT_NORMAL_K: usize = 12;
+
+/// Unit normals for every vertex of `mesh` by the policy above; `bones` are
+/// posed segments (world frame, metres) used to orient estimated normals.
+pub fn scan_normals(mesh: &Mesh, bones: &[(Vec3, Vec3)]) -> (Vec<Vec3>, NormalSource) {
+    if let Some(n) = &mesh.normals {
+        let unit: Option<Vec<Vec3>> = n.iter().map(|v| v.try_normalize()).collect();
+        if let Some(unit) = unit {
+            return (unit, NormalSource::File);
+        }
+        // Zero-length normals in the file: fall through to a better source.
+    }
+    if !mesh.faces.is_empty() {
+        let used = {
+            let mut u = vec![false; mesh.vertices.len()];
+            for f in &mesh.faces {
+                for &i in f {
+                    u[i as usize] = true;
+                }
+            }
+            u
+        };
+        if used.iter().all(|&u| u) {
+            return (mesh.vertex_normals_from_faces(), NormalSource::Faces);
+        }
+    }
+    (
+        estimate_normals(&mesh.vertices, DEFAULT_NORMAL_K, bones),
+        NormalSource::Estimated,
+    )
+}
+
+/// PCA normals from the `k` nearest neighbours of each point, oriented away
+/// from the nearest of `bones` (segments) or, without bones, the centroid.
+pub fn estimate_normals(points: &[Vec3], k: usize, bones: &[(Vec3, Vec3)]) -> Vec<Vec3> {
+    use rayon::prelude::*;
+    if points.is_empty() {
+        return Vec::new();
+    }
+    let grid = Grid::new(points, k);
+    let centroid = points.iter().copied().sum::<Vec3>() / points.len() as f32;
+    points
+        .par_iter()
+        .map(|&p| {
+            let nn = grid.knn(points, p, k);
+            let mean = nn.iter().map(|&i| points[i]).sum::<Vec3>() / nn.len() as f32;
+            let mut c = Mat3::ZERO;
+            for &i in &nn {
+                let d = points[i] - mean;
+                c += Mat3::from_cols(d * d.x, d * d.y, d * d.z);
+            }
+            let mut n = smallest_eigenvector(c);
+            let anchor = if bones.is_empty() {
+                centroid
+            } else {
+                nearest_on_segments(bones, p)
+            };
+            if n.dot(p - anchor) < 0.0 {
+                n = -n;
+            }
+            n
+        })
+        .collect()
+}
+
+/// The closest point to `p` on any of the segments.
+pub fn nearest_on_segments(segments: &[(Vec3, Vec3)], p: Vec3) -> Vec3 {
+    let mut best = (f32::INFINITY, p);
+    for &(a, b) in segments {
+        let ab = b - a;
+        let t = ((p - a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
+        let q = a + ab * t;
+        let d = (p - q).length_squared();
+        if d < best.0 {
+            best = (d, q);
+        }
+    }
+    best.1
+}
+
+/// Unit eigenvector of the smallest eigenvalue of a symmetric positive
+/// semi-definite 3×3 matrix: power iteration on `(I − C/tr)⁸`.
+fn smallest_eigenvector(c: Mat3) -> Vec3 {
+    let tr = c.x_axis.x + c.y_axis.y + c.z_axis.z;
+    if tr <= 0.0 {
+        return Vec3::Y;
+    }
+    // Largest eigenvector of (tr·I − C) is the smallest of C.
+    let m = Mat3::IDENTITY - c * (1.0 / tr);
+    let m2 = m * m;
+    let m8 = {
+        let m4 = m2 * m2;
+        m4 * m4
+    };
+    let mut v = Vec3::new(0.577, 0.578, 0.576);
+    for _ in 0..12 {
+        v = (m8 * v).try_normalize().unwrap_or(Vec3::Y);
+    }
+    v
+}
+
+/// A uniform hash grid over the points for k-nearest-neighbour queries.
+struct Grid {
+    origin: Vec3,
+    cell: f32,
+    dims: [usize; 3],
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Grid {
+    fn new(points: &[Vec3], k: usize) -> Self {
+        let (lo, hi) = crate::mesh::bounds(points).unwrap();
+        let ext = (hi - lo).max(Vec3::splat(1e-6));
+        // About k/2 points per cell on a surface-like set.
+        let target_cells = (points.len() as f32 / (k as f32 * 0.5).max(1.0)).max(1.0);
+        let area_like = ext.x * ext.y + ext.y * ext.z + ext.x * ext.z;
+        let mut cell = (area_like / target_cells).sqrt().max(1e-6);
+        let max_cells = 1u64 << 24;
+        loop {
+            let d = ((ext / cell).ceil().as_uvec3() + 1).as_u64vec3();
+            if d.x * d.y * d.z <= max_cells {
+                break;
+            }
+            cell *= 1.5;
+        }
+        let dims = {
+            let d = (ext / cell).ceil().as_uvec3() + 1;
+            [d.x as usize, d.y as usize, d.z as usize]
+        };
+        let mut counts = vec![0u32; dims[0] * dims[1] * dims[2] + 1];
+        let idx = |p: Vec3| -> usize {
+            let c = ((p - lo) / cell).floor().as_uvec3();
+            let c = [
+                (c.x as usize).min(dims[0] - 1),
+                (c.y as usize).min(dims[1] - 1),
+                (c.z as usize).min(dims[2] - 1),
+            ];
+            (c[2] * dims[1] + c[1]) * dims[0] + c[0]
+        };
+        for &p in points {
+            counts[idx(p) + 1] += 1;
+        }
+        for i in 1..counts.len() {
+            counts[i] += counts[i - 1];
+        }
+        let mut fill = counts.clone();
+        let mut items = vec![0u32; points.len()];
+        for (i, &p) in points.iter().enumerate() {
+            let c = idx(p);
+            items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        Self {
+            origin: lo,
+            cell,
+            dims,
+            starts: counts,
+            items,
+        }
+    }
+
+    /// Indices of the k nearest points to `p` (including p itself when it is
+    /// one of the points); fewer when there are fewer points.
+    fn knn(&self, points: &[Vec3], p: Vec3, k: usize) -> Vec<usize> {
+        let k = k.min(points.len());
+        let c = ((p - self.origin) / self.cell).floor();
+        let c = [c.x as i64, c.y as i64, c.z as i64];
+        let mut best: Vec<(f32, usize)> = Vec::with_capacity(k + 1);
+        let max_r = self.dims.iter().copied().max().unwrap() as i64;
+        for r in 0..=max_r {
+            for z in c[2] - r..=c[2] + r {
+                for y in c[1] - r..=c[1] + r {
+                    for x in c[0] - r..=c[0] + r {
+                        let on_shell = (x - c[0]).abs() == r || (y - c[1]).abs() == r || (z - c[2]).abs() == r;
+                        if !on_shell || x < 0 || y < 0 || z < 0 {
+                            continue;
+                        }
+                        let (x, y, z) = (x as usize, y as usize, z as usize);
+                        if x >= self.dims[0] || y >= self.dims[1] || z >= self.dims[2] {
+                            continue;
+                        }
+                        let cell = (z * self.dims[1] + y) * self.dims[0] + x;
+                        for &i in &self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize] {
+                            let d = (points[i as usize] - p).length_squared();
+                            if best.len() < k || d < best[k - 1].0 {
+                                let at = best.partition_point(|b| b.0 <= d);
+                                best.insert(at, (d, i as usize));
+                                best.truncate(k);
+                            }
+                        }
+                    }
+                }
+            }
+            // Every point outside the searched cube is farther than r·cell.
+            if best.len() == k && best[k - 1].0.sqrt() <= r as f32 * self.cell {
+                break;
+            }
+        }
+        best.into_iter().map(|b| b.1).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    fn sphere(n: usize, r: f32, seed: u64) -> Vec<Vec3> {
+        let mut rng = Rng::new(seed);
+        (0..n).map(|_| rng.unit3() * r).collect()
+    }
+
+    #[test]
+    fn knn_matches_brute_force() {
+        let mut rng = Rng::new(3);
+        let pts: Vec<Vec3> = (0..500).map(|_| Vec3::new(rng.range(-1.0, 1.0), rng.range(0.0, 0.1), rng.range(-2.0, 2.0))).collect();
+        let grid = Grid::new(&pts, 8);
+        for q in 0..50 {
+            let p = pts[q * 7];
+            let got = grid.knn(&pts, p, 8);
+            let mut all: Vec<(f32, usize)> = pts.iter().enumerate().map(|(i, x)| ((*x - p).length_squared(), i)).collect();
+            all.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let want: Vec<f32> = all[..8].iter().map(|a| a.0).collect();
+            let got_d: Vec<f32> = got.iter().map(|&i| (pts[i] - p).length_squared()).collect();
+            assert_eq!(got_d, want);
+        }
+    }
+
+    #[test]
+    fn estimated_sphere_normals_are_radial_and_outward() {
+        let pts = sphere(3000, 0.3, 1);
+        let n = estimate_normals(&pts, 12, &[]);
+        let mut worst: f32 = 1.0;
+        for (p, n) in pts.iter().zip(&n) {
+            assert!((n.length() - 1.0).abs() < 1e-4);
+            worst = worst.min(n.dot(p.normalize()));
+        }
+        assert!(worst > 0.9, "worst cosine {worst}");
+    }
+
+    #[test]
+    fn bones_orient_normals_of_a_thin_cylinder_outward() {
+        // A long thin cylinder off-centre: the centroid rule would fail on
+        // the far side, the bone rule must not.
+        let mut rng = Rng::new(5);
+        let pts: Vec<Vec3> = (0..3000)
+            .map(|_| {
+                let a = rng.range(0.0, std::f32::consts::TAU);
+                Vec3::new(0.05 * a.cos(), rng.range(0.0, 1.0), 0.05 * a.sin())
+            })
+            .collect();
+        let bone = [(Vec3::ZERO, Vec3::Y)];
+        let n = estimate_normals(&pts, 12, &bone);
+        for (p, n) in pts.iter().zip(&n) {
+            let radial = Vec3::new(p.x, 0.0, p.z).normalize();
+            assert!(n.dot(radial) > 0.8, "{n} at {p}");
+        }
+    }
+
+    #[test]
+    fn policy_prefers_file_then_faces_then_estimate() {
+        let mut m = crate::mesh::test_meshes::cube();
+        assert_eq!(scan_normals(&m, &[]).1, NormalSource::Faces);
+        m.normals = Some(vec![Vec3::new(0.0, 2.0, 0.0); 8]);
+        let (n, s) = scan_normals(&m, &[]);
+        assert_eq!(s, NormalSource::File);
+        assert_eq!(n[0], Vec3::Y, "file normals are normalised");
+        m.normals = None;
+        m.faces.clear();
+        assert_eq!(scan_normals(&m, &[]).1, NormalSource::Estimated);
+    }
+}

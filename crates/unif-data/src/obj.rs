@@ -1,0 +1,164 @@
+//! Wavefront OBJ reading (through tobj; all objects merged, polygons
+//! triangulated) and writing (`v x y z [r g b]`, `vn`, `f a//a b//b c//c`).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use glam::Vec3;
+
+use crate::error::DataError;
+use crate::mesh::Mesh;
+
+/// Reads an OBJ file; normals and vertex colours are kept when every
+/// object has them.
+pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
+    if !path.exists() {
+        return Err(DataError::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        ));
+    }
+    let opts = tobj::LoadOptions {
+        single_index: true,
+        triangulate: true,
+        ignore_points: true,
+        ignore_lines: true,
+    };
+    let (models, _) = tobj::load_obj(path, &opts)
+        .map_err(|e| DataError::malformed(path, "OBJ", e.to_string()))?;
+    let mut mesh = Mesh::default();
+    let mut normals = Vec::new();
+    let mut colors = Vec::new();
+    let (mut all_n, mut all_c) = (true, true);
+    for m in &models {
+        let m = &m.mesh;
+        let base = mesh.vertices.len() as u32;
+        let n = m.positions.len() / 3;
+        mesh.vertices
+            .extend(m.positions.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
+        if m.normals.len() == 3 * n {
+            normals.extend(m.normals.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
+        } else {
+            all_n = false;
+        }
+        if m.vertex_color.len() == 3 * n {
+            colors.extend(
+                m.vertex_color
+                    .chunks_exact(3)
+                    .map(|c| [0, 1, 2].map(|k| (c[k].clamp(0.0, 1.0) * 255.0).round() as u8)),
+            );
+        } else {
+            all_c = false;
+        }
+        if m.indices.len() % 3 != 0 {
+            return Err(DataError::malformed(path, "OBJ", "face indices not a multiple of 3"));
+        }
+        mesh.faces.extend(
+            m.indices
+                .chunks_exact(3)
+                .map(|f| [f[0] + base, f[1] + base, f[2] + base]),
+        );
+    }
+    if mesh.vertices.is_empty() {
+        return Err(DataError::malformed(path, "OBJ", "no vertices"));
+    }
+    if all_n {
+        mesh.normals = Some(normals);
+    }
+    if all_c {
+        mesh.colors = Some(colors);
+    }
+    mesh.validate()
+        .map_err(|m| DataError::malformed(path, "OBJ", m))?;
+    Ok(mesh)
+}
+
+/// Encodes a mesh as OBJ text (colours as `v x y z r g b` in [0, 1]).
+pub fn encode_obj(mesh: &Mesh) -> Result<String, String> {
+    mesh.validate()?;
+    let mut s = String::from("# written by unif-data\n");
+    for (i, v) in mesh.vertices.iter().enumerate() {
+        let _ = write!(s, "v {} {} {}", v.x, v.y, v.z);
+        if let Some(c) = &mesh.colors {
+            let c = c[i].map(|x| x as f32 / 255.0);
+            let _ = write!(s, " {} {} {}", c[0], c[1], c[2]);
+        }
+        s.push('\n');
+    }
+    if let Some(n) = &mesh.normals {
+        for n in n {
+            let _ = writeln!(s, "vn {} {} {}", n.x, n.y, n.z);
+        }
+    }
+    for f in &mesh.faces {
+        let [a, b, c] = f.map(|i| i + 1);
+        if mesh.normals.is_some() {
+            let _ = writeln!(s, "f {a}//{a} {b}//{b} {c}//{c}");
+        } else {
+            let _ = writeln!(s, "f {a} {b} {c}");
+        }
+    }
+    Ok(s)
+}
+
+/// Writes a mesh as OBJ (see [`encode_obj`]).
+pub fn write_obj(path: &Path, mesh: &Mesh) -> Result<(), DataError> {
+    let text = encode_obj(mesh).map_err(|m| DataError::invalid(path, m))?;
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    }
+    std::fs::write(path, text).map_err(|e| DataError::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_meshes::cube;
+
+    #[test]
+    fn round_trips_with_normals_and_colours() {
+        let dir = crate::test_dir("obj_round_trip");
+        let mut m = cube();
+        m.normals = Some(m.vertex_normals_from_faces());
+        m.colors = Some((0..8).map(|i| [i as u8 * 36, 0, 255]).collect());
+        let path = dir.join("cube.obj");
+        write_obj(&path, &m).unwrap();
+        let back = read_obj(&path).unwrap();
+        assert_eq!(back.faces.len(), 12);
+        // tobj may reorder vertices with single_index; compare geometry per face.
+        for (fa, fb) in m.faces.iter().zip(&back.faces) {
+            for k in 0..3 {
+                assert_eq!(m.vertices[fa[k] as usize], back.vertices[fb[k] as usize]);
+                assert_eq!(m.normals.as_ref().unwrap()[fa[k] as usize], back.normals.as_ref().unwrap()[fb[k] as usize]);
+                assert_eq!(m.colors.as_ref().unwrap()[fa[k] as usize], back.colors.as_ref().unwrap()[fb[k] as usize]);
+            }
+        }
+        m.normals = None;
+        m.colors = None;
+        write_obj(&path, &m).unwrap();
+        let back = read_obj(&path).unwrap();
+        assert!(back.normals.is_none() && back.colors.is_none());
+        assert_eq!(back.faces.len(), m.faces.len());
+        for (fa, fb) in m.faces.iter().zip(&back.faces) {
+            for k in 0..3 {
+                assert_eq!(m.vertices[fa[k] as usize], back.vertices[fb[k] as usize]);
+            }
+        }
+    }
+
+    #[test]
+    fn malformed_obj_is_an_error_naming_the_file() {
+        let dir = crate::test_dir("obj_bad");
+        let path = dir.join("bad.obj");
+        std::fs::write(&path, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n").unwrap();
+        let err = read_obj(&path).unwrap_err().to_string();
+        assert!(err.contains("bad.obj"), "{err}");
+        std::fs::write(&path, "v 0 zero 0\n").unwrap();
+        let err = read_obj(&path).unwrap_err().to_string();
+        assert!(err.contains("bad.obj"), "{err}");
+        let err = read_obj(&dir.join("missing.obj")).unwrap_err().to_string();
+        assert!(err.contains("missing.obj"), "{err}");
+    }
+}

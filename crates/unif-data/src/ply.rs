@@ -1,0 +1,519 @@
+//! PLY reading and writing: ASCII, binary little-endian (and, for reading,
+//! big-endian); vertices with optional normals (`nx ny nz`) and RGB colours
+//! (`red green blue`, uchar), optional faces (polygons are fan-triangulated).
+//! Other elements and properties are read and ignored.
+
+use std::io::Write;
+use std::path::Path;
+
+use glam::Vec3;
+
+use crate::error::DataError;
+use crate::mesh::Mesh;
+
+/// Encoding of a PLY file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlyFormat {
+    Ascii,
+    BinaryLittleEndian,
+    BinaryBigEndian,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Scalar {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl Scalar {
+    fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "char" | "int8" => Self::I8,
+            "uchar" | "uint8" => Self::U8,
+            "short" | "int16" => Self::I16,
+            "ushort" | "uint16" => Self::U16,
+            "int" | "int32" => Self::I32,
+            "uint" | "uint32" => Self::U32,
+            "float" | "float32" => Self::F32,
+            "double" | "float64" => Self::F64,
+            _ => return None,
+        })
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Self::I8 | Self::U8 => 1,
+            Self::I16 | Self::U16 => 2,
+            Self::I32 | Self::U32 | Self::F32 => 4,
+            Self::F64 => 8,
+        }
+    }
+
+    fn is_integer(self) -> bool {
+        !matches!(self, Self::F32 | Self::F64)
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Property {
+    Scalar(String, Scalar),
+    List(String, Scalar, Scalar),
+}
+
+#[derive(Debug, Clone)]
+struct Element {
+    name: String,
+    count: usize,
+    properties: Vec<Property>,
+}
+
+/// Reads a PLY file.
+pub fn read_ply(path: &Path) -> Result<Mesh, DataError> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    parse_ply(&bytes, path)
+}
+
+/// Parses PLY bytes; `path` only names the source in errors.
+pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
+    let bad = |m: String| DataError::malformed(path, "PLY", m);
+    // Header: lines up to "end_header\n".
+    let marker = b"end_header";
+    let end = bytes
+        .windows(marker.len())
+        .position(|w| w == marker)
+        .ok_or_else(|| bad("no end_header (truncated or not a PLY file)".into()))?;
+    let mut body_start = end + marker.len();
+    if bytes.get(body_start) == Some(&b'\r') {
+        body_start += 1;
+    }
+    if bytes.get(body_start) != Some(&b'\n') {
+        return Err(bad("end_header is not followed by a newline".into()));
+    }
+    body_start += 1;
+    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not UTF-8".into()))?;
+    let mut lines = header.lines().map(str::trim);
+    if lines.next() != Some("ply") {
+        return Err(bad("does not start with 'ply'".into()));
+    }
+    let mut format = None;
+    let mut elements: Vec<Element> = Vec::new();
+    for line in lines {
+        let tok: Vec<&str> = line.split_whitespace().collect();
+        match tok.first().copied() {
+            None | Some("comment") | Some("obj_info") => {}
+            Some("format") => {
+                format = Some(match tok.get(1).copied() {
+                    Some("ascii") => PlyFormat::Ascii,
+                    Some("binary_little_endian") => PlyFormat::BinaryLittleEndian,
+                    Some("binary_big_endian") => PlyFormat::BinaryBigEndian,
+                    other => return Err(bad(format!("unknown format {other:?}"))),
+                })
+            }
+            Some("element") => {
+                if tok.len() != 3 {
+                    return Err(bad(format!("bad element line '{line}'")));
+                }
+                let count = tok[2]
+                    .parse::<usize>()
+                    .map_err(|_| bad(format!("bad element count in '{line}'")))?;
+                elements.push(Element {
+                    name: tok[1].to_string(),
+                    count,
+                    properties: Vec::new(),
+                });
+            }
+            Some("property") => {
+                let el = elements
+                    .last_mut()
+                    .ok_or_else(|| bad(format!("property before any element: '{line}'")))?;
+                let prop = if tok.get(1) == Some(&"list") {
+                    if tok.len() != 5 {
+                        return Err(bad(format!("bad list property '{line}'")));
+                    }
+                    let c = Scalar::parse(tok[2]).ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
+                    let i = Scalar::parse(tok[3]).ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
+                    if !c.is_integer() {
+                        return Err(bad(format!("list count type must be an integer: '{line}'")));
+                    }
+                    Property::List(tok[4].to_string(), c, i)
+                } else {
+                    if tok.len() != 3 {
+                        return Err(bad(format!("bad property '{line}'")));
+                    }
+                    let t = Scalar::parse(tok[1]).ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
+                    Property::Scalar(tok[2].to_string(), t)
+                };
+                el.properties.push(prop);
+            }
+            Some(other) => return Err(bad(format!("unknown header keyword '{other}'"))),
+        }
+    }
+    let format = format.ok_or_else(|| bad("no format line".into()))?;
+    let body = &bytes[body_start..];
+    let mut reader: Box<dyn ValueReader> = match format {
+        PlyFormat::Ascii => Box::new(AsciiReader::new(body)),
+        PlyFormat::BinaryLittleEndian => Box::new(BinaryReader { data: body, pos: 0, little: true }),
+        PlyFormat::BinaryBigEndian => Box::new(BinaryReader { data: body, pos: 0, little: false }),
+    };
+
+    let mut mesh = Mesh::default();
+    let mut saw_vertex = false;
+    for el in &elements {
+        let prop_index = |n: &str| {
+            el.properties
+                .iter()
+                .position(|p| matches!(p, Property::Scalar(name, _) if name == n))
+        };
+        // Do not trust the count for preallocation (a fuzzed header may claim 2^60).
+        let cap = el.count.min(body.len() + 1);
+        match el.name.as_str() {
+            "vertex" => {
+                saw_vertex = true;
+                let xyz = ["x", "y", "z"].map(prop_index);
+                let [Some(ix), Some(iy), Some(iz)] = xyz else {
+                    return Err(bad("vertex element lacks x, y or z".into()));
+                };
+                let nrm = ["nx", "ny", "nz"].map(prop_index);
+                let rgb = ["red", "green", "blue"].map(prop_index);
+                let has_n = nrm.iter().all(Option::is_some);
+                let has_c = rgb.iter().all(Option::is_some);
+                let mut normals = Vec::with_capacity(if has_n { cap } else { 0 });
+                let mut colors = Vec::with_capacity(if has_c { cap } else { 0 });
+                mesh.vertices.reserve(cap);
+                let mut row = vec![0f64; el.properties.len()];
+                for v in 0..el.count {
+                    for (k, p) in el.properties.iter().enumerate() {
+                        row[k] = match p {
+                            Property::Scalar(_, t) => reader.value(*t),
+                            Property::List(_, c, t) => reader.count(*c).and_then(|n| {
+                                (0..n).try_for_each(|_| reader.value(*t).map(|_| ()))?;
+                                Ok(0.0)
+                            }),
+                        }
+                        .map_err(|m| bad(format!("vertex {v}: {m}")))?;
+                    }
+                    mesh.vertices.push(Vec3::new(row[ix] as f32, row[iy] as f32, row[iz] as f32));
+                    if has_n {
+                        let [a, b, c] = nrm.map(|i| row[i.unwrap()] as f32);
+                        normals.push(Vec3::new(a, b, c));
+                    }
+                    if has_c {
+                        colors.push(rgb.map(|i| row[i.unwrap()].clamp(0.0, 255.0) as u8));
+                    }
+                }
+                if has_n {
+                    mesh.normals = Some(normals);
+                }
+                if has_c {
+                    mesh.colors = Some(colors);
+                }
+            }
+            "face" => {
+                let list = el.properties.iter().position(|p| {
+                    matches!(p, Property::List(name, _, _) if name == "vertex_indices" || name == "vertex_index")
+                });
+                let Some(list) = list else {
+                    return Err(bad("face element lacks a vertex_indices list".into()));
+                };
+                mesh.faces.reserve(cap);
+                let mut poly = Vec::new();
+                for f in 0..el.count {
+                    for (k, p) in el.properties.iter().enumerate() {
+                        match p {
+                            Property::Scalar(_, t) => {
+                                reader.value(*t).map_err(|m| bad(format!("face {f}: {m}")))?;
+                            }
+                            Property::List(_, c, t) => {
+                                let n = reader.count(*c).map_err(|m| bad(format!("face {f}: {m}")))?;
+                                poly.clear();
+                                for _ in 0..n {
+                                    let i = reader.value(*t).map_err(|m| bad(format!("face {f}: {m}")))?;
+                                    if k == list {
+                                        if i < 0.0 || i.fract() != 0.0 || i > u32::MAX as f64 {
+                                            return Err(bad(format!("face {f}: bad vertex index {i}")));
+                                        }
+                                        poly.push(i as u32);
+                                    }
+                                }
+                                if k == list {
+                                    if poly.len() < 3 {
+                                        return Err(bad(format!("face {f} has {} vertices", poly.len())));
+                                    }
+                                    for w in 1..poly.len() - 1 {
+                                        mesh.faces.push([poly[0], poly[w], poly[w + 1]]);
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            _ => {
+                for i in 0..el.count {
+                    for p in &el.properties {
+                        let r = match p {
+                            Property::Scalar(_, t) => reader.value(*t).map(|_| ()),
+                            Property::List(_, c, t) => reader.count(*c).and_then(|n| {
+                                (0..n).try_for_each(|_| reader.value(*t).map(|_| ()))
+                            }),
+                        };
+                        r.map_err(|m| bad(format!("{} {i}: {m}", el.name)))?;
+                    }
+                }
+            }
+        }
+    }
+    if !saw_vertex {
+        return Err(bad("no vertex element".into()));
+    }
+    mesh.validate().map_err(bad)?;
+    Ok(mesh)
+}
+
+trait ValueReader {
+    fn value(&mut self, t: Scalar) -> Result<f64, String>;
+    fn count(&mut self, t: Scalar) -> Result<usize, String> {
+        let n = self.value(t)?;
+        if n < 0.0 || n.fract() != 0.0 || n > 1.0e6 {
+            return Err(format!("bad list length {n}"));
+        }
+        Ok(n as usize)
+    }
+}
+
+struct AsciiReader<'a> {
+    tokens: std::str::SplitAsciiWhitespace<'a>,
+    ok: bool,
+}
+
+impl<'a> AsciiReader<'a> {
+    fn new(body: &'a [u8]) -> Self {
+        match std::str::from_utf8(body) {
+            Ok(s) => Self { tokens: s.split_ascii_whitespace(), ok: true },
+            Err(_) => Self { tokens: "".split_ascii_whitespace(), ok: false },
+        }
+    }
+}
+
+impl ValueReader for AsciiReader<'_> {
+    fn value(&mut self, t: Scalar) -> Result<f64, String> {
+        if !self.ok {
+            return Err("ASCII body is not UTF-8".into());
+        }
+        let tok = self.tokens.next().ok_or("unexpected end of data (truncated)")?;
+        let v: f64 = tok.parse().map_err(|_| format!("cannot parse '{tok}' as a number"))?;
+        if t.is_integer() && v.fract() != 0.0 {
+            return Err(format!("'{tok}' is not an integer"));
+        }
+        Ok(v)
+    }
+}
+
+struct BinaryReader<'a> {
+    data: &'a [u8],
+    pos: usize,
+    little: bool,
+}
+
+impl ValueReader for BinaryReader<'_> {
+    fn value(&mut self, t: Scalar) -> Result<f64, String> {
+        let n = t.size();
+        let b = self
+            .data
+            .get(self.pos..self.pos + n)
+            .ok_or("unexpected end of data (truncated)")?;
+        self.pos += n;
+        let mut a = [0u8; 8];
+        a[..n].copy_from_slice(b);
+        if !self.little {
+            a[..n].reverse();
+        }
+        Ok(match t {
+            Scalar::I8 => a[0] as i8 as f64,
+            Scalar::U8 => a[0] as f64,
+            Scalar::I16 => i16::from_le_bytes([a[0], a[1]]) as f64,
+            Scalar::U16 => u16::from_le_bytes([a[0], a[1]]) as f64,
+            Scalar::I32 => i32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+            Scalar::U32 => u32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+            Scalar::F32 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
+            Scalar::F64 => f64::from_le_bytes(a),
+        })
+    }
+}
+
+/// Writes a mesh as PLY: vertices as float x y z, then `nx ny nz` (float)
+/// when it has normals, `red green blue` (uchar) when it has colours, and a
+/// `face` element (`list uchar int vertex_indices`) when it has faces.
+pub fn write_ply(path: &Path, mesh: &Mesh, format: PlyFormat) -> Result<(), DataError> {
+    let bytes = encode_ply(mesh, format).map_err(|m| DataError::invalid(path, m))?;
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    }
+    std::fs::write(path, bytes).map_err(|e| DataError::io(path, e))
+}
+
+/// Encodes a mesh as PLY bytes (see [`write_ply`]).
+pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, String> {
+    mesh.validate()?;
+    let mut out = Vec::new();
+    let fmt = match format {
+        PlyFormat::Ascii => "ascii",
+        PlyFormat::BinaryLittleEndian => "binary_little_endian",
+        PlyFormat::BinaryBigEndian => "binary_big_endian",
+    };
+    let w = |out: &mut Vec<u8>, s: &str| out.extend_from_slice(s.as_bytes());
+    w(&mut out, &format!("ply\nformat {fmt} 1.0\ncomment written by unif-data\n"));
+    w(&mut out, &format!("element vertex {}\n", mesh.vertices.len()));
+    w(&mut out, "property float x\nproperty float y\nproperty float z\n");
+    if mesh.normals.is_some() {
+        w(&mut out, "property float nx\nproperty float ny\nproperty float nz\n");
+    }
+    if mesh.colors.is_some() {
+        w(&mut out, "property uchar red\nproperty uchar green\nproperty uchar blue\n");
+    }
+    if !mesh.faces.is_empty() {
+        w(&mut out, &format!("element face {}\n", mesh.faces.len()));
+        w(&mut out, "property list uchar int vertex_indices\n");
+    }
+    w(&mut out, "end_header\n");
+    let f32b = |out: &mut Vec<u8>, x: f32| match format {
+        PlyFormat::BinaryBigEndian => out.extend_from_slice(&x.to_be_bytes()),
+        _ => out.extend_from_slice(&x.to_le_bytes()),
+    };
+    let i32b = |out: &mut Vec<u8>, x: i32| match format {
+        PlyFormat::BinaryBigEndian => out.extend_from_slice(&x.to_be_bytes()),
+        _ => out.extend_from_slice(&x.to_le_bytes()),
+    };
+    for (i, v) in mesh.vertices.iter().enumerate() {
+        let n = mesh.normals.as_ref().map(|n| n[i]);
+        let c = mesh.colors.as_ref().map(|c| c[i]);
+        if format == PlyFormat::Ascii {
+            // `{}` on f32 prints the shortest string that parses back exactly.
+            let mut line = format!("{} {} {}", v.x, v.y, v.z);
+            if let Some(n) = n {
+                line += &format!(" {} {} {}", n.x, n.y, n.z);
+            }
+            if let Some(c) = c {
+                line += &format!(" {} {} {}", c[0], c[1], c[2]);
+            }
+            line.push('\n');
+            w(&mut out, &line);
+        } else {
+            for x in v.to_array() {
+                f32b(&mut out, x);
+            }
+            if let Some(n) = n {
+                for x in n.to_array() {
+                    f32b(&mut out, x);
+                }
+            }
+            if let Some(c) = c {
+                out.extend_from_slice(&c);
+            }
+        }
+    }
+    for f in &mesh.faces {
+        if format == PlyFormat::Ascii {
+            w(&mut out, &format!("3 {} {} {}\n", f[0], f[1], f[2]));
+        } else {
+            out.push(3);
+            for &i in f {
+                i32b(&mut out, i as i32);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Writes PLY to any writer (for callers that stream, e.g. the GPU mesher).
+pub fn write_ply_to(mut writer: impl Write, mesh: &Mesh, format: PlyFormat) -> std::io::Result<()> {
+    let bytes = encode_ply(mesh, format).map_err(std::io::Error::other)?;
+    writer.write_all(&bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_meshes::cube;
+
+    fn p() -> &'static Path {
+        Path::new("test.ply")
+    }
+
+    fn full_cube() -> Mesh {
+        let mut m = cube();
+        m.normals = Some(m.vertex_normals_from_faces());
+        m.colors = Some((0..8).map(|i| [i as u8 * 30, 255 - i as u8, 7]).collect());
+        m
+    }
+
+    #[test]
+    fn round_trips_in_every_format_and_combination() {
+        for format in [PlyFormat::Ascii, PlyFormat::BinaryLittleEndian, PlyFormat::BinaryBigEndian] {
+            for (normals, colors, faces) in [(true, true, true), (false, false, false), (true, false, true), (false, true, false)] {
+                let mut m = full_cube();
+                if !normals {
+                    m.normals = None;
+                }
+                if !colors {
+                    m.colors = None;
+                }
+                if !faces {
+                    m.faces.clear();
+                }
+                let bytes = encode_ply(&m, format).unwrap();
+                let back = parse_ply(&bytes, p()).unwrap();
+                assert_eq!(back, m, "{format:?} n={normals} c={colors} f={faces}");
+            }
+        }
+    }
+
+    #[test]
+    fn ascii_round_trip_is_bit_exact_for_awkward_floats() {
+        let m = Mesh::new(vec![Vec3::new(0.1, -1.0e-7, 123456.79), Vec3::new(f32::MIN_POSITIVE, 1.0 / 3.0, -0.0)], vec![]);
+        let back = parse_ply(&encode_ply(&m, PlyFormat::Ascii).unwrap(), p()).unwrap();
+        assert_eq!(back.vertices, m.vertices);
+    }
+
+    #[test]
+    fn reads_quads_doubles_and_extra_elements() {
+        let text = "ply\nformat ascii 1.0\ncomment hi\nelement vertex 4\nproperty double x\nproperty double y\nproperty double z\nproperty float confidence\nelement face 1\nproperty uchar flags\nproperty list uchar uint vertex_index\nelement edge 1\nproperty int a\nproperty int b\nend_header\n0 0 0 1\n1 0 0 1\n1 1 0 1\n0 1 0 1\n9 4 0 1 2 3\n0 1\n";
+        let m = parse_ply(text.as_bytes(), p()).unwrap();
+        assert_eq!(m.vertices.len(), 4);
+        assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
+        assert!(m.normals.is_none());
+    }
+
+    #[test]
+    fn bad_input_is_an_error_naming_the_problem() {
+        let good = encode_ply(&full_cube(), PlyFormat::BinaryLittleEndian).unwrap();
+        let cases: Vec<(Vec<u8>, &str)> = vec![
+            (good[..good.len() - 5].to_vec(), "truncated"),
+            (b"plx\nformat ascii 1.0\nend_header\n".to_vec(), "does not start"),
+            (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\n".to_vec(), "end_header"),
+            (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n".to_vec(), "lacks x, y or z"),
+            (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 abc\n".to_vec(), "cannot parse"),
+            (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n1 2 3\n3 0 0 5\n".to_vec(), "vertex 5"),
+            (b"ply\nformat binary_middle_endian 1.0\nend_header\n".to_vec(), "unknown format"),
+            (b"ply\nformat ascii 1.0\nelement vertex 99999999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n".to_vec(), "truncated"),
+        ];
+        for (bytes, want) in cases {
+            let err = parse_ply(&bytes, Path::new("scan_7.ply")).unwrap_err().to_string();
+            assert!(err.contains("scan_7.ply") && err.contains(want), "{err} (wanted '{want}')");
+        }
+    }
+
+    #[test]
+    fn missing_file_names_the_path() {
+        let err = read_ply(Path::new("/nonexistent/dir/x.ply")).unwrap_err().to_string();
+        assert!(err.contains("/nonexistent/dir/x.ply"), "{err}");
+    }
+}

@@ -1,0 +1,122 @@
+//! Scan simulation: depth images of the posed mesh from several virtual
+//! viewpoints (so occluded regions such as under the arms come out sparse or
+//! missing), back-projected to points with the surface normal, depth noise
+//! along the view ray, optional holes and outliers. Metres, world frame.
+
+use glam::Vec3;
+use serde::{Deserialize, Serialize};
+
+use super::raster::{Camera, rasterise};
+use crate::mesh::Mesh;
+use crate::rng::Rng;
+
+/// Scanner settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScanConfig {
+    /// Number of cameras on a ring around the subject.
+    pub views: usize,
+    /// Camera heights (metres above the pelvis), cycled over the ring.
+    pub view_heights_m: Vec<f32>,
+    /// Camera distance from the subject, metres.
+    pub distance_m: f32,
+    /// Depth image size (square), pixels.
+    pub resolution: usize,
+    /// Points kept per frame after merging views (0: keep all).
+    pub points: usize,
+    /// σ of the depth noise along the view ray, millimetres.
+    pub noise_mm: f32,
+    /// Surfaces seen more obliquely than this (cosine) are not captured.
+    pub min_view_cosine: f32,
+    /// Holes per frame (discs of missing data).
+    pub holes: usize,
+    /// Hole radius, metres.
+    pub hole_radius_m: f32,
+    /// Share of outlier points (uniform in the enlarged box).
+    pub outlier_fraction: f32,
+}
+
+impl Default for ScanConfig {
+    fn default() -> Self {
+        Self {
+            views: 6,
+            view_heights_m: vec![0.6, 0.0, 1.3],
+            distance_m: 2.6,
+            resolution: 320,
+            points: 20000,
+            noise_mm: 2.0,
+            min_view_cosine: 0.12,
+            holes: 3,
+            hole_radius_m: 0.04,
+            outlier_fraction: 0.002,
+        }
+    }
+}
+
+/// A simulated scan: a point cloud (no faces) with unit normals.
+pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
+    let mut rng = Rng::new(seed);
+    let normals = mesh.normals.clone().unwrap_or_else(|| mesh.vertex_normals_from_faces());
+    let (lo, hi) = mesh.bounds().unwrap_or((Vec3::ZERO, Vec3::ZERO));
+    let centre = (lo + hi) * 0.5;
+    let height = hi.y - lo.y;
+    let fov = 2.0 * ((0.62 * height.max(1.0)) / cfg.distance_m).atan();
+    let mut pts = Vec::new();
+    let mut nrm = Vec::new();
+    let turn = rng.range(0.0, std::f32::consts::TAU);
+    for v in 0..cfg.views {
+        let a = turn + std::f32::consts::TAU * v as f32 / cfg.views as f32;
+        let h = cfg.view_heights_m.get(v % cfg.view_heights_m.len().max(1)).copied().unwrap_or(0.0);
+        let eye = centre + Vec3::new(a.sin() * cfg.distance_m, h - 0.3, a.cos() * cfg.distance_m);
+        let cam = Camera { eye, target: centre, fov_y: fov, width: cfg.resolution, height: cfg.resolution };
+        let fr = rasterise(mesh, &cam);
+        for k in 0..fr.face.len() {
+            let fi = fr.face[k];
+            if fi == u32::MAX {
+                continue;
+            }
+            let f = mesh.faces[fi as usize];
+            let b = fr.bary[k];
+            let p = mesh.vertices[f[0] as usize] * b[0] + mesh.vertices[f[1] as usize] * b[1] + mesh.vertices[f[2] as usize] * b[2];
+            let n = (normals[f[0] as usize] * b[0] + normals[f[1] as usize] * b[1] + normals[f[2] as usize] * b[2]).normalize_or_zero();
+            let ray = (p - eye).normalize();
+            if -n.dot(ray) < cfg.min_view_cosine {
+                continue; // back-facing or grazing: the scanner misses it
+            }
+            let noisy = p + ray * (rng.normal() * cfg.noise_mm * 1e-3);
+            pts.push(noisy);
+            nrm.push(n);
+        }
+    }
+    // Holes: remove discs around random captured points.
+    for _ in 0..cfg.holes {
+        if pts.is_empty() {
+            break;
+        }
+        let c = pts[rng.below(pts.len())];
+        let r2 = cfg.hole_radius_m * cfg.hole_radius_m;
+        let keep: Vec<bool> = pts.iter().map(|p| (*p - c).length_squared() > r2).collect();
+        let mut k = keep.iter();
+        pts.retain(|_| *k.next().unwrap());
+        let mut k = keep.iter();
+        nrm.retain(|_| *k.next().unwrap());
+    }
+    // Subsample to the target count (uniformly, seeded).
+    if cfg.points > 0 && pts.len() > cfg.points {
+        let n = pts.len();
+        for i in 0..cfg.points {
+            let j = i + rng.below(n - i);
+            pts.swap(i, j);
+            nrm.swap(i, j);
+        }
+        pts.truncate(cfg.points);
+        nrm.truncate(cfg.points);
+    }
+    let outliers = (cfg.outlier_fraction * pts.len() as f32).round() as usize;
+    let half = (hi - lo) * 0.55;
+    for _ in 0..outliers {
+        pts.push(centre + Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)) * half);
+        nrm.push(rng.unit3());
+    }
+    Mesh { vertices: pts, faces: Vec::new(), normals: Some(nrm), colors: None }
+}

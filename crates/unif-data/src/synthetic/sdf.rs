@@ -1,0 +1,84 @@
+//! Signed distance primitives and smooth unions (metres; negative inside).
+
+use glam::Vec3;
+
+/// Polynomial smooth minimum with blend radius `k` (metres).
+pub fn smin(a: f32, b: f32, k: f32) -> f32 {
+    if k <= 0.0 || !a.is_finite() || !b.is_finite() {
+        return a.min(b);
+    }
+    let h = (0.5 + 0.5 * (b - a) / k).clamp(0.0, 1.0);
+    b + (a - b) * h - k * h * (1.0 - h)
+}
+
+/// A capsule whose radius tapers linearly from `ra` at `a` to `rb` at `b`.
+#[derive(Debug, Clone, Copy)]
+pub struct Capsule {
+    pub a: Vec3,
+    pub b: Vec3,
+    pub ra: f32,
+    pub rb: f32,
+}
+
+impl Capsule {
+    pub fn sdf(&self, p: Vec3) -> f32 {
+        let ab = self.b - self.a;
+        let t = ((p - self.a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
+        (p - (self.a + ab * t)).length() - (self.ra + (self.rb - self.ra) * t)
+    }
+}
+
+/// An axis-aligned ellipsoid (approximate distance, exact sign).
+#[derive(Debug, Clone, Copy)]
+pub struct Ellipsoid {
+    pub centre: Vec3,
+    pub radii: Vec3,
+}
+
+impl Ellipsoid {
+    pub fn sdf(&self, p: Vec3) -> f32 {
+        let q = (p - self.centre) / self.radii;
+        let k0 = q.length();
+        let k1 = (q / self.radii).length();
+        if k1 < 1e-9 {
+            return -self.radii.min_element();
+        }
+        k0 * (k0 - 1.0) / k1
+    }
+}
+
+/// A primitive of the body.
+#[derive(Debug, Clone, Copy)]
+pub enum Shape {
+    Capsule(Capsule),
+    Ellipsoid(Ellipsoid),
+}
+
+impl Shape {
+    pub fn sdf(&self, p: Vec3) -> f32 {
+        match self {
+            Shape::Capsule(c) => c.sdf(p),
+            Shape::Ellipsoid(e) => e.sdf(p),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn primitives_have_the_right_sign_and_distance() {
+        let c = Capsule { a: Vec3::ZERO, b: Vec3::Y, ra: 0.1, rb: 0.1 };
+        assert!((c.sdf(Vec3::new(0.3, 0.5, 0.0)) - 0.2).abs() < 1e-6);
+        assert!((c.sdf(Vec3::new(0.0, 1.5, 0.0)) - 0.4).abs() < 1e-6);
+        assert!(c.sdf(Vec3::new(0.0, 0.5, 0.0)) < 0.0);
+        let e = Ellipsoid { centre: Vec3::ZERO, radii: Vec3::new(0.2, 0.1, 0.3) };
+        assert!(e.sdf(Vec3::new(0.2, 0.0, 0.0)).abs() < 1e-6);
+        assert!(e.sdf(Vec3::new(0.0, 0.0, 0.3)).abs() < 1e-6);
+        assert!(e.sdf(Vec3::ZERO) < 0.0 && e.sdf(Vec3::new(0.0, 0.5, 0.0)) > 0.0);
+        // smin is below both and equals min far from the blend.
+        assert!(smin(0.1, 0.1, 0.05) < 0.1);
+        assert_eq!(smin(0.0, 1.0, 0.05), 0.0);
+    }
+}
