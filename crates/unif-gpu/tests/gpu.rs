@@ -99,8 +99,9 @@ fn sphere_model(width: usize, radius: f32) -> UnifModel {
     )
 }
 
-/// F agrees within 1e-4 m (absolute; f32 through 9 layers), every part
-/// value within 1e-4 m, labels agree except at near ties (< 1e-5 m).
+/// F agrees within 1e-5 m (absolute; f32 through 9 layers; measured worst
+/// 8e-7 m on lavapipe), every part
+/// value within 1e-5 m, labels agree except at near ties (< 1e-5 m).
 fn check_parity(ctx: &GpuContext, model: &UnifModel, seed: u64, poses: usize, points: usize) {
     let mut rng = StdRng::seed_from_u64(seed);
     let mut pipeline = SdfPipeline::new(ctx, model).unwrap();
@@ -138,7 +139,7 @@ fn check_parity(ctx: &GpuContext, model: &UnifModel, seed: u64, poses: usize, po
                     let d = (got.parts[i * parts + n] - reference[n]).abs();
                     worst = worst.max(d);
                     assert!(
-                        d < 1e-4,
+                        d < 1e-5,
                         "point {i} part {n}: {} vs {}",
                         got.parts[i * parts + n],
                         reference[n]
@@ -153,7 +154,7 @@ fn check_parity(ctx: &GpuContext, model: &UnifModel, seed: u64, poses: usize, po
             };
             let d = (got.sdf[i] - f).abs();
             worst = worst.max(d);
-            assert!(d < 1e-4, "point {i}: F {} vs {f}", got.sdf[i]);
+            assert!(d < 1e-5, "point {i}: F {} vs {f}", got.sdf[i]);
             if got.label[i] != label {
                 let gap = (reference[got.label[i] as usize] - reference[label as usize]).abs();
                 assert!(gap < 1e-5, "point {i}: label {} vs {label}", got.label[i]);
