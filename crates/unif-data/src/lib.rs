@@ -14,15 +14,19 @@
 //!
 //! Units: metres inside, world frame (y up, +x the body's left).
 
+pub mod cape;
+pub mod clothseq;
 pub mod error;
 pub mod manifest;
 pub mod mesh;
 pub mod normals;
+pub mod npz;
 pub mod obj;
 pub mod ply;
 pub mod rng;
 pub mod sampling;
 pub mod sequence;
+pub mod smpl;
 pub mod splits;
 pub mod synthetic;
 

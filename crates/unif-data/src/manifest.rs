@@ -116,7 +116,10 @@ impl Manifest {
     fn check(&self, path: &Path) -> Result<(), DataError> {
         let bad = |m: String| DataError::invalid(path, m);
         if self.format != MANIFEST_FORMAT {
-            return Err(bad(format!("format is '{}', expected '{MANIFEST_FORMAT}'", self.format)));
+            return Err(bad(format!(
+                "format is '{}', expected '{MANIFEST_FORMAT}'",
+                self.format
+            )));
         }
         if self.version != MANIFEST_VERSION {
             return Err(bad(format!(
@@ -150,8 +153,17 @@ impl Manifest {
                         f.pose.len()
                     )));
                 }
-                if !f.pose.iter().flatten().chain(&f.root_translation_m).all(|x| x.is_finite()) {
-                    return Err(bad(format!("frame '{}' of clip '{}' has a non-finite pose", f.name, clip.name)));
+                if !f
+                    .pose
+                    .iter()
+                    .flatten()
+                    .chain(&f.root_translation_m)
+                    .all(|x| x.is_finite())
+                {
+                    return Err(bad(format!(
+                        "frame '{}' of clip '{}' has a non-finite pose",
+                        f.name, clip.name
+                    )));
                 }
             }
         }

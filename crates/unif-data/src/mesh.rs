@@ -159,7 +159,6 @@ pub(crate) mod test_meshes {
         }
         Mesh::new(v, faces)
     }
-
 }
 
 #[cfg(test)]

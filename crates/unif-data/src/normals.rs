@@ -195,7 +195,8 @@ impl Grid {
             for z in c[2] - r..=c[2] + r {
                 for y in c[1] - r..=c[1] + r {
                     for x in c[0] - r..=c[0] + r {
-                        let on_shell = (x - c[0]).abs() == r || (y - c[1]).abs() == r || (z - c[2]).abs() == r;
+                        let on_shell =
+                            (x - c[0]).abs() == r || (y - c[1]).abs() == r || (z - c[2]).abs() == r;
                         if !on_shell || x < 0 || y < 0 || z < 0 {
                             continue;
                         }
@@ -204,7 +205,9 @@ impl Grid {
                             continue;
                         }
                         let cell = (z * self.dims[1] + y) * self.dims[0] + x;
-                        for &i in &self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize] {
+                        for &i in
+                            &self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize]
+                        {
                             let d = (points[i as usize] - p).length_squared();
                             if best.len() < k || d < best[k - 1].0 {
                                 let at = best.partition_point(|b| b.0 <= d);
@@ -237,12 +240,24 @@ mod tests {
     #[test]
     fn knn_matches_brute_force() {
         let mut rng = Rng::new(3);
-        let pts: Vec<Vec3> = (0..500).map(|_| Vec3::new(rng.range(-1.0, 1.0), rng.range(0.0, 0.1), rng.range(-2.0, 2.0))).collect();
+        let pts: Vec<Vec3> = (0..500)
+            .map(|_| {
+                Vec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(0.0, 0.1),
+                    rng.range(-2.0, 2.0),
+                )
+            })
+            .collect();
         let grid = Grid::new(&pts, 8);
         for q in 0..50 {
             let p = pts[q * 7];
             let got = grid.knn(&pts, p, 8);
-            let mut all: Vec<(f32, usize)> = pts.iter().enumerate().map(|(i, x)| ((*x - p).length_squared(), i)).collect();
+            let mut all: Vec<(f32, usize)> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, x)| ((*x - p).length_squared(), i))
+                .collect();
             all.sort_by(|a, b| a.0.total_cmp(&b.0));
             let want: Vec<f32> = all[..8].iter().map(|a| a.0).collect();
             let got_d: Vec<f32> = got.iter().map(|&i| (pts[i] - p).length_squared()).collect();

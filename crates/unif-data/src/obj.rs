@@ -34,10 +34,17 @@ pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
         let m = &m.mesh;
         let base = mesh.vertices.len() as u32;
         let n = m.positions.len() / 3;
-        mesh.vertices
-            .extend(m.positions.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
+        mesh.vertices.extend(
+            m.positions
+                .chunks_exact(3)
+                .map(|p| Vec3::new(p[0], p[1], p[2])),
+        );
         if m.normals.len() == 3 * n {
-            normals.extend(m.normals.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
+            normals.extend(
+                m.normals
+                    .chunks_exact(3)
+                    .map(|p| Vec3::new(p[0], p[1], p[2])),
+            );
         } else {
             all_n = false;
         }
@@ -51,7 +58,11 @@ pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
             all_c = false;
         }
         if m.indices.len() % 3 != 0 {
-            return Err(DataError::malformed(path, "OBJ", "face indices not a multiple of 3"));
+            return Err(DataError::malformed(
+                path,
+                "OBJ",
+                "face indices not a multiple of 3",
+            ));
         }
         mesh.faces.extend(
             m.indices
@@ -131,8 +142,14 @@ mod tests {
         for (fa, fb) in m.faces.iter().zip(&back.faces) {
             for k in 0..3 {
                 assert_eq!(m.vertices[fa[k] as usize], back.vertices[fb[k] as usize]);
-                assert_eq!(m.normals.as_ref().unwrap()[fa[k] as usize], back.normals.as_ref().unwrap()[fb[k] as usize]);
-                assert_eq!(m.colors.as_ref().unwrap()[fa[k] as usize], back.colors.as_ref().unwrap()[fb[k] as usize]);
+                assert_eq!(
+                    m.normals.as_ref().unwrap()[fa[k] as usize],
+                    back.normals.as_ref().unwrap()[fb[k] as usize]
+                );
+                assert_eq!(
+                    m.colors.as_ref().unwrap()[fa[k] as usize],
+                    back.colors.as_ref().unwrap()[fb[k] as usize]
+                );
             }
         }
         m.normals = None;

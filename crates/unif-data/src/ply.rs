@@ -96,7 +96,8 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
         return Err(bad("end_header is not followed by a newline".into()));
     }
     body_start += 1;
-    let header = std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not UTF-8".into()))?;
+    let header =
+        std::str::from_utf8(&bytes[..end]).map_err(|_| bad("header is not UTF-8".into()))?;
     let mut lines = header.lines().map(str::trim);
     if lines.next() != Some("ply") {
         return Err(bad("does not start with 'ply'".into()));
@@ -136,8 +137,10 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                     if tok.len() != 5 {
                         return Err(bad(format!("bad list property '{line}'")));
                     }
-                    let c = Scalar::parse(tok[2]).ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
-                    let i = Scalar::parse(tok[3]).ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
+                    let c = Scalar::parse(tok[2])
+                        .ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
+                    let i = Scalar::parse(tok[3])
+                        .ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
                     if !c.is_integer() {
                         return Err(bad(format!("list count type must be an integer: '{line}'")));
                     }
@@ -146,7 +149,8 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                     if tok.len() != 3 {
                         return Err(bad(format!("bad property '{line}'")));
                     }
-                    let t = Scalar::parse(tok[1]).ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
+                    let t = Scalar::parse(tok[1])
+                        .ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
                     Property::Scalar(tok[2].to_string(), t)
                 };
                 el.properties.push(prop);
@@ -158,8 +162,16 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     let body = &bytes[body_start..];
     let mut reader: Box<dyn ValueReader> = match format {
         PlyFormat::Ascii => Box::new(AsciiReader::new(body)),
-        PlyFormat::BinaryLittleEndian => Box::new(BinaryReader { data: body, pos: 0, little: true }),
-        PlyFormat::BinaryBigEndian => Box::new(BinaryReader { data: body, pos: 0, little: false }),
+        PlyFormat::BinaryLittleEndian => Box::new(BinaryReader {
+            data: body,
+            pos: 0,
+            little: true,
+        }),
+        PlyFormat::BinaryBigEndian => Box::new(BinaryReader {
+            data: body,
+            pos: 0,
+            little: false,
+        }),
     };
 
     let mut mesh = Mesh::default();
@@ -198,7 +210,8 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                         }
                         .map_err(|m| bad(format!("vertex {v}: {m}")))?;
                     }
-                    mesh.vertices.push(Vec3::new(row[ix] as f32, row[iy] as f32, row[iz] as f32));
+                    mesh.vertices
+                        .push(Vec3::new(row[ix] as f32, row[iy] as f32, row[iz] as f32));
                     if has_n {
                         let [a, b, c] = nrm.map(|i| row[i.unwrap()] as f32);
                         normals.push(Vec3::new(a, b, c));
@@ -227,23 +240,34 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                     for (k, p) in el.properties.iter().enumerate() {
                         match p {
                             Property::Scalar(_, t) => {
-                                reader.value(*t).map_err(|m| bad(format!("face {f}: {m}")))?;
+                                reader
+                                    .value(*t)
+                                    .map_err(|m| bad(format!("face {f}: {m}")))?;
                             }
                             Property::List(_, c, t) => {
-                                let n = reader.count(*c).map_err(|m| bad(format!("face {f}: {m}")))?;
+                                let n = reader
+                                    .count(*c)
+                                    .map_err(|m| bad(format!("face {f}: {m}")))?;
                                 poly.clear();
                                 for _ in 0..n {
-                                    let i = reader.value(*t).map_err(|m| bad(format!("face {f}: {m}")))?;
+                                    let i = reader
+                                        .value(*t)
+                                        .map_err(|m| bad(format!("face {f}: {m}")))?;
                                     if k == list {
                                         if i < 0.0 || i.fract() != 0.0 || i > u32::MAX as f64 {
-                                            return Err(bad(format!("face {f}: bad vertex index {i}")));
+                                            return Err(bad(format!(
+                                                "face {f}: bad vertex index {i}"
+                                            )));
                                         }
                                         poly.push(i as u32);
                                     }
                                 }
                                 if k == list {
                                     if poly.len() < 3 {
-                                        return Err(bad(format!("face {f} has {} vertices", poly.len())));
+                                        return Err(bad(format!(
+                                            "face {f} has {} vertices",
+                                            poly.len()
+                                        )));
                                     }
                                     for w in 1..poly.len() - 1 {
                                         mesh.faces.push([poly[0], poly[w], poly[w + 1]]);
@@ -295,8 +319,14 @@ struct AsciiReader<'a> {
 impl<'a> AsciiReader<'a> {
     fn new(body: &'a [u8]) -> Self {
         match std::str::from_utf8(body) {
-            Ok(s) => Self { tokens: s.split_ascii_whitespace(), ok: true },
-            Err(_) => Self { tokens: "".split_ascii_whitespace(), ok: false },
+            Ok(s) => Self {
+                tokens: s.split_ascii_whitespace(),
+                ok: true,
+            },
+            Err(_) => Self {
+                tokens: "".split_ascii_whitespace(),
+                ok: false,
+            },
         }
     }
 }
@@ -306,8 +336,13 @@ impl ValueReader for AsciiReader<'_> {
         if !self.ok {
             return Err("ASCII body is not UTF-8".into());
         }
-        let tok = self.tokens.next().ok_or("unexpected end of data (truncated)")?;
-        let v: f64 = tok.parse().map_err(|_| format!("cannot parse '{tok}' as a number"))?;
+        let tok = self
+            .tokens
+            .next()
+            .ok_or("unexpected end of data (truncated)")?;
+        let v: f64 = tok
+            .parse()
+            .map_err(|_| format!("cannot parse '{tok}' as a number"))?;
         if t.is_integer() && v.fract() != 0.0 {
             return Err(format!("'{tok}' is not an integer"));
         }
@@ -370,14 +405,29 @@ pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, String> {
         PlyFormat::BinaryBigEndian => "binary_big_endian",
     };
     let w = |out: &mut Vec<u8>, s: &str| out.extend_from_slice(s.as_bytes());
-    w(&mut out, &format!("ply\nformat {fmt} 1.0\ncomment written by unif-data\n"));
-    w(&mut out, &format!("element vertex {}\n", mesh.vertices.len()));
-    w(&mut out, "property float x\nproperty float y\nproperty float z\n");
+    w(
+        &mut out,
+        &format!("ply\nformat {fmt} 1.0\ncomment written by unif-data\n"),
+    );
+    w(
+        &mut out,
+        &format!("element vertex {}\n", mesh.vertices.len()),
+    );
+    w(
+        &mut out,
+        "property float x\nproperty float y\nproperty float z\n",
+    );
     if mesh.normals.is_some() {
-        w(&mut out, "property float nx\nproperty float ny\nproperty float nz\n");
+        w(
+            &mut out,
+            "property float nx\nproperty float ny\nproperty float nz\n",
+        );
     }
     if mesh.colors.is_some() {
-        w(&mut out, "property uchar red\nproperty uchar green\nproperty uchar blue\n");
+        w(
+            &mut out,
+            "property uchar red\nproperty uchar green\nproperty uchar blue\n",
+        );
     }
     if !mesh.faces.is_empty() {
         w(&mut out, &format!("element face {}\n", mesh.faces.len()));
@@ -457,8 +507,17 @@ mod tests {
 
     #[test]
     fn round_trips_in_every_format_and_combination() {
-        for format in [PlyFormat::Ascii, PlyFormat::BinaryLittleEndian, PlyFormat::BinaryBigEndian] {
-            for (normals, colors, faces) in [(true, true, true), (false, false, false), (true, false, true), (false, true, false)] {
+        for format in [
+            PlyFormat::Ascii,
+            PlyFormat::BinaryLittleEndian,
+            PlyFormat::BinaryBigEndian,
+        ] {
+            for (normals, colors, faces) in [
+                (true, true, true),
+                (false, false, false),
+                (true, false, true),
+                (false, true, false),
+            ] {
                 let mut m = full_cube();
                 if !normals {
                     m.normals = None;
@@ -478,7 +537,13 @@ mod tests {
 
     #[test]
     fn ascii_round_trip_is_bit_exact_for_awkward_floats() {
-        let m = Mesh::new(vec![Vec3::new(0.1, -1.0e-7, 123456.79), Vec3::new(f32::MIN_POSITIVE, 1.0 / 3.0, -0.0)], vec![]);
+        let m = Mesh::new(
+            vec![
+                Vec3::new(0.1, -1.0e-7, 123456.79),
+                Vec3::new(f32::MIN_POSITIVE, 1.0 / 3.0, -0.0),
+            ],
+            vec![],
+        );
         let back = parse_ply(&encode_ply(&m, PlyFormat::Ascii).unwrap(), p()).unwrap();
         assert_eq!(back.vertices, m.vertices);
     }
@@ -506,14 +571,21 @@ mod tests {
             (b"ply\nformat ascii 1.0\nelement vertex 99999999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n".to_vec(), "truncated"),
         ];
         for (bytes, want) in cases {
-            let err = parse_ply(&bytes, Path::new("scan_7.ply")).unwrap_err().to_string();
-            assert!(err.contains("scan_7.ply") && err.contains(want), "{err} (wanted '{want}')");
+            let err = parse_ply(&bytes, Path::new("scan_7.ply"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("scan_7.ply") && err.contains(want),
+                "{err} (wanted '{want}')"
+            );
         }
     }
 
     #[test]
     fn missing_file_names_the_path() {
-        let err = read_ply(Path::new("/nonexistent/dir/x.ply")).unwrap_err().to_string();
+        let err = read_ply(Path::new("/nonexistent/dir/x.ply"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("/nonexistent/dir/x.ply"), "{err}");
     }
 }

@@ -40,10 +40,16 @@ impl Default for SamplingConfig {
 impl SamplingConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !(self.near_sigma_m.is_finite() && self.near_sigma_m >= 0.0) {
-            return Err(format!("near_sigma_m {} must be finite and ≥ 0", self.near_sigma_m));
+            return Err(format!(
+                "near_sigma_m {} must be finite and ≥ 0",
+                self.near_sigma_m
+            ));
         }
         if !(self.box_scale.is_finite() && self.box_scale > 0.0) {
-            return Err(format!("box_scale {} must be finite and > 0", self.box_scale));
+            return Err(format!(
+                "box_scale {} must be finite and > 0",
+                self.box_scale
+            ));
         }
         Ok(())
     }
@@ -61,7 +67,11 @@ pub struct TrainingSamples {
 
 /// Draws the training points of one frame; same frame, config and seed give
 /// the same samples. A frame without points gives empty surface and near sets.
-pub fn sample_training_points(frame: &ScanFrame, cfg: &SamplingConfig, seed: u64) -> TrainingSamples {
+pub fn sample_training_points(
+    frame: &ScanFrame,
+    cfg: &SamplingConfig,
+    seed: u64,
+) -> TrainingSamples {
     let mut rng = Rng::new(seed);
     let n = frame.points.len();
     let mut out = TrainingSamples::default();
@@ -73,7 +83,11 @@ pub fn sample_training_points(frame: &ScanFrame, cfg: &SamplingConfig, seed: u64
     out.surface_normals = picks.iter().map(|&i| frame.normals[i]).collect();
     out.near = (0..cfg.near_points)
         .map(|k| {
-            let base = if picks.is_empty() { frame.points[rng.below(n)] } else { out.surface[k % picks.len()] };
+            let base = if picks.is_empty() {
+                frame.points[rng.below(n)]
+            } else {
+                out.surface[k % picks.len()]
+            };
             base + rng.normal3() * cfg.near_sigma_m
         })
         .collect();
@@ -81,7 +95,14 @@ pub fn sample_training_points(frame: &ScanFrame, cfg: &SamplingConfig, seed: u64
     let centre = (lo + hi) * 0.5;
     let half = (hi - lo) * 0.5 * cfg.box_scale;
     out.uniform = (0..cfg.uniform_points)
-        .map(|_| centre + Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)) * half)
+        .map(|_| {
+            centre
+                + Vec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                ) * half
+        })
         .collect();
     out
 }
@@ -93,15 +114,25 @@ mod tests {
 
     fn frame() -> ScanFrame {
         let mut rng = Rng::new(9);
-        let points: Vec<Vec3> = (0..2000).map(|_| rng.unit3() * Vec3::new(0.3, 0.9, 0.2) + Vec3::new(0.0, 1.0, 0.0)).collect();
+        let points: Vec<Vec3> = (0..2000)
+            .map(|_| rng.unit3() * Vec3::new(0.3, 0.9, 0.2) + Vec3::new(0.0, 1.0, 0.0))
+            .collect();
         let normals = points.iter().map(|p| (*p - Vec3::Y).normalize()).collect();
-        ScanFrame { points, normals, pose: Pose::rest(24), name: "f".into() }
+        ScanFrame {
+            points,
+            normals,
+            pose: Pose::rest(24),
+            name: "f".into(),
+        }
     }
 
     #[test]
     fn defaults_are_the_papers_and_sets_have_their_statistics() {
         let cfg = SamplingConfig::default();
-        assert_eq!((cfg.surface_points, cfg.near_points, cfg.uniform_points), (5000, 5000, 5000));
+        assert_eq!(
+            (cfg.surface_points, cfg.near_points, cfg.uniform_points),
+            (5000, 5000, 5000)
+        );
         let f = frame();
         let s = sample_training_points(&f, &cfg, 1);
         assert_eq!(s.surface.len(), 5000);
@@ -113,7 +144,12 @@ mod tests {
             assert_eq!(f.normals[i], *n);
         }
         // Near offsets: mean ≈ 0, per-axis std ≈ 0.1 m.
-        let d: Vec<Vec3> = s.near.iter().zip(&s.surface).map(|(a, b)| *a - *b).collect();
+        let d: Vec<Vec3> = s
+            .near
+            .iter()
+            .zip(&s.surface)
+            .map(|(a, b)| *a - *b)
+            .collect();
         let mean = d.iter().copied().sum::<Vec3>() / 5000.0;
         let var = d.iter().map(|v| (*v - mean) * (*v - mean)).sum::<Vec3>() / 5000.0;
         assert!(mean.abs().max_element() < 0.01, "{mean}");
@@ -126,15 +162,25 @@ mod tests {
         let (ulo, uhi) = crate::mesh::bounds(&s.uniform).unwrap();
         assert!(((ulo - (c - h)).abs().max_element()) < 0.02);
         assert!(((uhi - (c + h)).abs().max_element()) < 0.02);
-        assert!(s.uniform.iter().all(|p| (*p - c).abs().cmple(h + 1e-6).all()));
+        assert!(
+            s.uniform
+                .iter()
+                .all(|p| (*p - c).abs().cmple(h + 1e-6).all())
+        );
     }
 
     #[test]
     fn seeded_and_deterministic() {
         let f = frame();
         let cfg = SamplingConfig::default();
-        assert_eq!(sample_training_points(&f, &cfg, 4), sample_training_points(&f, &cfg, 4));
-        assert_ne!(sample_training_points(&f, &cfg, 4), sample_training_points(&f, &cfg, 5));
+        assert_eq!(
+            sample_training_points(&f, &cfg, 4),
+            sample_training_points(&f, &cfg, 4)
+        );
+        assert_ne!(
+            sample_training_points(&f, &cfg, 4),
+            sample_training_points(&f, &cfg, 5)
+        );
     }
 
     #[test]
@@ -142,6 +188,13 @@ mod tests {
         assert!(toml::from_str::<SamplingConfig>("near_sigma = 0.1").is_err());
         let c: SamplingConfig = toml::from_str("surface_points = 10").unwrap();
         assert_eq!(c.near_points, 5000);
-        assert!(SamplingConfig { near_sigma_m: f32::NAN, ..Default::default() }.validate().is_err());
+        assert!(
+            SamplingConfig {
+                near_sigma_m: f32::NAN,
+                ..Default::default()
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

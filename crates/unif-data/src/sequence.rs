@@ -126,7 +126,11 @@ pub fn read_mesh(path: &Path, to_metres: f32) -> Result<Mesh, DataError> {
 pub fn bone_segments(skeleton: &Skeleton, pose: &Pose) -> Vec<(Vec3, Vec3)> {
     match skeleton.forward_kinematics(pose) {
         Ok(posed) => (1..skeleton.len())
-            .filter_map(|j| skeleton.parent(j).map(|p| (posed.joints[p], posed.joints[j])))
+            .filter_map(|j| {
+                skeleton
+                    .parent(j)
+                    .map(|p| (posed.joints[p], posed.joints[j]))
+            })
             .collect(),
         Err(_) => Vec::new(),
     }
@@ -168,11 +172,18 @@ pub fn load_sequence_filtered(
 ) -> Result<Sequence, DataError> {
     use rayon::prelude::*;
     let m = Manifest::read(manifest_path)?;
-    let root = manifest_path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let root = manifest_path
+        .parent()
+        .unwrap_or(Path::new("."))
+        .to_path_buf();
     let skeleton = Skeleton::new(
         m.skeleton.joint_names.clone(),
         m.skeleton.parents.clone(),
-        m.skeleton.rest_joints_m.iter().map(|a| Vec3::from_array(*a)).collect(),
+        m.skeleton
+            .rest_joints_m
+            .iter()
+            .map(|a| Vec3::from_array(*a))
+            .collect(),
     )
     .map_err(|source| DataError::Skeleton {
         path: manifest_path.to_path_buf(),
@@ -262,7 +273,11 @@ impl SequenceWriter {
                 skeleton: SkeletonEntry {
                     joint_names: skeleton.names().to_vec(),
                     parents: skeleton.parents().to_vec(),
-                    rest_joints_m: skeleton.rest_joints().iter().map(|v| v.to_array()).collect(),
+                    rest_joints_m: skeleton
+                        .rest_joints()
+                        .iter()
+                        .map(|v| v.to_array())
+                        .collect(),
                 },
                 split: None,
                 clips: Vec::new(),
@@ -305,7 +320,10 @@ impl SequenceWriter {
         if pose.local_axis_angles.len() != joints {
             return Err(DataError::invalid(
                 &self.dir,
-                format!("frame '{name}': pose has {} joints, skeleton {joints}", pose.local_axis_angles.len()),
+                format!(
+                    "frame '{name}': pose has {} joints, skeleton {joints}",
+                    pose.local_axis_angles.len()
+                ),
             ));
         }
         let scan_rel = format!("scans/{name}.ply");
@@ -318,13 +336,22 @@ impl SequenceWriter {
             }
             None => None,
         };
-        self.manifest.clips.last_mut().unwrap().frames.push(FrameEntry {
-            name: name.into(),
-            scan: scan_rel,
-            mesh: mesh_rel,
-            pose: pose.local_axis_angles.iter().map(|v| v.to_array()).collect(),
-            root_translation_m: pose.root_translation.to_array(),
-        });
+        self.manifest
+            .clips
+            .last_mut()
+            .unwrap()
+            .frames
+            .push(FrameEntry {
+                name: name.into(),
+                scan: scan_rel,
+                mesh: mesh_rel,
+                pose: pose
+                    .local_axis_angles
+                    .iter()
+                    .map(|v| v.to_array())
+                    .collect(),
+                root_translation_m: pose.root_translation.to_array(),
+            });
         self.manifest.frame_count += 1;
         Ok(())
     }

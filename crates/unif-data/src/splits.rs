@@ -49,7 +49,10 @@ impl SplitConfig {
             return Err("split strides must be at least 1".into());
         }
         if !(self.train_fraction > 0.0 && self.train_fraction <= 1.0) {
-            return Err(format!("train_fraction {} is not in (0, 1]", self.train_fraction));
+            return Err(format!(
+                "train_fraction {} is not in (0, 1]",
+                self.train_fraction
+            ));
         }
         Ok(())
     }
@@ -75,7 +78,10 @@ pub struct ClipSpan {
 pub fn clip_split(clips: &[ClipSpan], cfg: &SplitConfig) -> Split {
     let n = clips.len();
     let train_clip: Vec<bool> = if n > 0 && clips.iter().all(|c| c.role.is_some()) {
-        clips.iter().map(|c| c.role == Some(ClipRole::Train)).collect()
+        clips
+            .iter()
+            .map(|c| c.role == Some(ClipRole::Train))
+            .collect()
     } else {
         let mut order: Vec<usize> = (0..n).collect();
         let mut rng = Rng::new(cfg.seed);
@@ -97,7 +103,9 @@ pub fn clip_split(clips: &[ClipSpan], cfg: &SplitConfig) -> Split {
     for (clip, &train) in clips.iter().zip(&train_clip) {
         let len = clip.frames.len();
         if train {
-            split.train.extend((0..len).step_by(cfg.stride).map(|i| clip.frames.start + i));
+            split
+                .train
+                .extend((0..len).step_by(cfg.stride).map(|i| clip.frames.start + i));
             split.interpolation.extend(
                 (cfg.interpolation_offset..len)
                     .step_by(cfg.stride)
@@ -126,7 +134,9 @@ pub fn clothseq_split(frame_count: usize, cfg: &SplitConfig) -> Split {
             .step_by(cfg.stride)
             .filter(|i| i % cfg.stride != 0)
             .collect(),
-        extrapolation: (cut..frame_count).step_by(cfg.extrapolation_stride).collect(),
+        extrapolation: (cut..frame_count)
+            .step_by(cfg.extrapolation_stride)
+            .collect(),
     }
 }
 
@@ -139,7 +149,11 @@ mod tests {
         lens.iter()
             .enumerate()
             .map(|(i, &l)| {
-                let c = ClipSpan { name: format!("c{i}"), frames: start..start + l, role: None };
+                let c = ClipSpan {
+                    name: format!("c{i}"),
+                    frames: start..start + l,
+                    role: None,
+                };
                 start += l;
                 c
             })
@@ -151,7 +165,9 @@ mod tests {
         let cs = clips(&[30, 25, 40, 12, 33]);
         let s = clip_split(&cs, &SplitConfig::default());
         // 4 of 5 clips train.
-        let train_clips: Vec<usize> = (0..5).filter(|&c| s.train.contains(&cs[c].frames.start)).collect();
+        let train_clips: Vec<usize> = (0..5)
+            .filter(|&c| s.train.contains(&cs[c].frames.start))
+            .collect();
         assert_eq!(train_clips.len(), 4);
         let held = (0..5).find(|c| !train_clips.contains(c)).unwrap();
         assert_eq!(s.extrapolation, cs[held].frames.clone().collect::<Vec<_>>());
@@ -159,13 +175,21 @@ mod tests {
             let f = &cs[c].frames;
             for i in f.clone() {
                 let local = i - f.start;
-                assert_eq!(s.train.contains(&i), local % 10 == 0);
+                assert_eq!(s.train.contains(&i), local.is_multiple_of(10));
                 assert_eq!(s.interpolation.contains(&i), local % 10 == 5);
             }
         }
         // Same seed, same split; another seed shuffles differently for some seed.
         assert_eq!(clip_split(&cs, &SplitConfig::default()), s);
-        let differs = (1..20).any(|seed| clip_split(&cs, &SplitConfig { seed, ..Default::default() }) != s);
+        let differs = (1..20).any(|seed| {
+            clip_split(
+                &cs,
+                &SplitConfig {
+                    seed,
+                    ..Default::default()
+                },
+            ) != s
+        });
         assert!(differs);
     }
 
@@ -175,11 +199,18 @@ mod tests {
         cs[0].role = Some(ClipRole::Extrapolation);
         cs[1].role = Some(ClipRole::Train);
         cs[2].role = Some(ClipRole::Train);
-        let cfg = SplitConfig { stride: 2, interpolation_offset: 1, ..Default::default() };
+        let cfg = SplitConfig {
+            stride: 2,
+            interpolation_offset: 1,
+            ..Default::default()
+        };
         let s = clip_split(&cs, &cfg);
         assert_eq!(s.extrapolation, (0..10).collect::<Vec<_>>());
         assert_eq!(s.train, vec![10, 12, 14, 16, 18, 20, 22, 24, 26, 28]);
-        assert_eq!(s.interpolation, vec![11, 13, 15, 17, 19, 21, 23, 25, 27, 29]);
+        assert_eq!(
+            s.interpolation,
+            vec![11, 13, 15, 17, 19, 21, 23, 25, 27, 29]
+        );
     }
 
     #[test]
@@ -195,6 +226,13 @@ mod tests {
         assert!(toml::from_str::<SplitConfig>("strid = 3").is_err());
         let c: SplitConfig = toml::from_str("stride = 3").unwrap();
         assert_eq!(c.interpolation_offset, 5);
-        assert!(SplitConfig { stride: 0, ..Default::default() }.validate().is_err());
+        assert!(
+            SplitConfig {
+                stride: 0,
+                ..Default::default()
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

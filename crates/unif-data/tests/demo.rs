@@ -13,7 +13,11 @@ fn demo_sequence_is_generated_once_and_loads() {
     assert!(is_valid_generated(&dir, &GeneratorConfig::demo()));
     let stamp = std::fs::metadata(&manifest).unwrap().modified().unwrap();
     ensure_demo_sequence(&dir).unwrap();
-    assert_eq!(std::fs::metadata(&manifest).unwrap().modified().unwrap(), stamp, "reused, not rewritten");
+    assert_eq!(
+        std::fs::metadata(&manifest).unwrap().modified().unwrap(),
+        stamp,
+        "reused, not rewritten"
+    );
     eprintln!("demo generated in {first:?}");
 
     let seq = load_sequence(&manifest).unwrap();

@@ -14,7 +14,12 @@ fn sphere_scan(n: usize, centre: Vec3, seed: u64) -> Mesh {
     let mut rng = unif_data::rng::Rng::new(seed);
     let v: Vec<Vec3> = (0..n).map(|_| centre + rng.unit3() * 0.2).collect();
     let normals = v.iter().map(|p| (*p - centre).normalize()).collect();
-    Mesh { vertices: v, faces: vec![], normals: Some(normals), colors: None }
+    Mesh {
+        vertices: v,
+        faces: vec![],
+        normals: Some(normals),
+        colors: None,
+    }
 }
 
 fn pose(k: f32) -> Pose {
@@ -33,11 +38,17 @@ fn write_small(dir: &Path, ascii: bool) -> std::path::PathBuf {
     w.begin_clip("a", Some(ClipRole::Train));
     for i in 0..3 {
         let gt = unif_data::mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
-        w.add_frame(&format!("a_{i}"), &sphere_scan(300, Vec3::new(0.0, i as f32, 0.0), i), &pose(i as f32), Some(&gt))
-            .unwrap();
+        w.add_frame(
+            &format!("a_{i}"),
+            &sphere_scan(300, Vec3::new(0.0, i as f32, 0.0), i),
+            &pose(i as f32),
+            Some(&gt),
+        )
+        .unwrap();
     }
     w.begin_clip("b", Some(ClipRole::Extrapolation));
-    w.add_frame("b_0", &sphere_scan(200, Vec3::ZERO, 9), &pose(5.0), None).unwrap();
+    w.add_frame("b_0", &sphere_scan(200, Vec3::ZERO, 9), &pose(5.0), None)
+        .unwrap();
     w.finish().unwrap()
 }
 
@@ -56,10 +67,17 @@ fn written_sequences_load_back_exactly() {
             assert_eq!(seq.frames[i].points, want.vertices);
             assert_eq!(seq.frames[i].pose, pose(i as f32));
             assert_eq!(seq.frame_info[i].normal_source, NormalSource::File);
-            for (a, b) in seq.frames[i].normals.iter().zip(want.normals.as_ref().unwrap()) {
+            for (a, b) in seq.frames[i]
+                .normals
+                .iter()
+                .zip(want.normals.as_ref().unwrap())
+            {
                 assert!((*a - *b).length() < 1e-6);
             }
-            assert_eq!(seq.ground_truth_mesh(i).unwrap().unwrap().faces, vec![[0, 1, 2]]);
+            assert_eq!(
+                seq.ground_truth_mesh(i).unwrap().unwrap().faces,
+                vec![[0, 1, 2]]
+            );
         }
         assert!(seq.ground_truth_mesh(3).unwrap().is_none());
         let split = seq.split(None);
@@ -91,7 +109,12 @@ fn millimetre_scans_without_normals_are_scaled_and_get_estimated_outward_normals
         })
         .collect();
     let s = Mesh::new(pts.iter().map(|p| *p * 1000.0).collect(), vec![]);
-    write_ply(&dir.join("scans/a_0.ply"), &s, PlyFormat::BinaryLittleEndian).unwrap();
+    write_ply(
+        &dir.join("scans/a_0.ply"),
+        &s,
+        PlyFormat::BinaryLittleEndian,
+    )
+    .unwrap();
     let seq = load_sequence(&manifest).unwrap();
     assert_eq!(seq.frame_info[0].normal_source, NormalSource::Estimated);
     let f = &seq.frames[0];
@@ -119,10 +142,21 @@ fn bad_manifests_and_scans_are_clear_errors() {
         f(&mut v);
         std::fs::write(&manifest, serde_json::to_string(&v).unwrap()).unwrap();
     };
-    edit(&|v| v["clips"][0]["frames"][1]["pose"].as_array_mut().unwrap().truncate(23));
-    expect_err(&manifest, &["sequence.json", "a_1", "23 joint rotations", "24 joints"]);
+    edit(&|v| {
+        v["clips"][0]["frames"][1]["pose"]
+            .as_array_mut()
+            .unwrap()
+            .truncate(23)
+    });
+    expect_err(
+        &manifest,
+        &["sequence.json", "a_1", "23 joint rotations", "24 joints"],
+    );
     edit(&|v| v["frame_count"] = 7.into());
-    expect_err(&manifest, &["sequence.json", "frame_count says 7", "list 4"]);
+    expect_err(
+        &manifest,
+        &["sequence.json", "frame_count says 7", "list 4"],
+    );
     edit(&|v| v["skeleton"]["parents"][3] = 5.into());
     expect_err(&manifest, &["sequence.json", "bad skeleton"]);
     edit(&|v| v["colour"] = "red".into());
@@ -137,7 +171,12 @@ fn bad_manifests_and_scans_are_clear_errors() {
     std::fs::write(&manifest, &text).unwrap();
     std::fs::remove_file(dir.join("scans/a_2.ply")).unwrap();
     expect_err(&manifest, &["a_2.ply"]);
-    write_ply(&dir.join("scans/a_2.ply"), &Mesh::default(), PlyFormat::Ascii).unwrap();
+    write_ply(
+        &dir.join("scans/a_2.ply"),
+        &Mesh::default(),
+        PlyFormat::Ascii,
+    )
+    .unwrap();
     expect_err(&manifest, &["a_2.ply", "no points"]);
     let mut nan = sphere_scan(10, Vec3::ZERO, 1);
     nan.vertices[4].y = f32::NAN;

@@ -67,36 +67,62 @@ fn preset(name: &str) -> Result<GeneratorConfig> {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Generate { config, preset: p, out } => {
+        Command::Generate {
+            config,
+            preset: p,
+            out,
+        } => {
             let cfg = match (config, p) {
                 (Some(path), _) => {
-                    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+                    let text = std::fs::read_to_string(&path)
+                        .with_context(|| format!("reading {}", path.display()))?;
                     toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
                 }
                 (None, Some(p)) => preset(&p)?,
                 (None, None) => bail!("give --config or --preset"),
             };
             let t = std::time::Instant::now();
-            let manifest = generate_sequence(&cfg, &out).with_context(|| format!("generating into {}", out.display()))?;
+            let manifest = generate_sequence(&cfg, &out)
+                .with_context(|| format!("generating into {}", out.display()))?;
             let frames: usize = cfg.clips.iter().map(|c| c.frames).sum();
-            tracing::info!("wrote {} ({frames} frames) in {:.1} s", manifest.display(), t.elapsed().as_secs_f32());
+            tracing::info!(
+                "wrote {} ({frames} frames) in {:.1} s",
+                manifest.display(),
+                t.elapsed().as_secs_f32()
+            );
             println!("{}", manifest.display());
         }
         Command::PrintConfig { preset: p } => {
             print!("{}", toml::to_string(&preset(&p)?)?);
         }
-        Command::Preview { manifest, frames, scans, size, out } => {
-            let seq = unif_data::load_sequence(&manifest).with_context(|| format!("loading {}", manifest.display()))?;
+        Command::Preview {
+            manifest,
+            frames,
+            scans,
+            size,
+            out,
+        } => {
+            let seq = unif_data::load_sequence(&manifest)
+                .with_context(|| format!("loading {}", manifest.display()))?;
             let mut meshes = Vec::new();
             for &f in &frames {
                 if f >= seq.frames.len() {
-                    bail!("frame {f} is out of range: the sequence has {} frames", seq.frames.len());
+                    bail!(
+                        "frame {f} is out of range: the sequence has {} frames",
+                        seq.frames.len()
+                    );
                 }
                 let m = if scans {
                     let fr = &seq.frames[f];
-                    unif_data::Mesh { vertices: fr.points.clone(), faces: vec![], normals: Some(fr.normals.clone()), colors: None }
+                    unif_data::Mesh {
+                        vertices: fr.points.clone(),
+                        faces: vec![],
+                        normals: Some(fr.normals.clone()),
+                        colors: None,
+                    }
                 } else {
-                    seq.ground_truth_mesh(f)?.with_context(|| format!("frame {f} has no ground-truth mesh"))?
+                    seq.ground_truth_mesh(f)?
+                        .with_context(|| format!("frame {f} has no ground-truth mesh"))?
                 };
                 meshes.push(m);
             }
@@ -109,7 +135,9 @@ fn run(cli: Cli) -> Result<()> {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     match run(Cli::parse()) {

@@ -13,15 +13,15 @@ use crate::mesh::Mesh;
 /// Joints whose bend makes folds, with the fold amplitude (metres) at full
 /// bend and the radius (metres) of the region around the joint they affect.
 const FOLD_JOINTS: [(usize, f32, f32); 12] = [
-    (18, 0.009, 0.13),  // elbows
+    (18, 0.009, 0.13), // elbows
     (19, 0.009, 0.13),
-    (16, 0.008, 0.12),  // shoulders (armpit and sleeve top)
+    (16, 0.008, 0.12), // shoulders (armpit and sleeve top)
     (17, 0.008, 0.12),
-    (4, 0.010, 0.14),   // knees
+    (4, 0.010, 0.14), // knees
     (5, 0.010, 0.14),
-    (1, 0.009, 0.15),   // hips (groin, seat)
+    (1, 0.009, 0.15), // hips (groin, seat)
     (2, 0.009, 0.15),
-    (3, 0.008, 0.16),   // spine bends and twists: belly and back
+    (3, 0.008, 0.16), // spine bends and twists: belly and back
     (6, 0.008, 0.16),
     (9, 0.006, 0.16),
     (0, 0.004, 0.14),
@@ -81,7 +81,8 @@ pub fn pose_avatar(skeleton: &Skeleton, avatar: &RestAvatar, pose: &Pose) -> Mes
                 // up around the limb, phase shifting with the bend direction.
                 let axis = pose.local_axis_angles[jt].normalize_or_zero();
                 let q = rest_v - rest[jt];
-                let ring = (q.length() * TAU_OVER_FOLD + 3.0 * axis.dot(q.normalize_or_zero())).sin();
+                let ring =
+                    (q.length() * TAU_OVER_FOLD + 3.0 * axis.dot(q.normalize_or_zero())).sin();
                 let cross = (q.x * 37.0 + q.z * 23.0 - q.y * 11.0).sin();
                 d += amp * strength * near * (0.7 * ring + 0.3 * cross);
             }

@@ -122,16 +122,35 @@ impl BodyModel {
         add(0, ell(j[0] + v(0.0, -0.02, -0.01), v(0.155, 0.11, 0.11)));
         for s in [1.0f32, -1.0] {
             let hip = if s > 0.0 { 1 } else { 2 };
-            add(hip, ell(j[hip] + v(-0.012 * s, 0.02, -0.055), v(0.075, 0.085, 0.07))); // glute
+            add(
+                hip,
+                ell(j[hip] + v(-0.012 * s, 0.02, -0.055), v(0.075, 0.085, 0.07)),
+            ); // glute
         }
         add(3, ell(j[3] + v(0.0, 0.0, 0.005), v(0.135, 0.12, 0.1)));
         add(6, ell(j[6] + v(0.0, 0.02, 0.01), v(0.145, 0.13, 0.105)));
         add(9, ell(j[9] + v(0.0, 0.06, -0.005), v(0.165, 0.12, 0.1)));
         for (collar, shoulder) in [(13usize, 16usize), (14, 17)] {
-            add(collar, cap(j[collar] + v(0.0, 0.015, -0.005), j[shoulder] + v(0.0, 0.0, -0.005), 0.065, 0.058));
+            add(
+                collar,
+                cap(
+                    j[collar] + v(0.0, 0.015, -0.005),
+                    j[shoulder] + v(0.0, 0.0, -0.005),
+                    0.065,
+                    0.058,
+                ),
+            );
         }
         // Neck and head.
-        add(12, cap(j[12] + v(0.0, -0.06, 0.0), j[12] + v(0.0, 0.08, 0.02), 0.055, 0.05));
+        add(
+            12,
+            cap(
+                j[12] + v(0.0, -0.06, 0.0),
+                j[12] + v(0.0, 0.08, 0.02),
+                0.055,
+                0.05,
+            ),
+        );
         add(15, ell(j[15] + v(0.0, 0.085, 0.005), v(0.08, 0.105, 0.095)));
         add(15, ell(j[15] + v(0.0, 0.03, 0.06), v(0.05, 0.06, 0.05))); // jaw / face
         // Arms.
@@ -140,14 +159,41 @@ impl BodyModel {
             add(el, cap(j[el], j[wr], 0.04, 0.029));
             let dir = (j[hand] - j[wr]).normalize();
             add(wr, ell(j[wr] + dir * 0.07, v(0.065, 0.022, 0.045)));
-            add(wr, cap(j[wr] + dir * 0.03 + v(0.0, 0.0, 0.035), j[wr] + dir * 0.06 + v(0.0, -0.01, 0.06), 0.014, 0.012)); // thumb
+            add(
+                wr,
+                cap(
+                    j[wr] + dir * 0.03 + v(0.0, 0.0, 0.035),
+                    j[wr] + dir * 0.06 + v(0.0, -0.01, 0.06),
+                    0.014,
+                    0.012,
+                ),
+            ); // thumb
         }
         // Legs and feet.
         for (hip, knee, ankle, foot) in [(1usize, 4usize, 7usize, 10usize), (2, 5, 8, 11)] {
-            add(hip, cap(j[hip] + v(0.0, 0.02, -0.005), j[knee], 0.078, 0.05));
+            add(
+                hip,
+                cap(j[hip] + v(0.0, 0.02, -0.005), j[knee], 0.078, 0.05),
+            );
             add(knee, cap(j[knee], j[ankle], 0.05, 0.033));
-            add(ankle, cap(j[ankle] + v(0.0, -0.03, -0.035), j[foot] + v(0.0, -0.03, 0.06), 0.035, 0.03));
-            add(ankle, cap(j[ankle] + v(0.0, 0.0, -0.01), j[ankle] + v(0.0, -0.04, -0.02), 0.035, 0.035)); // heel
+            add(
+                ankle,
+                cap(
+                    j[ankle] + v(0.0, -0.03, -0.035),
+                    j[foot] + v(0.0, -0.03, 0.06),
+                    0.035,
+                    0.03,
+                ),
+            );
+            add(
+                ankle,
+                cap(
+                    j[ankle] + v(0.0, 0.0, -0.01),
+                    j[ankle] + v(0.0, -0.04, -0.02),
+                    0.035,
+                    0.035,
+                ),
+            ); // heel
         }
         Self {
             parts,
@@ -240,7 +286,11 @@ impl BodyModel {
         // Only the top and the back of the head, never the face.
         let on_top = p.y > h.y + 0.1;
         let at_back = p.z < h.z - 0.005 && p.y > h.y + 0.0;
-        if on_top || at_back { e.sdf(p) } else { f32::INFINITY }
+        if on_top || at_back {
+            e.sdf(p)
+        } else {
+            f32::INFINITY
+        }
     }
 
     fn shoe_sdf(&self, p: Vec3) -> f32 {
@@ -304,7 +354,11 @@ pub fn build_rest_avatar(skeleton: &Skeleton, outfit: Outfit, cell_m: f32) -> Re
     let hi = Vec3::new(0.98, j[15].y + 0.28, 0.32);
     let sdf = |p: Vec3| model.sdf(p);
     let mut mesh = surface_nets(&sdf, lo, hi, cell_m);
-    let materials: Vec<Material> = mesh.vertices.par_iter().map(|&p| model.material(p)).collect();
+    let materials: Vec<Material> = mesh
+        .vertices
+        .par_iter()
+        .map(|&p| model.material(p))
+        .collect();
     let weights = mesh
         .vertices
         .par_iter()
@@ -327,7 +381,9 @@ fn bone_end(skeleton: &Skeleton, j: usize) -> Vec3 {
     let r = skeleton.rest_joints();
     let children = skeleton.children(j);
     if children.is_empty() {
-        let p = skeleton.parent(j).map_or(r[j] + Vec3::Y * 0.1, |p| r[j] + (r[j] - r[p]) * 0.8);
+        let p = skeleton
+            .parent(j)
+            .map_or(r[j] + Vec3::Y * 0.1, |p| r[j] + (r[j] - r[p]) * 0.8);
         return if j == 15 { r[j] + Vec3::Y * 0.18 } else { p };
     }
     // The spine's top splits into neck and collars: follow the neck.
@@ -357,7 +413,12 @@ fn skin_weights(skeleton: &Skeleton, model: &BodyModel, p: Vec3, cloth: bool) ->
     if let Some(par) = skeleton.parent(primary) {
         cand.push(par);
     }
-    cand.extend(skeleton.children(primary).into_iter().filter(|&c| !skeleton.children(c).is_empty() || c == 15));
+    cand.extend(
+        skeleton
+            .children(primary)
+            .into_iter()
+            .filter(|&c| !skeleton.children(c).is_empty() || c == 15),
+    );
     let power = if cloth { 4 } else { 8 };
     let mut ws: Vec<(usize, f32)> = cand
         .iter()

@@ -47,7 +47,8 @@ pub fn surface_nets(f: &(dyn Fn(Vec3) -> f32 + Sync), lo: Vec3, hi: Vec3, cell: 
                     let (a, b) = (corners[c], corners[c | d]);
                     if (a < 0.0) != (b < 0.0) {
                         let t = a / (a - b);
-                        let pa = Vec3::new((c & 1) as f32, ((c >> 1) & 1) as f32, ((c >> 2) & 1) as f32);
+                        let pa =
+                            Vec3::new((c & 1) as f32, ((c >> 1) & 1) as f32, ((c >> 2) & 1) as f32);
                         let mut pb = pa;
                         pb[axis] += 1.0;
                         sum += pa + (pb - pa) * t;
@@ -105,11 +106,17 @@ pub fn surface_nets(f: &(dyn Fn(Vec3) -> f32 + Sync), lo: Vec3, hi: Vec3, cell: 
                     let base = [i as i64, j as i64, k as i64];
                     let mut quad = [0u32; 4];
                     let mut ok = true;
-                    for (q, (du, dw)) in [(-1, -1), (0, -1), (0, 0), (-1, 0)].into_iter().enumerate() {
+                    for (q, (du, dw)) in
+                        [(-1, -1), (0, -1), (0, 0), (-1, 0)].into_iter().enumerate()
+                    {
                         let mut c = base;
                         c[u] += du;
                         c[w] += dw;
-                        if c.iter().any(|&x| x < 0) || c[0] as usize >= cx || c[1] as usize >= cy || c[2] as usize >= cz {
+                        if c.iter().any(|&x| x < 0)
+                            || c[0] as usize >= cx
+                            || c[1] as usize >= cy
+                            || c[2] as usize >= cz
+                        {
                             ok = false;
                             break;
                         }
@@ -165,7 +172,11 @@ mod tests {
         }
         // Area close to 4πr².
         let area = 4.0 * std::f32::consts::PI * r * r;
-        assert!((m.area() - area).abs() / area < 0.02, "{} vs {area}", m.area());
+        assert!(
+            (m.area() - area).abs() / area < 0.02,
+            "{} vs {area}",
+            m.area()
+        );
         // Watertight: every edge is shared by exactly two faces, in opposite directions.
         let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
         for f in &m.faces {
@@ -174,7 +185,10 @@ mod tests {
                 *edges.entry((a.min(b), a.max(b))).or_default() += if a < b { 1 } else { -1 };
             }
         }
-        assert!(edges.values().all(|&c| c == 0), "an edge is not shared by two opposite faces");
+        assert!(
+            edges.values().all(|&c| c == 0),
+            "an edge is not shared by two opposite faces"
+        );
         // Outward normals.
         for (v, n) in m.vertices.iter().zip(m.vertex_normals_from_faces()) {
             assert!(n.dot(v.normalize()) > 0.9);

@@ -105,11 +105,33 @@ impl GeneratorConfig {
                 ..ScanConfig::default()
             },
             clips: vec![
-                ClipSpec { motion: Motion::Walk, frames: 12, cycles: 1.0, amplitude: 1.0, role: None },
-                ClipSpec { motion: Motion::Squat, frames: 12, cycles: 1.0, amplitude: 0.8, role: None },
-                ClipSpec { motion: Motion::ArmsOverheadExtreme, frames: 8, cycles: 1.0, amplitude: 1.0, role: None },
+                ClipSpec {
+                    motion: Motion::Walk,
+                    frames: 12,
+                    cycles: 1.0,
+                    amplitude: 1.0,
+                    role: None,
+                },
+                ClipSpec {
+                    motion: Motion::Squat,
+                    frames: 12,
+                    cycles: 1.0,
+                    amplitude: 0.8,
+                    role: None,
+                },
+                ClipSpec {
+                    motion: Motion::ArmsOverheadExtreme,
+                    frames: 8,
+                    cycles: 1.0,
+                    amplitude: 1.0,
+                    role: None,
+                },
             ],
-            split: SplitConfig { stride: 2, interpolation_offset: 1, ..SplitConfig::default() },
+            split: SplitConfig {
+                stride: 2,
+                interpolation_offset: 1,
+                ..SplitConfig::default()
+            },
             ground_truth_meshes: true,
         }
     }
@@ -118,13 +140,32 @@ impl GeneratorConfig {
     /// short sleeves + skirt. Six training clips and three extrapolation
     /// clips; paper split (stride 10).
     pub fn benchmark(long: bool) -> Self {
-        let c = |motion, frames, cycles, amplitude| ClipSpec { motion, frames, cycles, amplitude, role: None };
+        let c = |motion, frames, cycles, amplitude| ClipSpec {
+            motion,
+            frames,
+            cycles,
+            amplitude,
+            role: None,
+        };
         Self {
-            name: if long { "synthetic-long-sleeves-trousers" } else { "synthetic-short-sleeves-skirt" }.into(),
+            name: if long {
+                "synthetic-long-sleeves-trousers"
+            } else {
+                "synthetic-short-sleeves-skirt"
+            }
+            .into(),
             seed: if long { 11 } else { 12 },
             outfit: Outfit {
-                top: if long { Top::LongSleeves } else { Top::ShortSleeves },
-                bottom: if long { Bottom::Trousers } else { Bottom::Skirt },
+                top: if long {
+                    Top::LongSleeves
+                } else {
+                    Top::ShortSleeves
+                },
+                bottom: if long {
+                    Bottom::Trousers
+                } else {
+                    Bottom::Skirt
+                },
                 ..Outfit::default()
             },
             mesh_cell_m: 0.006,
@@ -140,7 +181,10 @@ impl GeneratorConfig {
                 c(Motion::HighKickExtreme, 30, 1.0, 1.0),
                 c(Motion::LungeExtreme, 30, 1.0, 1.0),
             ],
-            split: SplitConfig { extrapolation_stride: 3, ..SplitConfig::default() },
+            split: SplitConfig {
+                extrapolation_stride: 3,
+                ..SplitConfig::default()
+            },
             ground_truth_meshes: true,
         }
     }
@@ -155,7 +199,11 @@ pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, D
     writer.set_split(cfg.split.clone());
     let mut frame_index = 0u64;
     for clip in &cfg.clips {
-        let role = clip.role.unwrap_or(if clip.motion.is_extreme() { ClipRole::Extrapolation } else { ClipRole::Train });
+        let role = clip.role.unwrap_or(if clip.motion.is_extreme() {
+            ClipRole::Extrapolation
+        } else {
+            ClipRole::Train
+        });
         writer.begin_clip(clip.motion.name(), Some(role));
         for f in 0..clip.frames {
             let t = clip.cycles * f as f32 / clip.frames as f32;
@@ -168,9 +216,13 @@ pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, D
         }
     }
     let manifest = writer.finish()?;
-    let stamp = Stamp { generator_version: GENERATOR_VERSION, config: cfg.clone() };
+    let stamp = Stamp {
+        generator_version: GENERATOR_VERSION,
+        config: cfg.clone(),
+    };
     let stamp_path = dir.join(STAMP_FILE);
-    let text = serde_json::to_string_pretty(&stamp).map_err(|e| DataError::invalid(&stamp_path, e.to_string()))?;
+    let text = serde_json::to_string_pretty(&stamp)
+        .map_err(|e| DataError::invalid(&stamp_path, e.to_string()))?;
     std::fs::write(&stamp_path, text).map_err(|e| DataError::io(&stamp_path, e))?;
     Ok(manifest)
 }
@@ -269,4 +321,3 @@ pub fn demo_sequence_dir() -> Result<PathBuf, DataError> {
 pub fn demo_manifest() -> Result<PathBuf, DataError> {
     Ok(demo_sequence_dir()?.join(MANIFEST_FILE))
 }
-

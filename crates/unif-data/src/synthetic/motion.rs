@@ -131,7 +131,11 @@ fn relaxed(b: &mut Builder) {
 /// Leg flexion at the hip (positive: thigh forward), the knee (positive:
 /// shin back) and the ankle, for side `s` (+1 left, −1 right).
 fn leg(b: &mut Builder, left: bool, hip: f32, knee: f32, ankle: f32) {
-    let (h, k, a) = if left { (L_HIP, L_KNEE, L_ANKLE) } else { (R_HIP, R_KNEE, R_ANKLE) };
+    let (h, k, a) = if left {
+        (L_HIP, L_KNEE, L_ANKLE)
+    } else {
+        (R_HIP, R_KNEE, R_ANKLE)
+    };
     b.rot(h, rx(-hip)).rot(k, rx(knee)).rot(a, rx(ankle));
 }
 
@@ -168,8 +172,10 @@ pub fn pose_at(motion: Motion, t: f32, amplitude: f32) -> Pose {
             // Lateral raise: from hanging to about horizontal, the arms out of phase.
             let l = 0.5 - 0.5 * w.cos();
             let r = 0.5 - 0.5 * (w + 0.8).cos();
-            b.rot(L_SHOULDER, rz(1.15 * a * l)).rot(R_SHOULDER, rz(-1.15 * a * r));
-            b.rot(L_ELBOW, ry(-0.6 * a * l)).rot(R_ELBOW, ry(0.6 * a * r));
+            b.rot(L_SHOULDER, rz(1.15 * a * l))
+                .rot(R_SHOULDER, rz(-1.15 * a * r));
+            b.rot(L_ELBOW, ry(-0.6 * a * l))
+                .rot(R_ELBOW, ry(0.6 * a * r));
             b.rot(SPINE3, rz(0.06 * a * (l - r)));
         }
         Motion::Squat => {
@@ -186,7 +192,9 @@ pub fn pose_at(motion: Motion, t: f32, amplitude: f32) -> Pose {
         Motion::TorsoTwist => {
             relaxed(&mut b);
             let s = a * w.sin();
-            b.rot(SPINE1, ry(0.22 * s)).rot(SPINE2, ry(0.22 * s)).rot(SPINE3, ry(0.2 * s));
+            b.rot(SPINE1, ry(0.22 * s))
+                .rot(SPINE2, ry(0.22 * s))
+                .rot(SPINE3, ry(0.2 * s));
             b.rot(NECK, ry(-0.15 * s));
             b.rot(L_ELBOW, ry(-0.7 * a)).rot(R_ELBOW, ry(0.7 * a));
             arm_swing(&mut b, true, 0.3 * s);
@@ -214,11 +222,14 @@ pub fn pose_at(motion: Motion, t: f32, amplitude: f32) -> Pose {
         }
         Motion::ArmsOverheadExtreme => {
             let u = 0.5 - 0.5 * w.cos();
-            b.rot(L_SHOULDER, rz(0.9 + 0.35 * u)).rot(R_SHOULDER, rz(-0.9 - 0.35 * u));
+            b.rot(L_SHOULDER, rz(0.9 + 0.35 * u))
+                .rot(R_SHOULDER, rz(-0.9 - 0.35 * u));
             b.rot(L_COLLAR, rz(0.25)).rot(R_COLLAR, rz(-0.25));
             b.rot(L_ELBOW, ry(-0.2)).rot(R_ELBOW, ry(0.2));
             let side = 0.35 * a * w.sin();
-            b.rot(SPINE1, rz(side)).rot(SPINE2, rz(side)).rot(SPINE3, rz(0.7 * side));
+            b.rot(SPINE1, rz(side))
+                .rot(SPINE2, rz(side))
+                .rot(SPINE3, rz(0.7 * side));
             b.rot(L_WRIST, rz(0.3)).rot(R_WRIST, rz(-0.3));
         }
         Motion::HighKickExtreme => {
@@ -236,7 +247,9 @@ pub fn pose_at(motion: Motion, t: f32, amplitude: f32) -> Pose {
             leg(&mut b, true, 1.4 * d, 1.6 * d, -0.3 * d);
             leg(&mut b, false, -0.75 * d, 1.2 * d, 0.3 * d);
             let twist = 0.5 * d;
-            b.rot(SPINE1, ry(twist)).rot(SPINE2, ry(twist)).rot(SPINE3, ry(0.6 * twist));
+            b.rot(SPINE1, ry(twist))
+                .rot(SPINE2, ry(twist))
+                .rot(SPINE3, ry(0.6 * twist));
             b.rot(L_SHOULDER, rz(1.2 * d)).rot(R_SHOULDER, rz(-1.2 * d));
             b.root = Vec3::new(0.0, -0.35 * d, 0.08 * d);
         }
@@ -275,16 +288,29 @@ mod tests {
         // training motion takes them.
         let wrist_y = |m: Motion| {
             (0..16)
-                .map(|i| skel.forward_kinematics(&pose_at(m, i as f32 / 16.0, 1.0)).unwrap().joints[20].y)
+                .map(|i| {
+                    skel.forward_kinematics(&pose_at(m, i as f32 / 16.0, 1.0))
+                        .unwrap()
+                        .joints[20]
+                        .y
+                })
                 .fold(f32::MIN, f32::max)
         };
-        let train_max = [Motion::Walk, Motion::ArmRaise, Motion::Squat, Motion::TorsoTwist, Motion::Kick]
-            .map(wrist_y)
-            .into_iter()
-            .fold(f32::MIN, f32::max);
+        let train_max = [
+            Motion::Walk,
+            Motion::ArmRaise,
+            Motion::Squat,
+            Motion::TorsoTwist,
+            Motion::Kick,
+        ]
+        .map(wrist_y)
+        .into_iter()
+        .fold(f32::MIN, f32::max);
         assert!(wrist_y(Motion::ArmsOverheadExtreme) > train_max + 0.3);
         // Walking hangs the arms down: wrists below the shoulders.
-        let p = skel.forward_kinematics(&pose_at(Motion::Walk, 0.0, 1.0)).unwrap();
+        let p = skel
+            .forward_kinematics(&pose_at(Motion::Walk, 0.0, 1.0))
+            .unwrap();
         assert!(p.joints[20].y < p.joints[16].y - 0.3 && p.joints[21].y < p.joints[17].y - 0.3);
     }
 }

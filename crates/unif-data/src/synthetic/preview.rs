@@ -17,7 +17,11 @@ pub fn render_row(meshes: &[Mesh], size: usize, path: &Path) -> Result<(), DataE
     let mut img = image::RgbImage::new(w as u32, size as u32);
     for (t, tile) in tiles.iter().enumerate() {
         for (k, px) in tile.iter().enumerate() {
-            img.put_pixel((t * size + k % size) as u32, (k / size) as u32, image::Rgb(*px));
+            img.put_pixel(
+                (t * size + k % size) as u32,
+                (k / size) as u32,
+                image::Rgb(*px),
+            );
         }
     }
     img.save(path)
@@ -28,8 +32,14 @@ pub fn render_row(meshes: &[Mesh], size: usize, path: &Path) -> Result<(), DataE
 pub fn render_mesh(mesh: &Mesh, size: usize) -> Vec<[u8; 3]> {
     let (lo, hi) = mesh.bounds().unwrap_or((Vec3::ZERO, Vec3::ONE));
     let centre = (lo + hi) * 0.5;
-    let eye = centre + Vec3::new(1.2, 0.35, 3.6);
-    let cam = Camera { eye, target: centre, fov_y: 0.62, width: size, height: size };
+    let eye = centre + Vec3::new(1.2, 0.1, 3.6);
+    let cam = Camera {
+        eye,
+        target: centre,
+        fov_y: 0.62,
+        width: size,
+        height: size,
+    };
     let bg = [236, 236, 240];
     if !mesh.faces.is_empty() {
         return shade(mesh, &cam, bg);
@@ -39,7 +49,9 @@ pub fn render_mesh(mesh: &Mesh, size: usize) -> Vec<[u8; 3]> {
     let mut depth = vec![f32::INFINITY; size * size];
     let light = (eye - centre).normalize();
     for (i, p) in mesh.vertices.iter().enumerate() {
-        let Some((x, y, z)) = cam.project(*p) else { continue };
+        let Some((x, y, z)) = cam.project(*p) else {
+            continue;
+        };
         let n = mesh.normals.as_ref().map_or(Vec3::Z, |n| n[i]);
         let s = 0.25 + 0.75 * n.dot(light).abs();
         let c = [(90.0 * s) as u8, (140.0 * s) as u8, (200.0 * s) as u8];

@@ -43,7 +43,11 @@ impl Camera {
     /// Unit ray direction through pixel centre (x, y).
     pub fn ray(&self, x: f32, y: f32) -> Vec3 {
         let f = 0.5 * self.height as f32 / (0.5 * self.fov_y).tan();
-        let c = Vec3::new((x - 0.5 * self.width as f32) / f, -(y - 0.5 * self.height as f32) / f, 1.0);
+        let c = Vec3::new(
+            (x - 0.5 * self.width as f32) / f,
+            -(y - 0.5 * self.height as f32) / f,
+            1.0,
+        );
         (self.basis().transpose() * c).normalize()
     }
 }
@@ -67,7 +71,8 @@ pub fn rasterise(mesh: &Mesh, cam: &Camera) -> Frame {
         face: vec![u32::MAX; w * h],
         bary: vec![[0.0; 3]; w * h],
     };
-    let proj: Vec<Option<(f32, f32, f32)>> = mesh.vertices.iter().map(|&v| cam.project(v)).collect();
+    let proj: Vec<Option<(f32, f32, f32)>> =
+        mesh.vertices.iter().map(|&v| cam.project(v)).collect();
     for (fi, f) in mesh.faces.iter().enumerate() {
         let [Some(a), Some(b), Some(c)] = f.map(|i| proj[i as usize]) else {
             continue;
@@ -111,7 +116,10 @@ pub fn rasterise(mesh: &Mesh, cam: &Camera) -> Frame {
 /// A shaded RGB picture of a coloured mesh (Lambert + ambient, headlight).
 pub fn shade(mesh: &Mesh, cam: &Camera, background: [u8; 3]) -> Vec<[u8; 3]> {
     let fr = rasterise(mesh, cam);
-    let normals = mesh.normals.clone().unwrap_or_else(|| mesh.vertex_normals_from_faces());
+    let normals = mesh
+        .normals
+        .clone()
+        .unwrap_or_else(|| mesh.vertex_normals_from_faces());
     let light = (Vec3::new(0.4, 0.8, 0.0) + (cam.eye - cam.target).normalize()).normalize();
     (0..fr.depth.len())
         .map(|k| {
@@ -121,7 +129,10 @@ pub fn shade(mesh: &Mesh, cam: &Camera, background: [u8; 3]) -> Vec<[u8; 3]> {
             }
             let f = mesh.faces[fi as usize];
             let b = fr.bary[k];
-            let n = (normals[f[0] as usize] * b[0] + normals[f[1] as usize] * b[1] + normals[f[2] as usize] * b[2]).normalize_or_zero();
+            let n = (normals[f[0] as usize] * b[0]
+                + normals[f[1] as usize] * b[1]
+                + normals[f[2] as usize] * b[2])
+                .normalize_or_zero();
             let view = -cam.ray((k % fr.width) as f32 + 0.5, (k / fr.width) as f32 + 0.5);
             let n = if n.dot(view) < 0.0 { -n } else { n };
             let lambert = n.dot(light).max(0.0);
@@ -150,7 +161,13 @@ mod tests {
 
     #[test]
     fn cube_seen_from_front_has_depth_of_its_front_face() {
-        let cam = Camera { eye: Vec3::new(0.0, 0.0, 3.0), target: Vec3::ZERO, fov_y: 0.8, width: 64, height: 64 };
+        let cam = Camera {
+            eye: Vec3::new(0.0, 0.0, 3.0),
+            target: Vec3::ZERO,
+            fov_y: 0.8,
+            width: 64,
+            height: 64,
+        };
         let fr = rasterise(&cube(), &cam);
         let centre = fr.depth[32 * 64 + 32];
         assert!((centre - 2.5).abs() < 1e-3, "{centre}");

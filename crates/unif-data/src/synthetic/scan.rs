@@ -56,7 +56,10 @@ impl Default for ScanConfig {
 /// A simulated scan: a point cloud (no faces) with unit normals.
 pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
     let mut rng = Rng::new(seed);
-    let normals = mesh.normals.clone().unwrap_or_else(|| mesh.vertex_normals_from_faces());
+    let normals = mesh
+        .normals
+        .clone()
+        .unwrap_or_else(|| mesh.vertex_normals_from_faces());
     let (lo, hi) = mesh.bounds().unwrap_or((Vec3::ZERO, Vec3::ZERO));
     let centre = (lo + hi) * 0.5;
     let height = hi.y - lo.y;
@@ -66,9 +69,19 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
     let turn = rng.range(0.0, std::f32::consts::TAU);
     for v in 0..cfg.views {
         let a = turn + std::f32::consts::TAU * v as f32 / cfg.views as f32;
-        let h = cfg.view_heights_m.get(v % cfg.view_heights_m.len().max(1)).copied().unwrap_or(0.0);
+        let h = cfg
+            .view_heights_m
+            .get(v % cfg.view_heights_m.len().max(1))
+            .copied()
+            .unwrap_or(0.0);
         let eye = centre + Vec3::new(a.sin() * cfg.distance_m, h - 0.3, a.cos() * cfg.distance_m);
-        let cam = Camera { eye, target: centre, fov_y: fov, width: cfg.resolution, height: cfg.resolution };
+        let cam = Camera {
+            eye,
+            target: centre,
+            fov_y: fov,
+            width: cfg.resolution,
+            height: cfg.resolution,
+        };
         let fr = rasterise(mesh, &cam);
         for k in 0..fr.face.len() {
             let fi = fr.face[k];
@@ -77,8 +90,13 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
             }
             let f = mesh.faces[fi as usize];
             let b = fr.bary[k];
-            let p = mesh.vertices[f[0] as usize] * b[0] + mesh.vertices[f[1] as usize] * b[1] + mesh.vertices[f[2] as usize] * b[2];
-            let n = (normals[f[0] as usize] * b[0] + normals[f[1] as usize] * b[1] + normals[f[2] as usize] * b[2]).normalize_or_zero();
+            let p = mesh.vertices[f[0] as usize] * b[0]
+                + mesh.vertices[f[1] as usize] * b[1]
+                + mesh.vertices[f[2] as usize] * b[2];
+            let n = (normals[f[0] as usize] * b[0]
+                + normals[f[1] as usize] * b[1]
+                + normals[f[2] as usize] * b[2])
+                .normalize_or_zero();
             let ray = (p - eye).normalize();
             if -n.dot(ray) < cfg.min_view_cosine {
                 continue; // back-facing or grazing: the scanner misses it
@@ -115,8 +133,20 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
     let outliers = (cfg.outlier_fraction * pts.len() as f32).round() as usize;
     let half = (hi - lo) * 0.55;
     for _ in 0..outliers {
-        pts.push(centre + Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)) * half);
+        pts.push(
+            centre
+                + Vec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                ) * half,
+        );
         nrm.push(rng.unit3());
     }
-    Mesh { vertices: pts, faces: Vec::new(), normals: Some(nrm), colors: None }
+    Mesh {
+        vertices: pts,
+        faces: Vec::new(),
+        normals: Some(nrm),
+        colors: None,
+    }
 }

@@ -69,11 +69,19 @@ mod tests {
 
     #[test]
     fn primitives_have_the_right_sign_and_distance() {
-        let c = Capsule { a: Vec3::ZERO, b: Vec3::Y, ra: 0.1, rb: 0.1 };
+        let c = Capsule {
+            a: Vec3::ZERO,
+            b: Vec3::Y,
+            ra: 0.1,
+            rb: 0.1,
+        };
         assert!((c.sdf(Vec3::new(0.3, 0.5, 0.0)) - 0.2).abs() < 1e-6);
         assert!((c.sdf(Vec3::new(0.0, 1.5, 0.0)) - 0.4).abs() < 1e-6);
         assert!(c.sdf(Vec3::new(0.0, 0.5, 0.0)) < 0.0);
-        let e = Ellipsoid { centre: Vec3::ZERO, radii: Vec3::new(0.2, 0.1, 0.3) };
+        let e = Ellipsoid {
+            centre: Vec3::ZERO,
+            radii: Vec3::new(0.2, 0.1, 0.3),
+        };
         assert!(e.sdf(Vec3::new(0.2, 0.0, 0.0)).abs() < 1e-6);
         assert!(e.sdf(Vec3::new(0.0, 0.0, 0.3)).abs() < 1e-6);
         assert!(e.sdf(Vec3::ZERO) < 0.0 && e.sdf(Vec3::new(0.0, 0.5, 0.0)) > 0.0);
