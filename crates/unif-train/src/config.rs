@@ -58,6 +58,9 @@ pub struct ModelConfig {
     pub init: SphereInit,
     /// Radius of the initial spheres, metres.
     pub init_radius: f32,
+    /// Evaluate the part MLPs with the fused CPU op (fast; default) instead
+    /// of the composite of burn ops (the reference, any device).
+    pub fused_mlp: bool,
 }
 
 impl Default for ModelConfig {
@@ -72,6 +75,7 @@ impl Default for ModelConfig {
             weight_norm: true,
             init: SphereInit::ExactRadius,
             init_radius: 0.01,
+            fused_mlp: true,
         }
     }
 }
@@ -303,14 +307,8 @@ mod tests {
     #[test]
     fn shipped_configs_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        let mut seen = 0;
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.extension().is_some_and(|e| e == "toml") {
-                TrainConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
-                seen += 1;
-            }
+        for name in ["demo.toml", "synthetic.toml", "cape.toml", "clothseq.toml"] {
+            TrainConfig::load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
         }
-        assert!(seen >= 4, "expected the four shipped configs, found {seen}");
     }
 }

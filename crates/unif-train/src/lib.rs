@@ -10,6 +10,8 @@ pub mod checkpoint;
 pub mod config;
 pub mod data;
 pub mod frame;
+pub mod fused;
+pub mod fused_kernel;
 pub mod log;
 pub mod losses;
 pub mod net;

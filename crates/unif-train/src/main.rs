@@ -103,13 +103,10 @@ fn run(args: Args) -> Result<()> {
                     v[0], v[1], v[5]
                 ));
             })
-            .map_err(|err| {
-                bar.abandon();
-                err
-            })?
+            .inspect_err(|_| bar.abandon())?
             .clone();
         unif_train::log::write_csv(&csv, &trainer.log)?;
-        if (e + 1) % cfg.run.checkpoint_every == 0 || e + 1 == epochs {
+        if (e + 1).is_multiple_of(cfg.run.checkpoint_every) || e + 1 == epochs {
             trainer.save_checkpoint(&ckpt)?;
         }
         tracing::debug!(epoch = row.epoch, total = row.terms[0]);

@@ -64,6 +64,9 @@ pub struct NetSpec {
     pub union_k: f32,
     pub weight_gradient: WeightGradient,
     pub weight_norm: bool,
+    /// Run the part MLPs through the fused CPU op ([`crate::fused`]) instead
+    /// of the composite of burn ops (the reference).
+    pub fused: bool,
 }
 
 /// Inputs of one frame: its constants and world points `[B, 3]` (metres).
@@ -325,6 +328,7 @@ impl UnifNet {
         let mut values = Vec::new();
         let mut tangents: [Vec<Tensor<3>>; 3] = [Vec::new(), Vec::new(), Vec::new()];
         let mut sizes = Vec::new();
+        let mut canon_tangents = Vec::new();
         for f in frames {
             let b = f.points.dims()[0];
             sizes.push(b);
@@ -344,6 +348,10 @@ impl UnifNet {
             // Points, then limit points (part-local, no APS, as in the authors' code).
             values.push(Tensor::cat(vec![u(xbar.x), u(xbar.y), u(xbar.z), zb], 2));
             values.push(Tensor::cat(vec![f.constants.limit_points.clone(), zl], 2));
+            if spec.fused {
+                canon_tangents.push(dx);
+                continue;
+            }
             let zeros_b = Tensor::<3>::zeros([parts, b, latent], &device);
             let zeros_l = Tensor::<3>::zeros([parts, g, latent], &device);
             for (k, t) in dx.into_iter().enumerate() {
@@ -360,6 +368,9 @@ impl UnifNet {
         }
         let v = Tensor::cat(values, 1); // [P, M, 3 + L]
         let m = v.dims()[1];
+        if spec.fused {
+            return self.finish_fused(spec, v, &sizes, canon_tangents);
+        }
         let [t0, t1, t2] = tangents;
         let t = Tensor::cat(
             vec![Tensor::cat(t0, 1), Tensor::cat(t1, 1), Tensor::cat(t2, 1)],
@@ -392,6 +403,92 @@ impl UnifNet {
                 ],
                 2,
             );
+            offset += b + g;
+            let (sdf, grad) = soft_union(&part_sdf, &part_grad, spec.union_k);
+            outputs.push(FrameOutput {
+                part_sdf,
+                part_grad,
+                sdf,
+                grad,
+                limit_sdf,
+                limit_grad,
+            });
+        }
+        outputs
+    }
+}
+
+impl UnifNet {
+    /// θ `[P, K]`: every layer's effective `W` (row-major) then `b`.
+    pub fn packed_sdf_weights(&self) -> Tensor<2> {
+        let parts = self.sdf[0].v.val().dims()[0];
+        let mut pieces = Vec::with_capacity(2 * self.sdf.len());
+        for layer in &self.sdf {
+            let [_, i, o] = layer.v.val().dims();
+            pieces.push(layer.weight().reshape([parts, i * o]));
+            pieces.push(layer.b.val().reshape([parts, o]));
+        }
+        Tensor::cat(pieces, 1)
+    }
+
+    /// The fused path: one op gives f and ∂f/∂x̄; world gradients are
+    /// `∂f/∂x_k = Σ_i ∂f/∂x̄_i · ∂x̄_i/∂x_k` with the APS tangents.
+    fn finish_fused(
+        &self,
+        spec: &NetSpec,
+        v: Tensor<3>,
+        sizes: &[usize],
+        canon_tangents: Vec<[V3<2>; 3]>,
+    ) -> Vec<FrameOutput> {
+        let parts = spec.parts;
+        let g = MAX_GROUPS;
+        let arch = &spec.sdf_arch;
+        assert!(
+            arch.hidden.iter().all(|&w| w == arch.hidden[0]),
+            "fused MLP needs equal hidden widths"
+        );
+        assert!(
+            arch.skip_layers.len() <= 1,
+            "fused MLP supports one skip layer"
+        );
+        let skip = arch
+            .skip_layers
+            .first()
+            .copied()
+            .unwrap_or(arch.hidden.len());
+        let m = v.dims()[1];
+        let out = crate::fused::fused_mlp(
+            v,
+            self.packed_sdf_weights(),
+            arch.hidden[0],
+            arch.hidden.len(),
+            skip,
+            arch.softplus_beta,
+        ); // [P, M, 4]
+        let col = |k: usize, a: usize, n: usize| -> Tensor<2> {
+            out.clone()
+                .slice([0..parts, a..a + n, k..k + 1])
+                .squeeze_dim::<2>(2)
+        };
+        let _ = m;
+        let mut outputs = Vec::with_capacity(sizes.len());
+        let mut offset = 0;
+        for (&b, dx) in sizes.iter().zip(canon_tangents) {
+            let part_sdf = col(0, offset, b);
+            let gc = V3 {
+                x: col(1, offset, b),
+                y: col(2, offset, b),
+                z: col(3, offset, b),
+            };
+            let part_grad = V3 {
+                x: gc.dot(&dx[0]),
+                y: gc.dot(&dx[1]),
+                z: gc.dot(&dx[2]),
+            };
+            let limit_sdf = col(0, offset + b, g);
+            let limit_grad = out
+                .clone()
+                .slice([0..parts, offset + b..offset + b + g, 1..4]);
             offset += b + g;
             let (sdf, grad) = soft_union(&part_sdf, &part_grad, spec.union_k);
             outputs.push(FrameOutput {

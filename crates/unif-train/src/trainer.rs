@@ -169,6 +169,7 @@ fn spec_of(cfg: &TrainConfig, m: &UnifModel) -> NetSpec {
         union_k: cfg.model.union_k,
         weight_gradient: cfg.model.aps_weight_gradient,
         weight_norm: cfg.model.weight_norm,
+        fused: cfg.model.fused_mlp,
     }
 }
 

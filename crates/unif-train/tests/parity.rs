@@ -54,6 +54,7 @@ fn spec(m: &UnifModel) -> NetSpec {
         union_k: m.options.union_k,
         weight_gradient: m.options.aps_weight_gradient,
         weight_norm: true,
+        fused: false,
     }
 }
 
@@ -185,4 +186,113 @@ fn burn_matches_reference_without_weight_gradient() {
 #[test]
 fn burn_matches_reference_without_aps() {
     check(WeightGradient::Include, false, 3);
+}
+
+/// The fused CPU op (values, gradients and every parameter and input
+/// gradient of a loss built from them) equals the composite reference.
+#[test]
+fn fused_op_matches_composite_reference_forward_and_backward() {
+    use unif_train::losses::{FrameTargets, LossConfig, losses};
+    let device = Device::flex().autodiff();
+    let m = random_model(9, WeightGradient::Include, true);
+    let normals = section_normals(&m.skeleton, &m.parts);
+    let mut rng = StdRng::seed_from_u64(19);
+    let mut frames = Vec::new();
+    let mut targets = Vec::new();
+    for _ in 0..2 {
+        let pose = random_pose(&mut rng);
+        let posed = m.pose(&pose).unwrap();
+        let pts: Vec<Vec3> = (0..70)
+            .map(|_| {
+                posed.joints[rng.random_range(0..24)]
+                    + Vec3::new(
+                        rng.random_range(-0.1..0.1),
+                        rng.random_range(-0.1..0.1),
+                        rng.random_range(-0.1..0.1),
+                    )
+            })
+            .collect();
+        let c = FrameConstants::new(&m.skeleton, &m.parts, &pose, &normals).unwrap();
+        let flat: Vec<f32> = pts.iter().flat_map(|p| p.to_array()).collect();
+        let ft = FrameTensors::new(&c, &device);
+        let nrm: Vec<f32> = (0..30)
+            .map(|i| if i % 3 == 1 { 1.0 } else { 0.0 })
+            .collect();
+        let row = |k: usize| {
+            Tensor::<2>::from_data(
+                TensorData::new(
+                    nrm.iter().skip(k).step_by(3).copied().collect::<Vec<f32>>(),
+                    [1, 10],
+                ),
+                &device,
+            )
+        };
+        targets.push(FrameTargets {
+            normals: unif_train::frame::V3 {
+                x: row(0),
+                y: row(1),
+                z: row(2),
+            },
+            surface: 10,
+            free: 60,
+            limit_mask: ft.limit_mask.clone(),
+            section_normals: ft.section_normals.clone(),
+        });
+        frames.push(FrameInput {
+            constants: ft,
+            points: Tensor::from_data(TensorData::new(flat, [pts.len(), 3]), &device),
+        });
+    }
+    let mut results = Vec::new();
+    for fused in [false, true] {
+        let net = UnifNet::from_core(&m, true, &device);
+        let mut sp = spec(&m);
+        sp.fused = fused;
+        let out = net.forward(&sp, &frames);
+        let part_sdf = to_vec(out[0].part_sdf.clone());
+        let grad = to_vec(out[1].grad.y.clone());
+        let limit = to_vec(out[0].limit_grad.clone());
+        let terms = losses(&LossConfig::default(), &out, &targets);
+        let grads = terms.total.backward();
+        let g = |t: Tensor<3>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+        let g1 = |t: Tensor<1>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+        let pg = vec![
+            g(net.sdf[0].v.val()),
+            g(net.sdf[4].v.val()),
+            g(net.sdf[8].b.val()),
+            g(net.sdf[2].g.as_ref().unwrap().val()),
+            g(net.projector[0].v.val()),
+            g1(net.alpha_raw.val()),
+            g1(net.beta.val()),
+        ];
+        results.push((part_sdf, grad, limit, pg));
+    }
+    let close = |a: &[f32], b: &[f32], tol: f32, what: &str| {
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+        let worst = a
+            .iter()
+            .zip(b)
+            .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        println!("{what}: max |Δ| = {worst:.2e} (scale {scale:.2e})");
+        assert!(
+            worst <= tol * scale,
+            "{what}: fused differs by {worst} (scale {scale})"
+        );
+    };
+    let (a, b) = (&results[1], &results[0]);
+    close(&a.0, &b.0, 1e-5, "part sdf");
+    close(&a.1, &b.1, 1e-4, "union gradient");
+    close(&a.2, &b.2, 1e-4, "limit gradient");
+    let names = [
+        "sdf.0.v",
+        "sdf.4.v",
+        "sdf.8.b",
+        "sdf.2.g",
+        "projector.0.v",
+        "alpha_raw",
+        "beta",
+    ];
+    for (k, name) in names.iter().enumerate() {
+        close(&a.3[k], &b.3[k], 2e-3, name);
+    }
 }

@@ -48,6 +48,10 @@ fn peak_rss_mib() -> f64 {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
     unif_train::runtime::init_cpu_runtime();
     let skeleton = Skeleton::smpl_mean();
     let table = PartTable::smpl(&skeleton)?;
