@@ -7,6 +7,9 @@
 //!   files, and the normals policy (file → faces → kNN estimate).
 //! - [`cape`], [`clothseq`], [`smpl`], [`npz`]: loaders for the two real
 //!   datasets and the user-supplied SMPL model.
+//! - [`pose_file`], [`pose_npz`], [`bvh`], [`retarget`]: pose sequences
+//!   (the project's JSON pose file, CAPE/AMASS npz, BVH motion retargeted
+//!   to SMPL); see `docs/pose-format.md`.
 //! - [`splits`], [`sampling`]: the paper's train/test splits and training
 //!   point sampling.
 //! - [`synthetic`]: a deterministic synthetic clothed human (body, clothing,
@@ -14,6 +17,7 @@
 //!
 //! Units: metres inside, world frame (y up, +x the body's left).
 
+pub mod bvh;
 pub mod cape;
 pub mod clothseq;
 pub mod error;
@@ -23,6 +27,9 @@ pub mod normals;
 pub mod npz;
 pub mod obj;
 pub mod ply;
+pub mod pose_file;
+pub mod pose_npz;
+pub mod retarget;
 pub mod rng;
 pub mod sampling;
 pub mod sequence;

@@ -1,0 +1,263 @@
+//! CAPE/AMASS-style pose arrays in `.npz` files: `poses` (or `pose`) of
+//! shape `[N, 72]` (24 SMPL joints) or `[N, D]` with D in [`SMPLH_WIDTHS`]
+//! (66, 156, 165: body-only, SMPL-H, SMPL-X; the first 22 body joints are
+//! kept and the two SMPL hand joints set to zero), or one frame `[72]`/`[D]`; `trans` (or `transl`) `[N, 3]`/`[3]` in metres; an
+//! optional scalar `mocap_framerate` (frames per second, AMASS).
+
+use std::path::Path;
+
+use glam::Vec3;
+use unif_core::Pose;
+use unif_core::skeleton::{SMPL_JOINT_COUNT, SMPL_JOINT_NAMES};
+
+use crate::error::DataError;
+use crate::npz::{Array, open_npz, read_npz_array};
+use crate::pose_file::PoseSequence;
+
+/// Frame duration (seconds) when the file does not say (30 fps).
+pub const DEFAULT_FRAME_SECONDS: f32 = 1.0 / 30.0;
+
+/// Body joints kept from the SMPL-H/X layouts.
+const BODY_JOINTS: usize = 22;
+
+/// Values per frame of the layouts whose first 22 joints are SMPL's body
+/// joints: body only (22 joints), SMPL-H (52), SMPL-X (55).
+pub const SMPLH_WIDTHS: [usize; 3] = [66, 156, 165];
+
+/// Reads the poses of an npz file as a sequence on the 24 SMPL joints.
+pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
+    let names: Vec<String> = open_npz(path)?.array_names().map(str::to_string).collect();
+    let pick = |candidates: &[&'static str]| -> Result<&'static str, DataError> {
+        candidates
+            .iter()
+            .copied()
+            .find(|c| names.iter().any(|n| n == c))
+            .ok_or_else(|| {
+                DataError::malformed(
+                    path,
+                    "npz",
+                    format!("has none of the arrays {candidates:?} (it holds {names:?})"),
+                )
+            })
+    };
+    let pose_name = pick(&["poses", "pose"])?;
+    let trans_name = pick(&["trans", "transl"])?;
+    let poses = as_rows(read_npz_array(path, pose_name)?, path, pose_name)?;
+    let trans = as_rows(read_npz_array(path, trans_name)?, path, trans_name)?;
+    let (frames, width) = (poses.shape[0], poses.shape[1]);
+    let joints = if width == 3 * SMPL_JOINT_COUNT {
+        SMPL_JOINT_COUNT
+    } else if SMPLH_WIDTHS.contains(&width) {
+        BODY_JOINTS
+    } else {
+        return Err(DataError::malformed(
+            path,
+            "npz",
+            format!(
+                "array '{pose_name}' has {width} values per frame; expected 72 (24 SMPL joints) \
+                 or {SMPLH_WIDTHS:?} (22 body joints first: body only, SMPL-H, SMPL-X)"
+            ),
+        ));
+    };
+    if trans.shape[1] != 3 {
+        return Err(DataError::malformed(
+            path,
+            "npz",
+            format!(
+                "array '{trans_name}' has {} values per frame, expected 3",
+                trans.shape[1]
+            ),
+        ));
+    }
+    if trans.shape[0] != frames {
+        return Err(DataError::malformed(
+            path,
+            "npz",
+            format!(
+                "{frames} frames in '{pose_name}' but {} in '{trans_name}'",
+                trans.shape[0]
+            ),
+        ));
+    }
+    let frame_seconds = if names.iter().any(|n| n == "mocap_framerate") {
+        let fps = read_npz_array(path, "mocap_framerate")?;
+        match fps.data.as_slice() {
+            [f] if f.is_finite() && *f > 0.0 => (1.0 / f) as f32,
+            other => {
+                return Err(DataError::malformed(
+                    path,
+                    "npz",
+                    format!("'mocap_framerate' must be one positive number, got {other:?}"),
+                ));
+            }
+        }
+    } else {
+        DEFAULT_FRAME_SECONDS
+    };
+    let poses = (0..frames)
+        .map(|f| {
+            let row = &poses.data[f * width..(f + 1) * width];
+            let mut aa = vec![Vec3::ZERO; SMPL_JOINT_COUNT];
+            for (j, a) in aa.iter_mut().enumerate().take(joints) {
+                *a = Vec3::new(
+                    row[3 * j] as f32,
+                    row[3 * j + 1] as f32,
+                    row[3 * j + 2] as f32,
+                );
+            }
+            let t = &trans.data[3 * f..3 * f + 3];
+            Pose {
+                local_axis_angles: aa,
+                root_translation: Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32),
+            }
+        })
+        .collect();
+    let seq = PoseSequence {
+        joint_names: SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        frame_seconds,
+        poses,
+    };
+    seq.validate(path)?;
+    Ok(seq)
+}
+
+/// A 1-D array becomes one row; a 2-D array stays; values must be finite.
+fn as_rows(mut a: Array, path: &Path, name: &str) -> Result<Array, DataError> {
+    match a.shape.len() {
+        1 => a.shape.insert(0, 1),
+        2 => {}
+        _ => {
+            return Err(DataError::malformed(
+                path,
+                "npz",
+                format!(
+                    "array '{name}' has shape {:?}, expected [frames, values]",
+                    a.shape
+                ),
+            ));
+        }
+    }
+    a.expect_shape(&[None, None], path, name)?;
+    if a.shape[0] == 0 {
+        return Err(DataError::malformed(
+            path,
+            "npz",
+            format!("array '{name}' has no frames"),
+        ));
+    }
+    Ok(a)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// (name, shape, values) of one array.
+    type NamedArray = (&'static str, Vec<u64>, Vec<f64>);
+
+    fn write_npz(path: &Path, arrays: &[NamedArray]) {
+        use npyz::WriterBuilder;
+        let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
+        for (name, shape, data) in arrays {
+            let mut w = npz
+                .array::<f64>(name, zip::write::FileOptions::default())
+                .unwrap()
+                .default_dtype()
+                .shape(shape)
+                .begin_nd()
+                .unwrap();
+            w.extend(data.iter().copied()).unwrap();
+            w.finish().unwrap();
+        }
+    }
+
+    #[test]
+    fn amass_and_cape_layouts() {
+        let dir = crate::test_dir("pose-npz");
+        // AMASS-like: 2 frames of 156 values, 60 fps.
+        let amass = dir.join("amass.npz");
+        let poses: Vec<f64> = (0..2 * 156).map(|i| i as f64 * 1e-3).collect();
+        let trans = vec![0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+        write_npz(
+            &amass,
+            &[
+                ("poses", vec![2, 156], poses),
+                ("trans", vec![2, 3], trans),
+                ("mocap_framerate", vec![], vec![60.0]),
+            ],
+        );
+        let s = read_npz_poses(&amass).unwrap();
+        assert_eq!(s.poses.len(), 2);
+        assert!((s.frame_seconds - 1.0 / 60.0).abs() < 1e-7);
+        let p = &s.poses[1];
+        assert_eq!(p.local_axis_angles.len(), 24);
+        // Frame 1, joint 21 starts at flat index 156 + 63.
+        assert!((p.local_axis_angles[21].x - 0.219).abs() < 1e-6);
+        assert_eq!(p.local_axis_angles[22], Vec3::ZERO);
+        assert!((p.root_translation - Vec3::new(0.4, 0.5, 0.6)).length() < 1e-6);
+        // CAPE-like: one frame, `pose` [72] and `transl` [3]; all 24 kept.
+        let cape = dir.join("cape.npz");
+        let pose: Vec<f64> = (0..72).map(|i| i as f64 * 1e-2).collect();
+        write_npz(
+            &cape,
+            &[
+                ("pose", vec![72], pose),
+                ("transl", vec![3], vec![0.0, 1.0, 2.0]),
+            ],
+        );
+        let s = read_npz_poses(&cape).unwrap();
+        assert_eq!(s.poses.len(), 1);
+        assert!((s.poses[0].local_axis_angles[23].z - 0.71).abs() < 1e-6);
+        assert_eq!(s.frame_seconds, DEFAULT_FRAME_SECONDS);
+    }
+
+    #[test]
+    fn bad_arrays_are_named() {
+        let dir = crate::test_dir("pose-npz-bad");
+        let cases: Vec<(&str, Vec<NamedArray>, &str)> = vec![
+            (
+                "joints.npz",
+                vec![
+                    ("poses", vec![1, 69], vec![0.0; 69]),
+                    ("trans", vec![1, 3], vec![0.0; 3]),
+                ],
+                "69 values per frame",
+            ),
+            (
+                "frames.npz",
+                vec![
+                    ("poses", vec![2, 72], vec![0.0; 144]),
+                    ("trans", vec![3, 3], vec![0.0; 9]),
+                ],
+                "2 frames in 'poses' but 3 in 'trans'",
+            ),
+            (
+                "nan.npz",
+                vec![
+                    ("poses", vec![1, 72], {
+                        let mut v = vec![0.0; 72];
+                        v[5] = f64::NAN;
+                        v
+                    }),
+                    ("trans", vec![1, 3], vec![0.0; 3]),
+                ],
+                "non-finite value at flat index 5",
+            ),
+            (
+                "notrans.npz",
+                vec![("poses", vec![1, 72], vec![0.0; 72])],
+                "has none of the arrays [\"trans\", \"transl\"]",
+            ),
+        ];
+        for (name, arrays, want) in cases {
+            let path = dir.join(name);
+            write_npz(&path, &arrays);
+            let err = read_npz_poses(&path).unwrap_err().to_string();
+            assert!(err.contains(name) && err.contains(want), "{name}: {err}");
+        }
+        let err = read_npz_poses(&dir.join("missing.npz"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("missing.npz"), "{err}");
+    }
+}
