@@ -23,19 +23,33 @@ pub enum DataConfig {
     },
     /// A sequence in the project's manifest format (`docs/data-format.md`).
     Sequence { manifest: PathBuf },
-    /// CAPE raw scans of one subject and clothing type.
+    /// CAPE raw scans of one subject (one clothing type: name its clips).
     Cape {
+        /// The CAPE root (holding `raw_scans/` and `sequences/`).
         root: PathBuf,
         subject: String,
-        /// Clothing type, e.g. "longlong" / "shortlong"; clips are those
-        /// whose name contains it.
-        clothing: String,
+        /// Clip folder names of one clothing type; empty = every clip.
+        #[serde(default)]
+        clips: Vec<String>,
         /// User-converted SMPL model (`.npz`: v_template, shapedirs,
         /// J_regressor, kintree_table).
         smpl_model: PathBuf,
+        /// The subject's betas (`.npy`, or `.npz` with `betas`).
+        betas: PathBuf,
+        /// Load every n-th frame of each clip (1 = all; the split strides too).
+        #[serde(default = "one")]
+        frame_stride: usize,
     },
-    /// One ClothSeq sequence folder.
-    Clothseq { dir: PathBuf },
+    /// One ClothSeq sequence: registration file, scan folder, SMPL model.
+    Clothseq {
+        registration: PathBuf,
+        scans: PathBuf,
+        smpl_model: PathBuf,
+    },
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Model shape and the options that change the function.
@@ -222,12 +236,24 @@ impl TrainConfig {
             }
             DataConfig::Sequence { manifest } => abs(manifest),
             DataConfig::Cape {
-                root, smpl_model, ..
+                root,
+                smpl_model,
+                betas,
+                ..
             } => {
                 abs(root);
                 abs(smpl_model);
+                abs(betas);
             }
-            DataConfig::Clothseq { dir } => abs(dir),
+            DataConfig::Clothseq {
+                registration,
+                scans,
+                smpl_model,
+            } => {
+                abs(registration);
+                abs(scans);
+                abs(smpl_model);
+            }
         }
         abs(&mut self.run.out_dir);
     }

@@ -15,7 +15,7 @@ pub struct LoadedData {
 /// Loads the sequence of `cfg.data` and its train split.
 pub fn load(cfg: &TrainConfig) -> anyhow::Result<LoadedData> {
     use anyhow::Context;
-    let sequence = match &cfg.data {
+    let (sequence, split) = match &cfg.data {
         DataConfig::SyntheticDemo { dir } => {
             let manifest = match dir {
                 Some(dir) => {
@@ -26,14 +26,44 @@ pub fn load(cfg: &TrainConfig) -> anyhow::Result<LoadedData> {
                 None => unif_data::synthetic::demo_manifest()
                     .context("preparing the synthetic demo sequence")?,
             };
-            load_sequence(&manifest)?
+            let s = load_sequence(&manifest)?;
+            let split = s.split(cfg.split.as_ref());
+            (s, split)
         }
-        DataConfig::Sequence { manifest } => load_sequence(manifest)?,
-        DataConfig::Cape { .. } | DataConfig::Clothseq { .. } => {
-            anyhow::bail!("this data kind is wired in by the dataset loaders of unif-data")
+        DataConfig::Sequence { manifest } => {
+            let s = load_sequence(manifest)?;
+            let split = s.split(cfg.split.as_ref());
+            (s, split)
+        }
+        DataConfig::Cape {
+            root,
+            subject,
+            clips,
+            smpl_model,
+            betas,
+            frame_stride,
+        } => {
+            let s = unif_data::cape::load_cape(&unif_data::cape::CapeConfig {
+                root: root.clone(),
+                subject: subject.clone(),
+                clips: clips.clone(),
+                smpl_model: smpl_model.clone(),
+                betas: betas.clone(),
+                frame_stride: *frame_stride,
+            })?;
+            let split = s.split(cfg.split.as_ref());
+            (s, split)
+        }
+        DataConfig::Clothseq {
+            registration,
+            scans,
+            smpl_model,
+        } => {
+            let c = unif_data::clothseq::load_clothseq(registration, scans, smpl_model)?;
+            let split = c.split(&cfg.split.clone().unwrap_or_default());
+            (c.sequence, split)
         }
     };
-    let split = sequence.split(cfg.split.as_ref());
     let mut train = split.train.clone();
     if cfg.run.max_train_frames > 0 && train.len() > cfg.run.max_train_frames {
         let n = cfg.run.max_train_frames;

@@ -4,8 +4,10 @@
 //! - [`net`]: the grouped part MLPs, APS, soft union, forward-mode ∇ₓ.
 //! - [`losses`]: reconstruction, unit gradient, bone limit, section normal,
 //!   minimal perimeter.
+//! - [`assignment`]: nearest-bone parts (the NASA-like baseline's option).
 //! - [`config`], [`trainer`], [`checkpoint`], [`log`]: the run.
 
+pub mod assignment;
 pub mod checkpoint;
 pub mod config;
 pub mod data;
@@ -15,6 +17,7 @@ pub mod fused_kernel;
 pub mod log;
 pub mod losses;
 pub mod net;
+pub mod partition;
 pub mod runtime;
 pub mod toy;
 pub mod trainer;

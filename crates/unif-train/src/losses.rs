@@ -23,6 +23,19 @@ pub enum SectionReduction {
     AuthorsL2,
 }
 
+/// Which part SDFs the reconstruction term supervises at a surface point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReconParts {
+    /// The soft union F (UNIF; default): the parts divide the surface
+    /// among themselves (Partition-from-Motion).
+    #[default]
+    Union,
+    /// Only the part of the nearest posed bone (`crate::assignment`): parts
+    /// assigned by the skeleton, as in NASA-like baselines.
+    NearestBone,
+}
+
 /// Loss weights and switches; `Default` is the paper's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -43,6 +56,8 @@ pub struct LossConfig {
     pub perimeter_per_part: bool,
     /// β of σ(x) = 1/(1 + e^(−βx)) in the perimeter loss, per metre.
     pub perimeter_beta: f32,
+    /// What the reconstruction term supervises (`union` or `nearest_bone`).
+    pub recon_parts: ReconParts,
 }
 
 impl Default for LossConfig {
@@ -57,6 +72,7 @@ impl Default for LossConfig {
             perimeter: 0.001,
             perimeter_per_part: true,
             perimeter_beta: 10.0,
+            recon_parts: ReconParts::Union,
         }
     }
 }
@@ -91,6 +107,10 @@ pub struct FrameTargets {
     pub limit_mask: Tensor<2>,
     /// Section normals, part-local `[P, G, 3]`.
     pub section_normals: Tensor<3>,
+    /// With [`ReconParts::NearestBone`]: 1 where part n owns surface point
+    /// s `[P, S]`; the reconstruction term then supervises f_n there
+    /// instead of F.
+    pub surface_owner: Option<Tensor<2>>,
 }
 
 /// Every loss term of a batch (unweighted) and the weighted total.
@@ -164,8 +184,20 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
     for (o, t) in outputs.iter().zip(targets) {
         let (s, f) = (t.surface, t.free);
         // Reconstruction on surface points.
-        let recon_sdf = o.sdf.clone().narrow(1, 0, s).abs().mean();
-        let recon_normal = norm(&cols(&o.grad, 0, s).sub(&t.normals)).mean();
+        let (recon_sdf, recon_normal) = match &t.surface_owner {
+            None => (
+                o.sdf.clone().narrow(1, 0, s).abs().mean(),
+                norm(&cols(&o.grad, 0, s).sub(&t.normals)).mean(),
+            ),
+            Some(owner) => (
+                (o.part_sdf.clone().narrow(1, 0, s).abs() * owner.clone())
+                    .sum()
+                    .div_scalar(s as f32),
+                (norm(&cols(&o.part_grad, 0, s).sub(&t.normals)) * owner.clone())
+                    .sum()
+                    .div_scalar(s as f32),
+            ),
+        };
         // Unit gradient and minimal perimeter on near + uniform points.
         let gf = cols(&o.grad, s, f);
         let unit = norm(&gf).sub_scalar(1.0).powi_scalar(2).mean();

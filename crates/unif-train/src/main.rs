@@ -132,6 +132,19 @@ fn run(args: Args) -> Result<()> {
             println!("  {name:<16} first epoch {a:>10.5}   last epoch {b:>10.5}");
         }
     }
+    let exported = trainer.export();
+    let agreement: Vec<f32> = trainer
+        .data
+        .frames
+        .iter()
+        .take(4)
+        .map(|f| unif_train::partition::nearest_bone_agreement(&exported, f, 1500))
+        .collect();
+    let mean = agreement.iter().sum::<f32>() / agreement.len().max(1) as f32;
+    println!(
+        "part labels agreeing with the nearest bone on training scans: {:.1} % (random ≈ 5 %)",
+        100.0 * mean
+    );
     println!("model: {}", model_path.display());
     println!("log:   {}", csv.display());
     Ok(())

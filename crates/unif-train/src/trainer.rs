@@ -15,11 +15,12 @@ use unif_core::parts::section_normals;
 use unif_core::{PartTable, Skeleton, UnifModel};
 use unif_data::{SamplingConfig, ScanFrame, sample_training_points};
 
+use crate::assignment::{nearest_bone_parts, part_segments};
 use crate::checkpoint::{Checkpoint, NamedTensor};
 use crate::config::TrainConfig;
 use crate::frame::{FrameConstants, FrameTensors, V3};
 use crate::log::EpochLog;
-use crate::losses::{FrameTargets, LossTerms, TERM_NAMES, losses};
+use crate::losses::{FrameTargets, LossTerms, ReconParts, TERM_NAMES, losses};
 use crate::net::{FrameInput, GroupedLayer, NetSpec, UnifNet};
 
 /// The frames a run trains on, with their pose-dependent constants.
@@ -232,12 +233,17 @@ impl Trainer {
             pts.extend_from_slice(&samples.near);
             pts.extend_from_slice(&samples.uniform);
             let constants = FrameTensors::new(&self.data.constants[i], &self.device);
+            let surface_owner = match self.cfg.loss.recon_parts {
+                ReconParts::Union => None,
+                ReconParts::NearestBone => Some(self.owner_mask(i, &samples.surface)),
+            };
             targets.push(FrameTargets {
                 normals: row_components(&samples.surface_normals, &self.device),
                 surface: samples.surface.len(),
                 free: samples.near.len() + samples.uniform.len(),
                 limit_mask: constants.limit_mask.clone(),
                 section_normals: constants.section_normals.clone(),
+                surface_owner,
             });
             inputs.push(FrameInput {
                 constants,
@@ -245,6 +251,23 @@ impl Trainer {
             });
         }
         (inputs, targets)
+    }
+
+    /// One-hot `[P, S]` of the nearest-bone part of each surface point.
+    fn owner_mask(&self, frame: usize, surface: &[Vec3]) -> Tensor<2> {
+        let parts = self.data.table.part_count();
+        let segments = part_segments(
+            &self.data.skeleton,
+            &self.data.table,
+            &self.data.frames[frame].pose,
+        )
+        .expect("pose checked by TrainData::new");
+        let owner = nearest_bone_parts(&segments, surface);
+        let mut mask = vec![0.0f32; parts * surface.len()];
+        for (k, &n) in owner.iter().enumerate() {
+            mask[n * surface.len() + k] = 1.0;
+        }
+        Tensor::from_data(TensorData::new(mask, [parts, surface.len()]), &self.device)
     }
 
     /// Loss terms of a batch with the current parameters (no update).

@@ -237,6 +237,7 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
             free: 60,
             limit_mask: ft.limit_mask.clone(),
             section_normals: ft.section_normals.clone(),
+            surface_owner: None,
         });
         frames.push(FrameInput {
             constants: ft,

@@ -207,3 +207,72 @@ fn bad_frames_are_rejected() {
     let e = TrainData::new(s, t, frames).unwrap_err().to_string();
     assert!(e.contains("normals"), "{e}");
 }
+
+#[test]
+fn bone_centred_init_already_follows_the_bones() {
+    // At init every part is a small sphere at its bone centre, so labels
+    // follow the skeleton far better than chance (1/20). A model in which
+    // one part swallows everything (its SDF lowered by 1 m) scores only the
+    // share of points nearest to that part's bone.
+    let t = trainer(2, Device::flex());
+    let m = t.export();
+    let a = unif_train::partition::nearest_bone_agreement(&m, &t.data.frames[0], 400);
+    println!("init agreement {a:.3}");
+    assert!(a > 0.3, "init agreement {a}");
+    let mut greedy = m.clone();
+    let last = greedy.sdf.layers.len() - 1;
+    greedy.sdf.layers[last].bias[0] -= 1.0;
+    let b = unif_train::partition::nearest_bone_agreement(&greedy, &t.data.frames[0], 400);
+    println!("one-part agreement {b:.3}");
+    assert!(b < 0.25 && b < a, "one part everywhere scored {b}");
+}
+
+#[test]
+fn trains_from_a_sequence_manifest_through_the_config() {
+    use unif_data::manifest::ClipRole;
+    use unif_data::{Mesh, SequenceWriter};
+    let dir = std::env::temp_dir().join(format!("unif-train-seq-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let s = Skeleton::smpl_mean();
+    let mut w = SequenceWriter::new(&dir, "toy", &s).unwrap();
+    for (clip, role) in [("a", ClipRole::Train), ("b", ClipRole::Extrapolation)] {
+        w.begin_clip(clip, Some(role));
+        for (i, f) in capsule_frames(&s, 3, 600, clip.len() as u64 + 10)
+            .into_iter()
+            .enumerate()
+        {
+            let scan = Mesh {
+                vertices: f.points.clone(),
+                faces: vec![],
+                normals: Some(f.normals.clone()),
+                colors: None,
+            };
+            w.add_frame(&format!("{clip}_{i}"), &scan, &f.pose, None)
+                .unwrap();
+        }
+    }
+    let manifest = w.finish().unwrap();
+    let mut cfg = small_config(3);
+    cfg.data = DataConfig::Sequence {
+        manifest: manifest.clone(),
+    };
+    cfg.schedule.epochs = 1;
+    let loaded = unif_train::data::load(&cfg).unwrap();
+    // Clip roles decide the split: only clip "a" trains.
+    assert!(!loaded.train.is_empty());
+    assert!(
+        loaded
+            .train
+            .iter()
+            .all(|&i| loaded.sequence.frame_info[i].clip == 0)
+    );
+    let data = loaded.train_data().unwrap();
+    let mut t = Trainer::new(cfg, data, Device::flex().autodiff());
+    t.run_epoch(|_, _| {}).unwrap();
+    let model = dir.join("m.unif");
+    t.write_model(&model).unwrap();
+    let (back, meta) = unif_core::model_file::decode(&std::fs::read(&model).unwrap()).unwrap();
+    assert_eq!(back.part_count(), 20);
+    assert_eq!(meta["epochs"], 1);
+    std::fs::remove_dir_all(&dir).ok();
+}

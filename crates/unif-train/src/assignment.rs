@@ -1,0 +1,90 @@
+//! Nearest-bone part assignment of surface points, for the NASA-like
+//! baseline's reconstruction term (`loss.recon_parts = "nearest_bone"`):
+//! each surface point supervises only the part whose bone is closest.
+//!
+//! A part's bone is the set of segments from its joint to each child joint
+//! (to the far end for a leaf); segments of joints without a part belong to
+//! the nearest ancestor that has one. World frame, metres.
+
+use glam::Vec3;
+use unif_core::parts::far_end;
+use unif_core::{PartTable, Pose, Skeleton};
+
+/// Posed bone segments with their part: `(start, end, part)`.
+pub fn part_segments(
+    skeleton: &Skeleton,
+    table: &PartTable,
+    pose: &Pose,
+) -> Result<Vec<(Vec3, Vec3, usize)>, unif_core::skeleton::SkeletonError> {
+    let posed = skeleton.forward_kinematics(pose)?;
+    let owner = |mut j: usize| -> Option<usize> {
+        loop {
+            if let Some(p) = table.joint_part[j] {
+                return Some(p);
+            }
+            j = skeleton.parent(j)?;
+        }
+    };
+    let mut out = Vec::new();
+    for j in 0..skeleton.len() {
+        let Some(part) = owner(j) else { continue };
+        let children = skeleton.children(j);
+        if children.is_empty() {
+            out.push((posed.joints[j], far_end(skeleton, &posed, j), part));
+        }
+        for c in children {
+            out.push((posed.joints[j], posed.joints[c], part));
+        }
+    }
+    Ok(out)
+}
+
+fn segment_distance(p: Vec3, a: Vec3, b: Vec3) -> f32 {
+    let ab = b - a;
+    let t = if ab.length_squared() > 0.0 {
+        ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    p.distance(a + ab * t)
+}
+
+/// The part of the nearest bone segment of each point.
+pub fn nearest_bone_parts(segments: &[(Vec3, Vec3, usize)], points: &[Vec3]) -> Vec<usize> {
+    points
+        .iter()
+        .map(|&p| {
+            segments
+                .iter()
+                .map(|&(a, b, part)| (segment_distance(p, a, b), part))
+                .min_by(|x, y| x.0.total_cmp(&y.0))
+                .map(|x| x.1)
+                .unwrap_or(0)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn points_on_a_bone_belong_to_its_part() {
+        let s = Skeleton::smpl_mean();
+        let t = PartTable::smpl(&s).unwrap();
+        let pose = Pose::rest(24);
+        let segs = part_segments(&s, &t, &pose).unwrap();
+        // Every part owns at least one segment.
+        for n in 0..t.part_count() {
+            assert!(segs.iter().any(|x| x.2 == n), "part {n} has no bone");
+        }
+        let posed = s.forward_kinematics(&pose).unwrap();
+        // Midpoint of the left elbow → left wrist bone: the left elbow's part.
+        let elbow = 18;
+        let mid = 0.5 * (posed.joints[elbow] + posed.joints[20]);
+        let parts = nearest_bone_parts(&segs, &[mid, posed.joints[15] + Vec3::Y * 0.05]);
+        assert_eq!(Some(parts[0]), t.joint_part[elbow]);
+        // Above the head joint: the head's part.
+        assert_eq!(Some(parts[1]), t.joint_part[15]);
+    }
+}
