@@ -250,12 +250,17 @@ fn forward_block(arch: &PackedArch, theta: &[f32], x: &[f32], rows: usize, keep:
         let input = if arch.skip == Some(l) {
             let prev = i_dim - ni;
             let mut cat = vec![0.0; rows * i_dim];
-            for r in 0..rows {
-                for k in 0..prev {
-                    cat[r * i_dim + k] = a[r * prev + k] * INV_SQRT2;
+            for ((cr, ar), xr) in cat
+                .chunks_exact_mut(i_dim)
+                .zip(a.chunks_exact(prev))
+                .zip(x.chunks_exact(ni))
+            {
+                let (head, tail) = cr.split_at_mut(prev);
+                for (c, &v) in head.iter_mut().zip(ar) {
+                    *c = v * INV_SQRT2;
                 }
-                for k in 0..ni {
-                    cat[r * i_dim + prev + k] = x[r * ni + k] * INV_SQRT2;
+                for (c, &v) in tail.iter_mut().zip(xr) {
+                    *c = v * INV_SQRT2;
                 }
             }
             cat
@@ -311,9 +316,13 @@ fn forward_block(arch: &PackedArch, theta: &[f32], x: &[f32], rows: usize, keep:
             let s = &sig[l - 1];
             let scale = if arch.skip == Some(l) { INV_SQRT2 } else { 1.0 };
             let mut d = vec![0.0; rows * prev];
-            for r in 0..rows {
-                for k in 0..prev {
-                    d[r * prev + k] = el[r * i_dim + k] * scale * s[r * prev + k];
+            for ((dr, er), sr) in d
+                .chunks_exact_mut(prev)
+                .zip(el.chunks_exact(i_dim))
+                .zip(s.chunks_exact(prev))
+            {
+                for ((dv, &ev), &sv) in dr.iter_mut().zip(er).zip(sr) {
+                    *dv = ev * scale * sv;
                 }
             }
             delta[l - 1] = d;
@@ -401,18 +410,25 @@ fn backward_block(
         let s = &blk.sig[l];
         let mut next = vec![0.0f32; rows * ni1];
         let mut inj = vec![0.0f32; rows * o_dim];
-        for r in 0..rows {
-            for k in 0..o_dim {
-                let db = d_bar[r * o_dim + k];
-                let sv = s[r * o_dim + k];
-                next[r * ni1 + k] = db * sv * scale;
-                let ea = e_next[r * ni1 + k] * scale;
+        // Row slices zipped (no index arithmetic) so the loops vectorise.
+        for ((((nx, ij), db), sv), (ea, gp)) in next
+            .chunks_exact_mut(ni1)
+            .zip(inj.chunks_exact_mut(o_dim))
+            .zip(d_bar.chunks_exact(o_dim))
+            .zip(s.chunks_exact(o_dim))
+            .zip(e_next.chunks_exact(ni1).zip(gpad.chunks_exact(ni)))
+        {
+            let (head, tail) = nx.split_at_mut(o_dim);
+            for ((((h, i), &d), &sg), &e) in
+                head.iter_mut().zip(ij.iter_mut()).zip(db).zip(sv).zip(ea)
+            {
+                *h = d * sg * scale;
                 // σ̄ = δ̄ ⊙ e^a; ȳ += σ̄ β σ (1 − σ)
-                inj[r * o_dim + k] = db * ea * beta * sv * (1.0 - sv);
+                *i = d * (e * scale) * beta * sg * (1.0 - sg);
             }
             if skip {
-                for k in 0..ni {
-                    next[r * ni1 + o_dim + k] = gpad[r * ni + k] * INV_SQRT2;
+                for (t, &g) in tail.iter_mut().zip(gp) {
+                    *t = g * INV_SQRT2;
                 }
             }
         }
@@ -435,9 +451,9 @@ fn backward_block(
             o_dim,
         );
         let bg = &mut theta_grad[offs[l] + i_dim * o_dim..offs[l] + i_dim * o_dim + o_dim];
-        for r in 0..rows {
-            for k in 0..o_dim {
-                bg[k] += y_bar[r * o_dim + k];
+        for yr in y_bar.chunks_exact(o_dim) {
+            for (b, &y) in bg.iter_mut().zip(yr) {
+                *b += y;
             }
         }
         let mut in_bar = vec![0.0f32; rows * i_dim];
@@ -466,10 +482,14 @@ fn backward_block(
         let s = &blk.sig[l - 1];
         let inj = &y_inj[l - 1];
         let mut next = vec![0.0f32; rows * prev];
-        for r in 0..rows {
-            for k in 0..prev {
-                next[r * prev + k] =
-                    in_bar[r * i_dim + k] * scale * s[r * prev + k] + inj[r * prev + k];
+        for (((nx, ib), sv), ij) in next
+            .chunks_exact_mut(prev)
+            .zip(in_bar.chunks_exact(i_dim))
+            .zip(s.chunks_exact(prev))
+            .zip(inj.chunks_exact(prev))
+        {
+            for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(ij) {
+                *n = (b * scale).mul_add(sg, j);
             }
         }
         y_bar = next;
