@@ -1,7 +1,8 @@
 //! The union SDF as a field over batches of world points: the WGSL compute
-//! pipeline ([`SdfPipeline`], [`GpuField`]) and two CPU fields with the same
-//! interface ([`CpuField`]: the unif-core reference; [`AnalyticField`]:
-//! closed-form part SDFs), so that extraction runs the same code on all.
+//! pipeline ([`SdfPipeline`], [`GpuField`]) and CPU fields with the same
+//! interface ([`CpuField`]: batched and parallel, in [`crate::cpu_field`]
+//! with the per-point [`ReferenceField`]; [`AnalyticField`]: closed-form part
+//! SDFs), so that extraction runs the same code on all.
 
 use glam::Vec3;
 use unif_core::{PosedModel, UnifModel};
@@ -9,6 +10,7 @@ use wgpu::util::DeviceExt;
 
 use crate::GpuContext;
 use crate::GpuError;
+pub use crate::cpu_field::{CpuField, ReferenceField};
 use crate::layout::{
     GpuLayer, GpuParams, GpuPartPose, GpuPointResult, MAX_PARTS, MAX_WIDTH, WORKGROUP_SIZE,
     part_poses,
@@ -486,40 +488,6 @@ impl UnionField for GpuField<'_> {
     }
     fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
         self.pipeline.evaluate(points, masks)
-    }
-}
-
-/// The unif-core reference evaluator as a [`UnionField`] (CPU, slow; the
-/// ground truth of the parity tests and a fallback without a GPU).
-pub struct CpuField<'a, 'm> {
-    pub posed: &'a PosedModel<'m>,
-}
-
-impl UnionField for CpuField<'_, '_> {
-    fn part_count(&self) -> usize {
-        self.posed.model.part_count()
-    }
-    fn union_k(&self) -> f32 {
-        self.posed.model.options.union_k
-    }
-    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
-        let parts = self.part_count();
-        let k = self.union_k();
-        let mut out = FieldValues::default();
-        for (&x, &m) in points.iter().zip(masks) {
-            let start = out.parts.len();
-            for n in 0..parts {
-                out.parts.push(if m & (1 << n) != 0 {
-                    self.posed.part_sdf(n, x).sdf
-                } else {
-                    SKIPPED
-                });
-            }
-            let (f, l) = masked_soft_union(&out.parts[start..], m, k);
-            out.sdf.push(f);
-            out.label.push(l);
-        }
-        Ok(out)
     }
 }
 

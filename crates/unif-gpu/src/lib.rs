@@ -7,7 +7,7 @@
 //! - [`layout`]: host mirrors of the WGSL structs.
 //! - [`evaluator`]: the compute pipeline ([`SdfPipeline`]) and the
 //!   [`UnionField`] trait it shares with CPU fields (the unif-core reference,
-//!   analytic shapes).
+//!   analytic shapes); [`cpu_field`]: the batched parallel CPU field.
 //! - [`extract`]: MISE-like refinement and part pruning ([`MeshConfig`]).
 //! - [`marching`]: marching cubes with a table generated from a face rule.
 //! - [`mesh`], [`palette`], [`export`], [`gltf`]: meshes with part labels,
@@ -17,6 +17,7 @@
 //! Units: metres, world frame (y up) unless a name says otherwise.
 
 pub mod context;
+pub mod cpu_field;
 pub mod error;
 pub mod evaluator;
 pub mod export;
@@ -31,7 +32,9 @@ pub mod render;
 
 pub use context::GpuContext;
 pub use error::GpuError;
-pub use evaluator::{AnalyticField, CpuField, FieldValues, GpuField, SdfPipeline, UnionField};
+pub use evaluator::{
+    AnalyticField, CpuField, FieldValues, GpuField, ReferenceField, SdfPipeline, UnionField,
+};
 pub use extract::{Aabb, ExtractStats, MeshConfig, extract_mesh};
 pub use mesh::Mesh;
 pub use pipeline::{mesh_pose, mesh_poses};
