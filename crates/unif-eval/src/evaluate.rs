@@ -1,0 +1,356 @@
+//! Evaluating a model on the frames of a split: mesh each test pose, compare
+//! the mesh with the raw scan ([`crate::metrics`]), and, where the sequence
+//! has ground-truth meshes, occupancy IoU and normal consistency.
+
+use std::time::Instant;
+
+use glam::Vec3;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use unif_core::UnifModel;
+use unif_data::Sequence;
+use unif_gpu::{Aabb, MeshConfig, SdfPipeline, extract_mesh};
+
+use crate::field::{ParallelCpuField, union_value};
+use crate::metrics::{PartMetrics, SurfaceMetrics, compare_scan_to_mesh, normal_consistency};
+use crate::occupancy::{box_points, iou, mesh_occupancy};
+use crate::surface::{SurfaceSamples, TriangleSurface, resample_cloud, sample_mesh};
+
+/// Where the union SDF is evaluated while meshing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum FieldChoice {
+    /// unif-core's evaluator on all CPU cores (fastest without a real GPU).
+    #[default]
+    Cpu,
+    /// The WGSL evaluator (unif-gpu) on the first wgpu adapter.
+    Gpu,
+}
+
+/// Evaluation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Threshold of recall, precision and F1, millimetres.
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub tau_mm: f64,
+    /// Finest marching-cubes cells along the body box's longest axis.
+    pub resolution: u32,
+    /// Points sampled on the scan and on the mesh.
+    pub points: usize,
+    /// Points in the body box for IoU (0: no IoU).
+    pub iou_points: usize,
+    pub seed: u64,
+    pub field: FieldChoice,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            tau_mm: 10.0,
+            resolution: 128,
+            points: 100_000,
+            iou_points: 20_000,
+            seed: 0,
+            field: FieldChoice::Cpu,
+        }
+    }
+}
+
+impl EvalConfig {
+    pub fn mesh_config(&self) -> MeshConfig {
+        MeshConfig {
+            resolution: self.resolution,
+            coarse_resolution: self.resolution.min(32),
+            ..MeshConfig::default()
+        }
+    }
+}
+
+/// Figures of one test frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameReport {
+    pub frame: usize,
+    pub name: String,
+    pub clip: String,
+    pub metrics: SurfaceMetrics,
+    pub parts: Vec<PartMetrics>,
+    /// Occupancy IoU against the ground-truth mesh (None without one).
+    pub iou: Option<f64>,
+    /// Normal consistency against the ground-truth mesh (None without one).
+    pub normal_consistency: Option<f64>,
+    /// The same surface metrics against the ground-truth mesh's surface
+    /// (None without one): free of the scan's holes, noise and point spacing.
+    pub ground_truth: Option<SurfaceMetrics>,
+    pub mesh_vertices: usize,
+    pub mesh_triangles: usize,
+    pub seconds_meshing: f64,
+    pub seconds_metrics: f64,
+}
+
+/// Mean figures over the frames of a split (NaN-free means of the finite
+/// values; `frames` counts all).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SplitSummary {
+    pub frames: usize,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub chamfer_mm: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub p2s_mm: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub s2p_mm: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub recall_pct: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub precision_pct: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub f1_pct: f64,
+    pub iou: Option<f64>,
+    pub normal_consistency: Option<f64>,
+    /// Chamfer and F1 against the ground-truth meshes, where present.
+    pub gt_chamfer_mm: Option<f64>,
+    pub gt_f1_pct: Option<f64>,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub tau_mm: f64,
+}
+
+/// One split's evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SplitReport {
+    pub split: String,
+    pub summary: SplitSummary,
+    pub frames: Vec<FrameReport>,
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for x in v {
+        s += x;
+        n += 1;
+    }
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// Means over frames (an empty mesh's infinite distances propagate, so a
+/// failed frame is never hidden).
+pub fn summarise_frames(frames: &[FrameReport], tau_mm: f64) -> SplitSummary {
+    let m = |f: fn(&SurfaceMetrics) -> f64| mean(frames.iter().map(|r| f(&r.metrics)));
+    let opt = |f: fn(&FrameReport) -> Option<f64>| {
+        let v: Vec<f64> = frames.iter().filter_map(f).collect();
+        (!v.is_empty()).then(|| mean(v.into_iter()))
+    };
+    SplitSummary {
+        frames: frames.len(),
+        chamfer_mm: m(|x| x.chamfer_mm),
+        p2s_mm: m(|x| x.p2s_mm),
+        s2p_mm: m(|x| x.s2p_mm),
+        recall_pct: m(|x| x.recall_pct),
+        precision_pct: m(|x| x.precision_pct),
+        f1_pct: m(|x| x.f1_pct),
+        iou: opt(|r| r.iou),
+        normal_consistency: opt(|r| r.normal_consistency),
+        gt_chamfer_mm: opt(|r| r.ground_truth.as_ref().map(|m| m.chamfer_mm)),
+        gt_f1_pct: opt(|r| r.ground_truth.as_ref().map(|m| m.f1_pct)),
+        tau_mm,
+    }
+}
+
+/// Meshes poses of one model with the chosen field.
+pub enum Mesher {
+    Cpu,
+    Gpu(Box<SdfPipeline>),
+}
+
+impl Mesher {
+    pub fn new(model: &UnifModel, field: FieldChoice) -> anyhow::Result<Self> {
+        Ok(match field {
+            FieldChoice::Cpu => Mesher::Cpu,
+            FieldChoice::Gpu => {
+                let ctx = unif_gpu::GpuContext::new()?;
+                tracing::info!("meshing on {}", ctx.describe());
+                Mesher::Gpu(Box::new(SdfPipeline::new(&ctx, model)?))
+            }
+        })
+    }
+
+    /// The mesh of `model` in `pose` inside `bounds`.
+    pub fn mesh(
+        &mut self,
+        posed: &unif_core::PosedModel<'_>,
+        bounds: Aabb,
+        cfg: &MeshConfig,
+    ) -> anyhow::Result<unif_gpu::Mesh> {
+        Ok(match self {
+            Mesher::Cpu => extract_mesh(&mut ParallelCpuField { posed }, bounds, cfg)?.0,
+            Mesher::Gpu(p) => extract_mesh(&mut unif_gpu::GpuField::new(p, posed)?, bounds, cfg)?.0,
+        })
+    }
+}
+
+/// Samples of frame `i`'s raw scan: its surface when the scan file has
+/// faces (over the loaded, metre-scaled points), else its points.
+pub fn scan_samples(seq: &Sequence, i: usize, count: usize, seed: u64) -> SurfaceSamples {
+    let frame = &seq.frames[i];
+    let faces = unif_data::sequence::read_mesh(&seq.frame_info[i].scan_path, 1.0)
+        .ok()
+        .filter(|m| !m.faces.is_empty() && m.vertices.len() == frame.points.len())
+        .map(|m| m.faces);
+    match faces {
+        Some(triangles) => sample_mesh(
+            &TriangleSurface {
+                positions: frame.points.clone(),
+                triangles,
+                labels: None,
+            },
+            count,
+            seed,
+        ),
+        None => resample_cloud(&frame.points, &frame.normals, count, seed),
+    }
+}
+
+/// Evaluates `model` on frame `i` of `seq`.
+pub fn evaluate_frame(
+    model: &UnifModel,
+    seq: &Sequence,
+    i: usize,
+    cfg: &EvalConfig,
+    mesher: &mut Mesher,
+) -> anyhow::Result<FrameReport> {
+    use anyhow::Context;
+    let frame = &seq.frames[i];
+    let posed = model
+        .pose(&frame.pose)
+        .with_context(|| format!("posing the model for frame {i} ('{}')", frame.name))?;
+    let bounds = Aabb::body(&posed.joints);
+    let t0 = Instant::now();
+    let mesh = mesher
+        .mesh(&posed, bounds, &cfg.mesh_config())
+        .with_context(|| format!("meshing frame {i} ('{}')", frame.name))?;
+    let seconds_meshing = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let seed = cfg.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    let surface = TriangleSurface::from_extracted(&mesh);
+    let mesh_samples = sample_mesh(&surface, cfg.points, seed);
+    let scan = scan_samples(seq, i, cfg.points, seed ^ 1);
+    let cmp = compare_scan_to_mesh(&scan, &surface, &mesh_samples, cfg.tau_mm);
+    let gt = seq
+        .ground_truth_mesh(i)
+        .with_context(|| format!("reading the ground-truth mesh of frame {i}"))?;
+    let (iou_value, nc, gt_metrics) = match gt {
+        Some(gt) => {
+            let gt_surface = TriangleSurface::from_data(&gt);
+            let gt_samples = sample_mesh(&gt_surface, cfg.points, seed ^ 2);
+            let nc = normal_consistency(&mesh_samples, &gt_samples);
+            let gt_metrics =
+                compare_scan_to_mesh(&gt_samples, &surface, &mesh_samples, cfg.tau_mm).metrics;
+            let iou_value = (cfg.iou_points > 0).then(|| {
+                let pts: Vec<Vec3> = box_points(bounds.min, bounds.max, cfg.iou_points, seed ^ 3);
+                let inside_gt = mesh_occupancy(&gt_surface, &pts);
+                let inside_model: Vec<bool> = pts
+                    .par_iter()
+                    .map(|&p| union_value(&posed, p) < 0.0)
+                    .collect();
+                iou(&inside_gt, &inside_model)
+            });
+            (iou_value, Some(nc), Some(gt_metrics))
+        }
+        None => (None, None, None),
+    };
+    let clip = seq
+        .clips
+        .get(seq.frame_info[i].clip)
+        .map(|c| c.name.clone())
+        .unwrap_or_default();
+    Ok(FrameReport {
+        frame: i,
+        name: frame.name.clone(),
+        clip,
+        metrics: cmp.metrics,
+        parts: cmp.parts,
+        iou: iou_value,
+        normal_consistency: nc,
+        ground_truth: gt_metrics,
+        mesh_vertices: mesh.vertex_count(),
+        mesh_triangles: mesh.triangles.len(),
+        seconds_meshing,
+        seconds_metrics: t1.elapsed().as_secs_f64(),
+    })
+}
+
+/// Evaluates `model` on `frames` of `seq` (a named split).
+pub fn evaluate_split(
+    model: &UnifModel,
+    seq: &Sequence,
+    split: &str,
+    frames: &[usize],
+    cfg: &EvalConfig,
+    mesher: &mut Mesher,
+    mut on_frame: impl FnMut(&FrameReport),
+) -> anyhow::Result<SplitReport> {
+    let mut out = Vec::with_capacity(frames.len());
+    for &i in frames {
+        let r = evaluate_frame(model, seq, i, cfg, mesher)?;
+        on_frame(&r);
+        out.push(r);
+    }
+    Ok(SplitReport {
+        split: split.to_string(),
+        summary: summarise_frames(&out, cfg.tau_mm),
+        frames: out,
+    })
+}
+
+/// A plain-text table of a split's frames and mean (mm, %, τ stated).
+pub fn format_split_table(r: &SplitReport) -> String {
+    let s = &r.summary;
+    let mut t = format!(
+        "split {} ({} frames), τ = {} mm\n{:<28} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>6} {:>6}\n",
+        r.split,
+        s.frames,
+        s.tau_mm,
+        "frame",
+        "CD mm",
+        "p2s mm",
+        "s2p mm",
+        "rec %",
+        "prec %",
+        "F1 %",
+        "IoU",
+        "NC"
+    );
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
+    let opt2 = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+    for f in &r.frames {
+        let m = &f.metrics;
+        t += &format!(
+            "{:<28} {:>9.2} {:>9.2} {:>9.2} {:>8.2} {:>8.2} {:>8.2} {:>6} {:>6} {:>9} {:>8}\n",
+            f.name,
+            m.chamfer_mm,
+            m.p2s_mm,
+            m.s2p_mm,
+            m.recall_pct,
+            m.precision_pct,
+            m.f1_pct,
+            opt(f.iou),
+            opt(f.normal_consistency),
+            opt2(f.ground_truth.as_ref().map(|g| g.chamfer_mm)),
+            opt2(f.ground_truth.as_ref().map(|g| g.f1_pct))
+        );
+    }
+    t += &format!(
+        "{:<28} {:>9.2} {:>9.2} {:>9.2} {:>8.2} {:>8.2} {:>8.2} {:>6} {:>6} {:>9} {:>8}\n",
+        "mean",
+        s.chamfer_mm,
+        s.p2s_mm,
+        s.s2p_mm,
+        s.recall_pct,
+        s.precision_pct,
+        s.f1_pct,
+        opt(s.iou),
+        opt(s.normal_consistency),
+        opt2(s.gt_chamfer_mm),
+        opt2(s.gt_f1_pct)
+    );
+    t
+}

@@ -1,0 +1,272 @@
+//! `unif-eval`: evaluate a trained model on a split (`eval`), run the
+//! Table-1 benchmark (`bench --budget quick|paper`) or the speed benchmark
+//! (`bench --speed`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use unif_eval::bench::{BenchBudget, SpeedConfig, run_benchmark, run_speed};
+use unif_eval::evaluate::{EvalConfig, FieldChoice, Mesher, evaluate_split, format_split_table};
+
+#[derive(Parser)]
+#[command(version, about = "Measure UNIF avatars the way the paper does")]
+struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SplitChoice {
+    Interpolation,
+    Extrapolation,
+    Train,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum BudgetChoice {
+    /// 2 CPU cores, under an hour.
+    Quick,
+    /// The paper's protocol (a GPU, days).
+    Paper,
+    /// Seconds; a smoke test of the code path.
+    Tiny,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Mesh every frame of a split and compare it with the raw scans.
+    Eval {
+        /// Trained model (`.unif`).
+        model: PathBuf,
+        /// Sequence manifest (`sequence.json`).
+        #[arg(long)]
+        manifest: PathBuf,
+        #[arg(long, value_enum, default_value = "extrapolation")]
+        split: SplitChoice,
+        /// Threshold of recall/precision/F1, millimetres.
+        #[arg(long, default_value_t = 10.0)]
+        tau_mm: f64,
+        /// Marching-cubes cells along the body box's longest axis.
+        #[arg(long, default_value_t = 128)]
+        resolution: u32,
+        /// Points sampled on the scan and on the mesh.
+        #[arg(long, default_value_t = 100_000)]
+        points: usize,
+        /// Points in the box for IoU (needs ground-truth meshes; 0: off).
+        #[arg(long, default_value_t = 20_000)]
+        iou_points: usize,
+        /// Evaluate at most this many frames, evenly spaced (0: all).
+        #[arg(long, default_value_t = 0)]
+        max_frames: usize,
+        #[arg(long, value_enum, default_value = "cpu")]
+        field: FieldChoice,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// JSON report.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The Table-1 benchmark or (`--speed`) the speed benchmark.
+    Bench {
+        #[arg(long, value_enum, default_value = "quick")]
+        budget: BudgetChoice,
+        /// Output folder (table.md, benchmark.json or speed.json).
+        #[arg(long, default_value = "docs/benchmark")]
+        out: PathBuf,
+        /// Folder for the generated subjects and the trained runs.
+        #[arg(long, default_value = "runs/benchmark")]
+        work: PathBuf,
+        /// Time training steps and meshing instead.
+        #[arg(long)]
+        speed: bool,
+        /// Override the budget's epochs.
+        #[arg(long)]
+        epochs: Option<usize>,
+        /// Override the budget's evaluated frames per split.
+        #[arg(long)]
+        max_eval_frames: Option<usize>,
+        /// Only these subjects: `long`, `short` (repeatable).
+        #[arg(long)]
+        subject: Vec<String>,
+        /// Speed: timed training steps.
+        #[arg(long, default_value_t = 3)]
+        steps: usize,
+        #[arg(long, value_enum, default_value = "cpu")]
+        field: FieldChoice,
+    },
+}
+
+fn run(args: Args) -> Result<()> {
+    unif_train::runtime::init_cpu_runtime();
+    match args.command {
+        Command::Eval {
+            model,
+            manifest,
+            split,
+            tau_mm,
+            resolution,
+            points,
+            iou_points,
+            max_frames,
+            field,
+            seed,
+            out,
+        } => {
+            let bytes = std::fs::read(&model)
+                .with_context(|| format!("reading model {}", model.display()))?;
+            let (model_data, _meta) = unif_core::model_file::decode(&bytes)
+                .with_context(|| format!("decoding model {}", model.display()))?;
+            let seq = unif_data::load_sequence(&manifest)
+                .with_context(|| format!("loading sequence {}", manifest.display()))?;
+            anyhow::ensure!(
+                seq.skeleton.len() == model_data.skeleton.len(),
+                "model {} has {} joints but sequence {} has {}",
+                model.display(),
+                model_data.skeleton.len(),
+                manifest.display(),
+                seq.skeleton.len()
+            );
+            let s = seq.split(None);
+            let (name, frames) = match split {
+                SplitChoice::Interpolation => ("interpolation", s.interpolation),
+                SplitChoice::Extrapolation => ("extrapolation", s.extrapolation),
+                SplitChoice::Train => ("train", s.train),
+            };
+            anyhow::ensure!(
+                !frames.is_empty(),
+                "the {name} split of {} is empty",
+                manifest.display()
+            );
+            let frames = unif_eval::bench::evenly(&frames, max_frames);
+            let cfg = EvalConfig {
+                tau_mm,
+                resolution,
+                points,
+                iou_points,
+                seed,
+                field,
+            };
+            cfg.mesh_config().refinements()?;
+            let mut mesher = Mesher::new(&model_data, field)?;
+            let total = frames.len();
+            let mut done = 0;
+            let report = evaluate_split(
+                &model_data,
+                &seq,
+                name,
+                &frames,
+                &cfg,
+                &mut mesher,
+                |r| {
+                    done += 1;
+                    eprintln!(
+                        "[{done}/{total}] {}: CD {:.2} mm, F1 {:.2} % (meshing {:.1} s, metrics {:.1} s)",
+                        r.name,
+                        r.metrics.chamfer_mm,
+                        r.metrics.f1_pct,
+                        r.seconds_meshing,
+                        r.seconds_metrics
+                    );
+                },
+            )?;
+            print!("{}", format_split_table(&report));
+            let json = serde_json::json!({
+                "model": model,
+                "manifest": manifest,
+                "config": cfg,
+                "report": report,
+            });
+            std::fs::write(&out, serde_json::to_string_pretty(&json)?)
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!("report: {}", out.display());
+        }
+        Command::Bench {
+            budget,
+            out,
+            work,
+            speed,
+            epochs,
+            max_eval_frames,
+            subject,
+            steps,
+            field,
+        } => {
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            if speed {
+                let cfg = SpeedConfig {
+                    steps,
+                    field,
+                    ..SpeedConfig::default()
+                };
+                let r = run_speed(&cfg, |l| eprintln!("{l}"))?;
+                println!(
+                    "training step at {} frames × {} points (width {}): median {:.2} s; peak RSS {:.0} MiB; {} threads",
+                    cfg.frames,
+                    3 * cfg.points,
+                    cfg.width,
+                    r.median_step_seconds,
+                    r.peak_rss_mib,
+                    r.threads
+                );
+                for m in &r.meshing {
+                    println!(
+                        "meshing {}³ ({:?}): {:.2} s per pose, {:.0} points evaluated",
+                        m.resolution, field, m.seconds_per_pose, m.points_evaluated_per_pose
+                    );
+                }
+                let path = out.join("speed.json");
+                std::fs::write(&path, serde_json::to_string_pretty(&r)?)?;
+                println!("json: {}", path.display());
+                return Ok(());
+            }
+            let mut b = match budget {
+                BudgetChoice::Quick => BenchBudget::quick(),
+                BudgetChoice::Paper => BenchBudget::paper(),
+                BudgetChoice::Tiny => BenchBudget::tiny(),
+            };
+            if let Some(e) = epochs {
+                b.epochs = e;
+                b.lr_milestones.retain(|&m| m < e);
+            }
+            if let Some(m) = max_eval_frames {
+                b.max_eval_frames = m;
+            }
+            b.eval.field = field;
+            if !subject.is_empty() {
+                b.subjects = subject
+                    .iter()
+                    .map(|s| match s.as_str() {
+                        "long" => Ok(true),
+                        "short" => Ok(false),
+                        other => anyhow::bail!("unknown subject '{other}' (long or short)"),
+                    })
+                    .collect::<Result<_>>()?;
+            }
+            let r = run_benchmark(&b, &work.join(&b.name), &out, |l| eprintln!("{l}"))?;
+            print!("{}", unif_eval::bench::markdown_table(&r));
+            println!(
+                "{:.0} s in all; table: {}, json: {}",
+                r.seconds,
+                out.join("table.md").display(),
+                out.join("benchmark.json").display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,439 @@
+//! The paper's surface metrics between a raw scan and an extracted mesh, in
+//! millimetres: p2s (scan → mesh), Chamfer (mean of the two directions'
+//! means), recall / precision within τ and F1, with per-part figures from
+//! the mesh's part labels; normal consistency between two meshes.
+//!
+//! Scan → mesh distances are point-to-triangle: for each scan point the
+//! [`REFINE_NEIGHBOURS`] nearest mesh samples are found with a kd-tree and
+//! the exact distance to each of their source triangles is taken (never more
+//! than the distance to the nearest sample; exact whenever the closest
+//! triangle holds one of those samples). Mesh → scan distances are
+//! point-to-point to the scan samples (a raw scan is a point cloud).
+
+use std::num::NonZero;
+
+use glam::Vec3;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::surface::{SurfaceSamples, TriangleSurface, point_triangle_distance};
+
+/// Mesh samples whose triangles are tested for each scan point.
+pub const REFINE_NEIGHBOURS: usize = 8;
+
+/// A kd-tree over points (metres).
+pub struct PointIndex {
+    tree: ImmutableKdTree<f32, 3>,
+    len: usize,
+}
+
+impl PointIndex {
+    pub fn new(points: &[Vec3]) -> Self {
+        let rows: Vec<[f32; 3]> = points.iter().map(|p| p.to_array()).collect();
+        Self {
+            tree: ImmutableKdTree::new_from_slice(&rows),
+            len: points.len(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// (index, distance in metres) of the nearest point.
+    pub fn nearest(&self, q: Vec3) -> (usize, f32) {
+        let n = self.tree.nearest_one::<SquaredEuclidean>(&q.to_array());
+        (n.item as usize, n.distance.max(0.0).sqrt())
+    }
+
+    /// Indices of the `k` nearest points, nearest first.
+    pub fn nearest_k(&self, q: Vec3, k: usize) -> Vec<usize> {
+        let k = NonZero::new(k.clamp(1, self.len.max(1))).expect("k ≥ 1");
+        self.tree
+            .nearest_n::<SquaredEuclidean>(&q.to_array(), k)
+            .into_iter()
+            .map(|n| n.item as usize)
+            .collect()
+    }
+}
+
+/// Distances from every point of `from` to the point set `to` (metres).
+pub fn cloud_distances(from: &[Vec3], to: &PointIndex) -> Vec<f32> {
+    from.par_iter().map(|&p| to.nearest(p).1).collect()
+}
+
+/// For every query point: distance (metres) to `surface` by the refinement
+/// of the module docs, and the source triangle that gave it.
+pub fn surface_distances(
+    queries: &[Vec3],
+    surface: &TriangleSurface,
+    samples: &SurfaceSamples,
+    index: &PointIndex,
+) -> Vec<(f32, u32)> {
+    let tris = samples
+        .triangles
+        .as_ref()
+        .expect("mesh samples carry their triangles");
+    queries
+        .par_iter()
+        .map(|&q| {
+            let mut best = (f32::INFINITY, 0u32);
+            for j in index.nearest_k(q, REFINE_NEIGHBOURS) {
+                let t = tris[j];
+                let d = point_triangle_distance(q, surface.triangle(t as usize));
+                if d < best.0 {
+                    best = (d, t);
+                }
+            }
+            best
+        })
+        .collect()
+}
+
+/// Reads a number written by serde_json, where NaN and ±∞ became `null`,
+/// back as NaN.
+pub fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// Metrics of one comparison (millimetres and percent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SurfaceMetrics {
+    /// Mean scan → mesh distance, mm.
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub p2s_mm: f64,
+    /// Mean mesh → scan distance, mm.
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub s2p_mm: f64,
+    /// (p2s + s2p) / 2, mm.
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub chamfer_mm: f64,
+    /// Share of scan points within τ of the mesh, %.
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub recall_pct: f64,
+    /// Share of mesh samples within τ of the scan, %.
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub precision_pct: f64,
+    /// Harmonic mean of recall and precision, %.
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub f1_pct: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub tau_mm: f64,
+    pub scan_points: usize,
+    pub mesh_points: usize,
+}
+
+/// Figures of one part label.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PartMetrics {
+    pub part: u32,
+    /// Scan points whose nearest mesh triangle has this label.
+    pub scan_points: usize,
+    /// Mesh samples on triangles with this label.
+    pub mesh_points: usize,
+    /// Mean scan → mesh distance of those scan points, mm (NaN if none).
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub p2s_mm: f64,
+    /// Mean mesh → scan distance of those mesh samples, mm (NaN if none).
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub s2p_mm: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub recall_pct: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub precision_pct: f64,
+}
+
+/// All surface figures of one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Comparison {
+    pub metrics: SurfaceMetrics,
+    pub parts: Vec<PartMetrics>,
+}
+
+fn mean_mm(d: impl Iterator<Item = f32>) -> f64 {
+    let (mut s, mut n) = (0.0f64, 0usize);
+    for x in d {
+        s += x as f64;
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        1000.0 * s / n as f64
+    }
+}
+
+fn share_within(d: impl Iterator<Item = f32>, tau_m: f32) -> f64 {
+    let (mut k, mut n) = (0usize, 0usize);
+    for x in d {
+        k += (x < tau_m) as usize;
+        n += 1;
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        100.0 * k as f64 / n as f64
+    }
+}
+
+/// F1 (%) from recall and precision (%); 0 when both are 0.
+pub fn f1(recall_pct: f64, precision_pct: f64) -> f64 {
+    if recall_pct + precision_pct > 0.0 {
+        2.0 * recall_pct * precision_pct / (recall_pct + precision_pct)
+    } else {
+        0.0
+    }
+}
+
+/// Summary figures from the two directions' distances (metres).
+pub fn summarise(scan_to_mesh_m: &[f32], mesh_to_scan_m: &[f32], tau_mm: f64) -> SurfaceMetrics {
+    let tau = (tau_mm / 1000.0) as f32;
+    let p2s = mean_mm(scan_to_mesh_m.iter().copied());
+    let s2p = mean_mm(mesh_to_scan_m.iter().copied());
+    let recall = share_within(scan_to_mesh_m.iter().copied(), tau);
+    let precision = share_within(mesh_to_scan_m.iter().copied(), tau);
+    SurfaceMetrics {
+        p2s_mm: p2s,
+        s2p_mm: s2p,
+        chamfer_mm: 0.5 * (p2s + s2p),
+        recall_pct: recall,
+        precision_pct: precision,
+        f1_pct: f1(recall, precision),
+        tau_mm,
+        scan_points: scan_to_mesh_m.len(),
+        mesh_points: mesh_to_scan_m.len(),
+    }
+}
+
+/// Compares scan samples with an extracted mesh (sampled `mesh_samples`).
+/// An empty mesh gives infinite distances and zero recall/precision.
+pub fn compare_scan_to_mesh(
+    scan: &SurfaceSamples,
+    mesh: &TriangleSurface,
+    mesh_samples: &SurfaceSamples,
+    tau_mm: f64,
+) -> Comparison {
+    if mesh_samples.points.is_empty() || scan.points.is_empty() {
+        let inf = vec![f32::INFINITY; scan.points.len().max(1)];
+        return Comparison {
+            metrics: summarise(&inf, &inf, tau_mm),
+            parts: Vec::new(),
+        };
+    }
+    let mesh_index = PointIndex::new(&mesh_samples.points);
+    let scan_index = PointIndex::new(&scan.points);
+    let s2m = surface_distances(&scan.points, mesh, mesh_samples, &mesh_index);
+    let m2s = cloud_distances(&mesh_samples.points, &scan_index);
+    let s2m_d: Vec<f32> = s2m.iter().map(|d| d.0).collect();
+    let metrics = summarise(&s2m_d, &m2s, tau_mm);
+    let mut parts = Vec::new();
+    if mesh.labels.is_some() {
+        let tris = mesh_samples.triangles.as_ref().expect("mesh samples");
+        let sample_label: Vec<u32> = tris
+            .iter()
+            .map(|&t| mesh.triangle_label(t as usize).expect("labels"))
+            .collect();
+        let scan_label: Vec<u32> = s2m
+            .iter()
+            .map(|&(_, t)| mesh.triangle_label(t as usize).expect("labels"))
+            .collect();
+        let max = sample_label
+            .iter()
+            .chain(&scan_label)
+            .copied()
+            .max()
+            .unwrap_or(0);
+        let tau = (tau_mm / 1000.0) as f32;
+        for part in 0..=max {
+            let s: Vec<f32> = s2m_d
+                .iter()
+                .zip(&scan_label)
+                .filter(|(_, l)| **l == part)
+                .map(|(d, _)| *d)
+                .collect();
+            let m: Vec<f32> = m2s
+                .iter()
+                .zip(&sample_label)
+                .filter(|(_, l)| **l == part)
+                .map(|(d, _)| *d)
+                .collect();
+            if s.is_empty() && m.is_empty() {
+                continue;
+            }
+            parts.push(PartMetrics {
+                part,
+                scan_points: s.len(),
+                mesh_points: m.len(),
+                p2s_mm: mean_mm(s.iter().copied()),
+                s2p_mm: mean_mm(m.iter().copied()),
+                recall_pct: share_within(s.iter().copied(), tau),
+                precision_pct: share_within(m.iter().copied(), tau),
+            });
+        }
+    }
+    Comparison { metrics, parts }
+}
+
+/// Normal consistency of two oriented sample sets: the mean over both
+/// directions of |n · n'| with n' the normal of the nearest sample of the
+/// other set (1 = identical orientation everywhere).
+pub fn normal_consistency(a: &SurfaceSamples, b: &SurfaceSamples) -> f64 {
+    if a.points.is_empty() || b.points.is_empty() {
+        return f64::NAN;
+    }
+    let one_way = |from: &SurfaceSamples, to: &SurfaceSamples| -> f64 {
+        let index = PointIndex::new(&to.points);
+        let s: f64 = from
+            .points
+            .par_iter()
+            .zip(&from.normals)
+            .map(|(&p, n)| n.dot(to.normals[index.nearest(p).0]).abs() as f64)
+            .sum();
+        s / from.points.len() as f64
+    };
+    0.5 * (one_way(a, b) + one_way(b, a))
+}
+
+#[cfg(test)]
+pub(crate) mod tests_support {
+    use super::*;
+
+    /// A UV sphere of radius r (outward triangles).
+    pub fn sphere(r: f32, n: u32) -> TriangleSurface {
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        let rings = n;
+        let segs = 2 * n;
+        for i in 0..=rings {
+            let th = std::f32::consts::PI * i as f32 / rings as f32;
+            for j in 0..segs {
+                let ph = std::f32::consts::TAU * j as f32 / segs as f32;
+                positions.push(r * Vec3::new(th.sin() * ph.cos(), th.cos(), th.sin() * ph.sin()));
+            }
+        }
+        for i in 0..rings {
+            for j in 0..segs {
+                let a = i * segs + j;
+                let b = i * segs + (j + 1) % segs;
+                let c = a + segs;
+                let d = b + segs;
+                triangles.push([a, b, d]);
+                triangles.push([a, d, c]);
+            }
+        }
+        TriangleSurface {
+            positions,
+            triangles,
+            labels: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::sphere;
+    use super::*;
+    use crate::surface::tests::square;
+    use crate::surface::{TriangleSurface, sample_mesh};
+
+    #[test]
+    fn identical_surfaces_give_zero_and_full_f1() {
+        let s = square(1.0, 0.0);
+        let samples = sample_mesh(&s, 5000, 1);
+        let c = compare_scan_to_mesh(&samples, &s, &samples, 10.0);
+        assert!(c.metrics.p2s_mm < 1e-4, "{:?}", c.metrics);
+        assert!(c.metrics.chamfer_mm < 1e-4);
+        assert_eq!(c.metrics.f1_pct, 100.0);
+        assert_eq!(c.metrics.tau_mm, 10.0);
+        // Per part: the square's two triangles carry labels 0 and 1.
+        assert_eq!(c.parts.len(), 2);
+        assert!(c.parts.iter().all(|p| p.recall_pct == 100.0));
+        assert!((normal_consistency(&samples, &samples) - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn concentric_spheres_are_their_radius_gap_apart() {
+        // Scan: points on the sphere r = 1.0 m (exactly on it); mesh: a
+        // fine triangulated sphere r = 1.02 m (chord error < 0.2 mm).
+        let (r1, r2) = (1.0f32, 1.02f32);
+        let mesh = sphere(r2, 200);
+        let mesh_samples = sample_mesh(&mesh, 100_000, 2);
+        let mut rng = unif_core::init::SplitMix64::new(5);
+        let scan_pts: Vec<Vec3> = (0..20_000)
+            .map(|_| {
+                let v = Vec3::new(
+                    (rng.next_u64() % 2001) as f32 - 1000.0,
+                    (rng.next_u64() % 2001) as f32 - 1000.0,
+                    (rng.next_u64() % 2001) as f32 - 1000.0,
+                );
+                r1 * v.normalize_or(Vec3::X)
+            })
+            .collect();
+        let scan = SurfaceSamples {
+            normals: scan_pts.clone(),
+            points: scan_pts,
+            triangles: None,
+        };
+        let c = compare_scan_to_mesh(&scan, &mesh, &mesh_samples, 10.0);
+        let gap_mm = 1000.0 * (r2 - r1) as f64;
+        // Point-to-triangle: within the chord error (≤ 0.2 mm) of 20 mm.
+        assert!((c.metrics.p2s_mm - gap_mm).abs() < 0.3, "{:?}", c.metrics);
+        // Mesh → scan is point-to-point to 20 000 scan points (spacing
+        // ≈ 25 mm): at least the gap, and not much more.
+        assert!(c.metrics.s2p_mm >= gap_mm - 0.3 && c.metrics.s2p_mm < gap_mm + 10.0);
+        // τ = 10 mm < 20 mm: nothing is within τ; τ = 30 mm: the scan is.
+        assert_eq!(c.metrics.recall_pct, 0.0);
+        assert_eq!(c.metrics.f1_pct, 0.0);
+        let c30 = compare_scan_to_mesh(&scan, &mesh, &mesh_samples, 30.0);
+        assert_eq!(c30.metrics.recall_pct, 100.0);
+    }
+
+    #[test]
+    fn shifted_plane_gives_the_shift() {
+        let mesh = square(1.0, 0.0);
+        let mesh_samples = sample_mesh(&mesh, 20_000, 3);
+        // Scan: the central part of the same square lifted by 4 mm.
+        let scan_pts: Vec<Vec3> = sample_mesh(&square(0.8, 0.004), 5000, 4)
+            .points
+            .iter()
+            .map(|p| *p + Vec3::new(0.1, 0.1, 0.0))
+            .collect();
+        let scan = SurfaceSamples {
+            normals: vec![Vec3::Z; scan_pts.len()],
+            points: scan_pts,
+            triangles: None,
+        };
+        let c = compare_scan_to_mesh(&scan, &mesh, &mesh_samples, 10.0);
+        assert!((c.metrics.p2s_mm - 4.0).abs() < 1e-3, "{:?}", c.metrics);
+        assert_eq!(c.metrics.recall_pct, 100.0);
+        // τ = 1 mm: the 4 mm shift is outside.
+        let c1 = compare_scan_to_mesh(&scan, &mesh, &mesh_samples, 1.0);
+        assert_eq!(c1.metrics.recall_pct, 0.0);
+        assert!(c1.metrics.precision_pct < 1.0);
+    }
+
+    #[test]
+    fn f1_is_the_harmonic_mean() {
+        assert_eq!(f1(100.0, 100.0), 100.0);
+        assert!((f1(50.0, 100.0) - 200.0 / 3.0).abs() < 1e-12);
+        assert_eq!(f1(0.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn empty_mesh_is_reported_not_hidden() {
+        let scan = sample_mesh(&square(1.0, 0.0), 100, 1);
+        let c = compare_scan_to_mesh(
+            &scan,
+            &TriangleSurface::default(),
+            &SurfaceSamples::default(),
+            10.0,
+        );
+        assert!(c.metrics.p2s_mm.is_infinite());
+        assert_eq!(c.metrics.f1_pct, 0.0);
+    }
+}
