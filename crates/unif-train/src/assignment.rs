@@ -87,4 +87,49 @@ mod tests {
         // Above the head joint: the head's part.
         assert_eq!(Some(parts[1]), t.joint_part[15]);
     }
+
+    #[test]
+    fn nearest_bone_reconstruction_is_a_config_option() {
+        use crate::config::TrainConfig;
+        use crate::losses::ReconParts;
+        use crate::trainer::{TrainData, Trainer};
+        let base = "[data]\nkind = \"synthetic_demo\"\n";
+        let c: TrainConfig = toml::from_str(base).unwrap();
+        assert_eq!(c.loss.recon_parts, ReconParts::Union);
+        let mut c: TrainConfig =
+            toml::from_str(&format!("{base}[loss]\nrecon_parts = \"nearest_bone\"\n")).unwrap();
+        assert_eq!(c.loss.recon_parts, ReconParts::NearestBone);
+        assert!(
+            toml::from_str::<TrainConfig>(&format!("{base}[loss]\nrecon_parts = \"bone\"\n"))
+                .is_err()
+        );
+
+        // At initialisation (1 cm spheres on the bones) every surface point
+        // is outside every part, and the soft union lies below the minimum:
+        // supervising only the owning part gives the larger |f|.
+        let s = Skeleton::smpl_mean();
+        let t = PartTable::smpl(&s).unwrap();
+        let frames = crate::toy::capsule_frames(&s, 2, 2000, 1);
+        let data = TrainData::new(s, t, frames).unwrap();
+        c.sampling.surface_points = 200;
+        c.sampling.near_points = 100;
+        c.sampling.uniform_points = 50;
+        c.model.width = 16;
+        let device = burn::tensor::Device::flex().autodiff();
+        let value = |cfg: &TrainConfig| {
+            let tr = Trainer::new(cfg.clone(), data.clone(), device.clone());
+            let terms = tr.evaluate_losses(0, &[0, 1]);
+            terms
+                .recon_sdf
+                .into_data()
+                .convert::<f32>()
+                .to_vec::<f32>()
+                .unwrap()[0]
+        };
+        let nearest = value(&c);
+        c.loss.recon_parts = ReconParts::Union;
+        let union = value(&c);
+        assert!(nearest.is_finite() && union.is_finite());
+        assert!(nearest > union, "nearest bone {nearest} vs union {union}");
+    }
 }
