@@ -1,0 +1,102 @@
+//! Writing what the viewer shows: the extracted mesh as PLY (through
+//! unif-data, with normals and part colours) or GLB (unif-gpu), and
+//! screenshots as PNG.
+
+use std::path::Path;
+
+use unif_gpu::Mesh;
+
+use crate::ViewerError;
+
+/// The mesh as a unif-data mesh with vertex normals and part colours.
+pub fn to_data_mesh(mesh: &Mesh) -> unif_data::Mesh {
+    let mut out = unif_data::Mesh::new(mesh.positions.clone(), mesh.triangles.clone());
+    out.normals = Some(mesh.vertex_normals());
+    out.colors = Some(mesh.vertex_colours());
+    out
+}
+
+/// Writes `mesh` by the extension of `path`: `.ply` (binary) or `.glb`.
+pub fn export_mesh(mesh: &Mesh, path: &Path) -> Result<(), ViewerError> {
+    match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
+        Some("ply") => Ok(unif_data::ply::write_ply(
+            path,
+            &to_data_mesh(mesh),
+            unif_data::ply::PlyFormat::BinaryLittleEndian,
+        )?),
+        Some("glb") => Ok(unif_gpu::gltf::write_glb(
+            std::slice::from_ref(mesh),
+            1.0 / 30.0,
+            path,
+        )?),
+        _ => Err(ViewerError::Export {
+            path: path.to_path_buf(),
+            message: "unknown mesh format (use .ply or .glb)".into(),
+        }),
+    }
+}
+
+/// Writes an egui screenshot as PNG (alpha dropped: the window is opaque).
+pub fn write_screenshot(image: &egui::ColorImage, path: &Path) -> Result<(), ViewerError> {
+    let [w, h] = image.size;
+    let mut rgb = image::RgbImage::new(w as u32, h as u32);
+    for (px, c) in rgb.pixels_mut().zip(&image.pixels) {
+        *px = image::Rgb([c.r(), c.g(), c.b()]);
+    }
+    rgb.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| ViewerError::Export {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+
+    fn tetra() -> Mesh {
+        Mesh {
+            positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z],
+            triangles: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
+            labels: vec![0, 1, 2, 3],
+        }
+    }
+
+    #[test]
+    fn ply_round_trip_keeps_geometry_and_part_colours() {
+        let dir = std::env::temp_dir().join("unif-viewer-export-test");
+        std::fs::create_dir_all(&dir).unwrap();
+        let m = tetra();
+        let p = dir.join("t.ply");
+        export_mesh(&m, &p).unwrap();
+        let back = unif_data::ply::read_ply(&p).unwrap();
+        assert_eq!(back.vertices, m.positions);
+        assert_eq!(back.faces, m.triangles);
+        assert_eq!(back.colors.unwrap()[3], unif_gpu::palette::part_colour(3));
+        let g = dir.join("t.glb");
+        export_mesh(&m, &g).unwrap();
+        assert_eq!(&std::fs::read(&g).unwrap()[..4], b"glTF");
+        let e = export_mesh(&m, &dir.join("t.stl")).unwrap_err().to_string();
+        assert!(e.contains("t.stl"), "{e}");
+    }
+
+    #[test]
+    fn screenshot_png_has_the_pixels() {
+        let dir = std::env::temp_dir().join("unif-viewer-export-test");
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut img = egui::ColorImage::filled([3, 2], egui::Color32::from_rgb(10, 20, 30));
+        img.pixels[4] = egui::Color32::from_rgb(200, 100, 50);
+        let p = dir.join("s.png");
+        write_screenshot(&img, &p).unwrap();
+        let back = image::open(&p).unwrap().to_rgb8();
+        assert_eq!(back.dimensions(), (3, 2));
+        assert_eq!(back.get_pixel(1, 1).0, [200, 100, 50]);
+        assert_eq!(back.get_pixel(0, 0).0, [10, 20, 30]);
+    }
+}

@@ -1,0 +1,294 @@
+//! Meshing on a background thread so that the UI never waits: requests
+//! are coalesced (only the newest pending request is meshed; older ones
+//! are dropped unmeshed), results come back over a channel and a callback
+//! (the UI's repaint) is called after each.
+//!
+//! The worker meshes with unif-gpu's extractor: on the GPU field
+//! (`unif_gpu::mesh_pose`, WGSL) when an adapter opens, else on the
+//! CPU field (`unif_gpu::CpuField`).
+
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use unif_core::{Pose, UnifModel};
+use unif_gpu::{Aabb, CpuField, GpuContext, GpuError, Mesh, MeshConfig, SdfPipeline};
+
+/// Which field evaluates the SDF.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MesherBackend {
+    /// The GPU if an adapter opens, else the CPU.
+    Auto,
+    Gpu,
+    Cpu,
+}
+
+/// The extraction settings for a finest resolution (cells along the
+/// body box's longest axis; a power of two from 8 to 512).
+pub fn mesh_config(resolution: u32) -> MeshConfig {
+    MeshConfig {
+        resolution,
+        coarse_resolution: resolution.min(if resolution >= 128 { 32 } else { 16 }),
+        ..MeshConfig::default()
+    }
+}
+
+/// One meshing job.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshRequest {
+    pub id: u64,
+    pub pose: Pose,
+    pub resolution: u32,
+}
+
+/// A finished job.
+#[derive(Debug, Clone)]
+pub struct MeshResult {
+    pub id: u64,
+    pub pose: Pose,
+    pub resolution: u32,
+    pub mesh: Result<Mesh, String>,
+    /// Wall time of the extraction, seconds.
+    pub seconds: f32,
+    pub points_evaluated: u64,
+}
+
+/// What the worker reports.
+#[derive(Debug, Clone)]
+pub enum MesherEvent {
+    /// The worker chose its field: a description of the device.
+    Ready(String),
+    Mesh(MeshResult),
+}
+
+#[derive(Default)]
+struct Slot {
+    pending: Option<MeshRequest>,
+    busy: bool,
+    shutdown: bool,
+    /// Requests replaced before the worker took them.
+    dropped: u64,
+}
+
+/// Handle to the meshing thread (joined on drop).
+pub struct Mesher {
+    shared: Arc<(Mutex<Slot>, Condvar)>,
+    events: Receiver<MesherEvent>,
+    thread: Option<JoinHandle<()>>,
+    next_id: u64,
+}
+
+impl Mesher {
+    /// Starts the worker for `model`; `notify` is called after each event.
+    pub fn spawn(
+        model: Arc<UnifModel>,
+        backend: MesherBackend,
+        notify: impl Fn() + Send + 'static,
+    ) -> Self {
+        let shared = Arc::new((Mutex::new(Slot::default()), Condvar::new()));
+        let (tx, rx) = channel();
+        let worker_shared = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("unif-mesher".into())
+            .spawn(move || worker(model, backend, worker_shared, tx, notify))
+            .expect("spawning the meshing thread");
+        Self {
+            shared,
+            events: rx,
+            thread: Some(thread),
+            next_id: 1,
+        }
+    }
+
+    /// Queues `pose` at `resolution`, replacing any request not yet taken.
+    /// Returns the request id.
+    pub fn request(&mut self, pose: Pose, resolution: u32) -> u64 {
+        let id = self.next_id;
+        self.next_id += 1;
+        let (lock, cv) = &*self.shared;
+        let mut slot = lock.lock().expect("mesher lock");
+        if slot.pending.is_some() {
+            slot.dropped += 1;
+        }
+        slot.pending = Some(MeshRequest {
+            id,
+            pose,
+            resolution,
+        });
+        cv.notify_one();
+        id
+    }
+
+    /// Whether a request is queued or being meshed.
+    pub fn is_busy(&self) -> bool {
+        let slot = self.shared.0.lock().expect("mesher lock");
+        slot.busy || slot.pending.is_some()
+    }
+
+    /// Requests replaced by newer ones before being meshed.
+    pub fn dropped(&self) -> u64 {
+        self.shared.0.lock().expect("mesher lock").dropped
+    }
+
+    /// Events that arrived since the last call.
+    pub fn poll(&self) -> Vec<MesherEvent> {
+        self.events.try_iter().collect()
+    }
+
+    /// Waits up to `timeout` for the next event (tests, screenshot mode).
+    pub fn wait(&self, timeout: std::time::Duration) -> Option<MesherEvent> {
+        self.events.recv_timeout(timeout).ok()
+    }
+}
+
+impl Drop for Mesher {
+    fn drop(&mut self) {
+        {
+            let (lock, cv) = &*self.shared;
+            if let Ok(mut slot) = lock.lock() {
+                slot.shutdown = true;
+                slot.pending = None;
+            }
+            cv.notify_one();
+        }
+        if let Some(t) = self.thread.take() {
+            // The worker finishes its current job first.
+            let _ = t.join();
+        }
+    }
+}
+
+enum Field {
+    Gpu(Box<SdfPipeline>),
+    Cpu,
+}
+
+fn open_field(model: &UnifModel, backend: MesherBackend) -> (Field, String) {
+    let cpu = || {
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        format!("CPU field ({threads} cores)")
+    };
+    if backend == MesherBackend::Cpu {
+        return (Field::Cpu, cpu());
+    }
+    let gpu = GpuContext::new().and_then(|ctx| {
+        let p = SdfPipeline::new(&ctx, model)?;
+        Ok((p, ctx.describe()))
+    });
+    match gpu {
+        Ok((p, name)) => (Field::Gpu(Box::new(p)), format!("GPU: {name}")),
+        Err(e) => {
+            tracing::warn!("no GPU field ({e}); meshing on the CPU");
+            (Field::Cpu, format!("{} — no GPU: {e}", cpu()))
+        }
+    }
+}
+
+fn worker(
+    model: Arc<UnifModel>,
+    backend: MesherBackend,
+    shared: Arc<(Mutex<Slot>, Condvar)>,
+    tx: Sender<MesherEvent>,
+    notify: impl Fn(),
+) {
+    let (mut field, name) = open_field(&model, backend);
+    let _ = tx.send(MesherEvent::Ready(name));
+    notify();
+    let (lock, cv) = &*shared;
+    loop {
+        let req = {
+            let mut slot = lock.lock().expect("mesher lock");
+            loop {
+                if slot.shutdown {
+                    return;
+                }
+                if let Some(r) = slot.pending.take() {
+                    slot.busy = true;
+                    break r;
+                }
+                slot = cv.wait(slot).expect("mesher lock");
+            }
+        };
+        let t0 = Instant::now();
+        let out = mesh_one(&model, &mut field, &req);
+        let (mesh, points_evaluated) = match out {
+            Ok((m, n)) => (Ok(m), n),
+            Err(e) => (Err(e.to_string()), 0),
+        };
+        lock.lock().expect("mesher lock").busy = false;
+        let result = MeshResult {
+            id: req.id,
+            pose: req.pose,
+            resolution: req.resolution,
+            mesh,
+            seconds: t0.elapsed().as_secs_f32(),
+            points_evaluated,
+        };
+        if tx.send(MesherEvent::Mesh(result)).is_err() {
+            return;
+        }
+        notify();
+    }
+}
+
+fn mesh_one(
+    model: &UnifModel,
+    field: &mut Field,
+    req: &MeshRequest,
+) -> Result<(Mesh, u64), GpuError> {
+    let cfg = mesh_config(req.resolution);
+    let (mesh, stats) = match field {
+        Field::Gpu(p) => unif_gpu::mesh_pose(p, model, &req.pose, None, &cfg)?,
+        Field::Cpu => {
+            let posed = model.pose(&req.pose)?;
+            let bounds = Aabb::body(&posed.joints);
+            let mut f = CpuField { posed: &posed };
+            unif_gpu::extract_mesh(&mut f, bounds, &cfg)?
+        }
+    };
+    Ok((mesh, stats.points_evaluated))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn requests_are_coalesced_and_meshed() {
+        let model = Arc::new(crate::model_source::initialised_model());
+        let mut m = Mesher::spawn(model, MesherBackend::Cpu, || {});
+        match m.wait(Duration::from_secs(30)) {
+            Some(MesherEvent::Ready(name)) => assert!(name.contains("CPU"), "{name}"),
+            other => panic!("expected Ready, got {other:?}"),
+        }
+        // Many requests in a burst: the last is always meshed, the ones
+        // between are dropped, and every result is a closed body mesh.
+        let mut last = 0;
+        for i in 0..5 {
+            let mut pose = Pose::rest(24);
+            pose.local_axis_angles[16].z = -0.2 * i as f32;
+            last = m.request(pose, 16);
+        }
+        let mut got = Vec::new();
+        while got.last() != Some(&last) {
+            match m.wait(Duration::from_secs(60)) {
+                Some(MesherEvent::Mesh(r)) => {
+                    let mesh = r.mesh.expect("meshing succeeds");
+                    assert!(
+                        mesh.triangles.len() > 100,
+                        "{} triangles",
+                        mesh.triangles.len()
+                    );
+                    assert_eq!(mesh.labels.len(), mesh.positions.len());
+                    got.push(r.id);
+                }
+                other => panic!("expected a mesh, got {other:?}"),
+            }
+        }
+        assert!(got.len() < 5, "meshed {got:?}: nothing was coalesced");
+        assert_eq!(got.len() as u64 + m.dropped(), 5);
+        assert!(!m.is_busy());
+    }
+}
