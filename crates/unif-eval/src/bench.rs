@@ -647,11 +647,9 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedRe
             let bounds = unif_gpu::Aabb::body(&posed.joints);
             let s = Instant::now();
             let (mesh, st) = match &mut mesher {
-                Mesher::Cpu => unif_gpu::extract_mesh(
-                    &mut crate::field::ParallelCpuField { posed: &posed },
-                    bounds,
-                    &mc,
-                )?,
+                Mesher::Cpu => {
+                    unif_gpu::extract_mesh(&mut unif_gpu::CpuField { posed: &posed }, bounds, &mc)?
+                }
                 Mesher::Gpu(pl) => {
                     unif_gpu::extract_mesh(&mut unif_gpu::GpuField::new(pl, &posed)?, bounds, &mc)?
                 }

@@ -5,13 +5,11 @@
 use std::time::Instant;
 
 use glam::Vec3;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use unif_core::UnifModel;
 use unif_data::Sequence;
 use unif_gpu::{Aabb, MeshConfig, SdfPipeline, extract_mesh};
 
-use crate::field::{ParallelCpuField, union_value};
 use crate::metrics::{PartMetrics, SurfaceMetrics, compare_scan_to_mesh, normal_consistency};
 use crate::occupancy::{box_points, iou, mesh_occupancy};
 use crate::surface::{SurfaceSamples, TriangleSurface, resample_cloud, sample_mesh};
@@ -20,7 +18,7 @@ use crate::surface::{SurfaceSamples, TriangleSurface, resample_cloud, sample_mes
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum FieldChoice {
-    /// unif-core's evaluator on all CPU cores (fastest without a real GPU).
+    /// unif-gpu's batched CPU field on all cores (fastest without a real GPU).
     #[default]
     Cpu,
     /// The WGSL evaluator (unif-gpu) on the first wgpu adapter.
@@ -181,10 +179,22 @@ impl Mesher {
         cfg: &MeshConfig,
     ) -> anyhow::Result<unif_gpu::Mesh> {
         Ok(match self {
-            Mesher::Cpu => extract_mesh(&mut ParallelCpuField { posed }, bounds, cfg)?.0,
+            Mesher::Cpu => extract_mesh(&mut unif_gpu::CpuField { posed }, bounds, cfg)?.0,
             Mesher::Gpu(p) => extract_mesh(&mut unif_gpu::GpuField::new(p, posed)?, bounds, cfg)?.0,
         })
     }
+}
+
+/// Inside flags of the posed model at `points` (F < 0, every part
+/// evaluated, unif-gpu's CPU field).
+pub fn model_occupancy(
+    posed: &unif_core::PosedModel<'_>,
+    points: &[Vec3],
+) -> anyhow::Result<Vec<bool>> {
+    use unif_gpu::UnionField;
+    let mask = unif_gpu::evaluator::all_parts(posed.model.part_count());
+    let values = unif_gpu::CpuField { posed }.evaluate(points, &vec![mask; points.len()])?;
+    Ok(values.sdf.iter().map(|&f| f < 0.0).collect())
 }
 
 /// Samples of frame `i`'s raw scan: its surface when the scan file has
@@ -244,15 +254,14 @@ pub fn evaluate_frame(
             let nc = normal_consistency(&mesh_samples, &gt_samples);
             let gt_metrics =
                 compare_scan_to_mesh(&gt_samples, &surface, &mesh_samples, cfg.tau_mm).metrics;
-            let iou_value = (cfg.iou_points > 0).then(|| {
+            let iou_value = if cfg.iou_points == 0 {
+                None
+            } else {
                 let pts: Vec<Vec3> = box_points(bounds.min, bounds.max, cfg.iou_points, seed ^ 3);
                 let inside_gt = mesh_occupancy(&gt_surface, &pts);
-                let inside_model: Vec<bool> = pts
-                    .par_iter()
-                    .map(|&p| union_value(&posed, p) < 0.0)
-                    .collect();
-                iou(&inside_gt, &inside_model)
-            });
+                let inside_model = model_occupancy(&posed, &pts)?;
+                Some(iou(&inside_gt, &inside_model))
+            };
             (iou_value, Some(nc), Some(gt_metrics))
         }
         None => (None, None, None),
@@ -305,7 +314,7 @@ pub fn evaluate_split(
 pub fn format_split_table(r: &SplitReport) -> String {
     let s = &r.summary;
     let mut t = format!(
-        "split {} ({} frames), τ = {} mm\n{:<28} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>6} {:>6}\n",
+        "split {} ({} frames), τ = {} mm\n{:<28} {:>9} {:>9} {:>9} {:>8} {:>8} {:>8} {:>6} {:>6} {:>9} {:>8}\n",
         r.split,
         s.frames,
         s.tau_mm,
@@ -317,7 +326,9 @@ pub fn format_split_table(r: &SplitReport) -> String {
         "prec %",
         "F1 %",
         "IoU",
-        "NC"
+        "NC",
+        "GT CD mm",
+        "GT F1 %"
     );
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
     let opt2 = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
