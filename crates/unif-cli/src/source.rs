@@ -1,0 +1,179 @@
+//! Pose sources, chosen by the file: `*.bvh` (retargeted to SMPL), `*.npz`
+//! (CAPE/AMASS arrays), `*.json` holding either a sequence manifest
+//! (`"format": "unif-sequence"`: the dataset's own frames) or a unif pose
+//! file (`"format": "unif-poses"`).
+
+use std::path::{Path, PathBuf};
+
+use unif_core::{Pose, Skeleton};
+use unif_data::DataError;
+use unif_data::bvh::read_bvh;
+use unif_data::manifest::MANIFEST_FORMAT;
+use unif_data::pose_file::{POSE_FORMAT, read_pose_file};
+use unif_data::pose_npz::read_npz_poses;
+use unif_data::retarget::{JointMapFile, RetargetConfig, retarget_bvh};
+
+/// Options of the BVH retargeting.
+#[derive(Debug, Clone, Default)]
+pub struct PoseOptions {
+    /// Metres per BVH unit; `None`: inferred from the rest poses.
+    pub bvh_metres_per_unit: Option<f32>,
+    /// A joint-map override file (JSON, see `docs/pose-format.md`).
+    pub joint_map: Option<PathBuf>,
+}
+
+/// Poses on the model's skeleton, with a name per frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseSet {
+    pub poses: Vec<Pose>,
+    pub names: Vec<String>,
+    /// Seconds per frame.
+    pub frame_seconds: f32,
+}
+
+impl PoseSet {
+    /// Keeps every `every`-th frame (≥ 1); the frame time grows to match.
+    pub fn every(mut self, every: usize) -> Self {
+        let every = every.max(1);
+        self.poses = self.poses.into_iter().step_by(every).collect();
+        self.names = self.names.into_iter().step_by(every).collect();
+        self.frame_seconds *= every as f32;
+        self
+    }
+
+    /// Frame `i` alone; the error names the source and its length.
+    pub fn frame(self, i: usize, path: &Path) -> Result<Self, DataError> {
+        let n = self.poses.len();
+        if i >= n {
+            return Err(DataError::Config(format!(
+                "{}: frame {i} asked for, the source has {n} frames",
+                path.display()
+            )));
+        }
+        Ok(Self {
+            poses: vec![self.poses[i].clone()],
+            names: vec![self.names[i].clone()],
+            frame_seconds: self.frame_seconds,
+        })
+    }
+}
+
+/// The `format` field of a JSON file, if it has one.
+fn json_format(path: &Path) -> Result<Option<String>, DataError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DataError::Io {
+        path: path.into(),
+        source: e,
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::Malformed {
+        path: path.into(),
+        format: "json",
+        message: e.to_string(),
+    })?;
+    Ok(v.get("format").and_then(|f| f.as_str()).map(str::to_string))
+}
+
+/// Loads every frame of a pose source for `skeleton` (the model's).
+pub fn load_poses(
+    path: &Path,
+    skeleton: &Skeleton,
+    opts: &PoseOptions,
+) -> Result<PoseSet, DataError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    let names: Vec<String> = skeleton.names().to_vec();
+    let numbered = |n: usize, stem: &str| -> Vec<String> {
+        (0..n).map(|i| format!("{stem}_{i:04}")).collect()
+    };
+    let stem = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("frame")
+        .trim_end_matches(".poses")
+        .to_string();
+    let set = match ext.as_deref() {
+        Some("bvh") => {
+            let bvh = read_bvh(path)?;
+            let overrides = opts
+                .joint_map
+                .as_deref()
+                .map(JointMapFile::read)
+                .transpose()?;
+            let cfg = RetargetConfig {
+                metres_per_unit: opts.bvh_metres_per_unit,
+                overrides,
+            };
+            let seq = retarget_bvh(&bvh, skeleton, &cfg, path)?;
+            PoseSet {
+                names: numbered(seq.poses.len(), &stem),
+                poses: seq.poses_for(&names, path)?,
+                frame_seconds: seq.frame_seconds,
+            }
+        }
+        Some("npz") => {
+            let seq = read_npz_poses(path)?;
+            PoseSet {
+                names: numbered(seq.poses.len(), &stem),
+                poses: seq.poses_for(&names, path)?,
+                frame_seconds: seq.frame_seconds,
+            }
+        }
+        Some("json") => match json_format(path)?.as_deref() {
+            Some(f) if f == MANIFEST_FORMAT => {
+                let seq = unif_data::sequence::load_sequence_filtered(path, |_| false)?;
+                if seq.skeleton.len() != skeleton.len() {
+                    return Err(DataError::Invalid {
+                        path: path.into(),
+                        message: format!(
+                            "the sequence's skeleton has {} joints, the model's {}",
+                            seq.skeleton.len(),
+                            skeleton.len()
+                        ),
+                    });
+                }
+                PoseSet {
+                    names: seq.frames.iter().map(|f| f.name.clone()).collect(),
+                    poses: seq.frames.into_iter().map(|f| f.pose).collect(),
+                    frame_seconds: unif_data::pose_npz::DEFAULT_FRAME_SECONDS,
+                }
+            }
+            Some(f) if f == POSE_FORMAT => {
+                let seq = read_pose_file(path)?;
+                PoseSet {
+                    names: numbered(seq.poses.len(), &stem),
+                    poses: seq.poses_for(&names, path)?,
+                    frame_seconds: seq.frame_seconds,
+                }
+            }
+            other => {
+                return Err(DataError::Malformed {
+                    path: path.into(),
+                    format: "json",
+                    message: format!(
+                        "format {other:?} is neither '{MANIFEST_FORMAT}' (a sequence) nor \
+                         '{POSE_FORMAT}' (a pose file)"
+                    ),
+                });
+            }
+        },
+        _ => {
+            return Err(DataError::Config(format!(
+                "{}: unknown pose source (use .bvh, .npz, a sequence.json or a .poses.json)",
+                path.display()
+            )));
+        }
+    };
+    if let Some((i, e)) = set
+        .poses
+        .iter()
+        .enumerate()
+        .find_map(|(i, p)| p.validate(skeleton.len()).err().map(|e| (i, e)))
+    {
+        return Err(DataError::Invalid {
+            path: path.into(),
+            message: format!("frame {i}: {e}"),
+        });
+    }
+    Ok(set)
+}
