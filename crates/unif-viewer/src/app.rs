@@ -227,7 +227,7 @@ impl ViewerApp {
 
     /// Loads a motion for the timeline (errors go to the log).
     pub fn open_motion(&mut self, path: &Path) {
-        match load_motion(path, self.model.skeleton.len()) {
+        match load_motion(path, &self.model.skeleton) {
             Ok(m) => {
                 self.log.push(format!(
                     "motion {}: {} frames at {} fps",
@@ -479,7 +479,7 @@ impl ViewerApp {
         ui.horizontal(|ui| {
             ui.add(
                 egui::TextEdit::singleline(&mut self.motion_path_text)
-                    .hint_text("sequence.json or poses.npz")
+                    .hint_text("sequence.json, pose .json, .npz or .bvh")
                     .desired_width(190.0),
             );
             if ui.button("Load motion").clicked() {

@@ -4,7 +4,7 @@
 //! - [`model_source`]: the model shown (a file, the demo avatar, or an
 //!   initialised model when no demo exists).
 //! - [`posing`]: the edited pose and its Euler-angle sliders (degrees).
-//! - [`motion`]: motions from sequence manifests and npz, the playback clock.
+//! - [`motion`]: motions (manifest, pose file, npz, BVH), the playback clock.
 //! - [`mesher`]: meshing on a background thread with coalesced requests.
 //! - [`preview`]: the last mesh carried rigidly with its parts meanwhile.
 //! - [`view3d`]: orbit camera, CPU-shaded egui mesh, skeleton, picking.

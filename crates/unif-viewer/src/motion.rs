@@ -1,14 +1,16 @@
-//! Motions to play: a list of poses with a frame duration, read from the
-//! project's sequence manifest (`sequence.json`: its frames' poses, no
-//! scans are read) or from an npz file with `poses` `[N, 72]` (24 SMPL
-//! joints, axis-angle radians) and optional `trans` `[N, 3]` (metres) and
-//! `mocap_framerate` (frames per second); and the playback clock.
+//! Motions to play: a list of poses with a frame duration, read with
+//! unif-data's pose readers (see `docs/pose-format.md`): a sequence
+//! manifest (`format: "unif-sequence"`, its frames' poses; no scans are
+//! read), the unif pose file (`format: "unif-poses"`), CAPE/AMASS-style npz
+//! and BVH retargeted to SMPL; and the playback clock.
 
 use std::path::{Path, PathBuf};
 
-use glam::Vec3;
-use unif_core::Pose;
-use unif_data::npz::{open_npz, read_npz_array};
+use unif_core::{Pose, Skeleton};
+use unif_data::manifest::MANIFEST_FORMAT;
+use unif_data::pose_file::{POSE_FORMAT, PoseSequence, read_pose_file};
+use unif_data::pose_npz::read_npz_poses;
+use unif_data::retarget::{RetargetConfig, retarget_bvh};
 
 use crate::ViewerError;
 
@@ -39,31 +41,66 @@ impl Motion {
     }
 }
 
-/// Reads a motion by extension (`.json` manifest, `.npz`) and checks that
-/// every pose has `joints` finite rotations.
-pub fn load_motion(path: &Path, joints: usize) -> Result<Motion, ViewerError> {
+/// Reads a motion for `skeleton` (the model's) by extension and, for JSON,
+/// by its `format` field; checks that every pose has one finite rotation
+/// per joint. BVH is retargeted with the file's own scale (no joint-map
+/// overrides).
+pub fn load_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerError> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
+    let names = skeleton.names();
+    let from_seq = |seq: PoseSequence| -> Result<Motion, ViewerError> {
+        Ok(Motion {
+            poses: seq.poses_for(names, path)?,
+            fps: 1.0 / seq.frame_seconds,
+            path: path.to_path_buf(),
+        })
+    };
     let motion = match ext.as_deref() {
-        Some("json") => load_manifest_motion(path)?,
-        Some("npz") => load_npz_motion(path)?,
+        Some("npz") => from_seq(read_npz_poses(path)?)?,
         Some("bvh") => {
-            return Err(ViewerError::motion(
-                path,
-                "BVH is not readable yet; convert it to a sequence manifest or npz",
-            ));
+            let bvh = unif_data::bvh::read_bvh(path)?;
+            let cfg = RetargetConfig {
+                metres_per_unit: None,
+                overrides: None,
+            };
+            from_seq(retarget_bvh(&bvh, skeleton, &cfg, path)?)?
         }
+        Some("json") => match json_format(path)?.as_deref() {
+            Some(f) if f == MANIFEST_FORMAT => load_manifest_motion(path)?,
+            Some(f) if f == POSE_FORMAT => from_seq(read_pose_file(path)?)?,
+            other => {
+                return Err(ViewerError::motion(
+                    path,
+                    format!(
+                        "format {other:?} is neither '{MANIFEST_FORMAT}' (a sequence) nor \
+                         '{POSE_FORMAT}' (a pose file)"
+                    ),
+                ));
+            }
+        },
         _ => {
             return Err(ViewerError::motion(
                 path,
-                "unknown motion format (expected a sequence manifest .json or an .npz)",
+                "unknown motion format (expected .json, .npz or .bvh)",
             ));
         }
     };
-    check_motion(&motion, joints)?;
+    check_motion(&motion, skeleton.len())?;
     Ok(motion)
+}
+
+/// The `format` field of a JSON file, if it has one.
+fn json_format(path: &Path) -> Result<Option<String>, ViewerError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ViewerError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| ViewerError::motion(path, format!("not JSON: {e}")))?;
+    Ok(v.get("format").and_then(|f| f.as_str()).map(str::to_string))
 }
 
 fn check_motion(m: &Motion, joints: usize) -> Result<(), ViewerError> {
@@ -89,77 +126,6 @@ fn load_manifest_motion(path: &Path) -> Result<Motion, ViewerError> {
     Ok(Motion {
         poses: seq.frames.into_iter().map(|f| f.pose).collect(),
         fps: DEFAULT_FPS,
-        path: path.to_path_buf(),
-    })
-}
-
-/// `poses` `[N, 72]` or `[72]`; `trans` `[N, 3]` or `[3]` (zero if absent);
-/// `mocap_framerate` (30 if absent).
-fn load_npz_motion(path: &Path) -> Result<Motion, ViewerError> {
-    let names: Vec<String> = open_npz(path)?.array_names().map(str::to_string).collect();
-    let has = |n: &str| names.iter().any(|m| m == n);
-    let pose_name = ["poses", "pose"]
-        .into_iter()
-        .find(|n| has(n))
-        .ok_or_else(|| {
-            ViewerError::motion(path, format!("has no 'poses' array (it holds {names:?})"))
-        })?;
-    let poses = read_npz_array(path, pose_name)?;
-    let (frames, width) = match poses.shape[..] {
-        [w] => (1, w),
-        [n, w] => (n, w),
-        _ => {
-            return Err(ViewerError::motion(
-                path,
-                format!("'{pose_name}' has shape {:?}", poses.shape),
-            ));
-        }
-    };
-    if width != 72 {
-        return Err(ViewerError::motion(
-            path,
-            format!("'{pose_name}' has {width} values per frame, expected 72 (24 SMPL joints)"),
-        ));
-    }
-    let trans_name = ["trans", "transl"].into_iter().find(|n| has(n));
-    let trans = match trans_name {
-        Some(n) => {
-            let t = read_npz_array(path, n)?;
-            if t.data.len() != 3 * frames {
-                return Err(ViewerError::motion(
-                    path,
-                    format!(
-                        "'{n}' has shape {:?} for {frames} frames of '{pose_name}'",
-                        t.shape
-                    ),
-                ));
-            }
-            t.data
-        }
-        None => vec![0.0; 3 * frames],
-    };
-    let fps = if has("mocap_framerate") {
-        let f = read_npz_array(path, "mocap_framerate")?;
-        *f.data
-            .first()
-            .ok_or_else(|| ViewerError::motion(path, "'mocap_framerate' is empty".to_string()))?
-            as f32
-    } else {
-        DEFAULT_FPS
-    };
-    let v3 = |d: &[f64]| Vec3::new(d[0] as f32, d[1] as f32, d[2] as f32);
-    let poses = (0..frames)
-        .map(|i| Pose {
-            local_axis_angles: poses.data[i * 72..(i + 1) * 72]
-                .chunks_exact(3)
-                .map(v3)
-                .collect(),
-            root_translation: v3(&trans[3 * i..3 * i + 3]),
-        })
-        .collect();
-    Ok(Motion {
-        poses,
-        fps,
         path: path.to_path_buf(),
     })
 }
@@ -215,6 +181,7 @@ impl Playback {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::Vec3;
 
     fn motion(n: usize, fps: f32) -> Motion {
         Motion {
@@ -264,13 +231,46 @@ mod tests {
             }
         }
         let path = w.finish().unwrap();
-        let m = load_motion(&path, 24).unwrap();
+        let smpl = Skeleton::smpl_mean();
+        let m = load_motion(&path, &smpl).unwrap();
         let ys: Vec<f32> = m.poses.iter().map(|p| p.local_axis_angles[5].y).collect();
         assert_eq!(ys, vec![0.1, 0.2, 0.2, 0.4]);
         assert_eq!(m.poses[1].root_translation.y, 0.01);
         assert_eq!(m.fps, DEFAULT_FPS);
-        let e = load_motion(&path, 22).unwrap_err().to_string();
+        let fewer = Skeleton::new(
+            smpl.names()[..22].to_vec(),
+            smpl.parents()[..22].to_vec(),
+            smpl.rest_joints()[..22].to_vec(),
+        )
+        .unwrap();
+        let e = load_motion(&path, &fewer).unwrap_err().to_string();
         assert!(e.contains("sequence.json") && e.contains("frame 0"), "{e}");
+    }
+
+    #[test]
+    fn pose_file_motion_is_read_at_its_frame_rate() {
+        let dir = std::env::temp_dir().join("unif-viewer-posefile-test");
+        std::fs::create_dir_all(&dir).unwrap();
+        let smpl = Skeleton::smpl_mean();
+        let mut p = Pose::rest(24);
+        p.local_axis_angles[16] = Vec3::new(0.0, 0.0, -1.0);
+        let seq = PoseSequence {
+            joint_names: smpl.names().to_vec(),
+            frame_seconds: 0.1,
+            poses: vec![Pose::rest(24), p.clone()],
+        };
+        let path = dir.join("wave.json");
+        unif_data::pose_file::write_pose_file(&path, &seq).unwrap();
+        let m = load_motion(&path, &smpl).unwrap();
+        assert_eq!(m.poses, vec![Pose::rest(24), p]);
+        assert!((m.fps - 10.0).abs() < 1e-4);
+        let other = dir.join("other.json");
+        std::fs::write(&other, r#"{"format": "something-else"}"#).unwrap();
+        let e = load_motion(&other, &smpl).unwrap_err().to_string();
+        assert!(
+            e.contains("other.json") && e.contains("something-else"),
+            "{e}"
+        );
     }
 
     fn write_npz(path: &Path, arrays: &[(&str, Vec<u64>, Vec<f64>)]) {
@@ -290,7 +290,8 @@ mod tests {
     }
 
     #[test]
-    fn npz_motion_round_trip_and_errors() {
+    fn npz_and_bvh_motions_and_errors() {
+        let smpl = Skeleton::smpl_mean();
         let dir = std::env::temp_dir().join("unif-viewer-motion-test");
         std::fs::create_dir_all(&dir).unwrap();
         let good = dir.join("walk.npz");
@@ -304,22 +305,66 @@ mod tests {
                 ("mocap_framerate", vec![], vec![60.0]),
             ],
         );
-        let m = load_motion(&good, 24).unwrap();
+        let m = load_motion(&good, &smpl).unwrap();
         assert_eq!(m.len(), 3);
-        assert_eq!(m.fps, 60.0);
+        assert!((m.fps - 60.0).abs() < 1e-3, "{}", m.fps);
         assert_eq!(m.poses[1].local_axis_angles[18], Vec3::new(0.0, 0.0, 0.5));
         assert_eq!(m.poses[2].root_translation, Vec3::new(6.0, 7.0, 8.0));
         let bad = dir.join("short.npz");
-        write_npz(&bad, &[("poses", vec![2, 66], vec![0.0; 132])]);
-        let e = load_motion(&bad, 24).unwrap_err().to_string();
-        assert!(e.contains("short.npz") && e.contains("66"), "{e}");
+        write_npz(
+            &bad,
+            &[
+                ("poses", vec![2, 65], vec![0.0; 130]),
+                ("trans", vec![2, 3], vec![0.0; 6]),
+            ],
+        );
+        let e = load_motion(&bad, &smpl).unwrap_err().to_string();
+        assert!(e.contains("short.npz") && e.contains("65"), "{e}");
         let nan = dir.join("nan.npz");
         let mut p = vec![0.0; 72];
         p[5] = f64::NAN;
-        write_npz(&nan, &[("poses", vec![1, 72], p)]);
-        let e = load_motion(&nan, 24).unwrap_err().to_string();
-        assert!(e.contains("nan.npz") && e.contains("frame 0"), "{e}");
-        let e = load_motion(&dir.join("x.bvh"), 24).unwrap_err().to_string();
-        assert!(e.contains("x.bvh"), "{e}");
+        write_npz(
+            &nan,
+            &[
+                ("poses", vec![1, 72], p),
+                ("trans", vec![1, 3], vec![0.0; 3]),
+            ],
+        );
+        assert!(
+            load_motion(&nan, &smpl)
+                .unwrap_err()
+                .to_string()
+                .contains("nan.npz")
+        );
+        let e = load_motion(&dir.join("x.obj"), &smpl)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.obj"), "{e}");
+
+        // A BVH with a hip and a spine joint: two frames at 25 fps; the
+        // second turns the hips 90° about z.
+        let bvh = dir.join("tiny.bvh");
+        std::fs::write(
+            &bvh,
+            "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xposition Yposition Zposition \
+             Zrotation Xrotation Yrotation\n  JOINT Spine\n  {\n    OFFSET 0 20 0\n    CHANNELS 3 \
+             Xrotation Yrotation Zrotation\n    End Site\n    {\n      OFFSET 0 30 0\n    }\n  }\n}\n\
+             MOTION\nFrames: 2\nFrame Time: 0.04\n0 90 0 0 0 0 0 0 0\n0 90 0 90 0 0 0 0 0\n",
+        )
+        .unwrap();
+        match load_motion(&bvh, &smpl) {
+            Ok(m) => {
+                assert_eq!(m.len(), 2);
+                assert!((m.fps - 25.0).abs() < 1e-3, "{}", m.fps);
+                // The retargeted root turns by 90° between the frames
+                // (whatever rest correction both frames share).
+                let rot = |a: Vec3| glam::Quat::from_scaled_axis(a);
+                let r0 = rot(m.poses[0].local_axis_angles[0]);
+                let r1 = rot(m.poses[1].local_axis_angles[0]);
+                let turn = (r1 * r0.inverse()).to_axis_angle().1;
+                assert!((turn - std::f32::consts::FRAC_PI_2).abs() < 1e-4, "{turn}");
+            }
+            Err(e) => panic!("tiny.bvh: {e}"),
+        }
     }
 }

@@ -167,6 +167,7 @@ fn the_timeline_plays_and_seeks_a_motion() {
         &npz,
         &[
             ("poses", vec![6, 72], poses),
+            ("trans", vec![6, 3], vec![0.0; 18]),
             ("mocap_framerate", vec![], vec![4.0]),
         ],
     );

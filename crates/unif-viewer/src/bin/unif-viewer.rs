@@ -1,4 +1,4 @@
-//! `unif-viewer [MODEL.unif] [--motion FILE] [--cpu] [--res N] [--refine N]`
+//! `unif-viewer [MODEL.unif] [--motion FILE] [--cpu|--gpu] [--res N] [--refine N] [--no-vsync]`
 //!
 //! Without a model it opens the demo avatar. Scripted runs (CI):
 //! `UNIF_VIEWER_SCREENSHOT=out.png` poses a sample pose, waits for the
@@ -45,7 +45,7 @@ fn parse_args() -> anyhow::Result<Args> {
             "--refine" => opts.refined_resolution = pow2(args.next(), "--refine")?,
             "-h" | "--help" => {
                 println!(
-                    "unif-viewer [MODEL.unif] [--motion sequence.json|poses.npz] [--cpu|--gpu] \
+                    "unif-viewer [MODEL.unif] [--motion sequence.json|poses.json|poses.npz|motion.bvh] [--cpu|--gpu] \
                      [--res N (while posing, default 32)] [--refine N (when still, default 64)] \
                      [--no-vsync]"
                 );
