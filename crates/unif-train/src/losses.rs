@@ -294,3 +294,79 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         perimeter_parts,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::{Device, TensorData};
+
+    fn t2(v: Vec<f32>, s: [usize; 2], d: &Device) -> Tensor<2> {
+        Tensor::from_data(TensorData::new(v, s), d)
+    }
+
+    /// One frame whose limit gradients differ from the section normals by
+    /// known residuals: norms 3 and 4 at the two real limit points.
+    fn frame(d: &Device) -> (FrameOutput, FrameTargets) {
+        let zero = |n: usize| t2(vec![0.0; n], [1, n], d);
+        let v3 = |n: usize| V3 {
+            x: zero(n),
+            y: zero(n),
+            z: zero(n),
+        };
+        let limit_grad = Tensor::<3>::from_data(
+            TensorData::new(vec![3.0, 0.0, 0.0, 0.0, 4.0, 0.0, 9.0, 9.0, 9.0], [1, 3, 3]),
+            d,
+        );
+        let out = FrameOutput {
+            part_sdf: zero(4),
+            part_grad: v3(4),
+            sdf: zero(4),
+            grad: v3(4),
+            limit_sdf: t2(vec![0.5, -0.25, 7.0], [1, 3], d),
+            limit_grad,
+        };
+        let targets = FrameTargets {
+            normals: v3(2),
+            surface: 2,
+            free: 2,
+            limit_mask: t2(vec![1.0, 1.0, 0.0], [1, 3], d),
+            section_normals: Tensor::zeros([1, 3, 3], d),
+            surface_owner: None,
+        };
+        (out, targets)
+    }
+
+    fn value(t: &Tensor<1>) -> f32 {
+        t.clone().into_scalar::<f32>()
+    }
+
+    #[test]
+    fn limit_and_section_terms_and_both_reductions() {
+        let d = Device::flex();
+        let (o, t) = frame(&d);
+        let mean = losses(
+            &LossConfig::default(),
+            &[o.clone(), o.clone()],
+            &[t.clone(), t.clone()],
+        );
+        // Masked: the padding slot (values 7 and 9) is ignored.
+        assert!((value(&mean.limit) - 0.375).abs() < 1e-6);
+        assert!((value(&mean.section) - 3.5).abs() < 1e-5);
+        let cfg = LossConfig {
+            section_reduction: SectionReduction::AuthorsL2,
+            ..Default::default()
+        };
+        let l2 = losses(&cfg, &[o.clone(), o], &[t.clone(), t]);
+        // One L2 norm over all residuals of the batch: sqrt(2 · (9 + 16)).
+        assert!((value(&l2.section) - 50f32.sqrt()).abs() < 1e-4);
+        // Weights: total includes λ_sec · section.
+        let no_sec = LossConfig {
+            section: 0.0,
+            ..Default::default()
+        };
+        let (o, t) = frame(&d);
+        let a = value(&losses(&no_sec, &[o.clone()], &[t.clone()]).total);
+        let b = value(&losses(&LossConfig::default(), &[o], &[t]).total);
+        assert!((b - a - 0.01 * 3.5).abs() < 1e-5, "{a} {b}");
+    }
+}

@@ -59,9 +59,18 @@ fn run(args: Args) -> Result<()> {
     if let Some(d) = args.device {
         cfg.run.device = d;
     }
+    if cfg.run.device != DeviceChoice::Cpu && cfg.model.fused_mlp {
+        eprintln!(
+            "note: the fused MLP op has a CPU kernel only; on {:?} the part MLPs run as burn ops",
+            cfg.run.device
+        );
+        cfg.model.fused_mlp = false;
+    }
+    std::fs::create_dir_all(&cfg.run.out_dir)
+        .with_context(|| format!("creating run folder {}", cfg.run.out_dir.display()))?;
+    // Absolute and without `..`, so the paths printed at the end are clean.
+    cfg.run.out_dir = cfg.run.out_dir.canonicalize()?;
     let out = cfg.run.out_dir.clone();
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("creating run folder {}", out.display()))?;
     std::fs::write(out.join("config.toml"), toml::to_string(&cfg)?).context("saving config")?;
 
     let loaded = unif_train::data::load(&cfg)?;

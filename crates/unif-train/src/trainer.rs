@@ -390,7 +390,13 @@ impl Trainer {
         let c = Checkpoint::load(path)?;
         let saved: crate::config::TrainConfig = serde_json::from_value(c.config.clone())
             .map_err(|e| TrainError::Resume(format!("config in checkpoint: {e}")))?;
-        if saved.model != self.cfg.model || saved.run.seed != self.cfg.run.seed {
+        // The MLP implementation (fused CPU op or burn ops) computes the same
+        // function, so a run may resume on another device.
+        let same_model = crate::config::ModelConfig {
+            fused_mlp: self.cfg.model.fused_mlp,
+            ..saved.model.clone()
+        } == self.cfg.model;
+        if !same_model || saved.run.seed != self.cfg.run.seed {
             return Err(TrainError::Resume(format!(
                 "{} was written by a run with another model or seed; use a fresh out_dir",
                 path.display()
