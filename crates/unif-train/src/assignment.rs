@@ -123,7 +123,7 @@ mod tests {
                 .recon_sdf
                 .into_data()
                 .convert::<f32>()
-                .to_vec::<f32>()
+                .try_to_vec::<f32>()
                 .unwrap()[0]
         };
         let nearest = value(&c);

@@ -365,7 +365,7 @@ mod tests {
             ..Default::default()
         };
         let (o, t) = frame(&d);
-        let a = value(&losses(&no_sec, &[o.clone()], &[t.clone()]).total);
+        let a = value(&losses(&no_sec, std::slice::from_ref(&o), std::slice::from_ref(&t)).total);
         let b = value(&losses(&LossConfig::default(), &[o], &[t]).total);
         assert!((b - a - 0.01 * 3.5).abs() < 1e-5, "{a} {b}");
     }
