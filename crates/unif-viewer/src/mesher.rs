@@ -4,8 +4,8 @@
 //! (the UI's repaint) is called after each.
 //!
 //! The worker meshes with unif-gpu's extractor: on the GPU field
-//! (`unif_gpu::mesh_pose`, WGSL) when an adapter opens, else on the
-//! CPU field (`unif_gpu::CpuField`).
+//! (`unif_gpu::mesh_pose`, WGSL) on a hardware adapter, else on the CPU
+//! field (`unif_gpu::CpuField`); see [`MesherBackend`].
 
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Condvar, Mutex};
@@ -18,7 +18,9 @@ use unif_gpu::{Aabb, CpuField, GpuContext, GpuError, Mesh, MeshConfig, SdfPipeli
 /// Which field evaluates the SDF.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MesherBackend {
-    /// The GPU if an adapter opens, else the CPU.
+    /// A hardware GPU if one opens, else the CPU field: a software adapter
+    /// (lavapipe) runs the WGSL on the same cores more slowly than the CPU
+    /// field (32³ while posing, measured here: 17.8 s against 8.6 s).
     Auto,
     Gpu,
     Cpu,
@@ -172,15 +174,28 @@ fn open_field(model: &UnifModel, backend: MesherBackend) -> (Field, String) {
     if backend == MesherBackend::Cpu {
         return (Field::Cpu, cpu());
     }
-    let gpu = GpuContext::new().and_then(|ctx| {
-        let p = SdfPipeline::new(&ctx, model)?;
-        Ok((p, ctx.describe()))
-    });
-    match gpu {
-        Ok((p, name)) => (Field::Gpu(Box::new(p)), format!("GPU: {name}")),
+    let ctx = match GpuContext::new() {
+        Ok(c) => c,
         Err(e) => {
             tracing::warn!("no GPU field ({e}); meshing on the CPU");
-            (Field::Cpu, format!("{} — no GPU: {e}", cpu()))
+            return (Field::Cpu, format!("{} (no GPU: {e})", cpu()));
+        }
+    };
+    if backend == MesherBackend::Auto && ctx.info.device_type == eframe::wgpu::DeviceType::Cpu {
+        tracing::info!(
+            "{} is a software adapter; meshing on the CPU",
+            ctx.describe()
+        );
+        return (
+            Field::Cpu,
+            format!("{} (the adapter {} is software)", cpu(), ctx.describe()),
+        );
+    }
+    match SdfPipeline::new(&ctx, model) {
+        Ok(p) => (Field::Gpu(Box::new(p)), format!("GPU: {}", ctx.describe())),
+        Err(e) => {
+            tracing::warn!("no GPU field ({e}); meshing on the CPU");
+            (Field::Cpu, format!("{} (no GPU: {e})", cpu()))
         }
     }
 }
