@@ -113,7 +113,9 @@ fn ln_1p_unit(e: f32) -> f32 {
 }
 
 /// `y[p] = b + h[p]·W` for a block (rows of `stride` values, the first
-/// `layer.in_dim` used); `points` is a multiple of [`TILE_POINTS`].
+/// `layer.in_dim` used); `points` is a multiple of [`TILE_POINTS`]. Kept
+/// out of line so that the tile loops vectorise on their own.
+#[inline(never)]
 fn layer_forward(
     layer: &PackedLayer,
     h: &[f32],
@@ -122,40 +124,51 @@ fn layer_forward(
     beta: f32,
 ) -> Vec<f32> {
     let o_pad = layer.out_pad;
+    let i_dim = layer.in_dim;
     let mut y = vec![0.0f32; points * o_pad];
     for p0 in (0..points).step_by(TILE_POINTS) {
         let rows: [&[f32]; TILE_POINTS] =
-            std::array::from_fn(|q| &h[(p0 + q) * stride..(p0 + q) * stride + layer.in_dim]);
+            std::array::from_fn(|q| &h[(p0 + q) * stride..(p0 + q) * stride + i_dim]);
         for o0 in (0..o_pad).step_by(TILE_OUTPUTS) {
-            let bias: [f32; TILE_OUTPUTS] = layer.bias[o0..o0 + TILE_OUTPUTS]
-                .try_into()
-                .expect("padded");
-            let mut acc = [bias; TILE_POINTS];
-            for ii in 0..layer.in_dim {
-                let w: &[f32; TILE_OUTPUTS] = layer.weight
-                    [ii * o_pad + o0..ii * o_pad + o0 + TILE_OUTPUTS]
-                    .try_into()
-                    .expect("padded");
-                for q in 0..TILE_POINTS {
-                    let hv = rows[q][ii];
-                    for k in 0..TILE_OUTPUTS {
-                        acc[q][k] += hv * w[k];
-                    }
-                }
-            }
+            let acc = tile(&layer.weight, &layer.bias, &rows, i_dim, o_pad, o0);
             for (q, a) in acc.iter().enumerate() {
-                let out = &mut y[(p0 + q) * o_pad + o0..(p0 + q) * o_pad + o0 + TILE_OUTPUTS];
-                if layer.activation {
-                    for (o, &v) in out.iter_mut().zip(a) {
-                        *o = softplus_fast(v, beta);
-                    }
-                } else {
-                    out.copy_from_slice(a);
-                }
+                y[(p0 + q) * o_pad + o0..(p0 + q) * o_pad + o0 + TILE_OUTPUTS].copy_from_slice(a);
             }
         }
     }
+    if layer.activation {
+        for v in &mut y {
+            *v = softplus_fast(*v, beta);
+        }
+    }
     y
+}
+
+/// One register tile: [`TILE_POINTS`] rows × outputs `o0..o0 +
+/// TILE_OUTPUTS`, summed over the inputs in order.
+#[inline(always)]
+fn tile(
+    weight: &[f32],
+    bias: &[f32],
+    rows: &[&[f32]; TILE_POINTS],
+    i_dim: usize,
+    o_pad: usize,
+    o0: usize,
+) -> [[f32; TILE_OUTPUTS]; TILE_POINTS] {
+    let b: [f32; TILE_OUTPUTS] = bias[o0..o0 + TILE_OUTPUTS].try_into().expect("padded");
+    let mut acc = [b; TILE_POINTS];
+    for ii in 0..i_dim {
+        let w: &[f32; TILE_OUTPUTS] = weight[ii * o_pad + o0..ii * o_pad + o0 + TILE_OUTPUTS]
+            .try_into()
+            .expect("padded");
+        for q in 0..TILE_POINTS {
+            let hv = rows[q][ii];
+            for k in 0..TILE_OUTPUTS {
+                acc[q][k] += hv * w[k];
+            }
+        }
+    }
+    acc
 }
 
 /// f_n at a block of world points (at most [`BLOCK`]).
