@@ -20,7 +20,8 @@ use unif_gpu::{Aabb, CpuField, GpuContext, GpuError, Mesh, MeshConfig, SdfPipeli
 pub enum MesherBackend {
     /// A hardware GPU if one opens, else the CPU field: a software adapter
     /// (lavapipe) runs the WGSL on the same cores more slowly than the CPU
-    /// field (32³ while posing, measured here: 17.8 s against 8.6 s).
+    /// field (32³ while posing on a loaded 2-core machine: 16.3 s per mesh
+    /// on lavapipe against 0.9–1.2 s on the CPU field).
     Auto,
     Gpu,
     Cpu,

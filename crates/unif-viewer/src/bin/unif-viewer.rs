@@ -1,4 +1,5 @@
-//! `unif-viewer [MODEL.unif] [--motion FILE] [--cpu|--gpu] [--res N] [--refine N] [--no-vsync]`
+//! `unif-viewer [MODEL.unif] [--motion FILE] [--cpu|--gpu] [--res N] [--refine N] [--no-vsync]
+//! [--size WxH]`
 //!
 //! Without a model it opens the demo avatar. Scripted runs (CI):
 //! `UNIF_VIEWER_SCREENSHOT=out.png` poses a sample pose, waits for the
@@ -16,11 +17,14 @@ use unif_viewer::{Automation, MesherBackend, ViewerApp, ViewerOptions};
 struct Args {
     opts: ViewerOptions,
     no_vsync: bool,
+    /// Window inner size, points.
+    size: [f32; 2],
 }
 
 fn parse_args() -> anyhow::Result<Args> {
     let mut opts = ViewerOptions::default();
     let mut no_vsync = false;
+    let mut size = [1100.0f32, 720.0];
     let mut args = std::env::args().skip(1);
     let pow2 = |v: Option<String>, flag: &str| -> anyhow::Result<u32> {
         let v = v.with_context(|| format!("{flag} needs a value"))?;
@@ -40,6 +44,16 @@ fn parse_args() -> anyhow::Result<Args> {
             }
             "--cpu" => opts.backend = MesherBackend::Cpu,
             "--no-vsync" => no_vsync = true,
+            "--size" => {
+                let v = args.next().context("--size needs WIDTHxHEIGHT")?;
+                let parsed = v
+                    .split_once('x')
+                    .and_then(|(w, h)| Some([w.parse::<f32>().ok()?, h.parse::<f32>().ok()?]))
+                    .filter(|[w, h]| (200.0..=8192.0).contains(w) && (200.0..=8192.0).contains(h));
+                size = parsed.with_context(|| {
+                    format!("--size {v}: expected WIDTHxHEIGHT, 200 to 8192 each")
+                })?;
+            }
             "--gpu" => opts.backend = MesherBackend::Gpu,
             "--res" => opts.interactive_resolution = pow2(args.next(), "--res")?,
             "--refine" => opts.refined_resolution = pow2(args.next(), "--refine")?,
@@ -47,7 +61,7 @@ fn parse_args() -> anyhow::Result<Args> {
                 println!(
                     "unif-viewer [MODEL.unif] [--motion sequence.json|poses.json|poses.npz|motion.bvh] [--cpu|--gpu] \
                      [--res N (while posing, default 32)] [--refine N (when still, default 64)] \
-                     [--no-vsync]"
+                     [--no-vsync] [--size WxH (default 1100x720)]"
                 );
                 std::process::exit(0);
             }
@@ -68,17 +82,25 @@ fn parse_args() -> anyhow::Result<Args> {
             .with_context(|| format!("UNIF_VIEWER_POSE_BENCH={s}: not a number of seconds"))?;
         opts.automation = Some(Automation::PoseBench { seconds });
     }
-    Ok(Args { opts, no_vsync })
+    Ok(Args {
+        opts,
+        no_vsync,
+        size,
+    })
 }
 
 fn run() -> anyhow::Result<Option<String>> {
-    let Args { opts, no_vsync } = parse_args()?;
+    let Args {
+        opts,
+        no_vsync,
+        size,
+    } = parse_args()?;
     let scripted = opts.automation.is_some();
     let app = ViewerApp::new(opts).context("opening the viewer")?;
     let outcome = app.outcome();
     let mut native = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
-            .with_inner_size([1100.0, 720.0])
+            .with_inner_size(size)
             .with_title("unif viewer"),
         ..Default::default()
     };
