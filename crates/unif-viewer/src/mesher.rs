@@ -74,7 +74,7 @@ struct Slot {
     dropped: u64,
 }
 
-/// Handle to the meshing thread (joined on drop).
+/// Handle to the meshing thread (told to stop on drop).
 pub struct Mesher {
     shared: Arc<(Mutex<Slot>, Condvar)>,
     events: Receiver<MesherEvent>,
@@ -155,10 +155,10 @@ impl Drop for Mesher {
             }
             cv.notify_one();
         }
-        if let Some(t) = self.thread.take() {
-            // The worker finishes its current job first.
-            let _ = t.join();
-        }
+        // Detached, not joined: the worker ends after its current job, and
+        // the UI (which drops a mesher when it opens another model) must
+        // not wait for that.
+        drop(self.thread.take());
     }
 }
 

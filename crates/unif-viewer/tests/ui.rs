@@ -205,7 +205,7 @@ fn the_timeline_plays_and_seeks_a_motion() {
 }
 
 #[test]
-fn a_bad_motion_file_is_reported_not_loaded() {
+fn bad_files_are_reported_and_change_nothing() {
     let dir = scratch("badmotion");
     let mut h = harness(app(&dir));
     h.run_steps(1);
@@ -220,4 +220,23 @@ fn a_bad_motion_file_is_reported_not_loaded() {
         last.starts_with("error") && last.contains("nope.npz"),
         "{last}"
     );
+
+    // A truncated model file: an error naming it; the shown model stays.
+    let before = h.state().source.clone();
+    let bad = dir.join("cut.unif");
+    let bytes = unif_core::model_file::encode(
+        &unif_viewer::model_source::initialised_model(),
+        serde_json::Value::Null,
+    );
+    std::fs::write(&bad, &bytes[..100]).unwrap();
+    h.state_mut().model_path_text = bad.display().to_string();
+    h.run_steps(1);
+    h.get_by_label("Open model").click();
+    h.run_steps(1);
+    let last = h.state().log.last().unwrap();
+    assert!(
+        last.starts_with("error") && last.contains("cut.unif"),
+        "{last}"
+    );
+    assert_eq!(h.state().source, before);
 }
