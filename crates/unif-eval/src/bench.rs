@@ -521,6 +521,9 @@ pub struct SpeedConfig {
     pub resolutions: Vec<u32>,
     pub poses: usize,
     pub field: crate::evaluate::FieldChoice,
+    /// Mesh this trained model (`.unif`) instead of an initialised one.
+    #[serde(default)]
+    pub model: Option<PathBuf>,
 }
 
 impl Default for SpeedConfig {
@@ -533,6 +536,7 @@ impl Default for SpeedConfig {
             resolutions: vec![64, 128],
             poses: 2,
             field: crate::evaluate::FieldChoice::Cpu,
+            model: None,
         }
     }
 }
@@ -574,7 +578,8 @@ pub fn peak_rss_mib() -> f64 {
 }
 
 /// Times training steps (the setup of `unif-train-bench`: capsule scans of
-/// the mean SMPL skeleton) and meshing of an initialised model.
+/// the mean SMPL skeleton; none when `steps` is 0) and meshing of an
+/// initialised model or of `cfg.model`.
 pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedReport> {
     use glam::Vec3;
     use unif_core::{PartTable, Pose, Skeleton};
@@ -604,32 +609,44 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedRe
         },
         run: RunConfig::default(),
     };
-    let mut t = Trainer::new(tc, data, Device::flex().autodiff());
-    let ids: Vec<usize> = (0..cfg.frames).collect();
-    let s = Instant::now();
-    t.train_step(0, &ids)?;
-    let warmup = s.elapsed().as_secs_f64();
-    log(&format!("warm-up step {warmup:.2} s"));
     let mut times = Vec::new();
-    for k in 0..cfg.steps {
+    let mut warmup = f64::NAN;
+    if cfg.steps > 0 {
+        let mut t = Trainer::new(tc, data, Device::flex().autodiff());
+        let ids: Vec<usize> = (0..cfg.frames).collect();
         let s = Instant::now();
         t.train_step(0, &ids)?;
-        times.push(s.elapsed().as_secs_f64());
-        log(&format!("step {k}: {:.2} s", times[k]));
+        warmup = s.elapsed().as_secs_f64();
+        log(&format!("warm-up step {warmup:.2} s"));
+        for k in 0..cfg.steps {
+            let s = Instant::now();
+            t.train_step(0, &ids)?;
+            times.push(s.elapsed().as_secs_f64());
+            log(&format!("step {k}: {:.2} s", times[k]));
+        }
     }
     let peak = peak_rss_mib();
     let mut sorted = times.clone();
     sorted.sort_by(f64::total_cmp);
     let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
-    let model = unif_core::init::init_model(
-        skeleton,
-        table,
-        &unif_core::init::InitConfig {
-            radius: 0.07,
-            width: cfg.width,
-            ..Default::default()
-        },
-    );
+    let model = match &cfg.model {
+        Some(path) => {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            unif_core::model_file::decode(&bytes)
+                .with_context(|| format!("decoding {}", path.display()))?
+                .0
+        }
+        None => unif_core::init::init_model(
+            skeleton,
+            table,
+            &unif_core::init::InitConfig {
+                radius: 0.07,
+                width: cfg.width,
+                ..Default::default()
+            },
+        ),
+    };
     let mut mesher = Mesher::new(&model, cfg.field)?;
     let mut meshing = Vec::new();
     for &res in &cfg.resolutions {

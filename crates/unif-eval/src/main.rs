@@ -90,9 +90,12 @@ enum Command {
         /// Only these subjects: `long`, `short` (repeatable).
         #[arg(long)]
         subject: Vec<String>,
-        /// Speed: timed training steps.
+        /// Speed: timed training steps (0: meshing only).
         #[arg(long, default_value_t = 3)]
         steps: usize,
+        /// Speed: mesh this trained model instead of an initialised one.
+        #[arg(long)]
+        model: Option<PathBuf>,
         #[arg(long, value_enum, default_value = "cpu")]
         field: FieldChoice,
     },
@@ -191,6 +194,7 @@ fn run(args: Args) -> Result<()> {
             max_eval_frames,
             subject,
             steps,
+            model,
             field,
         } => {
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -198,6 +202,7 @@ fn run(args: Args) -> Result<()> {
                 let cfg = SpeedConfig {
                     steps,
                     field,
+                    model,
                     ..SpeedConfig::default()
                 };
                 let r = run_speed(&cfg, |l| eprintln!("{l}"))?;
