@@ -562,20 +562,7 @@ pub struct MeshingTime {
     pub triangles: usize,
 }
 
-/// Peak resident set size of this process (Linux `VmHWM`), MiB; NaN elsewhere.
-pub fn peak_rss_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
-                l.split_whitespace()
-                    .nth(1)
-                    .and_then(|v| v.parse::<f64>().ok())
-            })
-        })
-        .map(|kb| kb / 1024.0)
-        .unwrap_or(f64::NAN)
-}
+pub use unif_train::bench::peak_rss_mib;
 
 /// Times training steps (the setup of `unif-train-bench`: capsule scans of
 /// the mean SMPL skeleton; none when `steps` is 0) and meshing of an
@@ -585,45 +572,19 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedRe
     use unif_core::{PartTable, Pose, Skeleton};
     let skeleton = Skeleton::smpl_mean();
     let table = PartTable::smpl(&skeleton)?;
-    let frames = unif_train::toy::capsule_frames(&skeleton, cfg.frames, 20_000, 1);
-    let data = unif_train::trainer::TrainData::new(skeleton.clone(), table.clone(), frames)?;
-    let tc = TrainConfig {
-        data: DataConfig::Sequence {
-            manifest: "speed".into(),
-        },
-        split: None,
-        sampling: SamplingConfig {
-            surface_points: cfg.points,
-            near_points: cfg.points,
-            uniform_points: cfg.points,
-            ..Default::default()
-        },
-        model: ModelConfig {
-            width: cfg.width,
-            ..Default::default()
-        },
-        loss: LossConfig::default(),
-        schedule: ScheduleConfig {
-            frames_per_batch: cfg.frames,
-            ..Default::default()
-        },
-        run: RunConfig::default(),
-    };
     let mut times = Vec::new();
     let mut warmup = f64::NAN;
     if cfg.steps > 0 {
-        let mut t = Trainer::new(tc, data, Device::flex().autodiff());
-        let ids: Vec<usize> = (0..cfg.frames).collect();
-        let s = Instant::now();
-        t.train_step(0, &ids)?;
-        warmup = s.elapsed().as_secs_f64();
+        let b = unif_train::bench::StepBench {
+            frames: cfg.frames,
+            points: cfg.points,
+            width: cfg.width,
+            steps: cfg.steps,
+        };
+        let t = unif_train::bench::run_step_bench(&b, |k, s| log(&format!("step {k}: {s:.2} s")))?;
+        warmup = t.warmup;
         log(&format!("warm-up step {warmup:.2} s"));
-        for k in 0..cfg.steps {
-            let s = Instant::now();
-            t.train_step(0, &ids)?;
-            times.push(s.elapsed().as_secs_f64());
-            log(&format!("step {k}: {:.2} s", times[k]));
-        }
+        times = t.steps;
     }
     let peak = peak_rss_mib();
     let mut sorted = times.clone();

@@ -8,6 +8,7 @@
 //! - [`config`], [`trainer`], [`checkpoint`], [`log`]: the run.
 
 pub mod assignment;
+pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod data;
