@@ -159,9 +159,73 @@ impl Array {
     }
 }
 
+/// One array to write: name, shape, row-major values.
+pub type NpzArray<'a> = (&'a str, Vec<u64>, Vec<f64>);
+
+/// Writes an `.npz` archive of f64 arrays (creating the parent folder),
+/// e.g. CAPE/AMASS-style pose files; the error names the file.
+pub fn write_npz(path: &Path, arrays: &[NpzArray<'_>]) -> Result<(), DataError> {
+    use npyz::WriterBuilder;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    }
+    let bad = |e: std::io::Error| DataError::io(path, e);
+    let mut npz = npyz::npz::NpzWriter::create(path).map_err(bad)?;
+    for (name, shape, data) in arrays {
+        let expected: u64 = shape.iter().product();
+        if expected != data.len() as u64 {
+            return Err(DataError::invalid(
+                path,
+                format!(
+                    "array '{name}': shape {shape:?} holds {expected} values, got {}",
+                    data.len()
+                ),
+            ));
+        }
+        let mut w = npz
+            .array::<f64>(name, zip::write::FileOptions::default())
+            .map_err(bad)?
+            .default_dtype()
+            .shape(shape)
+            .begin_nd()
+            .map_err(bad)?;
+        w.extend(data.iter().copied()).map_err(bad)?;
+        w.finish().map_err(bad)?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn written_arrays_read_back_and_bad_shapes_are_refused() {
+        let dir = crate::test_dir("npz-write");
+        let path = dir.join("sub/poses.npz");
+        let poses: Vec<f64> = (0..6).map(|i| i as f64 * 0.5).collect();
+        write_npz(
+            &path,
+            &[
+                ("pose", vec![2, 3], poses.clone()),
+                ("transl", vec![3], vec![1.0, 2.0, 3.0]),
+            ],
+        )
+        .unwrap();
+        let back = read_npz_array(&path, "pose").unwrap();
+        assert_eq!(back.shape, vec![2, 3]);
+        assert_eq!(back.data, poses);
+        assert_eq!(
+            read_npz_array(&path, "transl").unwrap().data,
+            vec![1.0, 2.0, 3.0]
+        );
+        let e = write_npz(&dir.join("bad.npz"), &[("pose", vec![2, 3], vec![0.0; 5])]).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("bad.npz") && msg.contains("6 values, got 5"),
+            "{msg}"
+        );
+    }
 
     #[test]
     fn fortran_order_is_transposed() {

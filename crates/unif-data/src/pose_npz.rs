@@ -152,23 +152,8 @@ fn as_rows(mut a: Array, path: &Path, name: &str) -> Result<Array, DataError> {
 mod tests {
     use super::*;
 
-    /// (name, shape, values) of one array.
-    type NamedArray = (&'static str, Vec<u64>, Vec<f64>);
-
-    fn write_npz(path: &Path, arrays: &[NamedArray]) {
-        use npyz::WriterBuilder;
-        let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
-        for (name, shape, data) in arrays {
-            let mut w = npz
-                .array::<f64>(name, zip::write::FileOptions::default())
-                .unwrap()
-                .default_dtype()
-                .shape(shape)
-                .begin_nd()
-                .unwrap();
-            w.extend(data.iter().copied()).unwrap();
-            w.finish().unwrap();
-        }
+    fn write_npz(path: &std::path::Path, arrays: &[crate::npz::NpzArray<'_>]) {
+        crate::npz::write_npz(path, arrays).unwrap();
     }
 
     #[test]
@@ -214,7 +199,7 @@ mod tests {
     #[test]
     fn bad_arrays_are_named() {
         let dir = crate::test_dir("pose-npz-bad");
-        let cases: Vec<(&str, Vec<NamedArray>, &str)> = vec![
+        let cases: Vec<(&str, Vec<crate::npz::NpzArray<'static>>, &str)> = vec![
             (
                 "joints.npz",
                 vec![

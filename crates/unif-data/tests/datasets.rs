@@ -4,27 +4,14 @@
 use std::path::Path;
 
 use glam::Vec3;
-use npyz::WriterBuilder;
 use unif_core::skeleton::{SMPL_MEAN_REST_JOINTS, SMPL_PARENTS};
 use unif_data::cape::{CapeConfig, load_cape};
 use unif_data::clothseq::load_clothseq;
 use unif_data::ply::{PlyFormat, write_ply};
 use unif_data::{Mesh, test_dir};
 
-fn write_npz(path: &Path, arrays: &[(&str, Vec<u64>, Vec<f64>)]) {
-    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-    let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
-    for (name, shape, data) in arrays {
-        let mut w = npz
-            .array::<f64>(name, zip::write::FileOptions::default())
-            .unwrap()
-            .default_dtype()
-            .shape(shape)
-            .begin_nd()
-            .unwrap();
-        w.extend(data.iter().copied()).unwrap();
-        w.finish().unwrap();
-    }
+fn write_npz(path: &std::path::Path, arrays: &[unif_data::npz::NpzArray<'_>]) {
+    unif_data::npz::write_npz(path, arrays).unwrap();
 }
 
 /// A fake SMPL model: 4 vertices around each mean rest joint, the regressor

@@ -273,20 +273,8 @@ mod tests {
         );
     }
 
-    fn write_npz(path: &Path, arrays: &[(&str, Vec<u64>, Vec<f64>)]) {
-        use npyz::WriterBuilder;
-        let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
-        for (name, shape, data) in arrays {
-            let mut w = npz
-                .array::<f64>(name, zip::write::FileOptions::default())
-                .unwrap()
-                .default_dtype()
-                .shape(shape)
-                .begin_nd()
-                .unwrap();
-            w.extend(data.iter().copied()).unwrap();
-            w.finish().unwrap();
-        }
+    fn write_npz(path: &std::path::Path, arrays: &[unif_data::npz::NpzArray<'_>]) {
+        unif_data::npz::write_npz(path, arrays).unwrap();
     }
 
     #[test]

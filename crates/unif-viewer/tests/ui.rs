@@ -137,20 +137,8 @@ fn clicking_near_a_joint_in_the_view_selects_it() {
     assert_eq!(h.state().editor.selected, Some(knee));
 }
 
-fn write_npz(path: &std::path::Path, arrays: &[(&str, Vec<u64>, Vec<f64>)]) {
-    use npyz::WriterBuilder;
-    let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
-    for (name, shape, data) in arrays {
-        let mut w = npz
-            .array::<f64>(name, zip::write::FileOptions::default())
-            .unwrap()
-            .default_dtype()
-            .shape(shape)
-            .begin_nd()
-            .unwrap();
-        w.extend(data.iter().copied()).unwrap();
-        w.finish().unwrap();
-    }
+fn write_npz(path: &std::path::Path, arrays: &[unif_data::npz::NpzArray<'_>]) {
+    unif_data::npz::write_npz(path, arrays).unwrap();
 }
 
 #[test]
