@@ -2,7 +2,7 @@
 
 use std::future::Future;
 use std::pin::pin;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll, Wake, Waker};
 
 use crate::GpuError;
@@ -58,30 +58,61 @@ impl GpuContext {
         )
     }
 
-    /// Copies `size` bytes of `buffer` (which must have MAP_READ) to host memory
-    /// after all submitted work has finished.
-    pub(crate) fn read_buffer(
+    /// Copies `size` bytes of `buffer` (which must have MAP_READ) to host
+    /// memory after all submitted work has finished. Natively the device is
+    /// polled until then, so the future is ready when first polled; in a
+    /// browser it resolves when the mapping callback runs.
+    pub(crate) async fn read_buffer(
         &self,
         buffer: &wgpu::Buffer,
         size: u64,
     ) -> Result<Vec<u8>, GpuError> {
         let slice = buffer.slice(..size);
-        let (tx, rx) = std::sync::mpsc::channel();
+        let state = Arc::new(Mutex::new(MapState::default()));
+        let callback_state = state.clone();
         slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
+            let mut s = callback_state.lock().unwrap_or_else(|e| e.into_inner());
+            s.result = Some(r.map_err(|e| e.to_string()));
+            if let Some(w) = s.waker.take() {
+                w.wake();
+            }
         });
+        #[cfg(not(target_arch = "wasm32"))]
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| GpuError::Readback(e.to_string()))?;
-        rx.recv()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        MapFuture(state).await.map_err(GpuError::Readback)?;
         let bytes = slice
             .get_mapped_range()
             .map_err(|e| GpuError::Readback(e.to_string()))?
             .to_vec();
         buffer.unmap();
         Ok(bytes)
+    }
+}
+
+/// What a buffer-mapping callback reported, and who waits for it.
+#[derive(Default)]
+struct MapState {
+    result: Option<Result<(), String>>,
+    waker: Option<Waker>,
+}
+
+/// Resolves when the mapping callback of [`GpuContext::read_buffer`] ran.
+struct MapFuture(Arc<Mutex<MapState>>);
+
+impl Future for MapFuture {
+    type Output = Result<(), String>;
+
+    fn poll(self: std::pin::Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Self::Output> {
+        let mut s = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        match s.result.take() {
+            Some(r) => Poll::Ready(r),
+            None => {
+                s.waker = Some(cx.waker().clone());
+                Poll::Pending
+            }
+        }
     }
 }
 

@@ -338,7 +338,7 @@ impl SdfPipeline {
     }
 
     /// Evaluates up to [`MAX_CHUNK_POINTS`] points in one submission.
-    fn evaluate_chunk(
+    async fn evaluate_chunk(
         &mut self,
         points: &[Vec3],
         masks: &[u32],
@@ -412,8 +412,8 @@ impl SdfPipeline {
         enc.copy_buffer_to_buffer(&chunk.part_values, 0, &chunk.read_values, 0, values_bytes);
         enc.copy_buffer_to_buffer(&chunk.results, 0, &chunk.read_results, 0, result_bytes);
         q.submit([enc.finish()]);
-        let values = ctx.read_buffer(&chunk.read_values, values_bytes)?;
-        let results = ctx.read_buffer(&chunk.read_results, result_bytes)?;
+        let values = ctx.read_buffer(&chunk.read_values, values_bytes).await?;
+        let results = ctx.read_buffer(&chunk.read_results, result_bytes).await?;
         let start = out.parts.len();
         out.parts
             .extend_from_slice(bytemuck::cast_slice::<u8, f32>(&values));
@@ -437,7 +437,19 @@ impl SdfPipeline {
 
     /// F, labels and part values at world points (metres) for the current
     /// pose; `masks[i]` selects the parts evaluated at point i (at least one).
+    /// Blocks until the device is done (native only; see
+    /// [`SdfPipeline::evaluate_async`]).
     pub fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
+        crate::context::block_on(self.evaluate_async(points, masks))
+    }
+
+    /// [`SdfPipeline::evaluate`] as a future that resolves when the results
+    /// are mapped: the form a browser needs, where nothing may block.
+    pub async fn evaluate_async(
+        &mut self,
+        points: &[Vec3],
+        masks: &[u32],
+    ) -> Result<FieldValues, GpuError> {
         if !self.posed {
             return Err(GpuError::Model("set_pose was not called".into()));
         }
@@ -461,7 +473,7 @@ impl SdfPipeline {
             .chunks(MAX_CHUNK_POINTS)
             .zip(masks.chunks(MAX_CHUNK_POINTS))
         {
-            self.evaluate_chunk(p, m, &mut out)?;
+            self.evaluate_chunk(p, m, &mut out).await?;
         }
         Ok(out)
     }

@@ -18,13 +18,13 @@
 //!   its soft-union weight is below exp(−k·margin) (k = 200/m, 0.1 m:
 //!   2·10⁻⁹).
 
-use std::time::Instant;
+use web_time::Instant;
 
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use crate::GpuError;
-use crate::evaluator::{SKIPPED, UnionField, all_parts};
+use crate::evaluator::{FieldValues, SKIPPED, UnionField, all_parts};
 use crate::marching::{EDGES, GridSource, march};
 use crate::mesh::Mesh;
 
@@ -187,7 +187,7 @@ impl NodeStore {
     }
 
     /// Adds nodes (sorted ids, absent from the store) with their values.
-    fn insert_sorted(&mut self, ids: &[u64], values: crate::evaluator::FieldValues) {
+    fn insert_sorted(&mut self, ids: &[u64], values: FieldValues) {
         let first = self.sdf.len() as u32;
         self.sdf.extend(values.sdf);
         self.label.extend(values.label);
@@ -237,112 +237,247 @@ fn corner(cell: [u32; 3], c: u32, stride: u32) -> [u32; 3] {
     ]
 }
 
-/// Extracts the `cfg.level` surface of `field` inside `bounds`.
+/// Extracts the `cfg.level` surface of `field` inside `bounds`: an
+/// [`Extraction`] whose levels `field` evaluates one after the other.
 pub fn extract_mesh(
     field: &mut dyn UnionField,
     bounds: Aabb,
     cfg: &MeshConfig,
 ) -> Result<(Mesh, ExtractStats), GpuError> {
-    let t0 = Instant::now();
-    let refinements = cfg.refinements()?;
-    let size = bounds.size();
-    if !(size.is_finite() && size.min_element() > 0.0) {
-        return Err(GpuError::Config(format!(
-            "bounding box {:?}..{:?} is empty or not finite",
-            bounds.min, bounds.max
-        )));
+    let mut extraction = Extraction::new(field.part_count(), bounds, cfg)?;
+    while let Some((points, masks)) = extraction.request() {
+        let values = field.evaluate(points, masks)?;
+        extraction.supply(values)?;
     }
-    let parts = field.part_count();
-    if parts == 0 || parts > 32 {
-        return Err(GpuError::Config(format!(
-            "{parts} parts (1 to 32 supported)"
-        )));
-    }
-    let ratio = 1u32 << refinements;
-    let h = size.max_element() / cfg.resolution as f32;
-    let coarse: [u32; 3] =
-        std::array::from_fn(|a| ((size[a] / h).ceil() as u32).div_ceil(ratio).max(1));
-    let grid = Grid {
-        origin: bounds.min,
-        h,
-        cells: coarse.map(|c| c * ratio),
-    };
-    let mut store = NodeStore {
-        index: Vec::new(),
-        sdf: Vec::new(),
-        label: Vec::new(),
-        parts: Vec::new(),
-        part_count: parts,
-    };
-    let full = all_parts(parts);
-    let mut stats = ExtractStats {
-        grid: grid.cells,
-        cell_size: h,
-        levels: Vec::new(),
-        points_evaluated: 0,
-        part_evaluations: 0,
-        part_evaluations_unpruned: 0,
-        seconds_evaluating: 0.0,
-        seconds_marching: 0.0,
-        seconds_total: 0.0,
-    };
+    extraction.finish()
+}
 
-    // Level 0: every cell, every part.
-    let mut cells: Vec<([u32; 3], u32)> = Vec::new();
-    for k in 0..coarse[2] {
-        for j in 0..coarse[1] {
-            for i in 0..coarse[0] {
-                cells.push(([i, j, k], full));
-            }
+/// The nodes one level asks for: sorted grid ids, world positions
+/// (metres) and part masks.
+#[derive(Default)]
+struct NodeRequest {
+    ids: Vec<u64>,
+    points: Vec<Vec3>,
+    masks: Vec<u32>,
+}
+
+/// A resumable extraction. Each level asks for the field at its new nodes
+/// ([`Extraction::request`]) and continues when given the values
+/// ([`Extraction::supply`]), so the caller chooses how to evaluate them:
+/// at once ([`extract_mesh`]), in slices spread over a UI's frames, or by
+/// an asynchronous GPU readback (the web demo). Results are the same.
+pub struct Extraction {
+    cfg: MeshConfig,
+    grid: Grid,
+    store: NodeStore,
+    coarse: [u32; 3],
+    ratio: u32,
+    refinements: u32,
+    level: u32,
+    /// Active cells of the current level with their part masks.
+    cells: Vec<([u32; 3], u32)>,
+    request: NodeRequest,
+    done: bool,
+    stats: ExtractStats,
+    started: Instant,
+    asked: Instant,
+}
+
+impl Extraction {
+    /// Starts an extraction of a field with `parts` parts inside `bounds`
+    /// (world, metres); the first request is the whole coarse grid.
+    pub fn new(parts: usize, bounds: Aabb, cfg: &MeshConfig) -> Result<Self, GpuError> {
+        let started = Instant::now();
+        let refinements = cfg.refinements()?;
+        let size = bounds.size();
+        if !(size.is_finite() && size.min_element() > 0.0) {
+            return Err(GpuError::Config(format!(
+                "bounding box {:?}..{:?} is empty or not finite",
+                bounds.min, bounds.max
+            )));
         }
-    }
-    for level in 0..=refinements {
-        let stride = ratio >> level;
-        let cell_h = h * stride as f32;
-        // New corner nodes, each with the union of its cells' masks.
-        let mut wanted: Vec<(u64, u32, [u32; 3])> = Vec::with_capacity(cells.len() * 8);
-        for &(cell, mask) in &cells {
-            for c in 0..8 {
-                let n = corner(cell, c, stride);
-                wanted.push((grid.id(n), mask, n));
-            }
+        if parts == 0 || parts > 32 {
+            return Err(GpuError::Config(format!(
+                "{parts} parts (1 to 32 supported)"
+            )));
         }
-        wanted.sort_unstable_by_key(|w| w.0);
-        let mut ids = Vec::new();
-        let mut points = Vec::new();
-        let mut masks: Vec<u32> = Vec::new();
-        for w in wanted {
-            if ids.last() == Some(&w.0) {
-                *masks.last_mut().expect("pushed with the id") |= w.1;
-            } else if store.slot(w.0).is_none() {
-                ids.push(w.0);
-                points.push(grid.position(w.2));
-                masks.push(w.1);
-            }
-        }
-        let te = Instant::now();
-        let values = if points.is_empty() {
-            Default::default()
-        } else {
-            field.evaluate(&points, &masks)?
+        let ratio = 1u32 << refinements;
+        let h = size.max_element() / cfg.resolution as f32;
+        let coarse: [u32; 3] =
+            std::array::from_fn(|a| ((size[a] / h).ceil() as u32).div_ceil(ratio).max(1));
+        let grid = Grid {
+            origin: bounds.min,
+            h,
+            cells: coarse.map(|c| c * ratio),
         };
-        stats.seconds_evaluating += te.elapsed().as_secs_f64();
-        let evaluations: u64 = masks.iter().map(|m| m.count_ones() as u64).sum();
-        stats.points_evaluated += points.len() as u64;
-        stats.part_evaluations += evaluations;
-        stats.part_evaluations_unpruned += (points.len() * parts) as u64;
-        stats.levels.push(LevelStats {
-            resolution: coarse.iter().max().copied().unwrap_or(1) << level,
-            active_cells: cells.len(),
-            nodes_evaluated: points.len(),
+        let full = all_parts(parts);
+        // Level 0: every cell, every part.
+        let mut cells: Vec<([u32; 3], u32)> = Vec::new();
+        for k in 0..coarse[2] {
+            for j in 0..coarse[1] {
+                for i in 0..coarse[0] {
+                    cells.push(([i, j, k], full));
+                }
+            }
+        }
+        let mut extraction = Self {
+            cfg: cfg.clone(),
+            stats: ExtractStats {
+                grid: grid.cells,
+                cell_size: h,
+                levels: Vec::new(),
+                points_evaluated: 0,
+                part_evaluations: 0,
+                part_evaluations_unpruned: 0,
+                seconds_evaluating: 0.0,
+                seconds_marching: 0.0,
+                seconds_total: 0.0,
+            },
+            grid,
+            store: NodeStore {
+                index: Vec::new(),
+                sdf: Vec::new(),
+                label: Vec::new(),
+                parts: Vec::new(),
+                part_count: parts,
+            },
+            coarse,
+            ratio,
+            refinements,
+            level: 0,
+            cells,
+            request: NodeRequest::default(),
+            done: false,
+            started,
+            asked: started,
+        };
+        extraction.plan();
+        Ok(extraction)
+    }
+
+    /// The points (world, metres) and part masks (bit n: part n) whose
+    /// values the current level needs, or None once every level is done.
+    pub fn request(&self) -> Option<(&[Vec3], &[u32])> {
+        (!self.done).then_some((&self.request.points, &self.request.masks))
+    }
+
+    /// (levels finished, levels in all): progress for a caller's display.
+    pub fn progress(&self) -> (u32, u32) {
+        (
+            if self.done {
+                self.refinements + 1
+            } else {
+                self.level
+            },
+            self.refinements + 1,
+        )
+    }
+
+    /// Takes the values at the points of [`Extraction::request`] (in its
+    /// order) and moves on to the next level.
+    pub fn supply(&mut self, values: FieldValues) -> Result<(), GpuError> {
+        let n = self.request.points.len();
+        let parts = self.store.part_count;
+        if self.done {
+            return Err(GpuError::Model("the extraction asked for nothing".into()));
+        }
+        if values.sdf.len() != n || values.label.len() != n || values.parts.len() != n * parts {
+            return Err(GpuError::Model(format!(
+                "{n} points asked for but {} values, {} labels and {} part values given",
+                values.sdf.len(),
+                values.label.len(),
+                values.parts.len()
+            )));
+        }
+        self.stats.seconds_evaluating += self.asked.elapsed().as_secs_f64();
+        self.advance(values);
+        self.plan();
+        Ok(())
+    }
+
+    /// The mesh at the finest level (marching cubes) and the counters.
+    pub fn finish(mut self) -> Result<(Mesh, ExtractStats), GpuError> {
+        if !self.done {
+            return Err(GpuError::Model(format!(
+                "the extraction is at level {} of {}",
+                self.level,
+                self.refinements + 1
+            )));
+        }
+        let tm = Instant::now();
+        let (grid, store) = (&self.grid, &self.store);
+        let lookup = |n: [u32; 3]| {
+            let id = grid.id(n);
+            let s = store.slot(id).expect("finest corners were evaluated");
+            (store.sdf[s], store.label[s], id)
+        };
+        let source = GridSource {
+            origin: grid.origin,
+            h: grid.h,
+            node: &lookup,
+        };
+        let finest: Vec<[u32; 3]> = self.cells.iter().map(|c| c.0).collect();
+        let mesh = march(&finest, &source, self.cfg.level);
+        self.stats.seconds_marching = tm.elapsed().as_secs_f64();
+        self.stats.seconds_total = self.started.elapsed().as_secs_f64();
+        Ok((mesh, self.stats))
+    }
+
+    /// Collects the current level's new corner nodes, each with the union
+    /// of its cells' masks; levels with none are passed at once.
+    fn plan(&mut self) {
+        while !self.done {
+            let stride = self.ratio >> self.level;
+            let mut wanted: Vec<(u64, u32, [u32; 3])> = Vec::with_capacity(self.cells.len() * 8);
+            for &(cell, mask) in &self.cells {
+                for c in 0..8 {
+                    let n = corner(cell, c, stride);
+                    wanted.push((self.grid.id(n), mask, n));
+                }
+            }
+            wanted.sort_unstable_by_key(|w| w.0);
+            let mut req = NodeRequest::default();
+            for w in wanted {
+                if req.ids.last() == Some(&w.0) {
+                    *req.masks.last_mut().expect("pushed with the id") |= w.1;
+                } else if self.store.slot(w.0).is_none() {
+                    req.ids.push(w.0);
+                    req.points.push(self.grid.position(w.2));
+                    req.masks.push(w.1);
+                }
+            }
+            self.request = req;
+            if !self.request.points.is_empty() {
+                break;
+            }
+            self.advance(FieldValues::default());
+        }
+        self.asked = Instant::now();
+    }
+
+    /// Stores the current level's values, then refines the cells the
+    /// surface may cross (children inherit the pruned mask).
+    fn advance(&mut self, values: FieldValues) {
+        let parts = self.store.part_count;
+        let req = std::mem::take(&mut self.request);
+        let evaluations: u64 = req.masks.iter().map(|m| m.count_ones() as u64).sum();
+        self.stats.points_evaluated += req.points.len() as u64;
+        self.stats.part_evaluations += evaluations;
+        self.stats.part_evaluations_unpruned += (req.points.len() * parts) as u64;
+        self.stats.levels.push(LevelStats {
+            resolution: self.coarse.iter().max().copied().unwrap_or(1) << self.level,
+            active_cells: self.cells.len(),
+            nodes_evaluated: req.points.len(),
             part_evaluations: evaluations,
         });
-        store.insert_sorted(&ids, values);
-
-        if level == refinements {
-            break;
+        self.store.insert_sorted(&req.ids, values);
+        if self.level == self.refinements {
+            self.done = true;
+            return;
         }
-        // Refine cells the surface may cross; children inherit the pruned mask.
+        let cfg = &self.cfg;
+        let stride = self.ratio >> self.level;
+        let cell_h = self.grid.h * stride as f32;
         let reach = cell_h * 3f32.sqrt() * 0.5;
         let slope = |values: &[f32; 8]| {
             let steepest = EDGES
@@ -352,8 +487,9 @@ pub fn extract_mesh(
                 / cell_h;
             (steepest * cfg.lipschitz_safety).max(cfg.min_lipschitz)
         };
+        let (grid, store) = (&self.grid, &self.store);
         let mut next = Vec::new();
-        for &(cell, mask) in &cells {
+        for &(cell, mask) in &self.cells {
             let slots: [usize; 8] = std::array::from_fn(|c| {
                 store
                     .slot(grid.id(corner(cell, c as u32, stride)))
@@ -371,7 +507,7 @@ pub fn extract_mesh(
                 continue;
             }
             let child_mask = if cfg.prune {
-                prune_mask(&store, &slots, mask, &slope, reach, cfg.prune_margin)
+                prune_mask(store, &slots, mask, &slope, reach, cfg.prune_margin)
             } else {
                 mask
             };
@@ -384,25 +520,9 @@ pub fn extract_mesh(
                 next.push((child, child_mask));
             }
         }
-        cells = next;
+        self.cells = next;
+        self.level += 1;
     }
-
-    let tm = Instant::now();
-    let lookup = |n: [u32; 3]| {
-        let id = grid.id(n);
-        let s = store.slot(id).expect("finest corners were evaluated");
-        (store.sdf[s], store.label[s], id)
-    };
-    let source = GridSource {
-        origin: grid.origin,
-        h: grid.h,
-        node: &lookup,
-    };
-    let finest: Vec<[u32; 3]> = cells.iter().map(|c| c.0).collect();
-    let mesh = march(&finest, &source, cfg.level);
-    stats.seconds_marching = tm.elapsed().as_secs_f64();
-    stats.seconds_total = t0.elapsed().as_secs_f64();
-    Ok((mesh, stats))
 }
 
 /// Parts of `mask` that may be within `margin` of the minimum somewhere in

@@ -303,7 +303,7 @@ impl Renderer {
             size,
         );
         self.ctx.queue.submit([enc.finish()]);
-        let bytes = self.ctx.read_buffer(&readback, (row * h) as u64)?;
+        let bytes = crate::context::block_on(self.ctx.read_buffer(&readback, (row * h) as u64))?;
         let mut img = RgbaImage::new(cfg.width, cfg.height);
         let s = SUPERSAMPLE;
         for (x, y, px) in img.enumerate_pixels_mut() {
