@@ -1,0 +1,366 @@
+//! Meshing that never blocks a browser's only thread.
+//!
+//! Each job is one [`Extraction`] (unif-gpu's multiresolution extraction,
+//! resumable level by level). [`ComputePath::WebGpu`] evaluates a level
+//! with the WGSL pipeline and waits for the readback asynchronously;
+//! [`ComputePath::Cpu`] evaluates the level with the batched unif-core CPU
+//! field in slices of a few milliseconds per frame, at a lower resolution.
+//! Requests made while a job runs are coalesced: the newest pose is meshed
+//! next.
+
+use std::cell::RefCell;
+use std::future::Future;
+use std::rc::Rc;
+
+use glam::Vec3;
+use unif_core::{PartFrame, Pose, UnifModel};
+use unif_gpu::extract::{Aabb, Extraction, MeshConfig};
+use unif_gpu::{CpuField, FieldValues, GpuContext, GpuError, Mesh, SdfPipeline, UnionField};
+use web_time::{Duration, Instant};
+
+/// Where the union SDF is evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ComputePath {
+    /// `shaders/union_sdf.wgsl` as WebGPU compute.
+    WebGpu,
+    /// The unif-core CPU evaluator (batched, one thread in a browser).
+    Cpu,
+}
+
+impl ComputePath {
+    /// Finest cells along the body box's longest axis.
+    pub fn resolution(self) -> u32 {
+        match self {
+            ComputePath::WebGpu => 128,
+            ComputePath::Cpu => 64,
+        }
+    }
+
+    /// The extraction settings of this path.
+    pub fn mesh_config(self) -> MeshConfig {
+        unif_viewer::mesher::mesh_config(self.resolution())
+    }
+
+    pub fn describe(self) -> &'static str {
+        match self {
+            ComputePath::WebGpu => "WebGPU compute (union_sdf.wgsl)",
+            ComputePath::Cpu => "CPU evaluator (unif-core)",
+        }
+    }
+}
+
+/// A finished mesh with the pose it was meshed in.
+#[derive(Debug, Clone)]
+pub struct MeshedPose {
+    pub mesh: Mesh,
+    pub pose: Pose,
+    /// World-from-part frames of `pose` (to carry the mesh rigidly).
+    pub frames: Vec<PartFrame>,
+    /// Wall time from the job's start to its mesh, seconds.
+    pub seconds: f32,
+    pub points_evaluated: u64,
+}
+
+/// A GPU evaluation in flight: the pipeline comes back with the values.
+type Inbox = Rc<RefCell<Option<(SdfPipeline, Result<FieldValues, GpuError>)>>>;
+
+struct Job {
+    pose: Pose,
+    extraction: Extraction,
+    started: Instant,
+    /// Values gathered so far for the current request (CPU slices).
+    partial: FieldValues,
+    /// The GPU evaluation of the current request, once sent.
+    inflight: Option<Inbox>,
+}
+
+/// Runs a future to completion: `spawn_local` in a browser, at once
+/// natively (wgpu's native futures are ready after a device poll).
+pub fn spawn(future: impl Future<Output = ()> + 'static) {
+    #[cfg(target_arch = "wasm32")]
+    wasm_bindgen_futures::spawn_local(future);
+    #[cfg(not(target_arch = "wasm32"))]
+    unif_gpu::context::block_on(future);
+}
+
+/// Meshes poses of one model, a job at a time, driven by [`WebMesher::step`].
+pub struct WebMesher {
+    model: Rc<UnifModel>,
+    path: ComputePath,
+    cfg: MeshConfig,
+    /// The WGSL pipeline while it is not in flight (WebGPU path only).
+    pipeline: Option<SdfPipeline>,
+    job: Option<Job>,
+    queued: Option<Pose>,
+    /// CPU time spent per [`WebMesher::step`] on the CPU path.
+    pub slice_budget: Duration,
+    /// Points per CPU field call within a slice.
+    pub slice_points: usize,
+}
+
+impl WebMesher {
+    /// The CPU path.
+    pub fn cpu(model: Rc<UnifModel>) -> Self {
+        Self::with_path(model, ComputePath::Cpu, None)
+    }
+
+    /// The WebGPU path on `ctx` (the device egui draws with).
+    pub fn gpu(model: Rc<UnifModel>, ctx: &GpuContext) -> Result<Self, GpuError> {
+        let pipeline = SdfPipeline::new(ctx, &model)?;
+        Ok(Self::with_path(model, ComputePath::WebGpu, Some(pipeline)))
+    }
+
+    fn with_path(model: Rc<UnifModel>, path: ComputePath, pipeline: Option<SdfPipeline>) -> Self {
+        Self {
+            model,
+            path,
+            cfg: path.mesh_config(),
+            pipeline,
+            job: None,
+            queued: None,
+            slice_budget: Duration::from_millis(25),
+            slice_points: 1024,
+        }
+    }
+
+    pub fn path(&self) -> ComputePath {
+        self.path
+    }
+
+    pub fn resolution(&self) -> u32 {
+        self.cfg.resolution
+    }
+
+    /// Meshes later jobs at `resolution` (a power of two, 8 to 512).
+    pub fn set_resolution(&mut self, resolution: u32) {
+        self.cfg = unif_viewer::mesher::mesh_config(resolution);
+    }
+
+    /// Asks for a mesh of `pose`; replaces any pose not yet started.
+    pub fn request(&mut self, pose: Pose) {
+        self.queued = Some(pose);
+    }
+
+    /// A job runs or waits.
+    pub fn is_busy(&self) -> bool {
+        self.job.is_some() || self.queued.is_some()
+    }
+
+    /// (levels done, levels) of the running job.
+    pub fn progress(&self) -> Option<(u32, u32)> {
+        self.job.as_ref().map(|j| j.extraction.progress())
+    }
+
+    /// Moves the work on (call once per frame): starts the queued pose,
+    /// spends one CPU slice or collects a GPU readback. `wake` is called
+    /// when an asynchronous readback lands (to ask for a repaint). Returns
+    /// a mesh when a job finishes, or the error that ended it.
+    pub fn step(&mut self, wake: impl Fn() + 'static) -> Option<Result<MeshedPose, String>> {
+        if self.job.is_none() {
+            let pose = self.queued.take()?;
+            if let Err(e) = self.start(pose) {
+                return Some(Err(e));
+            }
+        }
+        let result = match self.path {
+            ComputePath::Cpu => self.cpu_slice(),
+            ComputePath::WebGpu => self.gpu_step(wake),
+        };
+        match result {
+            Ok(false) => None,
+            Ok(true) => Some(self.finish()),
+            Err(e) => {
+                self.job = None;
+                Some(Err(e.to_string()))
+            }
+        }
+    }
+
+    fn start(&mut self, pose: Pose) -> Result<(), String> {
+        let posed = self.model.pose(&pose).map_err(|e| e.to_string())?;
+        let bounds = Aabb::body(&posed.joints);
+        let extraction = Extraction::new(self.model.part_count(), bounds, &self.cfg)
+            .map_err(|e| e.to_string())?;
+        self.job = Some(Job {
+            pose,
+            extraction,
+            started: Instant::now(),
+            partial: FieldValues::default(),
+            inflight: None,
+        });
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<MeshedPose, String> {
+        let job = self.job.take().expect("a finished job");
+        let seconds = job.started.elapsed().as_secs_f32();
+        let (mesh, stats) = job.extraction.finish().map_err(|e| e.to_string())?;
+        let frames =
+            unif_viewer::preview::frames_for(&self.model, &job.pose).ok_or("pose lost its fit")?;
+        Ok(MeshedPose {
+            mesh,
+            pose: job.pose,
+            frames,
+            seconds,
+            points_evaluated: stats.points_evaluated,
+        })
+    }
+
+    /// Evaluates CPU slices for up to `slice_budget`; true when the job's
+    /// extraction is complete.
+    fn cpu_slice(&mut self) -> Result<bool, GpuError> {
+        let t0 = Instant::now();
+        let job = self.job.as_mut().expect("a running job");
+        let posed = self.model.pose(&job.pose)?;
+        let mut field = CpuField { posed: &posed };
+        loop {
+            let Some((points, masks)) = job.extraction.request() else {
+                return Ok(true);
+            };
+            let from = job.partial.sdf.len();
+            let to = (from + self.slice_points).min(points.len());
+            let values = field.evaluate(&points[from..to], &masks[from..to])?;
+            append(&mut job.partial, values);
+            if to == points.len() {
+                job.extraction.supply(std::mem::take(&mut job.partial))?;
+            }
+            if t0.elapsed() >= self.slice_budget {
+                return Ok(job.extraction.request().is_none());
+            }
+        }
+    }
+
+    /// Sends the current request to the GPU, or takes back its values.
+    fn gpu_step(&mut self, wake: impl Fn() + 'static) -> Result<bool, GpuError> {
+        let job = self.job.as_mut().expect("a running job");
+        if let Some(inbox) = &job.inflight {
+            let Some((pipeline, values)) = inbox.borrow_mut().take() else {
+                return Ok(false);
+            };
+            self.pipeline = Some(pipeline);
+            job.inflight = None;
+            job.extraction.supply(values?)?;
+        }
+        let Some((points, masks)) = job.extraction.request() else {
+            return Ok(true);
+        };
+        let (points, masks): (Vec<Vec3>, Vec<u32>) = (points.to_vec(), masks.to_vec());
+        let mut pipeline = self
+            .pipeline
+            .take()
+            .ok_or_else(|| GpuError::Model("the GPU pipeline is lost".into()))?;
+        pipeline.set_pose(&self.model.pose(&job.pose)?)?;
+        let inbox: Inbox = Rc::new(RefCell::new(None));
+        job.inflight = Some(inbox.clone());
+        spawn(async move {
+            let values = pipeline.evaluate_async(&points, &masks).await;
+            *inbox.borrow_mut() = Some((pipeline, values));
+            wake();
+        });
+        Ok(false)
+    }
+}
+
+fn append(to: &mut FieldValues, more: FieldValues) {
+    to.sdf.extend(more.sdf);
+    to.label.extend(more.label);
+    to.parts.extend(more.parts);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use unif_gpu::extract_mesh;
+
+    fn demo() -> Rc<UnifModel> {
+        Rc::new(crate::demo_model().expect("the shipped demo model decodes"))
+    }
+
+    fn bent(model: &UnifModel) -> Pose {
+        let mut pose = Pose::rest(model.skeleton.len());
+        let elbow = model.skeleton.joint_index("left_elbow").unwrap();
+        pose.local_axis_angles[elbow] = Vec3::new(0.0, 1.1, 0.0);
+        pose
+    }
+
+    fn run(mesher: &mut WebMesher) -> MeshedPose {
+        for _ in 0..100_000 {
+            if let Some(r) = mesher.step(|| {}) {
+                return r.expect("meshing succeeds");
+            }
+        }
+        panic!("the job did not finish");
+    }
+
+    /// Slicing the CPU evaluation over many tiny steps gives exactly the
+    /// mesh of one synchronous extraction.
+    #[test]
+    fn sliced_cpu_meshing_equals_one_extraction() {
+        let model = demo();
+        let pose = bent(&model);
+        let mut mesher = WebMesher::cpu(model.clone());
+        mesher.slice_points = 700;
+        mesher.slice_budget = Duration::ZERO;
+        mesher.request(pose.clone());
+        let sliced = run(&mut mesher);
+        assert!(!mesher.is_busy());
+
+        let posed = model.pose(&pose).unwrap();
+        let mut field = CpuField { posed: &posed };
+        let cfg = ComputePath::Cpu.mesh_config();
+        let (whole, _) = extract_mesh(&mut field, Aabb::body(&posed.joints), &cfg).unwrap();
+        assert!(
+            whole.triangles.len() > 1000,
+            "{} triangles",
+            whole.triangles.len()
+        );
+        assert_eq!(sliced.mesh.triangles, whole.triangles);
+        assert_eq!(sliced.mesh.positions, whole.positions);
+        assert_eq!(sliced.pose, pose);
+    }
+
+    /// Requests made while busy are coalesced to the newest.
+    #[test]
+    fn the_newest_queued_pose_is_meshed_next() {
+        let model = demo();
+        let mut mesher = WebMesher::cpu(model.clone());
+        mesher.request(Pose::rest(model.skeleton.len()));
+        let first = run(&mut mesher);
+        assert_eq!(first.pose, Pose::rest(model.skeleton.len()));
+        let mut a = Pose::rest(model.skeleton.len());
+        a.local_axis_angles[1] = Vec3::new(0.3, 0.0, 0.0);
+        let b = bent(&model);
+        mesher.request(a);
+        mesher.request(b.clone());
+        let next = run(&mut mesher);
+        assert_eq!(next.pose, b);
+        assert!(mesher.step(|| {}).is_none(), "nothing else was queued");
+    }
+
+    /// The GPU path (lavapipe here) goes through the same job flow and
+    /// agrees with the CPU path at the same resolution.
+    #[test]
+    fn gpu_path_matches_cpu_path() {
+        let ctx = match GpuContext::new() {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("SKIPPED: no wgpu adapter ({e})");
+                return;
+            }
+        };
+        let model = demo();
+        let pose = bent(&model);
+        let mut gpu = WebMesher::gpu(model.clone(), &ctx).unwrap();
+        // The CPU path's resolution keeps this quick on lavapipe.
+        gpu.set_resolution(ComputePath::Cpu.resolution());
+        gpu.request(pose.clone());
+        let g = run(&mut gpu);
+        let mut cpu = WebMesher::cpu(model);
+        cpu.request(pose);
+        let c = run(&mut cpu);
+        let (ga, ca) = (g.mesh.area(), c.mesh.area());
+        assert!(ca > 0.5, "area {ca} m²");
+        assert!((ga - ca).abs() / ca < 0.01, "GPU area {ga} vs CPU {ca} m²");
+    }
+}
