@@ -26,7 +26,10 @@ if ! command -v wasm-bindgen >/dev/null 2>&1 || [ "$(wasm-bindgen --version | aw
   cargo install wasm-bindgen-cli --version "$version"
 fi
 
-echo "== cargo build --profile web --target wasm32-unknown-unknown -p unif-web"
+# WebAssembly SIMD (every current browser has it) makes the CPU path's
+# evaluator about 1.7x faster.
+export CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUSTFLAGS="${CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUSTFLAGS:--C target-feature=+simd128}"
+echo "== cargo build --profile web --target wasm32-unknown-unknown -p unif-web ($CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_RUSTFLAGS)"
 cargo build --profile web --target wasm32-unknown-unknown -p unif-web --lib
 
 echo "== wasm-bindgen --target web → $out"

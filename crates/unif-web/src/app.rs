@@ -232,6 +232,7 @@ impl WebApp {
             let f = self.playback.frame(&self.motion);
             if self.editor.pose != self.motion.poses[f] {
                 self.editor.set_pose(self.motion.poses[f].clone());
+                self.status.motion_frames += 1;
             }
         }
         let waker = ctx.clone();
@@ -314,11 +315,14 @@ impl WebApp {
         ui.label(RichText::new("Motion").strong());
         ui.horizontal(|ui| {
             let label = if self.playback.playing {
-                "⏸ Pause"
+                "Pause"
             } else {
                 "▶ Play"
             };
-            if ui.button(label).clicked() {
+            let r = ui.button(label);
+            let b = r.rect;
+            self.status.play_rect = Some([b.left(), b.top(), b.width(), b.height()]);
+            if r.clicked() {
                 self.playback.playing = !self.playback.playing;
             }
             egui::ComboBox::from_id_salt("motion")

@@ -32,6 +32,10 @@ pub struct Status {
     /// The X, Y and Z sliders of the selected joint (−180° at the left
     /// end, +180° at the right): [left, top, width, height].
     pub slider_rects: [Option<[f32; 4]>; 3],
+    /// The Play/Pause button: [left, top, width, height].
+    pub play_rect: Option<[f32; 4]>,
+    /// Motion frames shown since the page loaded.
+    pub motion_frames: u32,
     /// The 3-D view: [left, top, width, height].
     pub view_rect: Option<[f32; 4]>,
     pub error: Option<String>,

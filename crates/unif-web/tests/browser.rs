@@ -3,8 +3,8 @@
 //! Chromium with no network and driven over the DevTools protocol. Twice:
 //! with WebGPU (SwiftShader's Vulkan) the page must mesh on WebGPU compute;
 //! with plain flags (WebGL2, no compute) on the CPU evaluator. Each time
-//! the avatar must render (view pixels differ from the background) and a
-//! click on a pose slider must change the picture.
+//! the avatar must render (view pixels differ from the background), a
+//! click on a pose slider must change the picture, and so must Play.
 //!
 //! Skips loudly where Chromium or the built page is missing, except under
 //! `CI=true`, where that is a failure. Screenshots go to
@@ -271,8 +271,15 @@ fn far(a: [u8; 3], b: [u8; 3]) -> bool {
         .any(|(&x, y)| (x as i32 - y as i32).abs() > 24)
 }
 
-/// One browser run; returns a line of figures.
-fn run_mode(chromium: &str, url: &str, tag: &str, flags: &[&str], expect_path: &str) -> String {
+/// One browser run: a line of figures and the triangle counts of the
+/// first and the edited pose's meshes.
+fn run_mode(
+    chromium: &str,
+    url: &str,
+    tag: &str,
+    flags: &[&str],
+    expect_path: &str,
+) -> (String, [u64; 2]) {
     let (_browser, port, path) = launch(chromium, flags, tag);
     let mut cdp = Cdp::connect(port, &path);
     let target = cdp.call("Target.createTarget", json!({ "url": "about:blank" }));
@@ -293,7 +300,12 @@ fn run_mode(chromium: &str, url: &str, tag: &str, flags: &[&str], expect_path: &
         s["phase"] == "ready" && s["meshes"].as_u64().unwrap_or(0) >= 1
     });
     let load_s = t0.elapsed().as_secs_f64();
-    eprintln!("{tag}: {} → {ready}", cdp.eval("location.href"));
+    let timing = cdp.eval(
+        "(() => { const n = performance.getEntriesByType('navigation')[0]; \
+         const w = performance.getEntriesByType('resource').find(e => e.name.endsWith('.wasm')); \
+         return `DOMContentLoaded ${n.domContentLoadedEventEnd.toFixed(0)} ms, \
+         .wasm fetched by ${w ? w.responseEnd.toFixed(0) : '?'} ms`; })()",
+    );
     assert_eq!(
         ready["path"], expect_path,
         "{tag}: the page took another path: {ready}"
@@ -358,8 +370,35 @@ fn run_mode(chromium: &str, url: &str, tag: &str, flags: &[&str], expect_path: &
         "{tag}: the slider changed only {:.3} % of the view",
         100.0 * changed
     );
-    format!(
-        "{tag}: path {} ({}, {}), ready {load_s:.1} s after navigation (first mesh at {} ms page time, {} triangles at {}³, {:.0} ms), \
+
+    // Play the built-in motion: frames advance and the (rigidly carried)
+    // avatar moves at once, before any new mesh.
+    let p = &after_status["play_rect"];
+    let x = canvas["x"].as_f64().unwrap() + p[0].as_f64().unwrap() + 0.5 * p[2].as_f64().unwrap();
+    let y = canvas["y"].as_f64().unwrap() + p[1].as_f64().unwrap() + 0.5 * p[3].as_f64().unwrap();
+    cdp.click(x, y);
+    let playing = cdp.wait_status("the motion to play", Duration::from_secs(60), |s| {
+        s["playing"] == true && s["motion_frames"].as_u64().unwrap_or(0) >= 5
+    });
+    let moving = cdp.screenshot();
+    moving
+        .save(dir.join(format!("web-demo-{tag}-playing.png")))
+        .unwrap();
+    let moved = fraction(&moving, view, |x, y, p| {
+        let q = after.get_pixel(x, y).0;
+        far(p, [q[0], q[1], q[2]])
+    });
+    assert!(
+        moved > 0.003,
+        "{tag}: playing the motion changed only {:.3} % of the view ({playing})",
+        100.0 * moved
+    );
+    let triangles = [
+        ready["triangles"].as_u64().unwrap_or(0),
+        after_status["triangles"].as_u64().unwrap_or(0),
+    ];
+    let line = format!(
+        "{tag}: path {} ({}, {}): {timing}, ready {load_s:.1} s after navigation (first mesh at {} ms page time, {} triangles at {}³, {:.0} ms), \
          slider → new mesh {remesh_s:.1} s, {:.1} % of the view covered, {:.1} % changed",
         ready["path"],
         ready["renderer"],
@@ -370,7 +409,8 @@ fn run_mode(chromium: &str, url: &str, tag: &str, flags: &[&str], expect_path: &
         ready["last_mesh_ms"].as_f64().unwrap_or(0.0),
         100.0 * covered,
         100.0 * changed,
-    ) + &format!("; after: {} triangles", after_status["triangles"])
+    ) + &format!("; after: {} triangles", after_status["triangles"]);
+    (line, triangles)
 }
 
 #[test]
@@ -413,8 +453,9 @@ fn the_page_renders_the_avatar_and_a_slider_changes_it() {
     // takes minutes there, so the test asks for 64³.
     // UNIF_WEB_MODES=webgpu,webgl2 (the default) picks the runs.
     let modes = std::env::var("UNIF_WEB_MODES").unwrap_or_else(|_| "webgpu,webgl2".into());
+    let mut counts = Vec::new();
     if modes.contains("webgpu") {
-        let line = run_mode(
+        let (line, t) = run_mode(
             &chromium,
             &format!("{url}?resolution=64"),
             "webgpu",
@@ -422,9 +463,23 @@ fn the_page_renders_the_avatar_and_a_slider_changes_it() {
             "web_gpu",
         );
         eprintln!("{line}");
+        counts.push(t);
     }
     if modes.contains("webgl2") {
-        let line = run_mode(&chromium, &url, "webgl2", &[], "cpu");
+        let (line, t) = run_mode(&chromium, &url, "webgl2", &[], "cpu");
         eprintln!("{line}");
+        counts.push(t);
+    }
+    // Both paths mesh the same poses at 64³: WGSL on WebGPU and the CPU
+    // evaluator in wasm must agree (the native parity tests allow 1e-4 m
+    // per value; a sign flip at a node changes a few triangles at most).
+    if let [g, c] = counts[..] {
+        for k in 0..2 {
+            let (a, b) = (g[k] as f64, c[k] as f64);
+            assert!(
+                (a - b).abs() <= 0.02 * b,
+                "WebGPU meshed {a} triangles, the CPU path {b}"
+            );
+        }
     }
 }
