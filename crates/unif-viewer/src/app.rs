@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use egui::{Color32, RichText, Sense};
+use egui::{Color32, RichText};
 use glam::Vec3;
 use unif_core::{PartFrame, Pose, UnifModel};
 
@@ -18,8 +18,10 @@ use crate::mesher::{MeshResult, Mesher, MesherBackend, MesherEvent};
 use crate::model_source::{LoadedModel, ModelSource, choose_model};
 use crate::motion::{Motion, Playback, load_motion};
 use crate::posing::{EULER_LIMIT_DEG, PoseEditor};
-use crate::preview::{carry_rigidly, frames_for};
-use crate::view3d::{OrbitCamera, Projector, Shading, pick_joint, shaded_mesh, skeleton_shapes};
+use crate::preview::frames_for;
+use crate::view3d::{
+    OrbitCamera, Projector, Shading, pick_joint, shaded_mesh, skeleton_shapes, view_area,
+};
 
 /// Seconds without a pose change before the refined mesh is requested.
 pub const SETTLE_S: f64 = 0.3;
@@ -343,14 +345,14 @@ impl ViewerApp {
     /// pose when it differs.
     fn display_positions(&self) -> Option<(Vec<Vec3>, bool)> {
         let s = self.shown.as_ref()?;
-        if s.pose == self.editor.pose {
-            return Some((s.mesh.positions.clone(), false));
-        }
-        let to = frames_for(&self.model, &self.editor.pose)?;
-        Some((
-            carry_rigidly(&s.mesh.positions, &s.mesh.labels, &s.frames, &to),
-            true,
-        ))
+        crate::preview::display_positions(
+            &self.model,
+            &s.mesh.positions,
+            &s.mesh.labels,
+            &s.pose,
+            &s.frames,
+            &self.editor.pose,
+        )
     }
 
     /// One frame of the whole UI (called by [`eframe::App::ui`] and by tests).
@@ -594,19 +596,8 @@ impl ViewerApp {
     }
 
     fn view(&mut self, ui: &mut egui::Ui) {
-        let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
+        let (rect, response, painter) = view_area(ui, &mut self.camera);
         self.last_view_rect = rect;
-        let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 0.0, Color32::from_rgb(238, 240, 244));
-        if response.dragged() {
-            self.camera.orbit(response.drag_delta());
-        }
-        if response.hovered() {
-            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-            if scroll != 0.0 {
-                self.camera.zoom(scroll);
-            }
-        }
         let proj = Projector::new(&self.camera, rect);
         let joints = self
             .model

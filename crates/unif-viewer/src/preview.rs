@@ -14,6 +14,24 @@ pub fn frames_for(model: &UnifModel, pose: &Pose) -> Option<Vec<PartFrame>> {
     Some(part_frames(&model.skeleton, &model.parts, &posed))
 }
 
+/// The positions to draw for `pose` from a mesh made in `meshed_pose`
+/// (whose part frames are `meshed_frames`): the mesh itself when the poses
+/// agree, else the mesh carried rigidly (the bool says which).
+pub fn display_positions(
+    model: &UnifModel,
+    positions: &[Vec3],
+    labels: &[u32],
+    meshed_pose: &Pose,
+    meshed_frames: &[PartFrame],
+    pose: &Pose,
+) -> Option<(Vec<Vec3>, bool)> {
+    if meshed_pose == pose {
+        return Some((positions.to_vec(), false));
+    }
+    let to = frames_for(model, pose)?;
+    Some((carry_rigidly(positions, labels, meshed_frames, &to), true))
+}
+
 /// `positions` (world, metres) labelled with parts, carried from frames
 /// `from` to frames `to`: `to[l] · from[l]⁻¹ · p`.
 pub fn carry_rigidly(
@@ -70,5 +88,28 @@ mod tests {
         }
         // The elbow moves the forearm and the hand (and nothing else).
         assert_eq!(moved_parts, 2);
+    }
+
+    #[test]
+    fn display_positions_carry_only_when_the_pose_differs() {
+        let model = crate::model_source::initialised_model();
+        let rest = Pose::rest(24);
+        let mut bent = rest.clone();
+        bent.local_axis_angles[model.skeleton.joint_index("right_knee").unwrap()] =
+            Vec3::new(0.9, 0.0, 0.0);
+        let frames = frames_for(&model, &rest).unwrap();
+        let labels: Vec<u32> = (0..model.part_count() as u32).collect();
+        let positions: Vec<Vec3> = frames
+            .iter()
+            .map(|f| f.translation + Vec3::X * 0.01)
+            .collect();
+        let same = display_positions(&model, &positions, &labels, &rest, &frames, &rest).unwrap();
+        assert_eq!(same, (positions.clone(), false));
+        let (moved, carried) =
+            display_positions(&model, &positions, &labels, &rest, &frames, &bent).unwrap();
+        assert!(carried);
+        let to = frames_for(&model, &bent).unwrap();
+        assert_eq!(moved, carry_rigidly(&positions, &labels, &frames, &to));
+        assert_ne!(moved, positions);
     }
 }

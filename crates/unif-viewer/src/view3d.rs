@@ -60,6 +60,32 @@ impl OrbitCamera {
     }
 }
 
+/// The view's background colour.
+pub const BACKGROUND: Color32 = Color32::from_rgb(238, 240, 244);
+
+/// Takes the whole free space of `ui` as the view: paints the background,
+/// orbits `camera` on a drag and zooms it on scroll. Returns the view's
+/// rectangle, its response and a painter clipped to it.
+pub fn view_area(
+    ui: &mut egui::Ui,
+    camera: &mut OrbitCamera,
+) -> (Rect, egui::Response, egui::Painter) {
+    let (rect, response) =
+        ui.allocate_exact_size(ui.available_size(), egui::Sense::click_and_drag());
+    let painter = ui.painter_at(rect);
+    painter.rect_filled(rect, 0.0, BACKGROUND);
+    if response.dragged() {
+        camera.orbit(response.drag_delta());
+    }
+    if response.hovered() {
+        let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+        if scroll != 0.0 {
+            camera.zoom(scroll);
+        }
+    }
+    (rect, response, painter)
+}
+
 /// World → screen for one frame of the view.
 pub struct Projector {
     clip_from_world: Mat4,

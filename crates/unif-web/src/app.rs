@@ -5,15 +5,17 @@
 use std::path::PathBuf;
 use std::rc::Rc;
 
-use egui::{Color32, RichText, Sense};
+use egui::{Color32, RichText};
 use unif_core::{Pose, UnifModel};
 use unif_data::synthetic::motion::{Motion as BuiltinMotion, pose_at};
 use unif_gpu::GpuContext;
 use unif_gpu::extract::Aabb;
 use unif_viewer::motion::{Motion, Playback};
 use unif_viewer::posing::{EULER_LIMIT_DEG, PoseEditor};
-use unif_viewer::preview::{carry_rigidly, frames_for};
-use unif_viewer::view3d::{OrbitCamera, Projector, Shading, shaded_mesh, skeleton_shapes};
+use unif_viewer::preview::display_positions;
+use unif_viewer::view3d::{
+    OrbitCamera, Projector, Shading, shaded_mesh, skeleton_shapes, view_area,
+};
 
 use crate::meshing::{ComputePath, MeshedPose, WebMesher};
 use crate::status::{Status, page_time_ms, write_element};
@@ -24,8 +26,6 @@ pub const MOTION_FPS: f32 = 30.0;
 
 /// The joint whose sliders show first.
 pub const FIRST_JOINT: &str = "left_shoulder";
-
-const BACKGROUND: Color32 = Color32::from_rgb(238, 240, 244);
 
 /// One cycle of a built-in (synthetic) motion as a playable motion.
 pub fn builtin_motion(kind: BuiltinMotion) -> Motion {
@@ -417,29 +417,19 @@ impl WebApp {
     }
 
     fn view(&mut self, ui: &mut egui::Ui) {
-        let (rect, response) = ui.allocate_exact_size(ui.available_size(), Sense::click_and_drag());
+        let (rect, _response, painter) = view_area(ui, &mut self.camera);
         self.status.view_rect = Some([rect.left(), rect.top(), rect.width(), rect.height()]);
-        let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 0.0, BACKGROUND);
-        if response.dragged() {
-            self.camera.orbit(response.drag_delta());
-        }
-        if response.hovered() {
-            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-            if scroll != 0.0 {
-                self.camera.zoom(scroll);
-            }
-        }
         let proj = Projector::new(&self.camera, rect);
         if let Some(s) = &self.shown {
-            let positions = if s.pose == self.editor.pose {
-                s.mesh.positions.clone()
-            } else {
-                match frames_for(&self.model, &self.editor.pose) {
-                    Some(to) => carry_rigidly(&s.mesh.positions, &s.mesh.labels, &s.frames, &to),
-                    None => s.mesh.positions.clone(),
-                }
-            };
+            let (positions, _moved) = display_positions(
+                &self.model,
+                &s.mesh.positions,
+                &s.mesh.labels,
+                &s.pose,
+                &s.frames,
+                &self.editor.pose,
+            )
+            .unwrap_or_else(|| (s.mesh.positions.clone(), false));
             let mesh = shaded_mesh(
                 &positions,
                 &s.mesh.triangles,
