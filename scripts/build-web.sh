@@ -35,7 +35,10 @@ cargo build --profile web --target wasm32-unknown-unknown -p unif-web --lib
 echo "== wasm-bindgen --target web → $out"
 rm -rf "$out"
 mkdir -p "$out"
-wasm-bindgen --target web --no-typescript --out-dir "$out" \
+# Without the name and producers sections the .wasm is ~1 MB smaller;
+# panics still print their message (console_error_panic_hook).
+wasm-bindgen --target web --no-typescript --remove-name-section --remove-producers-section \
+  --out-dir "$out" \
   "$CARGO_TARGET_DIR/wasm32-unknown-unknown/web/unif_web.wasm"
 cp crates/unif-web/static/index.html "$out/"
 
