@@ -2,6 +2,7 @@
 //! the 3-D view (unif-viewer's camera and CPU-shaded mesh). While a mesh is
 //! on its way, the last one is carried rigidly with its parts.
 
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::rc::Rc;
 
@@ -91,6 +92,30 @@ pub struct WebApp {
     status: Status,
     written: String,
     last_time_s: Option<f64>,
+    /// The WebGPU device, to build a pipeline for a newly opened model.
+    gpu: Option<GpuContext>,
+    /// A dropped file being read (the browser reads files asynchronously).
+    dropped: DroppedInbox,
+}
+
+/// A dropped file's name and its bytes (or why they could not be read).
+type DroppedInbox = Rc<RefCell<Option<(String, Result<Vec<u8>, String>)>>>;
+
+/// The name shown for the embedded demo avatar.
+pub const DEMO_NAME: &str = "assets/demo.unif (embedded)";
+
+/// The camera framing the rest pose of `model`'s skeleton.
+fn framing(model: &UnifModel) -> OrbitCamera {
+    let rest = Pose::rest(model.skeleton.len());
+    let joints = model
+        .skeleton
+        .forward_kinematics(&rest)
+        .map(|p| p.joints)
+        .unwrap_or_default();
+    let bounds = Aabb::body(&joints);
+    let mut camera = OrbitCamera::framing(bounds.min, bounds.max);
+    camera.azimuth_deg = 25.0;
+    camera
 }
 
 impl WebApp {
@@ -103,15 +128,7 @@ impl WebApp {
         adapter: &str,
         notes: Vec<String>,
     ) -> Self {
-        let rest = Pose::rest(model.skeleton.len());
-        let joints = model
-            .skeleton
-            .forward_kinematics(&rest)
-            .map(|p| p.joints)
-            .unwrap_or_default();
-        let bounds = Aabb::body(&joints);
-        let mut camera = OrbitCamera::framing(bounds.min, bounds.max);
-        camera.azimuth_deg = 25.0;
+        let camera = framing(&model);
         let joint = model.skeleton.joint_index(FIRST_JOINT).unwrap_or(0);
         let builtin = BuiltinMotion::Walk;
         let mut editor = PoseEditor::new(model.skeleton.len());
@@ -122,6 +139,7 @@ impl WebApp {
             renderer: renderer.into(),
             adapter: adapter.into(),
             resolution: mesher.resolution(),
+            model: DEMO_NAME.into(),
             notes,
             ..Status::default()
         };
@@ -140,6 +158,8 @@ impl WebApp {
             status,
             written: String::new(),
             last_time_s: None,
+            gpu: None,
+            dropped: Rc::new(RefCell::new(None)),
         };
         app.mesher.request(app.editor.pose.clone());
         app.write_banner();
@@ -154,14 +174,24 @@ impl WebApp {
         mut notes: Vec<String>,
     ) -> Result<Self, String> {
         let model = Rc::new(crate::demo_model().map_err(|e| format!("assets/demo.unif: {e}"))?);
-        let finish = |mut mesher: WebMesher, renderer: &str, adapter: &str, notes| {
+        let finish = |mut mesher: WebMesher, gpu, renderer: &str, adapter: &str, notes| {
             if let Some(r) = options.resolution {
                 mesher.set_resolution(r);
             }
-            Self::new(model.clone(), mesher, renderer, adapter, notes)
+            let mut app = Self::new(model.clone(), mesher, renderer, adapter, notes);
+            app.gpu = gpu;
+            #[cfg(target_arch = "wasm32")]
+            crate::web::set_repaint(cc.egui_ctx.clone());
+            app
         };
         let Some(rs) = cc.wgpu_render_state.as_ref() else {
-            return Ok(finish(WebMesher::cpu(model.clone()), "none", "none", notes));
+            return Ok(finish(
+                WebMesher::cpu(model.clone()),
+                None,
+                "none",
+                "none",
+                notes,
+            ));
         };
         let info = rs.adapter.get_info();
         let renderer = match info.backend {
@@ -174,6 +204,7 @@ impl WebApp {
         } else {
             format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
         };
+        let mut gpu = None;
         let mesher = if options.force_cpu {
             notes.push("?cpu: the CPU evaluator meshes".into());
             WebMesher::cpu(model.clone())
@@ -184,7 +215,10 @@ impl WebApp {
                 info: info.clone(),
             };
             match WebMesher::gpu(model.clone(), &ctx) {
-                Ok(m) => m,
+                Ok(m) => {
+                    gpu = Some(ctx);
+                    m
+                }
                 Err(e) => {
                     notes.push(format!(
                         "WebGPU compute failed ({e}); using the CPU evaluator"
@@ -197,7 +231,78 @@ impl WebApp {
                 .push("no WebGPU adapter: the CPU evaluator meshes, egui draws with WebGL2".into());
             WebMesher::cpu(model.clone())
         };
-        Ok(finish(mesher, &renderer, &adapter, notes))
+        Ok(finish(mesher, gpu, &renderer, &adapter, notes))
+    }
+
+    /// Opens a `.unif` model (the bytes of the file `name`) in place of the
+    /// current one, meshed on the same path; the pose starts at rest.
+    pub fn open_model_bytes(&mut self, name: &str, bytes: &[u8]) -> Result<(), String> {
+        let (model, _) =
+            unif_core::model_file::decode(bytes).map_err(|e| format!("{name}: {e}"))?;
+        if !model.skeleton.is_smpl_tree() {
+            return Err(format!(
+                "{name}: a {}-joint skeleton; the sliders and motions here need SMPL's 24 joints",
+                model.skeleton.len()
+            ));
+        }
+        let model = Rc::new(model);
+        let resolution = self.mesher.resolution();
+        let mut mesher = match (&self.gpu, self.mesher.path()) {
+            (Some(ctx), ComputePath::WebGpu) => {
+                WebMesher::gpu(model.clone(), ctx).map_err(|e| format!("{name}: {e}"))?
+            }
+            _ => WebMesher::cpu(model.clone()),
+        };
+        mesher.set_resolution(resolution);
+        self.camera = framing(&model);
+        self.editor = PoseEditor::new(model.skeleton.len());
+        self.editor.selected = Some(self.joint);
+        self.playback.playing = false;
+        self.shown = None;
+        mesher.request(self.editor.pose.clone());
+        self.mesher = mesher;
+        self.model = model;
+        self.status.model = name.to_string();
+        self.status.error = None;
+        Ok(())
+    }
+
+    /// Starts reading files dropped on the page (or picked in its file
+    /// input); opens one once read.
+    fn take_dropped_files(&mut self, ctx: &egui::Context) {
+        #[cfg(target_arch = "wasm32")]
+        if let Some(picked) = crate::web::take_picked() {
+            *self.dropped.borrow_mut() = Some(picked);
+        }
+        let files = ctx.input(|i| i.raw.dropped_files.clone());
+        if let Some(file) = files.last() {
+            let name = file.path().display().to_string();
+            let inbox = self.dropped.clone();
+            #[cfg(target_arch = "wasm32")]
+            {
+                let file = file.clone();
+                let ctx = ctx.clone();
+                wasm_bindgen_futures::spawn_local(async move {
+                    let bytes = file.bytes_async().await;
+                    *inbox.borrow_mut() = Some((name, bytes));
+                    ctx.request_repaint();
+                });
+            }
+            #[cfg(not(target_arch = "wasm32"))]
+            {
+                *inbox.borrow_mut() = Some((name, file.bytes()));
+            }
+        }
+        let read = self.dropped.borrow_mut().take();
+        if let Some((name, bytes)) = read {
+            let opened = bytes
+                .map_err(|e| format!("{name}: {e}"))
+                .and_then(|b| self.open_model_bytes(&name, &b));
+            if let Err(e) = opened {
+                log::error!("{e}");
+                self.status.error = Some(e);
+            }
+        }
     }
 
     pub fn status(&self) -> &Status {
@@ -235,6 +340,7 @@ impl WebApp {
                 self.status.motion_frames += 1;
             }
         }
+        self.take_dropped_files(&ctx);
         let waker = ctx.clone();
         if let Some(result) = self.mesher.step(move || waker.request_repaint()) {
             self.receive(result);
@@ -310,6 +416,12 @@ impl WebApp {
                 self.status.renderer
             ))
             .color(colour),
+        );
+        ui.label(RichText::new(format!("Model: {}", self.status.model)).small());
+        ui.label(
+            RichText::new("Open another .unif with the header's file button, or drop one here.")
+                .small()
+                .weak(),
         );
         ui.separator();
         ui.label(RichText::new("Motion").strong());
@@ -515,5 +627,32 @@ mod tests {
                 kind.name()
             );
         }
+    }
+
+    #[test]
+    fn a_dropped_model_replaces_the_demo_and_bad_files_are_errors() {
+        let model = Rc::new(crate::demo_model().unwrap());
+        let mut app = WebApp::new(model.clone(), WebMesher::cpu(model), "test", "test", vec![]);
+        assert_eq!(app.status().model, DEMO_NAME);
+
+        let err = app
+            .open_model_bytes("junk.unif", b"not a model")
+            .unwrap_err();
+        assert!(err.starts_with("junk.unif: "), "{err}");
+        let truncated = &crate::DEMO_MODEL[..crate::DEMO_MODEL.len() / 2];
+        let err = app.open_model_bytes("half.unif", truncated).unwrap_err();
+        assert!(err.starts_with("half.unif: "), "{err}");
+        assert_eq!(
+            app.status().model,
+            DEMO_NAME,
+            "a failed open keeps the model"
+        );
+
+        app.editor.set_euler_deg(app.joint, [0.0, 0.0, -60.0]);
+        app.open_model_bytes("copy.unif", crate::DEMO_MODEL)
+            .unwrap();
+        assert_eq!(app.status().model, "copy.unif");
+        assert!(app.editor.is_rest(), "a new model starts at rest");
+        assert!(app.mesher.is_busy(), "and is being meshed");
     }
 }

@@ -17,6 +17,8 @@ pub struct Status {
     pub renderer: String,
     /// The adapter's own description.
     pub adapter: String,
+    /// The model shown: the embedded demo or a dropped file's name.
+    pub model: String,
     /// Finest meshing resolution, cells along the body box's longest axis.
     pub resolution: u32,
     /// Meshes finished since the page loaded.

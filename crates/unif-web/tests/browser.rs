@@ -4,7 +4,9 @@
 //! with WebGPU (SwiftShader's Vulkan) the page must mesh on WebGPU compute;
 //! with plain flags (WebGL2, no compute) on the CPU evaluator. Each time
 //! the avatar must render (view pixels differ from the background), a
-//! click on a pose slider must change the picture, and so must Play.
+//! click on a pose slider must change the picture, and so must Play; on
+//! the CPU run a model opened through the page's file input replaces the
+//! demo and is meshed.
 //!
 //! Skips loudly where Chromium or the built page is missing, except under
 //! `CI=true`, where that is a failure. Screenshots go to
@@ -279,6 +281,7 @@ fn run_mode(
     tag: &str,
     flags: &[&str],
     expect_path: &str,
+    pick: Option<&Path>,
 ) -> (String, [u64; 2]) {
     let (_browser, port, path) = launch(chromium, flags, tag);
     let mut cdp = Cdp::connect(port, &path);
@@ -393,6 +396,28 @@ fn run_mode(
         "{tag}: playing the motion changed only {:.3} % of the view ({playing})",
         100.0 * moved
     );
+
+    // Open a model through the page's file input: it replaces the demo
+    // (and stops the motion) and is meshed.
+    if let Some(file) = pick {
+        let meshes = playing["meshes"].as_u64().unwrap();
+        let root = cdp.call("DOM.getDocument", json!({}));
+        let input = cdp.call(
+            "DOM.querySelector",
+            json!({ "nodeId": root["root"]["nodeId"], "selector": "#model_file" }),
+        );
+        cdp.call(
+            "DOM.setFileInputFiles",
+            json!({ "files": [file.display().to_string()], "nodeId": input["nodeId"] }),
+        );
+        let name = file.file_name().unwrap().to_string_lossy().into_owned();
+        cdp.wait_status("the picked model's mesh", Duration::from_secs(300), |s| {
+            s["model"] == json!(name)
+                && s["playing"] == false
+                && s["phase"] == "ready"
+                && s["meshes"].as_u64().unwrap_or(0) > meshes
+        });
+    }
     let triangles = [
         ready["triangles"].as_u64().unwrap_or(0),
         after_status["triangles"].as_u64().unwrap_or(0),
@@ -461,12 +486,16 @@ fn the_page_renders_the_avatar_and_a_slider_changes_it() {
             "webgpu",
             &webgpu,
             "web_gpu",
+            None,
         );
         eprintln!("{line}");
         counts.push(t);
     }
     if modes.contains("webgl2") {
-        let (line, t) = run_mode(&chromium, &url, "webgl2", &[], "cpu");
+        // A copy of the demo under another name, to open from the page.
+        let picked = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("picked-demo.unif");
+        std::fs::write(&picked, unif_web::DEMO_MODEL).unwrap();
+        let (line, t) = run_mode(&chromium, &url, "webgl2", &[], "cpu", Some(&picked));
         eprintln!("{line}");
         counts.push(t);
     }
