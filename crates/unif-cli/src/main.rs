@@ -45,6 +45,9 @@ struct Common {
     /// BVH joint-name overrides (JSON, see docs/pose-format.md).
     #[arg(long)]
     joint_map: Option<PathBuf>,
+    /// The pose source is z-up (AMASS): turn it to unif's y-up world.
+    #[arg(long)]
+    z_up: bool,
     /// Picture width and height, pixels.
     #[arg(long, default_value_t = 512)]
     size: u32,
@@ -115,6 +118,7 @@ fn pose_options(c: &Common) -> PoseOptions {
     PoseOptions {
         bvh_metres_per_unit: c.bvh_scale,
         joint_map: c.joint_map.clone(),
+        z_up: c.z_up,
     }
 }
 

@@ -20,6 +20,9 @@ pub struct PoseOptions {
     pub bvh_metres_per_unit: Option<f32>,
     /// A joint-map override file (JSON, see `docs/pose-format.md`).
     pub joint_map: Option<PathBuf>,
+    /// The source is z-up (AMASS): turn every frame to unif's y-up world
+    /// ([`unif_core::Z_UP_TO_Y_UP`]).
+    pub z_up: bool,
 }
 
 /// Poses on the model's skeleton, with a name per frame.
@@ -175,5 +178,55 @@ pub fn load_poses(
             message: format!("frame {i}: {e}"),
         });
     }
+    let mut set = set;
+    if opts.z_up {
+        let root_rest = skeleton.rest_joints()[0];
+        for p in &mut set.poses {
+            *p = unif_core::rotate_pose_in_world(p, root_rest, unif_core::Z_UP_TO_Y_UP);
+        }
+    }
     Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::{Mat3, Vec3};
+    use unif_data::pose_file::{PoseSequence, write_pose_file};
+
+    /// `--z-up` turns every frame of a source so that its posed joints are
+    /// the z-up ones rotated to y-up; without it the frames are kept.
+    #[test]
+    fn z_up_sources_are_turned_to_y_up() {
+        let skeleton = Skeleton::smpl_mean();
+        let mut pose = Pose::rest(skeleton.len());
+        pose.local_axis_angles[0] = Vec3::new(0.2, 0.1, 0.0);
+        pose.local_axis_angles[18] = Vec3::new(0.0, 0.0, -0.8);
+        pose.root_translation = Vec3::new(0.1, 0.3, 0.95);
+        let dir = std::env::temp_dir().join(format!("unif-cli-zup-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("amass.poses.json");
+        let seq = PoseSequence {
+            joint_names: skeleton.names().to_vec(),
+            frame_seconds: 1.0 / 60.0,
+            poses: vec![pose.clone(), Pose::rest(skeleton.len())],
+        };
+        write_pose_file(&path, &seq).unwrap();
+        let kept = load_poses(&path, &skeleton, &PoseOptions::default()).unwrap();
+        assert_eq!(kept.poses[0], pose);
+        let opts = PoseOptions {
+            z_up: true,
+            ..PoseOptions::default()
+        };
+        let turned = load_poses(&path, &skeleton, &opts).unwrap();
+        assert_eq!(turned.poses.len(), 2);
+        let r = Mat3::from_quat(unif_core::Z_UP_TO_Y_UP);
+        for (a, b) in kept.poses.iter().zip(&turned.poses) {
+            let ja = skeleton.forward_kinematics(a).unwrap().joints;
+            let jb = skeleton.forward_kinematics(b).unwrap().joints;
+            for (p, q) in ja.iter().zip(&jb) {
+                assert!((r * *p - *q).length() < 1e-5, "{p} → {q}");
+            }
+        }
+    }
 }

@@ -4,10 +4,10 @@
 //! SMPL). A [`Pose`] holds one local axis-angle per joint (joint 0's is the
 //! global orientation) and a root translation.
 
-use glam::{Mat3, Vec3};
+use glam::{Mat3, Quat, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::rotation::rodrigues;
+use crate::rotation::{axis_angle_from_matrix, rodrigues};
 
 /// Number of joints of the SMPL skeleton.
 pub const SMPL_JOINT_COUNT: usize = 24;
@@ -312,6 +312,30 @@ impl Pose {
     }
 }
 
+/// Rotation taking a z-up world (AMASS, many mocap tools) to unif's y-up
+/// one: −90° about x, so +z becomes +y and +y becomes −z.
+pub const Z_UP_TO_Y_UP: Quat = Quat::from_xyzw(
+    -std::f32::consts::FRAC_1_SQRT_2,
+    0.0,
+    0.0,
+    std::f32::consts::FRAC_1_SQRT_2,
+);
+
+/// `pose` with the whole body turned by `rotation` about the world origin:
+/// every posed joint moves to `rotation · J` and every joint frame to
+/// `rotation · G`. Only the root changes: its orientation becomes
+/// `rotation · R_root` and its translation `rotation · (rest_root + t) −
+/// rest_root` (`root_rest`: the root's rest position, metres).
+pub fn rotate_pose_in_world(pose: &Pose, root_rest: Vec3, rotation: Quat) -> Pose {
+    let r = Mat3::from_quat(rotation.normalize());
+    let mut out = pose.clone();
+    if let Some(root) = out.local_axis_angles.first_mut() {
+        *root = axis_angle_from_matrix(r * rodrigues(*root));
+    }
+    out.root_translation = r * (root_rest + pose.root_translation) - root_rest;
+    out
+}
+
 /// Result of forward kinematics, world frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PosedSkeleton {
@@ -482,5 +506,38 @@ pub(crate) mod tests {
         }
         // The forearm (elbow→wrist along +x) turned by +1 rad about +z: wrist goes up.
         assert!(posed.joints[20].y > s.rest_joints()[20].y + 0.1);
+    }
+
+    #[test]
+    fn rotating_a_pose_in_the_world_rotates_every_joint_and_frame() {
+        let s = Skeleton::smpl_mean();
+        let mut pose = Pose::rest(s.len());
+        for (j, a) in pose.local_axis_angles.iter_mut().enumerate() {
+            let f = j as f32;
+            *a = Vec3::new(
+                0.3 * (f * 1.3).sin(),
+                0.4 * (f * 0.7).cos(),
+                0.2 * (f * 2.1).sin(),
+            );
+        }
+        pose.root_translation = Vec3::new(0.2, -0.1, 0.9);
+        let before = s.forward_kinematics(&pose).unwrap();
+        let turned = rotate_pose_in_world(&pose, s.rest_joints()[0], Z_UP_TO_Y_UP);
+        let after = s.forward_kinematics(&turned).unwrap();
+        let r = Mat3::from_quat(Z_UP_TO_Y_UP);
+        for j in 0..s.len() {
+            assert!(
+                (after.joints[j] - r * before.joints[j]).length() < 1e-5,
+                "joint {j}"
+            );
+            let g = r * before.global_rotations[j];
+            for c in 0..3 {
+                assert!((after.global_rotations[j].col(c) - g.col(c)).length() < 1e-5);
+            }
+        }
+        assert_eq!(&turned.local_axis_angles[1..], &pose.local_axis_angles[1..]);
+        // z-up → y-up: +z goes to +y, +y to −z.
+        assert!((r * Vec3::Z - Vec3::Y).length() < 1e-6);
+        assert!((r * Vec3::Y + Vec3::Z).length() < 1e-6);
     }
 }

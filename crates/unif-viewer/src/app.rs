@@ -44,6 +44,8 @@ pub enum Automation {
 pub struct ViewerOptions {
     pub model_path: Option<PathBuf>,
     pub motion_path: Option<PathBuf>,
+    /// Motions are z-up (AMASS): turn them to unif's y-up world.
+    pub z_up: bool,
     pub backend: MesherBackend,
     /// Finest cells along the body box while posing (power of two).
     pub interactive_resolution: u32,
@@ -57,6 +59,7 @@ impl Default for ViewerOptions {
         Self {
             model_path: None,
             motion_path: None,
+            z_up: false,
             backend: MesherBackend::Auto,
             interactive_resolution: 32,
             refined_resolution: 64,
@@ -121,6 +124,8 @@ pub struct ViewerApp {
     pub stats: Stats,
     pub model_path_text: String,
     pub motion_path_text: String,
+    /// Motions opened from now on are z-up (AMASS) and are turned to y-up.
+    pub z_up: bool,
     pub export_path_text: String,
     pub screenshot_path_text: String,
     /// Screen rectangle of the 3-D view in the last frame (points).
@@ -174,6 +179,7 @@ impl ViewerApp {
                 .as_ref()
                 .map(|p| p.display().to_string())
                 .unwrap_or_default(),
+            z_up: opts.z_up,
             export_path_text: "unif-mesh.ply".into(),
             screenshot_path_text: "unif-screenshot.png".into(),
             last_view_rect: egui::Rect::NOTHING,
@@ -230,7 +236,13 @@ impl ViewerApp {
     /// Loads a motion for the timeline (errors go to the log).
     pub fn open_motion(&mut self, path: &Path) {
         match load_motion(path, &self.model.skeleton) {
-            Ok(m) => {
+            Ok(mut m) => {
+                if self.z_up {
+                    let root_rest = self.model.skeleton.rest_joints()[0];
+                    for p in &mut m.poses {
+                        *p = unif_core::rotate_pose_in_world(p, root_rest, unif_core::Z_UP_TO_Y_UP);
+                    }
+                }
                 self.log.push(format!(
                     "motion {}: {} frames at {} fps",
                     path.display(),
@@ -489,6 +501,8 @@ impl ViewerApp {
                 self.open_motion(&p);
             }
         });
+        ui.checkbox(&mut self.z_up, "z-up source (AMASS): turn to y-up")
+            .on_hover_text("applies to motions loaded from now on");
         let mut seek = None;
         if let Some(m) = &mut self.motion {
             ui.horizontal(|ui| {

@@ -1,4 +1,4 @@
-//! `unif-viewer [MODEL.unif] [--motion FILE] [--cpu|--gpu] [--res N] [--refine N] [--no-vsync]
+//! `unif-viewer [MODEL.unif] [--motion FILE] [--z-up] [--cpu|--gpu] [--res N] [--refine N] [--no-vsync]
 //! [--size WxH]`
 //!
 //! Without a model it opens the demo avatar. Scripted runs (CI):
@@ -43,6 +43,7 @@ fn parse_args() -> anyhow::Result<Args> {
                     Some(PathBuf::from(args.next().context("--motion needs a path")?))
             }
             "--cpu" => opts.backend = MesherBackend::Cpu,
+            "--z-up" => opts.z_up = true,
             "--no-vsync" => no_vsync = true,
             "--size" => {
                 let v = args.next().context("--size needs WIDTHxHEIGHT")?;
@@ -59,7 +60,7 @@ fn parse_args() -> anyhow::Result<Args> {
             "--refine" => opts.refined_resolution = pow2(args.next(), "--refine")?,
             "-h" | "--help" => {
                 println!(
-                    "unif-viewer [MODEL.unif] [--motion sequence.json|poses.json|poses.npz|motion.bvh] [--cpu|--gpu] \
+                    "unif-viewer [MODEL.unif] [--motion sequence.json|poses.json|poses.npz|motion.bvh] [--z-up (the motion is z-up, AMASS)] [--cpu|--gpu] \
                      [--res N (while posing, default 32)] [--refine N (when still, default 64)] \
                      [--no-vsync] [--size WxH (default 1100x720)]"
                 );
