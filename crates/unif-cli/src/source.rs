@@ -180,10 +180,7 @@ pub fn load_poses(
     }
     let mut set = set;
     if opts.z_up {
-        let root_rest = skeleton.rest_joints()[0];
-        for p in &mut set.poses {
-            *p = unif_core::rotate_pose_in_world(p, root_rest, unif_core::Z_UP_TO_Y_UP);
-        }
+        unif_core::poses_z_up_to_y_up(skeleton, &mut set.poses);
     }
     Ok(set)
 }

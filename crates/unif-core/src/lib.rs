@@ -29,4 +29,6 @@ pub mod union;
 pub use aps::{PairParams, WeightGradient};
 pub use model::{ModelOptions, PointEval, PosedModel, UnifModel};
 pub use parts::{PartFrame, PartTable};
-pub use skeleton::{Pose, PosedSkeleton, Skeleton, Z_UP_TO_Y_UP, rotate_pose_in_world};
+pub use skeleton::{
+    Pose, PosedSkeleton, Skeleton, Z_UP_TO_Y_UP, poses_z_up_to_y_up, rotate_pose_in_world,
+};

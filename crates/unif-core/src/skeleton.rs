@@ -336,6 +336,15 @@ pub fn rotate_pose_in_world(pose: &Pose, root_rest: Vec3, rotation: Quat) -> Pos
     out
 }
 
+/// Turns poses from a z-up world (AMASS) to unif's y-up one in place:
+/// [`rotate_pose_in_world`] by [`Z_UP_TO_Y_UP`] about `skeleton`'s root.
+pub fn poses_z_up_to_y_up(skeleton: &Skeleton, poses: &mut [Pose]) {
+    let root_rest = skeleton.rest_joints()[0];
+    for p in poses {
+        *p = rotate_pose_in_world(p, root_rest, Z_UP_TO_Y_UP);
+    }
+}
+
 /// Result of forward kinematics, world frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PosedSkeleton {

@@ -238,10 +238,7 @@ impl ViewerApp {
         match load_motion(path, &self.model.skeleton) {
             Ok(mut m) => {
                 if self.z_up {
-                    let root_rest = self.model.skeleton.rest_joints()[0];
-                    for p in &mut m.poses {
-                        *p = unif_core::rotate_pose_in_world(p, root_rest, unif_core::Z_UP_TO_Y_UP);
-                    }
+                    unif_core::poses_z_up_to_y_up(&self.model.skeleton, &mut m.poses);
                 }
                 self.log.push(format!(
                     "motion {}: {} frames at {} fps",
