@@ -50,12 +50,15 @@ impl GpuContext {
         })
     }
 
-    /// "name (backend, device type)".
+    /// "name (backend, device type)"; browsers' WebGPU adapters give no
+    /// name: "Backend adapter, device type".
     pub fn describe(&self) -> String {
-        format!(
-            "{} ({:?}, {:?})",
-            self.info.name, self.info.backend, self.info.device_type
-        )
+        let info = &self.info;
+        if info.name.is_empty() {
+            format!("{:?} adapter, {:?}", info.backend, info.device_type)
+        } else {
+            format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
+        }
     }
 
     /// Copies `size` bytes of `buffer` (which must have MAP_READ) to host

@@ -199,21 +199,17 @@ impl WebApp {
             wgpu::Backend::Gl if cfg!(target_arch = "wasm32") => "WebGL2".to_string(),
             other => format!("{other:?}"),
         };
-        let adapter = if info.name.is_empty() {
-            format!("{:?} adapter, {:?}", info.backend, info.device_type)
-        } else {
-            format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type)
+        let ctx = GpuContext {
+            device: rs.device.clone(),
+            queue: rs.queue.clone(),
+            info: info.clone(),
         };
+        let adapter = ctx.describe();
         let mut gpu = None;
         let mesher = if options.force_cpu {
             notes.push("?cpu: the CPU evaluator meshes".into());
             WebMesher::cpu(model.clone())
         } else if info.backend == wgpu::Backend::BrowserWebGpu {
-            let ctx = GpuContext {
-                device: rs.device.clone(),
-                queue: rs.queue.clone(),
-                info: info.clone(),
-            };
             match WebMesher::gpu(model.clone(), &ctx) {
                 Ok(m) => {
                     gpu = Some(ctx);
