@@ -371,11 +371,8 @@ impl WebApp {
             write_element("status", &json);
             self.written = json;
         }
-        if self.playback.playing || self.mesher.is_busy() {
-            // CPU slices need frames; GPU readbacks wake the app themselves.
-            if self.mesher.path() == ComputePath::Cpu || self.playback.playing {
-                ctx.request_repaint();
-            }
+        if self.playback.playing || self.mesher.wants_frames() {
+            ctx.request_repaint();
         }
     }
 

@@ -147,6 +147,17 @@ impl WebMesher {
         self.job.is_some() || self.queued.is_some()
     }
 
+    /// The next [`WebMesher::step`] has work that no readback will wake the
+    /// app for: CPU slices, or a queued pose waiting for the GPU to be free
+    /// (after a job finished, nothing else would ask for the frame that
+    /// starts it).
+    pub fn wants_frames(&self) -> bool {
+        match self.path {
+            ComputePath::Cpu => self.is_busy(),
+            ComputePath::WebGpu => self.job.is_none() && self.queued.is_some(),
+        }
+    }
+
     /// (levels done, levels) of the running job.
     pub fn progress(&self) -> Option<(u32, u32)> {
         self.job.as_ref().map(|j| j.extraction.progress())
@@ -331,11 +342,14 @@ mod tests {
         let mut a = Pose::rest(model.skeleton.len());
         a.local_axis_angles[1] = Vec3::new(0.3, 0.0, 0.0);
         let b = bent(&model);
+        assert!(!mesher.wants_frames(), "idle");
         mesher.request(a);
+        assert!(mesher.wants_frames(), "CPU work needs frames");
         mesher.request(b.clone());
         let next = run(&mut mesher);
         assert_eq!(next.pose, b);
         assert!(mesher.step(|| {}).is_none(), "nothing else was queued");
+        assert!(!mesher.wants_frames());
     }
 
     /// The GPU path (lavapipe here) goes through the same job flow and
@@ -354,8 +368,11 @@ mod tests {
         let mut gpu = WebMesher::gpu(model.clone(), &ctx).unwrap();
         // The CPU path's resolution keeps this quick on lavapipe.
         gpu.set_resolution(ComputePath::Cpu.resolution());
+        assert!(!gpu.wants_frames(), "idle");
         gpu.request(pose.clone());
+        assert!(gpu.wants_frames(), "a queued pose needs a frame to start");
         let g = run(&mut gpu);
+        assert!(!gpu.wants_frames(), "idle again");
         let mut cpu = WebMesher::cpu(model);
         cpu.request(pose);
         let c = run(&mut cpu);
