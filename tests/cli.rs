@@ -107,12 +107,19 @@ fn write_poses(dir: &Path) -> PathBuf {
 }
 
 fn unif(args: &[&str]) -> (bool, String) {
+    let (success, _, stderr) = unif_out(args);
+    (success, stderr)
+}
+
+/// Runs `unif` and returns success, stdout and stderr.
+fn unif_out(args: &[&str]) -> (bool, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_unif"))
         .args(args)
         .output()
         .expect("run unif");
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    (out.status.success(), stderr)
+    (out.status.success(), stdout, stderr)
 }
 
 fn ok(args: &[&str]) -> String {
@@ -196,9 +203,10 @@ fn mesh_and_animate_end_to_end() {
     ];
     args.extend(common);
     ok(&args);
-    let f0 = unif_data::ply::read_ply(&out.join("frame_0000.ply")).unwrap();
-    let f1 = unif_data::ply::read_ply(&out.join("frame_0001.ply")).unwrap();
-    assert!(!out.join("frame_0002.ply").exists());
+    // Frame files are named after the source's frames.
+    let f0 = unif_data::ply::read_ply(&out.join("tiny_0000.ply")).unwrap();
+    let f1 = unif_data::ply::read_ply(&out.join("tiny_0001.ply")).unwrap();
+    assert!(!out.join("tiny_0002.ply").exists());
     let x0 = f0.bounds().unwrap().1.x;
     let x1 = f1.bounds().unwrap().1.x;
     assert!(
@@ -223,7 +231,7 @@ fn mesh_and_animate_end_to_end() {
     ];
     args.extend(common);
     ok(&args);
-    for f in ["frame_0000.obj", "frame_0001.obj"] {
+    for f in ["two_0000.obj", "two_0001.obj"] {
         let m = unif_data::obj::read_obj(&out.join(f)).unwrap();
         assert!(m.faces.len() > 500, "{f}: {} faces", m.faces.len());
     }
@@ -338,4 +346,393 @@ fn bad_inputs_fail_with_the_file_and_the_problem() {
     let (success, err) = unif(&["mesh", s(&dir.join("missing.unif")), "--out", "x.ply"]);
     assert!(!success);
     assert!(err.contains("missing.unif"), "{err}");
+}
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Column-major 4×4 product.
+fn mat_mul(a: &[[f32; 4]; 4], b: &[[f32; 4]; 4]) -> [[f32; 4]; 4] {
+    let mut c = [[0.0; 4]; 4];
+    for col in 0..4 {
+        for row in 0..4 {
+            c[col][row] = (0..4).map(|k| a[k][row] * b[col][k]).sum();
+        }
+    }
+    c
+}
+
+/// Node transform from translation and unit quaternion (x, y, z, w).
+fn trs(t: [f32; 3], q: [f32; 4]) -> [[f32; 4]; 4] {
+    let m = glam::Mat4::from_rotation_translation(glam::Quat::from_array(q), Vec3::from_array(t));
+    m.to_cols_array_2d()
+}
+
+/// `unif export-rig` on the shipped demo avatar with the shipped BVH: a
+/// glTF skin of the 24 SMPL joints with their names, hierarchy and inverse
+/// bind matrices, weights that sum to 1 over at most 4 joints, and one
+/// animation of 24 rotations and the root translation at the motion's
+/// frame rate. Posing the file's mesh with our own LBS from the file's own
+/// data (node transforms, animation outputs, IBMs) puts it close to the
+/// model's surface in the same pose: |F| at the skinned vertices is small.
+#[test]
+fn export_rig_skins_the_demo_avatar() {
+    let dir = scratch("rig");
+    let model_path = repo_root().join("assets/demo.unif");
+    let bvh = repo_root().join("assets/walk.bvh");
+    let glb = dir.join("avatar.glb");
+    let err = ok(&[
+        "export-rig",
+        s(&model_path),
+        "--motion",
+        s(&bvh),
+        "--every",
+        "10",
+        "--resolution",
+        "64",
+        "--field",
+        "cpu",
+        "--origin",
+        "model",
+        "--out",
+        s(&glb),
+    ]);
+    assert!(
+        err.contains("scale: 0.01 m per BVH unit (inferred"),
+        "{err}"
+    );
+    assert!(err.contains("mapped 24 joints"), "{err}");
+    assert!(
+        err.contains("unmapped BVH joints: mixamorig:LeftHandThumb1, mixamorig:RightHandThumb1"),
+        "{err}"
+    );
+    assert!(err.contains("skinning vs the model's surface"), "{err}");
+    let bytes = std::fs::read(&glb).unwrap();
+    let doc = gltf::Gltf::from_slice(&bytes).expect("valid GLB");
+    let blob = doc.blob.as_deref().expect("BIN chunk");
+    let skeleton = Skeleton::smpl_mean();
+
+    // The skin: joints are the skeleton, in order, with names and children.
+    assert_eq!(doc.skins().count(), 1);
+    let skin = doc.skins().next().unwrap();
+    let joints: Vec<gltf::Node> = skin.joints().collect();
+    assert_eq!(joints.len(), 24);
+    let mut parent_of = vec![None; doc.nodes().count()];
+    for n in doc.nodes() {
+        for c in n.children() {
+            parent_of[c.index()] = Some(n.index());
+        }
+    }
+    for (j, node) in joints.iter().enumerate() {
+        assert_eq!(node.index(), j);
+        assert_eq!(node.name(), Some(SMPL_JOINT_NAMES[j]));
+        assert_eq!(
+            parent_of[j],
+            skeleton.parent(j),
+            "parent of {}",
+            SMPL_JOINT_NAMES[j]
+        );
+    }
+    let ibms: Vec<[[f32; 4]; 4]> = skin
+        .reader(|_| Some(blob))
+        .read_inverse_bind_matrices()
+        .expect("inverse bind matrices")
+        .collect();
+    assert_eq!(ibms.len(), 24);
+    // Bind pose: each joint's global rest transform times its IBM is the
+    // identity.
+    let rest_globals: Vec<[[f32; 4]; 4]> = {
+        let mut g: Vec<[[f32; 4]; 4]> = Vec::new();
+        for (j, node) in joints.iter().enumerate() {
+            let (t, r, _) = node.transform().decomposed();
+            let local = trs(t, r);
+            g.push(match parent_of[j] {
+                Some(p) => mat_mul(&g[p], &local),
+                None => local,
+            });
+        }
+        g
+    };
+    for j in 0..24 {
+        let id = mat_mul(&rest_globals[j], &ibms[j]);
+        let e = glam::Mat4::from_cols_array_2d(&id) - glam::Mat4::IDENTITY;
+        assert!(
+            e.abs().to_cols_array().iter().all(|&x| x < 1e-5),
+            "joint {j}"
+        );
+    }
+
+    // The mesh: one primitive with skin attributes; weights sum to 1.
+    let mesh_node = doc.nodes().find(|n| n.mesh().is_some()).unwrap();
+    assert_eq!(mesh_node.skin().map(|s| s.index()), Some(0));
+    let prim = mesh_node.mesh().unwrap().primitives().next().unwrap();
+    let reader = prim.reader(|_| Some(blob));
+    let positions: Vec<Vec3> = reader
+        .read_positions()
+        .unwrap()
+        .map(Vec3::from_array)
+        .collect();
+    let joint_idx: Vec<[u16; 4]> = reader.read_joints(0).unwrap().into_u16().collect();
+    let weights: Vec<[f32; 4]> = reader.read_weights(0).unwrap().into_f32().collect();
+    assert!(positions.len() > 2000, "{} vertices", positions.len());
+    assert_eq!(joint_idx.len(), positions.len());
+    assert_eq!(weights.len(), positions.len());
+    for (j, w) in joint_idx.iter().zip(&weights) {
+        assert!((w.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{w:?}");
+        assert!(w.iter().all(|&x| (0.0..=1.0).contains(&x)));
+        assert!(j.iter().all(|&i| i < 24));
+    }
+    // Vertices near each of the 20 part bones carry weight: hands and feet
+    // (no part) carry none.
+    let mut used = [0.0f32; 24];
+    for (j, w) in joint_idx.iter().zip(&weights) {
+        for k in 0..4 {
+            used[j[k] as usize] += w[k];
+        }
+    }
+    for (j, u) in used.iter().enumerate() {
+        let has_part = ![10, 11, 22, 23].contains(&j);
+        assert_eq!(
+            *u > 1.0,
+            has_part,
+            "joint {} has weight {u}",
+            SMPL_JOINT_NAMES[j]
+        );
+    }
+    let acc = prim.get(&gltf::Semantic::Positions).unwrap();
+    assert!(acc.min().is_some() && acc.max().is_some());
+
+    // The animation: 24 rotations + the root translation, 6 keyframes
+    // (60 frames, every 10th) 1/3 s apart.
+    assert_eq!(doc.animations().count(), 1);
+    let anim = doc.animations().next().unwrap();
+    assert_eq!(anim.channels().count(), 25);
+    let frames = 6;
+    let mut rotations = vec![vec![[0.0, 0.0, 0.0, 1.0]; 24]; frames];
+    let mut root_t = vec![[0.0f32; 3]; frames];
+    for ch in anim.channels() {
+        let node = ch.target().node().index();
+        let r = ch.reader(|_| Some(blob));
+        let times: Vec<f32> = r.read_inputs().unwrap().collect();
+        assert_eq!(times.len(), frames);
+        assert!((times[frames - 1] - 5.0 / 3.0).abs() < 1e-4, "{times:?}");
+        match r.read_outputs().unwrap() {
+            gltf::animation::util::ReadOutputs::Rotations(q) => {
+                for (f, q) in q.into_f32().enumerate() {
+                    rotations[f][node] = q;
+                }
+            }
+            gltf::animation::util::ReadOutputs::Translations(t) => {
+                assert_eq!(node, 0);
+                for (f, t) in t.enumerate() {
+                    root_t[f] = t;
+                }
+            }
+            _ => panic!("unexpected channel"),
+        }
+    }
+
+    // Our own LBS of the file at each keyframe against the model's surface.
+    let model = unif_core::model_file::decode(&std::fs::read(&model_path).unwrap())
+        .unwrap()
+        .0;
+    let motion = unif_cli::load_poses(&bvh, &model.skeleton, &Default::default()).unwrap();
+    let mut report = Vec::new();
+    for f in 0..frames {
+        let mut g: Vec<[[f32; 4]; 4]> = Vec::new();
+        for (j, node) in joints.iter().enumerate() {
+            let (t, _, _) = node.transform().decomposed();
+            let t = if j == 0 { root_t[f] } else { t };
+            let local = trs(t, rotations[f][j]);
+            g.push(match parent_of[j] {
+                Some(p) => mat_mul(&g[p], &local),
+                None => local,
+            });
+        }
+        let m: Vec<glam::Mat4> = (0..24)
+            .map(|j| glam::Mat4::from_cols_array_2d(&mat_mul(&g[j], &ibms[j])))
+            .collect();
+        let skinned: Vec<Vec3> = positions
+            .iter()
+            .zip(joint_idx.iter().zip(&weights))
+            .map(|(&v, (j, w))| {
+                (0..4)
+                    .map(|k| w[k] * m[j[k] as usize].transform_point3(v))
+                    .sum()
+            })
+            .collect();
+        let posed = model.pose(&motion.poses[10 * f]).unwrap();
+        use unif_gpu::UnionField;
+        let mask = unif_gpu::evaluator::all_parts(20);
+        let values = unif_gpu::CpuField { posed: &posed }
+            .evaluate(&skinned, &vec![mask; skinned.len()])
+            .unwrap();
+        let mut d: Vec<f32> = values.sdf.iter().map(|x| 1000.0 * x.abs()).collect();
+        d.sort_by(f32::total_cmp);
+        let mean = d.iter().sum::<f32>() / d.len() as f32;
+        let p95 = d[d.len() * 95 / 100];
+        report.push(format!(
+            "frame {}: mean {mean:.2} mm, p95 {p95:.2} mm",
+            10 * f
+        ));
+        assert!(mean < 6.0 && p95 < 20.0, "{report:?}");
+    }
+    eprintln!("LBS of the rig vs the model's surface (|F|): {report:?}");
+}
+
+/// Bad outputs are refused before any meshing, with the flag, the path and
+/// the problem, printed once.
+#[test]
+fn outputs_are_checked_before_meshing() {
+    let dir = scratch("outputs");
+    let model = write_model(&dir);
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["mesh", "--out", "x.stl"],
+            "--out x.stl: unknown extension (use .ply, .obj, .glb)",
+        ),
+        (
+            &["mesh", "--out", "/no/such/folder/x.glb"],
+            "the folder /no/such/folder does not exist",
+        ),
+        (
+            &["mesh", "--out", "x.ply", "--png", "x.jpg"],
+            "--png x.jpg: unknown extension (use .png)",
+        ),
+        (
+            &["export-rig", "--out", "x.ply"],
+            "--out x.ply: unknown extension (use .glb)",
+        ),
+        (
+            &["mesh", "--out", "x.ply", "--resolution", "1048576"],
+            "--resolution 1048576: at most 1024",
+        ),
+        (
+            &["mesh", "--out", "x.ply", "--resolution", "100"],
+            "--resolution 100",
+        ),
+        (
+            &["mesh", "--out", "x.ply", "--size", "200000"],
+            "--size 200000",
+        ),
+        (
+            &["mesh", "--out", "x.ply", "--bvh-scale", "-1"],
+            "--bvh-scale -1",
+        ),
+        (
+            &["export-rig", "--out", "x.glb", "--skin-sharpness", "0"],
+            "--skin-sharpness 0",
+        ),
+        (
+            &["mesh", "--out", "x.ply", "--frame", "walk:x"],
+            "neither a frame index nor clip:index",
+        ),
+    ];
+    for (args, want) in cases {
+        let mut full: Vec<&str> = vec![args[0], s(&model)];
+        full.extend(&args[1..]);
+        full.extend(["--field", "cpu"]);
+        let (success, err) = unif(&full);
+        assert!(!success, "{full:?} succeeded");
+        assert!(err.contains(want), "{full:?}: {err}");
+        assert_eq!(err.matches(want).count(), 1, "printed once: {err}");
+        assert!(!err.contains("meshing at"), "{full:?} meshed first: {err}");
+    }
+    // A motion whose skeleton is not the model's: refused before meshing.
+    let seq = PoseSequence {
+        joint_names: SMPL_JOINT_NAMES[..23]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        frame_seconds: 0.1,
+        poses: vec![Pose::rest(23)],
+    };
+    let short = dir.join("short.poses.json");
+    write_pose_file(&short, &seq).unwrap();
+    let (success, err) = unif(&[
+        "export-rig",
+        s(&model),
+        "--motion",
+        s(&short),
+        "--out",
+        s(&dir.join("r.glb")),
+        "--field",
+        "cpu",
+    ]);
+    assert!(!success);
+    assert!(
+        err.contains("short.poses.json") && err.contains("23 joints"),
+        "{err}"
+    );
+    assert!(!err.contains("meshing at"), "{err}");
+}
+
+/// `unif joints` prints the posed joints: the rest pose gives the rest
+/// joints; a frame of a pose file moves the left knee's children.
+#[test]
+fn joints_prints_the_posed_skeleton() {
+    let dir = scratch("joints");
+    let model = write_model(&dir);
+    let poses = write_poses(&dir);
+    let (success, out, err) = unif_out(&["joints", s(&model)]);
+    assert!(success, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let joints = v["joints"].as_array().unwrap();
+    assert_eq!(joints.len(), 24);
+    for (j, e) in joints.iter().enumerate() {
+        assert_eq!(e["name"], SMPL_JOINT_NAMES[j]);
+        let p: Vec<f32> = e["position_m"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap() as f32)
+            .collect();
+        assert!((Vec3::from_slice(&p) - Vec3::from(SMPL_MEAN_REST_JOINTS[j])).length() < 1e-6);
+    }
+    let json = dir.join("bent.json");
+    ok(&[
+        "joints",
+        s(&model),
+        "--pose",
+        s(&poses),
+        "--frame",
+        "1",
+        "--out",
+        s(&json),
+    ]);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["frame"], "two_0001");
+    let ankle = &v["joints"][7]["position_m"];
+    let rest_ankle = SMPL_MEAN_REST_JOINTS[7];
+    assert!(
+        (ankle[2].as_f64().unwrap() as f32 - rest_ankle[2]).abs() > 0.1,
+        "{ankle}"
+    );
+}
+
+/// A successful run prints no `error:` line, also without XDG_RUNTIME_DIR
+/// (Mesa's Vulkan layer would print one while wgpu looks for adapters).
+#[test]
+fn successful_runs_print_no_false_errors() {
+    let dir = scratch("quiet");
+    let model = write_model(&dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_unif"))
+        .args([
+            "mesh",
+            s(&model),
+            "--out",
+            s(&dir.join("q.ply")),
+            "--resolution",
+            "32",
+            "--field",
+            "auto",
+        ])
+        .env_remove("XDG_RUNTIME_DIR")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(!err.lines().any(|l| l.contains("error")), "{err}");
 }

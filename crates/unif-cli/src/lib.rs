@@ -5,9 +5,12 @@
 //! - [`source`]: poses from a sequence manifest, a unif pose file, an npz
 //!   or a BVH file (formats in unif-data; see `docs/pose-format.md`).
 //! - [`mesher`]: one model, one field, many poses → meshes (metres, world).
+//! - [`output`]: output paths checked before any heavy work.
 
 pub mod mesher;
+pub mod output;
 pub mod source;
 
 pub use mesher::{FieldKind, Mesher};
-pub use source::{PoseOptions, PoseSet, load_poses};
+pub use output::{OutputError, check_output_file, prepare_output_folder};
+pub use source::{FrameSpec, PoseOptions, PoseSet, load_poses};

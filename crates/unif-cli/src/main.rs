@@ -1,21 +1,32 @@
-//! `unif`: mesh a trained model in one pose (`unif mesh`) or along a motion
-//! (`unif animate`). Poses come from a sequence manifest, a unif pose file,
-//! CAPE/AMASS npz or BVH (see `docs/pose-format.md`).
+//! `unif`: mesh a trained model in one pose (`unif mesh`), along a motion
+//! (`unif animate`), export it as a rigged GLB (`unif export-rig`) or print
+//! the posed joints of a frame (`unif joints`). Poses come from a sequence
+//! manifest, a unif pose file, CAPE/AMASS npz or BVH (see
+//! `docs/pose-format.md`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, bail, ensure};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use unif_cli::{FieldKind, Mesher, PoseOptions, PoseSet, load_poses};
+use glam::Vec3;
+use unif_cli::{
+    FieldKind, FrameSpec, Mesher, PoseOptions, PoseSet, check_output_file, load_poses,
+    prepare_output_folder,
+};
 use unif_core::{Pose, UnifModel};
-use unif_gpu::extract::MeshConfig;
+use unif_gpu::extract::{MAX_RESOLUTION, MeshConfig};
+use unif_gpu::gltf::RigMotion;
 use unif_gpu::render::{Camera, RenderConfig, Renderer, write_gif, write_png};
+use unif_gpu::rig::{Rig, floor_offset};
 use unif_gpu::{GpuContext, Mesh};
 
+/// Largest picture side, pixels.
+const MAX_PICTURE_SIZE: u32 = 8192;
+
 #[derive(Parser)]
-#[command(name = "unif", version, about = "Mesh and animate UNIF avatars")]
+#[command(name = "unif", version, about = "Mesh, animate and rig UNIF avatars")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -25,22 +36,33 @@ struct Cli {
 enum Command {
     /// Mesh the model in one pose (rest pose without --pose).
     Mesh(MeshArgs),
-    /// Mesh every frame of a motion: one PLY/OBJ per frame, a GLB, a GIF.
+    /// Mesh every frame of a motion: one PLY/OBJ per frame, a flip-book GLB, a GIF.
     Animate(AnimateArgs),
+    /// One rest-pose mesh on a glTF skin of the model's skeleton (Blender
+    /// imports an armature), optionally with a motion as one animation.
+    ExportRig(RigArgs),
+    /// Print the posed joints of one frame as JSON (to check a skeleton
+    /// convention).
+    Joints(JointsArgs),
 }
 
 #[derive(Args)]
-struct Common {
+struct ModelArgs {
     /// The `.unif` model file.
     model: PathBuf,
-    /// Finest grid cells along the body box's longest axis (32·2ᵏ).
+    /// Finest grid cells along the body box's longest axis (32·2ᵏ, at most 1024).
     #[arg(long, default_value_t = 256)]
     resolution: u32,
-    /// Which evaluator meshes.
+    /// Which evaluator meshes: auto = the GPU on a hardware adapter, else
+    /// the CPU field; gpu = the GPU (an error without an adapter).
     #[arg(long, value_enum, default_value_t = FieldKind::Auto)]
     field: FieldKind,
+}
+
+#[derive(Args)]
+struct SourceArgs {
     /// BVH units in metres (0.01 for centimetres); default: inferred.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     bvh_scale: Option<f32>,
     /// BVH joint-name overrides (JSON, see docs/pose-format.md).
     #[arg(long)]
@@ -48,33 +70,61 @@ struct Common {
     /// The pose source is z-up (AMASS): turn it to unif's y-up world.
     #[arg(long)]
     z_up: bool,
+}
+
+#[derive(Args)]
+struct PictureArgs {
     /// Picture width and height, pixels.
     #[arg(long, default_value_t = 512)]
     size: u32,
     /// Camera azimuth about +y, degrees (0 = from the front, +z).
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, default_value_t = 25.0, allow_negative_numbers = true)]
     azimuth: f32,
     /// Camera elevation, degrees.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     elevation: f32,
+}
+
+/// Where the written files put the origin.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Origin {
+    /// On the floor under the pelvis: x and z of the pelvis and the lowest
+    /// point of the surface at 0 (the default for GLB).
+    Floor,
+    /// The model's own frame, as the scans and poses (the default for PLY/OBJ).
+    Model,
+}
+
+/// The origin an output gets: the flag, or floor for GLB and the model's
+/// frame for PLY/OBJ.
+fn origin_for(flag: Option<Origin>, glb: bool) -> Origin {
+    flag.unwrap_or(if glb { Origin::Floor } else { Origin::Model })
 }
 
 #[derive(Args)]
 struct MeshArgs {
     #[command(flatten)]
-    common: Common,
+    model: ModelArgs,
+    #[command(flatten)]
+    source: SourceArgs,
+    #[command(flatten)]
+    picture: PictureArgs,
     /// Pose source: sequence.json, *.poses.json, *.npz or *.bvh.
     #[arg(long)]
     pose: Option<PathBuf>,
-    /// Frame of the pose source.
-    #[arg(long, default_value_t = 0)]
-    frame: usize,
+    /// Frame of the pose source: a global index (a manifest's frames count
+    /// on across its clips, in manifest order) or clip:index.
+    #[arg(long, default_value = "0")]
+    frame: FrameSpec,
     /// Output mesh: .ply, .obj or .glb.
     #[arg(long)]
     out: PathBuf,
     /// Also render a PNG picture.
     #[arg(long)]
     png: Option<PathBuf>,
+    /// Origin of the written mesh (default: floor for .glb, model for .ply/.obj).
+    #[arg(long, value_enum)]
+    origin: Option<Origin>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -86,17 +136,23 @@ enum FrameFormat {
 #[derive(Args)]
 struct AnimateArgs {
     #[command(flatten)]
-    common: Common,
+    model: ModelArgs,
+    #[command(flatten)]
+    source: SourceArgs,
+    #[command(flatten)]
+    picture: PictureArgs,
     /// Pose source: sequence.json, *.poses.json, *.npz or *.bvh.
     #[arg(long)]
     poses: PathBuf,
-    /// Folder for one mesh per frame (frame_0000.ply, …).
+    /// Folder for one mesh per frame, named after the source's frames
+    /// (walk_0002.ply, …); created if missing.
     #[arg(long)]
     out_dir: PathBuf,
     /// Per-frame mesh format.
     #[arg(long, value_enum, default_value_t = FrameFormat::Ply)]
     format: FrameFormat,
-    /// Also write the animation as one GLB (a flip-book of frames).
+    /// Also write the animation as one GLB (a flip-book of meshes; see
+    /// export-rig for a skinned one).
     #[arg(long)]
     glb: Option<PathBuf>,
     /// Also render an animated GIF.
@@ -105,6 +161,55 @@ struct AnimateArgs {
     /// Use every N-th frame.
     #[arg(long, default_value_t = 1)]
     every: usize,
+    /// Origin of the written meshes (default: floor for the GLB, model for
+    /// the per-frame files).
+    #[arg(long, value_enum)]
+    origin: Option<Origin>,
+}
+
+#[derive(Args)]
+struct RigArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    #[command(flatten)]
+    source: SourceArgs,
+    /// The rigged GLB.
+    #[arg(long)]
+    out: PathBuf,
+    /// A motion to add as one animation: sequence.json, *.poses.json, *.npz or *.bvh.
+    #[arg(long)]
+    motion: Option<PathBuf>,
+    /// Use every N-th frame of the motion.
+    #[arg(long, default_value_t = 1)]
+    every: usize,
+    /// Skinning sharpness k, per metre: weights exp(−k (f_n − min f)) over
+    /// the parts (docs/rig.md); smaller blends over a wider band.
+    #[arg(long, default_value_t = unif_gpu::rig::DEFAULT_SHARPNESS_PER_M, allow_negative_numbers = true)]
+    skin_sharpness: f32,
+    /// Frames of the motion at which the skinned mesh is compared with the
+    /// model's own surface (0: none).
+    #[arg(long, default_value_t = 3)]
+    check_frames: usize,
+    /// Origin of the rig (default: floor).
+    #[arg(long, value_enum)]
+    origin: Option<Origin>,
+}
+
+#[derive(Args)]
+struct JointsArgs {
+    /// The `.unif` model file.
+    model: PathBuf,
+    #[command(flatten)]
+    source: SourceArgs,
+    /// Pose source (default: the rest pose).
+    #[arg(long)]
+    pose: Option<PathBuf>,
+    /// Frame of the pose source: a global index or clip:index.
+    #[arg(long, default_value = "0")]
+    frame: FrameSpec,
+    /// Write the JSON here instead of standard output.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 fn load_model(path: &Path) -> Result<UnifModel> {
@@ -114,18 +219,63 @@ fn load_model(path: &Path) -> Result<UnifModel> {
     Ok(model)
 }
 
-fn pose_options(c: &Common) -> PoseOptions {
+fn check_model_args(m: &ModelArgs) -> Result<MeshConfig> {
+    ensure!(
+        m.resolution <= MAX_RESOLUTION,
+        "--resolution {}: at most {MAX_RESOLUTION}",
+        m.resolution
+    );
+    let cfg = MeshConfig::with_resolution(m.resolution);
+    cfg.refinements()
+        .map_err(|e| anyhow::anyhow!("--resolution {}: {e}", m.resolution))?;
+    Ok(cfg)
+}
+
+fn check_source_args(s: &SourceArgs) -> Result<()> {
+    if let Some(k) = s.bvh_scale {
+        ensure!(
+            k.is_finite() && k > 0.0,
+            "--bvh-scale {k}: metres per BVH unit must be a finite number > 0"
+        );
+    }
+    Ok(())
+}
+
+fn check_picture_args(p: &PictureArgs) -> Result<()> {
+    ensure!(
+        (1..=MAX_PICTURE_SIZE).contains(&p.size),
+        "--size {}: pictures are 1 to {MAX_PICTURE_SIZE} pixels wide",
+        p.size
+    );
+    for (flag, v) in [("--azimuth", p.azimuth), ("--elevation", p.elevation)] {
+        ensure!(v.is_finite(), "{flag} {v}: not a finite angle");
+    }
+    Ok(())
+}
+
+fn pose_options(s: &SourceArgs) -> PoseOptions {
     PoseOptions {
-        bvh_metres_per_unit: c.bvh_scale,
-        joint_map: c.joint_map.clone(),
-        z_up: c.z_up,
+        bvh_metres_per_unit: s.bvh_scale,
+        joint_map: s.joint_map.clone(),
+        z_up: s.z_up,
     }
 }
 
-fn mesher<'m>(model: &'m UnifModel, c: &Common) -> Result<Mesher<'m>> {
-    let m = Mesher::new(model, c.field, MeshConfig::with_resolution(c.resolution))
-        .context("setting up the field")?;
-    eprintln!("meshing at {}³ on the {}", c.resolution, m.describe());
+/// Every frame of a pose source; says what a BVH retargeting inferred.
+fn load_source(path: &Path, model: &UnifModel, s: &SourceArgs) -> Result<PoseSet> {
+    let set = load_poses(path, &model.skeleton, &pose_options(s))?;
+    if let Some(r) = &set.retarget {
+        for line in r.to_string().lines() {
+            eprintln!("{}: {line}", path.display());
+        }
+    }
+    Ok(set)
+}
+
+fn mesher<'m>(model: &'m UnifModel, cfg: MeshConfig, field: FieldKind) -> Result<Mesher<'m>> {
+    let resolution = cfg.resolution;
+    let m = Mesher::new(model, field, cfg).context("setting up the field")?;
+    eprintln!("meshing at {resolution}³ on the {}", m.describe());
     Ok(m)
 }
 
@@ -146,6 +296,18 @@ fn mesh_one(m: &mut Mesher<'_>, pose: &Pose, name: &str) -> Result<Mesh> {
     Ok(mesh)
 }
 
+/// The floor offset of meshes in poses: pelvis x/z of the first pose, the
+/// lowest vertex of all meshes.
+fn floor_of(model: &UnifModel, first_pose: &Pose, meshes: &[Mesh]) -> Result<Vec3> {
+    let pelvis = model.skeleton.forward_kinematics(first_pose)?.joints[0];
+    let floor = meshes
+        .iter()
+        .filter_map(|m| m.bounds())
+        .map(|(lo, _)| lo.y)
+        .fold(f32::INFINITY, f32::min);
+    Ok(floor_offset(pelvis, floor))
+}
+
 /// A renderer on the meshing GPU, or on a fresh context (lavapipe is fine
 /// for pictures).
 fn renderer(m: &Mesher<'_>) -> Result<Renderer> {
@@ -156,35 +318,46 @@ fn renderer(m: &Mesher<'_>) -> Result<Renderer> {
     Ok(Renderer::new(&ctx))
 }
 
-fn picture_config(c: &Common) -> RenderConfig {
+fn picture_config(p: &PictureArgs) -> RenderConfig {
     RenderConfig {
-        width: c.size,
-        height: c.size,
+        width: p.size,
+        height: p.size,
         ..RenderConfig::default()
     }
 }
 
 fn run_mesh(a: MeshArgs) -> Result<()> {
-    let c = &a.common;
-    let model = load_model(&c.model)?;
+    let cfg = check_model_args(&a.model)?;
+    check_source_args(&a.source)?;
+    check_picture_args(&a.picture)?;
+    check_output_file(&a.out, "--out", &["ply", "obj", "glb"])?;
+    if let Some(png) = &a.png {
+        check_output_file(png, "--png", &["png"])?;
+    }
+    let model = load_model(&a.model.model)?;
     let (pose, name) = match &a.pose {
         Some(p) => {
-            let set = load_poses(p, &model.skeleton, &pose_options(c))?.frame(a.frame, p)?;
+            let set = load_source(p, &model, &a.source)?.frame(&a.frame, p)?;
             (set.poses[0].clone(), set.names[0].clone())
         }
         None => (Pose::rest(model.skeleton.len()), "rest pose".to_string()),
     };
-    let mut m = mesher(&model, c)?;
+    let mut m = mesher(&model, cfg, a.model.field)?;
     let mesh = mesh_one(&mut m, &pose, &name)?;
-    unif_gpu::export::write_mesh(&mesh, &a.out)?;
+    let glb = unif_cli::output::extension(&a.out).as_deref() == Some("glb");
+    let mut written = mesh.clone();
+    if origin_for(a.origin, glb) == Origin::Floor {
+        written.translate(floor_of(&model, &pose, std::slice::from_ref(&mesh))?);
+    }
+    unif_gpu::export::write_mesh(&written, &a.out)?;
     eprintln!("wrote {}", a.out.display());
     if let Some(png) = &a.png {
         let r = renderer(&m)?;
-        let (lo, hi) = mesh.bounds().expect("non-empty mesh");
+        let (lo, hi) = mesh.bounds().context("empty mesh")?;
         let img = r.render(
             &mesh,
-            &Camera::framing(lo, hi, c.azimuth, c.elevation),
-            &picture_config(c),
+            &Camera::framing(lo, hi, a.picture.azimuth, a.picture.elevation),
+            &picture_config(&a.picture),
         )?;
         write_png(&img, png)?;
         eprintln!("wrote {}", png.display());
@@ -193,43 +366,64 @@ fn run_mesh(a: MeshArgs) -> Result<()> {
 }
 
 fn run_animate(a: AnimateArgs) -> Result<()> {
-    let c = &a.common;
-    if a.every == 0 {
-        bail!("--every must be at least 1");
+    let cfg = check_model_args(&a.model)?;
+    check_source_args(&a.source)?;
+    check_picture_args(&a.picture)?;
+    ensure!(a.every >= 1, "--every {}: must be at least 1", a.every);
+    if let Some(glb) = &a.glb {
+        check_output_file(glb, "--glb", &["glb"])?;
     }
-    let model = load_model(&c.model)?;
-    let set: PoseSet = load_poses(&a.poses, &model.skeleton, &pose_options(c))?.every(a.every);
+    if let Some(gif) = &a.gif {
+        check_output_file(gif, "--gif", &["gif"])?;
+    }
+    prepare_output_folder(&a.out_dir, "--out-dir")?;
+    let model = load_model(&a.model.model)?;
+    let set = load_source(&a.poses, &model, &a.source)?.every(a.every);
     eprintln!("{}: {} frames", a.poses.display(), set.poses.len());
-    std::fs::create_dir_all(&a.out_dir)
-        .with_context(|| format!("creating {}", a.out_dir.display()))?;
-    let mut m = mesher(&model, c)?;
+    let mut m = mesher(&model, cfg, a.model.field)?;
     let ext = match a.format {
         FrameFormat::Ply => "ply",
         FrameFormat::Obj => "obj",
     };
+    let stems = set.file_stems();
     let mut meshes = Vec::with_capacity(set.poses.len());
     for (i, (pose, name)) in set.poses.iter().zip(&set.names).enumerate() {
-        let mesh = mesh_one(&mut m, pose, &format!("frame {i} ({name})"))?;
-        let path = a.out_dir.join(format!("frame_{i:04}.{ext}"));
-        unif_gpu::export::write_mesh(&mesh, &path)?;
-        meshes.push(mesh);
+        meshes.push(mesh_one(&mut m, pose, &format!("frame {i} ({name})"))?);
     }
-    eprintln!("wrote {} frames to {}", meshes.len(), a.out_dir.display());
+    let floor = floor_of(&model, &set.poses[0], &meshes)?;
+    let placed = |mesh: &Mesh, glb: bool| {
+        let mut out = mesh.clone();
+        if origin_for(a.origin, glb) == Origin::Floor {
+            out.translate(floor);
+        }
+        out
+    };
+    for (mesh, stem) in meshes.iter().zip(&stems) {
+        let path = a.out_dir.join(format!("{stem}.{ext}"));
+        unif_gpu::export::write_mesh(&placed(mesh, false), &path)?;
+    }
+    eprintln!(
+        "wrote {} frames to {} ({}.{ext} … {}.{ext})",
+        meshes.len(),
+        a.out_dir.display(),
+        stems[0],
+        stems[stems.len() - 1]
+    );
     if let Some(glb) = &a.glb {
-        unif_gpu::gltf::write_glb(&meshes, set.frame_seconds, glb)?;
+        let frames: Vec<Mesh> = meshes.iter().map(|m| placed(m, true)).collect();
+        unif_gpu::gltf::write_glb(&frames, set.frame_seconds, glb)?;
         eprintln!("wrote {}", glb.display());
     }
     if let Some(gif) = &a.gif {
         let r = renderer(&m)?;
         // One camera for every frame: the box of all frames.
-        let (mut lo, mut hi) = meshes[0].bounds().expect("non-empty mesh");
-        for mesh in &meshes[1..] {
-            let (l, h) = mesh.bounds().expect("non-empty mesh");
+        let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+        for (l, h) in meshes.iter().filter_map(|m| m.bounds()) {
             lo = lo.min(l);
             hi = hi.max(h);
         }
-        let camera = Camera::framing(lo, hi, c.azimuth, c.elevation);
-        let cfg = picture_config(c);
+        let camera = Camera::framing(lo, hi, a.picture.azimuth, a.picture.elevation);
+        let cfg = picture_config(&a.picture);
         let frames = meshes
             .iter()
             .map(|mesh| r.render(mesh, &camera, &cfg))
@@ -241,11 +435,171 @@ fn run_animate(a: AnimateArgs) -> Result<()> {
     Ok(())
 }
 
+/// Mean and 95th percentile of |F| (mm) at the skinned vertices: how far
+/// skinning puts the surface from the model's own in that pose.
+fn skinning_error_mm(
+    m: &mut Mesher<'_>,
+    rig: &Rig,
+    pose: &Pose,
+    shift: Vec3,
+) -> Result<(f64, f64)> {
+    let skinned: Vec<Vec3> = rig.skin(pose)?.into_iter().map(|p| p - shift).collect();
+    let values = m.values(pose, &skinned)?;
+    let mut d: Vec<f64> = values.sdf.iter().map(|f| 1000.0 * f.abs() as f64).collect();
+    d.sort_by(f64::total_cmp);
+    let mean = d.iter().sum::<f64>() / d.len().max(1) as f64;
+    let p95 = d[((d.len() as f64 * 0.95) as usize).min(d.len() - 1)];
+    Ok((mean, p95))
+}
+
+fn run_export_rig(a: RigArgs) -> Result<()> {
+    let cfg = check_model_args(&a.model)?;
+    check_source_args(&a.source)?;
+    ensure!(a.every >= 1, "--every {}: must be at least 1", a.every);
+    ensure!(
+        a.skin_sharpness.is_finite() && a.skin_sharpness > 0.0,
+        "--skin-sharpness {}: must be a finite number > 0 (per metre)",
+        a.skin_sharpness
+    );
+    check_output_file(&a.out, "--out", &["glb"])?;
+    let model = load_model(&a.model.model)?;
+    let motion = match &a.motion {
+        Some(p) => {
+            let set = load_source(p, &model, &a.source)?.every(a.every);
+            eprintln!("{}: {} frames", p.display(), set.poses.len());
+            Some((p, set))
+        }
+        None => None,
+    };
+    let mut m = mesher(&model, cfg, a.model.field)?;
+    let rest = Pose::rest(model.skeleton.len());
+    let mesh = mesh_one(&mut m, &rest, "rest pose")?;
+    let values = m.values(&rest, &mesh.positions)?;
+    let rig = Rig::new(
+        mesh,
+        model.skeleton.clone(),
+        &model.parts,
+        &values,
+        a.skin_sharpness,
+    )?;
+    let shift = match origin_for(a.origin, true) {
+        Origin::Floor => floor_of(&model, &rest, std::slice::from_ref(&rig.mesh))?,
+        Origin::Model => Vec3::ZERO,
+    };
+    let rig = rig.shifted(shift);
+    let influences = rig
+        .weights
+        .iter()
+        .map(|w| w.iter().filter(|&&x| x > 0.0).count())
+        .max()
+        .unwrap_or(0);
+    eprintln!(
+        "skin: {} vertices on {} joints, up to {influences} influences per vertex (sharpness {} per m)",
+        rig.mesh.vertex_count(),
+        rig.skeleton.len(),
+        a.skin_sharpness
+    );
+    let name = motion
+        .as_ref()
+        .and_then(|(p, _)| p.file_stem())
+        .map(|s| s.to_string_lossy().trim_end_matches(".poses").to_string());
+    let glb_motion = motion.as_ref().map(|(_, set)| RigMotion {
+        name: name.as_deref().unwrap_or("motion"),
+        poses: &set.poses,
+        frame_seconds: set.frame_seconds,
+    });
+    unif_gpu::gltf::write_rig_glb(&rig, glb_motion, &a.out)?;
+    let bytes = std::fs::metadata(&a.out).map(|m| m.len()).unwrap_or(0);
+    eprintln!(
+        "wrote {} ({:.2} MB{})",
+        a.out.display(),
+        bytes as f64 / 1e6,
+        match &motion {
+            Some((_, set)) => format!(", {} keyframes", set.poses.len()),
+            None => String::new(),
+        }
+    );
+    if let Some((_, set)) = &motion
+        && a.check_frames > 0
+    {
+        let n = set.poses.len();
+        let picks: Vec<usize> = if a.check_frames >= n {
+            (0..n).collect()
+        } else {
+            (0..a.check_frames)
+                .map(|i| i * (n - 1) / (a.check_frames - 1).max(1))
+                .collect()
+        };
+        for i in picks {
+            let (mean, p95) = skinning_error_mm(&mut m, &rig, &set.poses[i], shift)?;
+            eprintln!(
+                "skinning vs the model's surface at {}: |F| at the skinned vertices mean {mean:.1} mm, p95 {p95:.1} mm",
+                set.names[i]
+            );
+        }
+    }
+    Ok(())
+}
+
+fn run_joints(a: JointsArgs) -> Result<()> {
+    check_source_args(&a.source)?;
+    if let Some(out) = &a.out {
+        check_output_file(out, "--out", &["json"])?;
+    }
+    let model = load_model(&a.model)?;
+    let (pose, name) = match &a.pose {
+        Some(p) => {
+            let set = load_source(p, &model, &a.source)?.frame(&a.frame, p)?;
+            (set.poses[0].clone(), set.names[0].clone())
+        }
+        None => (Pose::rest(model.skeleton.len()), "rest pose".to_string()),
+    };
+    let posed = model.skeleton.forward_kinematics(&pose)?;
+    let joints: Vec<serde_json::Value> = (0..model.skeleton.len())
+        .map(|j| {
+            let g = posed.global_rotations[j];
+            serde_json::json!({
+                "index": j,
+                "name": model.skeleton.names()[j],
+                "parent": model.skeleton.parent(j),
+                "position_m": posed.joints[j].to_array(),
+                "rest_position_m": model.skeleton.rest_joints()[j].to_array(),
+                "local_axis_angle_rad": pose.local_axis_angles[j].to_array(),
+                // Rows of G_j (world from joint).
+                "global_rotation": [g.row(0).to_array(), g.row(1).to_array(), g.row(2).to_array()],
+            })
+        })
+        .collect();
+    let doc = serde_json::json!({
+        "frame": name,
+        "frame_spec": a.pose.as_ref().map(|_| a.frame.to_string()),
+        "root_translation_m": pose.root_translation.to_array(),
+        "frame_convention": "world: metres, y up, +x the body's left (SMPL)",
+        "joints": joints,
+    });
+    let text = serde_json::to_string_pretty(&doc)? + "\n";
+    match &a.out {
+        Some(out) => {
+            std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
+            eprintln!("wrote {}", out.display());
+        }
+        None => print!("{text}"),
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(dir) = unif_cli::output::private_runtime_dir() {
+        // SAFETY: no other thread exists yet (clap has parsed, nothing
+        // else has started), so no one reads the environment concurrently.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
+    }
     let result = match cli.command {
         Command::Mesh(a) => run_mesh(a),
         Command::Animate(a) => run_animate(a),
+        Command::ExportRig(a) => run_export_rig(a),
+        Command::Joints(a) => run_joints(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

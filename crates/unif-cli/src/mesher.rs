@@ -1,8 +1,12 @@
 //! One model, one field, many poses → meshes (metres, world frame).
 
+use glam::Vec3;
 use unif_core::{Pose, UnifModel};
+use unif_gpu::evaluator::all_parts;
 use unif_gpu::extract::{Aabb, ExtractStats, MeshConfig, extract_mesh};
-use unif_gpu::{CpuField, GpuContext, GpuError, Mesh, SdfPipeline, mesh_pose};
+use unif_gpu::{
+    CpuField, FieldValues, GpuContext, GpuError, GpuField, Mesh, SdfPipeline, UnionField, mesh_pose,
+};
 
 /// Which evaluator meshes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -73,6 +77,17 @@ impl<'m> Mesher<'m> {
                 let bounds = Aabb::body(&posed.joints);
                 extract_mesh(&mut CpuField { posed: &posed }, bounds, &self.config)
             }
+        }
+    }
+
+    /// The field at world points in `pose`, every part evaluated (F, labels
+    /// and the part values f_n, metres).
+    pub fn values(&mut self, pose: &Pose, points: &[Vec3]) -> Result<FieldValues, GpuError> {
+        let posed = self.model.pose(pose)?;
+        let masks = vec![all_parts(self.model.part_count()); points.len()];
+        match &mut self.gpu {
+            Some((_, pipeline)) => GpuField::new(pipeline, &posed)?.evaluate(points, &masks),
+            None => CpuField { posed: &posed }.evaluate(points, &masks),
         }
     }
 }

@@ -11,7 +11,7 @@ use unif_data::bvh::read_bvh;
 use unif_data::manifest::MANIFEST_FORMAT;
 use unif_data::pose_file::{POSE_FORMAT, read_pose_file};
 use unif_data::pose_npz::read_npz_poses;
-use unif_data::retarget::{JointMapFile, RetargetConfig, retarget_bvh};
+use unif_data::retarget::{JointMapFile, RetargetConfig, RetargetReport, retarget_bvh_with_report};
 
 /// Options of the BVH retargeting.
 #[derive(Debug, Clone, Default)]
@@ -32,32 +32,147 @@ pub struct PoseSet {
     pub names: Vec<String>,
     /// Seconds per frame.
     pub frame_seconds: f32,
+    /// A sequence manifest's clips: name and global frame range (empty for
+    /// other sources).
+    pub clips: Vec<(String, std::ops::Range<usize>)>,
+    /// What retargeting a BVH did (None for other sources).
+    pub retarget: Option<RetargetReport>,
+}
+
+/// One frame of a pose source: a global index (across a manifest's clips)
+/// or `clip:index` (the index inside that clip).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FrameSpec {
+    Global(usize),
+    InClip(String, usize),
+}
+
+impl std::str::FromStr for FrameSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let index = |t: &str| {
+            t.trim()
+                .parse::<usize>()
+                .map_err(|_| format!("'{s}' is neither a frame index nor clip:index"))
+        };
+        match s.rsplit_once(':') {
+            Some((clip, i)) if !clip.is_empty() => Ok(Self::InClip(clip.to_string(), index(i)?)),
+            _ => Ok(Self::Global(index(s)?)),
+        }
+    }
+}
+
+impl std::fmt::Display for FrameSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Global(i) => write!(f, "{i}"),
+            Self::InClip(c, i) => write!(f, "{c}:{i}"),
+        }
+    }
 }
 
 impl PoseSet {
     /// Keeps every `every`-th frame (≥ 1); the frame time grows to match.
     pub fn every(mut self, every: usize) -> Self {
         let every = every.max(1);
+        if every == 1 {
+            return self;
+        }
         self.poses = self.poses.into_iter().step_by(every).collect();
         self.names = self.names.into_iter().step_by(every).collect();
         self.frame_seconds *= every as f32;
+        // Clip ranges are global indices of the unsampled source.
+        self.clips.clear();
         self
     }
 
-    /// Frame `i` alone; the error names the source and its length.
-    pub fn frame(self, i: usize, path: &Path) -> Result<Self, DataError> {
+    /// The global index of `spec`; the error names the source, its length
+    /// or its clips.
+    pub fn resolve(&self, spec: &FrameSpec, path: &Path) -> Result<usize, DataError> {
         let n = self.poses.len();
-        if i >= n {
-            return Err(DataError::Config(format!(
-                "{}: frame {i} asked for, the source has {n} frames",
-                path.display()
-            )));
+        let bad = |message: String| DataError::Invalid {
+            path: path.into(),
+            message,
+        };
+        match spec {
+            FrameSpec::Global(i) if *i < n => Ok(*i),
+            FrameSpec::Global(i) => Err(bad(format!(
+                "frame {i} asked for, the source has {n} frames (0..{})",
+                n.saturating_sub(1)
+            ))),
+            FrameSpec::InClip(clip, i) => {
+                let names: Vec<&str> = self.clips.iter().map(|(c, _)| c.as_str()).collect();
+                let Some((_, range)) = self.clips.iter().find(|(c, _)| c == clip) else {
+                    return Err(bad(if names.is_empty() {
+                        format!("frame '{spec}': this source has no clips (give a frame index)")
+                    } else {
+                        format!(
+                            "frame '{spec}': no clip '{clip}' (clips: {})",
+                            names.join(", ")
+                        )
+                    }));
+                };
+                if *i < range.len() {
+                    Ok(range.start + i)
+                } else {
+                    Err(bad(format!(
+                        "frame '{spec}': clip '{clip}' has {} frames",
+                        range.len()
+                    )))
+                }
+            }
         }
+    }
+
+    /// Frame `spec` alone; the error names the source and its length.
+    pub fn frame(self, spec: &FrameSpec, path: &Path) -> Result<Self, DataError> {
+        let i = self.resolve(spec, path)?;
         Ok(Self {
             poses: vec![self.poses[i].clone()],
             names: vec![self.names[i].clone()],
             frame_seconds: self.frame_seconds,
+            clips: Vec::new(),
+            retarget: self.retarget,
         })
+    }
+
+    /// File-name stems for the frames: the names with every character other
+    /// than ASCII letters, digits, `-`, `_` and `.` replaced by `_`, made
+    /// unique by appending `_<index>` where two would coincide.
+    pub fn file_stems(&self) -> Vec<String> {
+        let clean: Vec<String> = self
+            .names
+            .iter()
+            .map(|n| {
+                let s: String = n
+                    .chars()
+                    .map(|c| {
+                        if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                            c
+                        } else {
+                            '_'
+                        }
+                    })
+                    .collect();
+                let s = s.trim_start_matches('.').to_string();
+                if s.is_empty() { "frame".to_string() } else { s }
+            })
+            .collect();
+        let mut seen = std::collections::HashMap::<&str, usize>::new();
+        for s in &clean {
+            *seen.entry(s.as_str()).or_default() += 1;
+        }
+        clean
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                if seen[s.as_str()] > 1 {
+                    format!("{s}_{i:04}")
+                } else {
+                    s.clone()
+                }
+            })
+            .collect()
     }
 }
 
@@ -107,11 +222,13 @@ pub fn load_poses(
                 metres_per_unit: opts.bvh_metres_per_unit,
                 overrides,
             };
-            let seq = retarget_bvh(&bvh, skeleton, &cfg, path)?;
+            let (seq, report) = retarget_bvh_with_report(&bvh, skeleton, &cfg, path)?;
             PoseSet {
                 names: numbered(seq.poses.len(), &stem),
                 poses: seq.poses_for(&names, path)?,
                 frame_seconds: seq.frame_seconds,
+                clips: Vec::new(),
+                retarget: Some(report),
             }
         }
         Some("npz") => {
@@ -120,6 +237,8 @@ pub fn load_poses(
                 names: numbered(seq.poses.len(), &stem),
                 poses: seq.poses_for(&names, path)?,
                 frame_seconds: seq.frame_seconds,
+                clips: Vec::new(),
+                retarget: None,
             }
         }
         Some("json") => match json_format(path)?.as_deref() {
@@ -139,6 +258,8 @@ pub fn load_poses(
                     names: seq.frames.iter().map(|f| f.name.clone()).collect(),
                     poses: seq.frames.into_iter().map(|f| f.pose).collect(),
                     frame_seconds: unif_data::pose_npz::DEFAULT_FRAME_SECONDS,
+                    clips: seq.clips.into_iter().map(|c| (c.name, c.frames)).collect(),
+                    retarget: None,
                 }
             }
             Some(f) if f == POSE_FORMAT => {
@@ -147,6 +268,8 @@ pub fn load_poses(
                     names: numbered(seq.poses.len(), &stem),
                     poses: seq.poses_for(&names, path)?,
                     frame_seconds: seq.frame_seconds,
+                    clips: Vec::new(),
+                    retarget: None,
                 }
             }
             other => {
@@ -190,6 +313,65 @@ mod tests {
     use super::*;
     use glam::{Mat3, Vec3};
     use unif_data::pose_file::{PoseSequence, write_pose_file};
+
+    fn set_with_clips() -> PoseSet {
+        PoseSet {
+            poses: vec![Pose::rest(24); 5],
+            names: ["walk_0000", "walk_0001", "squat/0", "squat/0", "squat 2"]
+                .map(String::from)
+                .to_vec(),
+            frame_seconds: 0.1,
+            clips: vec![("walk".into(), 0..2), ("squat".into(), 2..5)],
+            retarget: None,
+        }
+    }
+
+    #[test]
+    fn frames_are_global_indices_or_clip_and_index() {
+        let set = set_with_clips();
+        let p = Path::new("seq.json");
+        let spec = |s: &str| s.parse::<FrameSpec>().unwrap();
+        assert_eq!(spec("3"), FrameSpec::Global(3));
+        assert_eq!(spec("squat:1"), FrameSpec::InClip("squat".into(), 1));
+        assert_eq!(set.resolve(&spec("3"), p).unwrap(), 3);
+        assert_eq!(set.resolve(&spec("squat:1"), p).unwrap(), 3);
+        assert_eq!(set.resolve(&spec("walk:0"), p).unwrap(), 0);
+        let e = set.resolve(&spec("walk:2"), p).unwrap_err().to_string();
+        assert!(
+            e.contains("seq.json") && e.contains("clip 'walk' has 2 frames"),
+            "{e}"
+        );
+        let e = set.resolve(&spec("run:0"), p).unwrap_err().to_string();
+        assert!(e.contains("no clip 'run' (clips: walk, squat)"), "{e}");
+        let e = set.resolve(&spec("5"), p).unwrap_err().to_string();
+        assert!(
+            e.contains("frame 5 asked for, the source has 5 frames"),
+            "{e}"
+        );
+        assert!("x".parse::<FrameSpec>().is_err());
+        assert!("walk:-1".parse::<FrameSpec>().is_err());
+        let one = set.frame(&spec("squat:2"), p).unwrap();
+        assert_eq!(one.names, ["squat 2"]);
+    }
+
+    #[test]
+    fn file_stems_are_safe_and_unique() {
+        let set = set_with_clips();
+        assert_eq!(
+            set.file_stems(),
+            [
+                "walk_0000",
+                "walk_0001",
+                "squat_0_0002",
+                "squat_0_0003",
+                "squat_2"
+            ]
+        );
+        // Sampling keeps names with their frames.
+        let every = set.every(2);
+        assert_eq!(every.names, ["walk_0000", "squat/0", "squat 2"]);
+        assert!(every.clips.is_empty());
+    }
 
     /// `--z-up` turns every frame of a source so that its posed joints are
     /// the z-up ones rotated to y-up; without it the frames are kept.

@@ -9,7 +9,8 @@
 //!   datasets and the user-supplied SMPL model.
 //! - [`pose_file`], [`pose_npz`], [`bvh`], [`retarget`]: pose sequences
 //!   (the project's JSON pose file, CAPE/AMASS npz, BVH motion retargeted
-//!   to SMPL); see `docs/pose-format.md`.
+//!   to SMPL), and [`bvh_writer`] (poses written as BVH, the shipped
+//!   `assets/walk.bvh`); see `docs/pose-format.md`.
 //! - [`splits`], [`sampling`]: the paper's train/test splits and training
 //!   point sampling.
 //! - [`synthetic`]: a deterministic synthetic clothed human (body, clothing,
@@ -18,6 +19,7 @@
 //! Units: metres inside, world frame (y up, +x the body's left).
 
 pub mod bvh;
+pub mod bvh_writer;
 pub mod cape;
 pub mod clothseq;
 pub mod error;

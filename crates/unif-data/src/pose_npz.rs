@@ -1,7 +1,9 @@
 //! CAPE/AMASS-style pose arrays in `.npz` files: `poses` (or `pose`) of
 //! shape `[N, 72]` (24 SMPL joints) or `[N, D]` with D in [`SMPLH_WIDTHS`]
 //! (66, 156, 165: body-only, SMPL-H, SMPL-X; the first 22 body joints are
-//! kept and the two SMPL hand joints set to zero), or one frame `[72]`/`[D]`; `trans` (or `transl`) `[N, 3]`/`[3]` in metres; an
+//! kept and the two SMPL hand joints set to zero), or one frame `[72]`/`[D]`,
+//! or per-joint rows `[N, 24, 3]` (also `[N, 22|52|55, 3]`); `trans` (or
+//! `transl`) `[N, 3]`/`[3]` in metres; an
 //! optional scalar `mocap_framerate` (frames per second, AMASS).
 
 use std::path::Path;
@@ -121,17 +123,20 @@ pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
     Ok(seq)
 }
 
-/// A 1-D array becomes one row; a 2-D array stays; values must be finite.
+/// A 1-D array becomes one row; a 2-D array stays; a 3-D array of
+/// per-joint rows `[frames, joints, 3]` becomes `[frames, 3·joints]`;
+/// values must be finite.
 fn as_rows(mut a: Array, path: &Path, name: &str) -> Result<Array, DataError> {
     match a.shape.len() {
         1 => a.shape.insert(0, 1),
         2 => {}
+        3 if a.shape[2] == 3 => a.shape = vec![a.shape[0], 3 * a.shape[1]],
         _ => {
             return Err(DataError::malformed(
                 path,
                 "npz",
                 format!(
-                    "array '{name}' has shape {:?}, expected [frames, values]",
+                    "array '{name}' has shape {:?}, expected [frames, values] or [frames, joints, 3]",
                     a.shape
                 ),
             ));
@@ -194,6 +199,40 @@ mod tests {
         assert_eq!(s.poses.len(), 1);
         assert!((s.poses[0].local_axis_angles[23].z - 0.71).abs() < 1e-6);
         assert_eq!(s.frame_seconds, DEFAULT_FRAME_SECONDS);
+        // Per-joint rows [F, 24, 3] read as the flat [F, 72] layout.
+        let flat = dir.join("flat.npz");
+        let joints = dir.join("joints.npz");
+        let pose: Vec<f64> = (0..2 * 72).map(|i| (i as f64 * 0.37).sin()).collect();
+        let trans = vec![0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
+        write_npz(
+            &flat,
+            &[
+                ("poses", vec![2, 72], pose.clone()),
+                ("trans", vec![2, 3], trans.clone()),
+            ],
+        );
+        write_npz(
+            &joints,
+            &[
+                ("poses", vec![2, 24, 3], pose),
+                ("trans", vec![2, 3], trans),
+            ],
+        );
+        assert_eq!(
+            read_npz_poses(&flat).unwrap(),
+            read_npz_poses(&joints).unwrap()
+        );
+        // Rows of another width are refused with the shape named.
+        let bad = dir.join("bad.npz");
+        write_npz(
+            &bad,
+            &[
+                ("poses", vec![2, 24, 4], vec![0.0; 192]),
+                ("trans", vec![2, 3], vec![0.0; 6]),
+            ],
+        );
+        let e = read_npz_poses(&bad).unwrap_err().to_string();
+        assert!(e.contains("[2, 24, 4]") && e.contains("bad.npz"), "{e}");
     }
 
     #[test]

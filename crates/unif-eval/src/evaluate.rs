@@ -84,6 +84,128 @@ pub struct FrameReport {
     pub mesh_triangles: usize,
     pub seconds_meshing: f64,
     pub seconds_metrics: f64,
+    /// Median distance from a scan point to its nearest other scan point,
+    /// mm, when the scan is a bare point cloud (None for scans with faces,
+    /// whose surface is sampled instead).
+    #[serde(default)]
+    pub scan_spacing_mm: Option<f64>,
+    /// What makes a figure of this frame less meaningful (e.g. IoU against
+    /// a ground-truth mesh that is not closed).
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+/// One part's figures over the frames of a split (means over the frames
+/// where the part has points; mm and %).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PartSummary {
+    pub part: u32,
+    pub name: String,
+    /// Frames in which the part had scan or mesh points.
+    pub frames: usize,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub p2s_mm: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub s2p_mm: f64,
+    /// (p2s + s2p) / 2, the order of [`part_summary`] (worst first).
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub chamfer_mm: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub recall_pct: f64,
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
+    pub precision_pct: f64,
+}
+
+/// Per-part means over `frames`, worst Chamfer first (parts whose Chamfer
+/// is NaN — no points on one side — last).
+pub fn part_summary(frames: &[FrameReport]) -> Vec<PartSummary> {
+    let mut by_part: std::collections::BTreeMap<u32, Vec<&PartMetrics>> = Default::default();
+    for f in frames {
+        for p in &f.parts {
+            by_part.entry(p.part).or_default().push(p);
+        }
+    }
+    let finite_mean = |v: &[&PartMetrics], get: fn(&PartMetrics) -> f64| {
+        mean(v.iter().map(|p| get(p)).filter(|x| x.is_finite()))
+    };
+    let mut out: Vec<PartSummary> = by_part
+        .into_iter()
+        .map(|(part, v)| {
+            let p2s_mm = finite_mean(&v, |p| p.p2s_mm);
+            let s2p_mm = finite_mean(&v, |p| p.s2p_mm);
+            PartSummary {
+                part,
+                name: v[0].name.clone(),
+                frames: v.len(),
+                p2s_mm,
+                s2p_mm,
+                chamfer_mm: 0.5 * (p2s_mm + s2p_mm),
+                recall_pct: finite_mean(&v, |p| p.recall_pct),
+                precision_pct: finite_mean(&v, |p| p.precision_pct),
+            }
+        })
+        .collect();
+    out.sort_by(
+        |a, b| match (a.chamfer_mm.is_nan(), b.chamfer_mm.is_nan()) {
+            (false, false) => b.chamfer_mm.total_cmp(&a.chamfer_mm),
+            (x, y) => x.cmp(&y),
+        },
+    );
+    out
+}
+
+/// The per-part table (worst first), for the screen.
+pub fn format_part_table(parts: &[PartSummary]) -> String {
+    let mut t = format!(
+        "{:<4} {:<16} {:>6} {:>9} {:>9} {:>9} {:>8} {:>8}\n",
+        "part", "name", "frames", "CD mm", "p2s mm", "s2p mm", "rec %", "prec %"
+    );
+    for p in parts {
+        t += &format!(
+            "{:<4} {:<16} {:>6} {:>9.2} {:>9.2} {:>9.2} {:>8.2} {:>8.2}\n",
+            p.part,
+            p.name,
+            p.frames,
+            p.chamfer_mm,
+            p.p2s_mm,
+            p.s2p_mm,
+            p.recall_pct,
+            p.precision_pct
+        );
+    }
+    t
+}
+
+/// The caveat to print when precision is low because the scans are sparse
+/// point clouds: a mesh sample on the true surface lies up to about half the
+/// point spacing from the nearest scan point, so with a spacing that is not
+/// small against τ, precision drops although the surface is right. `None`
+/// when it does not apply (scans with faces, dense scans, or precision not
+/// below recall).
+pub fn sparse_scan_caveat(r: &SplitReport) -> Option<String> {
+    let spacings: Vec<f64> = r.frames.iter().filter_map(|f| f.scan_spacing_mm).collect();
+    if spacings.is_empty() {
+        return None;
+    }
+    let spacing = mean(spacings.iter().copied());
+    let s = &r.summary;
+    let low = s.precision_pct < s.recall_pct - 5.0 && s.precision_pct < 95.0;
+    (low && spacing >= 0.25 * s.tau_mm).then(|| {
+        let gt = if s.gt_f1_pct.is_some() {
+            " The GT columns compare with the ground-truth meshes and are free of this."
+        } else {
+            ""
+        };
+        format!(
+            "note: precision ({:.1} %) is below recall ({:.1} %) partly because the scans are sparse point \
+             clouds: their median point spacing is {spacing:.1} mm against τ = {} mm, so a mesh sample on \
+             the true surface can lie ~{:.1} mm from the nearest scan point.{gt} See docs/benchmark.md.",
+            s.precision_pct,
+            s.recall_pct,
+            s.tau_mm,
+            0.5 * spacing
+        )
+    })
 }
 
 /// Mean figures over the frames of a split (NaN-free means of the finite
@@ -117,6 +239,9 @@ pub struct SplitSummary {
 pub struct SplitReport {
     pub split: String,
     pub summary: SplitSummary,
+    /// Per-part means over the frames, worst first ([`part_summary`]).
+    #[serde(default)]
+    pub parts: Vec<PartSummary>,
     pub frames: Vec<FrameReport>,
 }
 
@@ -197,14 +322,54 @@ pub fn model_occupancy(
     Ok(values.sdf.iter().map(|&f| f < 0.0).collect())
 }
 
+/// Median nearest-neighbour spacing of a point cloud, mm, from up to 2000
+/// evenly chosen points (NaN for fewer than two points).
+pub fn point_spacing_mm(points: &[Vec3]) -> f64 {
+    use rayon::prelude::*;
+    if points.len() < 2 {
+        return f64::NAN;
+    }
+    let index = crate::metrics::PointIndex::new(points);
+    let step = (points.len() / 2000).max(1);
+    let mut d: Vec<f64> = (0..points.len())
+        .step_by(step)
+        .collect::<Vec<_>>()
+        .par_iter()
+        .map(|&i| {
+            let near = index.nearest_k(points[i], 2);
+            near.iter()
+                .filter(|&&j| j != i)
+                .map(|&j| 1000.0 * (points[j] - points[i]).length() as f64)
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d[d.len() / 2]
+}
+
+/// The faces of frame `i`'s scan file, when it has them for its loaded
+/// points.
+fn scan_faces(seq: &Sequence, i: usize) -> Option<Vec<[u32; 3]>> {
+    let frame = &seq.frames[i];
+    unif_data::sequence::read_mesh(&seq.frame_info[i].scan_path, 1.0)
+        .ok()
+        .filter(|m| !m.faces.is_empty() && m.vertices.len() == frame.points.len())
+        .map(|m| m.faces)
+}
+
 /// Samples of frame `i`'s raw scan: its surface when the scan file has
 /// faces (over the loaded, metre-scaled points), else its points.
 pub fn scan_samples(seq: &Sequence, i: usize, count: usize, seed: u64) -> SurfaceSamples {
-    let frame = &seq.frames[i];
-    let faces = unif_data::sequence::read_mesh(&seq.frame_info[i].scan_path, 1.0)
-        .ok()
-        .filter(|m| !m.faces.is_empty() && m.vertices.len() == frame.points.len())
-        .map(|m| m.faces);
+    scan_samples_from(&seq.frames[i], scan_faces(seq, i), count, seed)
+}
+
+/// [`scan_samples`] of a loaded frame and the scan file's faces, if any.
+fn scan_samples_from(
+    frame: &unif_data::ScanFrame,
+    faces: Option<Vec<[u32; 3]>>,
+    count: usize,
+    seed: u64,
+) -> SurfaceSamples {
     match faces {
         Some(triangles) => sample_mesh(
             &TriangleSurface {
@@ -242,13 +407,28 @@ pub fn evaluate_frame(
     let seed = cfg.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     let surface = TriangleSurface::from_extracted(&mesh);
     let mesh_samples = sample_mesh(&surface, cfg.points, seed);
-    let scan = scan_samples(seq, i, cfg.points, seed ^ 1);
+    let faces = scan_faces(seq, i);
+    let scan_spacing_mm = faces.is_none().then(|| point_spacing_mm(&frame.points));
+    let scan = scan_samples_from(frame, faces, cfg.points, seed ^ 1);
     let cmp = compare_scan_to_mesh(&scan, &surface, &mesh_samples, cfg.tau_mm);
     let gt = seq
         .ground_truth_mesh(i)
         .with_context(|| format!("reading the ground-truth mesh of frame {i}"))?;
+    let mut warnings = Vec::new();
     let (iou_value, nc, gt_metrics) = match gt {
         Some(gt) => {
+            let open_edges = unif_gpu::Mesh {
+                positions: gt.vertices.clone(),
+                triangles: gt.faces.clone(),
+                labels: Vec::new(),
+            }
+            .boundary_edge_count();
+            if open_edges > 0 && cfg.iou_points > 0 {
+                warnings.push(format!(
+                    "IoU: the ground-truth mesh of frame {i} is not closed ({open_edges} edges not shared \
+                     by exactly two triangles), so its inside, found by ray parity, is unreliable"
+                ));
+            }
             let gt_surface = TriangleSurface::from_data(&gt);
             let gt_samples = sample_mesh(&gt_surface, cfg.points, seed ^ 2);
             let nc = normal_consistency(&mesh_samples, &gt_samples);
@@ -276,7 +456,14 @@ pub fn evaluate_frame(
         name: frame.name.clone(),
         clip,
         metrics: cmp.metrics,
-        parts: cmp.parts,
+        parts: cmp
+            .parts
+            .into_iter()
+            .map(|mut p| {
+                p.name = part_name(model, p.part);
+                p
+            })
+            .collect(),
         iou: iou_value,
         normal_consistency: nc,
         ground_truth: gt_metrics,
@@ -284,7 +471,20 @@ pub fn evaluate_frame(
         mesh_triangles: mesh.triangles.len(),
         seconds_meshing,
         seconds_metrics: t1.elapsed().as_secs_f64(),
+        scan_spacing_mm,
+        warnings,
     })
+}
+
+/// The name of part `part`: its joint's name (or `part_<n>`).
+pub fn part_name(model: &UnifModel, part: u32) -> String {
+    model
+        .parts
+        .part_joint
+        .get(part as usize)
+        .and_then(|&j| model.skeleton.names().get(j))
+        .cloned()
+        .unwrap_or_else(|| format!("part_{part}"))
 }
 
 /// Evaluates `model` on `frames` of `seq` (a named split).
@@ -306,6 +506,7 @@ pub fn evaluate_split(
     Ok(SplitReport {
         split: split.to_string(),
         summary: summarise_frames(&out, cfg.tau_mm),
+        parts: part_summary(&out),
         frames: out,
     })
 }

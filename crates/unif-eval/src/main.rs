@@ -8,7 +8,10 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use unif_eval::bench::{BenchBudget, SpeedConfig, run_benchmark, run_speed};
-use unif_eval::evaluate::{EvalConfig, FieldChoice, Mesher, evaluate_split, format_split_table};
+use unif_eval::evaluate::{
+    EvalConfig, FieldChoice, Mesher, evaluate_split, format_part_table, format_split_table,
+    sparse_scan_caveat,
+};
 
 #[derive(Parser)]
 #[command(version, about = "Measure UNIF avatars the way the paper does")]
@@ -45,7 +48,8 @@ enum Command {
         manifest: PathBuf,
         #[arg(long, value_enum, default_value = "extrapolation")]
         split: SplitChoice,
-        /// Threshold of recall/precision/F1, millimetres.
+        /// Threshold τ of recall/precision/F1, in millimetres (the paper's
+        /// published tables correspond to τ = 1 cm = 10 mm).
         #[arg(long, default_value_t = 10.0)]
         tau_mm: f64,
         /// Marching-cubes cells along the body box's longest axis.
@@ -117,21 +121,27 @@ fn run(args: Args) -> Result<()> {
             seed,
             out,
         } => {
+            anyhow::ensure!(
+                tau_mm.is_finite() && tau_mm > 0.0,
+                "--tau-mm {tau_mm}: the threshold must be a finite number of millimetres > 0"
+            );
+            anyhow::ensure!(points > 0, "--points 0: sample at least one point");
             let bytes = std::fs::read(&model)
                 .with_context(|| format!("reading model {}", model.display()))?;
             let (model_data, _meta) = unif_core::model_file::decode(&bytes)
                 .with_context(|| format!("decoding model {}", model.display()))?;
-            let seq = unif_data::load_sequence(&manifest)
+            // The manifest alone first (no scans) to find the split's frames.
+            let index = unif_data::sequence::load_sequence_filtered(&manifest, |_| false)
                 .with_context(|| format!("loading sequence {}", manifest.display()))?;
             anyhow::ensure!(
-                seq.skeleton.len() == model_data.skeleton.len(),
+                index.skeleton.len() == model_data.skeleton.len(),
                 "model {} has {} joints but sequence {} has {}",
                 model.display(),
                 model_data.skeleton.len(),
                 manifest.display(),
-                seq.skeleton.len()
+                index.skeleton.len()
             );
-            let s = seq.split(None);
+            let s = index.split(None);
             let (name, frames) = match split {
                 SplitChoice::Interpolation => ("interpolation", s.interpolation),
                 SplitChoice::Extrapolation => ("extrapolation", s.extrapolation),
@@ -143,6 +153,11 @@ fn run(args: Args) -> Result<()> {
                 manifest.display()
             );
             let frames = unif_eval::bench::evenly(&frames, max_frames);
+            // Only the scans of the evaluated frames are read.
+            let wanted: std::collections::HashSet<usize> = frames.iter().copied().collect();
+            let seq =
+                unif_data::sequence::load_sequence_filtered(&manifest, |g| wanted.contains(&g))
+                    .with_context(|| format!("loading sequence {}", manifest.display()))?;
             let cfg = EvalConfig {
                 tau_mm,
                 resolution,
@@ -175,6 +190,16 @@ fn run(args: Args) -> Result<()> {
                 },
             )?;
             print!("{}", format_split_table(&report));
+            println!("\nper part, worst first (means over the frames):");
+            print!("{}", format_part_table(&report.parts));
+            for f in &report.frames {
+                for w in &f.warnings {
+                    eprintln!("warning: {w}");
+                }
+            }
+            if let Some(note) = sparse_scan_caveat(&report) {
+                println!("\n{note}");
+            }
             let json = serde_json::json!({
                 "model": model,
                 "manifest": manifest,

@@ -132,6 +132,10 @@ pub struct SurfaceMetrics {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PartMetrics {
     pub part: u32,
+    /// The part's name: the skeleton joint that owns it (empty where the
+    /// comparison had no model, filled in by the evaluator).
+    #[serde(default)]
+    pub name: String,
     /// Scan points whose nearest mesh triangle has this label.
     pub scan_points: usize,
     /// Mesh samples on triangles with this label.
@@ -267,6 +271,7 @@ pub fn compare_scan_to_mesh(
             }
             parts.push(PartMetrics {
                 part,
+                name: String::new(),
                 scan_points: s.len(),
                 mesh_points: m.len(),
                 p2s_mm: mean_mm(s.iter().copied()),

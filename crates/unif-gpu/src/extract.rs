@@ -110,6 +110,10 @@ impl Default for MeshConfig {
     }
 }
 
+/// Largest accepted `resolution` (cells along the longest axis): 1024³ is
+/// already 16× the paper's 256³ in memory and time.
+pub const MAX_RESOLUTION: u32 = 1024;
+
 impl MeshConfig {
     pub fn with_resolution(resolution: u32) -> Self {
         Self {
@@ -121,6 +125,11 @@ impl MeshConfig {
     /// Number of refinements from the coarse grid to the finest.
     pub fn refinements(&self) -> Result<u32, GpuError> {
         let (r, c) = (self.resolution, self.coarse_resolution);
+        if r > MAX_RESOLUTION {
+            return Err(GpuError::Config(format!(
+                "resolution {r} is above the limit of {MAX_RESOLUTION} cells"
+            )));
+        }
         if c < 2 || r < c || r % c != 0 || !(r / c).is_power_of_two() {
             return Err(GpuError::Config(format!(
                 "resolution {r} must be coarse_resolution {c} (≥ 2) times a power of two"

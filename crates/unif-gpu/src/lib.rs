@@ -12,6 +12,8 @@
 //! - [`marching`]: marching cubes with a table generated from a face rule.
 //! - [`mesh`], [`palette`], [`export`], [`gltf`]: meshes with part labels,
 //!   colours and writers.
+//! - [`rig`]: a rest-pose mesh skinned to the skeleton with weights from
+//!   the model's soft union (written by [`gltf::rig_glb_bytes`]).
 //! - [`render`]: headless shaded pictures and GIFs.
 //!
 //! Units: metres, world frame (y up) unless a name says otherwise.
@@ -29,6 +31,7 @@ pub mod mesh;
 pub mod palette;
 pub mod pipeline;
 pub mod render;
+pub mod rig;
 
 pub use context::GpuContext;
 pub use error::GpuError;
@@ -39,6 +42,7 @@ pub use extract::{Aabb, ExtractStats, MeshConfig, extract_mesh};
 pub use mesh::Mesh;
 pub use pipeline::{mesh_pose, mesh_poses};
 pub use render::{Camera, RenderConfig, Renderer};
+pub use rig::Rig;
 
 /// The WGSL sources in `shaders/`, by file name.
 pub const SHADERS: &[(&str, &str)] = &[

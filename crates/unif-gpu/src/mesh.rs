@@ -85,6 +85,13 @@ impl Mesh {
         self.labels.iter().map(|&l| part_colour(l)).collect()
     }
 
+    /// Moves every vertex by `offset` (metres).
+    pub fn translate(&mut self, offset: Vec3) {
+        for p in &mut self.positions {
+            *p += offset;
+        }
+    }
+
     /// Axis-aligned bounds (min, max), or `None` without vertices.
     pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
         let first = *self.positions.first()?;

@@ -1,0 +1,228 @@
+//! Checks on output paths made before any heavy work, and the process
+//! environment the GPU stack expects.
+
+use std::path::{Path, PathBuf};
+
+/// A problem with an output path, found before anything is computed.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    #[error("{flag} {path}: unknown extension (use {allowed})")]
+    Extension {
+        flag: &'static str,
+        path: PathBuf,
+        allowed: String,
+    },
+    #[error("{flag} {path}: the folder {dir} does not exist")]
+    NoFolder {
+        flag: &'static str,
+        path: PathBuf,
+        dir: PathBuf,
+    },
+    #[error("{flag} {path}: {dir} is not a folder")]
+    NotAFolder {
+        flag: &'static str,
+        path: PathBuf,
+        dir: PathBuf,
+    },
+    #[error("{flag} {path}: cannot write in {dir}: {source}")]
+    NotWritable {
+        flag: &'static str,
+        path: PathBuf,
+        dir: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{flag} {path}: is a folder, not a file")]
+    IsAFolder { flag: &'static str, path: PathBuf },
+}
+
+/// The lower-case extension of `path`, if any.
+pub fn extension(path: &Path) -> Option<String> {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+}
+
+/// `path` (given as `flag`) has one of `allowed` extensions (lower case,
+/// without the dot), is not a folder, and its folder exists and takes a new
+/// file (a probe file is created and removed).
+pub fn check_output_file(
+    path: &Path,
+    flag: &'static str,
+    allowed: &[&str],
+) -> Result<(), OutputError> {
+    if !extension(path).is_some_and(|e| allowed.contains(&e.as_str())) {
+        return Err(OutputError::Extension {
+            flag,
+            path: path.into(),
+            allowed: allowed
+                .iter()
+                .map(|e| format!(".{e}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+        });
+    }
+    if path.is_dir() {
+        return Err(OutputError::IsAFolder {
+            flag,
+            path: path.into(),
+        });
+    }
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    check_writable_folder(&dir, path, flag)
+}
+
+/// `dir` (given as `flag`) is created if missing (with its parents) and
+/// takes a new file.
+pub fn prepare_output_folder(dir: &Path, flag: &'static str) -> Result<(), OutputError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(OutputError::NotAFolder {
+            flag,
+            path: dir.into(),
+            dir: dir.into(),
+        });
+    }
+    std::fs::create_dir_all(dir).map_err(|source| OutputError::NotWritable {
+        flag,
+        path: dir.into(),
+        dir: dir.into(),
+        source,
+    })?;
+    check_writable_folder(dir, dir, flag)
+}
+
+fn check_writable_folder(dir: &Path, path: &Path, flag: &'static str) -> Result<(), OutputError> {
+    if !dir.exists() {
+        return Err(OutputError::NoFolder {
+            flag,
+            path: path.into(),
+            dir: dir.into(),
+        });
+    }
+    if !dir.is_dir() {
+        return Err(OutputError::NotAFolder {
+            flag,
+            path: path.into(),
+            dir: dir.into(),
+        });
+    }
+    let probe = dir.join(format!(".unif-write-probe-{}", std::process::id()));
+    let created = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe);
+    match created {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(source) => Err(OutputError::NotWritable {
+            flag,
+            path: path.into(),
+            dir: dir.into(),
+            source,
+        }),
+    }
+}
+
+/// A private runtime folder when `XDG_RUNTIME_DIR` is unset or not a
+/// writable folder, else `None`.
+///
+/// Mesa's Vulkan device-select layer (loaded with lavapipe and the other
+/// Mesa drivers) connects to Wayland while wgpu enumerates adapters, and
+/// libwayland prints `error: XDG_RUNTIME_DIR is invalid or not set in the
+/// environment.` when the variable is missing — on runs that then succeed.
+/// A binary that sets the variable to this folder before it opens an
+/// adapter gets a quiet, failed Wayland connection instead (there is no
+/// compositor there), and nothing else changes.
+pub fn private_runtime_dir() -> Option<PathBuf> {
+    let usable = |p: &Path| {
+        p.is_absolute()
+            && p.is_dir()
+            && std::fs::metadata(p).is_ok_and(|m| !m.permissions().readonly())
+    };
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|v| usable(Path::new(&v))) {
+        return None;
+    }
+    let dir = std::env::temp_dir().join(format!("unif-runtime-{}", user_tag()));
+    std::fs::create_dir_all(&dir).ok()?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).ok()?;
+    }
+    Some(dir)
+}
+
+/// A per-user folder suffix (the user name, or "user").
+fn user_tag() -> String {
+    std::env::var("USER")
+        .ok()
+        .filter(|u| !u.is_empty() && u.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+        .unwrap_or_else(|| "user".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("unif-cli-out-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn extensions_folders_and_permissions_are_checked() {
+        let d = temp("checks");
+        check_output_file(&d.join("a.GLB"), "--out", &["glb"]).unwrap();
+        let e = check_output_file(&d.join("a.stl"), "--out", &["ply", "obj", "glb"]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "--out {}: unknown extension (use .ply, .obj, .glb)",
+                d.join("a.stl").display()
+            )
+        );
+        let missing = d.join("no/such/a.ply");
+        let e = check_output_file(&missing, "--out", &["ply"]).unwrap_err();
+        assert!(matches!(e, OutputError::NoFolder { .. }), "{e}");
+        assert!(e.to_string().contains("does not exist"), "{e}");
+        let file = d.join("plain");
+        std::fs::write(&file, b"x").unwrap();
+        let e = check_output_file(&file.join("a.ply"), "--out", &["ply"]).unwrap_err();
+        assert!(matches!(e, OutputError::NotAFolder { .. }), "{e}");
+        let e = prepare_output_folder(&file, "--out-dir").unwrap_err();
+        assert!(matches!(e, OutputError::NotAFolder { .. }), "{e}");
+        let sub = d.join("x.ply");
+        std::fs::create_dir_all(&sub).unwrap();
+        let e = check_output_file(&sub, "--out", &["ply"]).unwrap_err();
+        assert!(matches!(e, OutputError::IsAFolder { .. }), "{e}");
+        prepare_output_folder(&d.join("new/frames"), "--out-dir").unwrap();
+        assert!(d.join("new/frames").is_dir());
+        // No probe file is left behind.
+        assert!(
+            std::fs::read_dir(d.join("new/frames"))
+                .unwrap()
+                .next()
+                .is_none()
+        );
+    }
+
+    /// `/proc` takes no new files, not even from root (CI runs as root,
+    /// which ignores permission bits).
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn folders_that_take_no_files_are_refused() {
+        let e = check_output_file(Path::new("/proc/unif-test.ply"), "--out", &["ply"]).unwrap_err();
+        assert!(matches!(e, OutputError::NotWritable { .. }), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("--out /proc/unif-test.ply: cannot write in /proc"),
+            "{e}"
+        );
+    }
+}
