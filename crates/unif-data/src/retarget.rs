@@ -278,33 +278,7 @@ pub fn retarget_bvh(
         }
         corr[j] = Mat3::from_quat(Quat::from_rotation_arc(u_s.normalize(), u_b.normalize()));
     }
-    let scale = match cfg.metres_per_unit {
-        Some(s) if s.is_finite() && s > 0.0 => s,
-        Some(s) => {
-            return Err(DataError::Config(format!(
-                "BVH scale must be > 0 metres per unit, got {s}"
-            )));
-        }
-        None => {
-            let k0 = map[0].expect("pelvis is mapped");
-            let (mut num, mut den) = (0.0f32, 0.0f32);
-            for j in 1..SMPL_JOINT_COUNT {
-                if let Some(k) = map[j] {
-                    num += (smpl_rest[j] - smpl_rest[0]).length();
-                    den += (bvh_rest[k] - bvh_rest[k0]).length();
-                }
-            }
-            if den <= 0.0 || num <= 0.0 {
-                return Err(DataError::malformed(
-                    path,
-                    "bvh",
-                    "cannot infer the scale (only the pelvis is mapped or all joints coincide); \
-                     give metres per unit",
-                ));
-            }
-            num / den
-        }
-    };
+    let scale = retarget_scale(&map, smpl_rest, &bvh_rest, cfg, path)?;
     let k0 = map[0].expect("pelvis is mapped");
     let p0 = bvh.global(0).1[k0];
     let poses = (0..bvh.frames.len())
@@ -333,6 +307,141 @@ pub fn retarget_bvh(
     };
     seq.validate(path)?;
     Ok(seq)
+}
+
+/// Metres per BVH unit: the configured one, or inferred from the rest
+/// poses (see the module docs).
+fn retarget_scale(
+    map: &[Option<usize>; SMPL_JOINT_COUNT],
+    smpl_rest: &[Vec3],
+    bvh_rest: &[Vec3],
+    cfg: &RetargetConfig,
+    path: &Path,
+) -> Result<f32, DataError> {
+    match cfg.metres_per_unit {
+        Some(s) if s.is_finite() && s > 0.0 => Ok(s),
+        Some(s) => Err(DataError::Config(format!(
+            "BVH scale must be > 0 metres per unit, got {s}"
+        ))),
+        None => {
+            let k0 = map[0].expect("pelvis is mapped");
+            let (mut num, mut den) = (0.0f32, 0.0f32);
+            for j in 1..SMPL_JOINT_COUNT {
+                if let Some(k) = map[j] {
+                    num += (smpl_rest[j] - smpl_rest[0]).length();
+                    den += (bvh_rest[k] - bvh_rest[k0]).length();
+                }
+            }
+            if den <= 0.0 || num <= 0.0 {
+                return Err(DataError::malformed(
+                    path,
+                    "bvh",
+                    "cannot infer the scale (only the pelvis is mapped or all joints coincide); \
+                     give metres per unit",
+                ));
+            }
+            Ok(num / den)
+        }
+    }
+}
+
+/// What [`retarget_bvh`] makes of a BVH, for the user to check: the scale
+/// and the joint mapping (the same computations, nothing else is read).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RetargetSummary {
+    /// Metres per BVH unit applied to the root translation.
+    pub metres_per_unit: f32,
+    /// The scale was inferred from the rest poses (not given).
+    pub scale_inferred: bool,
+    /// (BVH joint, SMPL joint) for every mapped SMPL joint, in SMPL order.
+    pub mapped: Vec<(String, String)>,
+    /// BVH joints that map to no SMPL joint (they still move their
+    /// descendants), in file order.
+    pub unmapped_bvh: Vec<String>,
+    /// SMPL joints no BVH joint maps to (they follow their parent), in
+    /// SMPL order.
+    pub unmapped_smpl: Vec<String>,
+}
+
+impl RetargetSummary {
+    /// Lines for a log or a terminal: the scale, the mapped pairs and both
+    /// unmapped lists.
+    pub fn lines(&self) -> Vec<String> {
+        let how = if self.scale_inferred {
+            "inferred from the rest poses"
+        } else {
+            "given"
+        };
+        let pairs: Vec<String> = self
+            .mapped
+            .iter()
+            .map(|(b, s)| format!("{b} -> {s}"))
+            .collect();
+        let list = |v: &[String]| {
+            if v.is_empty() {
+                "none".to_string()
+            } else {
+                v.join(", ")
+            }
+        };
+        vec![
+            format!("BVH scale: {} m per unit ({how})", self.metres_per_unit),
+            format!("mapped joints ({}): {}", pairs.len(), pairs.join(", ")),
+            format!(
+                "unmapped BVH joints ({}, they still move their children): {}",
+                self.unmapped_bvh.len(),
+                list(&self.unmapped_bvh)
+            ),
+            format!(
+                "SMPL joints without a BVH joint ({}, they follow their parent): {}",
+                self.unmapped_smpl.len(),
+                list(&self.unmapped_smpl)
+            ),
+        ]
+    }
+}
+
+/// The scale and joint mapping [`retarget_bvh`] uses for `bvh` with `cfg`
+/// (the same errors for the same files).
+pub fn retarget_summary(
+    bvh: &Bvh,
+    skeleton: &Skeleton,
+    cfg: &RetargetConfig,
+    path: &Path,
+) -> Result<RetargetSummary, DataError> {
+    if !skeleton.is_smpl_tree() {
+        return Err(DataError::Config(
+            "BVH retargeting needs a model on the SMPL tree (24 joints)".into(),
+        ));
+    }
+    let map = map_joints(bvh, cfg.overrides.as_ref(), path)?;
+    let metres_per_unit = retarget_scale(
+        &map,
+        skeleton.rest_joints(),
+        &bvh.rest_positions(),
+        cfg,
+        path,
+    )?;
+    let mapped = (0..SMPL_JOINT_COUNT)
+        .filter_map(|j| {
+            map[j].map(|k| (bvh.joints[k].name.clone(), SMPL_JOINT_NAMES[j].to_string()))
+        })
+        .collect();
+    let unmapped_bvh = (0..bvh.joints.len())
+        .filter(|k| !map.contains(&Some(*k)))
+        .map(|k| bvh.joints[k].name.clone())
+        .collect();
+    let unmapped_smpl = (0..SMPL_JOINT_COUNT)
+        .filter(|&j| map[j].is_none())
+        .map(|j| SMPL_JOINT_NAMES[j].to_string())
+        .collect();
+    Ok(RetargetSummary {
+        metres_per_unit,
+        scale_inferred: cfg.metres_per_unit.is_none(),
+        mapped,
+        unmapped_bvh,
+        unmapped_smpl,
+    })
 }
 
 #[cfg(test)]
@@ -514,6 +623,55 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn summary_reports_the_scale_and_the_mapping_retargeting_uses() {
+        let rest = smpl_rest();
+        let zero = vec![0.0f32; 6 + 3 * 19];
+        let mut step = zero.clone();
+        step[0] = 100.0; // 100 BVH units along x in frame 1
+        // Neck renamed to a name no table knows: unmapped on both sides.
+        let text = write_bvh(&rest, &[zero, step]).replace("mixamorig:Neck", "mixamorig:Tail");
+        let p = Path::new("walk.bvh");
+        let b = parse_bvh(&text, p).unwrap();
+        let skel = Skeleton::smpl_mean();
+        let cfg = RetargetConfig::default();
+        let sum = retarget_summary(&b, &skel, &cfg, p).unwrap();
+        assert!(sum.scale_inferred);
+        // The BVH is SMPL's rest in centimetres: 0.01 m per unit.
+        assert!(
+            (sum.metres_per_unit - 0.01).abs() < 1e-6,
+            "{}",
+            sum.metres_per_unit
+        );
+        assert_eq!(sum.mapped.len(), 19);
+        assert_eq!(
+            sum.mapped[0],
+            ("mixamorig:Hips".to_string(), "pelvis".to_string())
+        );
+        assert_eq!(sum.unmapped_bvh, vec!["mixamorig:Tail".to_string()]);
+        assert_eq!(
+            sum.unmapped_smpl,
+            ["left_foot", "right_foot", "neck", "left_hand", "right_hand"]
+        );
+        // The reported scale is the one the root translation gets.
+        let seq = retarget_bvh(&b, &skel, &cfg, p).unwrap();
+        let t = seq.poses[1].root_translation;
+        assert!((t.x - 100.0 * sum.metres_per_unit).abs() < 1e-5, "{t}");
+        let lines = sum.lines();
+        assert!(
+            lines[0].contains("0.01") && lines[0].contains("inferred"),
+            "{lines:?}"
+        );
+        assert!(lines[2].contains("mixamorig:Tail"), "{lines:?}");
+        // A given scale is reported as given.
+        let given = RetargetConfig {
+            metres_per_unit: Some(0.02),
+            overrides: None,
+        };
+        let sum = retarget_summary(&b, &skel, &given, p).unwrap();
+        assert_eq!((sum.metres_per_unit, sum.scale_inferred), (0.02, false));
     }
 
     #[test]
