@@ -20,7 +20,8 @@ use crate::motion::{Motion, Playback, load_motion};
 use crate::posing::{EULER_LIMIT_DEG, PoseEditor};
 use crate::preview::frames_for;
 use crate::view3d::{
-    OrbitCamera, Projector, Shading, pick_joint, shaded_mesh, skeleton_shapes, view_area,
+    CONTROLS_HINT, OrbitCamera, Projector, RootFollower, Shading, ViewAction, bounds, pick_joint,
+    raycast, shaded_mesh, skeleton_shapes, view_area,
 };
 
 /// Seconds without a pose change before the refined mesh is requested.
@@ -115,6 +116,12 @@ pub struct ViewerApp {
     pub show_skeleton: bool,
     pub show_mesh: bool,
     pub camera: OrbitCamera,
+    /// The camera follows the root across the floor (a walker stays in
+    /// view) while this is on.
+    pub follow_root: bool,
+    follower: RootFollower,
+    /// A frame-all or reset asked for by a button, applied in the view.
+    pending_view: Option<ViewAction>,
     pub interactive_resolution: u32,
     pub refined_resolution: u32,
     pub backend: MesherBackend,
@@ -154,7 +161,7 @@ impl ViewerApp {
         let mesher = spawn_mesher(&model, opts.backend, &repaint);
         let joints = model.skeleton.len();
         let rest_joints = model.skeleton.rest_joints().to_vec();
-        let (lo, hi) = bounds_of(&rest_joints);
+        let (lo, hi) = bounds(&rest_joints).unwrap_or((Vec3::ZERO, Vec3::ZERO));
         let mut app = Self {
             editor: PoseEditor::new(joints),
             motion: None,
@@ -164,6 +171,9 @@ impl ViewerApp {
             show_skeleton: true,
             show_mesh: true,
             camera: OrbitCamera::framing(lo - Vec3::splat(0.25), hi + Vec3::splat(0.25)),
+            follow_root: true,
+            follower: RootFollower::default(),
+            pending_view: None,
             interactive_resolution: opts.interactive_resolution,
             refined_resolution: opts.refined_resolution,
             backend: opts.backend,
@@ -227,6 +237,8 @@ impl ViewerApp {
                 self.source = loaded.source;
                 self.shown = None;
                 self.requested = None;
+                self.follower.forget();
+                self.pending_view = Some(ViewAction::Reset);
                 self.log.push(format!("opened {}", path.display()));
             }
             Err(e) => self.log.push(format!("error: {e}")),
@@ -246,6 +258,9 @@ impl ViewerApp {
                     m.len(),
                     m.fps
                 ));
+                if let Some(r) = &m.retarget {
+                    self.log.extend(r.lines());
+                }
                 self.playback = Playback::default();
                 self.editor.set_pose(m.poses[0].clone());
                 self.motion = Some(m);
@@ -403,11 +418,30 @@ impl ViewerApp {
                 self.editor.set_pose(m.poses[f1].clone());
             }
         }
+        if self.follow_root {
+            let root = self
+                .model
+                .skeleton
+                .rest_joints()
+                .first()
+                .copied()
+                .unwrap_or(Vec3::ZERO)
+                + self.editor.pose.root_translation;
+            self.follower.follow(&mut self.camera, root);
+        } else {
+            self.follower.forget();
+        }
         egui::Panel::left("controls")
             .resizable(true)
             .default_size(300.0)
             .show(ui, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| self.controls(ui));
+                // Always-visible bar: the panel is taller than a 720-point
+                // window, and a hidden bar hides that Export is below.
+                egui::ScrollArea::vertical()
+                    .id_salt("controls_scroll")
+                    .auto_shrink([false, false])
+                    .scroll_bar_visibility(egui::scroll_area::ScrollBarVisibility::AlwaysVisible)
+                    .show(ui, |ui| self.controls(ui));
             });
         egui::CentralPanel::default().show(ui, |ui| self.view(ui));
         if self.editor.pose != before {
@@ -444,11 +478,29 @@ impl ViewerApp {
                 self.shading = if parts { Shading::Parts } else { Shading::Clay };
             }
         });
+        ui.horizontal(|ui| {
+            if ui
+                .button("Frame all")
+                .on_hover_text("fit the model in the view (key F)")
+                .clicked()
+            {
+                self.pending_view = Some(ViewAction::Frame);
+            }
+            if ui
+                .button("Reset view")
+                .on_hover_text("front view, framed (key Home)")
+                .clicked()
+            {
+                self.pending_view = Some(ViewAction::Reset);
+            }
+            ui.checkbox(&mut self.follow_root, "Follow root")
+                .on_hover_text("the camera moves with the root across the floor");
+        });
         ui.separator();
         ui.label(RichText::new("Joints").strong());
         egui::ScrollArea::vertical()
             .id_salt("joints")
-            .max_height(180.0)
+            .max_height(150.0)
             .show(ui, |ui| {
                 for (j, name) in self.model.skeleton.names().iter().enumerate() {
                     let sel = self.editor.selected == Some(j);
@@ -518,6 +570,15 @@ impl ViewerApp {
                         .suffix(" fps"),
                 );
             });
+            if let Some(r) = &m.retarget {
+                egui::CollapsingHeader::new("BVH retargeting: scale and joints")
+                    .id_salt("bvh_summary")
+                    .show(ui, |ui| {
+                        for line in r.lines() {
+                            ui.label(RichText::new(line).small());
+                        }
+                    });
+            }
             let mut f = self.playback.frame(m);
             let last = m.len() - 1;
             if ui
@@ -606,28 +667,60 @@ impl ViewerApp {
         }
     }
 
+    /// The box the camera fits: the shown mesh (as displayed), else the
+    /// posed joints padded by 0.25 m (a body around its skeleton).
+    pub fn view_bounds(&self, positions: Option<&[Vec3]>, joints: &[Vec3]) -> Option<(Vec3, Vec3)> {
+        positions.and_then(bounds).or_else(|| {
+            bounds(joints).map(|(lo, hi)| (lo - Vec3::splat(0.25), hi + Vec3::splat(0.25)))
+        })
+    }
+
+    /// Applies a frame-all or reset to the camera for a view of `rect`.
+    fn apply_view_action(&mut self, action: ViewAction, rect: egui::Rect, lo: Vec3, hi: Vec3) {
+        let aspect = rect.width() / rect.height().max(1.0);
+        match action {
+            ViewAction::Frame => self.camera.frame_box(lo, hi, aspect),
+            ViewAction::Reset => self.camera.reset(lo, hi, aspect),
+        }
+    }
+
     fn view(&mut self, ui: &mut egui::Ui) {
-        let (rect, response, painter) = view_area(ui, &mut self.camera);
+        let displayed = if self.show_mesh {
+            self.display_positions().map(|(p, _)| p)
+        } else {
+            None
+        };
+        let triangles: &[[u32; 3]] = match (&displayed, &self.shown) {
+            (Some(_), Some(s)) => &s.mesh.triangles,
+            _ => &[],
+        };
+        let positions = displayed.as_deref().unwrap_or(&[]);
+        let surface = |ray| raycast(ray, positions, triangles);
+        let (rect, response, painter, key_action) = view_area(ui, &mut self.camera, &surface);
         self.last_view_rect = rect;
-        let proj = Projector::new(&self.camera, rect);
         let joints = self
             .model
             .skeleton
             .forward_kinematics(&self.editor.pose)
             .map(|p| p.joints)
             .unwrap_or_default();
+        if let Some(action) = self.pending_view.take().or(key_action)
+            && let Some((lo, hi)) = self.view_bounds(displayed.as_deref(), &joints)
+        {
+            self.apply_view_action(action, rect, lo, hi);
+        }
+        let proj = Projector::new(&self.camera, rect);
         if response.clicked()
             && let Some(pos) = response.interact_pointer_pos()
             && let Some(j) = pick_joint(&joints, &proj, pos, PICK_RADIUS)
         {
             self.editor.selected = Some(j);
         }
-        if self.show_mesh
-            && let Some((positions, _moved)) = self.display_positions()
+        if let Some(positions) = &displayed
             && let Some(s) = &self.shown
         {
             let mesh = shaded_mesh(
-                &positions,
+                positions,
                 &s.mesh.triangles,
                 &s.mesh.labels,
                 self.shading,
@@ -644,7 +737,7 @@ impl ViewerApp {
                 &proj,
             ));
         }
-        let hint = "drag: orbit · scroll: zoom · click a joint: select";
+        let hint = format!("{CONTROLS_HINT} · click a joint: select");
         painter.text(
             rect.left_bottom() + egui::vec2(8.0, -8.0),
             egui::Align2::LEFT_BOTTOM,
@@ -771,11 +864,4 @@ fn res_combo(ui: &mut egui::Ui, label: &str, value: &mut u32, choices: &[u32]) {
                 ui.selectable_value(value, c, format!("{c}³"));
             }
         });
-}
-
-fn bounds_of(points: &[Vec3]) -> (Vec3, Vec3) {
-    let first = points.first().copied().unwrap_or(Vec3::ZERO);
-    points
-        .iter()
-        .fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p)))
 }

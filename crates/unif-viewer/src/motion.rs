@@ -10,7 +10,7 @@ use unif_core::{Pose, Skeleton};
 use unif_data::manifest::MANIFEST_FORMAT;
 use unif_data::pose_file::{POSE_FORMAT, PoseSequence, read_pose_file};
 use unif_data::pose_npz::read_npz_poses;
-use unif_data::retarget::{RetargetConfig, retarget_bvh};
+use unif_data::retarget::{RetargetConfig, RetargetSummary, retarget_bvh, retarget_summary};
 
 use crate::ViewerError;
 
@@ -24,6 +24,8 @@ pub struct Motion {
     /// Frames per second.
     pub fps: f32,
     pub path: PathBuf,
+    /// For a BVH: the scale and the joint mapping of its retargeting.
+    pub retarget: Option<RetargetSummary>,
 }
 
 impl Motion {
@@ -56,6 +58,7 @@ pub fn load_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerErr
             poses: seq.poses_for(names, path)?,
             fps: 1.0 / seq.frame_seconds,
             path: path.to_path_buf(),
+            retarget: None,
         })
     };
     let motion = match ext.as_deref() {
@@ -66,7 +69,10 @@ pub fn load_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerErr
                 metres_per_unit: None,
                 overrides: None,
             };
-            from_seq(retarget_bvh(&bvh, skeleton, &cfg, path)?)?
+            let summary = retarget_summary(&bvh, skeleton, &cfg, path)?;
+            let mut m = from_seq(retarget_bvh(&bvh, skeleton, &cfg, path)?)?;
+            m.retarget = Some(summary);
+            m
         }
         Some("json") => match json_format(path)?.as_deref() {
             Some(f) if f == MANIFEST_FORMAT => load_manifest_motion(path)?,
@@ -127,6 +133,7 @@ fn load_manifest_motion(path: &Path) -> Result<Motion, ViewerError> {
         poses: seq.frames.into_iter().map(|f| f.pose).collect(),
         fps: DEFAULT_FPS,
         path: path.to_path_buf(),
+        retarget: None,
     })
 }
 
@@ -194,6 +201,7 @@ mod tests {
                 .collect(),
             fps,
             path: "test".into(),
+            retarget: None,
         }
     }
 
@@ -351,6 +359,20 @@ mod tests {
                 let r1 = rot(m.poses[1].local_axis_angles[0]);
                 let turn = (r1 * r0.inverse()).to_axis_angle().1;
                 assert!((turn - std::f32::consts::FRAC_PI_2).abs() < 1e-4, "{turn}");
+                // Hips → pelvis and Spine → spine1 mapped; the scale is
+                // inferred (SMPL's pelvis-to-spine1 rest distance over 20
+                // BVH units).
+                let sum = m.retarget.as_ref().expect("a BVH motion has a summary");
+                assert!(sum.scale_inferred);
+                let want = (smpl.rest_joints()[3] - smpl.rest_joints()[0]).length() / 20.0;
+                assert!(
+                    (sum.metres_per_unit - want).abs() < 1e-6,
+                    "{}",
+                    sum.metres_per_unit
+                );
+                assert_eq!(sum.mapped.len(), 2);
+                assert!(sum.unmapped_bvh.is_empty());
+                assert_eq!(sum.unmapped_smpl.len(), 22);
             }
             Err(e) => panic!("tiny.bvh: {e}"),
         }

@@ -1,10 +1,47 @@
-//! The 3-D view drawn with egui's painter: an orbit camera, the mesh as an
-//! `egui::Mesh` shaded per vertex on the CPU (back faces culled, triangles
-//! sorted far to near), and the skeleton drawn over it; picking a joint
-//! by its projected position.
+//! The 3-D view drawn with egui's painter: an orbit camera (orbit, pan,
+//! zoom toward the cursor, frame-all), the mesh as an `egui::Mesh` shaded
+//! per vertex on the CPU (back faces culled, triangles sorted far to near),
+//! and the skeleton drawn over it; picking a joint by its projected
+//! position.
+//!
+//! Controls of [`view_area`] (the desktop viewer and the web demo):
+//!
+//! | input | action |
+//! |---|---|
+//! | left drag | orbit about the target |
+//! | middle drag, or shift + left drag | pan (the grabbed point follows the pointer) |
+//! | scroll, pinch or ctrl + scroll | zoom toward the point under the pointer |
+//! | `F` | frame all: fit the model, same view direction |
+//! | `Home` | reset: the front view, framed |
 
 use egui::{Color32, Pos2, Rect, Stroke, epaint};
 use glam::{Mat4, Vec3, Vec4Swizzles};
+
+/// Default view direction of [`OrbitCamera::framing`] and of a reset:
+/// azimuth and elevation, degrees.
+pub const HOME_AZIMUTH_DEG: f32 = 20.0;
+pub const HOME_ELEVATION_DEG: f32 = 10.0;
+/// Vertical field of view, degrees.
+pub const FOV_Y_DEG: f32 = 35.0;
+/// Frame-all leaves this fraction of the view's smaller half-extent free
+/// around the model's bounding sphere (0.1: the sphere spans at most 90 %).
+pub const FRAME_MARGIN: f32 = 0.1;
+/// Camera distance limits, metres.
+pub const MIN_DISTANCE_M: f32 = 0.05;
+pub const MAX_DISTANCE_M: f32 = 50.0;
+
+/// A ray from the eye through a pixel (world, metres; `dir` unit length).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ray {
+    pub origin: Vec3,
+    pub dir: Vec3,
+}
+
+impl Ray {
+    pub fn at(&self, t: f32) -> Vec3 {
+        self.origin + t * self.dir
+    }
+}
 
 /// A camera orbiting `target` (world, metres): azimuth about +y (0 = from
 /// +z, the SMPL front), elevation above the horizon, both degrees.
@@ -20,24 +57,34 @@ pub struct OrbitCamera {
 impl OrbitCamera {
     /// Frames the box `lo..hi` from the front, slightly above.
     pub fn framing(lo: Vec3, hi: Vec3) -> Self {
-        let fov_y_deg = 35.0f32;
+        let fov_y_deg = FOV_Y_DEG;
         let radius = (0.5 * (hi - lo)).length().max(0.05);
         Self {
             target: 0.5 * (lo + hi),
-            azimuth_deg: 20.0,
-            elevation_deg: 10.0,
+            azimuth_deg: HOME_AZIMUTH_DEG,
+            elevation_deg: HOME_ELEVATION_DEG,
             distance_m: radius / (0.5 * fov_y_deg.to_radians()).sin() * 0.9,
             fov_y_deg,
         }
     }
 
     pub fn eye(&self) -> Vec3 {
+        self.target - self.distance_m * self.basis().0
+    }
+
+    /// The view's unit axes in the world: forward (eye → target), right
+    /// and up (screen +x and screen −y), as `look_at_rh` with +y up builds
+    /// them.
+    pub fn basis(&self) -> (Vec3, Vec3, Vec3) {
         let (az, el) = (
             self.azimuth_deg.to_radians(),
             self.elevation_deg.to_radians(),
         );
-        self.target
-            + self.distance_m * Vec3::new(az.sin() * el.cos(), el.sin(), az.cos() * el.cos())
+        let back = Vec3::new(az.sin() * el.cos(), el.sin(), az.cos() * el.cos());
+        let forward = -back;
+        let right = forward.cross(Vec3::Y).normalize_or(Vec3::X);
+        let up = right.cross(forward);
+        (forward, right, up)
     }
 
     /// Clip from world for a viewport of `aspect` = width / height.
@@ -54,36 +101,243 @@ impl OrbitCamera {
         self.elevation_deg = (self.elevation_deg + 0.4 * drag.y).clamp(-89.0, 89.0);
     }
 
-    /// Zooms by a scroll amount (pixels; positive: closer).
-    pub fn zoom(&mut self, scroll: f32) {
-        self.distance_m = (self.distance_m * (-0.002 * scroll).exp()).clamp(0.2, 50.0);
+    /// Metres per screen point at the target's depth in a view `height`
+    /// points high.
+    pub fn metres_per_point(&self, height: f32) -> f32 {
+        2.0 * self.distance_m * (0.5 * self.fov_y_deg.to_radians()).tan() / height.max(1.0)
     }
+
+    /// Pans by a pointer drag (points) in a view `height` points high: the
+    /// point at the target's depth under the pointer moves with it.
+    pub fn pan(&mut self, drag: egui::Vec2, height: f32) {
+        let (_, right, up) = self.basis();
+        let m = self.metres_per_point(height);
+        self.target += m * (-drag.x * right + drag.y * up);
+    }
+
+    /// The ray from the eye through screen point `pos` of the view `rect`.
+    pub fn ray(&self, rect: Rect, pos: Pos2) -> Ray {
+        let (forward, right, up) = self.basis();
+        let ndc_x = 2.0 * (pos.x - rect.left()) / rect.width().max(1.0) - 1.0;
+        let ndc_y = 1.0 - 2.0 * (pos.y - rect.top()) / rect.height().max(1.0);
+        let tan = (0.5 * self.fov_y_deg.to_radians()).tan();
+        let aspect = rect.width() / rect.height().max(1.0);
+        let dir = forward + (ndc_x * tan * aspect) * right + (ndc_y * tan) * up;
+        Ray {
+            origin: self.eye(),
+            dir: dir.normalize(),
+        }
+    }
+
+    /// The point under `pos` on the plane through the target facing the
+    /// camera.
+    pub fn point_on_target_plane(&self, rect: Rect, pos: Pos2) -> Vec3 {
+        let ray = self.ray(rect, pos);
+        let (forward, _, _) = self.basis();
+        // The ray leaves the eye at distance_m before the plane along
+        // forward; dir·forward > 0 inside any field of view below 180°.
+        let t = self.distance_m / ray.dir.dot(forward).max(1e-6);
+        ray.at(t)
+    }
+
+    /// Multiplies the distance by `factor` (< 1: closer) keeping `pivot`
+    /// (a world point in front of the eye) where it is on screen: eye and
+    /// target are scaled about `pivot`, the view direction is unchanged,
+    /// so the picture of everything is scaled about `pivot`'s projection.
+    /// The factor is clamped so the distance stays in
+    /// [`MIN_DISTANCE_M`, `MAX_DISTANCE_M`].
+    pub fn zoom_about(&mut self, factor: f32, pivot: Vec3) {
+        if !(factor.is_finite() && factor > 0.0) {
+            return;
+        }
+        let d = (self.distance_m * factor).clamp(MIN_DISTANCE_M, MAX_DISTANCE_M);
+        let k = d / self.distance_m;
+        self.target = pivot + k * (self.target - pivot);
+        self.distance_m = d;
+    }
+
+    /// Zooms by a scroll amount (points; positive: closer) toward the
+    /// screen centre.
+    pub fn zoom(&mut self, scroll: f32) {
+        let target = self.target;
+        self.zoom_about(scroll_factor(scroll), target);
+    }
+
+    /// Zooms by a scroll amount (points; positive: closer) toward screen
+    /// point `pos` of `rect`: toward `pivot` when given (the surface hit
+    /// under the pointer), else toward the point under the pointer on the
+    /// target's plane.
+    pub fn zoom_at(&mut self, scroll: f32, rect: Rect, pos: Pos2, pivot: Option<Vec3>) {
+        let p = pivot.unwrap_or_else(|| self.point_on_target_plane(rect, pos));
+        self.zoom_about(scroll_factor(scroll), p);
+    }
+
+    /// Fits the bounding sphere of `lo..hi` in a view of `aspect` = width /
+    /// height with [`FRAME_MARGIN`], keeping the view direction: the target
+    /// is the box centre and the distance puts the sphere's silhouette at
+    /// `1 − FRAME_MARGIN` of the narrower half field of view.
+    pub fn frame_box(&mut self, lo: Vec3, hi: Vec3, aspect: f32) {
+        let radius = (0.5 * (hi - lo)).length().max(0.05);
+        let half_y = 0.5 * self.fov_y_deg.to_radians();
+        let half_x = (half_y.tan() * aspect.max(1e-3)).atan();
+        // The silhouette of a sphere at distance d has half-angle asin(r/d);
+        // its tangent is what the projection scales.
+        let half = half_y.min(half_x);
+        let tan_fit = (1.0 - FRAME_MARGIN) * half.tan();
+        let angle = tan_fit.atan();
+        self.target = 0.5 * (lo + hi);
+        self.distance_m = (radius / angle.sin()).clamp(MIN_DISTANCE_M, MAX_DISTANCE_M);
+    }
+
+    /// The home view (front, slightly above) fitted to `lo..hi`.
+    pub fn reset(&mut self, lo: Vec3, hi: Vec3, aspect: f32) {
+        self.azimuth_deg = HOME_AZIMUTH_DEG;
+        self.elevation_deg = HOME_ELEVATION_DEG;
+        self.frame_box(lo, hi, aspect);
+    }
+}
+
+/// The distance factor of a scroll of `scroll` points (positive: closer);
+/// at most e¹⁰ either way per call, so it stays finite and positive.
+pub fn scroll_factor(scroll: f32) -> f32 {
+    (-0.002 * scroll).clamp(-10.0, 10.0).exp()
+}
+
+/// The nearest hit of `ray` on the triangles (Möller–Trumbore, both
+/// faces), as a distance along the ray.
+pub fn raycast(ray: Ray, positions: &[Vec3], triangles: &[[u32; 3]]) -> Option<f32> {
+    let mut best: Option<f32> = None;
+    for t in triangles {
+        let [a, b, c] = t.map(|i| positions[i as usize]);
+        let (e1, e2) = (b - a, c - a);
+        let p = ray.dir.cross(e2);
+        let det = e1.dot(p);
+        if det.abs() < 1e-12 {
+            continue;
+        }
+        let inv = 1.0 / det;
+        let s = ray.origin - a;
+        let u = s.dot(p) * inv;
+        if !(0.0..=1.0).contains(&u) {
+            continue;
+        }
+        let q = s.cross(e1);
+        let v = ray.dir.dot(q) * inv;
+        if v < 0.0 || u + v > 1.0 {
+            continue;
+        }
+        let d = e2.dot(q) * inv;
+        if d > 1e-6 && best.is_none_or(|b| d < b) {
+            best = Some(d);
+        }
+    }
+    best
+}
+
+/// What the camera should fit on [`ViewAction::Frame`] / [`ViewAction::Reset`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ViewAction {
+    /// Fit the model, keep the view direction (key `F`).
+    Frame,
+    /// The home view, fitted (key `Home`).
+    Reset,
 }
 
 /// The view's background colour.
 pub const BACKGROUND: Color32 = Color32::from_rgb(238, 240, 244);
 
-/// Takes the whole free space of `ui` as the view: paints the background,
-/// orbits `camera` on a drag and zooms it on scroll. Returns the view's
-/// rectangle, its response and a painter clipped to it.
+/// The bottom-left hint of the view: its controls in one line.
+pub const CONTROLS_HINT: &str =
+    "drag: orbit · shift/middle drag: pan · scroll: zoom to pointer · F: frame · Home: reset";
+
+/// Takes the whole free space of `ui` as the view and paints its
+/// background. Input: a left drag orbits, a middle or shift + left drag
+/// pans, scroll (or pinch) zooms toward the point under the pointer —
+/// `surface(ray)` gives the hit distance on the shown surface (e.g.
+/// [`raycast`] on the mesh); without a hit the point on the target's
+/// plane is used. `F` and `Home` (when no text field has the keyboard)
+/// are returned as a [`ViewAction`] for the caller, who knows the model's
+/// bounds. Returns the view's rectangle, its response, a painter clipped
+/// to it, and the requested action.
 pub fn view_area(
     ui: &mut egui::Ui,
     camera: &mut OrbitCamera,
-) -> (Rect, egui::Response, egui::Painter) {
+    surface: &dyn Fn(Ray) -> Option<f32>,
+) -> (Rect, egui::Response, egui::Painter, Option<ViewAction>) {
     let (rect, response) =
         ui.allocate_exact_size(ui.available_size(), egui::Sense::click_and_drag());
     let painter = ui.painter_at(rect);
     painter.rect_filled(rect, 0.0, BACKGROUND);
-    if response.dragged() {
+    let shift = ui.input(|i| i.modifiers.shift);
+    if response.dragged_by(egui::PointerButton::Middle)
+        || (response.dragged_by(egui::PointerButton::Primary) && shift)
+    {
+        camera.pan(response.drag_delta(), rect.height());
+    } else if response.dragged_by(egui::PointerButton::Primary) {
         camera.orbit(response.drag_delta());
     }
-    if response.hovered() {
-        let scroll = ui.input(|i| i.smooth_scroll_delta.y);
-        if scroll != 0.0 {
-            camera.zoom(scroll);
+    if let Some(pos) = response.hover_pos() {
+        let (scroll, pinch) = ui.input(|i| (i.smooth_scroll_delta, i.zoom_delta()));
+        // Shift turns the wheel into a horizontal scroll: count both axes.
+        let amount = scroll.x + scroll.y;
+        let factor = scroll_factor(amount) / pinch;
+        if factor != 1.0 && factor.is_finite() {
+            let ray = camera.ray(rect, pos);
+            let pivot = surface(ray).map(|t| ray.at(t));
+            let p = pivot.unwrap_or_else(|| camera.point_on_target_plane(rect, pos));
+            camera.zoom_about(factor, p);
         }
     }
-    (rect, response, painter)
+    let action = if ui.ctx().text_edit_focused() {
+        None
+    } else {
+        ui.input(|i| {
+            if i.key_pressed(egui::Key::Home) {
+                Some(ViewAction::Reset)
+            } else if i.key_pressed(egui::Key::F) && i.modifiers.is_none() {
+                Some(ViewAction::Frame)
+            } else {
+                None
+            }
+        })
+    };
+    (rect, response, painter, action)
+}
+
+/// Follow-root: keeps the root in view while a motion moves it. The
+/// camera's target is shifted by the root's move across the floor (x and
+/// z, world metres) since the last call; height changes are not followed
+/// so the floor does not bob with the pelvis. The first call only records
+/// the root.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RootFollower {
+    last: Option<Vec3>,
+}
+
+impl RootFollower {
+    /// Moves `camera` with `root` (world position of the skeleton's root).
+    pub fn follow(&mut self, camera: &mut OrbitCamera, root: Vec3) {
+        if let Some(last) = self.last {
+            let d = root - last;
+            if d.is_finite() {
+                camera.target += Vec3::new(d.x, 0.0, d.z);
+            }
+        }
+        self.last = Some(root);
+    }
+
+    /// Forgets the recorded root (the next call only records it): after
+    /// a jump the user did not ask to follow, e.g. a new model.
+    pub fn forget(&mut self) {
+        self.last = None;
+    }
+}
+
+/// The box of `points` (`None` when empty or not finite).
+pub fn bounds(points: &[Vec3]) -> Option<(Vec3, Vec3)> {
+    let mut it = points.iter().copied().filter(|p| p.is_finite());
+    let first = it.next()?;
+    Some(it.fold((first, first), |(lo, hi), p| (lo.min(p), hi.max(p))))
 }
 
 /// World → screen for one frame of the view.
@@ -312,5 +566,214 @@ mod tests {
         let tris = vec![[3, 4, 5], [0, 1, 2], [0, 2, 1]];
         let m = shaded_mesh(&positions, &tris, &[0; 6], Shading::Parts, &cam, &proj);
         assert_eq!(m.indices, vec![0, 1, 2, 3, 4, 5]);
+    }
+    fn rect() -> Rect {
+        Rect::from_min_size(Pos2::new(100.0, 50.0), egui::vec2(400.0, 300.0))
+    }
+
+    fn oblique() -> OrbitCamera {
+        OrbitCamera {
+            target: Vec3::new(0.1, 0.9, -0.2),
+            azimuth_deg: 37.0,
+            elevation_deg: 22.0,
+            distance_m: 2.5,
+            fov_y_deg: FOV_Y_DEG,
+        }
+    }
+
+    #[test]
+    fn eye_and_basis_agree_with_the_projection() {
+        let cam = oblique();
+        let (f, r, u) = cam.basis();
+        assert!((f.length() - 1.0).abs() < 1e-5 && (r.length() - 1.0).abs() < 1e-5);
+        assert!(f.dot(r).abs() < 1e-5 && f.dot(u).abs() < 1e-5 && r.dot(u).abs() < 1e-5);
+        assert!((cam.eye() - cam.target + cam.distance_m * f).length() < 1e-5);
+        let proj = Projector::new(&cam, rect());
+        let (c, _) = proj.project(cam.target).unwrap();
+        let (pr, _) = proj.project(cam.target + 0.1 * r).unwrap();
+        let (pu, _) = proj.project(cam.target + 0.1 * u).unwrap();
+        assert!((c - rect().center()).length() < 1e-3);
+        assert!(
+            pr.x > c.x + 1.0 && (pr.y - c.y).abs() < 1e-2,
+            "right is screen +x"
+        );
+        assert!(
+            pu.y < c.y - 1.0 && (pu.x - c.x).abs() < 1e-2,
+            "up is screen -y"
+        );
+    }
+
+    #[test]
+    fn a_pixel_ray_passes_through_what_projects_there() {
+        let cam = oblique();
+        let proj = Projector::new(&cam, rect());
+        for p in [
+            Vec3::new(0.3, 1.2, 0.1),
+            Vec3::new(-0.4, 0.2, -0.5),
+            Vec3::new(0.0, 1.7, 0.3),
+        ] {
+            let (s, _) = proj.project(p).unwrap();
+            let ray = cam.ray(rect(), s);
+            assert!((ray.origin - cam.eye()).length() < 1e-6);
+            let along = (p - ray.origin).dot(ray.dir);
+            let miss = (ray.at(along) - p).length();
+            assert!(miss < 1e-4, "the ray misses {p} by {miss} m");
+        }
+    }
+
+    #[test]
+    fn pan_moves_a_point_on_the_target_plane_with_the_pointer() {
+        let mut cam = oblique();
+        let start = Pos2::new(180.0, 120.0);
+        let p = cam.point_on_target_plane(rect(), start);
+        let (f, _, _) = cam.basis();
+        let drag = egui::vec2(37.0, -21.0);
+        let before = cam;
+        cam.pan(drag, rect().height());
+        let (s, _) = Projector::new(&cam, rect()).project(p).unwrap();
+        assert!(
+            (s - (start + drag)).length() < 0.01,
+            "{s:?} vs {:?}",
+            start + drag
+        );
+        // Only the target moves, across the view.
+        assert_eq!(
+            (cam.azimuth_deg, cam.distance_m),
+            (before.azimuth_deg, before.distance_m)
+        );
+        assert!((cam.target - before.target).dot(f).abs() < 1e-6);
+    }
+
+    #[test]
+    fn zoom_keeps_the_pivot_under_the_pointer() {
+        for pivot_on_surface in [false, true] {
+            let mut cam = oblique();
+            let pointer = Pos2::new(430.0, 90.0);
+            let p = if pivot_on_surface {
+                // A point nearer than the target plane, on the pointer's ray.
+                cam.ray(rect(), pointer).at(1.7)
+            } else {
+                cam.point_on_target_plane(rect(), pointer)
+            };
+            let pivot = pivot_on_surface.then_some(p);
+            let d0 = cam.distance_m;
+            cam.zoom_at(300.0, rect(), pointer, pivot);
+            assert!((cam.distance_m - d0 * scroll_factor(300.0)).abs() < 1e-5);
+            assert!(cam.distance_m < d0, "a positive scroll comes closer");
+            let (s, _) = Projector::new(&cam, rect()).project(p).unwrap();
+            assert!(
+                (s - pointer).length() < 0.01,
+                "{s:?} drifted from {pointer:?}"
+            );
+            cam.zoom_at(-500.0, rect(), pointer, pivot);
+            let (s, _) = Projector::new(&cam, rect()).project(p).unwrap();
+            assert!(
+                (s - pointer).length() < 0.01,
+                "{s:?} drifted from {pointer:?}"
+            );
+        }
+        // The limits hold.
+        let mut cam = oblique();
+        cam.zoom(1e6);
+        assert_eq!(cam.distance_m, MIN_DISTANCE_M);
+        cam.zoom(-1e6);
+        assert_eq!(cam.distance_m, MAX_DISTANCE_M);
+        cam.zoom_about(f32::NAN, Vec3::ZERO);
+        assert_eq!(cam.distance_m, MAX_DISTANCE_M);
+    }
+
+    #[test]
+    fn frame_box_fits_every_corner_with_the_margin() {
+        let (lo, hi) = (Vec3::new(-0.9, -1.2, -0.3), Vec3::new(0.9, 0.6, 0.4));
+        for (w, h) in [(400.0, 300.0), (300.0, 700.0), (1200.0, 300.0)] {
+            let r = Rect::from_min_size(Pos2::new(10.0, 20.0), egui::vec2(w, h));
+            for (az, el) in [(0.0, 0.0), (37.0, 22.0), (200.0, -60.0)] {
+                let mut cam = oblique();
+                cam.azimuth_deg = az;
+                cam.elevation_deg = el;
+                cam.target = Vec3::new(5.0, 5.0, 5.0);
+                cam.frame_box(lo, hi, w / h);
+                assert_eq!((cam.azimuth_deg, cam.elevation_deg), (az, el));
+                let proj = Projector::new(&cam, r);
+                let inner = r.shrink2(egui::vec2(
+                    0.5 * FRAME_MARGIN * w - 0.5,
+                    0.5 * FRAME_MARGIN * h - 0.5,
+                ));
+                let mut reach = 0.0f32;
+                for i in 0..8 {
+                    let c = Vec3::new(
+                        if i & 1 == 0 { lo.x } else { hi.x },
+                        if i & 2 == 0 { lo.y } else { hi.y },
+                        if i & 4 == 0 { lo.z } else { hi.z },
+                    );
+                    let (s, _) = proj.project(c).unwrap();
+                    assert!(
+                        inner.contains(s),
+                        "{w}x{h} az {az} el {el}: corner {c} at {s:?}"
+                    );
+                    let d = s - r.center();
+                    reach = reach
+                        .max((d.x / (0.5 * w)).abs())
+                        .max((d.y / (0.5 * h)).abs());
+                }
+                // Not lost in the distance either: the box spans at least
+                // half of the narrower half-extent.
+                assert!(reach > 0.5, "{w}x{h}: the box reaches only {reach}");
+            }
+        }
+        let mut cam = oblique();
+        cam.reset(lo, hi, 4.0 / 3.0);
+        assert_eq!(
+            (cam.azimuth_deg, cam.elevation_deg),
+            (HOME_AZIMUTH_DEG, HOME_ELEVATION_DEG)
+        );
+        assert!((cam.target - 0.5 * (lo + hi)).length() < 1e-6);
+    }
+
+    #[test]
+    fn raycast_finds_the_nearest_face() {
+        let positions = vec![
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(-1.0, -1.0, -1.0),
+            Vec3::new(1.0, -1.0, -1.0),
+            Vec3::new(0.0, 1.0, -1.0),
+        ];
+        let tris = [[3, 4, 5], [0, 2, 1]];
+        let ray = Ray {
+            origin: Vec3::new(0.0, 0.0, 3.0),
+            dir: Vec3::NEG_Z,
+        };
+        assert!((raycast(ray, &positions, &tris).unwrap() - 3.0).abs() < 1e-6);
+        let miss = Ray {
+            origin: Vec3::new(2.0, 0.0, 3.0),
+            dir: Vec3::NEG_Z,
+        };
+        assert_eq!(raycast(miss, &positions, &tris), None);
+        let away = Ray {
+            origin: Vec3::new(0.0, 0.0, 3.0),
+            dir: Vec3::Z,
+        };
+        assert_eq!(raycast(away, &positions, &tris), None, "behind the origin");
+    }
+
+    #[test]
+    fn the_follower_moves_the_target_across_the_floor_only() {
+        let mut cam = oblique();
+        let t0 = cam.target;
+        let mut f = RootFollower::default();
+        f.follow(&mut cam, Vec3::new(1.0, 1.0, 1.0));
+        assert_eq!(cam.target, t0, "the first call only records");
+        f.follow(&mut cam, Vec3::new(1.5, 1.1, 0.8));
+        assert!((cam.target - (t0 + Vec3::new(0.5, 0.0, -0.2))).length() < 1e-6);
+        f.forget();
+        f.follow(&mut cam, Vec3::new(9.0, 0.0, 9.0));
+        assert!((cam.target - (t0 + Vec3::new(0.5, 0.0, -0.2))).length() < 1e-6);
+        assert_eq!(bounds(&[]), None);
+        assert_eq!(
+            bounds(&[Vec3::ONE, Vec3::new(-1.0, 2.0, 0.0), Vec3::NAN]),
+            Some((Vec3::new(-1.0, 1.0, 0.0), Vec3::new(1.0, 2.0, 1.0)))
+        );
     }
 }

@@ -228,3 +228,389 @@ fn bad_files_are_reported_and_change_nothing() {
     );
     assert_eq!(h.state().source, before);
 }
+
+// ---- The camera: pan, zoom toward the cursor, frame-all, follow-root and
+// the scrolling side panel, at the 1280×720 a laptop window has.
+
+/// Screen-space tolerance of the camera tests, points: the point grabbed
+/// or zoomed about must stay within this of the pointer.
+const PIXEL_TOLERANCE: f32 = 1.0;
+
+fn harness_1280<'a>(app: ViewerApp) -> Harness<'a, ViewerApp> {
+    Harness::builder()
+        .with_size([1280.0, 720.0])
+        .build_ui_state(|ui, app: &mut ViewerApp| app.show(ui), app)
+}
+
+/// The harness after the refined rest-pose mesh has arrived and is shown.
+fn meshed<'a>(dir: &std::path::Path) -> Harness<'a, ViewerApp> {
+    let mut h = harness_1280(app(dir));
+    h.run_steps(3);
+    assert!(h.state_mut().wait_for_mesh(Duration::from_secs(60)));
+    h.run_steps(1);
+    h
+}
+
+fn project(app: &ViewerApp, p: Vec3) -> egui::Pos2 {
+    Projector::new(&app.camera, app.last_view_rect)
+        .project(p)
+        .expect("in front of the camera")
+        .0
+}
+
+/// A drag with `button` from `from` by `by` in `steps` pointer moves,
+/// holding `modifiers`.
+fn drag(
+    h: &mut Harness<'_, ViewerApp>,
+    button: egui::PointerButton,
+    modifiers: egui::Modifiers,
+    from: egui::Pos2,
+    by: egui::Vec2,
+    steps: usize,
+) {
+    h.event(egui::Event::ModifiersChanged(modifiers));
+    h.event(egui::Event::PointerMoved(from));
+    h.run_steps(1);
+    h.event(egui::Event::PointerButton {
+        pos: from,
+        button,
+        pressed: true,
+        modifiers,
+    });
+    h.run_steps(1);
+    for i in 1..=steps {
+        h.event(egui::Event::PointerMoved(
+            from + by * (i as f32 / steps as f32),
+        ));
+        h.run_steps(1);
+    }
+    h.event(egui::Event::PointerButton {
+        pos: from + by,
+        button,
+        pressed: false,
+        modifiers,
+    });
+    h.event(egui::Event::ModifiersChanged(egui::Modifiers::NONE));
+    h.run_steps(1);
+}
+
+#[test]
+fn middle_and_shift_drag_pan_the_grabbed_point_with_the_pointer() {
+    let dir = scratch("pan");
+    let mut h = meshed(&dir);
+    for (button, modifiers) in [
+        (egui::PointerButton::Middle, egui::Modifiers::NONE),
+        (egui::PointerButton::Primary, egui::Modifiers::SHIFT),
+    ] {
+        let app = h.state();
+        let rect = app.last_view_rect;
+        let start = rect.center() + egui::vec2(-60.0, 40.0);
+        // The point under the pointer at the target's depth.
+        let grabbed = app.camera.point_on_target_plane(rect, start);
+        let before = app.camera;
+        let by = egui::vec2(120.0, -70.0);
+        drag(&mut h, button, modifiers, start, by, 6);
+        let app = h.state();
+        let now = project(app, grabbed);
+        let err = (now - (start + by)).length();
+        assert!(
+            err <= PIXEL_TOLERANCE,
+            "{button:?}+{modifiers:?}: the grabbed point is {err:.2} points from the pointer"
+        );
+        assert_eq!(
+            (
+                app.camera.azimuth_deg,
+                app.camera.elevation_deg,
+                app.camera.distance_m
+            ),
+            (before.azimuth_deg, before.elevation_deg, before.distance_m),
+            "{button:?}: a pan neither orbits nor zooms"
+        );
+        assert_ne!(app.camera.target, before.target);
+    }
+    // A plain left drag still orbits about a fixed target.
+    let before = h.state().camera;
+    let c = h.state().last_view_rect.center();
+    drag(
+        &mut h,
+        egui::PointerButton::Primary,
+        egui::Modifiers::NONE,
+        c,
+        egui::vec2(80.0, 0.0),
+        4,
+    );
+    let after = h.state().camera;
+    assert_eq!(after.target, before.target);
+    assert!((after.azimuth_deg - before.azimuth_deg).abs() > 10.0);
+}
+
+#[test]
+fn scrolling_zooms_toward_the_surface_point_under_the_pointer() {
+    let dir = scratch("zoom");
+    let mut h = meshed(&dir);
+    let app = h.state();
+    let rect = app.last_view_rect;
+    let s = app.shown.as_ref().unwrap();
+    assert_eq!(
+        s.pose, app.editor.pose,
+        "the rest-pose mesh is shown as meshed"
+    );
+    // A pointer off the view's centre, over the body (the left hip).
+    let skel = &app.model.skeleton;
+    let hip = skel.forward_kinematics(&app.editor.pose).unwrap().joints
+        [skel.joint_index("left_hip").unwrap()];
+    let pointer = project(app, hip);
+    assert!(
+        (pointer - rect.center()).length() > 20.0,
+        "the test needs a pointer away from the centre"
+    );
+    let ray = app.camera.ray(rect, pointer);
+    let t = unif_viewer::view3d::raycast(ray, &s.mesh.positions, &s.mesh.triangles)
+        .expect("the pointer is over the body");
+    let under = ray.at(t);
+    let d0 = app.camera.distance_m;
+    let target0 = app.camera.target;
+    h.event(egui::Event::PointerMoved(pointer));
+    h.run_steps(1);
+    h.event(egui::Event::MouseWheel {
+        unit: egui::MouseWheelUnit::Point,
+        delta: egui::vec2(0.0, 150.0),
+        phase: egui::TouchPhase::Move,
+        source: egui::MouseWheelSource::Unknown,
+        modifiers: egui::Modifiers::NONE,
+    });
+    // egui smooths the wheel over a few frames.
+    h.run_steps(12);
+    let app = h.state();
+    let ratio = app.camera.distance_m / d0;
+    assert!(
+        ratio < 0.85,
+        "a scroll up came only to {ratio:.3} of the distance"
+    );
+    let err = (project(app, under) - pointer).length();
+    assert!(
+        err <= PIXEL_TOLERANCE,
+        "the surface point under the pointer moved {err:.2} points"
+    );
+    // The same pixel still sees the same surface point.
+    let ray = app.camera.ray(app.last_view_rect, pointer);
+    let s = app.shown.as_ref().unwrap();
+    let t = unif_viewer::view3d::raycast(ray, &s.mesh.positions, &s.mesh.triangles).unwrap();
+    assert!(
+        (ray.at(t) - under).length() < 2e-3,
+        "{} m",
+        (ray.at(t) - under).length()
+    );
+    // Zooming toward the screen centre (the old behaviour) keeps the
+    // target; this zoom moved it toward the point under the pointer.
+    let moved = app.camera.target - target0;
+    assert!(
+        moved.dot(under - target0) > 0.0 && moved.length() > 1e-3,
+        "the target moved by {moved}"
+    );
+}
+
+/// The view-space box of the shown mesh's projection.
+fn projected_bounds(app: &ViewerApp) -> egui::Rect {
+    let s = app.shown.as_ref().unwrap();
+    let mut r = egui::Rect::NOTHING;
+    for &p in &s.mesh.positions {
+        r.extend_with(project(app, p));
+    }
+    r
+}
+
+#[test]
+fn frame_all_fits_the_model_inside_the_view_with_a_margin() {
+    let dir = scratch("frame");
+    let mut h = meshed(&dir);
+    // Lose the model: pan it off the view and zoom far out.
+    {
+        let cam = &mut h.state_mut().camera;
+        cam.target += Vec3::new(3.0, -2.0, 1.0);
+        cam.distance_m = 30.0;
+        cam.azimuth_deg = 250.0;
+    }
+    h.run_steps(1);
+    let rect = h.state().last_view_rect;
+    assert!(
+        !rect.contains_rect(projected_bounds(h.state())) || {
+            let b = projected_bounds(h.state());
+            b.width() < 0.1 * rect.width()
+        }
+    );
+    // 5 % of the view's size on each side: FRAME_MARGIN of the half-extent.
+    let margin = 0.5 * unif_viewer::view3d::FRAME_MARGIN;
+    let check = |h: &Harness<'_, ViewerApp>, how: &str| {
+        let app = h.state();
+        let view = app.last_view_rect;
+        let inner = view.shrink2(view.size() * margin);
+        let b = projected_bounds(app);
+        assert!(
+            inner.contains_rect(b),
+            "{how}: the model's projection {b:?} is not inside {inner:?}"
+        );
+        assert!(
+            b.height() > 0.5 * view.height() || b.width() > 0.5 * view.width(),
+            "{how}: the model is framed too small: {b:?} in {view:?}"
+        );
+    };
+    h.key_press(egui::Key::F);
+    h.run_steps(1);
+    check(&h, "key F");
+    assert_eq!(
+        h.state().camera.azimuth_deg,
+        250.0,
+        "F keeps the view direction"
+    );
+
+    h.state_mut().camera.distance_m = 0.3;
+    h.run_steps(1);
+    h.get_by_label("Reset view").click();
+    h.run_steps(2);
+    check(&h, "Reset view");
+    let cam = h.state().camera;
+    assert_eq!(
+        (cam.azimuth_deg, cam.elevation_deg),
+        (
+            unif_viewer::view3d::HOME_AZIMUTH_DEG,
+            unif_viewer::view3d::HOME_ELEVATION_DEG
+        )
+    );
+    h.state_mut().camera.target.x += 2.0;
+    h.run_steps(1);
+    h.get_by_label("Frame all").click();
+    h.run_steps(2);
+    check(&h, "Frame all button");
+    h.state_mut().camera.azimuth_deg = 90.0;
+    h.run_steps(1);
+    h.key_press(egui::Key::Home);
+    h.run_steps(1);
+    check(&h, "key Home");
+}
+
+#[test]
+fn follow_root_keeps_a_walker_in_view() {
+    let dir = scratch("follow");
+    // 8 frames at 4 fps walking 0.5 m per frame along +x (4 m in all).
+    let n: usize = 8;
+    let trans: Vec<f64> = (0..n).flat_map(|i| [0.5 * i as f64, 0.0, 0.0]).collect();
+    let npz = dir.join("walk.npz");
+    write_npz(
+        &npz,
+        &[
+            ("poses", vec![n as u64, 72], vec![0.0; n * 72]),
+            ("trans", vec![n as u64, 3], trans),
+            ("mocap_framerate", vec![], vec![4.0]),
+        ],
+    );
+    for follow in [true, false] {
+        let mut h = harness_1280(app(&dir));
+        h.state_mut().follow_root = follow;
+        h.run_steps(1);
+        h.state_mut().motion_path_text = npz.display().to_string();
+        h.run_steps(1);
+        h.get_by_label("Load motion").click();
+        h.run_steps(1);
+        let pelvis = |app: &ViewerApp| {
+            app.model.skeleton.rest_joints()[0] + app.editor.pose.root_translation
+        };
+        let s0 = project(h.state(), pelvis(h.state()));
+        h.get_by_label("Play").click();
+        let (mut drift, mut moved) = (0.0f32, 0.0f32);
+        for _ in 0..(n + 2) {
+            h.run_steps(1);
+            let app = h.state();
+            let s = project(app, pelvis(app));
+            drift = drift.max((s - s0).length());
+            moved = moved.max(app.editor.pose.root_translation.x);
+            if follow {
+                assert!(app.last_view_rect.contains(s));
+            }
+        }
+        assert!(moved > 0.9, "the walker did not walk ({moved} m)");
+        if follow {
+            assert!(
+                drift <= PIXEL_TOLERANCE,
+                "following, the pelvis drifted {drift:.2} points on screen"
+            );
+        } else {
+            assert!(
+                drift > 50.0,
+                "not following, the pelvis stayed put ({drift})"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_side_panel_scrolls_so_export_is_reachable_at_720_points() {
+    let dir = scratch("scroll");
+    // A BVH motion loaded (play controls, timeline) with its retargeting
+    // summary open makes the panel taller than the window.
+    let bvh = dir.join("two.bvh");
+    std::fs::write(
+        &bvh,
+        "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 90 0\n  CHANNELS 6 Xposition Yposition Zposition \
+         Zrotation Xrotation Yrotation\n  JOINT Spine\n  {\n    OFFSET 0 20 0\n    CHANNELS 3 \
+         Xrotation Yrotation Zrotation\n    End Site\n    {\n      OFFSET 0 30 0\n    }\n  }\n}\n\
+         MOTION\nFrames: 2\nFrame Time: 0.04\n0 90 0 0 0 0 0 0 0\n0 90 0 0 0 0 0 0 0\n",
+    )
+    .unwrap();
+    let mut h = meshed(&dir);
+    h.state_mut().open_motion(&bvh);
+    assert!(
+        h.state()
+            .motion
+            .as_ref()
+            .is_some_and(|m| m.retarget.is_some())
+    );
+    h.run_steps(1);
+    h.get_by_label("BVH retargeting: scale and joints")
+        .click_accesskit();
+    assert!(h.state_mut().wait_for_mesh(Duration::from_secs(60)));
+    h.run_steps(2);
+    let screen = egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(1280.0, 720.0));
+    let r = h.get_by_label("Export mesh").rect();
+    assert!(
+        !screen.contains_rect(r),
+        "the test needs Export below the window's bottom at first: {r:?}"
+    );
+    let panel_x = 100.0;
+    let mut visible = false;
+    for _ in 0..40 {
+        let r = h.get_by_label("Export mesh").rect();
+        if screen.contains_rect(r) {
+            visible = true;
+            break;
+        }
+        // Scroll the panel's content up with the wheel over the panel.
+        h.event(egui::Event::PointerMoved(egui::pos2(panel_x, 690.0)));
+        h.event(egui::Event::MouseWheel {
+            unit: egui::MouseWheelUnit::Point,
+            delta: egui::vec2(0.0, -120.0),
+            phase: egui::TouchPhase::Move,
+            source: egui::MouseWheelSource::Unknown,
+            modifiers: egui::Modifiers::NONE,
+        });
+        h.run_steps(3);
+    }
+    assert!(visible, "Export mesh never came into the 720-point window");
+    // Clicked with the pointer where it is drawn, it exports.
+    let ply = dir.join("scrolled.ply");
+    h.state_mut().export_path_text = ply.display().to_string();
+    h.run_steps(1);
+    let r = h.get_by_label("Export mesh").rect();
+    assert!(screen.contains_rect(r));
+    for pressed in [true, false] {
+        h.event(egui::Event::PointerMoved(r.center()));
+        h.event(egui::Event::PointerButton {
+            pos: r.center(),
+            button: egui::PointerButton::Primary,
+            pressed,
+            modifiers: Default::default(),
+        });
+        h.run_steps(1);
+    }
+    assert!(ply.is_file(), "the export did not run: {:?}", h.state().log);
+}

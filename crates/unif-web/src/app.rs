@@ -15,7 +15,8 @@ use unif_viewer::motion::{Motion, Playback};
 use unif_viewer::posing::{EULER_LIMIT_DEG, PoseEditor};
 use unif_viewer::preview::display_positions;
 use unif_viewer::view3d::{
-    OrbitCamera, Projector, Shading, shaded_mesh, skeleton_shapes, view_area,
+    CONTROLS_HINT, OrbitCamera, Projector, RootFollower, Shading, ViewAction, bounds, raycast,
+    shaded_mesh, skeleton_shapes, view_area,
 };
 
 use crate::meshing::{ComputePath, MeshedPose, WebMesher};
@@ -36,6 +37,7 @@ pub fn builtin_motion(kind: BuiltinMotion) -> Motion {
             .collect(),
         fps: MOTION_FPS,
         path: PathBuf::from(format!("builtin:{}", kind.name())),
+        retarget: None,
     }
 }
 
@@ -82,6 +84,11 @@ pub struct WebApp {
     mesher: WebMesher,
     editor: PoseEditor,
     camera: OrbitCamera,
+    /// The camera follows the root across the floor while on.
+    follow_root: bool,
+    follower: RootFollower,
+    /// A frame-all or reset asked for by a button, applied in the view.
+    pending_view: Option<ViewAction>,
     shown: Option<MeshedPose>,
     builtin: BuiltinMotion,
     motion: Motion,
@@ -112,8 +119,8 @@ fn framing(model: &UnifModel) -> OrbitCamera {
         .forward_kinematics(&rest)
         .map(|p| p.joints)
         .unwrap_or_default();
-    let bounds = Aabb::body(&joints);
-    let mut camera = OrbitCamera::framing(bounds.min, bounds.max);
+    let body = Aabb::body(&joints);
+    let mut camera = OrbitCamera::framing(body.min, body.max);
     camera.azimuth_deg = 25.0;
     camera
 }
@@ -148,6 +155,9 @@ impl WebApp {
             mesher,
             editor,
             camera,
+            follow_root: true,
+            follower: RootFollower::default(),
+            pending_view: None,
             shown: None,
             builtin,
             motion: builtin_motion(builtin),
@@ -251,6 +261,7 @@ impl WebApp {
         };
         mesher.set_resolution(resolution);
         self.camera = framing(&model);
+        self.follower.forget();
         self.editor = PoseEditor::new(model.skeleton.len());
         self.editor.selected = Some(self.joint);
         self.playback.playing = false;
@@ -342,6 +353,19 @@ impl WebApp {
             self.receive(result);
         }
 
+        if self.follow_root {
+            let root = self
+                .model
+                .skeleton
+                .rest_joints()
+                .first()
+                .copied()
+                .unwrap_or_default()
+                + self.editor.pose.root_translation;
+            self.follower.follow(&mut self.camera, root);
+        } else {
+            self.follower.forget();
+        }
         let before = self.editor.pose.clone();
         egui::Panel::left("controls")
             .resizable(false)
@@ -503,6 +527,23 @@ impl WebApp {
                 self.shading = if parts { Shading::Parts } else { Shading::Clay };
             }
         });
+        ui.horizontal(|ui| {
+            if ui
+                .button("Frame all")
+                .on_hover_text("fit the avatar in the view (key F)")
+                .clicked()
+            {
+                self.pending_view = Some(ViewAction::Frame);
+            }
+            if ui
+                .button("Reset view")
+                .on_hover_text("front view, framed (key Home)")
+                .clicked()
+            {
+                self.pending_view = Some(ViewAction::Reset);
+            }
+            ui.checkbox(&mut self.follow_root, "Follow root");
+        });
         ui.separator();
         ui.label(RichText::new("Mesh").strong());
         let s = &self.status;
@@ -522,11 +563,8 @@ impl WebApp {
     }
 
     fn view(&mut self, ui: &mut egui::Ui) {
-        let (rect, _response, painter) = view_area(ui, &mut self.camera);
-        self.status.view_rect = Some([rect.left(), rect.top(), rect.width(), rect.height()]);
-        let proj = Projector::new(&self.camera, rect);
-        if let Some(s) = &self.shown {
-            let (positions, _moved) = display_positions(
+        let displayed = self.shown.as_ref().map(|s| {
+            display_positions(
                 &self.model,
                 &s.mesh.positions,
                 &s.mesh.labels,
@@ -534,9 +572,34 @@ impl WebApp {
                 &s.frames,
                 &self.editor.pose,
             )
-            .unwrap_or_else(|| (s.mesh.positions.clone(), false));
+            .map_or_else(|| s.mesh.positions.clone(), |(p, _)| p)
+        });
+        let triangles: &[[u32; 3]] = self.shown.as_ref().map_or(&[], |s| &s.mesh.triangles);
+        let positions = displayed.as_deref().unwrap_or(&[]);
+        let surface = |ray| raycast(ray, positions, triangles);
+        let (rect, _response, painter, key_action) = view_area(ui, &mut self.camera, &surface);
+        self.status.view_rect = Some([rect.left(), rect.top(), rect.width(), rect.height()]);
+        if let Some(action) = self.pending_view.take().or(key_action) {
+            let joints = self
+                .model
+                .skeleton
+                .forward_kinematics(&self.editor.pose)
+                .map(|p| p.joints)
+                .unwrap_or_default();
+            let fit = displayed.as_deref().and_then(bounds).unwrap_or_else(|| {
+                let b = Aabb::body(&joints);
+                (b.min, b.max)
+            });
+            let aspect = rect.width() / rect.height().max(1.0);
+            match action {
+                ViewAction::Frame => self.camera.frame_box(fit.0, fit.1, aspect),
+                ViewAction::Reset => self.camera.reset(fit.0, fit.1, aspect),
+            }
+        }
+        let proj = Projector::new(&self.camera, rect);
+        if let (Some(s), Some(positions)) = (&self.shown, &displayed) {
             let mesh = shaded_mesh(
-                &positions,
+                positions,
                 &s.mesh.triangles,
                 &s.mesh.labels,
                 self.shading,
@@ -570,7 +633,7 @@ impl WebApp {
         painter.text(
             rect.left_bottom() + egui::vec2(8.0, -8.0),
             egui::Align2::LEFT_BOTTOM,
-            "drag: orbit · scroll: zoom",
+            CONTROLS_HINT,
             egui::FontId::proportional(12.0),
             Color32::from_gray(110),
         );
