@@ -1,7 +1,11 @@
 //! A real window: the `unif-viewer` binary under Xvfb (egui-wgpu on
 //! lavapipe in CI) in its screenshot mode poses the sample pose, waits for
 //! the refined mesh, saves the window as PNG and exits. The picture must
-//! hold the coloured body, the skeleton and the highlighted joint.
+//! hold the coloured body, the skeleton and the highlighted joint. The run
+//! starts without `XDG_RUNTIME_DIR` (as from a headless shell) and must
+//! print no `error` line: the binary gives itself a private runtime dir
+//! (see `unif_viewer::runtime_dir`). `UNIF_VIEWER_WINDOW_PNG=path` keeps
+//! a copy of the picture (how `docs/unif-viewer.png` is made).
 //! Skips (loudly) where `xvfb-run` is not installed.
 
 use std::process::{Command, Stdio};
@@ -29,20 +33,14 @@ fn the_window_under_xvfb_shows_the_posed_avatar() {
     )
     .unwrap();
     let png = dir.join("window.png");
-    let xdg = dir.join("xdg");
-    std::fs::create_dir_all(&xdg).unwrap();
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&xdg, std::fs::Permissions::from_mode(0o700)).unwrap();
-    }
     let mut child = Command::new("xvfb-run")
         .args(["-a", "-s", "-screen 0 1280x800x24"])
         .arg(env!("CARGO_BIN_EXE_unif-viewer"))
         .arg(&model_path)
         .args(["--cpu", "--res", "8", "--refine", "32", "--no-vsync"])
         .env("UNIF_VIEWER_SCREENSHOT", &png)
-        .env("XDG_RUNTIME_DIR", &xdg)
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("WAYLAND_DISPLAY")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -63,6 +61,16 @@ fn the_window_under_xvfb_shows_the_posed_avatar() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(status.success(), "viewer failed: {stdout}\n{stderr}");
     assert!(stdout.contains("wrote"), "{stdout}\n{stderr}");
+    // A successful run says nothing alarming (xvfb-run's own lines aside).
+    for line in stderr.lines() {
+        assert!(
+            !line.contains("XDG_RUNTIME_DIR") && !line.to_lowercase().contains("error"),
+            "a false error on a successful run: {line}\n{stderr}"
+        );
+    }
+    if let Some(keep) = std::env::var_os("UNIF_VIEWER_WINDOW_PNG") {
+        std::fs::copy(&png, keep).unwrap();
+    }
 
     let img = image::open(&png).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (1100, 720), "the window's inner size");
