@@ -435,8 +435,11 @@ impl ViewerApp {
             .resizable(true)
             .default_size(300.0)
             .show(ui, |ui| {
-                // Always-visible bar: the panel is taller than a 720-point
-                // window, and a hidden bar hides that Export is below.
+                // A solid, always-visible bar: the panel can be taller than
+                // the window (720 points with a motion loaded), and egui's
+                // default floating bar is invisible until hovered, which
+                // hides that Export is below.
+                ui.style_mut().spacing.scroll = egui::style::ScrollStyle::solid();
                 egui::ScrollArea::vertical()
                     .id_salt("controls_scroll")
                     .auto_shrink([false, false])
