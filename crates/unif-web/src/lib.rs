@@ -5,8 +5,9 @@
 //! poses it with sliders and plays built-in motions. Meshing runs on
 //! WebGPU compute (`shaders/union_sdf.wgsl`) when the browser has WebGPU;
 //! otherwise on the unif-core CPU evaluator at a lower resolution, with
-//! egui drawing through WebGL2. The page says which path runs, in its
-//! header and in a machine-readable status element (`#status`, JSON).
+//! egui drawing through WebGL2. The page says which path runs in its
+//! header, and the same for tests in a hidden machine-readable status
+//! element (`#status`, JSON).
 //!
 //! - [`meshing`]: non-blocking meshing jobs on either path.
 //! - [`app`]: the egui app (sliders, motion, 3-D view).

@@ -1,6 +1,7 @@
-//! What the page says about itself: a JSON record written into the
-//! `#status` element whenever it changes, so that a person sees the path
-//! that runs and a test reads it as text (no pixels needed for state).
+//! What the page says about itself: a JSON record written into the hidden
+//! `#status` element whenever it changes, so that a test (or a script)
+//! reads the state as text (no pixels needed for state). Visitors do not
+//! see it: the page's header says in words which path runs.
 
 use serde::Serialize;
 

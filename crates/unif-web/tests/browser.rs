@@ -6,7 +6,8 @@
 //! the avatar must render (view pixels differ from the background), a
 //! click on a pose slider must change the picture, and so must Play; on
 //! the CPU run a model opened through the page's file input replaces the
-//! demo and is meshed.
+//! demo and is meshed. The page's state is read from its `#status` JSON,
+//! which must not be visible to visitors.
 //!
 //! Skips loudly where Chromium or the built page is missing, except under
 //! `CI=true`, where that is a failure. Screenshots go to
@@ -312,6 +313,19 @@ fn run_mode(
     assert_eq!(
         ready["path"], expect_path,
         "{tag}: the page took another path: {ready}"
+    );
+    // The status JSON is for this test, not for visitors: present in the
+    // page but not rendered.
+    let shown = cdp.eval(
+        "(() => { const s = document.getElementById('status'); const r = s.getBoundingClientRect(); \
+         return { hidden: s.hidden, display: getComputedStyle(s).display, h: r.height, w: r.width }; })()",
+    );
+    assert!(
+        shown["hidden"] == true
+            && shown["display"] == "none"
+            && shown["h"].as_f64() == Some(0.0)
+            && shown["w"].as_f64() == Some(0.0),
+        "{tag}: the status JSON is visible to visitors: {shown}"
     );
     let banner = cdp.eval("document.getElementById('path').textContent");
     let want = if expect_path == "web_gpu" {
