@@ -265,7 +265,7 @@ fn pose_options(s: &SourceArgs) -> PoseOptions {
 fn load_source(path: &Path, model: &UnifModel, s: &SourceArgs) -> Result<PoseSet> {
     let set = load_poses(path, &model.skeleton, &pose_options(s))?;
     if let Some(r) = &set.retarget {
-        for line in r.to_string().lines() {
+        for line in r.lines() {
             eprintln!("{}: {line}", path.display());
         }
     }

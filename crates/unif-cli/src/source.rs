@@ -11,7 +11,9 @@ use unif_data::bvh::read_bvh;
 use unif_data::manifest::MANIFEST_FORMAT;
 use unif_data::pose_file::{POSE_FORMAT, read_pose_file};
 use unif_data::pose_npz::read_npz_poses;
-use unif_data::retarget::{JointMapFile, RetargetConfig, RetargetReport, retarget_bvh_with_report};
+use unif_data::retarget::{
+    JointMapFile, RetargetConfig, RetargetSummary, retarget_bvh_with_report,
+};
 
 /// Options of the BVH retargeting.
 #[derive(Debug, Clone, Default)]
@@ -36,7 +38,7 @@ pub struct PoseSet {
     /// other sources).
     pub clips: Vec<(String, std::ops::Range<usize>)>,
     /// What retargeting a BVH did (None for other sources).
-    pub retarget: Option<RetargetReport>,
+    pub retarget: Option<RetargetSummary>,
 }
 
 /// One frame of a pose source: a global index (across a manifest's clips)

@@ -288,10 +288,10 @@ mod tests {
             ["mixamorig:LeftHandThumb1", "mixamorig:RightHandThumb1"]
         );
         assert!(report.unmapped_smpl.is_empty());
-        let text_report = report.to_string();
-        assert!(
-            text_report.contains("0.01 m per BVH unit (inferred"),
-            "{text_report}"
+        let lines = report.lines();
+        assert_eq!(
+            lines[0],
+            "BVH scale: 0.01 m per unit (inferred from the rest poses)"
         );
         use crate::synthetic::motion::{Motion, pose_at};
         let mut worst = 0.0f32;

@@ -241,55 +241,6 @@ pub fn map_joints(
     Ok(map)
 }
 
-/// What [`retarget_bvh_with_report`] did: the scale and the joint mapping.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RetargetReport {
-    /// Metres per BVH unit that was used.
-    pub metres_per_unit: f32,
-    /// True when the scale was inferred from the rest poses (not given).
-    pub scale_inferred: bool,
-    /// (BVH joint, SMPL joint) pairs, in SMPL joint order.
-    pub mapped: Vec<(String, String)>,
-    /// BVH joints mapped to no SMPL joint (they still move their
-    /// descendants), in BVH order.
-    pub unmapped_bvh: Vec<String>,
-    /// SMPL joints no BVH joint maps to (they follow their parent).
-    pub unmapped_smpl: Vec<String>,
-}
-
-impl std::fmt::Display for RetargetReport {
-    /// Three lines: scale, mapped joints, unmapped joints.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let how = if self.scale_inferred {
-            "inferred from the rest poses"
-        } else {
-            "given"
-        };
-        let scale = format!("{:.6}", self.metres_per_unit);
-        let scale = scale.trim_end_matches('0').trim_end_matches('.');
-        writeln!(f, "scale: {scale} m per BVH unit ({how})")?;
-        let pairs: Vec<String> = self
-            .mapped
-            .iter()
-            .map(|(b, s)| format!("{b}→{s}"))
-            .collect();
-        writeln!(f, "mapped {} joints: {}", pairs.len(), pairs.join(", "))?;
-        let list = |v: &[String]| {
-            if v.is_empty() {
-                "none".to_string()
-            } else {
-                v.join(", ")
-            }
-        };
-        write!(
-            f,
-            "unmapped BVH joints: {}; SMPL joints without a BVH joint (follow their parent): {}",
-            list(&self.unmapped_bvh),
-            list(&self.unmapped_smpl)
-        )
-    }
-}
-
 /// The BVH motion as SMPL poses on `skeleton` (the SMPL tree).
 pub fn retarget_bvh(
     bvh: &Bvh,
@@ -300,13 +251,14 @@ pub fn retarget_bvh(
     retarget_bvh_with_report(bvh, skeleton, cfg, path).map(|(seq, _)| seq)
 }
 
-/// [`retarget_bvh`] and what it did (scale, mapped and unmapped joints).
+/// [`retarget_bvh`] and what it did (scale, mapped and unmapped joints),
+/// from one mapping.
 pub fn retarget_bvh_with_report(
     bvh: &Bvh,
     skeleton: &Skeleton,
     cfg: &RetargetConfig,
     path: &Path,
-) -> Result<(PoseSequence, RetargetReport), DataError> {
+) -> Result<(PoseSequence, RetargetSummary), DataError> {
     if !skeleton.is_smpl_tree() {
         return Err(DataError::Config(
             "BVH retargeting needs a model on the SMPL tree (24 joints)".into(),
@@ -365,23 +317,7 @@ pub fn retarget_bvh_with_report(
         poses,
     };
     seq.validate(path)?;
-    let report = RetargetReport {
-        metres_per_unit: scale,
-        scale_inferred: cfg.metres_per_unit.is_none(),
-        mapped: (0..SMPL_JOINT_COUNT)
-            .filter_map(|j| {
-                map[j].map(|k| (bvh.joints[k].name.clone(), SMPL_JOINT_NAMES[j].into()))
-            })
-            .collect(),
-        unmapped_bvh: (0..bvh.joints.len())
-            .filter(|k| !map.contains(&Some(*k)))
-            .map(|k| bvh.joints[k].name.clone())
-            .collect(),
-        unmapped_smpl: (0..SMPL_JOINT_COUNT)
-            .filter(|&j| map[j].is_none())
-            .map(|j| SMPL_JOINT_NAMES[j].to_string())
-            .collect(),
-    };
+    let report = summary_of(bvh, &map, scale, cfg);
     Ok((seq, report))
 }
 
@@ -461,7 +397,10 @@ impl RetargetSummary {
             }
         };
         vec![
-            format!("BVH scale: {} m per unit ({how})", self.metres_per_unit),
+            format!("BVH scale: {} m per unit ({how})", {
+                let s = format!("{:.6}", self.metres_per_unit);
+                s.trim_end_matches('0').trim_end_matches('.').to_string()
+            }),
             format!("mapped joints ({}): {}", pairs.len(), pairs.join(", ")),
             format!(
                 "unmapped BVH joints ({}, they still move their children): {}",
@@ -498,26 +437,33 @@ pub fn retarget_summary(
         cfg,
         path,
     )?;
-    let mapped = (0..SMPL_JOINT_COUNT)
-        .filter_map(|j| {
-            map[j].map(|k| (bvh.joints[k].name.clone(), SMPL_JOINT_NAMES[j].to_string()))
-        })
-        .collect();
-    let unmapped_bvh = (0..bvh.joints.len())
-        .filter(|k| !map.contains(&Some(*k)))
-        .map(|k| bvh.joints[k].name.clone())
-        .collect();
-    let unmapped_smpl = (0..SMPL_JOINT_COUNT)
-        .filter(|&j| map[j].is_none())
-        .map(|j| SMPL_JOINT_NAMES[j].to_string())
-        .collect();
-    Ok(RetargetSummary {
+    Ok(summary_of(bvh, &map, metres_per_unit, cfg))
+}
+
+/// The summary of a mapping and a scale.
+fn summary_of(
+    bvh: &Bvh,
+    map: &[Option<usize>; SMPL_JOINT_COUNT],
+    metres_per_unit: f32,
+    cfg: &RetargetConfig,
+) -> RetargetSummary {
+    RetargetSummary {
         metres_per_unit,
         scale_inferred: cfg.metres_per_unit.is_none(),
-        mapped,
-        unmapped_bvh,
-        unmapped_smpl,
-    })
+        mapped: (0..SMPL_JOINT_COUNT)
+            .filter_map(|j| {
+                map[j].map(|k| (bvh.joints[k].name.clone(), SMPL_JOINT_NAMES[j].to_string()))
+            })
+            .collect(),
+        unmapped_bvh: (0..bvh.joints.len())
+            .filter(|k| !map.contains(&Some(*k)))
+            .map(|k| bvh.joints[k].name.clone())
+            .collect(),
+        unmapped_smpl: (0..SMPL_JOINT_COUNT)
+            .filter(|&j| map[j].is_none())
+            .map(|j| SMPL_JOINT_NAMES[j].to_string())
+            .collect(),
+    }
 }
 
 #[cfg(test)]
