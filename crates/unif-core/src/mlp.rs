@@ -21,7 +21,68 @@ pub struct MlpArchitecture {
     pub softplus_beta: f32,
 }
 
+/// Widest layer (input, hidden or output) a stored architecture may have.
+pub const MAX_MLP_WIDTH: usize = 4096;
+/// Most hidden layers.
+pub const MAX_MLP_HIDDEN_LAYERS: usize = 64;
+/// Largest Softplus β.
+pub const MAX_SOFTPLUS_BETA: f32 = 1.0e4;
+
 impl MlpArchitecture {
+    /// Checks the architecture before anything of its size is allocated:
+    /// widths in 1..=[`MAX_MLP_WIDTH`], at most [`MAX_MLP_HIDDEN_LAYERS`]
+    /// hidden layers, skip layers in 1..=hidden count, each wider than the
+    /// input (the skip concatenates it), Softplus β finite in (0, 10⁴].
+    pub fn validate(&self) -> Result<(), String> {
+        for (key, w) in [
+            ("input_dim", self.input_dim),
+            ("output_dim", self.output_dim),
+        ] {
+            if !(1..=MAX_MLP_WIDTH).contains(&w) {
+                return Err(format!("{key} = {w} must be in 1..={MAX_MLP_WIDTH}"));
+            }
+        }
+        if self.hidden.len() > MAX_MLP_HIDDEN_LAYERS {
+            return Err(format!(
+                "{} hidden layers, at most {MAX_MLP_HIDDEN_LAYERS}",
+                self.hidden.len()
+            ));
+        }
+        if let Some((i, w)) = self
+            .hidden
+            .iter()
+            .enumerate()
+            .find(|(_, w)| !(1..=MAX_MLP_WIDTH).contains(*w))
+        {
+            return Err(format!("hidden[{i}] = {w} must be in 1..={MAX_MLP_WIDTH}"));
+        }
+        for (k, &l) in self.skip_layers.iter().enumerate() {
+            if l == 0 || l > self.hidden.len() {
+                return Err(format!(
+                    "skip_layers[{k}] = {l} must be in 1..={}",
+                    self.hidden.len()
+                ));
+            }
+            if self.skip_layers[..k].contains(&l) {
+                return Err(format!("skip_layers lists {l} twice"));
+            }
+            if self.hidden[l - 1] <= self.input_dim {
+                return Err(format!(
+                    "skip layer {l}: width {} must exceed the input {}",
+                    self.hidden[l - 1],
+                    self.input_dim
+                ));
+            }
+        }
+        let b = self.softplus_beta;
+        if !(b.is_finite() && b > 0.0 && b <= MAX_SOFTPLUS_BETA) {
+            return Err(format!(
+                "softplus_beta = {b} must be finite and in (0, {MAX_SOFTPLUS_BETA}]"
+            ));
+        }
+        Ok(())
+    }
+
     /// IGR's part network: input 7 (x̄ and z), 8 hidden layers of `width`,
     /// skip at layer 4, Softplus(100), 1 output.
     pub fn igr(input_dim: usize, width: usize) -> Self {
@@ -54,7 +115,8 @@ impl MlpArchitecture {
         (0..dims.len() - 1)
             .map(|l| {
                 let out = if self.skip_layers.contains(&(l + 1)) {
-                    dims[l + 1] - self.input_dim
+                    // `validate` refuses skips no wider than the input.
+                    dims[l + 1].saturating_sub(self.input_dim)
                 } else {
                     dims[l + 1]
                 };
@@ -126,6 +188,7 @@ impl GroupedMlp {
 
     /// Checks that every layer matches the architecture.
     pub fn check_shapes(&self) -> Result<(), String> {
+        self.arch.validate()?;
         let dims = self.arch.layer_dims();
         if dims.len() != self.layers.len() {
             return Err(format!(

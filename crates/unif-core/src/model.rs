@@ -29,6 +29,22 @@ pub struct ModelOptions {
     pub aps_weight_gradient: WeightGradient,
 }
 
+/// Largest soft-union sharpness k, per metre.
+pub const MAX_UNION_K: f32 = 1.0e6;
+
+impl ModelOptions {
+    /// `union_k` finite in (0, 10⁶] per metre (k ≤ 0 has no surface).
+    pub fn validate(&self) -> Result<(), String> {
+        let k = self.union_k;
+        if !(k.is_finite() && k > 0.0 && k <= MAX_UNION_K) {
+            return Err(format!(
+                "options.union_k = {k} must be finite and in (0, {MAX_UNION_K}] per metre"
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for ModelOptions {
     fn default() -> Self {
         Self {
@@ -74,6 +90,24 @@ impl UnifModel {
 
     /// Checks that all shapes agree with each other.
     pub fn validate(&self) -> Result<(), ModelError> {
+        self.parts
+            .check_against(&self.skeleton)
+            .map_err(|e| ModelError::Shape(format!("parts: {e}")))?;
+        self.options.validate().map_err(ModelError::Shape)?;
+        for (i, p) in self.pair_params.iter().enumerate() {
+            if !(p.alpha.is_finite() && p.alpha > 0.0) {
+                return Err(ModelError::Shape(format!(
+                    "pair_params[{i}].alpha = {} must be finite and > 0",
+                    p.alpha
+                )));
+            }
+            if !p.beta.is_finite() {
+                return Err(ModelError::Shape(format!(
+                    "pair_params[{i}].beta = {} must be finite",
+                    p.beta
+                )));
+            }
+        }
         let parts = self.part_count();
         self.sdf
             .check_shapes()

@@ -5,7 +5,15 @@
 //! Layout (little-endian): magic `b"UNIFMDL\0"` (8 bytes), format version
 //! `u32`, header length `u32`, the header as UTF-8 JSON, zero padding to a
 //! multiple of 4, then the weights as `f32`. The header lists every tensor by
-//! name with its shape and offset (in floats) into the weight block.
+//! name with its shape and offset (in floats) into the weight block; the
+//! tensors tile the block exactly. Version 2 (written since) ends with the
+//! CRC-32 (IEEE) of every byte before it, as a `u32`; version 1 has no
+//! checksum and is still read, with a warning. Nothing may follow.
+//!
+//! Everything the constructors check is checked on load, through the same
+//! code: the skeleton deserialises through [`Skeleton::new`], the part table
+//! must equal what [`PartTable::new`] builds, and [`UnifModel::validate`]
+//! checks shapes, options, Competing Parts parameters and finiteness.
 
 use serde::{Deserialize, Serialize};
 
@@ -16,7 +24,12 @@ use crate::parts::PartTable;
 use crate::skeleton::Skeleton;
 
 pub const MAGIC: &[u8; 8] = b"UNIFMDL\0";
-pub const FORMAT_VERSION: u32 = 1;
+/// The version [`encode`] writes.
+pub const FORMAT_VERSION: u32 = 2;
+/// The oldest version [`decode`] still reads (no checksum).
+pub const OLDEST_READ_VERSION: u32 = 1;
+/// Largest header, bytes.
+pub const MAX_HEADER_BYTES: usize = 16 << 20;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ModelFileError {
@@ -25,13 +38,21 @@ pub enum ModelFileError {
     #[error("model file is truncated: {0}")]
     Truncated(String),
     #[error(
-        "model file format version {0} is not supported (this build reads version {FORMAT_VERSION})"
+        "model file format version {0} is not supported (this build reads versions \
+         {OLDEST_READ_VERSION} to {FORMAT_VERSION})"
     )]
     Version(u32),
     #[error("model file header is not valid: {0}")]
     Header(#[from] serde_json::Error),
     #[error("model file is inconsistent: {0}")]
     Inconsistent(String),
+    #[error(
+        "model file is corrupt: checksum {stored:#010x} stored, {computed:#010x} computed \
+         (a changed byte in the header or the weights)"
+    )]
+    Checksum { stored: u32, computed: u32 },
+    #[error("model file has {0} bytes after its end (trailing data)")]
+    TrailingBytes(usize),
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -56,6 +77,54 @@ struct Header {
     metadata: serde_json::Value,
 }
 
+/// A decoded model file.
+#[derive(Debug, Clone)]
+pub struct DecodedModel {
+    pub model: UnifModel,
+    pub metadata: serde_json::Value,
+    /// The file's format version.
+    pub version: u32,
+    /// Things the caller should tell the user (e.g. an old version without
+    /// a checksum); the library prints nothing.
+    pub warnings: Vec<String>,
+}
+
+const fn crc_table() -> [u32; 256] {
+    let mut t = [0u32; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+}
+
+static CRC_TABLE: [u32; 256] = crc_table();
+
+/// CRC-32 (IEEE 802.3, as in zip and PNG) of `bytes`.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    crc32_update(0, bytes)
+}
+
+/// Continues a CRC-32: `crc32_update(crc32(a), b) == crc32(a ++ b)`.
+pub fn crc32_update(crc: u32, bytes: &[u8]) -> u32 {
+    let mut c = !crc;
+    for &b in bytes {
+        c = CRC_TABLE[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8);
+    }
+    !c
+}
+
 fn push_mlp(prefix: &str, m: &GroupedMlp, tensors: &mut Vec<TensorEntry>, data: &mut Vec<f32>) {
     for (l, layer) in m.layers.iter().enumerate() {
         tensors.push(TensorEntry {
@@ -73,7 +142,8 @@ fn push_mlp(prefix: &str, m: &GroupedMlp, tensors: &mut Vec<TensorEntry>, data: 
     }
 }
 
-/// Serialises a model and free-form metadata (e.g. the training config).
+/// Serialises a model and free-form metadata (e.g. the training config),
+/// as format version [`FORMAT_VERSION`] with its checksum.
 pub fn encode(model: &UnifModel, metadata: serde_json::Value) -> Vec<u8> {
     let mut tensors = Vec::new();
     let mut data = Vec::new();
@@ -90,7 +160,7 @@ pub fn encode(model: &UnifModel, metadata: serde_json::Value) -> Vec<u8> {
         metadata,
     };
     let json = serde_json::to_vec(&header).expect("header serialises");
-    let mut out = Vec::with_capacity(16 + json.len() + 4 * data.len() + 4);
+    let mut out = Vec::with_capacity(16 + json.len() + 4 * data.len() + 8);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&(json.len() as u32).to_le_bytes());
@@ -101,6 +171,8 @@ pub fn encode(model: &UnifModel, metadata: serde_json::Value) -> Vec<u8> {
     for v in data {
         out.extend_from_slice(&v.to_le_bytes());
     }
+    let crc = crc32(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
     out
 }
 
@@ -111,28 +183,85 @@ fn read_u32(bytes: &[u8], at: usize) -> Result<u32, ModelFileError> {
         .ok_or_else(|| ModelFileError::Truncated(format!("no 4 bytes at offset {at}")))
 }
 
+fn inconsistent(m: impl Into<String>) -> ModelFileError {
+    ModelFileError::Inconsistent(m.into())
+}
+
+/// Number of floats a tensor of `shape` holds (None on overflow).
+fn shape_len(shape: &[usize]) -> Option<usize> {
+    shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d))
+}
+
+/// Checks that the tensors tile `0..floats` exactly (no gap, overlap or
+/// overrun) and that names are unique.
+fn check_tiling(tensors: &[TensorEntry], floats: usize) -> Result<(), ModelFileError> {
+    let mut spans = Vec::with_capacity(tensors.len());
+    for t in tensors {
+        let len = shape_len(&t.shape).ok_or_else(|| {
+            inconsistent(format!("tensor '{}' shape {:?} overflows", t.name, t.shape))
+        })?;
+        let end = t.offset.checked_add(len).ok_or_else(|| {
+            inconsistent(format!("tensor '{}' offset {} overflows", t.name, t.offset))
+        })?;
+        spans.push((t.offset, end, t.name.as_str()));
+    }
+    spans.sort_unstable();
+    let mut at = 0usize;
+    for &(start, end, name) in &spans {
+        if start != at {
+            return Err(inconsistent(format!(
+                "tensor '{name}' starts at float {start}, expected {at} (gap or overlap)"
+            )));
+        }
+        at = end;
+    }
+    if at > floats {
+        return Err(ModelFileError::Truncated(format!(
+            "the tensors need {at} floats, the weight block holds {floats}"
+        )));
+    }
+    if at < floats {
+        return Err(ModelFileError::TrailingBytes(4 * (floats - at)));
+    }
+    let mut names: Vec<&str> = tensors.iter().map(|t| t.name.as_str()).collect();
+    names.sort_unstable();
+    if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+        return Err(inconsistent(format!("tensor '{}' is listed twice", w[0])));
+    }
+    Ok(())
+}
+
 fn take_mlp(
     prefix: &str,
     arch: MlpArchitecture,
     parts: usize,
     tensors: &[TensorEntry],
-    data: &[f32],
+    data: &[u8],
 ) -> Result<GroupedMlp, ModelFileError> {
+    arch.validate()
+        .map_err(|e| inconsistent(format!("{prefix}_arch: {e}")))?;
     let find = |name: String, shape: Vec<usize>| -> Result<Vec<f32>, ModelFileError> {
         let t = tensors
             .iter()
             .find(|t| t.name == name)
-            .ok_or_else(|| ModelFileError::Inconsistent(format!("tensor '{name}' is missing")))?;
+            .ok_or_else(|| inconsistent(format!("tensor '{name}' is missing")))?;
         if t.shape != shape {
-            return Err(ModelFileError::Inconsistent(format!(
+            return Err(inconsistent(format!(
                 "tensor '{name}' has shape {:?}, expected {shape:?}",
                 t.shape
             )));
         }
-        let len: usize = shape.iter().product();
-        data.get(t.offset..t.offset + len)
-            .map(|s| s.to_vec())
-            .ok_or_else(|| ModelFileError::Truncated(format!("tensor '{name}' runs past the end")))
+        // The tiling check bounds offset + len by the block.
+        let len = shape_len(&shape).expect("checked by the tiling");
+        let bytes = data
+            .get(4 * t.offset..4 * (t.offset + len))
+            .ok_or_else(|| {
+                ModelFileError::Truncated(format!("tensor '{name}' runs past the end"))
+            })?;
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect())
     };
     let layers = arch
         .layer_dims()
@@ -154,8 +283,17 @@ fn take_mlp(
     })
 }
 
-/// Parses a model file; returns the model and its metadata.
+/// Parses a model file; returns the model and its metadata. Warnings (an
+/// old version without a checksum) are dropped: use [`decode_file`] to get
+/// them.
 pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileError> {
+    decode_file(bytes).map(|d| (d.model, d.metadata))
+}
+
+/// Parses and checks a model file: magic, version, checksum (version 2),
+/// exact length, header, tensor tiling, and everything
+/// [`UnifModel::validate`] checks.
+pub fn decode_file(bytes: &[u8]) -> Result<DecodedModel, ModelFileError> {
     if bytes.len() < 16 {
         return Err(ModelFileError::Truncated(format!(
             "only {} bytes",
@@ -166,34 +304,73 @@ pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileE
         return Err(ModelFileError::BadMagic);
     }
     let version = read_u32(bytes, 8)?;
-    if version != FORMAT_VERSION {
+    if !(OLDEST_READ_VERSION..=FORMAT_VERSION).contains(&version) {
         return Err(ModelFileError::Version(version));
     }
+    let mut warnings = Vec::new();
+    let bytes = if version >= 2 {
+        let n = bytes.len();
+        if n < 20 {
+            return Err(ModelFileError::Truncated(format!("only {n} bytes")));
+        }
+        let (body, tail) = bytes.split_at(n - 4);
+        let stored = u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]]);
+        let computed = crc32(body);
+        if stored != computed {
+            return Err(ModelFileError::Checksum { stored, computed });
+        }
+        body
+    } else {
+        warnings.push(format!(
+            "model file format version {version} has no checksum, so corruption cannot be \
+             detected; re-export it (unif-train writes version {FORMAT_VERSION})"
+        ));
+        bytes
+    };
     let header_len = read_u32(bytes, 12)? as usize;
+    if header_len > MAX_HEADER_BYTES {
+        return Err(inconsistent(format!(
+            "header of {header_len} bytes is larger than the limit of {MAX_HEADER_BYTES}"
+        )));
+    }
     let json = bytes.get(16..16 + header_len).ok_or_else(|| {
         ModelFileError::Truncated(format!("header of {header_len} bytes is cut off"))
     })?;
-    let header: Header = serde_json::from_slice(json)?;
     let start = (16 + header_len).div_ceil(4) * 4;
-    let body = bytes.get(start..).unwrap_or(&[]);
+    let padding = bytes.get(16 + header_len..start).ok_or_else(|| {
+        ModelFileError::Truncated("the padding after the header is cut off".into())
+    })?;
+    if padding.iter().any(|&b| b != 0) {
+        return Err(inconsistent("the padding after the header is not zero"));
+    }
+    let header: Header = serde_json::from_slice(json)?;
+    let body = &bytes[start..];
     if body.len() % 4 != 0 {
         return Err(ModelFileError::Truncated(
             "weight block is not a whole number of floats".into(),
         ));
     }
-    let data: Vec<f32> = body
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
+    check_tiling(&header.tensors, body.len() / 4)?;
+    header
+        .parts
+        .check_against(&header.skeleton)
+        .map_err(|e| inconsistent(format!("parts: {e}")))?;
     let parts = header.parts.part_count();
-    let sdf = take_mlp("sdf", header.sdf_arch, parts, &header.tensors, &data)?;
+    let sdf = take_mlp("sdf", header.sdf_arch, parts, &header.tensors, body)?;
     let projector = take_mlp(
         "projector",
         header.projector_arch,
         parts,
         &header.tensors,
-        &data,
+        body,
     )?;
+    let used: usize = 2 * (sdf.layers.len() + projector.layers.len());
+    if header.tensors.len() != used {
+        return Err(inconsistent(format!(
+            "{} tensors listed, the architectures use {used}",
+            header.tensors.len()
+        )));
+    }
     let model = UnifModel {
         skeleton: header.skeleton,
         parts: header.parts,
@@ -205,7 +382,12 @@ pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileE
     model
         .validate()
         .map_err(|e| ModelFileError::Inconsistent(e.to_string()))?;
-    Ok((model, header.metadata))
+    Ok(DecodedModel {
+        model,
+        metadata: header.metadata,
+        version,
+        warnings,
+    })
 }
 
 #[cfg(test)]
@@ -213,14 +395,105 @@ mod tests {
     use super::*;
     use crate::model::tests::random_model;
 
+    /// Splits a version-2 file into its header JSON and weight bytes.
+    fn parts_of(bytes: &[u8]) -> (serde_json::Value, Vec<u8>) {
+        let hlen = read_u32(bytes, 12).unwrap() as usize;
+        let header = serde_json::from_slice(&bytes[16..16 + hlen]).unwrap();
+        let start = (16 + hlen).div_ceil(4) * 4;
+        (header, bytes[start..bytes.len() - 4].to_vec())
+    }
+
+    /// Writes a file of `version` from a header and weights (with a
+    /// checksum for version ≥ 2).
+    pub(crate) fn assemble(version: u32, header: &serde_json::Value, weights: &[u8]) -> Vec<u8> {
+        let json = serde_json::to_vec(header).unwrap();
+        let mut out = MAGIC.to_vec();
+        out.extend_from_slice(&version.to_le_bytes());
+        out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        out.extend_from_slice(&json);
+        while out.len() % 4 != 0 {
+            out.push(0);
+        }
+        out.extend_from_slice(weights);
+        if version >= 2 {
+            let c = crc32(&out);
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+        out
+    }
+
+    /// A valid file with its header edited by `f` (checksum recomputed).
+    fn edited(f: impl FnOnce(&mut serde_json::Value)) -> Vec<u8> {
+        let bytes = encode(&random_model(73, 100.0), serde_json::Value::Null);
+        let (mut h, w) = parts_of(&bytes);
+        f(&mut h);
+        assemble(FORMAT_VERSION, &h, &w)
+    }
+
+    fn err_of(bytes: &[u8]) -> String {
+        decode_file(bytes).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn crc32_matches_the_standard_check_value() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32_update(crc32(b"1234"), b"56789"), 0xCBF4_3926);
+        assert_eq!(crc32(b""), 0);
+    }
+
     #[test]
     fn round_trip_is_exact() {
         let m = random_model(71, 100.0);
         let meta = serde_json::json!({"epoch": 12, "units": "metres"});
         let bytes = encode(&m, meta.clone());
-        let (back, meta_back) = decode(&bytes).unwrap();
-        assert_eq!(back, m);
-        assert_eq!(meta_back, meta);
+        let d = decode_file(&bytes).unwrap();
+        assert_eq!(d.model, m);
+        assert_eq!(d.metadata, meta);
+        assert_eq!(d.version, FORMAT_VERSION);
+        assert!(d.warnings.is_empty());
+        // A re-assembled file (header re-serialised) decodes to the same.
+        let (h, w) = parts_of(&bytes);
+        assert_eq!(decode_file(&assemble(2, &h, &w)).unwrap().model, m);
+    }
+
+    #[test]
+    fn every_flipped_byte_is_detected() {
+        let bytes = encode(&random_model(74, 100.0), serde_json::json!({"k": 1}));
+        // Every byte of the header's start, then ~300 spread over the rest
+        // (each decode checksums the whole file).
+        let stride = (bytes.len() / 300).max(1);
+        let positions: Vec<usize> = (0..bytes.len().min(600))
+            .chain((600..bytes.len()).step_by(stride))
+            .chain([bytes.len() - 1])
+            .collect();
+        for (k, &i) in positions.iter().enumerate() {
+            let flip = [0x01u8, 0x80, 0x10][k % 3];
+            let mut bad = bytes.clone();
+            bad[i] ^= flip;
+            assert!(
+                decode_file(&bad).is_err(),
+                "flip {flip:#x} at byte {i} was accepted"
+            );
+        }
+    }
+
+    #[test]
+    fn version_1_files_load_with_a_warning() {
+        let m = random_model(75, 100.0);
+        let (h, w) = parts_of(&encode(&m, serde_json::Value::Null));
+        let d = decode_file(&assemble(1, &h, &w)).unwrap();
+        assert_eq!(d.model, m);
+        assert_eq!(d.version, 1);
+        assert!(d.warnings[0].contains("no checksum"), "{:?}", d.warnings);
+        // The shipped demo model (the web demo embeds it) is version 1.
+        let demo = include_bytes!("../../../assets/demo.unif");
+        let d = decode_file(demo).unwrap();
+        assert_eq!(d.version, 1);
+        assert_eq!(d.warnings.len(), 1);
+        // Trailing data after a version 1 weight block is refused.
+        let mut long = assemble(1, &h, &w);
+        long.extend_from_slice(&[0; 4]);
+        assert!(err_of(&long).contains("after its end"), "{}", err_of(&long));
     }
 
     #[test]
@@ -228,21 +501,122 @@ mod tests {
         let m = random_model(72, 100.0);
         let bytes = encode(&m, serde_json::Value::Null);
         assert!(matches!(
-            decode(&bytes[..10]),
+            decode_file(&bytes[..10]),
             Err(ModelFileError::Truncated(_))
         ));
         assert!(matches!(
-            decode(&bytes[..bytes.len() - 8]),
-            Err(ModelFileError::Truncated(_))
+            decode_file(&bytes[..bytes.len() - 8]),
+            Err(ModelFileError::Checksum { .. })
         ));
         let mut bad = bytes.clone();
         bad[0] = b'X';
-        assert!(matches!(decode(&bad), Err(ModelFileError::BadMagic)));
+        assert!(matches!(decode_file(&bad), Err(ModelFileError::BadMagic)));
         let mut bad = bytes.clone();
         bad[8] = 9;
-        assert!(matches!(decode(&bad), Err(ModelFileError::Version(9))));
-        let mut bad = bytes.clone();
-        bad[20] = b'}';
-        assert!(matches!(decode(&bad), Err(ModelFileError::Header(_))));
+        assert!(matches!(decode_file(&bad), Err(ModelFileError::Version(9))));
+        let (h, w) = parts_of(&bytes);
+        // Trailing bytes, checksum recomputed over them.
+        let mut more = w.clone();
+        more.extend_from_slice(&[0; 8]);
+        assert!(matches!(
+            decode_file(&assemble(2, &h, &more)),
+            Err(ModelFileError::TrailingBytes(8))
+        ));
+        // Missing floats.
+        assert!(matches!(
+            decode_file(&assemble(2, &h, &w[..w.len() - 4])),
+            Err(ModelFileError::Truncated(_))
+        ));
+        // Junk after the checksum.
+        let mut junk = bytes.clone();
+        junk.push(0);
+        assert!(decode_file(&junk).is_err());
+    }
+
+    #[test]
+    fn crafted_headers_are_refused_naming_the_problem() {
+        let cases: Vec<(Box<dyn FnOnce(&mut serde_json::Value)>, &str)> = vec![
+            (
+                Box::new(|h| h["skeleton"]["parents"][5] = 9.into()),
+                "not an earlier joint",
+            ),
+            (
+                Box::new(|h| h["skeleton"]["parents"][0] = 0.into()),
+                "must be the root",
+            ),
+            (
+                Box::new(|h| {
+                    h["skeleton"]["names"].as_array_mut().unwrap().pop();
+                }),
+                "must agree",
+            ),
+            (
+                Box::new(|h| h["skeleton"]["rest_joints"][3][1] = 1e39.into()),
+                "header is not valid",
+            ),
+            (
+                Box::new(|h| h["parts"]["part_joint"][2] = 23.into()),
+                "part table",
+            ),
+            (
+                Box::new(|h| h["parts"]["groups"][1][0]["pair"] = 999.into()),
+                "part table",
+            ),
+            (
+                Box::new(|h| {
+                    h["parts"]["joint_part"].as_array_mut().unwrap().pop();
+                }),
+                "joints",
+            ),
+            (
+                Box::new(|h| h["options"]["union_k"] = 0.0.into()),
+                "union_k",
+            ),
+            (
+                Box::new(|h| h["options"]["union_k"] = (-5.0).into()),
+                "union_k",
+            ),
+            (
+                Box::new(|h| h["sdf_arch"]["softplus_beta"] = 0.0.into()),
+                "softplus_beta",
+            ),
+            (
+                Box::new(|h| h["sdf_arch"]["hidden"][0] = 100000.into()),
+                "hidden[0]",
+            ),
+            (
+                Box::new(|h| h["sdf_arch"]["skip_layers"][0] = 99.into()),
+                "skip_layers",
+            ),
+            (
+                Box::new(|h| h["projector_arch"]["input_dim"] = 0.into()),
+                "input_dim",
+            ),
+            (
+                Box::new(|h| h["pair_params"][0]["alpha"] = (-1.0).into()),
+                "alpha",
+            ),
+            (
+                Box::new(|h| h["tensors"][0]["shape"] = serde_json::json!([usize::MAX, 2, 2])),
+                "overflows",
+            ),
+            (
+                Box::new(|h| h["tensors"][1]["offset"] = 3.into()),
+                "gap or overlap",
+            ),
+            (
+                Box::new(|h| h["tensors"][0]["name"] = "sdf.0.bias".into()),
+                "listed twice",
+            ),
+        ];
+        for (i, (f, want)) in cases.into_iter().enumerate() {
+            let e = err_of(&edited(f));
+            assert!(e.contains(want), "case {i}: '{e}' lacks '{want}'");
+        }
+        // A non-finite weight is refused too.
+        let bytes = encode(&random_model(76, 100.0), serde_json::Value::Null);
+        let (h, mut w) = parts_of(&bytes);
+        w[8..12].copy_from_slice(&f32::NAN.to_le_bytes());
+        assert!(err_of(&assemble(2, &h, &w)).contains("non-finite"));
     }
 }

@@ -62,6 +62,12 @@ pub enum PartError {
         "joint {joint} is kept but its parent {parent} is dropped; only leaf chains may be dropped"
     )]
     KeptUnderDropped { joint: usize, parent: usize },
+    #[error("the part table lists {got} joints, the skeleton has {expected}")]
+    JointCount { expected: usize, got: usize },
+    #[error(
+        "the part table does not match the one its skeleton and dropped joints {dropped:?} give"
+    )]
+    Mismatch { dropped: Vec<usize> },
     #[error(transparent)]
     Skeleton(#[from] SkeletonError),
 }
@@ -141,6 +147,31 @@ impl PartTable {
             groups,
             pairs,
         })
+    }
+
+    /// Joints that own no part.
+    pub fn dropped_joints(&self) -> Vec<usize> {
+        (0..self.joint_part.len())
+            .filter(|&j| self.joint_part[j].is_none())
+            .collect()
+    }
+
+    /// Checks a stored table (e.g. read from a file) against `skeleton`: it
+    /// must be exactly what [`PartTable::new`] builds from the skeleton and
+    /// the table's dropped joints, so every index in it is in range.
+    pub fn check_against(&self, skeleton: &Skeleton) -> Result<(), PartError> {
+        if self.joint_part.len() != skeleton.len() {
+            return Err(PartError::JointCount {
+                expected: skeleton.len(),
+                got: self.joint_part.len(),
+            });
+        }
+        let dropped = self.dropped_joints();
+        let rebuilt = Self::new(skeleton, &dropped)?;
+        if &rebuilt != self {
+            return Err(PartError::Mismatch { dropped });
+        }
+        Ok(())
     }
 
     /// The SMPL table: 20 parts, joints 10, 11, 22, 23 dropped.

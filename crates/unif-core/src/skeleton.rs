@@ -12,6 +12,9 @@ use crate::rotation::{axis_angle_from_matrix, rodrigues};
 /// Number of joints of the SMPL skeleton.
 pub const SMPL_JOINT_COUNT: usize = 24;
 
+/// Most joints of a skeleton (the part table is quadratic in them).
+pub const MAX_JOINTS: usize = 1024;
+
 /// SMPL joint names, in index order.
 pub const SMPL_JOINT_NAMES: [&str; SMPL_JOINT_COUNT] = [
     "pelvis",
@@ -101,6 +104,8 @@ pub const SMPL_MEAN_REST_JOINTS: [[f32; 3]; SMPL_JOINT_COUNT] = [
 pub enum SkeletonError {
     #[error("skeleton has no joints")]
     Empty,
+    #[error("skeleton has {0} joints, more than the limit of {MAX_JOINTS}")]
+    TooManyJoints(usize),
     #[error(
         "skeleton lists {names} names, {parents} parents and {rest} rest joints; they must agree"
     )]
@@ -132,12 +137,31 @@ pub enum SkeletonError {
 }
 
 /// A kinematic tree: joint names, parents (each before its children) and
-/// rest-pose joint positions in metres.
+/// rest-pose joint positions in metres. Deserialising goes through
+/// [`Skeleton::new`], so a stored skeleton is checked like a built one.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "SkeletonFields")]
 pub struct Skeleton {
     names: Vec<String>,
     parents: Vec<Option<usize>>,
     rest_joints: Vec<Vec3>,
+}
+
+/// The serialised fields of a [`Skeleton`], before validation.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SkeletonFields {
+    names: Vec<String>,
+    parents: Vec<Option<usize>>,
+    rest_joints: Vec<Vec3>,
+}
+
+impl TryFrom<SkeletonFields> for Skeleton {
+    type Error = SkeletonError;
+
+    fn try_from(f: SkeletonFields) -> Result<Self, SkeletonError> {
+        Skeleton::new(f.names, f.parents, f.rest_joints)
+    }
 }
 
 impl Skeleton {
@@ -150,6 +174,9 @@ impl Skeleton {
     ) -> Result<Self, SkeletonError> {
         if names.is_empty() {
             return Err(SkeletonError::Empty);
+        }
+        if names.len() > MAX_JOINTS {
+            return Err(SkeletonError::TooManyJoints(names.len()));
         }
         if names.len() != parents.len() || names.len() != rest_joints.len() {
             return Err(SkeletonError::LengthMismatch {

@@ -16,6 +16,7 @@ use std::path::Path;
 use glam::{Mat3, Vec3};
 
 use crate::error::DataError;
+use crate::input::limits::{MAX_BVH_DEPTH, MAX_BVH_FRAMES, MAX_BVH_JOINTS, MAX_BVH_VALUES};
 
 /// One channel of a joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -142,7 +143,7 @@ pub fn parse_bvh(text: &str, path: &Path) -> Result<Bvh, DataError> {
     }
     let mut joints = Vec::new();
     let mut values = 0usize;
-    parse_joint(&mut t, None, &mut joints, &mut values)?;
+    parse_joint(&mut t, None, 1, &mut joints, &mut values)?;
     if let Some(&(w, line)) = t.items.get(t.next) {
         return Err(t.err(
             line,
@@ -176,10 +177,29 @@ fn find_motion(text: &str) -> Option<usize> {
 fn parse_joint(
     t: &mut Tokens<'_>,
     parent: Option<usize>,
+    depth: usize,
     joints: &mut Vec<BvhJoint>,
     values: &mut usize,
 ) -> Result<(), DataError> {
     let (name, line) = t.take("a joint name")?;
+    if depth > MAX_BVH_DEPTH {
+        return Err(t.err(
+            line,
+            format!(
+                "joint '{name}' is nested {depth} deep, more than the limit of {MAX_BVH_DEPTH} \
+                 (see docs/limits.md)"
+            ),
+        ));
+    }
+    if joints.len() >= MAX_BVH_JOINTS {
+        return Err(t.err(
+            line,
+            format!(
+                "joint '{name}' is one more than the limit of {MAX_BVH_JOINTS} joints \
+                 (see docs/limits.md)"
+            ),
+        ));
+    }
     if name == "{" {
         return Err(t.err(line, "joint has no name"));
     }
@@ -241,7 +261,7 @@ fn parse_joint(
         let (w, line) = t.take("'JOINT', 'End Site' or '}'")?;
         match w.to_ascii_uppercase().as_str() {
             "}" => return Ok(()),
-            "JOINT" => parse_joint(t, Some(index), joints, values)?,
+            "JOINT" => parse_joint(t, Some(index), depth + 1, joints, values)?,
             "END" => {
                 t.expect("Site")?;
                 t.expect("{")?;
@@ -308,6 +328,24 @@ fn parse_motion(
             format!("frame count '{count}' is not a whole number"),
         )
     })?;
+    if count > MAX_BVH_FRAMES {
+        return Err(err(
+            fline,
+            format!(
+                "'Frames: {count}' is more than the limit of {MAX_BVH_FRAMES} frames \
+                 (see docs/limits.md)"
+            ),
+        ));
+    }
+    if count.saturating_mul(values) > MAX_BVH_VALUES {
+        return Err(err(
+            fline,
+            format!(
+                "'Frames: {count}' × {values} channels is more than the limit of \
+                 {MAX_BVH_VALUES} values (see docs/limits.md)"
+            ),
+        ));
+    }
     let (tline, dt) = header("Frame Time:")?;
     let dt: f32 = dt
         .parse()
@@ -315,7 +353,8 @@ fn parse_motion(
     if !(dt.is_finite() && dt > 0.0) {
         return Err(err(tline, format!("frame time must be > 0 s, got {dt}")));
     }
-    let mut frames = Vec::with_capacity(count);
+    // Never trust the count for preallocation beyond the lines present.
+    let mut frames = Vec::with_capacity(count.min(text.len() / 2 + 1));
     for (line, l) in lines {
         let f = frames.len();
         if f == count {
@@ -362,7 +401,11 @@ fn parse_motion(
 
 /// Reads and parses a BVH file.
 pub fn read_bvh(path: &Path) -> Result<Bvh, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+    let text = crate::input::read_text(
+        path,
+        crate::input::limits::MAX_MOTION_FILE_BYTES,
+        "BVH file",
+    )?;
     parse_bvh(&text, path)
 }
 

@@ -21,6 +21,7 @@ pub mod bvh;
 pub mod cape;
 pub mod clothseq;
 pub mod error;
+pub mod input;
 pub mod manifest;
 pub mod mesh;
 pub mod normals;

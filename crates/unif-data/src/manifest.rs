@@ -98,8 +98,14 @@ pub struct Manifest {
 impl Manifest {
     /// Reads and checks a manifest (format, version, counts, finiteness).
     pub fn read(path: &Path) -> Result<Self, DataError> {
-        let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
-        let m: Manifest = serde_json::from_str(&text)
+        let text =
+            crate::input::read_text(path, crate::input::limits::MAX_DOCUMENT_BYTES, "manifest")?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and checks manifest text (`path` names it in errors).
+    pub fn parse(text: &str, path: &Path) -> Result<Self, DataError> {
+        let m: Manifest = serde_json::from_str(text)
             .map_err(|e| DataError::malformed(path, "manifest JSON", e.to_string()))?;
         m.check(path)?;
         Ok(m)
@@ -138,6 +144,25 @@ impl Manifest {
         if total == 0 {
             return Err(bad("the sequence has no frames".into()));
         }
+        if total > crate::input::limits::MAX_SEQUENCE_FRAMES {
+            return Err(bad(format!(
+                "{total} frames, more than the limit of {} (see docs/limits.md)",
+                crate::input::limits::MAX_SEQUENCE_FRAMES
+            )));
+        }
+        unif_core::Skeleton::new(
+            self.skeleton.joint_names.clone(),
+            self.skeleton.parents.clone(),
+            self.skeleton
+                .rest_joints_m
+                .iter()
+                .map(|&r| glam::Vec3::from(r))
+                .collect(),
+        )
+        .map_err(|e| DataError::Skeleton {
+            path: path.to_path_buf(),
+            source: e,
+        })?;
         for (j, r) in self.skeleton.rest_joints_m.iter().enumerate() {
             if !r.iter().all(|x| x.is_finite()) {
                 return Err(bad(format!("rest joint {j} is not finite")));
@@ -163,6 +188,22 @@ impl Manifest {
                     return Err(bad(format!(
                         "frame '{}' of clip '{}' has a non-finite pose",
                         f.name, clip.name
+                    )));
+                }
+                let too_big = f.pose.iter().any(|a| {
+                    glam::Vec3::from(*a).length() > crate::input::limits::MAX_ROTATION_RAD
+                }) || f
+                    .root_translation_m
+                    .iter()
+                    .any(|t| t.abs() > crate::input::limits::MAX_TRANSLATION_M);
+                if too_big {
+                    return Err(bad(format!(
+                        "frame '{}' of clip '{}' has a rotation over {} rad or a translation \
+                         over {} m",
+                        f.name,
+                        clip.name,
+                        crate::input::limits::MAX_ROTATION_RAD,
+                        crate::input::limits::MAX_TRANSLATION_M
                     )));
                 }
             }

@@ -1,11 +1,13 @@
 //! Reading numeric arrays from `.npz` / `.npy` files (through npyz) as f64
 //! in C (row-major) order, whatever their stored dtype and order.
 
-use std::path::Path;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 
 use npyz::{NpyFile, Order};
 
 use crate::error::DataError;
+use crate::input::{limits, open_regular, read_bytes};
 
 /// A dense array: shape and row-major values.
 #[derive(Debug, Clone, PartialEq)]
@@ -14,15 +16,40 @@ pub struct Array {
     pub data: Vec<f64>,
 }
 
-fn convert<R: std::io::Read>(npy: NpyFile<R>, path: &Path, name: &str) -> Result<Array, DataError> {
+/// Converts to f64; `available` (the bytes of the whole `.npy`) bounds the
+/// declared shape before anything of its size is allocated.
+fn convert<R: std::io::Read>(
+    npy: NpyFile<R>,
+    path: &Path,
+    name: &str,
+    available: usize,
+) -> Result<Array, DataError> {
     use npyz::{DType, TypeChar};
-    let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
     let order = npy.order();
     let bad = |m: String| DataError::malformed(path, "npz", format!("array '{name}': {m}"));
+    let shape: Vec<usize> = npy
+        .shape()
+        .iter()
+        .map(|&s| usize::try_from(s).ok())
+        .collect::<Option<_>>()
+        .ok_or_else(|| bad(format!("shape {:?} does not fit in memory", npy.shape())))?;
     let DType::Plain(ts) = npy.dtype() else {
         return Err(bad("not a plain numeric array".into()));
     };
     let size = ts.size_field();
+    let declared = shape
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .and_then(|n| n.checked_mul(usize::try_from(size.max(1)).ok()?));
+    match declared {
+        Some(b) if b <= available => {}
+        _ => {
+            return Err(bad(format!(
+                "shape {shape:?} of {size}-byte values needs more bytes than the {available} \
+                 the array holds (truncated or a false shape)"
+            )));
+        }
+    }
     let data: Vec<f64> = match (ts.type_char(), size) {
         (TypeChar::Float, 8) => npy.into_vec::<f64>().map_err(|e| bad(e.to_string()))?,
         (TypeChar::Float, 4) => npy
@@ -93,35 +120,122 @@ fn fortran_to_c(data: &[f64], shape: &[usize]) -> Vec<f64> {
     out
 }
 
-/// Opens an npz archive (error names the file).
-pub fn open_npz(
-    path: &Path,
-) -> Result<npyz::npz::NpzArchive<std::io::BufReader<std::fs::File>>, DataError> {
-    if !path.is_file() {
-        return Err(DataError::io(
-            path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
-        ));
+/// An opened `.npz` archive. Arrays are inflated into memory one at a time,
+/// at most [`limits::MAX_NPZ_ARRAY_BYTES`] each, whatever sizes the archive
+/// declares.
+pub struct NpzFile<R = std::io::BufReader<std::fs::File>> {
+    path: PathBuf,
+    zip: zip::ZipArchive<R>,
+}
+
+/// Opens an npz archive (a regular file of at most
+/// [`limits::MAX_NPZ_FILE_BYTES`]; errors name the file).
+pub fn open_npz(path: &Path) -> Result<NpzFile, DataError> {
+    let f = open_regular(path, limits::MAX_NPZ_FILE_BYTES, "npz file")?;
+    let zip = zip::ZipArchive::new(std::io::BufReader::new(f))
+        .map_err(|e| DataError::malformed(path, "npz", e.to_string()))?;
+    Ok(NpzFile {
+        path: path.to_path_buf(),
+        zip,
+    })
+}
+
+impl NpzFile<std::io::Cursor<Vec<u8>>> {
+    /// An archive held in memory (`path` names it in errors).
+    pub fn from_bytes(bytes: Vec<u8>, path: &Path) -> Result<Self, DataError> {
+        let zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
+            .map_err(|e| DataError::malformed(path, "npz", e.to_string()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            zip,
+        })
     }
-    npyz::npz::NpzArchive::open(path).map_err(|e| DataError::malformed(path, "npz", e.to_string()))
+}
+
+impl<R: std::io::Read + std::io::Seek> NpzFile<R> {
+    /// Names of the arrays (`x.npy` entries, without `.npy`).
+    pub fn array_names(&self) -> impl Iterator<Item = &str> {
+        self.zip
+            .file_names()
+            .filter_map(npyz::npz::array_name_from_file_name)
+    }
+
+    /// Array `name`, or None when the archive has no such array.
+    pub fn array(&mut self, name: &str) -> Result<Option<Array>, DataError> {
+        let path = self.path.clone();
+        let bad = |m: String| DataError::malformed(&path, "npz", format!("array '{name}': {m}"));
+        let mut entry = match self
+            .zip
+            .by_name(&npyz::npz::file_name_from_array_name(name))
+        {
+            Ok(e) => e,
+            Err(zip::result::ZipError::FileNotFound) => return Ok(None),
+            Err(e) => return Err(bad(e.to_string())),
+        };
+        let limit = limits::MAX_NPZ_ARRAY_BYTES;
+        if entry.size() > limit {
+            return Err(bad(format!(
+                "inflates to {} bytes, more than the limit of {limit} bytes (see docs/limits.md)",
+                entry.size()
+            )));
+        }
+        let mut bytes = Vec::new();
+        // The declared size may lie: stop reading at the limit.
+        (&mut entry)
+            .take(limit + 1)
+            .read_to_end(&mut bytes)
+            .map_err(|e| bad(format!("cannot inflate: {e}")))?;
+        if bytes.len() as u64 > limit {
+            return Err(bad(format!(
+                "inflates to more than the limit of {limit} bytes (see docs/limits.md)"
+            )));
+        }
+        parse_npy(&bytes, &path, name).map(Some)
+    }
+}
+
+/// Checks an npy header's own length field against the bytes present, so
+/// that a header claiming 4 GB is refused before it is read.
+fn check_npy_preheader(bytes: &[u8], path: &Path, name: &str) -> Result<(), DataError> {
+    let bad = |m: String| DataError::malformed(path, "npz", format!("array '{name}': {m}"));
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err(bad("not an .npy array (bad magic or too short)".into()));
+    }
+    let (header_len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(bad(format!("unsupported .npy version {v}"))),
+    };
+    if start + header_len > bytes.len() {
+        return Err(bad(format!(
+            "header of {header_len} bytes runs past the end of the array ({} bytes)",
+            bytes.len()
+        )));
+    }
+    Ok(())
+}
+
+fn parse_npy(bytes: &[u8], path: &Path, name: &str) -> Result<Array, DataError> {
+    check_npy_preheader(bytes, path, name)?;
+    let npy = NpyFile::new(bytes)
+        .map_err(|e| DataError::malformed(path, "npz", format!("array '{name}': {e}")))?;
+    convert(npy, path, name, bytes.len())
 }
 
 /// Reads array `name` from an npz archive.
 pub fn read_npz_array(path: &Path, name: &str) -> Result<Array, DataError> {
-    let mut npz = open_npz(path)?;
-    let npy = npz
-        .by_name(name)
-        .map_err(|e| DataError::malformed(path, "npz", format!("array '{name}': {e}")))?
-        .ok_or_else(|| DataError::malformed(path, "npz", format!("has no array '{name}'")))?;
-    convert(npy, path, name)
+    open_npz(path)?
+        .array(name)?
+        .ok_or_else(|| DataError::malformed(path, "npz", format!("has no array '{name}'")))
 }
 
 /// Reads a `.npy` file.
 pub fn read_npy(path: &Path) -> Result<Array, DataError> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    let npy =
-        NpyFile::new(&bytes[..]).map_err(|e| DataError::malformed(path, "npy", e.to_string()))?;
-    convert(npy, path, "npy")
+    let bytes = read_bytes(path, limits::MAX_NPZ_ARRAY_BYTES, "npy file")?;
+    parse_npy(&bytes, path, "npy")
 }
 
 impl Array {

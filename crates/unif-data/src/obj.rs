@@ -10,22 +10,28 @@ use crate::error::DataError;
 use crate::mesh::Mesh;
 
 /// Reads an OBJ file; normals and vertex colours are kept when every
-/// object has them.
+/// object has them. A file with `v` lines and no faces is a point cloud
+/// (vertices and colours, no normals). Material libraries (`mtllib`) are
+/// never opened: colours come from the `v` lines, so a `mtllib` naming a
+/// device or a huge file costs nothing.
 pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
-    if !path.exists() {
-        return Err(DataError::io(
-            path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
-        ));
-    }
+    let bytes =
+        crate::input::read_bytes(path, crate::input::limits::MAX_MESH_FILE_BYTES, "OBJ file")?;
+    parse_obj(&bytes, path)
+}
+
+/// Parses OBJ bytes; `path` only names the source in errors.
+pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     let opts = tobj::LoadOptions {
         single_index: true,
         triangulate: true,
         ignore_points: true,
         ignore_lines: true,
     };
-    let (models, _) = tobj::load_obj(path, &opts)
-        .map_err(|e| DataError::malformed(path, "OBJ", e.to_string()))?;
+    let mut reader = std::io::BufReader::new(bytes);
+    let (models, _) =
+        tobj::load_obj_buf(&mut reader, &opts, |_| Ok((Vec::new(), Default::default())))
+            .map_err(|e| DataError::malformed(path, "OBJ", e.to_string()))?;
     let mut mesh = Mesh::default();
     let mut normals = Vec::new();
     let mut colors = Vec::new();
@@ -70,6 +76,13 @@ pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
                 .map(|f| [f[0] + base, f[1] + base, f[2] + base]),
         );
     }
+    if mesh.vertices.is_empty() && models.iter().all(|m| m.mesh.indices.is_empty()) {
+        // No faces: tobj keeps only vertices that faces use.
+        mesh = point_cloud(bytes, path)?;
+        all_n = false;
+        all_c = mesh.colors.is_some();
+        colors = mesh.colors.take().unwrap_or_default();
+    }
     if mesh.vertices.is_empty() {
         return Err(DataError::malformed(path, "OBJ", "no vertices"));
     }
@@ -81,6 +94,48 @@ pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
     }
     mesh.validate()
         .map_err(|m| DataError::malformed(path, "OBJ", m))?;
+    Ok(mesh)
+}
+
+/// The `v x y z [r g b]` lines of a face-less OBJ.
+fn point_cloud(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
+    let text = std::str::from_utf8(bytes)
+        .map_err(|e| DataError::malformed(path, "OBJ", format!("not UTF-8 text: {e}")))?;
+    let mut mesh = Mesh::default();
+    let mut colors = Vec::new();
+    let mut all_c = true;
+    for (i, line) in text.lines().enumerate() {
+        let mut tok = line.split_whitespace();
+        if tok.next() != Some("v") {
+            continue;
+        }
+        let vals = tok
+            .map(|t| t.parse::<f32>())
+            .collect::<Result<Vec<f32>, _>>()
+            .map_err(|e| DataError::malformed(path, "OBJ", format!("line {}: {e}", i + 1)))?;
+        match vals.len() {
+            3 | 4 => all_c = false,
+            6 | 7 => {
+                let c = if vals.len() == 7 {
+                    &vals[4..7]
+                } else {
+                    &vals[3..6]
+                };
+                colors.push([0, 1, 2].map(|k| (c[k].clamp(0.0, 1.0) * 255.0).round() as u8));
+            }
+            n => {
+                return Err(DataError::malformed(
+                    path,
+                    "OBJ",
+                    format!("line {}: a 'v' line with {n} numbers", i + 1),
+                ));
+            }
+        }
+        mesh.vertices.push(Vec3::new(vals[0], vals[1], vals[2]));
+    }
+    if all_c && !mesh.vertices.is_empty() {
+        mesh.colors = Some(colors);
+    }
     Ok(mesh)
 }
 

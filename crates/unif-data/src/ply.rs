@@ -9,6 +9,7 @@ use std::path::Path;
 use glam::Vec3;
 
 use crate::error::DataError;
+use crate::input::limits::{MAX_PLY_ELEMENT_COUNT, MAX_PLY_LIST_LEN};
 use crate::mesh::Mesh;
 
 /// Encoding of a PLY file.
@@ -75,7 +76,8 @@ struct Element {
 
 /// Reads a PLY file.
 pub fn read_ply(path: &Path) -> Result<Mesh, DataError> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let bytes =
+        crate::input::read_bytes(path, crate::input::limits::MAX_MESH_FILE_BYTES, "PLY file")?;
     parse_ply(&bytes, path)
 }
 
@@ -174,9 +176,33 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
         }),
     };
 
+    for el in &elements {
+        // Every item of an element with properties takes at least one byte
+        // of the body (binary) or two (ASCII: a token and a separator), so a
+        // count above the body size is false; refuse it before looping.
+        if el.count > MAX_PLY_ELEMENT_COUNT {
+            return Err(bad(format!(
+                "element '{}' declares {} items, more than the limit of \
+                 {MAX_PLY_ELEMENT_COUNT} (see docs/limits.md)",
+                el.name, el.count
+            )));
+        }
+        if !el.properties.is_empty() && el.count > body.len() {
+            return Err(bad(format!(
+                "element '{}' declares {} items but the body has only {} bytes (truncated?)",
+                el.name,
+                el.count,
+                body.len()
+            )));
+        }
+    }
     let mut mesh = Mesh::default();
     let mut saw_vertex = false;
     for el in &elements {
+        if el.properties.is_empty() && el.name != "vertex" {
+            // Nothing to read, whatever the count.
+            continue;
+        }
         let prop_index = |n: &str| {
             el.properties
                 .iter()
@@ -304,8 +330,13 @@ trait ValueReader {
     fn value(&mut self, t: Scalar) -> Result<f64, String>;
     fn count(&mut self, t: Scalar) -> Result<usize, String> {
         let n = self.value(t)?;
-        if n < 0.0 || n.fract() != 0.0 || n > 1.0e6 {
+        if n < 0.0 || n.fract() != 0.0 {
             return Err(format!("bad list length {n}"));
+        }
+        if n > MAX_PLY_LIST_LEN as f64 {
+            return Err(format!(
+                "list length {n} is more than the limit of {MAX_PLY_LIST_LEN} (see docs/limits.md)"
+            ));
         }
         Ok(n as usize)
     }
@@ -568,7 +599,8 @@ mod tests {
             (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 abc\n".to_vec(), "cannot parse"),
             (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n1 2 3\n3 0 0 5\n".to_vec(), "vertex 5"),
             (b"ply\nformat binary_middle_endian 1.0\nend_header\n".to_vec(), "unknown format"),
-            (b"ply\nformat ascii 1.0\nelement vertex 99999999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n".to_vec(), "truncated"),
+            (b"ply\nformat ascii 1.0\nelement vertex 99999999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n".to_vec(), "more than the limit"),
+            (b"ply\nformat ascii 1.0\nelement vertex 99999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n".to_vec(), "truncated"),
         ];
         for (bytes, want) in cases {
             let err = parse_ply(&bytes, Path::new("scan_7.ply"))

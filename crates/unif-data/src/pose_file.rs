@@ -79,6 +79,26 @@ impl PoseSequence {
             if !p.root_translation.is_finite() {
                 return Err(bad(format!("frame {f}: root translation is not finite")));
             }
+            if let Some(j) = p
+                .local_axis_angles
+                .iter()
+                .position(|a| a.length() > crate::input::limits::MAX_ROTATION_RAD)
+            {
+                return Err(bad(format!(
+                    "frame {f}: rotation of joint {j} ({}) is {} rad, more than the limit of {} \
+                     (an angle in degrees, or corrupt?)",
+                    self.joint_names[j],
+                    p.local_axis_angles[j].length(),
+                    crate::input::limits::MAX_ROTATION_RAD
+                )));
+            }
+            if p.root_translation.abs().max_element() > crate::input::limits::MAX_TRANSLATION_M {
+                return Err(bad(format!(
+                    "frame {f}: root translation {:?} is more than {} m from the origin",
+                    p.root_translation.to_array(),
+                    crate::input::limits::MAX_TRANSLATION_M
+                )));
+            }
         }
         Ok(())
     }
@@ -154,7 +174,11 @@ pub fn parse_pose_file(text: &str, path: &Path) -> Result<PoseSequence, DataErro
 
 /// Reads a pose file.
 pub fn read_pose_file(path: &Path) -> Result<PoseSequence, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+    let text = crate::input::read_text(
+        path,
+        crate::input::limits::MAX_MOTION_FILE_BYTES,
+        "pose file",
+    )?;
     parse_pose_file(&text, path)
 }
 

@@ -11,7 +11,7 @@ use unif_core::Pose;
 use unif_core::skeleton::{SMPL_JOINT_COUNT, SMPL_JOINT_NAMES};
 
 use crate::error::DataError;
-use crate::npz::{Array, open_npz, read_npz_array};
+use crate::npz::{Array, open_npz};
 use crate::pose_file::PoseSequence;
 
 /// Frame duration (seconds) when the file does not say (30 fps).
@@ -26,7 +26,8 @@ pub const SMPLH_WIDTHS: [usize; 3] = [66, 156, 165];
 
 /// Reads the poses of an npz file as a sequence on the 24 SMPL joints.
 pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
-    let names: Vec<String> = open_npz(path)?.array_names().map(str::to_string).collect();
+    let mut npz = open_npz(path)?;
+    let names: Vec<String> = npz.array_names().map(str::to_string).collect();
     let pick = |candidates: &[&'static str]| -> Result<&'static str, DataError> {
         candidates
             .iter()
@@ -42,8 +43,12 @@ pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
     };
     let pose_name = pick(&["poses", "pose"])?;
     let trans_name = pick(&["trans", "transl"])?;
-    let poses = as_rows(read_npz_array(path, pose_name)?, path, pose_name)?;
-    let trans = as_rows(read_npz_array(path, trans_name)?, path, trans_name)?;
+    let mut get = |name: &str| -> Result<Array, DataError> {
+        npz.array(name)?
+            .ok_or_else(|| DataError::malformed(path, "npz", format!("has no array '{name}'")))
+    };
+    let poses = as_rows(get(pose_name)?, path, pose_name)?;
+    let trans = as_rows(get(trans_name)?, path, trans_name)?;
     let (frames, width) = (poses.shape[0], poses.shape[1]);
     let joints = if width == 3 * SMPL_JOINT_COUNT {
         SMPL_JOINT_COUNT
@@ -80,7 +85,7 @@ pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
         ));
     }
     let frame_seconds = if names.iter().any(|n| n == "mocap_framerate") {
-        let fps = read_npz_array(path, "mocap_framerate")?;
+        let fps = get("mocap_framerate")?;
         match fps.data.as_slice() {
             [f] if f.is_finite() && *f > 0.0 => (1.0 / f) as f32,
             other => {

@@ -155,7 +155,8 @@ pub struct JointMapFile {
 
 impl JointMapFile {
     pub fn read(path: &Path) -> Result<Self, DataError> {
-        let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+        let text =
+            crate::input::read_text(path, crate::input::limits::MAX_DOCUMENT_BYTES, "joint map")?;
         let m: Self = serde_json::from_str(&text)
             .map_err(|e| DataError::malformed(path, "joint map", e.to_string()))?;
         for (b, s) in &m.joints {

@@ -39,15 +39,16 @@ impl Default for SamplingConfig {
 
 impl SamplingConfig {
     pub fn validate(&self) -> Result<(), String> {
-        if !(self.near_sigma_m.is_finite() && self.near_sigma_m >= 0.0) {
+        if !(self.near_sigma_m.is_finite() && self.near_sigma_m >= 0.0 && self.near_sigma_m <= 10.0)
+        {
             return Err(format!(
-                "near_sigma_m {} must be finite and ≥ 0",
+                "near_sigma_m = {} must be finite and in [0, 10] metres",
                 self.near_sigma_m
             ));
         }
-        if !(self.box_scale.is_finite() && self.box_scale > 0.0) {
+        if !(self.box_scale.is_finite() && self.box_scale > 0.0 && self.box_scale <= 100.0) {
             return Err(format!(
-                "box_scale {} must be finite and > 0",
+                "box_scale = {} must be finite and in (0, 100]",
                 self.box_scale
             ));
         }

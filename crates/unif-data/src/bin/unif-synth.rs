@@ -74,9 +74,16 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let cfg = match (config, p) {
                 (Some(path), _) => {
-                    let text = std::fs::read_to_string(&path)
-                        .with_context(|| format!("reading {}", path.display()))?;
-                    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+                    let text = unif_data::input::read_text(
+                        &path,
+                        unif_data::input::limits::MAX_DOCUMENT_BYTES,
+                        "generator config",
+                    )?;
+                    let cfg: GeneratorConfig = toml::from_str(&text)
+                        .with_context(|| format!("parsing {}", path.display()))?;
+                    cfg.validate()
+                        .with_context(|| format!("checking {}", path.display()))?;
+                    cfg
                 }
                 (None, Some(p)) => preset(&p)?,
                 (None, None) => bail!("give --config or --preset"),

@@ -29,6 +29,11 @@ pub use body::{Bottom, Outfit, Top};
 pub use motion::Motion;
 pub use scan::ScanConfig;
 
+/// Most frames of one synthetic clip.
+pub const MAX_CLIP_FRAMES: usize = 100_000;
+/// Most frames of a whole synthetic sequence.
+pub const MAX_SYNTH_FRAMES: usize = 1_000_000;
+
 /// Bump when the generator's output changes, so cached demos are rebuilt.
 pub const GENERATOR_VERSION: u32 = 1;
 
@@ -76,18 +81,50 @@ fn yes() -> bool {
 }
 
 impl GeneratorConfig {
+    /// Checks every option: finite, in range, limits of
+    /// `docs/limits.md`; the error names the key.
     pub fn validate(&self) -> Result<(), DataError> {
-        let bad = |m: &str| Err(DataError::Config(m.to_string()));
-        if self.clips.is_empty() || self.clips.iter().any(|c| c.frames == 0) {
-            return bad("every synthetic clip needs at least one frame");
+        let bad = |m: String| Err(DataError::Config(m));
+        if self.clips.is_empty() {
+            return bad("clips: give at least one clip".into());
+        }
+        let mut total = 0usize;
+        for (i, c) in self.clips.iter().enumerate() {
+            if c.frames == 0 || c.frames > MAX_CLIP_FRAMES {
+                return bad(format!(
+                    "clips[{i}].frames = {} must be in 1..={MAX_CLIP_FRAMES}",
+                    c.frames
+                ));
+            }
+            total += c.frames;
+            for (key, v, lo, hi) in [
+                ("cycles", c.cycles, 0.0, 1000.0),
+                ("amplitude", c.amplitude, 0.0, 10.0),
+            ] {
+                if !(v.is_finite() && v > lo && v <= hi) {
+                    return bad(format!(
+                        "clips[{i}].{key} = {v} must be finite and in ({lo}, {hi}]"
+                    ));
+                }
+            }
+        }
+        if total > MAX_SYNTH_FRAMES {
+            return bad(format!(
+                "the clips have {total} frames in all, more than the limit of {MAX_SYNTH_FRAMES}"
+            ));
         }
         if !(self.mesh_cell_m >= 0.003 && self.mesh_cell_m <= 0.05) {
-            return bad("mesh_cell_m must be between 0.003 and 0.05 metres");
+            return bad(format!(
+                "mesh_cell_m = {} must be between 0.003 and 0.05 metres",
+                self.mesh_cell_m
+            ));
         }
-        if self.scan.views == 0 || self.scan.resolution < 16 {
-            return bad("the scanner needs at least one view of at least 16 pixels");
-        }
-        self.split.validate().map_err(DataError::Config)
+        self.scan
+            .validate()
+            .map_err(|m| DataError::Config(format!("scan.{m}")))?;
+        self.split
+            .validate()
+            .map_err(|m| DataError::Config(format!("split: {m}")))
     }
 
     /// The small embedded default: long sleeves and trousers, two training
@@ -238,7 +275,11 @@ struct Stamp {
 /// True when `dir` holds a complete sequence made by this generator version
 /// from exactly `cfg` (manifest readable, every referenced file present).
 pub fn is_valid_generated(dir: &Path, cfg: &GeneratorConfig) -> bool {
-    let Ok(text) = std::fs::read_to_string(dir.join(STAMP_FILE)) else {
+    let Ok(text) = crate::input::read_text(
+        &dir.join(STAMP_FILE),
+        crate::input::limits::MAX_DOCUMENT_BYTES,
+        "generator stamp",
+    ) else {
         return false;
     };
     let Ok(stamp) = serde_json::from_str::<Stamp>(&text) else {

@@ -53,6 +53,77 @@ impl Default for ScanConfig {
     }
 }
 
+/// Largest depth image side, pixels (a 4096² image of f32 depths is 64 MiB).
+pub const MAX_SCAN_RESOLUTION: usize = 4096;
+/// Most cameras on the ring.
+pub const MAX_SCAN_VIEWS: usize = 64;
+/// Most points kept per frame.
+pub const MAX_SCAN_POINTS: usize = 10_000_000;
+/// Most holes per frame.
+pub const MAX_SCAN_HOLES: usize = 10_000;
+
+impl ScanConfig {
+    /// Checks every option (finite, in range, the limits above); the error
+    /// names the key (without the `scan.` prefix).
+    pub fn validate(&self) -> Result<(), String> {
+        if self.views == 0 || self.views > MAX_SCAN_VIEWS {
+            return Err(format!(
+                "views = {} must be in 1..={MAX_SCAN_VIEWS}",
+                self.views
+            ));
+        }
+        if !(16..=MAX_SCAN_RESOLUTION).contains(&self.resolution) {
+            return Err(format!(
+                "resolution = {} must be in 16..={MAX_SCAN_RESOLUTION} pixels",
+                self.resolution
+            ));
+        }
+        if self.points > MAX_SCAN_POINTS {
+            return Err(format!(
+                "points = {} must be at most {MAX_SCAN_POINTS}",
+                self.points
+            ));
+        }
+        if self.holes > MAX_SCAN_HOLES {
+            return Err(format!(
+                "holes = {} must be at most {MAX_SCAN_HOLES}",
+                self.holes
+            ));
+        }
+        if self.view_heights_m.is_empty() || self.view_heights_m.len() > MAX_SCAN_VIEWS {
+            return Err(format!(
+                "view_heights_m must list 1..={MAX_SCAN_VIEWS} heights, it lists {}",
+                self.view_heights_m.len()
+            ));
+        }
+        if let Some(h) = self
+            .view_heights_m
+            .iter()
+            .find(|h| !(h.is_finite() && h.abs() <= 10.0))
+        {
+            return Err(format!(
+                "view_heights_m: {h} must be finite and within ±10 m"
+            ));
+        }
+        for (key, v, lo, hi, lo_open) in [
+            ("distance_m", self.distance_m, 0.0, 100.0, true),
+            ("noise_mm", self.noise_mm, 0.0, 1000.0, false),
+            ("min_view_cosine", self.min_view_cosine, 0.0, 1.0, false),
+            ("hole_radius_m", self.hole_radius_m, 0.0, 10.0, false),
+            ("outlier_fraction", self.outlier_fraction, 0.0, 1.0, false),
+        ] {
+            let above = if lo_open { v > lo } else { v >= lo };
+            if !(v.is_finite() && above && v <= hi) {
+                let open = if lo_open { "(" } else { "[" };
+                return Err(format!(
+                    "{key} = {v} must be finite and in {open}{lo}, {hi}]"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A simulated scan: a point cloud (no faces) with unit normals.
 pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
     let mut rng = Rng::new(seed);
