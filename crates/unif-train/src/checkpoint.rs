@@ -1,20 +1,30 @@
 //! Atomic training checkpoints: parameters, optimiser state, epoch, step and
 //! the per-epoch log, in one file written to a temporary name, synced and
-//! renamed, so a killed run always finds the last complete checkpoint.
+//! renamed, so a killed run always finds the last complete checkpoint (and a
+//! failed write, e.g. a full disk, leaves the last one and no temporary).
 //!
 //! Layout: magic `b"UNIFCKPT"`, version `u32`, header length `u32`, JSON
 //! header, parameter floats (`f32` LE, offsets in the header), optimiser
-//! bytes (burn's burnpack record).
+//! bytes (burn's burnpack record). Version 2 (written since) ends with the
+//! CRC-32 of every byte before it; version 1 (no checksum) is still read,
+//! with a warning in [`Checkpoint::warnings`].
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use unif_core::model_file::{crc32, crc32_update};
 
 use crate::log::EpochLog;
+use crate::run_dir::atomic_write;
 
 pub const MAGIC: &[u8; 8] = b"UNIFCKPT";
-pub const VERSION: u32 = 1;
+/// The version [`Checkpoint::save`] writes.
+pub const VERSION: u32 = 2;
+/// Largest checkpoint [`Checkpoint::load`] reads, bytes.
+pub const MAX_CHECKPOINT_BYTES: u64 = 2 << 30;
+/// Largest checkpoint header, bytes.
+pub const MAX_HEADER_BYTES: usize = 256 << 20;
 
 /// One named parameter tensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -48,6 +58,9 @@ pub struct Checkpoint {
     pub log: Vec<EpochLog>,
     pub params: Vec<NamedTensor>,
     pub optimizer: Vec<u8>,
+    /// Set by [`Checkpoint::load`]: things to tell the user (an old
+    /// version without a checksum). Not saved.
+    pub warnings: Vec<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -55,14 +68,33 @@ pub enum CheckpointError {
     #[error("checkpoint {path}: {source}")]
     Io {
         path: PathBuf,
+        #[source]
         source: std::io::Error,
     },
     #[error("checkpoint {path} is not valid: {message}")]
     Invalid { path: PathBuf, message: String },
 }
 
+/// A writer that keeps the CRC-32 of what passes through.
+struct CrcWriter<'a> {
+    inner: &'a mut dyn Write,
+    crc: u32,
+}
+
+impl Write for CrcWriter<'_> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.crc = crc32_update(self.crc, &buf[..n]);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
 impl Checkpoint {
-    /// Writes atomically: `<path>.tmp`, fsync, rename over `path`.
+    /// Writes atomically: `<path>.tmp`, fsync, rename over `path`; on any
+    /// error the temporary is removed and `path` is untouched.
     pub fn save(&self, path: &Path) -> Result<(), CheckpointError> {
         let io = |source| CheckpointError::Io {
             path: path.to_path_buf(),
@@ -81,31 +113,38 @@ impl Checkpoint {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        let tmp = path.with_extension("tmp");
-        {
-            let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io)?);
-            f.write_all(MAGIC).map_err(io)?;
-            f.write_all(&VERSION.to_le_bytes()).map_err(io)?;
-            f.write_all(&(json.len() as u32).to_le_bytes())
-                .map_err(io)?;
-            f.write_all(&json).map_err(io)?;
+        atomic_write(path, |w| {
+            let mut f = CrcWriter {
+                inner: &mut *w,
+                crc: 0,
+            };
+            f.write_all(MAGIC)?;
+            f.write_all(&VERSION.to_le_bytes())?;
+            f.write_all(&(json.len() as u32).to_le_bytes())?;
+            f.write_all(&json)?;
             for p in &self.params {
                 for v in &p.data {
-                    f.write_all(&v.to_le_bytes()).map_err(io)?;
+                    f.write_all(&v.to_le_bytes())?;
                 }
             }
-            f.write_all(&self.optimizer).map_err(io)?;
-            let f = f.into_inner().map_err(|e| io(e.into_error()))?;
-            f.sync_all().map_err(io)?;
-        }
-        std::fs::rename(&tmp, path).map_err(io)
+            f.write_all(&self.optimizer)?;
+            let crc = f.crc;
+            w.write_all(&crc.to_le_bytes())
+        })
+        .map_err(io)
     }
 
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
-        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let bytes = unif_data::input::read_bytes(path, MAX_CHECKPOINT_BYTES, "checkpoint")
+            .map_err(|e| CheckpointError::Invalid {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        Self::decode(&bytes, path)
+    }
+
+    /// Parses checkpoint bytes (`path` names them in errors).
+    pub fn decode(bytes: &[u8], path: &Path) -> Result<Self, CheckpointError> {
         let bad = |message: String| CheckpointError::Invalid {
             path: path.to_path_buf(),
             message,
@@ -114,34 +153,87 @@ impl Checkpoint {
             return Err(bad("not a unif checkpoint (bad magic or too short)".into()));
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != VERSION {
+        let mut warnings = Vec::new();
+        let bytes = match version {
+            2 => {
+                if bytes.len() < 20 {
+                    return Err(bad("truncated: no checksum".into()));
+                }
+                let (body, tail) = bytes.split_at(bytes.len() - 4);
+                let stored = u32::from_le_bytes(tail.try_into().expect("4 bytes"));
+                let computed = crc32(body);
+                if stored != computed {
+                    return Err(bad(format!(
+                        "corrupt: checksum {stored:#010x} stored, {computed:#010x} computed \
+                         (a changed or missing byte; truncated?)"
+                    )));
+                }
+                body
+            }
+            1 => {
+                warnings.push(format!(
+                    "checkpoint {} is version 1, without a checksum: corruption cannot be \
+                     detected (the next checkpoint is written as version {VERSION})",
+                    path.display()
+                ));
+                bytes
+            }
+            v => {
+                return Err(bad(format!(
+                    "version {v}, this build reads versions 1 and {VERSION}"
+                )));
+            }
+        };
+        let hlen = u32::from_le_bytes(bytes[12..16].try_into().expect("4 bytes")) as usize;
+        if hlen > MAX_HEADER_BYTES {
             return Err(bad(format!(
-                "version {version}, this build reads {VERSION}"
+                "header of {hlen} bytes is larger than the limit of {MAX_HEADER_BYTES}"
             )));
         }
-        let hlen = u32::from_le_bytes(bytes[12..16].try_into().expect("4 bytes")) as usize;
         let json = bytes
             .get(16..16 + hlen)
             .ok_or_else(|| bad("header is truncated".into()))?;
         let header: Header =
             serde_json::from_slice(json).map_err(|e| bad(format!("header: {e}")))?;
         let mut at = 16 + hlen;
-        let floats_end = at + 4 * header.param_floats;
-        let total = floats_end + header.optimizer_bytes;
-        if bytes.len() != total {
+        let total = header
+            .param_floats
+            .checked_mul(4)
+            .and_then(|b| b.checked_add(at))
+            .and_then(|b| b.checked_add(header.optimizer_bytes));
+        if total != Some(bytes.len()) {
             return Err(bad(format!(
-                "{} bytes, expected {total} (truncated?)",
-                bytes.len()
+                "{} bytes, the header describes {} (truncated or trailing data?)",
+                bytes.len(),
+                total.map_or("an impossible size".to_string(), |t| t.to_string())
             )));
         }
+        let floats_end = at + 4 * header.param_floats;
         let mut params = header.params;
         for p in &mut params {
-            let n: usize = p.shape.iter().product();
-            p.data = bytes[at..at + 4 * n]
+            let n = p
+                .shape
+                .iter()
+                .try_fold(1usize, |a, &d| a.checked_mul(d))
+                .and_then(|n| n.checked_mul(4))
+                .filter(|&b| at + b <= floats_end)
+                .ok_or_else(|| {
+                    bad(format!(
+                        "parameter '{}' of shape {:?} runs past the stored floats",
+                        p.name, p.shape
+                    ))
+                })?;
+            p.data = bytes[at..at + n]
                 .chunks_exact(4)
                 .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
                 .collect();
-            at += 4 * n;
+            if let Some(i) = p.data.iter().position(|v| !v.is_finite()) {
+                return Err(bad(format!(
+                    "parameter '{}' has a non-finite value at index {i}",
+                    p.name
+                )));
+            }
+            at += n;
         }
         if at != floats_end {
             return Err(bad(
@@ -155,6 +247,7 @@ impl Checkpoint {
             log: header.log,
             params,
             optimizer: bytes[floats_end..].to_vec(),
+            warnings,
         })
     }
 }
@@ -163,11 +256,8 @@ impl Checkpoint {
 mod tests {
     use super::*;
 
-    #[test]
-    fn round_trip_and_truncation() {
-        let dir = std::env::temp_dir().join(format!("unif-ckpt-{}", std::process::id()));
-        let path = dir.join("c.ckpt");
-        let c = Checkpoint {
+    fn sample() -> Checkpoint {
+        Checkpoint {
             epoch: 3,
             step: 17,
             config: serde_json::json!({"a": 1}),
@@ -178,19 +268,79 @@ mod tests {
                 data: vec![1.0, 2.0, 3.0, 4.0, 5.0, -6.5],
             }],
             optimizer: vec![9, 8, 7],
-        };
+            warnings: vec![],
+        }
+    }
+
+    #[test]
+    fn round_trip_and_truncation() {
+        let dir = crate::run_dir::tests::scratch("ckpt");
+        let path = dir.join("c.ckpt");
+        let c = sample();
         c.save(&path).unwrap();
-        assert!(!path.with_extension("tmp").exists());
+        assert!(!crate::run_dir::temp_path(&path).exists());
         let back = Checkpoint::load(&path).unwrap();
         assert_eq!(back.epoch, 3);
         assert_eq!(back.step, 17);
         assert_eq!(back.params, c.params);
         assert_eq!(back.params[0].data, c.params[0].data);
         assert_eq!(back.optimizer, vec![9, 8, 7]);
+        assert!(back.warnings.is_empty());
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 2]).unwrap();
         let e = Checkpoint::load(&path).unwrap_err().to_string();
         assert!(e.contains("truncated"), "{e}");
-        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn every_flipped_byte_and_trailing_data_is_refused() {
+        let dir = crate::run_dir::tests::scratch("ckpt-flip");
+        let path = dir.join("c.ckpt");
+        sample().save(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        for i in 0..bytes.len() {
+            for flip in [0x01u8, 0x80] {
+                let mut bad = bytes.clone();
+                bad[i] ^= flip;
+                assert!(
+                    Checkpoint::decode(&bad, &path).is_err(),
+                    "flip {flip:#x} at byte {i} accepted"
+                );
+            }
+        }
+        let mut long = bytes.clone();
+        long.push(0);
+        assert!(Checkpoint::decode(&long, &path).is_err());
+    }
+
+    #[test]
+    fn version_1_loads_with_a_warning() {
+        let dir = crate::run_dir::tests::scratch("ckpt-v1");
+        let path = dir.join("c.ckpt");
+        sample().save(&path).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes.truncate(bytes.len() - 4);
+        bytes[8..12].copy_from_slice(&1u32.to_le_bytes());
+        let back = Checkpoint::decode(&bytes, &path).unwrap();
+        assert_eq!(back.params, sample().params);
+        assert!(
+            back.warnings[0].contains("version 1"),
+            "{:?}",
+            back.warnings
+        );
+    }
+
+    #[test]
+    fn a_failed_save_keeps_the_last_checkpoint() {
+        let dir = crate::run_dir::tests::scratch("ckpt-fail");
+        let path = dir.join("c.ckpt");
+        sample().save(&path).unwrap();
+        let before = std::fs::read(&path).unwrap();
+        // A directory where the temporary should go makes the write fail.
+        std::fs::create_dir_all(crate::run_dir::temp_path(&path).join("x")).unwrap();
+        let mut c = sample();
+        c.epoch = 4;
+        assert!(c.save(&path).is_err());
+        assert_eq!(std::fs::read(&path).unwrap(), before);
     }
 }

@@ -194,6 +194,7 @@ pub enum ConfigError {
     #[error("cannot read config {path}: {source}")]
     Io {
         path: PathBuf,
+        #[source]
         source: std::io::Error,
     },
     #[error("config {path} is not valid: {message}")]
@@ -205,9 +206,17 @@ pub enum ConfigError {
 impl TrainConfig {
     /// Reads, parses and validates a config; paths become absolute.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
+        let text = unif_data::input::read_text(
+            path,
+            unif_data::input::limits::MAX_DOCUMENT_BYTES,
+            "training config",
+        )
+        .map_err(|e| match e {
+            unif_data::DataError::Io { path, source } => ConfigError::Io { path, source },
+            other => ConfigError::Parse {
+                path: path.to_path_buf(),
+                message: other.to_string(),
+            },
         })?;
         let mut cfg: TrainConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),
@@ -258,37 +267,113 @@ impl TrainConfig {
         abs(&mut self.run.out_dir);
     }
 
-    /// Checks value ranges.
+    /// Checks every option: finite, in range, within the limits of
+    /// `docs/limits.md`; the error names the key. Call it again after
+    /// changing options (command-line overrides).
     pub fn validate(&self) -> Result<(), String> {
         self.loss.validate()?;
         self.sampling
             .validate()
-            .map_err(|e| format!("sampling: {e}"))?;
+            .map_err(|e| format!("sampling.{e}"))?;
         if let Some(s) = &self.split {
             s.validate().map_err(|e| format!("split: {e}"))?;
         }
+        let int = |key: &str, v: usize, lo: usize, hi: usize| -> Result<(), String> {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{key} = {v} must be in {lo}..={hi}"))
+            }
+        };
+        let real = |key: &str, v: f64, lo: f64, hi: f64| -> Result<(), String> {
+            if v.is_finite() && v > lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!("{key} = {v} must be finite and in ({lo}, {hi}]"))
+            }
+        };
         let s = &self.schedule;
-        if s.frames_per_batch == 0 {
-            return Err("schedule.frames_per_batch must be ≥ 1".into());
-        }
-        if !(s.lr.is_finite() && s.lr > 0.0) {
-            return Err(format!("schedule.lr = {} must be > 0", s.lr));
-        }
-        if self.model.width < 8 || self.model.latent == 0 {
-            return Err("model.width must be ≥ 8 and model.latent ≥ 1".into());
-        }
-        if self.sampling.surface_points == 0 {
-            return Err("sampling.surface_points must be ≥ 1".into());
-        }
-        if self.sampling.near_points + self.sampling.uniform_points == 0 {
+        int("schedule.epochs", s.epochs, 0, MAX_EPOCHS)?;
+        int(
+            "schedule.frames_per_batch",
+            s.frames_per_batch,
+            1,
+            MAX_FRAMES_PER_BATCH,
+        )?;
+        real("schedule.lr", s.lr, 0.0, 1.0)?;
+        real("schedule.lr_decay", s.lr_decay, 0.0, 1.0)?;
+        real("schedule.adam_epsilon", s.adam_epsilon as f64, 0.0, 1.0)?;
+        int(
+            "schedule.lr_milestones (count)",
+            s.lr_milestones.len(),
+            0,
+            MAX_MILESTONES,
+        )?;
+        let m = &self.model;
+        int("model.width", m.width, 8, MAX_WIDTH)?;
+        int("model.latent", m.latent, 1, MAX_LATENT)?;
+        real(
+            "model.union_k",
+            m.union_k as f64,
+            0.0,
+            unif_core::model::MAX_UNION_K as f64,
+        )?;
+        real("model.init_radius", m.init_radius as f64, 0.0, 1.0)?;
+        let p = &self.sampling;
+        int("sampling.surface_points", p.surface_points, 1, MAX_POINTS)?;
+        int("sampling.near_points", p.near_points, 0, MAX_POINTS)?;
+        int("sampling.uniform_points", p.uniform_points, 0, MAX_POINTS)?;
+        if p.near_points + p.uniform_points == 0 {
             return Err(
                 "sampling needs near or uniform points for the unit and perimeter terms".into(),
             );
         }
-        if self.run.checkpoint_every == 0 {
-            return Err("run.checkpoint_every must be ≥ 1".into());
+        if let DataConfig::Cape { frame_stride, .. } = &self.data {
+            int("data.frame_stride", *frame_stride, 1, usize::MAX)?;
         }
+        check_run_name(&self.run.name)?;
+        int(
+            "run.checkpoint_every",
+            self.run.checkpoint_every,
+            1,
+            usize::MAX,
+        )?;
         Ok(())
+    }
+}
+
+/// Most epochs of a run.
+pub const MAX_EPOCHS: usize = 10_000_000;
+/// Most frames per batch.
+pub const MAX_FRAMES_PER_BATCH: usize = 256;
+/// Most learning-rate milestones.
+pub const MAX_MILESTONES: usize = 10_000;
+/// Widest part MLP.
+pub const MAX_WIDTH: usize = 1024;
+/// Longest pose code z.
+pub const MAX_LATENT: usize = 64;
+/// Most points of each kind per frame.
+pub const MAX_POINTS: usize = 1_000_000;
+/// Longest run name, bytes.
+pub const MAX_RUN_NAME: usize = 100;
+
+/// `run.name` names the model file in the run folder, so it must be a
+/// plain file name: 1 to 100 of `A-Z a-z 0-9 . _ -`, not starting with `.`
+/// (no `/`, `..`, hidden files or empty names).
+pub fn check_run_name(name: &str) -> Result<(), String> {
+    let plain = !name.is_empty()
+        && name.len() <= MAX_RUN_NAME
+        && !name.starts_with('.')
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
+    if plain {
+        Ok(())
+    } else {
+        Err(format!(
+            "run.name = {name:?} must be a plain name: 1 to {MAX_RUN_NAME} of A-Z a-z 0-9 . _ -, \
+             not starting with '.' (it names <out_dir>/<name>.unif)"
+        ))
     }
 }
 
@@ -328,6 +413,61 @@ mod tests {
         let e = parse("[data]\nkind = \"synthetic_demo\"\n[schedule]\nframes_per_batch = 0\n")
             .unwrap_err();
         assert!(e.contains("frames_per_batch"), "{e}");
+    }
+
+    #[test]
+    fn every_numeric_option_is_checked_naming_the_key() {
+        let base = "[data]\nkind = \"synthetic_demo\"\n";
+        for (section, line, key) in [
+            ("schedule", "lr_decay = -0.3", "schedule.lr_decay"),
+            ("schedule", "lr_decay = nan", "schedule.lr_decay"),
+            ("schedule", "lr = inf", "schedule.lr"),
+            ("schedule", "adam_epsilon = -1e-8", "schedule.adam_epsilon"),
+            (
+                "schedule",
+                "frames_per_batch = 100000",
+                "schedule.frames_per_batch",
+            ),
+            ("model", "init_radius = -0.01", "model.init_radius"),
+            ("model", "union_k = nan", "model.union_k"),
+            ("model", "union_k = 0.0", "model.union_k"),
+            ("model", "union_k = -200.0", "model.union_k"),
+            ("model", "width = 100000", "model.width"),
+            ("model", "latent = 0", "model.latent"),
+            (
+                "sampling",
+                "surface_points = 1000000000000",
+                "sampling.surface_points",
+            ),
+            (
+                "sampling",
+                "uniform_points = 10000000",
+                "sampling.uniform_points",
+            ),
+            ("sampling", "box_scale = 0.0", "sampling.box_scale"),
+            ("loss", "unit = -1.0", "loss.unit"),
+            ("loss", "perimeter_beta = nan", "loss.perimeter_beta"),
+            ("run", "name = \"../../escaped\"", "run.name"),
+            ("run", "name = \"sub/dir/x\"", "run.name"),
+            ("run", "name = \"\"", "run.name"),
+            ("run", "name = \".hidden\"", "run.name"),
+            ("run", "checkpoint_every = 0", "run.checkpoint_every"),
+        ] {
+            let e = parse(&format!("{base}[{section}]\n{line}\n")).unwrap_err();
+            assert!(e.contains(key), "{line}: '{e}' does not name {key}");
+        }
+        parse(&format!("{base}[run]\nname = \"my-run_2.b\"\n")).unwrap();
+    }
+
+    #[test]
+    fn special_files_are_refused() {
+        let e = TrainConfig::load(Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("/dev/zero") && e.contains("not a regular file"),
+            "{e}"
+        );
     }
 
     #[test]

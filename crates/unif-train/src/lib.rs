@@ -19,6 +19,7 @@ pub mod log;
 pub mod losses;
 pub mod net;
 pub mod partition;
+pub mod run_dir;
 pub mod runtime;
 pub mod toy;
 pub mod trainer;

@@ -91,6 +91,12 @@ impl LossConfig {
                 return Err(format!("loss.{name} = {v} must be finite and ≥ 0"));
             }
         }
+        if !(self.perimeter_beta > 0.0 && self.perimeter_beta <= 1.0e4) {
+            return Err(format!(
+                "loss.perimeter_beta = {} must be in (0, 10000] per metre",
+                self.perimeter_beta
+            ));
+        }
         Ok(())
     }
 }

@@ -2,6 +2,7 @@
 //! a per-epoch CSV log, atomic checkpoints (resumed automatically) and the
 //! exported `.unif` model in the run folder.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -24,6 +25,11 @@ struct Args {
     /// Ignore an existing checkpoint and start over.
     #[arg(long)]
     fresh: bool,
+    /// Resume even though the training config (learning rate, losses,
+    /// data, ...) differs from the checkpoint's; the differences are listed.
+    /// A different model or seed is never resumed.
+    #[arg(long, conflicts_with = "fresh")]
+    allow_config_change: bool,
     /// Override `schedule.epochs`.
     #[arg(long)]
     epochs: Option<usize>,
@@ -66,12 +72,25 @@ fn run(args: Args) -> Result<()> {
         );
         cfg.model.fused_mlp = false;
     }
-    std::fs::create_dir_all(&cfg.run.out_dir)
-        .with_context(|| format!("creating run folder {}", cfg.run.out_dir.display()))?;
+    // The overrides are options too.
+    cfg.validate().map_err(|m| {
+        anyhow::anyhow!(
+            "{} with the command-line overrides: {m}",
+            args.config.display()
+        )
+    })?;
+    // One run per folder: taken before anything in it is written.
+    let _lock = unif_train::run_dir::RunLock::acquire(&cfg.run.out_dir)?;
     // Absolute and without `..`, so the paths printed at the end are clean.
     cfg.run.out_dir = cfg.run.out_dir.canonicalize()?;
     let out = cfg.run.out_dir.clone();
-    std::fs::write(out.join("config.toml"), toml::to_string(&cfg)?).context("saving config")?;
+    for p in unif_train::run_dir::remove_stale_temp_files(&out)? {
+        eprintln!("removed {} (left by an earlier run)", p.display());
+    }
+    let config_text = toml::to_string(&cfg)?;
+    let config_path = out.join("config.toml");
+    unif_train::run_dir::atomic_write(&config_path, |w| w.write_all(config_text.as_bytes()))
+        .with_context(|| format!("saving {}", config_path.display()))?;
 
     let loaded = unif_train::data::load(&cfg)?;
     let data = loaded.train_data()?;
@@ -85,9 +104,15 @@ fn run(args: Args) -> Result<()> {
     let mut trainer = Trainer::new(cfg.clone(), data, device(cfg.run.device)?.autodiff());
     let ckpt = Trainer::checkpoint_path(&out);
     if ckpt.exists() && !args.fresh {
-        trainer
-            .resume(&ckpt)
+        let report = trainer
+            .resume_with(&ckpt, args.allow_config_change)
             .with_context(|| format!("resuming from {}", ckpt.display()))?;
+        for w in &report.warnings {
+            eprintln!("warning: {w}");
+        }
+        for c in &report.changed {
+            eprintln!("note: resuming with a changed option: {c}");
+        }
         eprintln!("resumed from {} at epoch {}", ckpt.display(), trainer.epoch);
     }
     let epochs = cfg.schedule.epochs;
@@ -114,9 +139,19 @@ fn run(args: Args) -> Result<()> {
             })
             .inspect_err(|_| bar.abandon())?
             .clone();
-        unif_train::log::write_csv(&csv, &trainer.log)?;
+        if let Some(b) = unif_train::log::write_csv(&csv, &trainer.log)
+            .with_context(|| format!("writing {}", csv.display()))?
+        {
+            eprintln!(
+                "note: {} held more epochs than this run has; kept as {}",
+                csv.display(),
+                b.display()
+            );
+        }
         if (e + 1).is_multiple_of(cfg.run.checkpoint_every) || e + 1 == epochs {
-            trainer.save_checkpoint(&ckpt)?;
+            trainer
+                .save_checkpoint(&ckpt)
+                .with_context(|| format!("writing {}", ckpt.display()))?;
         }
         tracing::debug!(epoch = row.epoch, total = row.terms[0]);
     }

@@ -380,26 +380,57 @@ impl Trainer {
             log: self.log.clone(),
             params: self.named_params(),
             optimizer,
+            warnings: Vec::new(),
         }
         .save(path)?;
         Ok(())
     }
 
-    /// Restores parameters, optimiser state, epoch, step and log.
-    pub fn resume(&mut self, path: &Path) -> Result<(), TrainError> {
+    /// Restores parameters, optimiser state, epoch, step and log; refuses
+    /// a checkpoint written with another training config (see
+    /// [`Trainer::resume_with`]).
+    pub fn resume(&mut self, path: &Path) -> Result<ResumeReport, TrainError> {
+        self.resume_with(path, false)
+    }
+
+    /// Like [`Trainer::resume`]; the whole config must match the
+    /// checkpoint's except `schedule.epochs` (a run may be extended),
+    /// `run.out_dir`, `run.device`, `run.checkpoint_every` and
+    /// `model.fused_mlp` (same function on any device). With
+    /// `allow_config_change`, other differences (learning rate, losses,
+    /// data, ...) are accepted and listed in the report; a different model
+    /// or seed never is.
+    pub fn resume_with(
+        &mut self,
+        path: &Path,
+        allow_config_change: bool,
+    ) -> Result<ResumeReport, TrainError> {
         let c = Checkpoint::load(path)?;
         let saved: crate::config::TrainConfig = serde_json::from_value(c.config.clone())
             .map_err(|e| TrainError::Resume(format!("config in checkpoint: {e}")))?;
-        // The MLP implementation (fused CPU op or burn ops) computes the same
-        // function, so a run may resume on another device.
-        let same_model = crate::config::ModelConfig {
-            fused_mlp: self.cfg.model.fused_mlp,
-            ..saved.model.clone()
-        } == self.cfg.model;
-        if !same_model || saved.run.seed != self.cfg.run.seed {
+        let changed = config_changes(&saved, &self.cfg);
+        let fatal: Vec<&String> = changed
+            .iter()
+            .filter(|k| k.starts_with("model.") || k.starts_with("run.seed"))
+            .collect();
+        if !fatal.is_empty() {
             return Err(TrainError::Resume(format!(
-                "{} was written by a run with another model or seed; use a fresh out_dir",
-                path.display()
+                "{} was written by a run with another model or seed ({}); use --fresh or \
+                 another out_dir",
+                path.display(),
+                fatal
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+        if !changed.is_empty() && !allow_config_change {
+            return Err(TrainError::Resume(format!(
+                "{} was written with another training config: {}; use --fresh to start over, \
+                 --allow-config-change to resume with the new values, or another out_dir",
+                path.display(),
+                changed.join(", ")
             )));
         }
         let mine = self.named_params();
@@ -469,7 +500,10 @@ impl Trainer {
         self.epoch = c.epoch;
         self.step = c.step;
         self.log = c.log;
-        Ok(())
+        Ok(ResumeReport {
+            changed,
+            warnings: c.warnings,
+        })
     }
 
     /// The current model as a unif-core model (effective weights).
@@ -477,7 +511,8 @@ impl Trainer {
         self.net.to_core(&self.template)
     }
 
-    /// Writes the exported `.unif` file atomically, with the config as metadata.
+    /// Writes the exported `.unif` file atomically (a failed write leaves
+    /// the old file and no temporary), with the config as metadata.
     pub fn write_model(&self, path: &Path) -> std::io::Result<()> {
         let meta = serde_json::json!({
             "config": self.cfg,
@@ -488,14 +523,67 @@ impl Trainer {
             "producer": concat!("unif-train ", env!("CARGO_PKG_VERSION")),
         });
         let bytes = unif_core::model_file::encode(&self.export(), meta);
-        let tmp = path.with_extension("unif.tmp");
-        std::fs::write(&tmp, bytes)?;
-        std::fs::rename(tmp, path)
+        crate::run_dir::atomic_write(path, |w| w.write_all(&bytes))
     }
 
     /// Paths inside the run folder.
     pub fn checkpoint_path(out_dir: &Path) -> PathBuf {
         out_dir.join("checkpoint.ckpt")
+    }
+}
+
+/// What a resume found: config keys that differ from the checkpoint's
+/// (accepted with `allow_config_change`) and checkpoint warnings.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ResumeReport {
+    pub changed: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// Keys (`section.key: old → new`) whose values differ between two configs,
+/// ignoring those that may change between a run and its resume.
+pub fn config_changes(
+    saved: &crate::config::TrainConfig,
+    now: &crate::config::TrainConfig,
+) -> Vec<String> {
+    let norm = |c: &crate::config::TrainConfig| {
+        let mut c = c.clone();
+        c.schedule.epochs = 0;
+        c.run.out_dir = PathBuf::new();
+        c.run.device = crate::config::DeviceChoice::Cpu;
+        c.run.checkpoint_every = 1;
+        c.model.fused_mlp = true;
+        serde_json::to_value(c).expect("config serialises")
+    };
+    let mut out = Vec::new();
+    diff_values("", &norm(saved), &norm(now), &mut out);
+    out
+}
+
+fn diff_values(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for k in keys {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                let null = Value::Null;
+                diff_values(
+                    &key,
+                    x.get(k).unwrap_or(&null),
+                    y.get(k).unwrap_or(&null),
+                    out,
+                );
+            }
+        }
+        _ if a != b => out.push(format!("{prefix}: {a} → {b}")),
+        _ => {}
     }
 }
 

@@ -1,12 +1,23 @@
 //! A static file server for the built page (`target/web` by default):
-//! HTTP/1.1 GET and HEAD on loopback, one connection at a time, with the
-//! MIME types a browser needs (`application/wasm` lets it compile the
-//! module while it downloads). Paths that leave the folder are refused.
+//! HTTP/1.1 GET and HEAD on loopback only, one request per connection, with
+//! the MIME types a browser needs (`application/wasm` lets it compile the
+//! module while it downloads).
+//!
+//! It holds up against clients that misbehave: each connection has its own
+//! thread, at most [`ServeLimits::max_connections`] at once (more are told
+//! `503` and closed); the request head (request line and headers) must
+//! arrive within [`ServeLimits::head_timeout`] and each read within
+//! [`ServeLimits::idle_timeout`]; the request line and the headers have size
+//! limits (`414`, `431`); paths are percent-decoded, resolved through
+//! symlinks and refused (`403`) when they end outside the served folder.
 
-use std::io::{self, BufRead, BufReader, Write};
+use std::io::{self, BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Component, Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 /// Content type by file extension.
 pub fn mime_type(path: &Path) -> &'static str {
@@ -22,22 +33,117 @@ pub fn mime_type(path: &Path) -> &'static str {
     }
 }
 
-/// The file under `root` that a request path names (`/` is index.html),
-/// or None when it would leave `root`.
-pub fn resolve(root: &Path, request_path: &str) -> Option<PathBuf> {
+/// What the server allows a client.
+#[derive(Debug, Clone)]
+pub struct ServeLimits {
+    /// Connections served at once; more are answered `503` and closed.
+    pub max_connections: usize,
+    /// Longest wait for any one read of the request.
+    pub idle_timeout: Duration,
+    /// Longest time from accepting a connection to the end of its headers.
+    pub head_timeout: Duration,
+    /// Longest wait for the client to take response bytes.
+    pub write_timeout: Duration,
+    /// Longest request line (method, target, version), bytes.
+    pub max_request_line: usize,
+    /// Longest header block (all header lines), bytes.
+    pub max_header_bytes: usize,
+    /// Most header lines.
+    pub max_headers: usize,
+}
+
+impl Default for ServeLimits {
+    fn default() -> Self {
+        Self {
+            max_connections: 64,
+            idle_timeout: Duration::from_secs(10),
+            head_timeout: Duration::from_secs(20),
+            write_timeout: Duration::from_secs(30),
+            max_request_line: 8 << 10,
+            max_header_bytes: 32 << 10,
+            max_headers: 100,
+        }
+    }
+}
+
+/// Why a request path was refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PathError {
+    /// Bad percent-encoding, a NUL, or not UTF-8 (`400`).
+    BadEncoding,
+    /// `..`, an absolute part, or a symlink that leaves the folder (`403`).
+    Outside,
+}
+
+/// Decodes `%XX` escapes (UTF-8); `+` stays `+` (this is a path).
+pub fn percent_decode(s: &str) -> Result<String, PathError> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = b.get(i + 1..i + 3).ok_or(PathError::BadEncoding)?;
+            let hex = std::str::from_utf8(hex).map_err(|_| PathError::BadEncoding)?;
+            out.push(u8::from_str_radix(hex, 16).map_err(|_| PathError::BadEncoding)?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    if out.contains(&0) {
+        return Err(PathError::BadEncoding);
+    }
+    String::from_utf8(out).map_err(|_| PathError::BadEncoding)
+}
+
+/// The file under `root` that a request path names (`/` and folders give
+/// their `index.html`), lexically: the query is dropped, the path
+/// percent-decoded, and `..` or absolute parts refused. See
+/// [`resolve_file`] for the symlink check.
+pub fn resolve(root: &Path, request_path: &str) -> Result<PathBuf, PathError> {
     let path = request_path.split(['?', '#']).next().unwrap_or("/");
+    let decoded = percent_decode(path)?;
+    if decoded.contains('\\') {
+        return Err(PathError::Outside);
+    }
     let mut out = root.to_path_buf();
-    for c in Path::new(path.trim_start_matches('/')).components() {
+    for c in Path::new(decoded.trim_start_matches('/')).components() {
         match c {
             Component::Normal(p) => out.push(p),
             Component::CurDir => {}
-            _ => return None,
+            _ => return Err(PathError::Outside),
         }
     }
-    if path.ends_with('/') || out == root {
+    if decoded.ends_with('/') || out == root {
         out.push("index.html");
     }
-    Some(out)
+    Ok(out)
+}
+
+/// [`resolve`], then every symlink followed: the real file must lie inside
+/// the real `root` (`Ok(None)`: no such file).
+pub fn resolve_file(root: &Path, request_path: &str) -> Result<Option<PathBuf>, PathError> {
+    let lexical = resolve(root, request_path)?;
+    let Ok(real_root) = root.canonicalize() else {
+        return Ok(None);
+    };
+    let mut real = match lexical.canonicalize() {
+        Ok(p) => p,
+        Err(_) => return Ok(None),
+    };
+    if !real.starts_with(&real_root) {
+        return Err(PathError::Outside);
+    }
+    if real.is_dir() {
+        real = real.join("index.html");
+        match real.canonicalize() {
+            Ok(p) if p.starts_with(&real_root) => real = p,
+            Ok(_) => return Err(PathError::Outside),
+            Err(_) => return Ok(None),
+        }
+    }
+    Ok(real.is_file().then_some(real))
 }
 
 /// A running server; it stops with the process.
@@ -53,8 +159,29 @@ impl Server {
     }
 }
 
-/// Serves `root` on `addr` (port 0: any free port) from a thread.
+/// Serves `root` on `addr` (a loopback address; port 0: any free port)
+/// from a thread, with the default [`ServeLimits`].
 pub fn serve(root: &Path, addr: SocketAddr) -> io::Result<Server> {
+    serve_with(root, addr, ServeLimits::default())
+}
+
+/// Decrements the connection count when a connection's thread ends.
+struct Slot(Arc<AtomicUsize>);
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// [`serve`] with explicit limits.
+pub fn serve_with(root: &Path, addr: SocketAddr, limits: ServeLimits) -> io::Result<Server> {
+    if !addr.ip().is_loopback() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            format!("{addr} is not a loopback address; this server only serves 127.0.0.1"),
+        ));
+    }
     if !root.join("index.html").is_file() {
         return Err(io::Error::new(
             io::ErrorKind::NotFound,
@@ -66,13 +193,42 @@ pub fn serve(root: &Path, addr: SocketAddr) -> io::Result<Server> {
     }
     let listener = TcpListener::bind(addr)?;
     let addr = listener.local_addr()?;
-    let root = root.to_path_buf();
+    let root = Arc::new(root.to_path_buf());
+    let limits = Arc::new(limits);
+    let active = Arc::new(AtomicUsize::new(0));
     let thread = std::thread::Builder::new()
         .name("unif-web-serve".into())
         .spawn(move || {
-            for stream in listener.incoming().flatten() {
-                if let Err(e) = handle(&root, stream) {
-                    eprintln!("unif-web-serve: {e}");
+            for stream in listener.incoming() {
+                let Ok(stream) = stream else {
+                    // E.g. out of file descriptors: back off instead of spinning.
+                    std::thread::sleep(Duration::from_millis(50));
+                    continue;
+                };
+                if active.fetch_add(1, Ordering::SeqCst) >= limits.max_connections {
+                    let _slot = Slot(active.clone());
+                    busy(stream);
+                    continue;
+                }
+                let slot = Slot(active.clone());
+                let (root, limits) = (root.clone(), limits.clone());
+                let spawned = std::thread::Builder::new()
+                    .name("unif-web-conn".into())
+                    .stack_size(256 << 10)
+                    .spawn(move || {
+                        let _slot = slot;
+                        if let Err(e) = handle(&root, &limits, stream) {
+                            match e.kind() {
+                                io::ErrorKind::WouldBlock
+                                | io::ErrorKind::TimedOut
+                                | io::ErrorKind::BrokenPipe
+                                | io::ErrorKind::ConnectionReset => {}
+                                _ => eprintln!("unif-web-serve: {e}"),
+                            }
+                        }
+                    });
+                if let Err(e) = spawned {
+                    eprintln!("unif-web-serve: cannot start a connection thread: {e}");
                 }
             }
         })?;
@@ -82,54 +238,186 @@ pub fn serve(root: &Path, addr: SocketAddr) -> io::Result<Server> {
     })
 }
 
-fn handle(root: &Path, mut stream: TcpStream) -> io::Result<()> {
-    let mut reader = BufReader::new(stream.try_clone()?);
-    let mut request = String::new();
-    reader.read_line(&mut request)?;
-    // Headers are read and ignored.
+/// Tells a client over the connection cap to come back later.
+fn busy(mut stream: TcpStream) {
+    let _ = stream.set_write_timeout(Some(Duration::from_millis(200)));
+    let _ = stream.write_all(
+        b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\nContent-Length: 5\r\n\
+          Retry-After: 1\r\nConnection: close\r\n\r\nbusy\n",
+    );
+}
+
+/// Why the request head could not be read.
+enum HeadError {
+    TooLong,
+    Io(io::Error),
+}
+
+/// Reads one line (up to `\n`) of at most `limit` bytes, each read bounded
+/// by the idle timeout and all of them by `deadline`.
+fn read_line_limited(
+    reader: &mut BufReader<TcpStream>,
+    limit: usize,
+    deadline: Instant,
+    idle: Duration,
+) -> Result<Vec<u8>, HeadError> {
+    let mut line = Vec::new();
     loop {
-        let mut line = String::new();
-        if reader.read_line(&mut line)? == 0 || line == "\r\n" || line == "\n" {
-            break;
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(HeadError::Io(io::ErrorKind::TimedOut.into()));
+        }
+        reader
+            .get_ref()
+            .set_read_timeout(Some(left.min(idle)))
+            .map_err(HeadError::Io)?;
+        let buf = reader.fill_buf().map_err(HeadError::Io)?;
+        if buf.is_empty() {
+            return Err(HeadError::Io(io::ErrorKind::UnexpectedEof.into()));
+        }
+        let (take, done) = match buf.iter().position(|&b| b == b'\n') {
+            Some(i) => (i + 1, true),
+            None => (buf.len(), false),
+        };
+        if line.len() + take > limit {
+            return Err(HeadError::TooLong);
+        }
+        line.extend_from_slice(&buf[..take]);
+        reader.consume(take);
+        if done {
+            return Ok(line);
         }
     }
-    let mut parts = request.split_whitespace();
-    let (method, target) = (parts.next().unwrap_or(""), parts.next().unwrap_or("/"));
-    let respond = |stream: &mut TcpStream, code: &str, ctype: &str, body: &[u8], head: bool| {
-        write!(
-            stream,
-            "HTTP/1.1 {code}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n",
-            body.len()
-        )?;
-        if !head {
-            stream.write_all(body)?;
+}
+
+fn respond(
+    stream: &mut TcpStream,
+    code: &str,
+    ctype: &str,
+    len: u64,
+    body: Option<&mut dyn Read>,
+) -> io::Result<()> {
+    write!(
+        stream,
+        "HTTP/1.1 {code}\r\nContent-Type: {ctype}\r\nContent-Length: {len}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n",
+    )?;
+    if let Some(body) = body {
+        io::copy(&mut body.take(len), stream)?;
+    }
+    stream.flush()
+}
+
+fn text(stream: &mut TcpStream, code: &str, msg: &str, head: bool) -> io::Result<()> {
+    let mut body = msg.as_bytes();
+    let len = body.len() as u64;
+    respond(
+        stream,
+        code,
+        "text/plain; charset=utf-8",
+        len,
+        (!head).then_some(&mut body as &mut dyn Read),
+    )
+}
+
+fn handle(root: &Path, limits: &ServeLimits, mut stream: TcpStream) -> io::Result<()> {
+    let start = Instant::now();
+    let deadline = start + limits.head_timeout;
+    stream.set_write_timeout(Some(limits.write_timeout))?;
+    let mut reader = BufReader::with_capacity(4096, stream.try_clone()?);
+    let request = match read_line_limited(
+        &mut reader,
+        limits.max_request_line,
+        deadline,
+        limits.idle_timeout,
+    ) {
+        Ok(l) => l,
+        Err(HeadError::TooLong) => {
+            return text(
+                &mut stream,
+                "414 URI Too Long",
+                "request line too long\n",
+                false,
+            );
         }
-        stream.flush()
+        Err(HeadError::Io(e)) if e.kind() == io::ErrorKind::UnexpectedEof => return Ok(()),
+        Err(HeadError::Io(e)) => {
+            // Timed out: say so (best effort) and close.
+            let _ = text(&mut stream, "408 Request Timeout", "too slow\n", false);
+            return Err(e);
+        }
     };
+    let (mut header_bytes, mut headers) = (0usize, 0usize);
+    loop {
+        let left = limits.max_header_bytes.saturating_sub(header_bytes);
+        match read_line_limited(&mut reader, left, deadline, limits.idle_timeout) {
+            Ok(line) if line == b"\r\n" || line == b"\n" => break,
+            Ok(line) => {
+                header_bytes += line.len();
+                headers += 1;
+                if headers > limits.max_headers {
+                    return text(
+                        &mut stream,
+                        "431 Request Header Fields Too Large",
+                        "too many headers\n",
+                        false,
+                    );
+                }
+            }
+            Err(HeadError::TooLong) => {
+                return text(
+                    &mut stream,
+                    "431 Request Header Fields Too Large",
+                    "headers too large\n",
+                    false,
+                );
+            }
+            Err(HeadError::Io(e)) if e.kind() == io::ErrorKind::UnexpectedEof => return Ok(()),
+            Err(HeadError::Io(e)) => {
+                let _ = text(&mut stream, "408 Request Timeout", "too slow\n", false);
+                return Err(e);
+            }
+        }
+    }
+    let Ok(request) = std::str::from_utf8(&request) else {
+        return text(&mut stream, "400 Bad Request", "not UTF-8\n", false);
+    };
+    let mut parts = request.split_whitespace();
+    let (method, target, version) = (parts.next(), parts.next(), parts.next());
+    let (Some(method), Some(target), Some(version)) = (method, target, version) else {
+        return text(&mut stream, "400 Bad Request", "bad request line\n", false);
+    };
+    if parts.next().is_some() || !version.starts_with("HTTP/1.") || !target.starts_with('/') {
+        return text(&mut stream, "400 Bad Request", "bad request line\n", false);
+    }
     if method != "GET" && method != "HEAD" {
-        return respond(
+        return text(
             &mut stream,
             "405 Method Not Allowed",
-            "text/plain",
-            b"GET only\n",
+            "GET and HEAD only\n",
             false,
         );
     }
     let head = method == "HEAD";
-    match resolve(root, target).map(|p| (std::fs::read(&p), p)) {
-        Some((Ok(body), p)) => respond(&mut stream, "200 OK", mime_type(&p), &body, head),
-        Some((Err(_), _)) => respond(
+    match resolve_file(root, target) {
+        Ok(Some(p)) => match std::fs::File::open(&p) {
+            Ok(mut f) => {
+                let len = f.metadata()?.len();
+                let body = (!head).then_some(&mut f as &mut dyn Read);
+                respond(&mut stream, "200 OK", mime_type(&p), len, body)
+            }
+            Err(_) => text(&mut stream, "404 Not Found", "not found\n", head),
+        },
+        Ok(None) => text(&mut stream, "404 Not Found", "not found\n", head),
+        Err(PathError::BadEncoding) => text(
             &mut stream,
-            "404 Not Found",
-            "text/plain",
-            b"not found\n",
+            "400 Bad Request",
+            "bad percent-encoding\n",
             head,
         ),
-        None => respond(
+        Err(PathError::Outside) => text(
             &mut stream,
             "403 Forbidden",
-            "text/plain",
-            b"outside the served folder\n",
+            "outside the served folder\n",
             head,
         ),
     }
@@ -138,10 +426,10 @@ fn handle(root: &Path, mut stream: TcpStream) -> io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::io::Read;
 
     fn get(addr: SocketAddr, path: &str) -> (String, Vec<u8>) {
         let mut s = TcpStream::connect(addr).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
         write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
         let mut all = Vec::new();
         s.read_to_end(&mut all).unwrap();
@@ -175,5 +463,21 @@ mod tests {
                 .starts_with("HTTP/1.1 403")
         );
         assert!(serve(&dir.join("missing"), "127.0.0.1:0".parse().unwrap()).is_err());
+        assert!(serve(&dir, "0.0.0.0:0".parse().unwrap()).is_err());
+    }
+
+    #[test]
+    fn percent_decoding() {
+        assert_eq!(percent_decode("/a%20b.txt").unwrap(), "/a b.txt");
+        assert_eq!(percent_decode("/%C3%A9").unwrap(), "/é");
+        assert_eq!(percent_decode("/%zz"), Err(PathError::BadEncoding));
+        assert_eq!(percent_decode("/%2"), Err(PathError::BadEncoding));
+        assert_eq!(percent_decode("/a%00"), Err(PathError::BadEncoding));
+        assert_eq!(percent_decode("/%ff"), Err(PathError::BadEncoding));
+        let root = Path::new("/srv/web");
+        assert_eq!(resolve(root, "/%2e%2e/etc/passwd"), Err(PathError::Outside));
+        assert_eq!(resolve(root, "/a%2f..%2f..%2fx"), Err(PathError::Outside));
+        assert_eq!(resolve(root, "/a\\..\\x"), Err(PathError::Outside));
+        assert_eq!(resolve(root, "/").unwrap(), root.join("index.html"));
     }
 }
