@@ -165,7 +165,7 @@ pub fn encode(model: &UnifModel, metadata: serde_json::Value) -> Vec<u8> {
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&(json.len() as u32).to_le_bytes());
     out.extend_from_slice(&json);
-    while out.len() % 4 != 0 {
+    while !out.len().is_multiple_of(4) {
         out.push(0);
     }
     for v in data {
@@ -411,7 +411,7 @@ mod tests {
         out.extend_from_slice(&version.to_le_bytes());
         out.extend_from_slice(&(json.len() as u32).to_le_bytes());
         out.extend_from_slice(&json);
-        while out.len() % 4 != 0 {
+        while !out.len().is_multiple_of(4) {
             out.push(0);
         }
         out.extend_from_slice(weights);
@@ -535,7 +535,8 @@ mod tests {
 
     #[test]
     fn crafted_headers_are_refused_naming_the_problem() {
-        let cases: Vec<(Box<dyn FnOnce(&mut serde_json::Value)>, &str)> = vec![
+        type Edit = Box<dyn FnOnce(&mut serde_json::Value)>;
+        let cases: Vec<(Edit, &str)> = vec![
             (
                 Box::new(|h| h["skeleton"]["parents"][5] = 9.into()),
                 "not an earlier joint",

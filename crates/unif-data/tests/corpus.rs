@@ -237,7 +237,7 @@ fn bvh_corpus() {
             ),
             bad(
                 "cut.bvh",
-                good[..good.len() / 2].as_bytes().to_vec(),
+                good.as_bytes()[..good.len() / 2].to_vec(),
                 "truncated",
             ),
             bad("empty.bvh", "", "HIERARCHY"),
@@ -386,7 +386,7 @@ fn npz_with(name: &str, shape: &str, data_bytes: usize) -> Vec<u8> {
 /// An npy version-1 preamble and header (padded to 64 bytes).
 fn npy_header(dict: &str) -> Vec<u8> {
     let mut header = dict.to_string();
-    while (10 + header.len() + 1) % 64 != 0 {
+    while !(10 + header.len() + 1).is_multiple_of(64) {
         header.push(' ');
     }
     header.push('\n');
@@ -509,7 +509,7 @@ fn pose_file_corpus() {
             ),
             bad(
                 "cut.json",
-                good[..good.len() / 2].as_bytes().to_vec(),
+                good.as_bytes()[..good.len() / 2].to_vec(),
                 "pose",
             ),
             bad("nul.json", vec![0u8; 64], "pose"),
@@ -591,7 +591,7 @@ fn manifest_and_sequence_corpus() {
             ),
             bad(
                 "cut.json",
-                good[..good.len() / 2].as_bytes().to_vec(),
+                good.as_bytes()[..good.len() / 2].to_vec(),
                 "manifest",
             ),
         ],

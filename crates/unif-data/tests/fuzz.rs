@@ -131,7 +131,7 @@ fn resealed(bytes: &[u8], header: &[u8]) -> Vec<u8> {
     out.extend_from_slice(&2u32.to_le_bytes());
     out.extend_from_slice(&(header.len() as u32).to_le_bytes());
     out.extend_from_slice(header);
-    while out.len() % 4 != 0 {
+    while !out.len().is_multiple_of(4) {
         out.push(0);
     }
     out.extend_from_slice(weights);
@@ -248,17 +248,17 @@ proptest! {
     fn manifests_never_panic(e in edits(), p in picks()) {
         let text = extreme_numbers(&manifest_text().replace(',', " , "), &p);
         let bytes = apply(text.into_bytes(), &e[..e.len().min(2)]);
-        if let Ok(t) = std::str::from_utf8(&bytes) {
-            if let Ok(m) = unif_data::manifest::Manifest::parse(t, Path::new("fuzz.json")) {
-                // What is accepted is consistent.
-                let joints = m.skeleton.joint_names.len();
-                prop_assert!(m.clips.iter().flat_map(|c| &c.frames).all(|f| f.pose.len() == joints));
-                prop_assert!(unif_core::Skeleton::new(
-                    m.skeleton.joint_names.clone(),
-                    m.skeleton.parents.clone(),
-                    m.skeleton.rest_joints_m.iter().map(|&r| Vec3::from(r)).collect(),
-                ).is_ok());
-            }
+        if let Ok(t) = std::str::from_utf8(&bytes)
+            && let Ok(m) = unif_data::manifest::Manifest::parse(t, Path::new("fuzz.json"))
+        {
+            // What is accepted is consistent.
+            let joints = m.skeleton.joint_names.len();
+            prop_assert!(m.clips.iter().flat_map(|c| &c.frames).all(|f| f.pose.len() == joints));
+            prop_assert!(unif_core::Skeleton::new(
+                m.skeleton.joint_names.clone(),
+                m.skeleton.parents.clone(),
+                m.skeleton.rest_joints_m.iter().map(|&r| Vec3::from(r)).collect(),
+            ).is_ok());
         }
     }
 }
