@@ -2,7 +2,6 @@
 //! a per-epoch CSV log, atomic checkpoints (resumed automatically) and the
 //! exported `.unif` model in the run folder.
 
-use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
