@@ -23,6 +23,7 @@ pub mod bvh_writer;
 pub mod cape;
 pub mod clothseq;
 pub mod error;
+pub mod input;
 pub mod manifest;
 pub mod mesh;
 pub mod normals;
