@@ -213,10 +213,17 @@ struct JointsArgs {
 }
 
 fn load_model(path: &Path) -> Result<UnifModel> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let (model, _) = unif_core::model_file::decode(&bytes)
+    let bytes = unif_data::input::read_bytes(
+        path,
+        unif_data::input::limits::MAX_MODEL_FILE_BYTES,
+        "model",
+    )?;
+    let decoded = unif_core::model_file::decode_file(&bytes)
         .with_context(|| format!("{}: not a readable .unif model", path.display()))?;
-    Ok(model)
+    for w in &decoded.warnings {
+        eprintln!("warning: {}: {w}", path.display());
+    }
+    Ok(decoded.model)
 }
 
 fn check_model_args(m: &ModelArgs) -> Result<MeshConfig> {

@@ -126,10 +126,17 @@ fn run(args: Args) -> Result<()> {
                 "--tau-mm {tau_mm}: the threshold must be a finite number of millimetres > 0"
             );
             anyhow::ensure!(points > 0, "--points 0: sample at least one point");
-            let bytes = std::fs::read(&model)
-                .with_context(|| format!("reading model {}", model.display()))?;
-            let (model_data, _meta) = unif_core::model_file::decode(&bytes)
+            let bytes = unif_data::input::read_bytes(
+                &model,
+                unif_data::input::limits::MAX_MODEL_FILE_BYTES,
+                "model",
+            )?;
+            let decoded = unif_core::model_file::decode_file(&bytes)
                 .with_context(|| format!("decoding model {}", model.display()))?;
+            for w in &decoded.warnings {
+                eprintln!("warning: {}: {w}", model.display());
+            }
+            let model_data = decoded.model;
             // The manifest alone first (no scans) to find the split's frames.
             let index = unif_data::sequence::load_sequence_filtered(&manifest, |_| false)
                 .with_context(|| format!("loading sequence {}", manifest.display()))?;
