@@ -1,25 +1,52 @@
-// The UNIF union SDF for one pose, evaluated per (point, part) job and then
-// soft-unioned per point. Mirrors `unif_core::model::PosedModel::evaluate`:
-// world point x → part-local p = R_nᵀ(x − t_n) → APS x̄ (Competing Parts
-// weights) → grouped MLP_n(x̄, z_n) = f_n → F = Σ softmax(−k f)·f, label =
-// argmin f. Units: metres. Host structs: `crates/unif-gpu/src/layout.rs`.
+// The UNIF union SDF for one pose, in two passes. Mirrors
+// `unif_core::model::PosedModel::evaluate`: world point x → part-local
+// p = R_nᵀ(x − t_n) → APS x̄ (Competing Parts weights) → grouped
+// MLP_n(x̄, z_n) = f_n → F = Σ softmax(−k f)·f, label = argmin f. Units:
+// metres. Host structs: `crates/unif-gpu/src/layout.rs`.
+//
+// Pass 1 (`part_sdf`) is written the way GPU MLP inference is: one workgroup
+// evaluates one part at a block of BLOCK points (one point per invocation),
+// so the part — and every weight address — is the same across the workgroup.
+// Each layer is a [BLOCK × in] · [in × out] product: the part's weights are
+// staged tile by tile (rows of the layer) in workgroup memory, and each
+// invocation keeps a register tile of 16 outputs (four vec4 accumulators)
+// while it runs down the tile's rows, four inputs (one vec4) at a time.
+// Pass 2 (`soft_union`) combines the parts per point.
+//
+// Host packing (`evaluator::pack_weights`): every layer's outputs are padded
+// with zero columns to a multiple of 16 and its input rows to the layout of
+// the activation vector (vec4 chunks: the previous layer's padded outputs,
+// and for a skip layer the network input appended at a chunk boundary), with
+// zero rows for the padding; so every sum runs over the same products in the
+// same order as the reference, plus exact zeros.
 
 const MAX_GROUPS: u32 = 8u;
-// Widest activation (hidden width, or skip concatenation) a layer may have.
-const MAX_WIDTH: u32 = 128u;
+// Points per workgroup of `part_sdf` (64 invocations, four points each);
+// `layout::BLOCK`.
+const BLOCK: u32 = 256u;
+// vec4 chunks of a layer's input (activation vector) and output.
+const MAX_IN4: u32 = 64u;
+const MAX_OUT4: u32 = 32u;
+// vec4s of staged weights: 8 KiB of workgroup memory.
+const TILE_VEC4: u32 = 512u;
 // Below this angle (radians) Rodrigues uses the first-order series, as in
 // `unif_core::rotation::rodrigues`.
 const SMALL_ANGLE: f32 = 1e-6;
 // Value written for parts that a job list skipped (never read by the union).
 const SKIPPED: f32 = 3.0e38;
+// A padding job of a block: evaluated (so that every invocation reaches the
+// barriers) but not written.
+const NO_POINT: u32 = 0xffffffffu;
 
 struct Params {
     point_count: u32,
-    job_count: u32,
+    // Blocks of `part_sdf` (workgroups with work).
+    block_count: u32,
     part_count: u32,
     latent_dim: u32,
     layer_count: u32,
-    // Row length (in invocations) of the 2-D dispatch grid.
+    // Row length of the 2-D dispatch grid: workgroups for `part_sdf`,
+    // invocations for `soft_union`.
     dispatch_row: u32,
     union_k: f32,
     softplus_beta: f32,
@@ -47,19 +74,22 @@ struct PartPose {
     groups: array<Group, MAX_GROUPS>,
 }
 
-// One grouped linear layer: weights at `weight_offset + part·in·out + i·out + o`,
-// biases at `bias_offset + part·out + o` in `weights`.
+// One grouped linear layer, packed (see the header): part n's weights are
+// `in4·4` rows of `out4` vec4s at `weight_offset + n·in4·4·out4`, its biases
+// `out4` vec4s at `bias_offset + n·out4` (offsets in vec4s).
 struct Layer {
-    in_dim: u32,
-    out_dim: u32,
+    in4: u32,
+    out4: u32,
     weight_offset: u32,
     bias_offset: u32,
-    // 1 when the layer's input is cat(h, input)/√2.
+    // 1 when the layer's input is cat(h, input)/√2; then in4 = (previous
+    // out4) + (input chunks).
     skip: u32,
     // 1 when Softplus(β) follows the layer.
     activation: u32,
+    // Input chunks (4 rows each) staged per tile: tile4·4·out4 ≤ TILE_VEC4.
+    tile4: u32,
     _pad0: u32,
-    _pad1: u32,
 }
 
 struct PointResult {
@@ -70,11 +100,13 @@ struct PointResult {
 @group(0) @binding(0) var<uniform> params: Params;
 @group(0) @binding(1) var<storage, read> part_poses: array<PartPose>;
 @group(0) @binding(2) var<storage, read> layers: array<Layer>;
-@group(0) @binding(3) var<storage, read> weights: array<f32>;
+@group(0) @binding(3) var<storage, read> weights: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read> latents: array<f32>;
 @group(0) @binding(5) var<storage, read> points: array<vec4<f32>>;
-// (point << 5) | part
+// Point index of each job, BLOCK per block; NO_POINT pads a part's last block.
 @group(0) @binding(6) var<storage, read> jobs: array<u32>;
+// The part of each block.
+@group(0) @binding(10) var<storage, read> block_parts: array<u32>;
 // [point][part]
 @group(0) @binding(7) var<storage, read_write> part_values: array<f32>;
 // bit n set: part n was evaluated at this point
@@ -89,25 +121,16 @@ fn sigmoid(x: f32) -> f32 {
     return e / (1.0 + e);
 }
 
-// ln(1 + x), accurate for small x (Goldberg's trick; WGSL has no log1p).
-fn log1p(x: f32) -> f32 {
-    let u = 1.0 + x;
-    if u == 1.0 {
-        return x;
-    }
-    return log(u) * x / (u - 1.0);
-}
-
-// Softplus(β) with the branches of `unif_core::mlp::softplus`.
-fn softplus(x: f32, beta: f32) -> f32 {
+// Softplus(β) = (max(βx, 0) + ln(1 + e^(−|βx|)))/β, branch-free (the same
+// function as `unif_core::mlp::softplus`, whose branches for |βx| > 20
+// differ from this by < 1e-9 relative).
+fn softplus4(x: vec4<f32>, beta: f32) -> vec4<f32> {
     let bx = beta * x;
-    if bx > 20.0 {
-        return x;
-    }
-    if bx < -20.0 {
-        return exp(bx) / beta;
-    }
-    return log1p(exp(bx)) / beta;
+    let e = exp(-abs(bx));
+    // ln(1 + e), accurate for small e (Goldberg's trick; WGSL has no log1p).
+    let u = vec4<f32>(1.0) + e;
+    let l = select(log(u) * e / (u - vec4<f32>(1.0)), e, u == vec4<f32>(1.0));
+    return (max(bx, vec4<f32>(0.0)) + l) / beta;
 }
 
 // Rot(aa)·v by Rodrigues' formula (radians).
@@ -146,79 +169,185 @@ fn aps(part: u32, p: vec3<f32>) -> vec3<f32> {
     return x;
 }
 
-// f_n of the grouped MLP at input cat(x̄, z_n).
-fn part_mlp(part: u32, xbar: vec3<f32>) -> f32 {
-    var input: array<f32, MAX_WIDTH>;
-    var h: array<f32, MAX_WIDTH>;
-    var y: array<f32, MAX_WIDTH>;
+var<workgroup> w_tile: array<vec4<f32>, TILE_VEC4>;
+
+fn block_index(wid: vec3<u32>) -> u32 {
+    return wid.x + wid.y * params.dispatch_row;
+}
+
+// One block: part n (the same for the whole workgroup) at BLOCK points, four
+// per invocation (points lid, lid + 64, lid + 128, lid + 192 of the block).
+// Activations are kept per chunk and point: h[4·k + q] is chunk k of the
+// invocation's q-th point.
+@compute @workgroup_size(64)
+fn part_sdf(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let block = block_index(wid);
+    // Uniform: every invocation of the workgroup leaves here or none does.
+    if block >= params.block_count {
+        return;
+    }
+    let part = block_parts[block];
+    let pose = part_poses[part];
+    let rot = mat3x3<f32>(pose.rot_x.xyz, pose.rot_y.xyz, pose.rot_z.xyz);
     let latent = params.latent_dim;
-    input[0] = xbar.x;
-    input[1] = xbar.y;
-    input[2] = xbar.z;
-    for (var i = 0u; i < latent; i++) {
-        input[3u + i] = latents[part * latent + i];
-    }
     let input_dim = 3u + latent;
-    for (var i = 0u; i < input_dim; i++) {
-        h[i] = input[i];
+    let input4 = (input_dim + 3u) / 4u;
+    // The network input cat(x̄, z_n) in vec4 chunks, zero-padded.
+    var input: array<vec4<f32>, 4 * MAX_OUT4>;
+    var h: array<vec4<f32>, 4 * MAX_IN4>;
+    var jobs_q: array<u32, 4>;
+    for (var q = 0u; q < 4u; q++) {
+        let job = jobs[block * BLOCK + q * 64u + lid];
+        jobs_q[q] = job;
+        let point = select(job, 0u, job == NO_POINT);
+        let p = transpose(rot) * (points[point].xyz - pose.translation.xyz);
+        let xbar = aps(part, p);
+        for (var k = 0u; k < input4; k++) {
+            var c = vec4<f32>(0.0);
+            for (var e = 0u; e < 4u; e++) {
+                let i = 4u * k + e;
+                if i < 3u {
+                    c[e] = xbar[i];
+                } else if i < input_dim {
+                    c[e] = latents[part * latent + i - 3u];
+                }
+            }
+            input[4u * k + q] = c;
+            h[4u * k + q] = c;
+        }
     }
+    var y: array<vec4<f32>, 4 * MAX_OUT4>;
     let beta = params.softplus_beta;
     let inv_sqrt2 = 0.70710678118654752;
+    var prev4 = input4;
     for (var l = 0u; l < params.layer_count; l++) {
         let layer = layers[l];
+        let in4 = layer.in4;
+        let out4 = layer.out4;
         if layer.skip != 0u {
-            let prev = layer.in_dim - input_dim;
-            for (var i = 0u; i < input_dim; i++) {
-                h[prev + i] = input[i];
+            for (var k = 0u; k < 4u * prev4; k++) {
+                h[k] = h[k] * inv_sqrt2;
             }
-            for (var i = 0u; i < layer.in_dim; i++) {
-                h[i] = h[i] * inv_sqrt2;
-            }
-        }
-        let in_dim = layer.in_dim;
-        let out_dim = layer.out_dim;
-        let w0 = layer.weight_offset + part * in_dim * out_dim;
-        let b0 = layer.bias_offset + part * out_dim;
-        for (var o = 0u; o < out_dim; o++) {
-            y[o] = weights[b0 + o];
-        }
-        for (var i = 0u; i < in_dim; i++) {
-            let hi = h[i];
-            let row = w0 + i * out_dim;
-            for (var o = 0u; o < out_dim; o++) {
-                y[o] += hi * weights[row + o];
+            for (var k = 0u; k < 4u * input4; k++) {
+                h[4u * prev4 + k] = input[k] * inv_sqrt2;
             }
         }
-        for (var o = 0u; o < out_dim; o++) {
-            if layer.activation != 0u {
-                h[o] = softplus(y[o], beta);
-            } else {
-                h[o] = y[o];
+        let w0 = layer.weight_offset + part * in4 * 4u * out4;
+        let b0 = layer.bias_offset + part * out4;
+        for (var j = 0u; j < out4; j++) {
+            let b = weights[b0 + j];
+            for (var q = 0u; q < 4u; q++) {
+                y[4u * j + q] = b;
             }
+        }
+        let tile4 = layer.tile4;
+        for (var t = 0u; t < in4; t += tile4) {
+            let rows4 = min(tile4, in4 - t);
+            let count = rows4 * 4u * out4;
+            let src = w0 + t * 4u * out4;
+            workgroupBarrier();
+            for (var k = lid; k < count; k += 64u) {
+                w_tile[k] = weights[src + k];
+            }
+            workgroupBarrier();
+            // Register tile: 4 points × outputs 4j..4j+8 over the tile's
+            // rows, in order; each weight loaded serves four points.
+            for (var j = 0u; j < out4; j += 2u) {
+                var a00 = y[4u * j + 0u];
+                var a01 = y[4u * (j + 1u) + 0u];
+                var a10 = y[4u * j + 1u];
+                var a11 = y[4u * (j + 1u) + 1u];
+                var a20 = y[4u * j + 2u];
+                var a21 = y[4u * (j + 1u) + 2u];
+                var a30 = y[4u * j + 3u];
+                var a31 = y[4u * (j + 1u) + 3u];
+                var wa: vec4<f32>;
+                var wb: vec4<f32>;
+                for (var c = 0u; c < rows4; c++) {
+                    let h0 = h[4u * (t + c) + 0u];
+                    let h1 = h[4u * (t + c) + 1u];
+                    let h2 = h[4u * (t + c) + 2u];
+                    let h3 = h[4u * (t + c) + 3u];
+                    var r = 4u * c * out4 + j;
+                    wa = w_tile[r];
+                    wb = w_tile[r + 1u];
+                    a00 = a00 + h0.x * wa;
+                    a01 = a01 + h0.x * wb;
+                    a10 = a10 + h1.x * wa;
+                    a11 = a11 + h1.x * wb;
+                    a20 = a20 + h2.x * wa;
+                    a21 = a21 + h2.x * wb;
+                    a30 = a30 + h3.x * wa;
+                    a31 = a31 + h3.x * wb;
+                    r += out4;
+                    wa = w_tile[r];
+                    wb = w_tile[r + 1u];
+                    a00 = a00 + h0.y * wa;
+                    a01 = a01 + h0.y * wb;
+                    a10 = a10 + h1.y * wa;
+                    a11 = a11 + h1.y * wb;
+                    a20 = a20 + h2.y * wa;
+                    a21 = a21 + h2.y * wb;
+                    a30 = a30 + h3.y * wa;
+                    a31 = a31 + h3.y * wb;
+                    r += out4;
+                    wa = w_tile[r];
+                    wb = w_tile[r + 1u];
+                    a00 = a00 + h0.z * wa;
+                    a01 = a01 + h0.z * wb;
+                    a10 = a10 + h1.z * wa;
+                    a11 = a11 + h1.z * wb;
+                    a20 = a20 + h2.z * wa;
+                    a21 = a21 + h2.z * wb;
+                    a30 = a30 + h3.z * wa;
+                    a31 = a31 + h3.z * wb;
+                    r += out4;
+                    wa = w_tile[r];
+                    wb = w_tile[r + 1u];
+                    a00 = a00 + h0.w * wa;
+                    a01 = a01 + h0.w * wb;
+                    a10 = a10 + h1.w * wa;
+                    a11 = a11 + h1.w * wb;
+                    a20 = a20 + h2.w * wa;
+                    a21 = a21 + h2.w * wb;
+                    a30 = a30 + h3.w * wa;
+                    a31 = a31 + h3.w * wb;
+                    r += out4;
+                }
+                y[4u * j + 0u] = a00;
+                y[4u * (j + 1u) + 0u] = a01;
+                y[4u * j + 1u] = a10;
+                y[4u * (j + 1u) + 1u] = a11;
+                y[4u * j + 2u] = a20;
+                y[4u * (j + 1u) + 2u] = a21;
+                y[4u * j + 3u] = a30;
+                y[4u * (j + 1u) + 3u] = a31;
+            }
+        }
+        if layer.activation != 0u {
+            for (var k = 0u; k < 4u * out4; k++) {
+                h[k] = softplus4(y[k], beta);
+            }
+        } else {
+            for (var k = 0u; k < 4u * out4; k++) {
+                h[k] = y[k];
+            }
+        }
+        prev4 = out4;
+    }
+    for (var q = 0u; q < 4u; q++) {
+        let job = jobs_q[q];
+        if job != NO_POINT {
+            part_values[job * params.part_count + part] = h[q].x;
         }
     }
-    return h[0];
 }
 
 fn job_index(gid: vec3<u32>) -> u32 {
     return gid.x + gid.y * params.dispatch_row;
-}
-
-// One (point, part) job: f_n at the point.
-@compute @workgroup_size(64)
-fn part_sdf(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let j = job_index(gid);
-    if j >= params.job_count {
-        return;
-    }
-    let job = jobs[j];
-    let point = job >> 5u;
-    let part = job & 31u;
-    let pose = part_poses[part];
-    let rot = mat3x3<f32>(pose.rot_x.xyz, pose.rot_y.xyz, pose.rot_z.xyz);
-    let p = transpose(rot) * (points[point].xyz - pose.translation.xyz);
-    let xbar = aps(part, p);
-    part_values[point * params.part_count + part] = part_mlp(part, xbar);
 }
 
 // Soft union over the parts set in the point's mask, and the argmin label

@@ -98,10 +98,36 @@ fn main() {
         Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
         Err(_) => vec![128],
     };
+    let repeat: usize = std::env::var("UNIF_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+        .max(1);
     for res in resolutions {
         let cfg = MeshConfig::with_resolution(res);
+        let mut walls = Vec::new();
+        let mut evals = Vec::new();
+        for _ in 1..repeat {
+            let t0 = Instant::now();
+            let (_, st) = extract_mesh(&mut CpuField { posed: &posed }, bounds, &cfg).unwrap();
+            walls.push(t0.elapsed().as_secs_f64());
+            evals.push(st.seconds_evaluating);
+        }
         let t0 = Instant::now();
         let (mesh, st) = extract_mesh(&mut CpuField { posed: &posed }, bounds, &cfg).unwrap();
+        walls.push(t0.elapsed().as_secs_f64());
+        evals.push(st.seconds_evaluating);
+        if repeat > 1 {
+            walls.sort_by(f64::total_cmp);
+            evals.sort_by(f64::total_cmp);
+            println!(
+                "{res}³ on the CPU field over {repeat} runs: total min {:.3} s, median {:.3} s; evaluating min {:.3} s, median {:.3} s",
+                walls[0],
+                walls[repeat / 2],
+                evals[0],
+                evals[repeat / 2]
+            );
+        }
         println!(
             "{res}³ on the CPU field (grid {:?}, h = {:.1} mm): {:.2} s total, {:.2} s evaluating, {:.3} s marching; \
              {} vertices; {} points, {} part evaluations ({:.0} points/s; pruning saves {:.1} %)",

@@ -2,7 +2,10 @@
 //! 64, bone-centred initial spheres of 7 cm), points evaluated per second,
 //! and the part evaluations that pruning saves.
 //!
-//! `cargo bench -p unif-gpu` (set `UNIF_BENCH_RES=128` to skip 256³).
+//! `cargo bench -p unif-gpu` (set `UNIF_BENCH_RES=128` to skip 256³;
+//! `UNIF_MODEL=assets/demo.unif` meshes a trained model instead of the
+//! initial one; `UNIF_BENCH_REPEAT=N` meshes each resolution N times and
+//! prints the min and median).
 
 use std::time::Instant;
 
@@ -20,30 +23,100 @@ fn main() {
         }
     };
     println!("device: {}", ctx.describe());
-    let s = Skeleton::smpl_mean();
-    let t = PartTable::smpl(&s).unwrap();
-    let model = init_model(
-        s,
-        t,
-        &InitConfig {
-            radius: 0.07,
-            ..Default::default()
-        },
-    );
+    let model = match std::env::var("UNIF_MODEL") {
+        Ok(path) => {
+            let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+            println!("model: {path}");
+            unif_core::model_file::decode(&bytes)
+                .unwrap_or_else(|e| panic!("{path}: {e}"))
+                .0
+        }
+        Err(_) => {
+            println!("model: initial (7 cm spheres)");
+            let s = Skeleton::smpl_mean();
+            let t = PartTable::smpl(&s).unwrap();
+            init_model(
+                s,
+                t,
+                &InitConfig {
+                    radius: 0.07,
+                    ..Default::default()
+                },
+            )
+        }
+    };
+    let repeat: usize = std::env::var("UNIF_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+        .max(1);
     let mut pose = Pose::rest(24);
     pose.local_axis_angles[16] = Vec3::new(0.0, 0.0, -0.9);
     pose.local_axis_angles[18] = Vec3::new(0.0, -1.0, 0.0);
     pose.local_axis_angles[4] = Vec3::new(0.7, 0.0, 0.0);
     let mut pipeline = SdfPipeline::new(&ctx, &model).unwrap();
+    // Raw field rate: `UNIF_BENCH_POINTS` random points in the body's box,
+    // every part at every point (as the CPU field bench's rate).
+    let n_rate: usize = std::env::var("UNIF_BENCH_POINTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20_000);
+    if n_rate > 0 {
+        let posed = model.pose(&pose).unwrap();
+        let bounds = unif_gpu::Aabb::body(&posed.joints);
+        let mut rng = unif_core::init::SplitMix64::new(1);
+        let xs: Vec<Vec3> = (0..n_rate)
+            .map(|_| {
+                let u = Vec3::new(
+                    rng.uniform() as f32,
+                    rng.uniform() as f32,
+                    rng.uniform() as f32,
+                );
+                bounds.min + u * bounds.size()
+            })
+            .collect();
+        let masks = vec![unif_gpu::evaluator::all_parts(model.part_count()); n_rate];
+        pipeline.set_pose(&posed).unwrap();
+        pipeline.evaluate(&xs[..64], &masks[..64]).unwrap(); // compile/warm
+        let mut secs = Vec::new();
+        for _ in 0..repeat {
+            let t0 = Instant::now();
+            pipeline.evaluate(&xs, &masks).unwrap();
+            secs.push(t0.elapsed().as_secs_f64());
+        }
+        let (min, med) = min_median(&mut secs);
+        println!(
+            "all {} parts at {n_rate} points: min {min:.3} s, median {med:.3} s ({:.0} points/s, {:.0} part evaluations/s at the min)",
+            model.part_count(),
+            n_rate as f64 / min,
+            (n_rate * model.part_count()) as f64 / min
+        );
+    }
     let resolutions: Vec<u32> = match std::env::var("UNIF_BENCH_RES") {
         Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
         Err(_) => vec![128, 256],
     };
     for res in resolutions {
         let cfg = MeshConfig::with_resolution(res);
-        let t0 = Instant::now();
-        let (mesh, st) = mesh_pose(&mut pipeline, &model, &pose, None, &cfg).unwrap();
-        let wall = t0.elapsed().as_secs_f64();
+        let mut walls = Vec::new();
+        let mut evals = Vec::new();
+        let mut last = None;
+        for _ in 0..repeat {
+            let t0 = Instant::now();
+            let (mesh, st) = mesh_pose(&mut pipeline, &model, &pose, None, &cfg).unwrap();
+            walls.push(t0.elapsed().as_secs_f64());
+            evals.push(st.seconds_evaluating);
+            last = Some((mesh, st));
+        }
+        let (mesh, st) = last.expect("at least one run");
+        let wall = walls[walls.len() - 1];
+        if repeat > 1 {
+            let (wmin, wmed) = min_median(&mut walls);
+            let (emin, emed) = min_median(&mut evals);
+            println!(
+                "{res}³ over {repeat} runs: total min {wmin:.3} s, median {wmed:.3} s; evaluating min {emin:.3} s, median {emed:.3} s"
+            );
+        }
         println!(
             "{res}³ (grid {:?}, h = {:.1} mm): {:.2} s total, {:.2} s evaluating, {:.3} s marching cubes (CPU); \
              {} vertices, {} triangles",
@@ -72,4 +145,10 @@ fn main() {
             );
         }
     }
+}
+
+/// (min, median) of a non-empty list.
+fn min_median(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[0], v[v.len() / 2])
 }

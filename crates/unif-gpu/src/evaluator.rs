@@ -12,8 +12,8 @@ use crate::GpuContext;
 use crate::GpuError;
 pub use crate::cpu_field::{CpuField, ReferenceField};
 use crate::layout::{
-    GpuLayer, GpuParams, GpuPartPose, GpuPointResult, MAX_PARTS, MAX_WIDTH, WORKGROUP_SIZE,
-    part_poses,
+    BLOCK, GpuLayer, GpuParams, GpuPartPose, GpuPointResult, MAX_IN4, MAX_PARTS, MAX_WIDTH,
+    NO_POINT, OUT_TILE, TILE_VEC4, WORKGROUP_SIZE, part_poses,
 };
 
 /// Part value stored where a point's mask skipped the part.
@@ -97,6 +97,7 @@ struct ChunkBuffers {
     params: wgpu::Buffer,
     points: wgpu::Buffer,
     jobs: wgpu::Buffer,
+    blocks: wgpu::Buffer,
     masks: wgpu::Buffer,
     part_values: wgpu::Buffer,
     results: wgpu::Buffer,
@@ -106,7 +107,15 @@ struct ChunkBuffers {
     union_group: wgpu::BindGroup,
 }
 
-/// The grouped layers of a model as (layer table, one flat f32 buffer).
+/// The grouped layers of a model packed for `part_sdf`: (layer table, one
+/// flat f32 buffer read as vec4s). Each layer's outputs are padded with zero
+/// columns (and zero biases) to a multiple of [`OUT_TILE`]; its rows follow
+/// the shader's activation vector: the previous layer's padded outputs (the
+/// network input, padded to a multiple of 4, for the first layer) and, for a
+/// skip layer, the network input appended at the next multiple of 4, with
+/// zero rows at every padding position. Padded activations (Softplus(0) of
+/// padding outputs) so meet zero weights, and each sum is the reference's,
+/// in its order, plus exact zeros.
 pub fn pack_weights(model: &UnifModel) -> Result<(Vec<GpuLayer>, Vec<f32>), GpuError> {
     let mlp = &model.sdf;
     let parts = mlp.parts;
@@ -115,35 +124,89 @@ pub fn pack_weights(model: &UnifModel) -> Result<(Vec<GpuLayer>, Vec<f32>), GpuE
             "{parts} parts; the shader holds at most {MAX_PARTS}"
         )));
     }
-    let mut table = Vec::with_capacity(mlp.layers.len());
-    let mut flat = Vec::new();
-    let last = mlp.layers.len() - 1;
-    for (l, layer) in mlp.layers.iter().enumerate() {
-        if layer.in_dim > MAX_WIDTH || layer.out_dim > MAX_WIDTH {
-            return Err(GpuError::Model(format!(
-                "layer {l} is {}→{}; the shader holds at most {MAX_WIDTH} wide activations",
-                layer.in_dim, layer.out_dim
-            )));
-        }
-        let weight_offset = flat.len() as u32;
-        flat.extend_from_slice(&layer.weight);
-        let bias_offset = flat.len() as u32;
-        flat.extend_from_slice(&layer.bias);
-        table.push(GpuLayer {
-            in_dim: layer.in_dim as u32,
-            out_dim: layer.out_dim as u32,
-            weight_offset,
-            bias_offset,
-            skip: mlp.arch.skip_layers.contains(&l) as u32,
-            activation: (l < last) as u32,
-            _pad: [0; 2],
-        });
-    }
     if mlp.arch.output_dim != 1 {
         return Err(GpuError::Model(format!(
             "part networks output {} values, not 1",
             mlp.arch.output_dim
         )));
+    }
+    let input_dim = mlp.arch.input_dim;
+    let input4 = input_dim.div_ceil(4);
+    let mut table = Vec::with_capacity(mlp.layers.len());
+    let mut flat = Vec::new();
+    let last = mlp.layers.len() - 1;
+    // Row of the packed input vector for each row of the layer's input, as
+    // the previous layer left it: (rows in use, rows in the vector).
+    let mut prev = (input_dim, input4 * 4);
+    for (l, layer) in mlp.layers.iter().enumerate() {
+        if layer.out_dim > MAX_WIDTH {
+            return Err(GpuError::Model(format!(
+                "layer {l} is {}→{}; the shader holds at most {MAX_WIDTH} outputs",
+                layer.in_dim, layer.out_dim
+            )));
+        }
+        let skip = mlp.arch.skip_layers.contains(&l);
+        // Packed row of each of the layer's input rows.
+        let rows: Vec<usize> = if skip {
+            if prev.0 + input_dim != layer.in_dim {
+                return Err(GpuError::Model(format!(
+                    "skip layer {l} takes {} inputs, not {} + {input_dim}",
+                    layer.in_dim, prev.0
+                )));
+            }
+            (0..prev.0)
+                .chain((0..input_dim).map(|i| prev.1 + i))
+                .collect()
+        } else {
+            if prev.0 != layer.in_dim {
+                return Err(GpuError::Model(format!(
+                    "layer {l} takes {} inputs, the previous layer gives {}",
+                    layer.in_dim, prev.0
+                )));
+            }
+            (0..layer.in_dim).collect()
+        };
+        let in_rows = if skip { prev.1 + input4 * 4 } else { prev.1 };
+        let in4 = in_rows / 4;
+        if in4 > MAX_IN4 {
+            return Err(GpuError::Model(format!(
+                "layer {l} is {}→{}; its input needs {in4} vec4s, the shader holds {MAX_IN4}",
+                layer.in_dim, layer.out_dim
+            )));
+        }
+        let (i, o) = (layer.in_dim, layer.out_dim);
+        let out_pad = o.div_ceil(OUT_TILE) * OUT_TILE;
+        let out4 = out_pad / 4;
+        let weight_offset = flat.len() / 4;
+        for part in 0..parts {
+            let w = &layer.weight[part * i * o..(part + 1) * i * o];
+            let mut packed = vec![0.0f32; in_rows * out_pad];
+            for (r, &pr) in rows.iter().enumerate() {
+                packed[pr * out_pad..pr * out_pad + o].copy_from_slice(&w[r * o..(r + 1) * o]);
+            }
+            flat.extend_from_slice(&packed);
+        }
+        let bias_offset = flat.len() / 4;
+        for part in 0..parts {
+            let mut b = vec![0.0f32; out_pad];
+            b[..o].copy_from_slice(&layer.bias[part * o..(part + 1) * o]);
+            flat.extend_from_slice(&b);
+        }
+        let tile4 = (TILE_VEC4 / (4 * out4)).clamp(1, in4);
+        table.push(GpuLayer {
+            in4: in4 as u32,
+            out4: out4 as u32,
+            weight_offset: weight_offset as u32,
+            bias_offset: bias_offset as u32,
+            skip: skip as u32,
+            activation: (l < last) as u32,
+            tile4: tile4 as u32,
+            _pad: 0,
+        });
+        prev = (o, out_pad);
+    }
+    if flat.len() / 4 > u32::MAX as usize {
+        return Err(GpuError::Model("weights do not fit 32-bit offsets".into()));
     }
     Ok((table, flat))
 }
@@ -158,6 +221,13 @@ fn storage(ctx: &GpuContext, label: &str, bytes: &[u8]) -> wgpu::Buffer {
             contents: &data,
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         })
+}
+
+/// Workgroup counts (x, y) for `blocks` workgroups (at least one).
+fn block_grid(blocks: usize) -> (u32, u32) {
+    let groups = blocks.max(1) as u32;
+    let x = groups.min(65535);
+    (x, groups.div_ceil(x))
 }
 
 /// Workgroup counts (x, y) and the invocations per row for `n` invocations.
@@ -216,7 +286,7 @@ impl SdfPipeline {
             ),
             params: GpuParams {
                 point_count: 0,
-                job_count: 0,
+                block_count: 0,
                 part_count: parts as u32,
                 latent_dim: model.latent_dim() as u32,
                 layer_count: table.len() as u32,
@@ -281,10 +351,17 @@ impl SdfPipeline {
                 })
             };
             use wgpu::BufferUsages as U;
+            // Each part's job list is padded to whole blocks.
             let jobs_len = capacity * self.parts;
+            let padded_jobs = jobs_len + self.parts * BLOCK;
             let params = buf("params", 32, U::UNIFORM | U::COPY_DST);
             let points_b = buf("points", capacity * 16, U::STORAGE | U::COPY_DST);
-            let jobs = buf("jobs", jobs_len * 4, U::STORAGE | U::COPY_DST);
+            let jobs = buf("jobs", padded_jobs * 4, U::STORAGE | U::COPY_DST);
+            let blocks = buf(
+                "block parts",
+                (padded_jobs / BLOCK) * 4,
+                U::STORAGE | U::COPY_DST,
+            );
             let masks = buf("masks", capacity * 4, U::STORAGE | U::COPY_DST);
             let part_values = buf("part values", jobs_len * 4, U::STORAGE | U::COPY_SRC);
             let results = buf("results", capacity * 8, U::STORAGE | U::COPY_SRC);
@@ -308,6 +385,7 @@ impl SdfPipeline {
                     entry(5, &points_b),
                     entry(6, &jobs),
                     entry(7, &part_values),
+                    entry(10, &blocks),
                 ],
             });
             let union_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -325,6 +403,7 @@ impl SdfPipeline {
                 params,
                 points: points_b,
                 jobs,
+                blocks,
                 masks,
                 part_values,
                 results,
@@ -346,23 +425,31 @@ impl SdfPipeline {
     ) -> Result<(), GpuError> {
         let parts = self.parts;
         let n = points.len();
-        // Jobs sorted by part, so that a workgroup mostly reads one network.
+        // Per part, the points whose mask selects it, in blocks of BLOCK
+        // (the last one padded with NO_POINT): one workgroup per block.
         let mut jobs = Vec::with_capacity(n * 3);
+        let mut block_parts = Vec::with_capacity(n * 3 / BLOCK + parts);
+        let mut evaluations = 0u64;
         for part in 0..parts {
             let bit = 1u32 << part;
+            let start = jobs.len();
             for (i, &m) in masks.iter().enumerate() {
                 if m & bit != 0 {
-                    jobs.push(((i as u32) << 5) | part as u32);
+                    jobs.push(i as u32);
                 }
             }
+            evaluations += (jobs.len() - start) as u64;
+            let blocks = (jobs.len() - start).div_ceil(BLOCK);
+            jobs.resize(start + blocks * BLOCK, NO_POINT);
+            block_parts.extend(std::iter::repeat_n(part as u32, blocks));
         }
-        self.part_evaluations += jobs.len() as u64;
+        self.part_evaluations += evaluations;
         self.points_evaluated += n as u64;
-        let (jx, jy, jrow) = dispatch_grid(jobs.len());
+        let (jx, jy) = block_grid(block_parts.len());
         let (px, py, prow) = dispatch_grid(n);
         let base = GpuParams {
             point_count: n as u32,
-            job_count: jobs.len() as u32,
+            block_count: block_parts.len() as u32,
             ..self.params
         };
         let ctx = self.ctx.clone();
@@ -374,6 +461,7 @@ impl SdfPipeline {
         q.write_buffer(&chunk.points, 0, bytemuck::cast_slice(&pts));
         if !jobs.is_empty() {
             q.write_buffer(&chunk.jobs, 0, bytemuck::cast_slice(&jobs));
+            q.write_buffer(&chunk.blocks, 0, bytemuck::cast_slice(&block_parts));
         }
         q.write_buffer(&chunk.masks, 0, bytemuck::cast_slice(masks));
         let values_bytes = (n * parts * 4) as u64;
@@ -381,7 +469,7 @@ impl SdfPipeline {
         // The two passes use different dispatch rows: two submissions, each
         // with its own parameters (write_buffer is ordered with submits).
         let p1 = GpuParams {
-            dispatch_row: jrow,
+            dispatch_row: jx,
             ..base
         };
         q.write_buffer(&chunk.params, 0, bytemuck::bytes_of(&p1));

@@ -8,23 +8,39 @@ use unif_core::PosedModel;
 
 /// APS groups per part the shader holds (`MAX_GROUPS` in WGSL).
 pub const MAX_GROUPS: usize = 8;
-/// Widest activation a layer may have (`MAX_WIDTH` in WGSL).
+/// Widest layer output a model may have (outputs are padded to a multiple
+/// of [`OUT_TILE`]; `MAX_OUT4` vec4s in WGSL).
 pub const MAX_WIDTH: usize = 128;
-/// Parts per model: a job packs the part in 5 bits, a mask in 32.
+/// vec4 chunks of the widest activation vector, skip concatenation included
+/// (`MAX_IN4` in WGSL).
+pub const MAX_IN4: usize = 64;
+/// Outputs per register tile of `part_sdf`: layer outputs are padded to a
+/// multiple of this.
+pub const OUT_TILE: usize = 16;
+/// vec4s of weights staged in workgroup memory per tile (`TILE_VEC4`).
+pub const TILE_VEC4: usize = 512;
+/// Parts per model: a point's part mask has 32 bits.
 pub const MAX_PARTS: usize = 32;
 /// Invocations per workgroup of both entry points.
 pub const WORKGROUP_SIZE: u32 = 64;
+/// Points per block (workgroup) of `part_sdf`: four per invocation
+/// (`BLOCK` in WGSL).
+pub const BLOCK: usize = 4 * WORKGROUP_SIZE as usize;
+/// Job value padding a part's last block (`NO_POINT` in WGSL).
+pub const NO_POINT: u32 = u32::MAX;
 
 /// `Params` (uniform).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct GpuParams {
     pub point_count: u32,
-    pub job_count: u32,
+    /// Blocks (workgroups with work) of `part_sdf`.
+    pub block_count: u32,
     pub part_count: u32,
     pub latent_dim: u32,
     pub layer_count: u32,
-    /// Invocations per row of the 2-D dispatch grid.
+    /// Row of the 2-D dispatch grid: workgroups (`part_sdf`) or invocations
+    /// (`soft_union`).
     pub dispatch_row: u32,
     /// Soft-union k, per metre.
     pub union_k: f32,
@@ -56,17 +72,22 @@ pub struct GpuPartPose {
     pub groups: [GpuGroup; MAX_GROUPS],
 }
 
-/// `Layer`: offsets (in f32s) of a grouped layer inside the weight buffer.
+/// `Layer`: a packed grouped layer inside the weight buffer (offsets and
+/// sizes in vec4s; see `evaluator::pack_weights`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Pod, Zeroable)]
 pub struct GpuLayer {
-    pub in_dim: u32,
-    pub out_dim: u32,
+    /// Input chunks (4 rows each).
+    pub in4: u32,
+    /// Output vec4s (a multiple of `OUT_TILE / 4`).
+    pub out4: u32,
     pub weight_offset: u32,
     pub bias_offset: u32,
     pub skip: u32,
     pub activation: u32,
-    pub _pad: [u32; 2],
+    /// Input chunks staged per tile.
+    pub tile4: u32,
+    pub _pad: u32,
 }
 
 /// `PointResult`: F (metres) and the argmin part.
