@@ -6,5 +6,7 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/unif-target}"
 cargo fmt --all --check
 cargo clippy --release --workspace --all-targets -- -D warnings
 cargo clippy --release --target wasm32-unknown-unknown -p unif-web --lib -- -D warnings
+cargo clippy --release -p unif-train --features wgpu --all-targets -- -D warnings
 scripts/build-web.sh
 cargo test --release --workspace
+cargo test --release -p unif-train --features wgpu --test wgpu

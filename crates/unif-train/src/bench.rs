@@ -54,9 +54,24 @@ impl StepTimes {
     }
 }
 
-/// Runs the benchmark on the CPU; `on_step(k, seconds)` after each timed step.
+/// Runs the benchmark on the CPU with the fused op; `on_step(k, seconds)`
+/// after each timed step.
 pub fn run_step_bench(
     b: &StepBench,
+    on_step: impl FnMut(usize, f64),
+) -> Result<StepTimes, TrainError> {
+    run_step_bench_on(b, &Device::flex(), true, on_step)
+}
+
+/// Runs the benchmark on `device` (without autodiff; it is added here), the
+/// part MLPs as the fused op (`fused`; burn-flex only) or as the composite
+/// of burn ops. A step's time ends with the read of its loss terms (the one
+/// readback of every step), so device work is included; the parameter
+/// update's kernels are queued by then and finish within the next step.
+pub fn run_step_bench_on(
+    b: &StepBench,
+    device: &Device,
+    fused: bool,
     mut on_step: impl FnMut(usize, f64),
 ) -> Result<StepTimes, TrainError> {
     let skeleton = Skeleton::smpl_mean();
@@ -76,6 +91,7 @@ pub fn run_step_bench(
         },
         model: ModelConfig {
             width: b.width,
+            fused_mlp: fused,
             ..Default::default()
         },
         loss: LossConfig::default(),
@@ -85,7 +101,7 @@ pub fn run_step_bench(
         },
         run: RunConfig::default(),
     };
-    let mut t = Trainer::new(cfg, data, Device::flex().autodiff());
+    let mut t = Trainer::new(cfg, data, device.clone().autodiff());
     let ids: Vec<usize> = (0..b.frames).collect();
     let start = Instant::now();
     t.train_step(0, &ids)?;

@@ -12,6 +12,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod data;
+pub mod device;
 pub mod frame;
 pub mod fused;
 pub mod fused_kernel;

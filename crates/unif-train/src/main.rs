@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use burn::tensor::Device;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use unif_train::config::{DeviceChoice, TrainConfig};
@@ -32,21 +31,6 @@ struct Args {
     out_dir: Option<PathBuf>,
 }
 
-fn device(choice: DeviceChoice) -> Result<Device> {
-    Ok(match choice {
-        DeviceChoice::Cpu => Device::flex(),
-        #[cfg(feature = "wgpu")]
-        DeviceChoice::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
-        #[cfg(feature = "cuda")]
-        DeviceChoice::Cuda => Device::cuda(0),
-        #[allow(unreachable_patterns)]
-        other => anyhow::bail!(
-            "device {other:?} needs unif-train built with `--features {}`",
-            format!("{other:?}").to_lowercase()
-        ),
-    })
-}
-
 fn run(args: Args) -> Result<()> {
     unif_train::runtime::init_cpu_runtime();
     let mut cfg = TrainConfig::load(&args.config)?;
@@ -66,6 +50,9 @@ fn run(args: Args) -> Result<()> {
         );
         cfg.model.fused_mlp = false;
     }
+    // Open the device before anything is written: a missing feature, adapter
+    // or driver is an error naming the device, not a panic mid-run.
+    let opened = unif_train::device::open(cfg.run.device)?;
     std::fs::create_dir_all(&cfg.run.out_dir)
         .with_context(|| format!("creating run folder {}", cfg.run.out_dir.display()))?;
     // Absolute and without `..`, so the paths printed at the end are clean.
@@ -76,13 +63,13 @@ fn run(args: Args) -> Result<()> {
     let loaded = unif_train::data::load(&cfg)?;
     let data = loaded.train_data()?;
     eprintln!(
-        "data: {} ({} frames, {} for training); device {:?}",
+        "data: {} ({} frames, {} for training); device {}",
         loaded.sequence.manifest_path.display(),
         loaded.sequence.frames.len(),
         data.frames.len(),
-        cfg.run.device
+        opened.description
     );
-    let mut trainer = Trainer::new(cfg.clone(), data, device(cfg.run.device)?.autodiff());
+    let mut trainer = Trainer::new(cfg.clone(), data, opened.device.autodiff());
     let ckpt = Trainer::checkpoint_path(&out);
     if ckpt.exists() && !args.fresh {
         trainer

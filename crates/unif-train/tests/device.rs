@@ -1,0 +1,60 @@
+//! `--device wgpu|cuda` where the build lacks the feature (or the machine
+//! the adapter or driver) stops at start with an error naming the device,
+//! never a panic, and before the run folder is written.
+
+use std::process::Command;
+
+use unif_train::config::DeviceChoice;
+use unif_train::device::{DeviceError, is_built, open};
+
+#[test]
+fn a_device_not_built_is_a_clear_error() {
+    for (choice, name) in [(DeviceChoice::Wgpu, "wgpu"), (DeviceChoice::Cuda, "cuda")] {
+        match open(choice) {
+            Ok(d) => {
+                assert!(is_built(choice));
+                assert!(d.description.starts_with(name), "{}", d.description);
+            }
+            Err(e @ DeviceError::NotBuilt { .. }) => {
+                assert!(!is_built(choice));
+                let m = e.to_string();
+                assert!(
+                    m.contains(&format!("'{name}'")) && m.contains(&format!("--features {name}")),
+                    "{m}"
+                );
+            }
+            Err(e @ DeviceError::Unavailable { .. }) => {
+                assert!(is_built(choice));
+                assert!(e.to_string().contains(&format!("'{name}'")), "{e}");
+            }
+        }
+    }
+    assert!(open(DeviceChoice::Cpu).is_ok());
+}
+
+#[test]
+fn the_cli_refuses_an_unavailable_device_before_writing_anything() {
+    // cuda is not built in the test configurations CI runs (see
+    // docs/training.md), so this exercises the refusal path of the binary.
+    if is_built(DeviceChoice::Cuda) {
+        eprintln!("cuda is built here; the refusal path is covered by the unit test above");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("unif-train-device-{}", std::process::id()));
+    let out = dir.join("run");
+    let out_arg = out.to_str().unwrap().to_string();
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/demo.toml");
+    let o = Command::new(env!("CARGO_BIN_EXE_unif-train"))
+        .args([config, "--device", "cuda", "--out-dir", &out_arg])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        stderr.contains("'cuda'") && stderr.contains("--features cuda"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out.exists(), "the run folder was created");
+    std::fs::remove_dir_all(&dir).ok();
+}

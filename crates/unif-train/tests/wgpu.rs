@@ -1,0 +1,165 @@
+//! Training on `--device wgpu` (lavapipe in CI) against the CPU (burn-flex):
+//! a tiny run (4 capsule-body frames, 300 + 200 + 100 points per frame,
+//! width 16, 2 frames per batch) trains 3 steps on both devices from the
+//! same seed and the nine loss terms of every step agree.
+//!
+//! This file needs `--features wgpu` (`required-features` in Cargo.toml);
+//! `.ci/run` runs it as `cargo test --release -p unif-train --features wgpu
+//! --test wgpu`. Without a wgpu adapter the tests fail under `CI=true` and
+//! otherwise say on the terminal that they were skipped.
+
+use std::io::Write;
+
+use burn::tensor::Device;
+use unif_core::{PartTable, Skeleton};
+use unif_data::SamplingConfig;
+use unif_train::config::{
+    DataConfig, DeviceChoice, ModelConfig, RunConfig, ScheduleConfig, TrainConfig,
+};
+use unif_train::device;
+use unif_train::losses::{LossConfig, TERM_NAMES};
+use unif_train::toy::capsule_frames;
+use unif_train::trainer::{TrainData, Trainer};
+
+fn tiny_config(fused: bool) -> TrainConfig {
+    TrainConfig {
+        data: DataConfig::Sequence {
+            manifest: "toy".into(),
+        },
+        split: None,
+        sampling: SamplingConfig {
+            surface_points: 300,
+            near_points: 200,
+            uniform_points: 100,
+            ..Default::default()
+        },
+        model: ModelConfig {
+            width: 16,
+            fused_mlp: fused,
+            ..Default::default()
+        },
+        loss: LossConfig::default(),
+        schedule: ScheduleConfig {
+            epochs: 1,
+            frames_per_batch: 2,
+            lr: 3e-3,
+            ..Default::default()
+        },
+        run: RunConfig {
+            seed: 11,
+            ..Default::default()
+        },
+    }
+}
+
+/// The wgpu device, or `None` (after saying so) where there is no adapter;
+/// under `CI=true` a missing adapter fails the test.
+fn wgpu_or_skip(test: &str) -> Option<Device> {
+    match device::open(DeviceChoice::Wgpu) {
+        Ok(d) => {
+            eprintln!("{test}: {}", d.description);
+            Some(d.device)
+        }
+        Err(e) => {
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("CI=true and no wgpu device: {e}");
+            }
+            // Straight to the terminal: libtest captures eprintln!.
+            let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {e}");
+            None
+        }
+    }
+}
+
+/// Loss terms of 3 steps (the same two batches of frames each epoch order).
+fn three_steps(cfg: TrainConfig, device: Device) -> Vec<[f64; 9]> {
+    let s = Skeleton::smpl_mean();
+    let t = PartTable::smpl(&s).unwrap();
+    let frames = capsule_frames(&s, 4, 2000, 3);
+    let mut tr = Trainer::new(cfg, TrainData::new(s, t, frames).unwrap(), device);
+    [[0usize, 1], [2, 3], [1, 2]]
+        .iter()
+        .map(|ids| tr.train_step(0, ids).unwrap())
+        .collect()
+}
+
+#[test]
+fn three_steps_on_wgpu_match_the_cpu() {
+    let Some(gpu) = wgpu_or_skip("three_steps_on_wgpu_match_the_cpu") else {
+        return;
+    };
+    // The composite of burn ops on both devices: the same graph, so the only
+    // differences are f32 rounding (reduction order of matmuls and sums,
+    // exp/log implementations) — and the fused CPU op as a second reference.
+    let on_gpu = three_steps(tiny_config(false), gpu.autodiff());
+    let on_cpu = three_steps(tiny_config(false), Device::flex().autodiff());
+    let on_cpu_fused = three_steps(tiny_config(true), Device::flex().autodiff());
+    let mut worst = 0.0f64;
+    for (step, ((g, c), f)) in on_gpu.iter().zip(&on_cpu).zip(&on_cpu_fused).enumerate() {
+        for k in 0..9 {
+            let rel = |a: f64, b: f64| (a - b).abs() / (b.abs() + 1e-4);
+            let (d, d_fused) = (rel(g[k], c[k]), rel(g[k], f[k]));
+            eprintln!(
+                "step {step} {:<16} wgpu {:>12.6e} cpu {:>12.6e} cpu-fused {:>12.6e} rel {d:.1e} / {d_fused:.1e}",
+                TERM_NAMES[k], g[k], c[k], f[k]
+            );
+            worst = worst.max(d).max(d_fused);
+            // Step 0 is the same parameters on two devices: f32 rounding of
+            // sums over ≤ 1200 points and 9 layers, ~1e-6 relative. Steps 1–2
+            // follow Adam updates; the first Adam step moves every parameter
+            // by ≈ lr·sign(g), so a parameter whose gradient is ~1e-7 (f32
+            // noise level) may move the other way on the other device. Those
+            // parameters hardly affect the loss, so the terms still agree to
+            // ~1e-4; 2e-3 relative (+1e-4 absolute floor in the denominator,
+            // for terms near zero) leaves room without hiding a real error —
+            // a wrong gradient on either device changes the terms by > 1e-2
+            // after one step at lr = 3e-3.
+            let tol = if step == 0 { 1e-4 } else { 2e-3 };
+            assert!(
+                d < tol && d_fused < tol,
+                "step {step} term {}: wgpu {} vs cpu {} / cpu fused {}",
+                TERM_NAMES[k],
+                g[k],
+                c[k],
+                f[k]
+            );
+        }
+    }
+    let _ = writeln!(
+        std::io::stderr(),
+        "wgpu vs cpu, 3 steps × 9 loss terms: worst relative difference {worst:.2e}"
+    );
+}
+
+#[test]
+fn a_cpu_checkpoint_resumes_on_wgpu() {
+    let Some(gpu) = wgpu_or_skip("a_cpu_checkpoint_resumes_on_wgpu") else {
+        return;
+    };
+    let s = Skeleton::smpl_mean();
+    let t = PartTable::smpl(&s).unwrap();
+    let frames = capsule_frames(&s, 4, 2000, 3);
+    let data = TrainData::new(s, t, frames).unwrap();
+    // Written by the fused CPU op, resumed by the composite on wgpu.
+    let mut cpu = Trainer::new(tiny_config(true), data.clone(), Device::flex().autodiff());
+    cpu.train_step(0, &[0, 1]).unwrap();
+    let dir = std::env::temp_dir().join(format!("unif-train-wgpu-resume-{}", std::process::id()));
+    let ckpt = dir.join("checkpoint.ckpt");
+    cpu.save_checkpoint(&ckpt).unwrap();
+    let next_cpu = cpu.train_step(0, &[2, 3]).unwrap();
+    let mut gpu_run = Trainer::new(tiny_config(false), data, gpu.autodiff());
+    gpu_run.resume(&ckpt).unwrap();
+    let next_gpu = gpu_run.train_step(0, &[2, 3]).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+    for k in 0..9 {
+        let rel = (next_gpu[k] - next_cpu[k]).abs() / (next_cpu[k].abs() + 1e-4);
+        // Same parameters and Adam state: rounding only (see the 3-step test).
+        assert!(
+            rel < 1e-4,
+            "{}: wgpu {} vs cpu {}",
+            TERM_NAMES[k],
+            next_gpu[k],
+            next_cpu[k]
+        );
+    }
+}
