@@ -101,10 +101,12 @@ mesh_bench="$bin/unif-gpu-mesh-bench"
 if [ "$smoke" = 1 ]; then
   bench_args=(--frames 1 --points 300 --width 16 --steps 2)
   mesh_res=64
-  train_epochs=1
+  mesh_points=2000
+  train_epochs=2
 else
   bench_args=(--frames 4 --points 5000 --width 64 --steps 3)
   mesh_res=256
+  mesh_points=20000
   train_epochs=5
 fi
 
@@ -133,7 +135,7 @@ run bench-cpu "$bin/unif-train-bench" --device cpu "${bench_args[@]}" --json "$o
 
 # --- Meshing benchmark of the trained demo model on wgpu. ---
 if [ -x "$mesh_bench" ]; then
-  UNIF_MODEL=assets/demo.unif UNIF_BENCH_RES=$mesh_res UNIF_BENCH_REPEAT=3 \
+  UNIF_MODEL=assets/demo.unif UNIF_BENCH_RES=$mesh_res UNIF_BENCH_REPEAT=3 UNIF_BENCH_POINTS=$mesh_points \
     run mesh-wgpu "$mesh_bench"
 else
   say "== mesh-wgpu: skipped ($mesh_bench missing)"; status=1
@@ -141,8 +143,16 @@ fi
 
 # --- A short demo training on the GPU and on the CPU; loss curves compared. ---
 export UNIF_DEMO_DIR="$out/demo-data"
+train_cfg=configs/demo.toml
+if [ "$smoke" = 1 ]; then
+  # The demo's data and schedule at toy sizes (lavapipe runs the composite).
+  train_cfg="$out/smoke.toml"
+  sed -e 's/^surface_points = .*/surface_points = 300/' -e 's/^near_points = .*/near_points = 200/' \
+    -e 's/^uniform_points = .*/uniform_points = 100/' -e 's/^width = .*/width = 16/' \
+    configs/demo.toml >"$train_cfg"
+fi
 for d in wgpu cpu; do
-  run "train-$d" "$bin/unif-train" configs/demo.toml --device "$d" --fresh \
+  run "train-$d" "$bin/unif-train" "$train_cfg" --device "$d" --fresh \
     --epochs "$train_epochs" --out-dir "$out/run-$d"
 done
 
