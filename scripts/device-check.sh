@@ -100,13 +100,15 @@ mesh_bench="$bin/unif-gpu-mesh-bench"
 
 if [ "$smoke" = 1 ]; then
   bench_args=(--frames 1 --points 300 --width 16 --steps 2)
-  mesh_res=64
+  mesh_res=48
   mesh_points=2000
+  mesh_repeat=2
   train_epochs=2
 else
   bench_args=(--frames 4 --points 5000 --width 64 --steps 3)
   mesh_res=256
   mesh_points=20000
+  mesh_repeat=3
   train_epochs=5
 fi
 
@@ -135,7 +137,7 @@ run bench-cpu "$bin/unif-train-bench" --device cpu "${bench_args[@]}" --json "$o
 
 # --- Meshing benchmark of the trained demo model on wgpu. ---
 if [ -x "$mesh_bench" ]; then
-  UNIF_MODEL=assets/demo.unif UNIF_BENCH_RES=$mesh_res UNIF_BENCH_REPEAT=3 UNIF_BENCH_POINTS=$mesh_points \
+  UNIF_MODEL=assets/demo.unif UNIF_BENCH_RES=$mesh_res UNIF_BENCH_REPEAT=$mesh_repeat UNIF_BENCH_POINTS=$mesh_points \
     run mesh-wgpu "$mesh_bench"
 else
   say "== mesh-wgpu: skipped ($mesh_bench missing)"; status=1
