@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use burn::tensor::Device;
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use unif_train::config::{DeviceChoice, TrainConfig};
@@ -37,21 +36,6 @@ struct Args {
     out_dir: Option<PathBuf>,
 }
 
-fn device(choice: DeviceChoice) -> Result<Device> {
-    Ok(match choice {
-        DeviceChoice::Cpu => Device::flex(),
-        #[cfg(feature = "wgpu")]
-        DeviceChoice::Wgpu => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
-        #[cfg(feature = "cuda")]
-        DeviceChoice::Cuda => Device::cuda(0),
-        #[allow(unreachable_patterns)]
-        other => anyhow::bail!(
-            "device {other:?} needs unif-train built with `--features {}`",
-            format!("{other:?}").to_lowercase()
-        ),
-    })
-}
-
 fn run(args: Args) -> Result<()> {
     unif_train::runtime::init_cpu_runtime();
     let mut cfg = TrainConfig::load(&args.config)?;
@@ -78,6 +62,11 @@ fn run(args: Args) -> Result<()> {
             args.config.display()
         )
     })?;
+    // Open the device before anything is written: a missing feature, adapter
+    // or driver is an error naming the device, not a panic mid-run.
+    let opened = unif_train::device::open(cfg.run.device)?;
+    std::fs::create_dir_all(&cfg.run.out_dir)
+        .with_context(|| format!("creating run folder {}", cfg.run.out_dir.display()))?;
     // One run per folder: taken before anything in it is written.
     let _lock = unif_train::run_dir::RunLock::acquire(&cfg.run.out_dir)?;
     // Absolute and without `..`, so the paths printed at the end are clean.
@@ -94,13 +83,13 @@ fn run(args: Args) -> Result<()> {
     let loaded = unif_train::data::load(&cfg)?;
     let data = loaded.train_data()?;
     eprintln!(
-        "data: {} ({} frames, {} for training); device {:?}",
+        "data: {} ({} frames, {} for training); device {}",
         loaded.sequence.manifest_path.display(),
         loaded.sequence.frames.len(),
         data.frames.len(),
-        cfg.run.device
+        opened.description
     );
-    let mut trainer = Trainer::new(cfg.clone(), data, device(cfg.run.device)?.autodiff());
+    let mut trainer = Trainer::new(cfg.clone(), data, opened.device.autodiff());
     let ckpt = Trainer::checkpoint_path(&out);
     if ckpt.exists() && !args.fresh {
         let report = trainer
