@@ -22,8 +22,18 @@ def main() -> int:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=path)
     arms = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
-    meshes = [o for o in bpy.context.scene.objects if o.type == "MESH"]
-    out = {"file": path, "armatures": len(arms), "meshes": len(meshes)}
+    # Skinned meshes (Blender's importer may add bone-shape meshes too).
+    meshes = [
+        o
+        for o in bpy.context.scene.objects
+        if o.type == "MESH" and any(m.type == "ARMATURE" for m in o.modifiers)
+    ]
+    out = {
+        "file": path,
+        "objects": [f"{o.name} ({o.type})" for o in bpy.context.scene.objects],
+        "armatures": len(arms),
+        "skinned_meshes": len(meshes),
+    }
     if len(arms) != 1 or len(meshes) != 1:
         print(json.dumps(out, indent=1))
         return 1

@@ -399,12 +399,12 @@ fn export_rig_skins_the_demo_avatar() {
         s(&glb),
     ]);
     assert!(
-        err.contains("scale: 0.01 m per BVH unit (inferred"),
+        err.contains("BVH scale: 0.01 m per unit (inferred"),
         "{err}"
     );
-    assert!(err.contains("mapped 24 joints"), "{err}");
+    assert!(err.contains("mapped joints (24)"), "{err}");
     assert!(
-        err.contains("unmapped BVH joints: mixamorig:LeftHandThumb1, mixamorig:RightHandThumb1"),
+        err.contains("unmapped BVH joints (2, they still move their children): mixamorig:LeftHandThumb1, mixamorig:RightHandThumb1"),
         "{err}"
     );
     assert!(err.contains("skinning vs the model's surface"), "{err}");

@@ -30,7 +30,7 @@ use crate::mesh::Mesh;
 
 /// The default skinning sharpness k, per metre (see the module docs and
 /// `docs/rig.md` for the measurement behind it).
-pub const DEFAULT_SHARPNESS_PER_M: f32 = 100.0;
+pub const DEFAULT_SHARPNESS_PER_M: f32 = 50.0;
 
 /// Most joints that move one vertex (glTF's `JOINTS_0`/`WEIGHTS_0`).
 pub const MAX_INFLUENCES: usize = 4;

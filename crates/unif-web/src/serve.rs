@@ -319,6 +319,25 @@ fn text(stream: &mut TcpStream, code: &str, msg: &str, head: bool) -> io::Result
     )
 }
 
+/// Answers a request refused before it was read whole (`414`, `431`), then
+/// reads and drops what the client is still sending (at most 1 s and
+/// 16 MiB) before closing: a socket closed with unread input is reset, and
+/// the reset can destroy the answer before the client has read it.
+fn refuse(stream: &mut TcpStream, status: &str, body: &str) -> io::Result<()> {
+    let answered = text(stream, status, body, false);
+    let _ = stream.shutdown(std::net::Shutdown::Write);
+    let _ = stream.set_read_timeout(Some(Duration::from_millis(200)));
+    let end = Instant::now() + Duration::from_secs(1);
+    let (mut buf, mut drained) = ([0u8; 16384], 0usize);
+    while Instant::now() < end && drained < (16 << 20) {
+        match stream.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => drained += n,
+        }
+    }
+    answered
+}
+
 fn handle(root: &Path, limits: &ServeLimits, mut stream: TcpStream) -> io::Result<()> {
     let start = Instant::now();
     let deadline = start + limits.head_timeout;
@@ -332,12 +351,7 @@ fn handle(root: &Path, limits: &ServeLimits, mut stream: TcpStream) -> io::Resul
     ) {
         Ok(l) => l,
         Err(HeadError::TooLong) => {
-            return text(
-                &mut stream,
-                "414 URI Too Long",
-                "request line too long\n",
-                false,
-            );
+            return refuse(&mut stream, "414 URI Too Long", "request line too long\n");
         }
         Err(HeadError::Io(e)) if e.kind() == io::ErrorKind::UnexpectedEof => return Ok(()),
         Err(HeadError::Io(e)) => {
@@ -355,20 +369,18 @@ fn handle(root: &Path, limits: &ServeLimits, mut stream: TcpStream) -> io::Resul
                 header_bytes += line.len();
                 headers += 1;
                 if headers > limits.max_headers {
-                    return text(
+                    return refuse(
                         &mut stream,
                         "431 Request Header Fields Too Large",
                         "too many headers\n",
-                        false,
                     );
                 }
             }
             Err(HeadError::TooLong) => {
-                return text(
+                return refuse(
                     &mut stream,
                     "431 Request Header Fields Too Large",
                     "headers too large\n",
-                    false,
                 );
             }
             Err(HeadError::Io(e)) if e.kind() == io::ErrorKind::UnexpectedEof => return Ok(()),
