@@ -180,7 +180,8 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
         // Every item of an element with properties takes at least one byte
         // of the body (binary) or two (ASCII: a token and a separator), so a
         // count above the body size is false; refuse it before looping.
-        if el.count > MAX_PLY_ELEMENT_COUNT {
+        // (as u64: on 32-bit targets the limit is usize::MAX itself)
+        if el.count as u64 > MAX_PLY_ELEMENT_COUNT as u64 {
             return Err(bad(format!(
                 "element '{}' declares {} items, more than the limit of \
                  {MAX_PLY_ELEMENT_COUNT} (see docs/limits.md)",

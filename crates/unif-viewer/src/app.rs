@@ -134,6 +134,8 @@ pub struct ViewerApp {
     /// Motions opened from now on are z-up (AMASS) and are turned to y-up.
     pub z_up: bool,
     pub export_path_text: String,
+    /// GLB exports stand on the floor (origin under the pelvis).
+    pub export_on_floor: bool,
     pub screenshot_path_text: String,
     /// Screen rectangle of the 3-D view in the last frame (points).
     pub last_view_rect: egui::Rect,
@@ -191,6 +193,7 @@ impl ViewerApp {
                 .unwrap_or_default(),
             z_up: opts.z_up,
             export_path_text: "unif-mesh.ply".into(),
+            export_on_floor: true,
             screenshot_path_text: "unif-screenshot.png".into(),
             last_view_rect: egui::Rect::NOTHING,
             model,
@@ -637,7 +640,13 @@ impl ViewerApp {
                 && let Some(s) = &self.shown
             {
                 let p = PathBuf::from(self.export_path_text.trim());
-                match export_mesh(&s.mesh, &p) {
+                let pelvis = self
+                    .model
+                    .skeleton
+                    .forward_kinematics(&s.pose)
+                    .ok()
+                    .map(|k| k.joints[0]);
+                match export_mesh(&s.mesh, &p, pelvis.filter(|_| self.export_on_floor)) {
                     Ok(()) => self.log.push(format!(
                         "wrote {} ({}³, {} triangles)",
                         p.display(),
@@ -648,6 +657,10 @@ impl ViewerApp {
                 }
             }
         });
+        ui.checkbox(
+            &mut self.export_on_floor,
+            "GLB on the floor (origin under the pelvis)",
+        );
         ui.horizontal(|ui| {
             ui.add(
                 egui::TextEdit::singleline(&mut self.screenshot_path_text)

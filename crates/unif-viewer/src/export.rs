@@ -16,8 +16,15 @@ pub fn to_data_mesh(mesh: &Mesh) -> unif_data::Mesh {
     out
 }
 
-/// Writes `mesh` by the extension of `path`: `.ply` (binary) or `.glb`.
-pub fn export_mesh(mesh: &Mesh, path: &Path) -> Result<(), ViewerError> {
+/// Writes `mesh` by the extension of `path`: `.ply` (binary, the model's
+/// frame, as the scans) or `.glb`; with `floor_under` (the posed pelvis,
+/// world), the GLB's origin goes to the floor under it (x/z of the pelvis and
+/// the mesh's lowest point at 0), as `unif mesh` does for GLB.
+pub fn export_mesh(
+    mesh: &Mesh,
+    path: &Path,
+    floor_under: Option<glam::Vec3>,
+) -> Result<(), ViewerError> {
     match path
         .extension()
         .and_then(|e| e.to_str())
@@ -29,11 +36,17 @@ pub fn export_mesh(mesh: &Mesh, path: &Path) -> Result<(), ViewerError> {
             &to_data_mesh(mesh),
             unif_data::ply::PlyFormat::BinaryLittleEndian,
         )?),
-        Some("glb") => Ok(unif_gpu::gltf::write_glb(
-            std::slice::from_ref(mesh),
-            1.0 / 30.0,
-            path,
-        )?),
+        Some("glb") => {
+            let mut placed = mesh.clone();
+            if let (Some(pelvis), Some((lo, _))) = (floor_under, mesh.bounds()) {
+                placed.translate(unif_gpu::rig::floor_offset(pelvis, lo.y));
+            }
+            Ok(unif_gpu::gltf::write_glb(
+                std::slice::from_ref(&placed),
+                1.0 / 30.0,
+                path,
+            )?)
+        }
         _ => Err(ViewerError::Export {
             path: path.to_path_buf(),
             message: "unknown mesh format (use .ply or .glb)".into(),
@@ -74,15 +87,30 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let m = tetra();
         let p = dir.join("t.ply");
-        export_mesh(&m, &p).unwrap();
+        export_mesh(&m, &p, None).unwrap();
         let back = unif_data::ply::read_ply(&p).unwrap();
         assert_eq!(back.vertices, m.positions);
         assert_eq!(back.faces, m.triangles);
         assert_eq!(back.colors.unwrap()[3], unif_gpu::palette::part_colour(3));
         let g = dir.join("t.glb");
-        export_mesh(&m, &g).unwrap();
+        export_mesh(&m, &g, None).unwrap();
         assert_eq!(&std::fs::read(&g).unwrap()[..4], b"glTF");
-        let e = export_mesh(&m, &dir.join("t.stl")).unwrap_err().to_string();
+        // On the floor: the lowest vertex at y = 0, the pelvis's x/z at 0.
+        let pelvis = glam::Vec3::new(0.25, 0.5, -0.5);
+        export_mesh(&m, &g, Some(pelvis)).unwrap();
+        let doc = gltf::Gltf::from_slice(&std::fs::read(&g).unwrap()).unwrap();
+        let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+        let blob = doc.blob.as_deref();
+        let pos: Vec<[f32; 3]> = prim.reader(|_| blob).read_positions().unwrap().collect();
+        let (lo, _) = m.bounds().unwrap();
+        for (p, q) in pos.iter().zip(&m.positions) {
+            let want = *q + glam::Vec3::new(-0.25, -lo.y, 0.5);
+            assert!((glam::Vec3::from_array(*p) - want).length() < 1e-6);
+        }
+        assert!(pos.iter().map(|p| p[1]).fold(f32::INFINITY, f32::min).abs() < 1e-6);
+        let e = export_mesh(&m, &dir.join("t.stl"), None)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("t.stl"), "{e}");
     }
 
