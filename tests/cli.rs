@@ -736,3 +736,30 @@ fn successful_runs_print_no_false_errors() {
     assert!(out.status.success(), "{err}");
     assert!(!err.lines().any(|l| l.contains("error")), "{err}");
 }
+
+/// A missing model is reported once: the path and the OS's reason, no
+/// repeated cause.
+#[test]
+fn a_missing_file_is_reported_once() {
+    let dir = scratch("missing");
+    let missing = dir.join("nope.unif");
+    let (success, err) = unif(&[
+        "mesh",
+        s(&missing),
+        "--out",
+        s(&dir.join("x.ply")),
+        "--field",
+        "cpu",
+    ]);
+    assert!(!success);
+    let line = err
+        .lines()
+        .find(|l| l.starts_with("error:"))
+        .expect("an error line");
+    assert!(line.contains("nope.unif"), "{line}");
+    assert_eq!(
+        line.matches("No such file or directory").count(),
+        1,
+        "{line}"
+    );
+}

@@ -611,7 +611,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", unif_core::report::error_report(e.as_ref()));
             ExitCode::FAILURE
         }
     }

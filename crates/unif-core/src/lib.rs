@@ -22,6 +22,7 @@ pub mod mlp;
 pub mod model;
 pub mod model_file;
 pub mod parts;
+pub mod report;
 pub mod rotation;
 pub mod skeleton;
 pub mod union;

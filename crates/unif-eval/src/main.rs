@@ -302,7 +302,7 @@ fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", unif_core::report::error_report(e.as_ref()));
             ExitCode::FAILURE
         }
     }

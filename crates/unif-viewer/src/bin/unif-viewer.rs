@@ -182,16 +182,9 @@ fn run(args: Args) -> anyhow::Result<Option<String>> {
 /// The error and its causes on one line, each said once: a cause whose
 /// text its parent already contains (`"{path}: {source}"` messages) is
 /// not repeated.
+/// The error and its causes, each said once (`unif_core::report`).
 fn report(e: &anyhow::Error) -> String {
-    let mut parts: Vec<String> = Vec::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if parts.last().is_some_and(|p| p.contains(&text)) {
-            continue;
-        }
-        parts.push(text);
-    }
-    parts.join(": ")
+    unif_core::report::error_report(e.as_ref())
 }
 
 fn main() -> ExitCode {
