@@ -106,6 +106,21 @@ fn write_poses(dir: &Path) -> PathBuf {
     path
 }
 
+/// A pose file on 23 of SMPL's joints (a skeleton the model does not have).
+fn write_short_poses(dir: &Path) -> PathBuf {
+    let seq = PoseSequence {
+        joint_names: SMPL_JOINT_NAMES[..23]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        frame_seconds: 0.1,
+        poses: vec![Pose::rest(23)],
+    };
+    let short = dir.join("short.poses.json");
+    write_pose_file(&short, &seq).unwrap();
+    short
+}
+
 fn unif(args: &[&str]) -> (bool, String) {
     let (success, _, stderr) = unif_out(args);
     (success, stderr)
@@ -304,16 +319,7 @@ fn bad_inputs_fail_with_the_file_and_the_problem() {
     );
 
     // A pose file with 23 joints.
-    let seq = PoseSequence {
-        joint_names: SMPL_JOINT_NAMES[..23]
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
-        frame_seconds: 0.1,
-        poses: vec![Pose::rest(23)],
-    };
-    let short = dir.join("short.poses.json");
-    write_pose_file(&short, &seq).unwrap();
+    let short = write_short_poses(&dir);
     let (success, err) = unif(&[
         "mesh",
         s(&model),
@@ -640,16 +646,7 @@ fn outputs_are_checked_before_meshing() {
         assert!(!err.contains("meshing at"), "{full:?} meshed first: {err}");
     }
     // A motion whose skeleton is not the model's: refused before meshing.
-    let seq = PoseSequence {
-        joint_names: SMPL_JOINT_NAMES[..23]
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
-        frame_seconds: 0.1,
-        poses: vec![Pose::rest(23)],
-    };
-    let short = dir.join("short.poses.json");
-    write_pose_file(&short, &seq).unwrap();
+    let short = write_short_poses(&dir);
     let (success, err) = unif(&[
         "export-rig",
         s(&model),
