@@ -484,24 +484,7 @@ impl ViewerApp {
                 self.shading = if parts { Shading::Parts } else { Shading::Clay };
             }
         });
-        ui.horizontal(|ui| {
-            if ui
-                .button("Frame all")
-                .on_hover_text("fit the model in the view (key F)")
-                .clicked()
-            {
-                self.pending_view = Some(ViewAction::Frame);
-            }
-            if ui
-                .button("Reset view")
-                .on_hover_text("front view, framed (key Home)")
-                .clicked()
-            {
-                self.pending_view = Some(ViewAction::Reset);
-            }
-            ui.checkbox(&mut self.follow_root, "Follow root")
-                .on_hover_text("the camera moves with the root across the floor");
-        });
+        crate::view3d::view_controls(ui, &mut self.pending_view, &mut self.follow_root);
         ui.separator();
         ui.label(RichText::new("Joints").strong());
         egui::ScrollArea::vertical()

@@ -243,6 +243,30 @@ pub enum ViewAction {
     Reset,
 }
 
+/// The row of view controls both apps show: "Frame all" and "Reset view"
+/// (setting `pending`, carried out by the next frame's view) and the
+/// follow-root checkbox.
+pub fn view_controls(ui: &mut egui::Ui, pending: &mut Option<ViewAction>, follow_root: &mut bool) {
+    ui.horizontal(|ui| {
+        if ui
+            .button("Frame all")
+            .on_hover_text("fit the model in the view (key F)")
+            .clicked()
+        {
+            *pending = Some(ViewAction::Frame);
+        }
+        if ui
+            .button("Reset view")
+            .on_hover_text("front view, framed (key Home)")
+            .clicked()
+        {
+            *pending = Some(ViewAction::Reset);
+        }
+        ui.checkbox(follow_root, "Follow root")
+            .on_hover_text("the camera moves with the root across the floor");
+    });
+}
+
 /// The view's background colour.
 pub const BACKGROUND: Color32 = Color32::from_rgb(238, 240, 244);
 

@@ -527,23 +527,7 @@ impl WebApp {
                 self.shading = if parts { Shading::Parts } else { Shading::Clay };
             }
         });
-        ui.horizontal(|ui| {
-            if ui
-                .button("Frame all")
-                .on_hover_text("fit the avatar in the view (key F)")
-                .clicked()
-            {
-                self.pending_view = Some(ViewAction::Frame);
-            }
-            if ui
-                .button("Reset view")
-                .on_hover_text("front view, framed (key Home)")
-                .clicked()
-            {
-                self.pending_view = Some(ViewAction::Reset);
-            }
-            ui.checkbox(&mut self.follow_root, "Follow root");
-        });
+        unif_viewer::view3d::view_controls(ui, &mut self.pending_view, &mut self.follow_root);
         ui.separator();
         ui.label(RichText::new("Mesh").strong());
         let s = &self.status;
