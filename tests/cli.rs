@@ -171,7 +171,7 @@ fn mesh_and_animate_end_to_end() {
     args.extend(common);
     ok(&args);
     let m = unif_data::ply::read_ply(&rest_ply).unwrap();
-    assert!(m.faces.len() > 500, "{} faces", m.faces.len());
+    assert!(m.triangles.len() > 500, "{} faces", m.triangles.len());
     let colours = m.colors.as_ref().expect("per-vertex part colours");
     let distinct: std::collections::BTreeSet<[u8; 3]> = colours.iter().copied().collect();
     assert!(distinct.len() >= 15, "{} part colours", distinct.len());
@@ -248,7 +248,7 @@ fn mesh_and_animate_end_to_end() {
     ok(&args);
     for f in ["two_0000.obj", "two_0001.obj"] {
         let m = unif_data::obj::read_obj(&out.join(f)).unwrap();
-        assert!(m.faces.len() > 500, "{f}: {} faces", m.faces.len());
+        assert!(m.triangles.len() > 500, "{f}: {} faces", m.triangles.len());
     }
 
     // Pictures where wgpu has an adapter (lavapipe in CI).
@@ -569,9 +569,11 @@ fn export_rig_skins_the_demo_avatar() {
             })
             .collect();
         let posed = model.pose(&motion.poses[10 * f]).unwrap();
-        use unif_gpu::UnionField;
-        let mask = unif_gpu::evaluator::all_parts(20);
-        let values = unif_gpu::CpuField { posed: &posed }
+        use unif_mesh::UnionField;
+        let mask = unif_mesh::all_parts(20);
+        let packed = unif_mesh::CpuModel::new(&model);
+        let values = packed
+            .field(&posed)
             .evaluate(&skinned, &vec![mask; skinned.len()])
             .unwrap();
         let mut d: Vec<f32> = values.sdf.iter().map(|x| 1000.0 * x.abs()).collect();

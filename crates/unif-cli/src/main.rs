@@ -12,15 +12,15 @@ use anyhow::{Context, Result, bail, ensure};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use glam::Vec3;
 use unif_cli::{
-    FieldKind, FrameSpec, Mesher, PoseOptions, PoseSet, check_output_file, load_poses,
-    prepare_output_folder,
+    FrameSpec, PoseOptions, PoseSet, check_output_file, load_poses, prepare_output_folder,
 };
 use unif_core::{Pose, UnifModel};
-use unif_gpu::extract::{MAX_RESOLUTION, MeshConfig};
-use unif_gpu::gltf::RigMotion;
+use unif_gpu::GpuContext;
 use unif_gpu::render::{Camera, RenderConfig, Renderer, write_gif, write_png};
-use unif_gpu::rig::{Rig, floor_offset};
-use unif_gpu::{GpuContext, Mesh};
+use unif_mesh::extract::{MAX_RESOLUTION, MeshConfig};
+use unif_mesh::gltf::RigMotion;
+use unif_mesh::rig::{Rig, floor_offset};
+use unif_mesh::{FieldChoice, Mesh, Mesher};
 
 /// Largest picture side, pixels.
 const MAX_PICTURE_SIZE: u32 = 8192;
@@ -55,8 +55,8 @@ struct ModelArgs {
     resolution: u32,
     /// Which evaluator meshes: auto = the GPU on a hardware adapter, else
     /// the CPU field; gpu = the GPU (an error without an adapter).
-    #[arg(long, value_enum, default_value_t = FieldKind::Auto)]
-    field: FieldKind,
+    #[arg(long, default_value = "auto")]
+    field: FieldChoice,
 }
 
 #[derive(Args)]
@@ -184,7 +184,7 @@ struct RigArgs {
     every: usize,
     /// Skinning sharpness k, per metre: weights exp(−k (f_n − min f)) over
     /// the parts (docs/rig.md); smaller blends over a wider band.
-    #[arg(long, default_value_t = unif_gpu::rig::DEFAULT_SHARPNESS_PER_M, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = unif_mesh::rig::DEFAULT_SHARPNESS_PER_M, allow_negative_numbers = true)]
     skin_sharpness: f32,
     /// Frames of the motion at which the skinned mesh is compared with the
     /// model's own surface (0: none).
@@ -279,11 +279,32 @@ fn load_source(path: &Path, model: &UnifModel, s: &SourceArgs) -> Result<PoseSet
     Ok(set)
 }
 
-fn mesher<'m>(model: &'m UnifModel, cfg: MeshConfig, field: FieldKind) -> Result<Mesher<'m>> {
+/// The mesher on the field `field` picks, and the GPU it uses (if any),
+/// so that pictures render on the same device.
+struct Meshing<'m> {
+    mesher: Mesher<'m>,
+    gpu: Option<GpuContext>,
+}
+
+impl<'m> std::ops::Deref for Meshing<'m> {
+    type Target = Mesher<'m>;
+    fn deref(&self) -> &Mesher<'m> {
+        &self.mesher
+    }
+}
+
+impl std::ops::DerefMut for Meshing<'_> {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.mesher
+    }
+}
+
+fn mesher<'m>(model: &'m UnifModel, cfg: MeshConfig, field: FieldChoice) -> Result<Meshing<'m>> {
     let resolution = cfg.resolution;
-    let m = Mesher::new(model, field, cfg).context("setting up the field")?;
+    let (f, gpu) = unif_gpu::open_field(model, field).context("setting up the field")?;
+    let m = Mesher::new(model, f, cfg).context("setting up the field")?;
     eprintln!("meshing at {resolution}³ on the {}", m.describe());
-    Ok(m)
+    Ok(Meshing { mesher: m, gpu })
 }
 
 fn mesh_one(m: &mut Mesher<'_>, pose: &Pose, name: &str) -> Result<Mesh> {
@@ -317,8 +338,8 @@ fn floor_of(model: &UnifModel, first_pose: &Pose, meshes: &[Mesh]) -> Result<Vec
 
 /// A renderer on the meshing GPU, or on a fresh context (lavapipe is fine
 /// for pictures).
-fn renderer(m: &Mesher<'_>) -> Result<Renderer> {
-    let ctx = match m.gpu_context() {
+fn renderer(m: &Meshing<'_>) -> Result<Renderer> {
+    let ctx = match &m.gpu {
         Some(c) => c.clone(),
         None => GpuContext::new().context("opening a GPU adapter for the pictures")?,
     };
@@ -356,7 +377,7 @@ fn run_mesh(a: MeshArgs) -> Result<()> {
     if origin_for(a.origin, glb) == Origin::Floor {
         written.translate(floor_of(&model, &pose, std::slice::from_ref(&mesh))?);
     }
-    unif_gpu::export::write_mesh(&written, &a.out)?;
+    unif_data::export::write_mesh(&written, &a.out)?;
     eprintln!("wrote {}", a.out.display());
     if let Some(png) = &a.png {
         let r = renderer(&m)?;
@@ -407,7 +428,7 @@ fn run_animate(a: AnimateArgs) -> Result<()> {
     };
     for (mesh, stem) in meshes.iter().zip(&stems) {
         let path = a.out_dir.join(format!("{stem}.{ext}"));
-        unif_gpu::export::write_mesh(&placed(mesh, false), &path)?;
+        unif_data::export::write_mesh(&placed(mesh, false), &path)?;
     }
     eprintln!(
         "wrote {} frames to {} ({}.{ext} … {}.{ext})",
@@ -418,7 +439,7 @@ fn run_animate(a: AnimateArgs) -> Result<()> {
     );
     if let Some(glb) = &a.glb {
         let frames: Vec<Mesh> = meshes.iter().map(|m| placed(m, true)).collect();
-        unif_gpu::gltf::write_glb(&frames, set.frame_seconds, glb)?;
+        unif_mesh::gltf::write_glb(&frames, set.frame_seconds, glb)?;
         eprintln!("wrote {}", glb.display());
     }
     if let Some(gif) = &a.gif {
@@ -515,7 +536,7 @@ fn run_export_rig(a: RigArgs) -> Result<()> {
         poses: &set.poses,
         frame_seconds: set.frame_seconds,
     });
-    unif_gpu::gltf::write_rig_glb(&rig, glb_motion, &a.out)?;
+    unif_mesh::gltf::write_rig_glb(&rig, glb_motion, &a.out)?;
     let bytes = std::fs::metadata(&a.out).map(|m| m.len()).unwrap_or(0);
     eprintln!(
         "wrote {} ({:.2} MB{})",
@@ -597,11 +618,9 @@ fn run_joints(a: JointsArgs) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Some(dir) = unif_cli::output::private_runtime_dir() {
-        // SAFETY: no other thread exists yet (clap has parsed, nothing
-        // else has started), so no one reads the environment concurrently.
-        unsafe { std::env::set_var("XDG_RUNTIME_DIR", dir) };
-    }
+    // SAFETY: no other thread exists yet (clap has parsed, nothing else
+    // has started), so no one reads the environment concurrently.
+    unsafe { unif_gpu::runtime_dir::ensure_xdg_runtime_dir() };
     let result = match cli.command {
         Command::Mesh(a) => run_mesh(a),
         Command::Animate(a) => run_animate(a),

@@ -128,43 +128,6 @@ fn check_writable_folder(dir: &Path, path: &Path, flag: &'static str) -> Result<
     }
 }
 
-/// A private runtime folder when `XDG_RUNTIME_DIR` is unset or not a
-/// writable folder, else `None`.
-///
-/// Mesa's Vulkan device-select layer (loaded with lavapipe and the other
-/// Mesa drivers) connects to Wayland while wgpu enumerates adapters, and
-/// libwayland prints `error: XDG_RUNTIME_DIR is invalid or not set in the
-/// environment.` when the variable is missing — on runs that then succeed.
-/// A binary that sets the variable to this folder before it opens an
-/// adapter gets a quiet, failed Wayland connection instead (there is no
-/// compositor there), and nothing else changes.
-pub fn private_runtime_dir() -> Option<PathBuf> {
-    let usable = |p: &Path| {
-        p.is_absolute()
-            && p.is_dir()
-            && std::fs::metadata(p).is_ok_and(|m| !m.permissions().readonly())
-    };
-    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|v| usable(Path::new(&v))) {
-        return None;
-    }
-    let dir = std::env::temp_dir().join(format!("unif-runtime-{}", user_tag()));
-    std::fs::create_dir_all(&dir).ok()?;
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).ok()?;
-    }
-    Some(dir)
-}
-
-/// A per-user folder suffix (the user name, or "user").
-fn user_tag() -> String {
-    std::env::var("USER")
-        .ok()
-        .filter(|u| !u.is_empty() && u.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
-        .unwrap_or_else(|| "user".into())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

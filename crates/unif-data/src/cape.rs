@@ -94,7 +94,7 @@ pub fn read_cape_pose(path: &Path) -> Result<Pose, DataError> {
 /// Crops a scan (metres) to the enlarged body box and above the floor;
 /// returns the kept indices.
 pub fn crop_indices(points: &[Vec3], joints: &[Vec3]) -> Vec<usize> {
-    let (lo, hi) = crate::mesh::bounds(joints).unwrap_or((Vec3::splat(-1e9), Vec3::splat(1e9)));
+    let (lo, hi) = unif_mesh::mesh::bounds(joints).unwrap_or((Vec3::splat(-1e9), Vec3::splat(1e9)));
     let (lo, hi) = (lo - Vec3::splat(BODY_PAD_M), hi + Vec3::splat(BODY_PAD_M));
     let (c, half) = ((lo + hi) * 0.5, (hi - lo) * 0.75);
     let floor = joints.iter().map(|j| j.y).fold(f32::INFINITY, f32::min) - FLOOR_MARGIN_M;
@@ -168,8 +168,8 @@ pub fn load_cape(cfg: &CapeConfig) -> Result<Sequence, DataError> {
                     })?;
             let mesh = read_mesh(scan_path, 0.001)?;
             let (normals, source) = scan_normals(&mesh, &bone_segments(&skeleton, &pose));
-            let keep = crop_indices(&mesh.vertices, &posed.joints);
-            cropped += mesh.vertices.len() - keep.len();
+            let keep = crop_indices(&mesh.positions, &posed.joints);
+            cropped += mesh.positions.len() - keep.len();
             if keep.is_empty() {
                 return Err(DataError::invalid(
                     scan_path,
@@ -177,7 +177,7 @@ pub fn load_cape(cfg: &CapeConfig) -> Result<Sequence, DataError> {
                 ));
             }
             seq.frames.push(ScanFrame {
-                points: keep.iter().map(|&i| mesh.vertices[i]).collect(),
+                points: keep.iter().map(|&i| mesh.positions[i]).collect(),
                 normals: keep.iter().map(|&i| normals[i]).collect(),
                 pose,
                 name: format!("{clip}/{stem}"),

@@ -96,10 +96,11 @@ pub fn load_clothseq(
                 source,
             })?;
         let mut mesh = read_mesh(path, 1.0)?;
-        let extent = |v: &[Vec3]| crate::mesh::bounds(v).map_or(0.0, |(lo, hi)| (hi - lo).length());
-        let ratio = extent(&mesh.vertices) / extent(&posed.joints).max(1e-6);
+        let extent =
+            |v: &[Vec3]| unif_mesh::mesh::bounds(v).map_or(0.0, |(lo, hi)| (hi - lo).length());
+        let ratio = extent(&mesh.positions) / extent(&posed.joints).max(1e-6);
         if ratio > SCALE_FIX_RATIO {
-            for v in &mut mesh.vertices {
+            for v in &mut mesh.positions {
                 *v *= 0.001;
             }
             rescaled.push(i);
@@ -111,7 +112,7 @@ pub fn load_clothseq(
             .unwrap_or_default()
             .to_string();
         frames.push(ScanFrame {
-            points: mesh.vertices,
+            points: mesh.positions,
             normals,
             pose,
             name,

@@ -34,6 +34,20 @@ pub enum DataError {
         #[source]
         source: unif_core::skeleton::SkeletonError,
     },
+    #[error("{path}: the mesh cannot be written")]
+    InvalidMesh {
+        path: PathBuf,
+        #[source]
+        source: unif_mesh::mesh::InvalidMesh,
+    },
+    #[error("{path}: unknown mesh extension (use .ply, .obj or .glb)")]
+    MeshExtension { path: PathBuf },
+    #[error("{path}: GLB")]
+    Glb {
+        path: PathBuf,
+        #[source]
+        source: unif_mesh::MeshError,
+    },
     #[error("bad configuration: {0}")]
     Config(String),
 }

@@ -3,8 +3,9 @@
 //! - [`manifest`], [`sequence`]: the versioned on-disk sequence format
 //!   (`sequence.json` + PLY/OBJ scans) and its in-memory form
 //!   ([`Sequence`], [`ScanFrame`]); see `docs/data-format.md`.
-//! - [`mesh`], [`ply`], [`obj`], [`normals`]: meshes and point clouds, their
-//!   files, and the normals policy (file → faces → kNN estimate).
+//! - [`ply`], [`obj`], [`export`], [`normals`]: the files of meshes and point
+//!   clouds (`unif_mesh::Mesh`; GLB bytes come from `unif_mesh::gltf`), and
+//!   the normals policy (file → faces → kNN estimate).
 //! - [`cape`], [`clothseq`], [`smpl`], [`npz`]: loaders for the two real
 //!   datasets and the user-supplied SMPL model.
 //! - [`pose_file`], [`pose_npz`], [`bvh`], [`retarget`]: pose sequences
@@ -23,9 +24,9 @@ pub mod bvh_writer;
 pub mod cape;
 pub mod clothseq;
 pub mod error;
+pub mod export;
 pub mod input;
 pub mod manifest;
-pub mod mesh;
 pub mod normals;
 pub mod npz;
 pub mod obj;
@@ -41,7 +42,6 @@ pub mod splits;
 pub mod synthetic;
 
 pub use error::DataError;
-pub use mesh::Mesh;
 pub use sampling::{SamplingConfig, TrainingSamples, sample_training_points};
 pub use sequence::{Clip, FrameInfo, ScanFrame, Sequence, SequenceWriter, load_sequence};
 pub use splits::{Split, SplitConfig};

@@ -6,7 +6,7 @@
 use glam::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
 
 /// Where a scan's normals came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -33,10 +33,10 @@ pub fn scan_normals(mesh: &Mesh, bones: &[(Vec3, Vec3)]) -> (Vec<Vec3>, NormalSo
         }
         // Zero-length normals in the file: fall through to a better source.
     }
-    if !mesh.faces.is_empty() {
+    if !mesh.triangles.is_empty() {
         let used = {
-            let mut u = vec![false; mesh.vertices.len()];
-            for f in &mesh.faces {
+            let mut u = vec![false; mesh.positions.len()];
+            for f in &mesh.triangles {
                 for &i in f {
                     u[i as usize] = true;
                 }
@@ -44,11 +44,11 @@ pub fn scan_normals(mesh: &Mesh, bones: &[(Vec3, Vec3)]) -> (Vec<Vec3>, NormalSo
             u
         };
         if used.iter().all(|&u| u) {
-            return (mesh.vertex_normals_from_faces(), NormalSource::Faces);
+            return (mesh.vertex_normals(), NormalSource::Faces);
         }
     }
     (
-        estimate_normals(&mesh.vertices, DEFAULT_NORMAL_K, bones),
+        estimate_normals(&mesh.positions, DEFAULT_NORMAL_K, bones),
         NormalSource::Estimated,
     )
 }
@@ -133,7 +133,7 @@ struct Grid {
 
 impl Grid {
     fn new(points: &[Vec3], k: usize) -> Self {
-        let (lo, hi) = crate::mesh::bounds(points).unwrap();
+        let (lo, hi) = unif_mesh::mesh::bounds(points).unwrap();
         let ext = (hi - lo).max(Vec3::splat(1e-6));
         // About k/2 points per cell on a surface-like set.
         let target_cells = (points.len() as f32 / (k as f32 * 0.5).max(1.0)).max(1.0);
@@ -298,14 +298,14 @@ mod tests {
 
     #[test]
     fn policy_prefers_file_then_faces_then_estimate() {
-        let mut m = crate::mesh::test_meshes::cube();
+        let mut m = unif_mesh::mesh::test_meshes::centred_cube();
         assert_eq!(scan_normals(&m, &[]).1, NormalSource::Faces);
         m.normals = Some(vec![Vec3::new(0.0, 2.0, 0.0); 8]);
         let (n, s) = scan_normals(&m, &[]);
         assert_eq!(s, NormalSource::File);
         assert_eq!(n[0], Vec3::Y, "file normals are normalised");
         m.normals = None;
-        m.faces.clear();
+        m.triangles.clear();
         assert_eq!(scan_normals(&m, &[]).1, NormalSource::Estimated);
     }
 }

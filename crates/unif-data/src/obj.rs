@@ -7,7 +7,8 @@ use std::path::Path;
 use glam::Vec3;
 
 use crate::error::DataError;
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
+use unif_mesh::mesh::InvalidMesh;
 
 /// Reads an OBJ file; normals and vertex colours are kept when every
 /// object has them. A file with `v` lines and no faces is a point cloud
@@ -38,9 +39,9 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     let (mut all_n, mut all_c) = (true, true);
     for m in &models {
         let m = &m.mesh;
-        let base = mesh.vertices.len() as u32;
+        let base = mesh.positions.len() as u32;
         let n = m.positions.len() / 3;
-        mesh.vertices.extend(
+        mesh.positions.extend(
             m.positions
                 .chunks_exact(3)
                 .map(|p| Vec3::new(p[0], p[1], p[2])),
@@ -70,20 +71,20 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 "face indices not a multiple of 3",
             ));
         }
-        mesh.faces.extend(
+        mesh.triangles.extend(
             m.indices
                 .chunks_exact(3)
                 .map(|f| [f[0] + base, f[1] + base, f[2] + base]),
         );
     }
-    if mesh.vertices.is_empty() && models.iter().all(|m| m.mesh.indices.is_empty()) {
+    if mesh.positions.is_empty() && models.iter().all(|m| m.mesh.indices.is_empty()) {
         // No faces: tobj keeps only vertices that faces use.
         mesh = point_cloud(bytes, path)?;
         all_n = false;
         all_c = mesh.colors.is_some();
         colors = mesh.colors.take().unwrap_or_default();
     }
-    if mesh.vertices.is_empty() {
+    if mesh.positions.is_empty() {
         return Err(DataError::malformed(path, "OBJ", "no vertices"));
     }
     if all_n {
@@ -93,7 +94,7 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
         mesh.colors = Some(colors);
     }
     mesh.validate()
-        .map_err(|m| DataError::malformed(path, "OBJ", m))?;
+        .map_err(|m| DataError::malformed(path, "OBJ", m.0))?;
     Ok(mesh)
 }
 
@@ -131,19 +132,19 @@ fn point_cloud(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 ));
             }
         }
-        mesh.vertices.push(Vec3::new(vals[0], vals[1], vals[2]));
+        mesh.positions.push(Vec3::new(vals[0], vals[1], vals[2]));
     }
-    if all_c && !mesh.vertices.is_empty() {
+    if all_c && !mesh.positions.is_empty() {
         mesh.colors = Some(colors);
     }
     Ok(mesh)
 }
 
 /// Encodes a mesh as OBJ text (colours as `v x y z r g b` in [0, 1]).
-pub fn encode_obj(mesh: &Mesh) -> Result<String, String> {
+pub fn encode_obj(mesh: &Mesh) -> Result<String, InvalidMesh> {
     mesh.validate()?;
     let mut s = String::from("# written by unif-data\n");
-    for (i, v) in mesh.vertices.iter().enumerate() {
+    for (i, v) in mesh.positions.iter().enumerate() {
         let _ = write!(s, "v {} {} {}", v.x, v.y, v.z);
         if let Some(c) = &mesh.colors {
             let c = c[i].map(|x| x as f32 / 255.0);
@@ -156,7 +157,7 @@ pub fn encode_obj(mesh: &Mesh) -> Result<String, String> {
             let _ = writeln!(s, "vn {} {} {}", n.x, n.y, n.z);
         }
     }
-    for f in &mesh.faces {
+    for f in &mesh.triangles {
         let [a, b, c] = f.map(|i| i + 1);
         if mesh.normals.is_some() {
             let _ = writeln!(s, "f {a}//{a} {b}//{b} {c}//{c}");
@@ -169,7 +170,10 @@ pub fn encode_obj(mesh: &Mesh) -> Result<String, String> {
 
 /// Writes a mesh as OBJ (see [`encode_obj`]).
 pub fn write_obj(path: &Path, mesh: &Mesh) -> Result<(), DataError> {
-    let text = encode_obj(mesh).map_err(|m| DataError::invalid(path, m))?;
+    let text = encode_obj(mesh).map_err(|source| DataError::InvalidMesh {
+        path: path.to_path_buf(),
+        source,
+    })?;
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
@@ -181,22 +185,22 @@ pub fn write_obj(path: &Path, mesh: &Mesh) -> Result<(), DataError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::test_meshes::cube;
+    use unif_mesh::mesh::test_meshes::centred_cube as cube;
 
     #[test]
     fn round_trips_with_normals_and_colours() {
         let dir = crate::test_dir("obj_round_trip");
         let mut m = cube();
-        m.normals = Some(m.vertex_normals_from_faces());
+        m.normals = Some(m.vertex_normals());
         m.colors = Some((0..8).map(|i| [i as u8 * 36, 0, 255]).collect());
         let path = dir.join("cube.obj");
         write_obj(&path, &m).unwrap();
         let back = read_obj(&path).unwrap();
-        assert_eq!(back.faces.len(), 12);
+        assert_eq!(back.triangles.len(), 12);
         // tobj may reorder vertices with single_index; compare geometry per face.
-        for (fa, fb) in m.faces.iter().zip(&back.faces) {
+        for (fa, fb) in m.triangles.iter().zip(&back.triangles) {
             for k in 0..3 {
-                assert_eq!(m.vertices[fa[k] as usize], back.vertices[fb[k] as usize]);
+                assert_eq!(m.positions[fa[k] as usize], back.positions[fb[k] as usize]);
                 assert_eq!(
                     m.normals.as_ref().unwrap()[fa[k] as usize],
                     back.normals.as_ref().unwrap()[fb[k] as usize]
@@ -212,10 +216,10 @@ mod tests {
         write_obj(&path, &m).unwrap();
         let back = read_obj(&path).unwrap();
         assert!(back.normals.is_none() && back.colors.is_none());
-        assert_eq!(back.faces.len(), m.faces.len());
-        for (fa, fb) in m.faces.iter().zip(&back.faces) {
+        assert_eq!(back.triangles.len(), m.triangles.len());
+        for (fa, fb) in m.triangles.iter().zip(&back.triangles) {
             for k in 0..3 {
-                assert_eq!(m.vertices[fa[k] as usize], back.vertices[fb[k] as usize]);
+                assert_eq!(m.positions[fa[k] as usize], back.positions[fb[k] as usize]);
             }
         }
     }

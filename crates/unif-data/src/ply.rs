@@ -10,7 +10,8 @@ use glam::Vec3;
 
 use crate::error::DataError;
 use crate::input::limits::{MAX_PLY_ELEMENT_COUNT, MAX_PLY_LIST_LEN};
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
+use unif_mesh::mesh::InvalidMesh;
 
 /// Encoding of a PLY file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -224,7 +225,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 let has_c = rgb.iter().all(Option::is_some);
                 let mut normals = Vec::with_capacity(if has_n { cap } else { 0 });
                 let mut colors = Vec::with_capacity(if has_c { cap } else { 0 });
-                mesh.vertices.reserve(cap);
+                mesh.positions.reserve(cap);
                 let mut row = vec![0f64; el.properties.len()];
                 for v in 0..el.count {
                     for (k, p) in el.properties.iter().enumerate() {
@@ -237,7 +238,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                         }
                         .map_err(|m| bad(format!("vertex {v}: {m}")))?;
                     }
-                    mesh.vertices
+                    mesh.positions
                         .push(Vec3::new(row[ix] as f32, row[iy] as f32, row[iz] as f32));
                     if has_n {
                         let [a, b, c] = nrm.map(|i| row[i.unwrap()] as f32);
@@ -261,7 +262,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 let Some(list) = list else {
                     return Err(bad("face element lacks a vertex_indices list".into()));
                 };
-                mesh.faces.reserve(cap);
+                mesh.triangles.reserve(cap);
                 let mut poly = Vec::new();
                 for f in 0..el.count {
                     for (k, p) in el.properties.iter().enumerate() {
@@ -297,7 +298,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                                         )));
                                     }
                                     for w in 1..poly.len() - 1 {
-                                        mesh.faces.push([poly[0], poly[w], poly[w + 1]]);
+                                        mesh.triangles.push([poly[0], poly[w], poly[w + 1]]);
                                     }
                                 }
                             }
@@ -323,7 +324,7 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     if !saw_vertex {
         return Err(bad("no vertex element".into()));
     }
-    mesh.validate().map_err(bad)?;
+    mesh.validate().map_err(|m| bad(m.0))?;
     Ok(mesh)
 }
 
@@ -418,7 +419,10 @@ impl ValueReader for BinaryReader<'_> {
 /// when it has normals, `red green blue` (uchar) when it has colours, and a
 /// `face` element (`list uchar int vertex_indices`) when it has faces.
 pub fn write_ply(path: &Path, mesh: &Mesh, format: PlyFormat) -> Result<(), DataError> {
-    let bytes = encode_ply(mesh, format).map_err(|m| DataError::invalid(path, m))?;
+    let bytes = encode_ply(mesh, format).map_err(|source| DataError::InvalidMesh {
+        path: path.to_path_buf(),
+        source,
+    })?;
     if let Some(dir) = path.parent()
         && !dir.as_os_str().is_empty()
     {
@@ -428,7 +432,7 @@ pub fn write_ply(path: &Path, mesh: &Mesh, format: PlyFormat) -> Result<(), Data
 }
 
 /// Encodes a mesh as PLY bytes (see [`write_ply`]).
-pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, String> {
+pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, InvalidMesh> {
     mesh.validate()?;
     let mut out = Vec::new();
     let fmt = match format {
@@ -443,7 +447,7 @@ pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, String> {
     );
     w(
         &mut out,
-        &format!("element vertex {}\n", mesh.vertices.len()),
+        &format!("element vertex {}\n", mesh.positions.len()),
     );
     w(
         &mut out,
@@ -461,8 +465,11 @@ pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, String> {
             "property uchar red\nproperty uchar green\nproperty uchar blue\n",
         );
     }
-    if !mesh.faces.is_empty() {
-        w(&mut out, &format!("element face {}\n", mesh.faces.len()));
+    if !mesh.triangles.is_empty() {
+        w(
+            &mut out,
+            &format!("element face {}\n", mesh.triangles.len()),
+        );
         w(&mut out, "property list uchar int vertex_indices\n");
     }
     w(&mut out, "end_header\n");
@@ -474,7 +481,7 @@ pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, String> {
         PlyFormat::BinaryBigEndian => out.extend_from_slice(&x.to_be_bytes()),
         _ => out.extend_from_slice(&x.to_le_bytes()),
     };
-    for (i, v) in mesh.vertices.iter().enumerate() {
+    for (i, v) in mesh.positions.iter().enumerate() {
         let n = mesh.normals.as_ref().map(|n| n[i]);
         let c = mesh.colors.as_ref().map(|c| c[i]);
         if format == PlyFormat::Ascii {
@@ -502,7 +509,7 @@ pub fn encode_ply(mesh: &Mesh, format: PlyFormat) -> Result<Vec<u8>, String> {
             }
         }
     }
-    for f in &mesh.faces {
+    for f in &mesh.triangles {
         if format == PlyFormat::Ascii {
             w(&mut out, &format!("3 {} {} {}\n", f[0], f[1], f[2]));
         } else {
@@ -524,7 +531,7 @@ pub fn write_ply_to(mut writer: impl Write, mesh: &Mesh, format: PlyFormat) -> s
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::test_meshes::cube;
+    use unif_mesh::mesh::test_meshes::centred_cube as cube;
 
     fn p() -> &'static Path {
         Path::new("test.ply")
@@ -532,7 +539,7 @@ mod tests {
 
     fn full_cube() -> Mesh {
         let mut m = cube();
-        m.normals = Some(m.vertex_normals_from_faces());
+        m.normals = Some(m.vertex_normals());
         m.colors = Some((0..8).map(|i| [i as u8 * 30, 255 - i as u8, 7]).collect());
         m
     }
@@ -558,7 +565,7 @@ mod tests {
                     m.colors = None;
                 }
                 if !faces {
-                    m.faces.clear();
+                    m.triangles.clear();
                 }
                 let bytes = encode_ply(&m, format).unwrap();
                 let back = parse_ply(&bytes, p()).unwrap();
@@ -577,15 +584,15 @@ mod tests {
             vec![],
         );
         let back = parse_ply(&encode_ply(&m, PlyFormat::Ascii).unwrap(), p()).unwrap();
-        assert_eq!(back.vertices, m.vertices);
+        assert_eq!(back.positions, m.positions);
     }
 
     #[test]
     fn reads_quads_doubles_and_extra_elements() {
         let text = "ply\nformat ascii 1.0\ncomment hi\nelement vertex 4\nproperty double x\nproperty double y\nproperty double z\nproperty float confidence\nelement face 1\nproperty uchar flags\nproperty list uchar uint vertex_index\nelement edge 1\nproperty int a\nproperty int b\nend_header\n0 0 0 1\n1 0 0 1\n1 1 0 1\n0 1 0 1\n9 4 0 1 2 3\n0 1\n";
         let m = parse_ply(text.as_bytes(), p()).unwrap();
-        assert_eq!(m.vertices.len(), 4);
-        assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
+        assert_eq!(m.positions.len(), 4);
+        assert_eq!(m.triangles, vec![[0, 1, 2], [0, 2, 3]]);
         assert!(m.normals.is_none());
     }
 

@@ -92,7 +92,7 @@ pub fn sample_training_points(
             base + rng.normal3() * cfg.near_sigma_m
         })
         .collect();
-    let (lo, hi) = crate::mesh::bounds(&frame.points).unwrap();
+    let (lo, hi) = unif_mesh::mesh::bounds(&frame.points).unwrap();
     let centre = (lo + hi) * 0.5;
     let half = (hi - lo) * 0.5 * cfg.box_scale;
     out.uniform = (0..cfg.uniform_points)
@@ -158,9 +158,9 @@ mod tests {
             assert!((s.sqrt() - 0.1).abs() < 0.005, "std {}", s.sqrt());
         }
         // Uniform points fill the 1.5× box and nothing beyond.
-        let (lo, hi) = crate::mesh::bounds(&f.points).unwrap();
+        let (lo, hi) = unif_mesh::mesh::bounds(&f.points).unwrap();
         let (c, h) = ((lo + hi) * 0.5, (hi - lo) * 0.75);
-        let (ulo, uhi) = crate::mesh::bounds(&s.uniform).unwrap();
+        let (ulo, uhi) = unif_mesh::mesh::bounds(&s.uniform).unwrap();
         assert!(((ulo - (c - h)).abs().max_element()) < 0.02);
         assert!(((uhi - (c + h)).abs().max_element()) < 0.02);
         assert!(

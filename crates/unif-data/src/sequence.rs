@@ -12,10 +12,10 @@ use crate::manifest::{
     ClipEntry, ClipRole, FrameEntry, MANIFEST_FORMAT, MANIFEST_VERSION, Manifest, SkeletonEntry,
     Units,
 };
-use crate::mesh::Mesh;
 use crate::normals::{NormalSource, scan_normals};
 use crate::ply::{PlyFormat, read_ply, write_ply};
 use crate::splits::{ClipSpan, Split, SplitConfig, clip_split};
+use unif_mesh::Mesh;
 
 /// One scan in the world frame, metres: points with one unit normal each,
 /// and the fitted skeleton pose.
@@ -107,14 +107,14 @@ pub fn read_mesh(path: &Path, to_metres: f32) -> Result<Mesh, DataError> {
             ));
         }
     };
-    if mesh.vertices.is_empty() {
+    if mesh.positions.is_empty() {
         return Err(DataError::EmptyScan {
             path: path.to_path_buf(),
         });
     }
-    check_finite(path, "vertex", &mesh.vertices)?;
+    check_finite(path, "vertex", &mesh.positions)?;
     if to_metres != 1.0 {
-        for v in &mut mesh.vertices {
+        for v in &mut mesh.positions {
             *v *= to_metres;
         }
     }
@@ -150,7 +150,7 @@ pub fn load_scan_frame(
     check_finite(path, "normal", &normals)?;
     Ok((
         ScanFrame {
-            points: mesh.vertices,
+            points: mesh.positions,
             normals,
             pose,
             name,

@@ -257,7 +257,7 @@ fn ply_corpus() {
         good.replace(from, to).into_bytes()
     };
     let mut binary = unif_data::ply::encode_ply(
-        &unif_data::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]),
+        &unif_mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]),
         unif_data::ply::PlyFormat::BinaryLittleEndian,
     )
     .unwrap();
@@ -318,8 +318,8 @@ fn obj_corpus() {
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus/cloud.obj"),
     )
     .unwrap();
-    assert_eq!(cloud.vertices.len(), 4);
-    assert!(cloud.faces.is_empty());
+    assert_eq!(cloud.positions.len(), 4);
+    assert!(cloud.triangles.is_empty());
     assert_eq!(cloud.colors.as_ref().unwrap()[1], [0, 255, 0]);
     run(
         "obj",
@@ -533,7 +533,7 @@ fn manifest_and_sequence_corpus() {
     let dir = scratch("manifest-make");
     let s = two_joint_skeleton();
     let mut w = unif_data::SequenceWriter::new(&dir, "corpus", &s).unwrap();
-    let scan = unif_data::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![]);
+    let scan = unif_mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![]);
     let pose = Pose::rest(s.len());
     w.add_frame("f0", &scan, &pose, None).unwrap();
     let manifest_path = w.finish().unwrap();

@@ -8,7 +8,8 @@ use unif_core::skeleton::{SMPL_MEAN_REST_JOINTS, SMPL_PARENTS};
 use unif_data::cape::{CapeConfig, load_cape};
 use unif_data::clothseq::load_clothseq;
 use unif_data::ply::{PlyFormat, write_ply};
-use unif_data::{Mesh, test_dir};
+use unif_data::test_dir;
+use unif_mesh::Mesh;
 
 fn write_npz(path: &std::path::Path, arrays: &[unif_data::npz::NpzArray<'_>]) {
     unif_data::npz::write_npz(path, arrays).unwrap();

@@ -41,7 +41,7 @@ fn demo_sequence_is_generated_once_and_loads() {
         assert!(h > 1.5 && h < 1.9, "{h}");
     }
     let gt = seq.ground_truth_mesh(0).unwrap().unwrap();
-    assert!(gt.faces.len() > 10_000);
+    assert!(gt.triangles.len() > 10_000);
     // A damaged cache is detected and regenerated.
     std::fs::remove_file(dir.join("scans/walk_0003.ply")).unwrap();
     assert!(!is_valid_generated(&dir, &GeneratorConfig::demo()));

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use glam::Vec3;
 use proptest::prelude::*;
-use unif_data::Mesh;
 use unif_data::ply::{PlyFormat, encode_ply, parse_ply};
+use unif_mesh::Mesh;
 
 fn mesh_strategy() -> impl Strategy<Value = Mesh> {
     (1usize..40, any::<bool>(), any::<bool>(), 0usize..30).prop_flat_map(
@@ -21,10 +21,11 @@ fn mesh_strategy() -> impl Strategy<Value = Mesh> {
                 prop::collection::vec(prop::array::uniform3(0..n as u32), faces),
             )
                 .prop_map(move |(v, nr, c, f)| Mesh {
-                    vertices: v.into_iter().map(Vec3::from_array).collect(),
-                    faces: f,
+                    positions: v.into_iter().map(Vec3::from_array).collect(),
+                    triangles: f,
                     normals: normals.then(|| nr.into_iter().map(Vec3::from_array).collect()),
                     colors: colors.then_some(c),
+                    labels: None,
                 })
         },
     )

@@ -8,17 +8,19 @@ use unif_core::{Pose, Skeleton};
 use unif_data::manifest::{ClipRole, Manifest};
 use unif_data::normals::NormalSource;
 use unif_data::ply::{PlyFormat, write_ply};
-use unif_data::{Mesh, SequenceWriter, load_sequence, test_dir};
+use unif_data::{SequenceWriter, load_sequence, test_dir};
+use unif_mesh::Mesh;
 
 fn sphere_scan(n: usize, centre: Vec3, seed: u64) -> Mesh {
     let mut rng = unif_data::rng::Rng::new(seed);
     let v: Vec<Vec3> = (0..n).map(|_| centre + rng.unit3() * 0.2).collect();
     let normals = v.iter().map(|p| (*p - centre).normalize()).collect();
     Mesh {
-        vertices: v,
-        faces: vec![],
+        positions: v,
+        triangles: vec![],
         normals: Some(normals),
         colors: None,
+        labels: None,
     }
 }
 
@@ -37,7 +39,7 @@ fn write_small(dir: &Path, ascii: bool) -> std::path::PathBuf {
     }
     w.begin_clip("a", Some(ClipRole::Train));
     for i in 0..3 {
-        let gt = unif_data::mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
+        let gt = unif_mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
         w.add_frame(
             &format!("a_{i}"),
             &sphere_scan(300, Vec3::new(0.0, i as f32, 0.0), i),
@@ -64,7 +66,7 @@ fn written_sequences_load_back_exactly() {
         assert_eq!(seq.skeleton, Skeleton::smpl_mean());
         for i in 0..3 {
             let want = sphere_scan(300, Vec3::new(0.0, i as f32, 0.0), i as u64);
-            assert_eq!(seq.frames[i].points, want.vertices);
+            assert_eq!(seq.frames[i].points, want.positions);
             assert_eq!(seq.frames[i].pose, pose(i as f32));
             assert_eq!(seq.frame_info[i].normal_source, NormalSource::File);
             for (a, b) in seq.frames[i]
@@ -75,7 +77,7 @@ fn written_sequences_load_back_exactly() {
                 assert!((*a - *b).length() < 1e-6);
             }
             assert_eq!(
-                seq.ground_truth_mesh(i).unwrap().unwrap().faces,
+                seq.ground_truth_mesh(i).unwrap().unwrap().triangles,
                 vec![[0, 1, 2]]
             );
         }
@@ -179,7 +181,7 @@ fn bad_manifests_and_scans_are_clear_errors() {
     .unwrap();
     expect_err(&manifest, &["a_2.ply", "no points"]);
     let mut nan = sphere_scan(10, Vec3::ZERO, 1);
-    nan.vertices[4].y = f32::NAN;
+    nan.positions[4].y = f32::NAN;
     std::fs::write(dir.join("scans/a_2.ply"), unif_data::ply::encode_ply(&Mesh { normals: None, ..nan.clone() }, PlyFormat::BinaryLittleEndian).unwrap_or_else(|_| {
         // The writer refuses NaN; craft the file by hand.
         let mut b = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1 nan 0\n".to_vec();

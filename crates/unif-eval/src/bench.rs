@@ -18,7 +18,7 @@ use unif_train::config::{DataConfig, ModelConfig, RunConfig, ScheduleConfig, Tra
 use unif_train::losses::{LossConfig, ReconParts};
 use unif_train::trainer::Trainer;
 
-use crate::evaluate::{EvalConfig, Mesher, SplitReport, evaluate_split};
+use crate::evaluate::{EvalConfig, SplitReport, evaluate_split, open_mesher};
 
 /// A trained configuration of the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -397,7 +397,7 @@ pub fn run_benchmark(
             let seq = &loaded.sequence;
             let split = seq.split(None);
             let t = Instant::now();
-            let mut mesher = Mesher::new(&model, budget.eval.field)?;
+            let mut mesher = open_mesher(&model, &budget.eval)?;
             let ex = evaluate_split(
                 &model,
                 seq,
@@ -520,7 +520,7 @@ pub struct SpeedConfig {
     /// Meshing resolutions and poses timed at each.
     pub resolutions: Vec<u32>,
     pub poses: usize,
-    pub field: crate::evaluate::FieldChoice,
+    pub field: unif_mesh::FieldChoice,
     /// Mesh this trained model (`.unif`) instead of an initialised one.
     #[serde(default)]
     pub model: Option<PathBuf>,
@@ -535,7 +535,7 @@ impl Default for SpeedConfig {
             steps: 3,
             resolutions: vec![64, 128],
             poses: 2,
-            field: crate::evaluate::FieldChoice::Cpu,
+            field: unif_mesh::FieldChoice::Cpu,
             model: None,
         }
     }
@@ -608,10 +608,11 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedRe
             },
         ),
     };
-    let mut mesher = Mesher::new(&model, cfg.field)?;
+    let (field, _) = unif_gpu::open_field(&model, cfg.field)?;
+    let mut mesher = unif_mesh::Mesher::new(&model, field, unif_mesh::MeshConfig::default())?;
     let mut meshing = Vec::new();
     for &res in &cfg.resolutions {
-        let mc = unif_gpu::MeshConfig {
+        mesher.config = unif_mesh::MeshConfig {
             resolution: res,
             coarse_resolution: res.min(32),
             ..Default::default()
@@ -622,16 +623,9 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedRe
             pose.local_axis_angles[16] = Vec3::new(0.0, 0.0, -0.9 + 0.3 * p as f32);
             pose.local_axis_angles[4] = Vec3::new(0.7, 0.0, 0.0);
             let posed = model.pose(&pose)?;
-            let bounds = unif_gpu::Aabb::body(&posed.joints);
+            let bounds = unif_mesh::Aabb::body(&posed.joints);
             let s = Instant::now();
-            let (mesh, st) = match &mut mesher {
-                Mesher::Cpu => {
-                    unif_gpu::extract_mesh(&mut unif_gpu::CpuField { posed: &posed }, bounds, &mc)?
-                }
-                Mesher::Gpu(pl) => {
-                    unif_gpu::extract_mesh(&mut unif_gpu::GpuField::new(pl, &posed)?, bounds, &mc)?
-                }
-            };
+            let (mesh, st) = mesher.mesh_posed(&posed, bounds)?;
             secs += s.elapsed().as_secs_f64();
             pts += st.points_evaluated as f64;
             tris = mesh.triangles.len();

@@ -8,22 +8,11 @@ use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use unif_core::UnifModel;
 use unif_data::Sequence;
-use unif_gpu::{Aabb, MeshConfig, SdfPipeline, extract_mesh};
+use unif_mesh::sample::{SurfaceSamples, resample_cloud, sample_mesh};
+use unif_mesh::{Aabb, FieldChoice, Mesh, MeshConfig, Mesher};
 
 use crate::metrics::{PartMetrics, SurfaceMetrics, compare_scan_to_mesh, normal_consistency};
 use crate::occupancy::{box_points, iou, mesh_occupancy};
-use crate::surface::{SurfaceSamples, TriangleSurface, resample_cloud, sample_mesh};
-
-/// Where the union SDF is evaluated while meshing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum FieldChoice {
-    /// unif-gpu's batched CPU field on all cores (fastest without a real GPU).
-    #[default]
-    Cpu,
-    /// The WGSL evaluator (unif-gpu) on the first wgpu adapter.
-    Gpu,
-}
 
 /// Evaluation settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -39,6 +28,8 @@ pub struct EvalConfig {
     /// Points in the body box for IoU (0: no IoU).
     pub iou_points: usize,
     pub seed: u64,
+    /// Which field meshes (`unif_mesh::FieldChoice`; the CPU field by
+    /// default, so that reports do not depend on the machine's GPU).
     pub field: FieldChoice,
 }
 
@@ -278,36 +269,14 @@ pub fn summarise_frames(frames: &[FrameReport], tau_mm: f64) -> SplitSummary {
     }
 }
 
-/// Meshes poses of one model with the chosen field.
-pub enum Mesher {
-    Cpu,
-    Gpu(Box<SdfPipeline>),
-}
-
-impl Mesher {
-    pub fn new(model: &UnifModel, field: FieldChoice) -> anyhow::Result<Self> {
-        Ok(match field {
-            FieldChoice::Cpu => Mesher::Cpu,
-            FieldChoice::Gpu => {
-                let ctx = unif_gpu::GpuContext::new()?;
-                tracing::info!("meshing on {}", ctx.describe());
-                Mesher::Gpu(Box::new(SdfPipeline::new(&ctx, model)?))
-            }
-        })
-    }
-
-    /// The mesh of `model` in `pose` inside `bounds`.
-    pub fn mesh(
-        &mut self,
-        posed: &unif_core::PosedModel<'_>,
-        bounds: Aabb,
-        cfg: &MeshConfig,
-    ) -> anyhow::Result<unif_gpu::Mesh> {
-        Ok(match self {
-            Mesher::Cpu => extract_mesh(&mut unif_gpu::CpuField { posed }, bounds, cfg)?.0,
-            Mesher::Gpu(p) => extract_mesh(&mut unif_gpu::GpuField::new(p, posed)?, bounds, cfg)?.0,
-        })
-    }
+/// The mesher eval uses: `cfg.field` through unif-gpu's one policy.
+pub fn open_mesher<'m>(
+    model: &'m UnifModel,
+    cfg: &EvalConfig,
+) -> Result<Mesher<'m>, unif_mesh::MeshError> {
+    let (field, _) = unif_gpu::open_field(model, cfg.field)?;
+    tracing::info!("meshing on the {}", field.describe());
+    Mesher::new(model, field, cfg.mesh_config())
 }
 
 /// Inside flags of the posed model at `points` (F < 0, every part
@@ -316,9 +285,12 @@ pub fn model_occupancy(
     posed: &unif_core::PosedModel<'_>,
     points: &[Vec3],
 ) -> anyhow::Result<Vec<bool>> {
-    use unif_gpu::UnionField;
-    let mask = unif_gpu::evaluator::all_parts(posed.model.part_count());
-    let values = unif_gpu::CpuField { posed }.evaluate(points, &vec![mask; points.len()])?;
+    use unif_mesh::UnionField;
+    let mask = unif_mesh::all_parts(posed.model.part_count());
+    let packed = unif_mesh::CpuModel::new(posed.model);
+    let values = packed
+        .field(posed)
+        .evaluate(points, &vec![mask; points.len()])?;
     Ok(values.sdf.iter().map(|&f| f < 0.0).collect())
 }
 
@@ -353,8 +325,8 @@ fn scan_faces(seq: &Sequence, i: usize) -> Option<Vec<[u32; 3]>> {
     let frame = &seq.frames[i];
     unif_data::sequence::read_mesh(&seq.frame_info[i].scan_path, 1.0)
         .ok()
-        .filter(|m| !m.faces.is_empty() && m.vertices.len() == frame.points.len())
-        .map(|m| m.faces)
+        .filter(|m| !m.triangles.is_empty() && m.positions.len() == frame.points.len())
+        .map(|m| m.triangles)
 }
 
 /// Samples of frame `i`'s raw scan: its surface when the scan file has
@@ -371,15 +343,7 @@ fn scan_samples_from(
     seed: u64,
 ) -> SurfaceSamples {
     match faces {
-        Some(triangles) => sample_mesh(
-            &TriangleSurface {
-                positions: frame.points.clone(),
-                triangles,
-                labels: None,
-            },
-            count,
-            seed,
-        ),
+        Some(triangles) => sample_mesh(&Mesh::new(frame.points.clone(), triangles), count, seed),
         None => resample_cloud(&frame.points, &frame.normals, count, seed),
     }
 }
@@ -390,7 +354,7 @@ pub fn evaluate_frame(
     seq: &Sequence,
     i: usize,
     cfg: &EvalConfig,
-    mesher: &mut Mesher,
+    mesher: &mut Mesher<'_>,
 ) -> anyhow::Result<FrameReport> {
     use anyhow::Context;
     let frame = &seq.frames[i];
@@ -400,45 +364,40 @@ pub fn evaluate_frame(
     let bounds = Aabb::body(&posed.joints);
     let t0 = Instant::now();
     let mesh = mesher
-        .mesh(&posed, bounds, &cfg.mesh_config())
-        .with_context(|| format!("meshing frame {i} ('{}')", frame.name))?;
+        .mesh_posed(&posed, bounds)
+        .with_context(|| format!("meshing frame {i} ('{}')", frame.name))?
+        .0;
     let seconds_meshing = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let seed = cfg.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    let surface = TriangleSurface::from_extracted(&mesh);
-    let mesh_samples = sample_mesh(&surface, cfg.points, seed);
+    let surface = &mesh;
+    let mesh_samples = sample_mesh(surface, cfg.points, seed);
     let faces = scan_faces(seq, i);
     let scan_spacing_mm = faces.is_none().then(|| point_spacing_mm(&frame.points));
     let scan = scan_samples_from(frame, faces, cfg.points, seed ^ 1);
-    let cmp = compare_scan_to_mesh(&scan, &surface, &mesh_samples, cfg.tau_mm);
+    let cmp = compare_scan_to_mesh(&scan, surface, &mesh_samples, cfg.tau_mm);
     let gt = seq
         .ground_truth_mesh(i)
         .with_context(|| format!("reading the ground-truth mesh of frame {i}"))?;
     let mut warnings = Vec::new();
     let (iou_value, nc, gt_metrics) = match gt {
         Some(gt) => {
-            let open_edges = unif_gpu::Mesh {
-                positions: gt.vertices.clone(),
-                triangles: gt.faces.clone(),
-                labels: Vec::new(),
-            }
-            .boundary_edge_count();
+            let open_edges = gt.boundary_edge_count();
             if open_edges > 0 && cfg.iou_points > 0 {
                 warnings.push(format!(
                     "IoU: the ground-truth mesh of frame {i} is not closed ({open_edges} edges not shared \
                      by exactly two triangles), so its inside, found by ray parity, is unreliable"
                 ));
             }
-            let gt_surface = TriangleSurface::from_data(&gt);
-            let gt_samples = sample_mesh(&gt_surface, cfg.points, seed ^ 2);
+            let gt_samples = sample_mesh(&gt, cfg.points, seed ^ 2);
             let nc = normal_consistency(&mesh_samples, &gt_samples);
             let gt_metrics =
-                compare_scan_to_mesh(&gt_samples, &surface, &mesh_samples, cfg.tau_mm).metrics;
+                compare_scan_to_mesh(&gt_samples, surface, &mesh_samples, cfg.tau_mm).metrics;
             let iou_value = if cfg.iou_points == 0 {
                 None
             } else {
                 let pts: Vec<Vec3> = box_points(bounds.min, bounds.max, cfg.iou_points, seed ^ 3);
-                let inside_gt = mesh_occupancy(&gt_surface, &pts);
+                let inside_gt = mesh_occupancy(&gt, &pts);
                 let inside_model = model_occupancy(&posed, &pts)?;
                 Some(iou(&inside_gt, &inside_model))
             };
@@ -494,7 +453,7 @@ pub fn evaluate_split(
     split: &str,
     frames: &[usize],
     cfg: &EvalConfig,
-    mesher: &mut Mesher,
+    mesher: &mut Mesher<'_>,
     mut on_frame: impl FnMut(&FrameReport),
 ) -> anyhow::Result<SplitReport> {
     let mut out = Vec::with_capacity(frames.len());

@@ -1,7 +1,7 @@
 //! `unif-eval`: measuring UNIF avatars the way the paper does.
 //!
-//! - [`surface`]: seeded samples on meshes and raw scans, point-to-triangle
-//!   distance.
+//! - [`surface`]: point-to-triangle distance (samples on meshes and scans
+//!   are `unif_mesh::sample`'s).
 //! - [`metrics`]: p2s, Chamfer, recall/precision/F1 within τ, per-part
 //!   figures, normal consistency (millimetres, percent).
 //! - [`occupancy`]: ray-parity inside tests and IoU.
@@ -9,8 +9,8 @@
 //! - [`bench`]: the Table-1 benchmark (full model, ablations, NASA-like
 //!   baseline) and the speed benchmark.
 //!
-//! The union SDF is evaluated with unif-gpu's fields (`CpuField` on all
-//! cores, or the WGSL `GpuField`).
+//! Meshes come from `unif_mesh::Mesher` on the field `EvalConfig::field`
+//! chooses (the CPU field by default, through `unif_gpu::open_field`).
 //!
 //! Units: metres inside, millimetres and percent in reports.
 

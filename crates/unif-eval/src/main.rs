@@ -9,9 +9,9 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use unif_eval::bench::{BenchBudget, SpeedConfig, run_benchmark, run_speed};
 use unif_eval::evaluate::{
-    EvalConfig, FieldChoice, Mesher, evaluate_split, format_part_table, format_split_table,
-    sparse_scan_caveat,
+    EvalConfig, evaluate_split, format_part_table, format_split_table, sparse_scan_caveat,
 };
+use unif_mesh::FieldChoice;
 
 #[derive(Parser)]
 #[command(version, about = "Measure UNIF avatars the way the paper does")]
@@ -64,7 +64,8 @@ enum Command {
         /// Evaluate at most this many frames, evenly spaced (0: all).
         #[arg(long, default_value_t = 0)]
         max_frames: usize,
-        #[arg(long, value_enum, default_value = "cpu")]
+        /// Which field meshes: cpu, gpu or auto (a hardware GPU, else the CPU).
+        #[arg(long, default_value = "cpu")]
         field: FieldChoice,
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -100,7 +101,8 @@ enum Command {
         /// Speed: mesh this trained model instead of an initialised one.
         #[arg(long)]
         model: Option<PathBuf>,
-        #[arg(long, value_enum, default_value = "cpu")]
+        /// Which field meshes: cpu, gpu or auto (a hardware GPU, else the CPU).
+        #[arg(long, default_value = "cpu")]
         field: FieldChoice,
     },
 }
@@ -174,7 +176,7 @@ fn run(args: Args) -> Result<()> {
                 field,
             };
             cfg.mesh_config().refinements()?;
-            let mut mesher = Mesher::new(&model_data, field)?;
+            let mut mesher = unif_eval::evaluate::open_mesher(&model_data, &cfg)?;
             let total = frames.len();
             let mut done = 0;
             let report = evaluate_split(

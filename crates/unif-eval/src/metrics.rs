@@ -17,7 +17,9 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::surface::{SurfaceSamples, TriangleSurface, point_triangle_distance};
+use crate::surface::point_triangle_distance;
+use unif_mesh::Mesh;
+use unif_mesh::sample::SurfaceSamples;
 
 /// Mesh samples whose triangles are tested for each scan point.
 pub const REFINE_NEIGHBOURS: usize = 8;
@@ -71,7 +73,7 @@ pub fn cloud_distances(from: &[Vec3], to: &PointIndex) -> Vec<f32> {
 /// of the module docs, and the source triangle that gave it.
 pub fn surface_distances(
     queries: &[Vec3],
-    surface: &TriangleSurface,
+    surface: &Mesh,
     samples: &SurfaceSamples,
     index: &PointIndex,
 ) -> Vec<(f32, u32)> {
@@ -218,7 +220,7 @@ pub fn summarise(scan_to_mesh_m: &[f32], mesh_to_scan_m: &[f32], tau_mm: f64) ->
 /// An empty mesh gives infinite distances and zero recall/precision.
 pub fn compare_scan_to_mesh(
     scan: &SurfaceSamples,
-    mesh: &TriangleSurface,
+    mesh: &Mesh,
     mesh_samples: &SurfaceSamples,
     tau_mm: f64,
 ) -> Comparison {
@@ -309,7 +311,7 @@ pub(crate) mod tests_support {
     use super::*;
 
     /// A UV sphere of radius r (outward triangles).
-    pub fn sphere(r: f32, n: u32) -> TriangleSurface {
+    pub fn sphere(r: f32, n: u32) -> Mesh {
         let mut positions = Vec::new();
         let mut triangles = Vec::new();
         let rings = n;
@@ -331,10 +333,10 @@ pub(crate) mod tests_support {
                 triangles.push([a, d, c]);
             }
         }
-        TriangleSurface {
+        Mesh {
             positions,
             triangles,
-            labels: None,
+            ..Mesh::default()
         }
     }
 }
@@ -343,8 +345,9 @@ pub(crate) mod tests_support {
 mod tests {
     use super::tests_support::sphere;
     use super::*;
-    use crate::surface::tests::square;
-    use crate::surface::{TriangleSurface, sample_mesh};
+    use unif_mesh::Mesh;
+    use unif_mesh::sample::sample_mesh;
+    use unif_mesh::sample::test_surfaces::square;
 
     #[test]
     fn identical_surfaces_give_zero_and_full_f1() {
@@ -432,12 +435,7 @@ mod tests {
     #[test]
     fn empty_mesh_is_reported_not_hidden() {
         let scan = sample_mesh(&square(1.0, 0.0), 100, 1);
-        let c = compare_scan_to_mesh(
-            &scan,
-            &TriangleSurface::default(),
-            &SurfaceSamples::default(),
-            10.0,
-        );
+        let c = compare_scan_to_mesh(&scan, &Mesh::default(), &SurfaceSamples::default(), 10.0);
         assert!(c.metrics.p2s_mm.is_infinite());
         assert_eq!(c.metrics.f1_pct, 0.0);
     }

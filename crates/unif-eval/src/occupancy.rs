@@ -6,7 +6,7 @@ use glam::{DVec2, Vec3};
 use rayon::prelude::*;
 use unif_core::init::SplitMix64;
 
-use crate::surface::TriangleSurface;
+use unif_mesh::Mesh;
 
 /// Inside/outside of a closed mesh by counting crossings of a +axis ray.
 pub struct ParityIndex {
@@ -114,7 +114,7 @@ impl AxisGrid {
 }
 
 impl ParityIndex {
-    pub fn new(surface: &TriangleSurface) -> Self {
+    pub fn new(surface: &Mesh) -> Self {
         let grids = (0..3)
             .map(|a| AxisGrid::new(&surface.positions, &surface.triangles, a))
             .collect();
@@ -162,7 +162,7 @@ pub fn iou(a: &[bool], b: &[bool]) -> f64 {
 }
 
 /// Inside flags of a closed mesh at `points`.
-pub fn mesh_occupancy(surface: &TriangleSurface, points: &[Vec3]) -> Vec<bool> {
+pub fn mesh_occupancy(surface: &Mesh, points: &[Vec3]) -> Vec<bool> {
     let index = ParityIndex::new(surface);
     points.par_iter().map(|&p| index.inside(p)).collect()
 }
@@ -172,7 +172,7 @@ mod tests {
     use super::*;
 
     /// Axis-aligned box `lo..hi`, outward triangles.
-    pub(crate) fn cuboid(lo: Vec3, hi: Vec3) -> TriangleSurface {
+    pub(crate) fn cuboid(lo: Vec3, hi: Vec3) -> Mesh {
         let positions = (0..8)
             .map(|i| {
                 Vec3::new(
@@ -190,13 +190,13 @@ mod tests {
             [0, 4, 6, 2],
             [1, 3, 7, 5],
         ];
-        TriangleSurface {
+        Mesh {
             positions,
             triangles: quads
                 .iter()
                 .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
                 .collect(),
-            labels: None,
+            ..Mesh::default()
         }
     }
 

@@ -12,7 +12,8 @@ use std::time::Instant;
 use glam::Vec3;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton};
-use unif_gpu::{GpuContext, MeshConfig, SdfPipeline, mesh_pose};
+use unif_gpu::{GpuContext, GpuModelField};
+use unif_mesh::{MeshConfig, Mesher};
 
 fn main() {
     let ctx = match GpuContext::new() {
@@ -54,7 +55,7 @@ fn main() {
     pose.local_axis_angles[16] = Vec3::new(0.0, 0.0, -0.9);
     pose.local_axis_angles[18] = Vec3::new(0.0, -1.0, 0.0);
     pose.local_axis_angles[4] = Vec3::new(0.7, 0.0, 0.0);
-    let mut pipeline = SdfPipeline::new(&ctx, &model).unwrap();
+    let mut gpu_field = GpuModelField::new(&ctx, &model).unwrap();
     // Raw field rate: `UNIF_BENCH_POINTS` random points in the body's box,
     // every part at every point (as the CPU field bench's rate).
     let n_rate: usize = std::env::var("UNIF_BENCH_POINTS")
@@ -63,7 +64,7 @@ fn main() {
         .unwrap_or(20_000);
     if n_rate > 0 {
         let posed = model.pose(&pose).unwrap();
-        let bounds = unif_gpu::Aabb::body(&posed.joints);
+        let bounds = unif_mesh::Aabb::body(&posed.joints);
         let mut rng = unif_core::init::SplitMix64::new(1);
         let xs: Vec<Vec3> = (0..n_rate)
             .map(|_| {
@@ -75,7 +76,8 @@ fn main() {
                 bounds.min + u * bounds.size()
             })
             .collect();
-        let masks = vec![unif_gpu::evaluator::all_parts(model.part_count()); n_rate];
+        let masks = vec![unif_mesh::all_parts(model.part_count()); n_rate];
+        let pipeline = gpu_field.pipeline_mut();
         pipeline.set_pose(&posed).unwrap();
         pipeline.evaluate(&xs[..64], &masks[..64]).unwrap(); // compile/warm
         let mut secs = Vec::new();
@@ -96,14 +98,16 @@ fn main() {
         Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
         Err(_) => vec![128, 256],
     };
+    let mut mesher = Mesher::new(&model, Box::new(gpu_field), MeshConfig::default()).unwrap();
     for res in resolutions {
         let cfg = MeshConfig::with_resolution(res);
+        mesher.config = cfg.clone();
         let mut walls = Vec::new();
         let mut evals = Vec::new();
         let mut last = None;
         for _ in 0..repeat {
             let t0 = Instant::now();
-            let (mesh, st) = mesh_pose(&mut pipeline, &model, &pose, None, &cfg).unwrap();
+            let (mesh, st) = mesher.mesh(&pose).unwrap();
             walls.push(t0.elapsed().as_secs_f64());
             evals.push(st.seconds_evaluating);
             last = Some((mesh, st));

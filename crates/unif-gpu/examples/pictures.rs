@@ -9,7 +9,8 @@ use glam::Vec3;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton};
 use unif_gpu::render::{turntable, write_gif, write_png};
-use unif_gpu::{Camera, GpuContext, MeshConfig, RenderConfig, Renderer, SdfPipeline, mesh_pose};
+use unif_gpu::{Camera, GpuContext, GpuModelField, RenderConfig, Renderer};
+use unif_mesh::{MeshConfig, Mesher};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -35,14 +36,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     pose.local_axis_angles[16] = Vec3::new(0.0, 0.0, -0.9);
     pose.local_axis_angles[18] = Vec3::new(0.0, -1.0, 0.0);
     pose.local_axis_angles[4] = Vec3::new(0.7, 0.0, 0.0);
-    let mut pipeline = SdfPipeline::new(&ctx, &model)?;
-    let (mesh, stats) = mesh_pose(
-        &mut pipeline,
-        &model,
-        &pose,
-        None,
-        &MeshConfig::with_resolution(res),
-    )?;
+    let field = GpuModelField::new(&ctx, &model)?;
+    let mut mesher = Mesher::new(&model, Box::new(field), MeshConfig::with_resolution(res))?;
+    let (mesh, stats) = mesher.mesh(&pose)?;
     eprintln!(
         "{} vertices, {} triangles in {:.2} s",
         mesh.vertex_count(),
@@ -68,8 +64,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         80,
         &out.join("turntable.gif"),
     )?;
-    unif_gpu::gltf::write_glb(std::slice::from_ref(&mesh), 1.0, &out.join("mesh.glb"))?;
-    unif_gpu::export::write_mesh(&mesh, &out.join("mesh.ply"))?;
-    unif_gpu::export::write_mesh(&mesh, &out.join("mesh.obj"))?;
+    unif_mesh::gltf::write_glb(std::slice::from_ref(&mesh), 1.0, &out.join("mesh.glb"))?;
+    unif_data::export::write_mesh(&mesh, &out.join("mesh.ply"))?;
+    unif_data::export::write_mesh(&mesh, &out.join("mesh.obj"))?;
     Ok(())
 }

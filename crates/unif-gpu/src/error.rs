@@ -38,3 +38,9 @@ impl GpuError {
         }
     }
 }
+
+impl From<GpuError> for unif_mesh::MeshError {
+    fn from(e: GpuError) -> Self {
+        unif_mesh::MeshError::field("the WGSL field failed", e)
+    }
+}

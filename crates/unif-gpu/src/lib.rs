@@ -1,48 +1,32 @@
 //! `unif-gpu`: the UNIF union SDF evaluated by WGSL compute shaders through
-//! wgpu (a real GPU or Mesa's lavapipe), multiresolution extraction with
-//! part pruning and marching cubes, mesh export (PLY, OBJ, GLB) and headless
-//! pictures (PNG, GIF).
+//! wgpu (a real GPU or Mesa's lavapipe), and headless pictures (PNG, GIF).
+//! Meshing itself (extraction, marching cubes, the CPU field, the mesh type
+//! and its files) is `unif-mesh`'s; this crate plugs the WGSL field into it.
 //!
 //! - [`context`]: one wgpu device and queue, created headlessly.
 //! - [`layout`]: host mirrors of the WGSL structs.
-//! - [`evaluator`]: the compute pipeline ([`SdfPipeline`]) and the
-//!   [`UnionField`] trait it shares with CPU fields (the unif-core reference,
-//!   analytic shapes); [`cpu_field`]: the batched parallel CPU field.
-//! - [`extract`]: MISE-like refinement and part pruning ([`MeshConfig`]).
-//! - [`marching`]: marching cubes with a table generated from a face rule.
-//! - [`mesh`], [`palette`], [`export`], [`gltf`]: meshes with part labels,
-//!   colours and writers.
-//! - [`rig`]: a rest-pose mesh skinned to the skeleton with weights from
-//!   the model's soft union (written by [`gltf::rig_glb_bytes`]).
+//! - [`wgsl_field`]: the compute pipeline ([`SdfPipeline`]), a
+//!   `unif_mesh::UnionField` ([`GpuField`]) and `unif_mesh::ModelField`
+//!   ([`GpuModelField`]) over it, and [`open_field`], the one place where
+//!   `unif_mesh::FieldChoice` becomes a field.
 //! - [`render`]: headless shaded pictures and GIFs.
+//! - [`runtime_dir`]: a private `XDG_RUNTIME_DIR` for binaries started
+//!   without one (Mesa's device-select layer makes libwayland print a false
+//!   error otherwise).
 //!
 //! Units: metres, world frame (y up) unless a name says otherwise.
 
 pub mod context;
-pub mod cpu_field;
 pub mod error;
-pub mod evaluator;
-pub mod export;
-pub mod extract;
-pub mod gltf;
 pub mod layout;
-pub mod marching;
-pub mod mesh;
-pub mod palette;
-pub mod pipeline;
 pub mod render;
-pub mod rig;
+pub mod runtime_dir;
+pub mod wgsl_field;
 
 pub use context::GpuContext;
 pub use error::GpuError;
-pub use evaluator::{
-    AnalyticField, CpuField, FieldValues, GpuField, ReferenceField, SdfPipeline, UnionField,
-};
-pub use extract::{Aabb, ExtractStats, MeshConfig, extract_mesh};
-pub use mesh::Mesh;
-pub use pipeline::{mesh_pose, mesh_poses};
 pub use render::{Camera, RenderConfig, Renderer};
-pub use rig::Rig;
+pub use wgsl_field::{GpuField, GpuModelField, SdfPipeline, open_field};
 
 /// The WGSL sources in `shaders/`, by file name.
 pub const SHADERS: &[(&str, &str)] = &[

@@ -10,8 +10,9 @@ use image::{Rgba, RgbaImage};
 use serde::{Deserialize, Serialize};
 use wgpu::util::DeviceExt;
 
-use crate::palette::part_colour_linear;
-use crate::{GpuContext, GpuError, Mesh};
+use crate::{GpuContext, GpuError};
+use unif_mesh::Mesh;
+use unif_mesh::palette::{part_colour_linear, srgb8_to_linear};
 
 /// A pinhole camera, world frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -191,11 +192,17 @@ impl Renderer {
         );
         let depth = texture(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
         let normals = mesh.vertex_normals();
+        // Part colours, else the mesh's own colours, else white.
+        let vertex_colour = |i: usize| match (&mesh.labels, &mesh.colors) {
+            (Some(l), _) => part_colour_linear(l[i]),
+            (None, Some(c)) => srgb8_to_linear(c[i]),
+            (None, None) => [1.0; 3],
+        };
         let vertices: Vec<Vertex> = (0..mesh.vertex_count())
             .map(|i| Vertex {
                 position: mesh.positions[i].to_array(),
                 normal: normals[i].to_array(),
-                colour: part_colour_linear(mesh.labels[i]),
+                colour: vertex_colour(i),
             })
             .collect();
         let indices: Vec<u32> = mesh.triangles.iter().flatten().copied().collect();

@@ -10,11 +10,9 @@ use unif_core::aps::alpha_from_raw;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::model::zero_model;
 use unif_core::{PartTable, Pose, Skeleton, UnifModel};
-use unif_gpu::evaluator::{all_parts, masked_soft_union};
-use unif_gpu::{
-    Aabb, Camera, CpuField, GpuContext, GpuField, MeshConfig, RenderConfig, Renderer, SdfPipeline,
-    extract_mesh,
-};
+use unif_gpu::{Camera, GpuContext, GpuField, RenderConfig, Renderer, SdfPipeline};
+use unif_mesh::field::{all_parts, masked_soft_union};
+use unif_mesh::{Aabb, CpuModel, MeshConfig, extract_mesh};
 
 /// One device for all tests, created on first use; `None` without adapter.
 fn gpu() -> Option<&'static Mutex<GpuContext>> {
@@ -282,7 +280,7 @@ fn gpu_and_cpu_fields_give_the_same_mesh() {
         &cfg,
     )
     .unwrap();
-    let (c, _) = extract_mesh(&mut CpuField { posed: &posed }, bounds, &cfg).unwrap();
+    let (c, _) = extract_mesh(&mut CpuModel::new(&model).field(&posed), bounds, &cfg).unwrap();
     assert!(!g.triangles.is_empty());
     assert_eq!(g.triangles.len(), c.triangles.len());
     assert_eq!(g.labels, c.labels);
@@ -330,7 +328,7 @@ fn renders_a_part_coloured_picture() {
     assert!(hues.len() >= 5, "only {} colour classes", hues.len());
     let empty = renderer
         .render(
-            &unif_gpu::Mesh::default(),
+            &unif_mesh::Mesh::default(),
             &Camera::framing(lo, hi, 0.0, 0.0),
             &cfg,
         )

@@ -229,8 +229,9 @@ fn bone_centred_init_already_follows_the_bones() {
 
 #[test]
 fn trains_from_a_sequence_manifest_through_the_config() {
+    use unif_data::SequenceWriter;
     use unif_data::manifest::ClipRole;
-    use unif_data::{Mesh, SequenceWriter};
+    use unif_mesh::Mesh;
     let dir = std::env::temp_dir().join(format!("unif-train-seq-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let s = Skeleton::smpl_mean();
@@ -242,10 +243,11 @@ fn trains_from_a_sequence_manifest_through_the_config() {
             .enumerate()
         {
             let scan = Mesh {
-                vertices: f.points.clone(),
-                faces: vec![],
+                positions: f.points.clone(),
+                triangles: vec![],
                 normals: Some(f.normals.clone()),
                 colors: None,
+                labels: None,
             };
             w.add_frame(&format!("{clip}_{i}"), &scan, &f.pose, None)
                 .unwrap();

@@ -14,7 +14,7 @@ use glam::Vec3;
 use unif_core::{PartFrame, Pose, UnifModel};
 
 use crate::export::{export_mesh, write_screenshot};
-use crate::mesher::{MeshResult, Mesher, MesherBackend, MesherEvent};
+use crate::mesher::{MeshResult, Mesher, MesherEvent};
 use crate::model_source::{LoadedModel, ModelSource, choose_model};
 use crate::motion::{Motion, Playback, load_motion};
 use crate::posing::{EULER_LIMIT_DEG, PoseEditor};
@@ -23,6 +23,7 @@ use crate::view3d::{
     CONTROLS_HINT, OrbitCamera, Projector, RootFollower, Shading, ViewAction, bounds, pick_joint,
     raycast, shaded_mesh, skeleton_shapes, view_area,
 };
+use unif_mesh::FieldChoice;
 
 /// Seconds without a pose change before the refined mesh is requested.
 pub const SETTLE_S: f64 = 0.3;
@@ -47,7 +48,7 @@ pub struct ViewerOptions {
     pub motion_path: Option<PathBuf>,
     /// Motions are z-up (AMASS): turn them to unif's y-up world.
     pub z_up: bool,
-    pub backend: MesherBackend,
+    pub backend: FieldChoice,
     /// Finest cells along the body box while posing (power of two).
     pub interactive_resolution: u32,
     /// Finest cells once the pose is still (power of two).
@@ -61,7 +62,7 @@ impl Default for ViewerOptions {
             model_path: None,
             motion_path: None,
             z_up: false,
-            backend: MesherBackend::Auto,
+            backend: FieldChoice::Auto,
             interactive_resolution: 32,
             refined_resolution: 64,
             automation: None,
@@ -75,7 +76,7 @@ pub type Outcome = Arc<Mutex<Option<Result<String, String>>>>;
 
 /// An extracted mesh and the pose it was extracted in.
 pub struct ShownMesh {
-    pub mesh: unif_gpu::Mesh,
+    pub mesh: unif_mesh::Mesh,
     pub pose: Pose,
     pub resolution: u32,
     pub frames: Vec<PartFrame>,
@@ -124,7 +125,7 @@ pub struct ViewerApp {
     pending_view: Option<ViewAction>,
     pub interactive_resolution: u32,
     pub refined_resolution: u32,
-    pub backend: MesherBackend,
+    pub backend: FieldChoice,
     pub backend_name: String,
     /// Messages for the user (newest last): errors, exports, warnings.
     pub log: Vec<String>,
@@ -299,6 +300,9 @@ impl ViewerApp {
         for ev in self.mesher.poll() {
             match ev {
                 MesherEvent::Ready(name) => self.backend_name = name,
+                MesherEvent::Failed(message) => {
+                    self.backend_name = format!("no field: {message}");
+                }
                 MesherEvent::Mesh(r) => {
                     n += 1;
                     self.accept(r);
@@ -375,7 +379,7 @@ impl ViewerApp {
         crate::preview::display_positions(
             &self.model,
             &s.mesh.positions,
-            &s.mesh.labels,
+            s.mesh.labels.as_deref().unwrap_or_default(),
             &s.pose,
             &s.frames,
             &self.editor.pose,
@@ -721,7 +725,7 @@ impl ViewerApp {
             let mesh = shaded_mesh(
                 positions,
                 &s.mesh.triangles,
-                &s.mesh.labels,
+                s.mesh.labels.as_deref().unwrap_or_default(),
                 self.shading,
                 &self.camera,
                 &proj,
@@ -842,7 +846,7 @@ impl eframe::App for ViewerApp {
 
 fn spawn_mesher(
     model: &Arc<UnifModel>,
-    backend: MesherBackend,
+    backend: FieldChoice,
     repaint: &Arc<Mutex<Option<egui::Context>>>,
 ) -> Mesher {
     let r = repaint.clone();

@@ -22,6 +22,8 @@ pub enum ViewerError {
     Data(#[from] unif_data::DataError),
     #[error(transparent)]
     Gpu(#[from] unif_gpu::GpuError),
+    #[error(transparent)]
+    Mesh(#[from] unif_mesh::MeshError),
     #[error("{path}: {message}")]
     Export { path: PathBuf, message: String },
 }

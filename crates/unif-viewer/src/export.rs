@@ -1,20 +1,11 @@
-//! Writing what the viewer shows: the extracted mesh as PLY (through
-//! unif-data, with normals and part colours) or GLB (unif-gpu), and
-//! screenshots as PNG.
+//! Writing what the viewer shows: the extracted mesh as PLY (unif-data, with
+//! normals and part colours) or GLB (unif-mesh), and screenshots as PNG.
 
 use std::path::Path;
 
-use unif_gpu::Mesh;
+use unif_mesh::Mesh;
 
 use crate::ViewerError;
-
-/// The mesh as a unif-data mesh with vertex normals and part colours.
-pub fn to_data_mesh(mesh: &Mesh) -> unif_data::Mesh {
-    let mut out = unif_data::Mesh::new(mesh.positions.clone(), mesh.triangles.clone());
-    out.normals = Some(mesh.vertex_normals());
-    out.colors = Some(mesh.vertex_colours());
-    out
-}
 
 /// Writes `mesh` by the extension of `path`: `.ply` (binary, the model's
 /// frame, as the scans) or `.glb`; with `floor_under` (the posed pelvis,
@@ -31,17 +22,13 @@ pub fn export_mesh(
         .map(str::to_ascii_lowercase)
         .as_deref()
     {
-        Some("ply") => Ok(unif_data::ply::write_ply(
-            path,
-            &to_data_mesh(mesh),
-            unif_data::ply::PlyFormat::BinaryLittleEndian,
-        )?),
+        Some("ply") => Ok(unif_data::export::write_mesh(mesh, path)?),
         Some("glb") => {
             let mut placed = mesh.clone();
             if let (Some(pelvis), Some((lo, _))) = (floor_under, mesh.bounds()) {
-                placed.translate(unif_gpu::rig::floor_offset(pelvis, lo.y));
+                placed.translate(unif_mesh::rig::floor_offset(pelvis, lo.y));
             }
-            Ok(unif_gpu::gltf::write_glb(
+            Ok(unif_mesh::gltf::write_glb(
                 std::slice::from_ref(&placed),
                 1.0 / 30.0,
                 path,
@@ -77,7 +64,8 @@ mod tests {
         Mesh {
             positions: vec![Vec3::ZERO, Vec3::X, Vec3::Y, Vec3::Z],
             triangles: vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
-            labels: vec![0, 1, 2, 3],
+            labels: Some(vec![0, 1, 2, 3]),
+            ..Mesh::default()
         }
     }
 
@@ -89,9 +77,9 @@ mod tests {
         let p = dir.join("t.ply");
         export_mesh(&m, &p, None).unwrap();
         let back = unif_data::ply::read_ply(&p).unwrap();
-        assert_eq!(back.vertices, m.positions);
-        assert_eq!(back.faces, m.triangles);
-        assert_eq!(back.colors.unwrap()[3], unif_gpu::palette::part_colour(3));
+        assert_eq!(back.positions, m.positions);
+        assert_eq!(back.triangles, m.triangles);
+        assert_eq!(back.colors.unwrap()[3], unif_mesh::palette::part_colour(3));
         let g = dir.join("t.glb");
         export_mesh(&m, &g, None).unwrap();
         assert_eq!(&std::fs::read(&g).unwrap()[..4], b"glTF");

@@ -10,7 +10,6 @@
 //! - [`view3d`]: orbit/pan/zoom-to-cursor camera, frame-all, follow-root,
 //!   CPU-shaded egui mesh, skeleton, picking.
 //! - [`export`]: PLY/GLB meshes and PNG screenshots.
-//! - [`runtime_dir`]: a private `XDG_RUNTIME_DIR` when a shell has none.
 //!
 //! Units: metres and radians inside, world frame (y up); the sliders show
 //! degrees.
@@ -23,9 +22,7 @@ pub mod model_source;
 pub mod motion;
 pub mod posing;
 pub mod preview;
-pub mod runtime_dir;
 pub mod view3d;
 
 pub use app::{Automation, Outcome, ViewerApp, ViewerOptions};
 pub use error::ViewerError;
-pub use mesher::MesherBackend;

@@ -3,9 +3,13 @@
 //! are dropped unmeshed), results come back over a channel and a callback
 //! (the UI's repaint) is called after each.
 //!
-//! The worker meshes with unif-gpu's extractor: on the GPU field
-//! (`unif_gpu::mesh_pose`, WGSL) on a hardware adapter, else on the CPU
-//! field (`unif_gpu::CpuField`); see [`MesherBackend`].
+//! The worker meshes with `unif_mesh::Mesher` on the field that
+//! `unif_mesh::FieldChoice` picks (`unif_gpu::open_field`: `Auto` takes a
+//! hardware GPU, else the CPU field; a software adapter such as lavapipe runs
+//! the WGSL on the same cores more slowly than the CPU field — 32³ while
+//! posing on a loaded 2-core machine: 16.3 s per mesh on lavapipe against
+//! 0.9–1.2 s on the CPU field). An explicit choice that cannot be honoured
+//! is reported as [`MesherEvent::Failed`], never replaced by another field.
 
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Condvar, Mutex};
@@ -13,19 +17,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use unif_core::{Pose, UnifModel};
-use unif_gpu::{Aabb, CpuField, GpuContext, GpuError, Mesh, MeshConfig, SdfPipeline};
-
-/// Which field evaluates the SDF.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MesherBackend {
-    /// A hardware GPU if one opens, else the CPU field: a software adapter
-    /// (lavapipe) runs the WGSL on the same cores more slowly than the CPU
-    /// field (32³ while posing on a loaded 2-core machine: 16.3 s per mesh
-    /// on lavapipe against 0.9–1.2 s on the CPU field).
-    Auto,
-    Gpu,
-    Cpu,
-}
+use unif_mesh::{FieldChoice, Mesh, MeshConfig};
 
 /// The extraction settings for a finest resolution (cells along the
 /// body box's longest axis; a power of two from 8 to 512).
@@ -62,6 +54,9 @@ pub struct MeshResult {
 pub enum MesherEvent {
     /// The worker chose its field: a description of the device.
     Ready(String),
+    /// The field asked for cannot be opened (the error and its causes);
+    /// the worker has stopped.
+    Failed(String),
     Mesh(MeshResult),
 }
 
@@ -86,7 +81,7 @@ impl Mesher {
     /// Starts the worker for `model`; `notify` is called after each event.
     pub fn spawn(
         model: Arc<UnifModel>,
-        backend: MesherBackend,
+        backend: FieldChoice,
         notify: impl Fn() + Send + 'static,
     ) -> Self {
         let shared = Arc::new((Mutex::new(Slot::default()), Condvar::new()));
@@ -162,54 +157,26 @@ impl Drop for Mesher {
     }
 }
 
-enum Field {
-    Gpu(Box<SdfPipeline>),
-    Cpu,
-}
-
-fn open_field(model: &UnifModel, backend: MesherBackend) -> (Field, String) {
-    let cpu = || {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        format!("CPU field ({threads} cores)")
-    };
-    if backend == MesherBackend::Cpu {
-        return (Field::Cpu, cpu());
-    }
-    let ctx = match GpuContext::new() {
-        Ok(c) => c,
-        Err(e) => {
-            tracing::warn!("no GPU field ({e}); meshing on the CPU");
-            return (Field::Cpu, format!("{} (no GPU: {e})", cpu()));
-        }
-    };
-    if backend == MesherBackend::Auto && ctx.info.device_type == eframe::wgpu::DeviceType::Cpu {
-        tracing::info!(
-            "{} is a software adapter; meshing on the CPU",
-            ctx.describe()
-        );
-        return (
-            Field::Cpu,
-            format!("{} (the adapter {} is software)", cpu(), ctx.describe()),
-        );
-    }
-    match SdfPipeline::new(&ctx, model) {
-        Ok(p) => (Field::Gpu(Box::new(p)), format!("GPU: {}", ctx.describe())),
-        Err(e) => {
-            tracing::warn!("no GPU field ({e}); meshing on the CPU");
-            (Field::Cpu, format!("{} (no GPU: {e})", cpu()))
-        }
-    }
-}
-
 fn worker(
     model: Arc<UnifModel>,
-    backend: MesherBackend,
+    backend: FieldChoice,
     shared: Arc<(Mutex<Slot>, Condvar)>,
     tx: Sender<MesherEvent>,
     notify: impl Fn(),
 ) {
-    let (mut field, name) = open_field(&model, backend);
-    let _ = tx.send(MesherEvent::Ready(name));
+    let opened = unif_gpu::open_field(&model, backend)
+        .and_then(|(field, _)| unif_mesh::Mesher::new(&model, field, mesh_config(32)));
+    let mut mesher = match opened {
+        Ok(m) => m,
+        Err(e) => {
+            let message = unif_core::report::error_report(&e);
+            tracing::error!("{message}");
+            let _ = tx.send(MesherEvent::Failed(message));
+            notify();
+            return;
+        }
+    };
+    let _ = tx.send(MesherEvent::Ready(mesher.describe()));
     notify();
     let (lock, cv) = &*shared;
     loop {
@@ -227,10 +194,10 @@ fn worker(
             }
         };
         let t0 = Instant::now();
-        let out = mesh_one(&model, &mut field, &req);
-        let (mesh, points_evaluated) = match out {
-            Ok((m, n)) => (Ok(m), n),
-            Err(e) => (Err(e.to_string()), 0),
+        mesher.config = mesh_config(req.resolution);
+        let (mesh, points_evaluated) = match mesher.mesh(&req.pose) {
+            Ok((m, stats)) => (Ok(m), stats.points_evaluated),
+            Err(e) => (Err(unif_core::report::error_report(&e)), 0),
         };
         lock.lock().expect("mesher lock").busy = false;
         let result = MeshResult {
@@ -248,24 +215,6 @@ fn worker(
     }
 }
 
-fn mesh_one(
-    model: &UnifModel,
-    field: &mut Field,
-    req: &MeshRequest,
-) -> Result<(Mesh, u64), GpuError> {
-    let cfg = mesh_config(req.resolution);
-    let (mesh, stats) = match field {
-        Field::Gpu(p) => unif_gpu::mesh_pose(p, model, &req.pose, None, &cfg)?,
-        Field::Cpu => {
-            let posed = model.pose(&req.pose)?;
-            let bounds = Aabb::body(&posed.joints);
-            let mut f = CpuField { posed: &posed };
-            unif_gpu::extract_mesh(&mut f, bounds, &cfg)?
-        }
-    };
-    Ok((mesh, stats.points_evaluated))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -274,7 +223,7 @@ mod tests {
     #[test]
     fn requests_are_coalesced_and_meshed() {
         let model = Arc::new(crate::model_source::initialised_model());
-        let mut m = Mesher::spawn(model, MesherBackend::Cpu, || {});
+        let mut m = Mesher::spawn(model, FieldChoice::Cpu, || {});
         match m.wait(Duration::from_secs(30)) {
             Some(MesherEvent::Ready(name)) => assert!(name.contains("CPU"), "{name}"),
             other => panic!("expected Ready, got {other:?}"),
@@ -297,7 +246,10 @@ mod tests {
                         "{} triangles",
                         mesh.triangles.len()
                     );
-                    assert_eq!(mesh.labels.len(), mesh.positions.len());
+                    assert_eq!(
+                        mesh.labels.as_ref().map(Vec::len),
+                        Some(mesh.positions.len())
+                    );
                     got.push(r.id);
                 }
                 other => panic!("expected a mesh, got {other:?}"),

@@ -228,7 +228,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let skeleton = unif_core::Skeleton::smpl_mean();
         let mut w = unif_data::SequenceWriter::new(&dir, "t", &skeleton).unwrap();
-        let scan = unif_data::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
+        let scan = unif_mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
         for clip in ["a", "b"] {
             w.begin_clip(clip, None);
             for i in 0..2 {

@@ -397,7 +397,7 @@ impl Projector {
 pub enum Shading {
     /// One clay colour.
     Clay,
-    /// The part palette (`unif_gpu::palette`).
+    /// The part palette (`unif_mesh::palette`).
     Parts,
 }
 
@@ -434,7 +434,7 @@ pub fn shaded_mesh(
         let lit = 0.25 + 0.75 * key;
         let base = match shading {
             Shading::Clay => CLAY,
-            Shading::Parts => unif_gpu::palette::part_colour(labels.get(i).copied().unwrap_or(0)),
+            Shading::Parts => unif_mesh::palette::part_colour(labels.get(i).copied().unwrap_or(0)),
         };
         let c = base.map(|b| ((b as f32 * lit + 255.0 * spec).min(255.0)) as u8);
         mesh.vertices.push(epaint::Vertex {

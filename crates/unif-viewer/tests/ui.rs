@@ -10,8 +10,9 @@ use egui::accesskit::Role;
 use egui_kittest::Harness;
 use egui_kittest::kittest::Queryable;
 use glam::Vec3;
+use unif_mesh::FieldChoice;
 use unif_viewer::view3d::Projector;
-use unif_viewer::{MesherBackend, ViewerApp, ViewerOptions};
+use unif_viewer::{ViewerApp, ViewerOptions};
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join("unif-viewer-ui-tests").join(name);
@@ -32,7 +33,7 @@ fn app(dir: &std::path::Path) -> ViewerApp {
     .unwrap();
     ViewerApp::new(ViewerOptions {
         model_path: Some(path),
-        backend: MesherBackend::Cpu,
+        backend: FieldChoice::Cpu,
         interactive_resolution: 8,
         refined_resolution: 16,
         ..Default::default()
@@ -91,7 +92,7 @@ fn list_and_slider_pose_a_joint_reset_restores_rest_and_the_mesh_follows() {
     h.run_steps(1);
     let back = unif_data::ply::read_ply(&ply).unwrap();
     assert_eq!(
-        back.vertices.len(),
+        back.positions.len(),
         h.state().shown.as_ref().unwrap().mesh.vertex_count()
     );
 

@@ -4,7 +4,7 @@
 //! hold the coloured body, the skeleton and the highlighted joint. The run
 //! starts without `XDG_RUNTIME_DIR` (as from a headless shell) and must
 //! print no `error` line: the binary gives itself a private runtime dir
-//! (see `unif_viewer::runtime_dir`). `UNIF_VIEWER_WINDOW_PNG=path` keeps
+//! (see `unif_gpu::runtime_dir`). `UNIF_VIEWER_WINDOW_PNG=path` keeps
 //! a copy of the picture (how `docs/unif-viewer.png` is made).
 //! Skips (loudly) where `xvfb-run` is not installed.
 

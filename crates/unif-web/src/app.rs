@@ -10,7 +10,7 @@ use egui::{Color32, RichText};
 use unif_core::{Pose, UnifModel};
 use unif_data::synthetic::motion::{Motion as BuiltinMotion, pose_at};
 use unif_gpu::GpuContext;
-use unif_gpu::extract::Aabb;
+use unif_mesh::Aabb;
 use unif_viewer::motion::{Motion, Playback};
 use unif_viewer::posing::{EULER_LIMIT_DEG, PoseEditor};
 use unif_viewer::preview::display_positions;
@@ -19,8 +19,9 @@ use unif_viewer::view3d::{
     shaded_mesh, skeleton_shapes, view_area,
 };
 
-use crate::meshing::{ComputePath, MeshedPose, WebMesher};
+use crate::meshing::{MeshedPose, WebMesher, describe};
 use crate::status::{Status, page_time_ms, write_element};
+use unif_mesh::FieldChoice;
 
 /// Frames per built-in motion cycle, and their rate (a 2 s loop).
 pub const MOTION_FRAMES: usize = 60;
@@ -42,7 +43,7 @@ pub fn builtin_motion(kind: BuiltinMotion) -> Motion {
 }
 
 /// What the page's URL asks for: `?resolution=N` (a power of two from 16
-/// to 256) and `?cpu` (the CPU evaluator even where WebGPU works).
+/// to 256) and `?cpu` (the CPU field even where WebGPU works).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PageOptions {
     pub resolution: Option<u32>,
@@ -177,7 +178,7 @@ impl WebApp {
     }
 
     /// Picks the path from what eframe opened: WebGPU compute on egui's own
-    /// device when the adapter is WebGPU, else the CPU evaluator.
+    /// device when the adapter is WebGPU, else the CPU field.
     pub fn from_creation_context(
         cc: &eframe::CreationContext<'_>,
         options: PageOptions,
@@ -217,7 +218,7 @@ impl WebApp {
         let adapter = ctx.describe();
         let mut gpu = None;
         let mesher = if options.force_cpu {
-            notes.push("?cpu: the CPU evaluator meshes".into());
+            notes.push("?cpu: the CPU field meshes".into());
             WebMesher::cpu(model.clone())
         } else if info.backend == wgpu::Backend::BrowserWebGpu {
             match WebMesher::gpu(model.clone(), &ctx) {
@@ -226,15 +227,12 @@ impl WebApp {
                     m
                 }
                 Err(e) => {
-                    notes.push(format!(
-                        "WebGPU compute failed ({e}); using the CPU evaluator"
-                    ));
+                    notes.push(format!("WebGPU compute failed ({e}); using the CPU field"));
                     WebMesher::cpu(model.clone())
                 }
             }
         } else {
-            notes
-                .push("no WebGPU adapter: the CPU evaluator meshes, egui draws with WebGL2".into());
+            notes.push("no WebGPU adapter: the CPU field meshes, egui draws with WebGL2".into());
             WebMesher::cpu(model.clone())
         };
         Ok(finish(mesher, gpu, &renderer, &adapter, notes))
@@ -254,7 +252,7 @@ impl WebApp {
         let model = Rc::new(model);
         let resolution = self.mesher.resolution();
         let mut mesher = match (&self.gpu, self.mesher.path()) {
-            (Some(ctx), ComputePath::WebGpu) => {
+            (Some(ctx), FieldChoice::Gpu) => {
                 WebMesher::gpu(model.clone(), ctx).map_err(|e| format!("{name}: {e}"))?
             }
             _ => WebMesher::cpu(model.clone()),
@@ -321,7 +319,7 @@ impl WebApp {
         let path = self.mesher.path();
         format!(
             "Meshing: {} at {}³ · drawing: {} · {}",
-            path.describe(),
+            describe(path),
             self.mesher.resolution(),
             self.status.renderer,
             self.status.adapter
@@ -422,13 +420,13 @@ impl WebApp {
     fn controls(&mut self, ui: &mut egui::Ui) {
         ui.heading("UNIF avatar");
         let colour = match self.mesher.path() {
-            ComputePath::WebGpu => Color32::from_rgb(20, 120, 60),
-            ComputePath::Cpu => Color32::from_rgb(160, 90, 0),
+            FieldChoice::Gpu => Color32::from_rgb(20, 120, 60),
+            FieldChoice::Cpu | FieldChoice::Auto => Color32::from_rgb(160, 90, 0),
         };
         ui.label(
             RichText::new(format!(
                 "{} · {}³ · drawn with {}",
-                self.mesher.path().describe(),
+                describe(self.mesher.path()),
                 self.mesher.resolution(),
                 self.status.renderer
             ))
@@ -551,7 +549,7 @@ impl WebApp {
             display_positions(
                 &self.model,
                 &s.mesh.positions,
-                &s.mesh.labels,
+                s.mesh.labels.as_deref().unwrap_or_default(),
                 &s.pose,
                 &s.frames,
                 &self.editor.pose,
@@ -585,7 +583,7 @@ impl WebApp {
             let mesh = shaded_mesh(
                 positions,
                 &s.mesh.triangles,
-                &s.mesh.labels,
+                s.mesh.labels.as_deref().unwrap_or_default(),
                 self.shading,
                 &self.camera,
                 &proj,

@@ -4,7 +4,7 @@
 //! the demo avatar shipped in `assets/demo.unif` (embedded in the .wasm),
 //! poses it with sliders and plays built-in motions. Meshing runs on
 //! WebGPU compute (`shaders/union_sdf.wgsl`) when the browser has WebGPU;
-//! otherwise on the unif-core CPU evaluator at a lower resolution, with
+//! otherwise on unif-mesh's CPU field at a lower resolution, with
 //! egui drawing through WebGL2. The page says which path runs in its
 //! header, and the same for tests in a hidden machine-readable status
 //! element (`#status`, JSON).
@@ -26,7 +26,7 @@ pub mod status;
 mod web;
 
 pub use app::WebApp;
-pub use meshing::{ComputePath, WebMesher};
+pub use meshing::WebMesher;
 pub use status::Status;
 
 /// The demo avatar shipped in `assets/` (trained by `configs/demo.toml`).

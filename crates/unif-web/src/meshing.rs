@@ -1,10 +1,12 @@
 //! Meshing that never blocks a browser's only thread.
 //!
 //! Each job is one [`Extraction`] (unif-gpu's multiresolution extraction,
-//! resumable level by level). [`ComputePath::WebGpu`] evaluates a level
-//! with the WGSL pipeline and waits for the readback asynchronously;
-//! [`ComputePath::Cpu`] evaluates the level with the batched unif-core CPU
-//! field in slices of a few milliseconds per frame, at a lower resolution.
+//! resumable level by level). The page resolves `FieldChoice::Auto` as the
+//! other front ends do, with WebGPU in the role of the hardware adapter:
+//! `Gpu` evaluates a level with the WGSL pipeline and waits for the readback
+//! asynchronously; `Cpu` evaluates it with unif-mesh's CPU field (weights
+//! packed once per model) in slices of a few milliseconds per frame, at a
+//! lower resolution.
 //! Requests made while a job runs are coalesced: the newest pose is meshed
 //! next.
 
@@ -14,39 +16,31 @@ use std::rc::Rc;
 
 use glam::Vec3;
 use unif_core::{PartFrame, Pose, UnifModel};
-use unif_gpu::extract::{Aabb, Extraction, MeshConfig};
-use unif_gpu::{CpuField, FieldValues, GpuContext, GpuError, Mesh, SdfPipeline, UnionField};
+use unif_gpu::{GpuContext, GpuError, SdfPipeline};
+use unif_mesh::{
+    Aabb, CpuModel, Extraction, FieldChoice, FieldValues, Mesh, MeshConfig, MeshError, UnionField,
+};
 use web_time::{Duration, Instant};
 
-/// Where the union SDF is evaluated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ComputePath {
-    /// `shaders/union_sdf.wgsl` as WebGPU compute.
-    WebGpu,
-    /// The unif-core CPU evaluator (batched, one thread in a browser).
-    Cpu,
+/// Finest cells along the body box's longest axis on a resolved field
+/// (`Gpu`: WebGPU compute, `Cpu`: one browser thread).
+pub fn resolution(path: FieldChoice) -> u32 {
+    match path {
+        FieldChoice::Gpu => 128,
+        FieldChoice::Cpu | FieldChoice::Auto => 64,
+    }
 }
 
-impl ComputePath {
-    /// Finest cells along the body box's longest axis.
-    pub fn resolution(self) -> u32 {
-        match self {
-            ComputePath::WebGpu => 128,
-            ComputePath::Cpu => 64,
-        }
-    }
+/// The extraction settings of a resolved field.
+pub fn mesh_config(path: FieldChoice) -> MeshConfig {
+    unif_viewer::mesher::mesh_config(resolution(path))
+}
 
-    /// The extraction settings of this path.
-    pub fn mesh_config(self) -> MeshConfig {
-        unif_viewer::mesher::mesh_config(self.resolution())
-    }
-
-    pub fn describe(self) -> &'static str {
-        match self {
-            ComputePath::WebGpu => "WebGPU compute (union_sdf.wgsl)",
-            ComputePath::Cpu => "CPU evaluator (unif-core)",
-        }
+/// The resolved field in words.
+pub fn describe(path: FieldChoice) -> &'static str {
+    match path {
+        FieldChoice::Gpu => "WebGPU compute (union_sdf.wgsl)",
+        FieldChoice::Cpu | FieldChoice::Auto => "CPU field (unif-mesh, one thread)",
     }
 }
 
@@ -87,10 +81,12 @@ pub fn spawn(future: impl Future<Output = ()> + 'static) {
 /// Meshes poses of one model, a job at a time, driven by [`WebMesher::step`].
 pub struct WebMesher {
     model: Rc<UnifModel>,
-    path: ComputePath,
+    path: FieldChoice,
     cfg: MeshConfig,
     /// The WGSL pipeline while it is not in flight (WebGPU path only).
     pipeline: Option<SdfPipeline>,
+    /// The CPU field's packed weights (CPU path only).
+    packed: Option<CpuModel>,
     job: Option<Job>,
     queued: Option<Pose>,
     /// CPU time spent per [`WebMesher::step`] on the CPU path.
@@ -102,21 +98,23 @@ pub struct WebMesher {
 impl WebMesher {
     /// The CPU path.
     pub fn cpu(model: Rc<UnifModel>) -> Self {
-        Self::with_path(model, ComputePath::Cpu, None)
+        Self::with_path(model, FieldChoice::Cpu, None)
     }
 
     /// The WebGPU path on `ctx` (the device egui draws with).
     pub fn gpu(model: Rc<UnifModel>, ctx: &GpuContext) -> Result<Self, GpuError> {
         let pipeline = SdfPipeline::new(ctx, &model)?;
-        Ok(Self::with_path(model, ComputePath::WebGpu, Some(pipeline)))
+        Ok(Self::with_path(model, FieldChoice::Gpu, Some(pipeline)))
     }
 
-    fn with_path(model: Rc<UnifModel>, path: ComputePath, pipeline: Option<SdfPipeline>) -> Self {
+    fn with_path(model: Rc<UnifModel>, path: FieldChoice, pipeline: Option<SdfPipeline>) -> Self {
+        let packed = pipeline.is_none().then(|| CpuModel::new(&model));
         Self {
             model,
             path,
-            cfg: path.mesh_config(),
+            cfg: mesh_config(path),
             pipeline,
+            packed,
             job: None,
             queued: None,
             slice_budget: Duration::from_millis(25),
@@ -124,7 +122,8 @@ impl WebMesher {
         }
     }
 
-    pub fn path(&self) -> ComputePath {
+    /// The resolved field: `Gpu` or `Cpu`.
+    pub fn path(&self) -> FieldChoice {
         self.path
     }
 
@@ -153,8 +152,8 @@ impl WebMesher {
     /// starts it).
     pub fn wants_frames(&self) -> bool {
         match self.path {
-            ComputePath::Cpu => self.is_busy(),
-            ComputePath::WebGpu => self.job.is_none() && self.queued.is_some(),
+            FieldChoice::Gpu => self.job.is_none() && self.queued.is_some(),
+            FieldChoice::Cpu | FieldChoice::Auto => self.is_busy(),
         }
     }
 
@@ -175,8 +174,8 @@ impl WebMesher {
             }
         }
         let result = match self.path {
-            ComputePath::Cpu => self.cpu_slice(),
-            ComputePath::WebGpu => self.gpu_step(wake),
+            FieldChoice::Gpu => self.gpu_step(wake),
+            FieldChoice::Cpu | FieldChoice::Auto => self.cpu_slice(),
         };
         match result {
             Ok(false) => None,
@@ -220,11 +219,15 @@ impl WebMesher {
 
     /// Evaluates CPU slices for up to `slice_budget`; true when the job's
     /// extraction is complete.
-    fn cpu_slice(&mut self) -> Result<bool, GpuError> {
+    fn cpu_slice(&mut self) -> Result<bool, MeshError> {
         let t0 = Instant::now();
         let job = self.job.as_mut().expect("a running job");
         let posed = self.model.pose(&job.pose)?;
-        let mut field = CpuField { posed: &posed };
+        let packed = self
+            .packed
+            .as_ref()
+            .ok_or_else(|| MeshError::Model("the CPU field is not packed".into()))?;
+        let mut field = packed.field(&posed);
         loop {
             let Some((points, masks)) = job.extraction.request() else {
                 return Ok(true);
@@ -243,7 +246,7 @@ impl WebMesher {
     }
 
     /// Sends the current request to the GPU, or takes back its values.
-    fn gpu_step(&mut self, wake: impl Fn() + 'static) -> Result<bool, GpuError> {
+    fn gpu_step(&mut self, wake: impl Fn() + 'static) -> Result<bool, MeshError> {
         let job = self.job.as_mut().expect("a running job");
         if let Some(inbox) = &job.inflight {
             let Some((pipeline, values)) = inbox.borrow_mut().take() else {
@@ -251,7 +254,7 @@ impl WebMesher {
             };
             self.pipeline = Some(pipeline);
             job.inflight = None;
-            job.extraction.supply(values?)?;
+            job.extraction.supply(values.map_err(MeshError::from)?)?;
         }
         let Some((points, masks)) = job.extraction.request() else {
             return Ok(true);
@@ -260,7 +263,7 @@ impl WebMesher {
         let mut pipeline = self
             .pipeline
             .take()
-            .ok_or_else(|| GpuError::Model("the GPU pipeline is lost".into()))?;
+            .ok_or_else(|| MeshError::Model("the GPU pipeline is lost".into()))?;
         pipeline.set_pose(&self.model.pose(&job.pose)?)?;
         let inbox: Inbox = Rc::new(RefCell::new(None));
         job.inflight = Some(inbox.clone());
@@ -282,7 +285,7 @@ fn append(to: &mut FieldValues, more: FieldValues) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use unif_gpu::extract_mesh;
+    use unif_mesh::extract_mesh;
 
     fn demo() -> Rc<UnifModel> {
         Rc::new(crate::demo_model().expect("the shipped demo model decodes"))
@@ -318,8 +321,9 @@ mod tests {
         assert!(!mesher.is_busy());
 
         let posed = model.pose(&pose).unwrap();
-        let mut field = CpuField { posed: &posed };
-        let cfg = ComputePath::Cpu.mesh_config();
+        let packed = CpuModel::new(&model);
+        let mut field = packed.field(&posed);
+        let cfg = mesh_config(FieldChoice::Cpu);
         let (whole, _) = extract_mesh(&mut field, Aabb::body(&posed.joints), &cfg).unwrap();
         assert!(
             whole.triangles.len() > 1000,
@@ -367,7 +371,7 @@ mod tests {
         let pose = bent(&model);
         let mut gpu = WebMesher::gpu(model.clone(), &ctx).unwrap();
         // The CPU path's resolution keeps this quick on lavapipe.
-        gpu.set_resolution(ComputePath::Cpu.resolution());
+        gpu.set_resolution(resolution(FieldChoice::Cpu));
         assert!(!gpu.wants_frames(), "idle");
         gpu.request(pose.clone());
         assert!(gpu.wants_frames(), "a queued pose needs a frame to start");

@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::ComputePath;
+use unif_mesh::FieldChoice;
 
 /// The page's state. Rectangles are in egui points (CSS pixels of the
 /// canvas, origin at its top-left).
@@ -13,7 +13,7 @@ use crate::ComputePath;
 pub struct Status {
     /// "starting", "meshing", "ready" or "error".
     pub phase: String,
-    pub path: Option<ComputePath>,
+    pub path: Option<FieldChoice>,
     /// How egui draws: "WebGPU" or "WebGL2" (natively: the wgpu backend).
     pub renderer: String,
     /// The adapter's own description.

@@ -2,7 +2,7 @@
 //! served on localhost by `unif_web::serve`, opened by Debian's headless
 //! Chromium with no network and driven over the DevTools protocol. Twice:
 //! with WebGPU (SwiftShader's Vulkan) the page must mesh on WebGPU compute;
-//! with plain flags (WebGL2, no compute) on the CPU evaluator. Each time
+//! with plain flags (WebGL2, no compute) on the CPU field. Each time
 //! the avatar must render (view pixels differ from the background), a
 //! click on a pose slider must change the picture, and so must Play; on
 //! the CPU run a model opened through the page's file input replaces the
@@ -328,10 +328,10 @@ fn run_mode(
         "{tag}: the status JSON is visible to visitors: {shown}"
     );
     let banner = cdp.eval("document.getElementById('path').textContent");
-    let want = if expect_path == "web_gpu" {
+    let want = if expect_path == "gpu" {
         "WebGPU compute"
     } else {
-        "CPU evaluator"
+        "CPU field"
     };
     assert!(
         banner.as_str().unwrap_or("").contains(want),
@@ -499,7 +499,7 @@ fn the_page_renders_the_avatar_and_a_slider_changes_it() {
             &format!("{url}?resolution=64"),
             "webgpu",
             &webgpu,
-            "web_gpu",
+            "gpu",
             None,
         );
         eprintln!("{line}");

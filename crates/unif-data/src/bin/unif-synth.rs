@@ -121,11 +121,12 @@ fn run(cli: Cli) -> Result<()> {
                 }
                 let m = if scans {
                     let fr = &seq.frames[f];
-                    unif_data::Mesh {
-                        vertices: fr.points.clone(),
-                        faces: vec![],
+                    unif_mesh::Mesh {
+                        positions: fr.points.clone(),
+                        triangles: vec![],
                         normals: Some(fr.normals.clone()),
                         colors: None,
+                        labels: None,
                     }
                 } else {
                     seq.ground_truth_mesh(f)?

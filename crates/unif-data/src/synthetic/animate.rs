@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use unif_core::{Pose, Skeleton};
 
 use super::body::{Material, RestAvatar};
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
 
 /// Joints whose bend makes folds, with the fold amplitude (metres) at full
 /// bend and the radius (metres) of the region around the joint they affect.
@@ -37,7 +37,7 @@ pub fn pose_avatar(skeleton: &Skeleton, avatar: &RestAvatar, pose: &Pose) -> Mes
     let j: &[Vec3] = &posed.joints;
     let m = &avatar.mesh;
     let mut vertices: Vec<Vec3> = m
-        .vertices
+        .positions
         .par_iter()
         .zip(&avatar.weights)
         .map(|(&v, w)| {
@@ -52,17 +52,18 @@ pub fn pose_avatar(skeleton: &Skeleton, avatar: &RestAvatar, pose: &Pose) -> Mes
         })
         .collect();
     let mut mesh = Mesh {
-        vertices: vertices.clone(),
-        faces: m.faces.clone(),
+        positions: vertices.clone(),
+        triangles: m.triangles.clone(),
         normals: None,
         colors: m.colors.clone(),
+        labels: None,
     };
-    let normals = mesh.vertex_normals_from_faces();
+    let normals = mesh.vertex_normals();
     // Bend of each joint: its local rotation angle (radians).
     let bend: Vec<f32> = pose.local_axis_angles.iter().map(|a| a.length()).collect();
     vertices
         .par_iter_mut()
-        .zip(&m.vertices)
+        .zip(&m.positions)
         .zip(&avatar.materials)
         .zip(&normals)
         .for_each(|(((v, &rest_v), mat), n)| {
@@ -92,8 +93,8 @@ pub fn pose_avatar(skeleton: &Skeleton, avatar: &RestAvatar, pose: &Pose) -> Mes
             }
             *v += *n * d;
         });
-    mesh.vertices = vertices;
-    mesh.normals = Some(mesh.vertex_normals_from_faces());
+    mesh.positions = vertices;
+    mesh.normals = Some(mesh.vertex_normals());
     mesh
 }
 

@@ -10,7 +10,7 @@ use unif_core::Skeleton;
 
 use super::mesher::surface_nets;
 use super::sdf::{Capsule, Ellipsoid, Shape, smin};
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
 
 /// Upper-body garment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -355,18 +355,18 @@ pub fn build_rest_avatar(skeleton: &Skeleton, outfit: Outfit, cell_m: f32) -> Re
     let sdf = |p: Vec3| model.sdf(p);
     let mut mesh = surface_nets(&sdf, lo, hi, cell_m);
     let materials: Vec<Material> = mesh
-        .vertices
+        .positions
         .par_iter()
         .map(|&p| model.material(p))
         .collect();
     let weights = mesh
-        .vertices
+        .positions
         .par_iter()
         .zip(&materials)
         .map(|(&p, m)| skin_weights(skeleton, &model, p, m.is_cloth()))
         .collect();
     mesh.colors = Some(materials.iter().map(|m| m.color(&outfit)).collect());
-    mesh.normals = Some(mesh.vertex_normals_from_faces());
+    mesh.normals = Some(mesh.vertex_normals());
     RestAvatar {
         mesh,
         materials,

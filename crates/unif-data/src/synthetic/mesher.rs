@@ -5,7 +5,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
 
 /// Meshes `{ f = 0 }` inside the box `[lo, hi]` with cells of `cell` metres.
 /// `f` must be positive on the box's boundary for the mesh to be closed.
@@ -167,11 +167,11 @@ mod tests {
         let f = move |p: Vec3| p.length() - r;
         let m = surface_nets(&f, Vec3::splat(-0.4), Vec3::splat(0.4), 0.02);
         assert!(m.validate().is_ok());
-        for v in &m.vertices {
+        for v in &m.positions {
             assert!((v.length() - r).abs() < 0.002, "{}", v.length());
         }
         // Area close to 4πr².
-        let area = 4.0 * std::f32::consts::PI * r * r;
+        let area = 4.0 * std::f64::consts::PI * f64::from(r * r);
         assert!(
             (m.area() - area).abs() / area < 0.02,
             "{} vs {area}",
@@ -179,7 +179,7 @@ mod tests {
         );
         // Watertight: every edge is shared by exactly two faces, in opposite directions.
         let mut edges: HashMap<(u32, u32), i32> = HashMap::new();
-        for f in &m.faces {
+        for f in &m.triangles {
             for e in 0..3 {
                 let (a, b) = (f[e], f[(e + 1) % 3]);
                 *edges.entry((a.min(b), a.max(b))).or_default() += if a < b { 1 } else { -1 };
@@ -190,7 +190,7 @@ mod tests {
             "an edge is not shared by two opposite faces"
         );
         // Outward normals.
-        for (v, n) in m.vertices.iter().zip(m.vertex_normals_from_faces()) {
+        for (v, n) in m.positions.iter().zip(m.vertex_normals()) {
             assert!(n.dot(v.normalize()) > 0.9);
         }
     }

@@ -7,7 +7,7 @@ use glam::Vec3;
 
 use super::raster::{Camera, shade};
 use crate::error::DataError;
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
 
 /// Renders each mesh from the front-left at `size` pixels square and lays
 /// the pictures out in one row; saves as PNG.
@@ -41,14 +41,14 @@ pub fn render_mesh(mesh: &Mesh, size: usize) -> Vec<[u8; 3]> {
         height: size,
     };
     let bg = [236, 236, 240];
-    if !mesh.faces.is_empty() {
+    if !mesh.triangles.is_empty() {
         return shade(mesh, &cam, bg);
     }
     // Point splats with headlight shading from the normals.
     let mut img = vec![bg; size * size];
     let mut depth = vec![f32::INFINITY; size * size];
     let light = (eye - centre).normalize();
-    for (i, p) in mesh.vertices.iter().enumerate() {
+    for (i, p) in mesh.positions.iter().enumerate() {
         let Some((x, y, z)) = cam.project(*p) else {
             continue;
         };

@@ -4,7 +4,7 @@
 
 use glam::{Mat3, Vec3};
 
-use crate::mesh::Mesh;
+use unif_mesh::Mesh;
 
 /// A pinhole camera looking from `eye` at `target` (world frame, metres).
 #[derive(Debug, Clone, Copy)]
@@ -72,8 +72,8 @@ pub fn rasterise(mesh: &Mesh, cam: &Camera) -> Frame {
         bary: vec![[0.0; 3]; w * h],
     };
     let proj: Vec<Option<(f32, f32, f32)>> =
-        mesh.vertices.iter().map(|&v| cam.project(v)).collect();
-    for (fi, f) in mesh.faces.iter().enumerate() {
+        mesh.positions.iter().map(|&v| cam.project(v)).collect();
+    for (fi, f) in mesh.triangles.iter().enumerate() {
         let [Some(a), Some(b), Some(c)] = f.map(|i| proj[i as usize]) else {
             continue;
         };
@@ -119,7 +119,7 @@ pub fn shade(mesh: &Mesh, cam: &Camera, background: [u8; 3]) -> Vec<[u8; 3]> {
     let normals = mesh
         .normals
         .clone()
-        .unwrap_or_else(|| mesh.vertex_normals_from_faces());
+        .unwrap_or_else(|| mesh.vertex_normals());
     let light = (Vec3::new(0.4, 0.8, 0.0) + (cam.eye - cam.target).normalize()).normalize();
     (0..fr.depth.len())
         .map(|k| {
@@ -127,7 +127,7 @@ pub fn shade(mesh: &Mesh, cam: &Camera, background: [u8; 3]) -> Vec<[u8; 3]> {
             if fi == u32::MAX {
                 return background;
             }
-            let f = mesh.faces[fi as usize];
+            let f = mesh.triangles[fi as usize];
             let b = fr.bary[k];
             let n = (normals[f[0] as usize] * b[0]
                 + normals[f[1] as usize] * b[1]
@@ -157,7 +157,7 @@ pub fn shade(mesh: &Mesh, cam: &Camera, background: [u8; 3]) -> Vec<[u8; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::test_meshes::cube;
+    use unif_mesh::mesh::test_meshes::centred_cube as cube;
 
     #[test]
     fn cube_seen_from_front_has_depth_of_its_front_face() {

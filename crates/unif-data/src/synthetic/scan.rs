@@ -7,8 +7,8 @@ use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use super::raster::{Camera, rasterise};
-use crate::mesh::Mesh;
 use crate::rng::Rng;
+use unif_mesh::Mesh;
 
 /// Scanner settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -130,7 +130,7 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
     let normals = mesh
         .normals
         .clone()
-        .unwrap_or_else(|| mesh.vertex_normals_from_faces());
+        .unwrap_or_else(|| mesh.vertex_normals());
     let (lo, hi) = mesh.bounds().unwrap_or((Vec3::ZERO, Vec3::ZERO));
     let centre = (lo + hi) * 0.5;
     let height = hi.y - lo.y;
@@ -159,11 +159,11 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
             if fi == u32::MAX {
                 continue;
             }
-            let f = mesh.faces[fi as usize];
+            let f = mesh.triangles[fi as usize];
             let b = fr.bary[k];
-            let p = mesh.vertices[f[0] as usize] * b[0]
-                + mesh.vertices[f[1] as usize] * b[1]
-                + mesh.vertices[f[2] as usize] * b[2];
+            let p = mesh.positions[f[0] as usize] * b[0]
+                + mesh.positions[f[1] as usize] * b[1]
+                + mesh.positions[f[2] as usize] * b[2];
             let n = (normals[f[0] as usize] * b[0]
                 + normals[f[1] as usize] * b[1]
                 + normals[f[2] as usize] * b[2])
@@ -215,9 +215,10 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
         nrm.push(rng.unit3());
     }
     Mesh {
-        vertices: pts,
-        faces: Vec::new(),
+        positions: pts,
+        triangles: Vec::new(),
         normals: Some(nrm),
         colors: None,
+        labels: None,
     }
 }

@@ -12,7 +12,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use unif_viewer::{Automation, MesherBackend, ViewerApp, ViewerOptions};
+use unif_mesh::FieldChoice;
+use unif_viewer::{Automation, ViewerApp, ViewerOptions};
 
 const USAGE: &str = "\
 Usage: unif-viewer [MODEL.unif] [OPTIONS]
@@ -100,11 +101,11 @@ fn parse_args(args: impl IntoIterator<Item = String>) -> anyhow::Result<Command>
                 opts.motion_path =
                     Some(PathBuf::from(args.next().context("--motion needs a path")?))
             }
-            "--cpu" => opts.backend = MesherBackend::Cpu,
+            "--cpu" => opts.backend = FieldChoice::Cpu,
             "--z-up" => opts.z_up = true,
             "--no-vsync" => no_vsync = true,
             "--size" => size = parse_size(&args.next().context("--size needs WIDTHxHEIGHT")?)?,
-            "--gpu" => opts.backend = MesherBackend::Gpu,
+            "--gpu" => opts.backend = FieldChoice::Gpu,
             "--res" => opts.interactive_resolution = pow2(args.next(), "--res")?,
             "--refine" => opts.refined_resolution = pow2(args.next(), "--refine")?,
             "-h" | "--help" => return Ok(Command::Help),
@@ -189,7 +190,7 @@ fn report(e: &anyhow::Error) -> String {
 
 fn main() -> ExitCode {
     // SAFETY: first thing in main, before any thread exists.
-    unsafe { unif_viewer::runtime_dir::ensure_xdg_runtime_dir() };
+    unsafe { unif_gpu::runtime_dir::ensure_xdg_runtime_dir() };
     let args = match parse_args(std::env::args().skip(1)) {
         Ok(Command::Help) => {
             println!("{USAGE}");

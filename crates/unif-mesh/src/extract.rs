@@ -23,8 +23,8 @@ use web_time::Instant;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
-use crate::GpuError;
-use crate::evaluator::{FieldValues, SKIPPED, UnionField, all_parts};
+use crate::MeshError;
+use crate::field::{FieldValues, SKIPPED, UnionField, all_parts};
 use crate::marching::{EDGES, GridSource, march};
 use crate::mesh::Mesh;
 
@@ -123,15 +123,15 @@ impl MeshConfig {
     }
 
     /// Number of refinements from the coarse grid to the finest.
-    pub fn refinements(&self) -> Result<u32, GpuError> {
+    pub fn refinements(&self) -> Result<u32, MeshError> {
         let (r, c) = (self.resolution, self.coarse_resolution);
         if r > MAX_RESOLUTION {
-            return Err(GpuError::Config(format!(
+            return Err(MeshError::Config(format!(
                 "resolution {r} is above the limit of {MAX_RESOLUTION} cells"
             )));
         }
         if c < 2 || r < c || r % c != 0 || !(r / c).is_power_of_two() {
-            return Err(GpuError::Config(format!(
+            return Err(MeshError::Config(format!(
                 "resolution {r} must be coarse_resolution {c} (≥ 2) times a power of two"
             )));
         }
@@ -141,11 +141,11 @@ impl MeshConfig {
             ("min_lipschitz", self.min_lipschitz),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(GpuError::Config(format!("{name} must be > 0, got {v}")));
+                return Err(MeshError::Config(format!("{name} must be > 0, got {v}")));
             }
         }
         if !self.level.is_finite() {
-            return Err(GpuError::Config("level is not finite".into()));
+            return Err(MeshError::Config("level is not finite".into()));
         }
         Ok((r / c).trailing_zeros())
     }
@@ -252,7 +252,7 @@ pub fn extract_mesh(
     field: &mut dyn UnionField,
     bounds: Aabb,
     cfg: &MeshConfig,
-) -> Result<(Mesh, ExtractStats), GpuError> {
+) -> Result<(Mesh, ExtractStats), MeshError> {
     let mut extraction = Extraction::new(field.part_count(), bounds, cfg)?;
     while let Some((points, masks)) = extraction.request() {
         let values = field.evaluate(points, masks)?;
@@ -295,18 +295,18 @@ pub struct Extraction {
 impl Extraction {
     /// Starts an extraction of a field with `parts` parts inside `bounds`
     /// (world, metres); the first request is the whole coarse grid.
-    pub fn new(parts: usize, bounds: Aabb, cfg: &MeshConfig) -> Result<Self, GpuError> {
+    pub fn new(parts: usize, bounds: Aabb, cfg: &MeshConfig) -> Result<Self, MeshError> {
         let started = Instant::now();
         let refinements = cfg.refinements()?;
         let size = bounds.size();
         if !(size.is_finite() && size.min_element() > 0.0) {
-            return Err(GpuError::Config(format!(
+            return Err(MeshError::Config(format!(
                 "bounding box {:?}..{:?} is empty or not finite",
                 bounds.min, bounds.max
             )));
         }
         if parts == 0 || parts > 32 {
-            return Err(GpuError::Config(format!(
+            return Err(MeshError::Config(format!(
                 "{parts} parts (1 to 32 supported)"
             )));
         }
@@ -384,14 +384,14 @@ impl Extraction {
 
     /// Takes the values at the points of [`Extraction::request`] (in its
     /// order) and moves on to the next level.
-    pub fn supply(&mut self, values: FieldValues) -> Result<(), GpuError> {
+    pub fn supply(&mut self, values: FieldValues) -> Result<(), MeshError> {
         let n = self.request.points.len();
         let parts = self.store.part_count;
         if self.done {
-            return Err(GpuError::Model("the extraction asked for nothing".into()));
+            return Err(MeshError::Model("the extraction asked for nothing".into()));
         }
         if values.sdf.len() != n || values.label.len() != n || values.parts.len() != n * parts {
-            return Err(GpuError::Model(format!(
+            return Err(MeshError::Model(format!(
                 "{n} points asked for but {} values, {} labels and {} part values given",
                 values.sdf.len(),
                 values.label.len(),
@@ -405,9 +405,9 @@ impl Extraction {
     }
 
     /// The mesh at the finest level (marching cubes) and the counters.
-    pub fn finish(mut self) -> Result<(Mesh, ExtractStats), GpuError> {
+    pub fn finish(mut self) -> Result<(Mesh, ExtractStats), MeshError> {
         if !self.done {
-            return Err(GpuError::Model(format!(
+            return Err(MeshError::Model(format!(
                 "the extraction is at level {} of {}",
                 self.level,
                 self.refinements + 1
@@ -572,7 +572,7 @@ fn prune_mask(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::evaluator::AnalyticField;
+    use crate::field::AnalyticField;
     use std::f64::consts::PI;
 
     fn spheres(centres: Vec<(Vec3, f32)>) -> AnalyticField {
@@ -653,7 +653,7 @@ mod tests {
             assert!((*p - *q).length() < 1e-6);
         }
         assert_eq!(a.boundary_edge_count(), 0);
-        for (p, &l) in a.positions.iter().zip(&a.labels) {
+        for (p, &l) in a.positions.iter().zip(a.labels.as_ref().unwrap()) {
             let nearest = (0..centres.len())
                 .min_by(|&i, &j| {
                     let di = (*p - centres[i].0).length() - centres[i].1;

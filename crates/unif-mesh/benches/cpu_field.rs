@@ -2,7 +2,7 @@
 //! against the per-point [`ReferenceField`], and the time to mesh one pose
 //! on the CPU field at 128³ (and 256³ with `UNIF_BENCH_RES=128,256`).
 //!
-//! `cargo bench -p unif-gpu --bench cpu_field`; the model is `UNIF_MODEL`
+//! `cargo bench -p unif-mesh --bench cpu_field`; the model is `UNIF_MODEL`
 //! (a `.unif` file), else `runs/demo/demo.unif` when it exists, else the
 //! bone-centred initial model (7 cm spheres).
 
@@ -11,8 +11,8 @@ use std::time::Instant;
 use glam::Vec3;
 use unif_core::init::{InitConfig, SplitMix64, init_model};
 use unif_core::{PartTable, Pose, Skeleton, UnifModel};
-use unif_gpu::evaluator::all_parts;
-use unif_gpu::{CpuField, MeshConfig, ReferenceField, UnionField, extract::Aabb, extract_mesh};
+use unif_mesh::all_parts;
+use unif_mesh::{CpuModel, MeshConfig, ReferenceField, UnionField, extract::Aabb, extract_mesh};
 
 fn load_model() -> (UnifModel, String) {
     let path = std::env::var("UNIF_MODEL").ok().or_else(|| {
@@ -72,12 +72,15 @@ fn main() {
         .unwrap();
     let ref_rate = pr.len() as f64 / t.elapsed().as_secs_f64();
     let pf = points(100_000);
+    let packed = CpuModel::new(&model);
     let t = Instant::now();
-    let b = CpuField { posed: &posed }
+    let b = packed
+        .field(&posed)
         .evaluate(&pf, &vec![full; pf.len()])
         .unwrap();
     let fast_rate = pf.len() as f64 / t.elapsed().as_secs_f64();
-    let c = CpuField { posed: &posed }
+    let c = packed
+        .field(&posed)
         .evaluate(&pr, &vec![full; pr.len()])
         .unwrap();
     let worst = a
@@ -109,12 +112,12 @@ fn main() {
         let mut evals = Vec::new();
         for _ in 1..repeat {
             let t0 = Instant::now();
-            let (_, st) = extract_mesh(&mut CpuField { posed: &posed }, bounds, &cfg).unwrap();
+            let (_, st) = extract_mesh(&mut packed.field(&posed), bounds, &cfg).unwrap();
             walls.push(t0.elapsed().as_secs_f64());
             evals.push(st.seconds_evaluating);
         }
         let t0 = Instant::now();
-        let (mesh, st) = extract_mesh(&mut CpuField { posed: &posed }, bounds, &cfg).unwrap();
+        let (mesh, st) = extract_mesh(&mut packed.field(&posed), bounds, &cfg).unwrap();
         walls.push(t0.elapsed().as_secs_f64());
         evals.push(st.seconds_evaluating);
         if repeat > 1 {

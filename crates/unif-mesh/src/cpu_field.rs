@@ -15,11 +15,11 @@
 
 use glam::Vec3;
 use rayon::prelude::*;
-use unif_core::PosedModel;
 use unif_core::mlp::GroupedMlp;
+use unif_core::{PosedModel, UnifModel};
 
-use crate::GpuError;
-use crate::evaluator::{FieldValues, SKIPPED, UnionField, masked_soft_union};
+use crate::MeshError;
+use crate::field::{FieldValues, SKIPPED, UnionField, check_lengths, masked_soft_union};
 
 /// Points per rayon job (one part).
 pub const BLOCK: usize = 64;
@@ -225,20 +225,36 @@ fn part_block(
     (0..points.len()).map(|p| h[p * stride]).collect()
 }
 
-fn check_lengths(points: &[Vec3], masks: &[u32]) -> Result<(), GpuError> {
-    if points.len() != masks.len() {
-        return Err(GpuError::Model(format!(
-            "{} points but {} masks",
-            points.len(),
-            masks.len()
-        )));
+/// A model's part networks packed for the CPU field (outputs padded to
+/// [`TILE_OUTPUTS`]): made once per model, shared by every pose and batch.
+pub struct CpuModel {
+    parts: Vec<Vec<PackedLayer>>,
+}
+
+impl CpuModel {
+    /// Packs the 20 (or however many) part networks of `model`.
+    pub fn new(model: &UnifModel) -> Self {
+        let parts = (0..model.part_count())
+            .into_par_iter()
+            .map(|n| pack_part(&model.sdf, n))
+            .collect();
+        Self { parts }
     }
-    Ok(())
+
+    /// The field of this model in one pose (`posed` must come from the
+    /// model this was packed from).
+    pub fn field<'a, 'm>(&'a self, posed: &'a PosedModel<'m>) -> CpuField<'a, 'm> {
+        CpuField {
+            packed: self,
+            posed,
+        }
+    }
 }
 
 /// The union SDF of a posed model on all CPU cores (see the module docs).
 pub struct CpuField<'a, 'm> {
-    pub posed: &'a PosedModel<'m>,
+    packed: &'a CpuModel,
+    posed: &'a PosedModel<'m>,
 }
 
 impl UnionField for CpuField<'_, '_> {
@@ -248,15 +264,18 @@ impl UnionField for CpuField<'_, '_> {
     fn union_k(&self) -> f32 {
         self.posed.model.options.union_k
     }
-    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
+    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, MeshError> {
         check_lengths(points, masks)?;
         let parts = self.part_count();
         let k = self.union_k();
         let posed = self.posed;
-        let packed: Vec<Vec<PackedLayer>> = (0..parts)
-            .into_par_iter()
-            .map(|n| pack_part(&posed.model.sdf, n))
-            .collect();
+        let packed = &self.packed.parts;
+        if packed.len() != parts {
+            return Err(MeshError::Model(format!(
+                "the packed model has {} parts, the posed model {parts}",
+                packed.len()
+            )));
+        }
         // (part, point indices) jobs of at most BLOCK points.
         let mut jobs: Vec<(usize, Vec<u32>)> = Vec::new();
         for n in 0..parts {
@@ -304,7 +323,7 @@ impl UnionField for ReferenceField<'_, '_> {
     fn union_k(&self) -> f32 {
         self.posed.model.options.union_k
     }
-    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
+    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, MeshError> {
         check_lengths(points, masks)?;
         let parts = self.part_count();
         let k = self.union_k();
@@ -329,7 +348,7 @@ impl UnionField for ReferenceField<'_, '_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::evaluator::all_parts;
+    use crate::field::all_parts;
     use unif_core::init::{InitConfig, init_model};
     use unif_core::{PartTable, Pose, Skeleton};
 
@@ -405,7 +424,8 @@ mod tests {
                 }
             })
             .collect();
-        let fast = CpuField { posed: &posed }.evaluate(&pts, &masks).unwrap();
+        let packed = CpuModel::new(&m);
+        let fast = packed.field(&posed).evaluate(&pts, &masks).unwrap();
         let reference = ReferenceField { posed: &posed }
             .evaluate(&pts, &masks)
             .unwrap();
@@ -435,14 +455,10 @@ mod tests {
         let sub: Vec<usize> = (0..pts.len()).rev().step_by(7).collect();
         let sp: Vec<Vec3> = sub.iter().map(|&i| pts[i]).collect();
         let sm: Vec<u32> = sub.iter().map(|&i| masks[i]).collect();
-        let again = CpuField { posed: &posed }.evaluate(&sp, &sm).unwrap();
+        let again = packed.field(&posed).evaluate(&sp, &sm).unwrap();
         for (j, &i) in sub.iter().enumerate() {
             assert_eq!(again.sdf[j], fast.sdf[i]);
         }
-        assert!(
-            CpuField { posed: &posed }
-                .evaluate(&pts, &masks[1..])
-                .is_err()
-        );
+        assert!(packed.field(&posed).evaluate(&pts, &masks[1..]).is_err());
     }
 }

@@ -1,8 +1,7 @@
-//! The union SDF as a field over batches of world points: the WGSL compute
-//! pipeline ([`SdfPipeline`], [`GpuField`]) and CPU fields with the same
-//! interface ([`CpuField`]: batched and parallel, in [`crate::cpu_field`]
-//! with the per-point [`ReferenceField`]; [`AnalyticField`]: closed-form part
-//! SDFs), so that extraction runs the same code on all.
+//! The union SDF evaluated by `shaders/union_sdf.wgsl`: the compute
+//! pipeline with one model's weights on the device ([`SdfPipeline`]), that
+//! pipeline in one pose as a `unif_mesh::UnionField` ([`GpuField`]), and as
+//! a `unif_mesh::ModelField` ([`GpuModelField`]) for `unif_mesh::Mesher`.
 
 use glam::Vec3;
 use unif_core::{PosedModel, UnifModel};
@@ -10,65 +9,13 @@ use wgpu::util::DeviceExt;
 
 use crate::GpuContext;
 use crate::GpuError;
-pub use crate::cpu_field::{CpuField, ReferenceField};
 use crate::layout::{
     BLOCK, GpuLayer, GpuParams, GpuPartPose, GpuPointResult, MAX_IN4, MAX_PARTS, MAX_WIDTH,
     NO_POINT, OUT_TILE, TILE_VEC4, WORKGROUP_SIZE, part_poses,
 };
-
-/// Part value stored where a point's mask skipped the part.
-pub const SKIPPED: f32 = 3.0e38;
-
-/// Mask with the first `parts` bits set.
-pub fn all_parts(parts: usize) -> u32 {
-    if parts >= 32 {
-        u32::MAX
-    } else {
-        (1u32 << parts) - 1
-    }
-}
-
-/// Values of a field at a batch of points.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct FieldValues {
-    /// F per point (metres).
-    pub sdf: Vec<f32>,
-    /// argmin part per point.
-    pub label: Vec<u32>,
-    /// f_n per point, `[point][part]`; [`SKIPPED`] where the mask bit is clear.
-    pub parts: Vec<f32>,
-}
-
-/// A union of part SDFs that can be evaluated on a batch of world points,
-/// each with a mask of the parts to evaluate (bit n: part n).
-pub trait UnionField {
-    fn part_count(&self) -> usize;
-    /// Soft-union sharpness k (per metre) used to combine the parts.
-    fn union_k(&self) -> f32;
-    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError>;
-}
-
-/// Soft union over the masked entries of one point's part values, exactly
-/// as the shader's `soft_union` (and `unif_core::union::soft_union`).
-pub fn masked_soft_union(values: &[f32], mask: u32, k: f32) -> (f32, u32) {
-    let mut min = SKIPPED;
-    let mut label = 0u32;
-    for (n, &f) in values.iter().enumerate() {
-        if mask & (1 << n) != 0 && f < min {
-            min = f;
-            label = n as u32;
-        }
-    }
-    let (mut total, mut weighted) = (0.0f32, 0.0f32);
-    for (n, &f) in values.iter().enumerate() {
-        if mask & (1 << n) != 0 {
-            let s = (-k * (f - min)).exp();
-            total += s;
-            weighted += s * f;
-        }
-    }
-    (weighted / total, label)
-}
+use unif_mesh::{
+    CpuModelField, FieldChoice, FieldValues, MeshError, ModelField, SKIPPED, UnionField, all_parts,
+};
 
 /// Most points per dispatch (bounded by the part-value buffer size).
 const MAX_CHUNK_POINTS: usize = 1 << 18;
@@ -586,36 +533,79 @@ impl UnionField for GpuField<'_> {
     fn union_k(&self) -> f32 {
         self.pipeline.params.union_k
     }
-    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
-        self.pipeline.evaluate(points, masks)
+    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, MeshError> {
+        unif_mesh::field::check_lengths(points, masks)?;
+        Ok(self.pipeline.evaluate(points, masks)?)
     }
 }
 
-/// Closed-form part SDFs (metres) combined with the soft union.
-pub struct AnalyticField {
-    pub parts: Vec<Box<dyn Fn(Vec3) -> f32 + Send + Sync>>,
-    pub union_k: f32,
+/// The WGSL field of one model as a `unif_mesh::ModelField`.
+pub struct GpuModelField {
+    pipeline: SdfPipeline,
+    description: String,
 }
 
-impl UnionField for AnalyticField {
-    fn part_count(&self) -> usize {
-        self.parts.len()
+impl GpuModelField {
+    /// Uploads `model` to a pipeline on `ctx`.
+    pub fn new(ctx: &GpuContext, model: &UnifModel) -> Result<Self, GpuError> {
+        Ok(Self {
+            pipeline: SdfPipeline::new(ctx, model)?,
+            description: format!("GPU field on {}", ctx.describe()),
+        })
     }
-    fn union_k(&self) -> f32 {
-        self.union_k
+
+    pub fn pipeline_mut(&mut self) -> &mut SdfPipeline {
+        &mut self.pipeline
     }
-    fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, GpuError> {
-        let mut out = FieldValues::default();
-        for (&x, &m) in points.iter().zip(masks) {
-            let start = out.parts.len();
-            for (n, f) in self.parts.iter().enumerate() {
-                out.parts
-                    .push(if m & (1 << n) != 0 { f(x) } else { SKIPPED });
-            }
-            let (f, l) = masked_soft_union(&out.parts[start..], m, self.union_k);
-            out.sdf.push(f);
-            out.label.push(l);
+}
+
+impl ModelField for GpuModelField {
+    fn describe(&self) -> String {
+        self.description.clone()
+    }
+    fn is_gpu(&self) -> bool {
+        true
+    }
+    fn posed<'a>(
+        &'a mut self,
+        posed: &'a PosedModel<'_>,
+    ) -> Result<Box<dyn UnionField + 'a>, MeshError> {
+        Ok(Box::new(GpuField::new(&mut self.pipeline, posed)?))
+    }
+}
+
+/// A model's field as `choice` asks ([`unif_mesh::FieldChoice`]'s policy:
+/// `Auto` takes a hardware adapter, else the CPU field; an explicit `Gpu`
+/// without an adapter, or whose pipeline cannot be made, is an error), and
+/// the GPU context when the WGSL field is used (to render on the same
+/// device).
+pub fn open_field<'m>(
+    model: &'m UnifModel,
+    choice: FieldChoice,
+) -> Result<(Box<dyn ModelField + 'm>, Option<GpuContext>), MeshError> {
+    let cpu = || -> Box<dyn ModelField + 'm> { Box::new(CpuModelField::new(model)) };
+    if choice == FieldChoice::Cpu {
+        return Ok((cpu(), None));
+    }
+    let ctx = match GpuContext::new() {
+        Ok(ctx) => ctx,
+        Err(e) if choice == FieldChoice::Gpu => {
+            return Err(MeshError::Unavailable {
+                choice: "gpu",
+                source: Box::new(e),
+            });
         }
-        Ok(out)
+        Err(_) => return Ok((cpu(), None)),
+    };
+    let hardware = ctx.info.device_type != wgpu::DeviceType::Cpu;
+    if !choice.wants_gpu(Some(hardware)).unwrap_or(false) {
+        return Ok((cpu(), None));
+    }
+    match GpuModelField::new(&ctx, model) {
+        Ok(f) => Ok((Box::new(f), Some(ctx))),
+        Err(e) => Err(MeshError::Unavailable {
+            choice: "gpu",
+            source: Box::new(e),
+        }),
     }
 }

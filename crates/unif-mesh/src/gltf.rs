@@ -14,9 +14,9 @@ use glam::{Quat, Vec3};
 use serde_json::{Value, json};
 use unif_core::Pose;
 
-use crate::GpuError;
+use crate::MeshError;
 use crate::mesh::Mesh;
-use crate::palette::part_colour_linear;
+use crate::palette::{part_colour_linear, srgb8_to_linear};
 use crate::rig::Rig;
 
 const ARRAY_BUFFER: u32 = 34962;
@@ -75,7 +75,13 @@ impl Builder {
     fn mesh_attributes(&mut self, m: &Mesh) -> (Value, usize) {
         let pos: Vec<[f32; 3]> = m.positions.iter().map(|p| p.to_array()).collect();
         let nrm: Vec<[f32; 3]> = m.vertex_normals().iter().map(|n| n.to_array()).collect();
-        let col: Vec<[f32; 3]> = m.labels.iter().map(|&l| part_colour_linear(l)).collect();
+        // Part colours (or the mesh's own colours), linear light; white
+        // without either.
+        let col: Vec<[f32; 3]> = match (&m.labels, &m.colors) {
+            (Some(l), _) => l.iter().map(|&l| part_colour_linear(l)).collect(),
+            (None, Some(c)) => c.iter().map(|&c| srgb8_to_linear(c)).collect(),
+            (None, None) => vec![[1.0; 3]; m.positions.len()],
+        };
         let idx: Vec<u32> = m.triangles.iter().flatten().copied().collect();
         let p = self.vec3s(&pos, Some(ARRAY_BUFFER), true);
         let n = self.vec3s(&nrm, Some(ARRAY_BUFFER), false);
@@ -149,11 +155,11 @@ fn part_colour_material() -> Value {
     })
 }
 
-fn check_frame_seconds(frame_seconds: f32) -> Result<(), GpuError> {
+fn check_frame_seconds(frame_seconds: f32) -> Result<(), MeshError> {
     if frame_seconds.is_finite() && frame_seconds > 0.0 {
         Ok(())
     } else {
-        Err(GpuError::Config(format!(
+        Err(MeshError::Config(format!(
             "frame duration must be > 0 s, got {frame_seconds}"
         )))
     }
@@ -161,12 +167,12 @@ fn check_frame_seconds(frame_seconds: f32) -> Result<(), GpuError> {
 
 /// A GLB of one mesh (`meshes.len() == 1`) or of an animation whose frames
 /// last `frame_seconds` each.
-pub fn glb_bytes(meshes: &[Mesh], frame_seconds: f32) -> Result<Vec<u8>, GpuError> {
+pub fn glb_bytes(meshes: &[Mesh], frame_seconds: f32) -> Result<Vec<u8>, MeshError> {
     if meshes.is_empty() {
-        return Err(GpuError::Config("no meshes to export".into()));
+        return Err(MeshError::Config("no meshes to export".into()));
     }
     if let Some(i) = meshes.iter().position(|m| m.triangles.is_empty()) {
-        return Err(GpuError::Config(format!("frame {i} has an empty mesh")));
+        return Err(MeshError::Config(format!("frame {i} has an empty mesh")));
     }
     check_frame_seconds(frame_seconds)?;
     let mut b = new_builder();
@@ -224,8 +230,9 @@ pub fn write_glb(
     meshes: &[Mesh],
     frame_seconds: f32,
     path: &std::path::Path,
-) -> Result<(), GpuError> {
-    crate::export::write_file(path, &glb_bytes(meshes, frame_seconds)?)
+) -> Result<(), MeshError> {
+    let bytes = glb_bytes(meshes, frame_seconds)?;
+    std::fs::write(path, bytes).map_err(|e| MeshError::io(path, e))
 }
 
 /// A motion for [`rig_glb_bytes`]: poses on the rig's skeleton, one per
@@ -241,10 +248,10 @@ pub struct RigMotion<'a> {
 /// transforms: no rotation, `translation = rest_j − rest_parent`), node `J`
 /// holds the mesh and the skin; with `motion`, one animation with a
 /// rotation channel per joint and the root's translation (LINEAR).
-pub fn rig_glb_bytes(rig: &Rig, motion: Option<RigMotion<'_>>) -> Result<Vec<u8>, GpuError> {
+pub fn rig_glb_bytes(rig: &Rig, motion: Option<RigMotion<'_>>) -> Result<Vec<u8>, MeshError> {
     let mesh = &rig.mesh;
     if mesh.triangles.is_empty() {
-        return Err(GpuError::Config("the rig's mesh is empty".into()));
+        return Err(MeshError::Config("the rig's mesh is empty".into()));
     }
     let skeleton = &rig.skeleton;
     let joint_count = skeleton.len();
@@ -308,11 +315,11 @@ pub fn rig_glb_bytes(rig: &Rig, motion: Option<RigMotion<'_>>) -> Result<Vec<u8>
     if let Some(m) = motion {
         check_frame_seconds(m.frame_seconds)?;
         if m.poses.is_empty() {
-            return Err(GpuError::Config("the motion has no frames".into()));
+            return Err(MeshError::Config("the motion has no frames".into()));
         }
         for (f, p) in m.poses.iter().enumerate() {
             p.validate(joint_count)
-                .map_err(|e| GpuError::Config(format!("motion frame {f}: {e}")))?;
+                .map_err(|e| MeshError::Config(format!("motion frame {f}: {e}")))?;
         }
         let t = b.times(m.poses.len(), m.frame_seconds);
         let mut samplers = Vec::new();
@@ -364,6 +371,7 @@ pub fn write_rig_glb(
     rig: &Rig,
     motion: Option<RigMotion<'_>>,
     path: &std::path::Path,
-) -> Result<(), GpuError> {
-    crate::export::write_file(path, &rig_glb_bytes(rig, motion)?)
+) -> Result<(), MeshError> {
+    let bytes = rig_glb_bytes(rig, motion)?;
+    std::fs::write(path, bytes).map_err(|e| MeshError::io(path, e))
 }

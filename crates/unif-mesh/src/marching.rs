@@ -147,6 +147,7 @@ pub struct GridSource<'a> {
 pub fn march(cells: &[[u32; 3]], grid: &GridSource<'_>, level: f32) -> Mesh {
     let table = case_table();
     let mut mesh = Mesh::default();
+    let mut labels = Vec::new();
     let mut vertex_of_edge: HashMap<(u64, u8), u32> = HashMap::new();
     for &cell in cells {
         let corners: [(f32, u32, u64); 8] = std::array::from_fn(|c| {
@@ -180,7 +181,7 @@ pub fn march(cells: &[[u32; 3]], grid: &GridSource<'_>, level: f32) -> Mesh {
                                 + corner_position(a));
                     let p = pa + grid.h * t * (corner_position(b) - corner_position(a));
                     mesh.positions.push(p);
-                    mesh.labels.push(if ca.0 < level { ca.1 } else { cb.1 });
+                    labels.push(if ca.0 < level { ca.1 } else { cb.1 });
                     (mesh.positions.len() - 1) as u32
                 })
         };
@@ -191,6 +192,7 @@ pub fn march(cells: &[[u32; 3]], grid: &GridSource<'_>, level: f32) -> Mesh {
             }
         }
     }
+    mesh.labels = Some(labels);
     mesh
 }
 

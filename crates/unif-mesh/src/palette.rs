@@ -31,7 +31,12 @@ pub fn part_colour(label: u32) -> [u8; 3] {
 
 /// Linear-light colour in [0, 1] of a part label (for shading and glTF).
 pub fn part_colour_linear(label: u32) -> [f32; 3] {
-    part_colour(label).map(|c| srgb_to_linear(c as f32 / 255.0))
+    srgb8_to_linear(part_colour(label))
+}
+
+/// Linear-light colour in [0, 1] of an 8-bit sRGB colour.
+pub fn srgb8_to_linear(c: [u8; 3]) -> [f32; 3] {
+    c.map(|c| srgb_to_linear(c as f32 / 255.0))
 }
 
 fn srgb_to_linear(c: f32) -> f32 {

@@ -2,11 +2,11 @@
 //! data and the flip-book animation.
 
 use glam::Vec3;
-use unif_gpu::evaluator::AnalyticField;
-use unif_gpu::gltf::glb_bytes;
-use unif_gpu::{Aabb, MeshConfig, extract_mesh};
+use unif_mesh::AnalyticField;
+use unif_mesh::gltf::glb_bytes;
+use unif_mesh::{Aabb, MeshConfig, extract_mesh};
 
-fn sphere_mesh(centre: Vec3, r: f32) -> unif_gpu::Mesh {
+fn sphere_mesh(centre: Vec3, r: f32) -> unif_mesh::Mesh {
     let mut field = AnalyticField {
         parts: vec![
             Box::new(move |x: Vec3| (x - centre).length() - r),
@@ -43,11 +43,12 @@ fn single_mesh_glb_round_trips() {
     assert_eq!(&idx[..3], &mesh.triangles[0]);
     let colours: Vec<[f32; 3]> = reader.read_colors(0).unwrap().into_rgb_f32().collect();
     assert_eq!(colours.len(), pos.len());
-    let labels: std::collections::BTreeSet<u32> = mesh.labels.iter().copied().collect();
+    let labels: std::collections::BTreeSet<u32> =
+        mesh.labels.as_ref().unwrap().iter().copied().collect();
     assert_eq!(labels.len(), 2, "both parts appear");
     assert_eq!(
         colours[0],
-        unif_gpu::palette::part_colour_linear(mesh.labels[0])
+        unif_mesh::palette::part_colour_linear(mesh.labels.as_ref().unwrap()[0])
     );
     let normals: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
     assert!(
@@ -95,5 +96,5 @@ fn sequence_glb_is_a_flip_book() {
     assert_eq!(scales, vec![[1.0; 3], [0.0; 3], [0.0; 3]]);
     assert!(glb_bytes(&[], 1.0).is_err());
     assert!(glb_bytes(&frames, 0.0).is_err());
-    assert!(glb_bytes(&[unif_gpu::Mesh::default()], 1.0).is_err());
+    assert!(glb_bytes(&[unif_mesh::Mesh::default()], 1.0).is_err());
 }

@@ -24,8 +24,8 @@
 use glam::{Mat3, Mat4, Vec3};
 use unif_core::{PartTable, Pose, Skeleton};
 
-use crate::GpuError;
-use crate::evaluator::{FieldValues, SKIPPED};
+use crate::MeshError;
+use crate::field::{FieldValues, SKIPPED};
 use crate::mesh::Mesh;
 
 /// The default skinning sharpness k, per metre (see the module docs and
@@ -85,22 +85,22 @@ impl Rig {
         parts: &PartTable,
         values: &FieldValues,
         sharpness_per_m: f32,
-    ) -> Result<Self, GpuError> {
+    ) -> Result<Self, MeshError> {
         let n_parts = parts.part_count();
         if values.parts.len() != mesh.vertex_count() * n_parts {
-            return Err(GpuError::Config(format!(
+            return Err(MeshError::Config(format!(
                 "skin weights: {} part values for {} vertices × {n_parts} parts",
                 values.parts.len(),
                 mesh.vertex_count()
             )));
         }
         if !(sharpness_per_m.is_finite() && sharpness_per_m > 0.0) {
-            return Err(GpuError::Config(format!(
+            return Err(MeshError::Config(format!(
                 "skinning sharpness must be a finite number > 0 per metre, got {sharpness_per_m}"
             )));
         }
         if skeleton.len() > u16::MAX as usize {
-            return Err(GpuError::Config(format!(
+            return Err(MeshError::Config(format!(
                 "{} joints do not fit glTF's 16-bit joint indices",
                 skeleton.len()
             )));
@@ -139,7 +139,7 @@ impl Rig {
     }
 
     /// The mesh's vertices in `pose` by LBS (metres, the rig's frame).
-    pub fn skin(&self, pose: &Pose) -> Result<Vec<Vec3>, GpuError> {
+    pub fn skin(&self, pose: &Pose) -> Result<Vec<Vec3>, MeshError> {
         let m = skinning_matrices(&self.skeleton, pose)?;
         Ok(self
             .mesh
@@ -158,10 +158,10 @@ impl Rig {
 
 /// Joint j's LBS matrix in `pose`: `[G_j | J_j − G_j·rest_j]` (posed world
 /// from rest world).
-pub fn skinning_matrices(skeleton: &Skeleton, pose: &Pose) -> Result<Vec<Mat4>, GpuError> {
+pub fn skinning_matrices(skeleton: &Skeleton, pose: &Pose) -> Result<Vec<Mat4>, MeshError> {
     let posed = skeleton
         .forward_kinematics(pose)
-        .map_err(|e| GpuError::Pose(e.into()))?;
+        .map_err(|e| MeshError::Pose(e.into()))?;
     Ok(posed
         .global_rotations
         .iter()
@@ -230,7 +230,8 @@ mod tests {
         let mesh = Mesh {
             positions: positions.clone(),
             triangles: vec![[0, 1, 2]],
-            labels: vec![0; 3],
+            labels: Some(vec![0; 3]),
+            ..Mesh::default()
         };
         let n = parts.part_count();
         let elbow_part = parts.joint_part[18].unwrap();
@@ -281,7 +282,8 @@ mod tests {
         let mesh = Mesh {
             positions: vec![Vec3::ZERO],
             triangles: vec![],
-            labels: vec![0],
+            labels: Some(vec![0]),
+            ..Mesh::default()
         };
         let fv = FieldValues {
             sdf: vec![0.0],
