@@ -13,30 +13,25 @@
 // while it runs down the tile's rows, four inputs (one vec4) at a time.
 // Pass 2 (`soft_union`) combines the parts per point.
 //
-// Host packing (`evaluator::pack_weights`): every layer's outputs are padded
+// Host packing (`wgsl_field::pack_weights`): every layer's outputs are padded
 // with zero columns to a multiple of 16 and its input rows to the layout of
 // the activation vector (vec4 chunks: the previous layer's padded outputs,
 // and for a skip layer the network input appended at a chunk boundary), with
 // zero rows for the padding; so every sum runs over the same products in the
 // same order as the reference, plus exact zeros.
 
-const MAX_GROUPS: u32 = 8u;
-// Points per workgroup of `part_sdf` (64 invocations, four points each);
-// `layout::BLOCK`.
-const BLOCK: u32 = 256u;
-// vec4 chunks of a layer's input (activation vector) and output.
-const MAX_IN4: u32 = 64u;
-const MAX_OUT4: u32 = 32u;
-// vec4s of staged weights: 8 KiB of workgroup memory.
-const TILE_VEC4: u32 = 512u;
+// Limits and layout constants come from Rust, prepended by
+// `unif_gpu::layout::wgsl_prelude` (defined once there and in
+// `unif_core::limits`): MAX_GROUPS (APS groups per part), BLOCK (points per
+// workgroup of `part_sdf`: 64 invocations, four points each), MAX_IN4 and
+// MAX_OUT4 (vec4 chunks of a layer's input and output), TILE_VEC4 (vec4s of
+// staged weights, 8 KiB of workgroup memory), SKIPPED (the value written for
+// parts a job list skipped, never read by the union) and NO_POINT (a padding
+// job of a block: evaluated, so that every invocation reaches the barriers,
+// but not written).
 // Below this angle (radians) Rodrigues uses the first-order series, as in
 // `unif_core::rotation::rodrigues`.
 const SMALL_ANGLE: f32 = 1e-6;
-// Value written for parts that a job list skipped (never read by the union).
-const SKIPPED: f32 = 3.0e38;
-// A padding job of a block: evaluated (so that every invocation reaches the
-// barriers) but not written.
-const NO_POINT: u32 = 0xffffffffu;
 
 struct Params {
     point_count: u32,

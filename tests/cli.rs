@@ -3,6 +3,10 @@
 //! file; the outputs must exist and parse (PLY/OBJ through unif-data, GLB
 //! through the `gltf` crate) and the motion must show in the meshes.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -151,7 +155,10 @@ fn has_adapter() -> bool {
     match unif_gpu::GpuContext::new() {
         Ok(_) => true,
         Err(e) => {
-            eprintln!("SKIPPING the pictures: no GPU adapter ({e})");
+            unif_core::fixtures::unavailable(
+                "the pictures of unif mesh/animate",
+                &format!("no GPU adapter ({e})"),
+            );
             false
         }
     }

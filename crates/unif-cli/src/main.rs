@@ -616,6 +616,8 @@ fn run_joints(a: JointsArgs) -> Result<()> {
     Ok(())
 }
 
+// Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
+#[allow(unsafe_code)]
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // SAFETY: no other thread exists yet (clap has parsed, nothing else

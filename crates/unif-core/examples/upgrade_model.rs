@@ -2,6 +2,10 @@
 //! (with its checksum), keeping the weights and metadata:
 //! `cargo run --release -p unif-core --example upgrade_model -- in.unif out.unif`.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [input, output] = args.as_slice() else {

@@ -11,13 +11,19 @@
 //! - [`mlp`], [`union`], [`model`]: the grouped part networks, the soft union
 //!   and the reference evaluator of a whole model.
 //! - [`model_file`]: the exported `.unif` model format.
+//! - [`limits`]: the model limits every port holds, defined once.
+//! - [`fixtures`]: seeded models, poses and points shared by every crate's
+//!   tests and the conformance suite, `assert_close`, and how a test that
+//!   cannot run says so.
 //!
 //! Units: metres and radians; frames are named (`point_in_world`,
 //! `point_in_part`).
 
 pub mod aps;
 pub mod condition;
+pub mod fixtures;
 pub mod init;
+pub mod limits;
 pub mod mlp;
 pub mod model;
 pub mod model_file;

@@ -15,9 +15,12 @@ use crate::parts::{LocalGroup, PartFrame, PartTable, local_groups, part_frames};
 use crate::skeleton::{Pose, Skeleton, SkeletonError};
 use crate::union::soft_union;
 
-/// Model options that change the function (not just training).
+/// Model options that change the function (not just training): stored in
+/// the `.unif` file (`options`), embedded in the training config's `[model]`
+/// table and in unif-train's `NetSpec`. Missing keys take the defaults (the
+/// `.unif` decoder insists on all of them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct ModelOptions {
     /// Apply Adjacent Part Seaming (false: rigid parts).
     pub aps: bool,
@@ -29,8 +32,7 @@ pub struct ModelOptions {
     pub aps_weight_gradient: WeightGradient,
 }
 
-/// Largest soft-union sharpness k, per metre.
-pub const MAX_UNION_K: f32 = 1.0e6;
+pub use crate::limits::MAX_UNION_K;
 
 impl ModelOptions {
     /// `union_k` finite in (0, 10⁶] per metre (k ≤ 0 has no surface).

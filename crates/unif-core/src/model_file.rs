@@ -286,6 +286,22 @@ fn take_mlp(
 /// Parses a model file; returns the model and its metadata. Warnings (an
 /// old version without a checksum) are dropped: use [`decode_file`] to get
 /// them.
+/// `ModelOptions` fills missing keys with defaults (for training configs);
+/// a model file must state every option, so that a hand-edited header
+/// cannot change the surface by omission.
+fn require_every_option(header: &serde_json::Value) -> Result<(), ModelFileError> {
+    let defaults = serde_json::to_value(ModelOptions::default()).expect("options serialise");
+    let Some(given) = header.get("options").and_then(|o| o.as_object()) else {
+        return Err(inconsistent("the header has no options object"));
+    };
+    for key in defaults.as_object().expect("options are a struct").keys() {
+        if !given.contains_key(key) {
+            return Err(inconsistent(format!("options.{key} is missing")));
+        }
+    }
+    Ok(())
+}
+
 pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileError> {
     decode_file(bytes).map(|d| (d.model, d.metadata))
 }
@@ -343,7 +359,9 @@ pub fn decode_file(bytes: &[u8]) -> Result<DecodedModel, ModelFileError> {
     if padding.iter().any(|&b| b != 0) {
         return Err(inconsistent("the padding after the header is not zero"));
     }
-    let header: Header = serde_json::from_slice(json)?;
+    let header_value: serde_json::Value = serde_json::from_slice(json)?;
+    require_every_option(&header_value)?;
+    let header: Header = serde_json::from_value(header_value)?;
     let body = &bytes[start..];
     if body.len() % 4 != 0 {
         return Err(ModelFileError::Truncated(
@@ -558,6 +576,12 @@ mod tests {
             (
                 Box::new(|h| h["parts"]["part_joint"][2] = 23.into()),
                 "part table",
+            ),
+            (
+                Box::new(|h| {
+                    h["options"].as_object_mut().unwrap().remove("union_k");
+                }),
+                "options.union_k is missing",
             ),
             (
                 Box::new(|h| h["parts"]["groups"][1][0]["pair"] = 999.into()),

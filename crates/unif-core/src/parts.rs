@@ -7,6 +7,7 @@
 use glam::{Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 
+use crate::limits::{MAX_APS_GROUPS, MAX_PARTS};
 use crate::skeleton::{PosedSkeleton, Skeleton, SkeletonError};
 
 /// Joints of SMPL that own no part (feet and hands).
@@ -68,6 +69,17 @@ pub enum PartError {
         "the part table does not match the one its skeleton and dropped joints {dropped:?} give"
     )]
     Mismatch { dropped: Vec<usize> },
+    #[error("{parts} parts; a model holds at most {max} (part masks are 32-bit)")]
+    TooManyParts { parts: usize, max: usize },
+    #[error(
+        "part {part} (joint {joint}) has {groups} adjacent parts; APS holds at most {max} per part"
+    )]
+    TooManyGroups {
+        part: usize,
+        joint: usize,
+        groups: usize,
+        max: usize,
+    },
     #[error(transparent)]
     Skeleton(#[from] SkeletonError),
 }
@@ -101,6 +113,12 @@ impl PartTable {
                 part_joint.push(j);
             }
         }
+        if part_joint.len() > MAX_PARTS {
+            return Err(PartError::TooManyParts {
+                parts: part_joint.len(),
+                max: MAX_PARTS,
+            });
+        }
         // Groups without pair indices first.
         let mut groups: Vec<Vec<NeighbourGroup>> = Vec::with_capacity(part_joint.len());
         let mut pairs = Vec::new();
@@ -128,6 +146,14 @@ impl PartTable {
                     });
                     pairs.push((part, m));
                 }
+            }
+            if g.len() > MAX_APS_GROUPS {
+                return Err(PartError::TooManyGroups {
+                    part,
+                    joint: j,
+                    groups: g.len(),
+                    max: MAX_APS_GROUPS,
+                });
             }
             groups.push(g);
         }
@@ -186,6 +212,12 @@ impl PartTable {
     /// Number of ordered adjacent pairs (38 on SMPL).
     pub fn pair_count(&self) -> usize {
         self.pairs.len()
+    }
+
+    /// The largest number of APS groups of any part (4 on SMPL; at most
+    /// [`MAX_APS_GROUPS`]).
+    pub fn max_groups(&self) -> usize {
+        self.groups.iter().map(Vec::len).max().unwrap_or(0)
     }
 
     /// Total number of limit points per frame (one per group; 38 on SMPL).
@@ -404,6 +436,49 @@ pub fn section_normals(skeleton: &Skeleton, table: &PartTable) -> Vec<Vec3> {
 
 #[cfg(test)]
 mod tests {
+
+    /// A root with `children` leaf children, each with a leaf child of its
+    /// own (so no part is a leaf without a bone).
+    fn star(children: usize) -> Skeleton {
+        let mut names = vec!["root".to_string()];
+        let mut parents = vec![None];
+        let mut rest = vec![Vec3::ZERO];
+        for c in 0..children {
+            let a = c as f32 * 0.7;
+            names.push(format!("arm{c}"));
+            parents.push(Some(0));
+            rest.push(Vec3::new(a.cos(), a.sin(), 0.0) * 0.1);
+        }
+        Skeleton::new(names, parents, rest).unwrap()
+    }
+
+    #[test]
+    fn tables_beyond_the_limits_are_errors() {
+        let ok = PartTable::new(&star(MAX_APS_GROUPS), &[]).unwrap();
+        assert_eq!(ok.max_groups(), MAX_APS_GROUPS);
+        let e = PartTable::new(&star(MAX_APS_GROUPS + 1), &[]).unwrap_err();
+        assert!(
+            matches!(e, PartError::TooManyGroups { part: 0, groups, .. } if groups == MAX_APS_GROUPS + 1),
+            "{e}"
+        );
+        // 40 parts: a root with 39 children would also break the group
+        // limit, so a chain.
+        let n = MAX_PARTS + 1;
+        let chain = Skeleton::new(
+            (0..n).map(|i| format!("j{i}")).collect(),
+            (0..n).map(|i| i.checked_sub(1)).collect(),
+            (0..n).map(|i| Vec3::Y * i as f32 * 0.05).collect(),
+        )
+        .unwrap();
+        let e = PartTable::new(&chain, &[]).unwrap_err();
+        assert!(
+            matches!(e, PartError::TooManyParts { parts, .. } if parts == n),
+            "{e}"
+        );
+        let smpl = Skeleton::smpl_mean();
+        assert_eq!(PartTable::smpl(&smpl).unwrap().max_groups(), 4);
+    }
+
     use super::*;
     use crate::skeleton::Pose;
     use crate::skeleton::tests::random_pose;

@@ -18,6 +18,18 @@ pub fn error_report(e: &(dyn std::error::Error + 'static)) -> String {
     parts.join(": ")
 }
 
+/// [`error_report`] as a method of every error (`e.report()`), for tests
+/// and front ends that check or show the whole chain.
+pub trait ErrorReport {
+    fn report(&self) -> String;
+}
+
+impl<E: std::error::Error + 'static> ErrorReport for E {
+    fn report(&self) -> String {
+        error_report(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -62,7 +62,9 @@ pub fn load_clothseq(
     let skeleton = smpl.skeleton(&betas, smpl_model)?;
     let rd = std::fs::read_dir(scan_dir).map_err(|e| DataError::io(scan_dir, e))?;
     let mut scans: Vec<PathBuf> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
+        .map(|e| e.map(|e| e.path()).map_err(|e| DataError::io(scan_dir, e)))
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
         .filter(|p| p.extension().is_some_and(|e| e == "ply" || e == "obj"))
         .collect();
     scans.sort();

@@ -6,6 +6,14 @@ use std::path::PathBuf;
 /// Why data could not be read, written or generated.
 #[derive(Debug, thiserror::Error)]
 pub enum DataError {
+    /// A file whose format a parser rejected; the parser's error is kept.
+    #[error("{path}: malformed {format}")]
+    Parse {
+        path: PathBuf,
+        format: &'static str,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,
@@ -69,6 +77,18 @@ impl DataError {
             path: path.into(),
             format,
             message: message.into(),
+        }
+    }
+
+    pub(crate) fn parse(
+        path: impl Into<PathBuf>,
+        format: &'static str,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
+        Self::Parse {
+            path: path.into(),
+            format,
+            source: Box::new(source),
         }
     }
 

@@ -105,8 +105,8 @@ impl Manifest {
 
     /// Parses and checks manifest text (`path` names it in errors).
     pub fn parse(text: &str, path: &Path) -> Result<Self, DataError> {
-        let m: Manifest = serde_json::from_str(text)
-            .map_err(|e| DataError::malformed(path, "manifest JSON", e.to_string()))?;
+        let m: Manifest =
+            serde_json::from_str(text).map_err(|e| DataError::parse(path, "manifest JSON", e))?;
         m.check(path)?;
         Ok(m)
     }

@@ -133,7 +133,8 @@ struct Grid {
 
 impl Grid {
     fn new(points: &[Vec3], k: usize) -> Self {
-        let (lo, hi) = unif_mesh::mesh::bounds(points).unwrap();
+        let (lo, hi) =
+            unif_mesh::mesh::bounds(points).expect("the grid is built for at least one point");
         let ext = (hi - lo).max(Vec3::splat(1e-6));
         // About k/2 points per cell on a surface-like set.
         let target_cells = (points.len() as f32 / (k as f32 * 0.5).max(1.0)).max(1.0);
@@ -190,7 +191,7 @@ impl Grid {
         let c = ((p - self.origin) / self.cell).floor();
         let c = [c.x as i64, c.y as i64, c.z as i64];
         let mut best: Vec<(f32, usize)> = Vec::with_capacity(k + 1);
-        let max_r = self.dims.iter().copied().max().unwrap() as i64;
+        let max_r = self.dims.iter().copied().max().expect("three dims") as i64;
         for r in 0..=max_r {
             for z in c[2] - r..=c[2] + r {
                 for y in c[1] - r..=c[1] + r {

@@ -133,7 +133,7 @@ pub struct NpzFile<R = std::io::BufReader<std::fs::File>> {
 pub fn open_npz(path: &Path) -> Result<NpzFile, DataError> {
     let f = open_regular(path, limits::MAX_NPZ_FILE_BYTES, "npz file")?;
     let zip = zip::ZipArchive::new(std::io::BufReader::new(f))
-        .map_err(|e| DataError::malformed(path, "npz", e.to_string()))?;
+        .map_err(|e| DataError::parse(path, "npz", e))?;
     Ok(NpzFile {
         path: path.to_path_buf(),
         zip,
@@ -144,7 +144,7 @@ impl NpzFile<std::io::Cursor<Vec<u8>>> {
     /// An archive held in memory (`path` names it in errors).
     pub fn from_bytes(bytes: Vec<u8>, path: &Path) -> Result<Self, DataError> {
         let zip = zip::ZipArchive::new(std::io::Cursor::new(bytes))
-            .map_err(|e| DataError::malformed(path, "npz", e.to_string()))?;
+            .map_err(|e| DataError::parse(path, "npz", e))?;
         Ok(Self {
             path: path.to_path_buf(),
             zip,

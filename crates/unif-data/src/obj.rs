@@ -32,7 +32,7 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     let mut reader = std::io::BufReader::new(bytes);
     let (models, _) =
         tobj::load_obj_buf(&mut reader, &opts, |_| Ok((Vec::new(), Default::default())))
-            .map_err(|e| DataError::malformed(path, "OBJ", e.to_string()))?;
+            .map_err(|e| DataError::parse(path, "OBJ", e))?;
     let mut mesh = Mesh::default();
     let mut normals = Vec::new();
     let mut colors = Vec::new();

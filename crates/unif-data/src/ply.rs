@@ -241,11 +241,14 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                     mesh.positions
                         .push(Vec3::new(row[ix] as f32, row[iy] as f32, row[iz] as f32));
                     if has_n {
-                        let [a, b, c] = nrm.map(|i| row[i.unwrap()] as f32);
+                        let [a, b, c] =
+                            nrm.map(|i| row[i.expect("all three normal columns exist")] as f32);
                         normals.push(Vec3::new(a, b, c));
                     }
                     if has_c {
-                        colors.push(rgb.map(|i| row[i.unwrap()].clamp(0.0, 255.0) as u8));
+                        colors.push(rgb.map(|i| {
+                            row[i.expect("all three colour columns exist")].clamp(0.0, 255.0) as u8
+                        }));
                     }
                 }
                 if has_n {

@@ -137,8 +137,8 @@ impl PoseSequence {
 
 /// Parses a pose file's text (`path` only names it in errors).
 pub fn parse_pose_file(text: &str, path: &Path) -> Result<PoseSequence, DataError> {
-    let e: PoseFileEntry = serde_json::from_str(text)
-        .map_err(|e| DataError::malformed(path, "pose file", e.to_string()))?;
+    let e: PoseFileEntry =
+        serde_json::from_str(text).map_err(|e| DataError::parse(path, "pose file", e))?;
     if e.format != POSE_FORMAT {
         return Err(DataError::malformed(
             path,
@@ -216,6 +216,7 @@ pub fn write_pose_file(path: &Path, seq: &PoseSequence) -> Result<(), DataError>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use unif_core::report::ErrorReport;
     use unif_core::skeleton::SMPL_JOINT_NAMES;
 
     fn sample() -> PoseSequence {
@@ -256,7 +257,7 @@ mod tests {
         let p = Path::new("x.poses.json");
         let poses = seq.poses_for(&names, p).unwrap();
         assert_eq!(poses, sample().poses);
-        let err = seq.poses_for(&names[..23], p).unwrap_err().to_string();
+        let err = seq.poses_for(&names[..23], p).unwrap_err().report();
         assert!(
             err.contains("x.poses.json") && err.contains("24 joints"),
             "{err}"
@@ -272,26 +273,26 @@ mod tests {
         e.frames[1].local_axis_angles.pop();
         let err = parse_pose_file(&serde_json::to_string(&e).unwrap(), p)
             .unwrap_err()
-            .to_string();
+            .report();
         assert!(
             err.contains("bad.poses.json") && err.contains("frame 1 has 23 joint rotations"),
             "{err}"
         );
         // NaN is not JSON; a huge number overflows to infinity in f32.
         let inf = text.replacen("0.1234567", "1e60", 1);
-        let err = parse_pose_file(&inf, p).unwrap_err().to_string();
+        let err = parse_pose_file(&inf, p).unwrap_err().report();
         assert!(err.contains("bad.poses.json"), "{err}");
         let nan = text.replacen("0.1234567", "NaN", 1);
         assert!(parse_pose_file(&nan, p).is_err());
         let wrong = text.replace("unif-poses", "something-else");
-        let err = parse_pose_file(&wrong, p).unwrap_err().to_string();
+        let err = parse_pose_file(&wrong, p).unwrap_err().report();
         assert!(err.contains("expected 'unif-poses'"), "{err}");
         let unknown = text.replacen("\"frame_seconds\"", "\"fps\": 30, \"frame_seconds\"", 1);
-        let err = parse_pose_file(&unknown, p).unwrap_err().to_string();
+        let err = parse_pose_file(&unknown, p).unwrap_err().report();
         assert!(err.contains("unknown field"), "{err}");
         let err = parse_pose_file(&text[..text.len() / 2], p)
             .unwrap_err()
-            .to_string();
+            .report();
         assert!(err.contains("bad.poses.json"), "{err}");
     }
 }

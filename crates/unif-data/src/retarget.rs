@@ -157,8 +157,8 @@ impl JointMapFile {
     pub fn read(path: &Path) -> Result<Self, DataError> {
         let text =
             crate::input::read_text(path, crate::input::limits::MAX_DOCUMENT_BYTES, "joint map")?;
-        let m: Self = serde_json::from_str(&text)
-            .map_err(|e| DataError::malformed(path, "joint map", e.to_string()))?;
+        let m: Self =
+            serde_json::from_str(&text).map_err(|e| DataError::parse(path, "joint map", e))?;
         for (b, s) in &m.joints {
             if let Some(s) = s
                 && !SMPL_JOINT_NAMES.contains(&s.as_str())

@@ -92,7 +92,8 @@ pub fn sample_training_points(
             base + rng.normal3() * cfg.near_sigma_m
         })
         .collect();
-    let (lo, hi) = unif_mesh::mesh::bounds(&frame.points).unwrap();
+    let (lo, hi) =
+        unif_mesh::mesh::bounds(&frame.points).expect("a frame has points (checked on load)");
     let centre = (lo + hi) * 0.5;
     let half = (hi - lo) * 0.5 * cfg.box_scale;
     out.uniform = (0..cfg.uniform_points)

@@ -339,7 +339,7 @@ impl SequenceWriter {
         self.manifest
             .clips
             .last_mut()
-            .unwrap()
+            .expect("a clip was pushed above")
             .frames
             .push(FrameEntry {
                 name: name.into(),

@@ -8,6 +8,10 @@
 //!
 //! Checkpoints and training configs: `crates/unif-train/tests/corpus.rs`.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -72,7 +76,7 @@ fn run(format: &str, read: Reader, cases: Vec<Case>) {
         match (&c.expect, got) {
             (Ok(()), Ok(())) => {}
             (Err(want), Err(e)) => {
-                let msg = e.to_string();
+                let msg = unif_core::report::error_report(&e);
                 if !msg.contains(want) || !msg.contains(c.file) {
                     failures.push(format!(
                         "{format} case {i}: error '{msg}' lacks '{want}' or the file name"

@@ -1,6 +1,10 @@
 //! CAPE and ClothSeq loaders on a fake SMPL model and fake dataset trees
 //! written here (the real data sets and SMPL cannot ship).
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 
 use glam::Vec3;

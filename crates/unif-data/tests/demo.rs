@@ -1,6 +1,10 @@
 //! The embedded demo sequence: generated on first use, reused, loadable,
 //! with a usable split and ground-truth meshes.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use unif_data::synthetic::{GeneratorConfig, ensure_demo_sequence, is_valid_generated};
 use unif_data::{load_sequence, test_dir};
 

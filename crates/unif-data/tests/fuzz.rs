@@ -7,6 +7,10 @@
 //! count (256 per target); longer runs:
 //! `PROPTEST_CASES=20000 cargo test --release -p unif-data --test fuzz`.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 
 use glam::Vec3;

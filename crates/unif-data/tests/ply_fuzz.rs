@@ -4,6 +4,10 @@
 //! panic. Longer runs: `PROPTEST_CASES=20000 cargo test --release -p
 //! unif-data --test ply_fuzz`.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
 
 use glam::Vec3;

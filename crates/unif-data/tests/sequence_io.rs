@@ -1,7 +1,12 @@
 //! Sequence format: write → load round trips, and every kind of bad input
 //! gives an error naming the file and the problem.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::path::Path;
+use unif_core::report::ErrorReport;
 
 use glam::Vec3;
 use unif_core::{Pose, Skeleton};
@@ -128,7 +133,7 @@ fn millimetre_scans_without_normals_are_scaled_and_get_estimated_outward_normals
 }
 
 fn expect_err(manifest: &Path, needles: &[&str]) {
-    let err = load_sequence(manifest).unwrap_err().to_string();
+    let err = load_sequence(manifest).unwrap_err().report();
     for n in needles {
         assert!(err.contains(n), "error '{err}' lacks '{n}'");
     }

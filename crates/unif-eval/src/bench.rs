@@ -8,7 +8,6 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 use unif_data::SamplingConfig;
@@ -18,7 +17,10 @@ use unif_train::config::{DataConfig, ModelConfig, RunConfig, ScheduleConfig, Tra
 use unif_train::losses::{LossConfig, ReconParts};
 use unif_train::trainer::Trainer;
 
+use crate::EvalError;
 use crate::evaluate::{EvalConfig, SplitReport, evaluate_split, open_mesher};
+
+type Result<T, E = EvalError> = std::result::Result<T, E>;
 
 /// A trained configuration of the table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -70,10 +72,10 @@ impl Variant {
     pub fn apply(self, model: &mut ModelConfig, loss: &mut LossConfig) {
         match self {
             Variant::NasaLike => {
-                model.aps = false;
+                model.options.aps = false;
                 loss.recon_parts = ReconParts::NearestBone;
             }
-            Variant::NoAps => model.aps = false,
+            Variant::NoAps => model.options.aps = false,
             Variant::NoLimit => loss.limit = 0.0,
             Variant::NoSection => loss.section = 0.0,
             Variant::NoPerimeter => loss.perimeter = 0.0,
@@ -349,15 +351,17 @@ pub fn run_benchmark(
     mut log: impl FnMut(&str),
 ) -> Result<BenchReport> {
     let start = Instant::now();
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| EvalError::io(out, e))?;
     let mut entries = Vec::new();
     let mut subjects = Vec::new();
     for &long in &budget.subjects {
         let gen_cfg = budget.generator(long);
         let data_dir = work.join("data").join(&gen_cfg.name);
         let t = Instant::now();
-        let manifest = ensure_generated(&data_dir, &gen_cfg)
-            .with_context(|| format!("generating {}", data_dir.display()))?;
+        let manifest = ensure_generated(&data_dir, &gen_cfg).map_err(|source| EvalError::Data {
+            what: format!("generating {}", data_dir.display()),
+            source,
+        })?;
         log(&format!(
             "subject {}: data in {} ({:.1} s)",
             gen_cfg.name,
@@ -373,18 +377,25 @@ pub fn run_benchmark(
             let train_frames = data.frames.len();
             let t = Instant::now();
             let mut trainer = Trainer::new(cfg.clone(), data, Device::flex().autodiff());
-            while trainer.epoch < cfg.schedule.epochs {
-                trainer
-                    .run_epoch(|_, _| {})
-                    .with_context(|| format!("training {} on {}", variant.key(), gen_cfg.name))?;
-            }
+            // FTZ/DAZ for the training only (the training binary's setting);
+            // the evaluation below runs without it, as its parity tests do.
+            unif_train::runtime::with_flushed_subnormals(|| {
+                while trainer.epoch < cfg.schedule.epochs {
+                    trainer.run_epoch(|_, _| {})?;
+                }
+                Ok::<_, unif_train::trainer::TrainError>(())
+            })
+            .map_err(|source| EvalError::Train {
+                what: format!("training {} on {}", variant.key(), gen_cfg.name),
+                source,
+            })?;
             let train_seconds = t.elapsed().as_secs_f64();
             let final_loss = trainer.log.last().map(|r| r.terms[0]).unwrap_or(f64::NAN);
-            std::fs::create_dir_all(&run_dir)?;
+            std::fs::create_dir_all(&run_dir).map_err(|e| EvalError::io(&run_dir, e))?;
             let model_path = run_dir.join(format!("{}.unif", variant.key()));
             trainer
                 .write_model(&model_path)
-                .with_context(|| format!("writing {}", model_path.display()))?;
+                .map_err(|e| EvalError::io(&model_path, e))?;
             let model = trainer.export();
             log(&format!(
                 "  {:<14} trained {} frames × {} epochs in {:.1} s (loss {:.4})",
@@ -446,11 +457,11 @@ pub fn run_benchmark(
         seconds: start.elapsed().as_secs_f64(),
         threads: rayon::current_num_threads(),
     };
-    std::fs::write(out.join("table.md"), markdown_table(&report))?;
-    std::fs::write(
-        out.join("benchmark.json"),
-        serde_json::to_string_pretty(&report)?,
-    )?;
+    let table = out.join("table.md");
+    std::fs::write(&table, markdown_table(&report)).map_err(|e| EvalError::io(&table, e))?;
+    let json = out.join("benchmark.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&report)?)
+        .map_err(|e| EvalError::io(&json, e))?;
     Ok(report)
 }
 
@@ -567,7 +578,7 @@ pub use unif_train::bench::peak_rss_mib;
 /// Times training steps (the setup of `unif-train-bench`: capsule scans of
 /// the mean SMPL skeleton; none when `steps` is 0) and meshing of an
 /// initialised model or of `cfg.model`.
-pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedReport> {
+pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str) + Send) -> Result<SpeedReport> {
     use glam::Vec3;
     use unif_core::{PartTable, Pose, Skeleton};
     let skeleton = Skeleton::smpl_mean();
@@ -581,7 +592,13 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedRe
             width: cfg.width,
             steps: cfg.steps,
         };
-        let t = unif_train::bench::run_step_bench(&b, |k, s| log(&format!("step {k}: {s:.2} s")))?;
+        let t = unif_train::runtime::with_flushed_subnormals(|| {
+            unif_train::bench::run_step_bench(&b, |k, s| log(&format!("step {k}: {s:.2} s")))
+        })
+        .map_err(|source| EvalError::Train {
+            what: "the training-step benchmark".into(),
+            source,
+        })?;
         warmup = t.warmup;
         log(&format!("warm-up step {warmup:.2} s"));
         times = t.steps;
@@ -592,10 +609,12 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str)) -> Result<SpeedRe
     let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
     let model = match &cfg.model {
         Some(path) => {
-            let bytes =
-                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            let bytes = std::fs::read(path).map_err(|e| EvalError::io(path, e))?;
             unif_core::model_file::decode(&bytes)
-                .with_context(|| format!("decoding {}", path.display()))?
+                .map_err(|source| EvalError::ModelFile {
+                    path: path.clone(),
+                    source,
+                })?
                 .0
         }
         None => unif_core::init::init_model(
@@ -662,12 +681,12 @@ mod tests {
             let d = (ModelConfig::default(), LossConfig::default());
             match v {
                 Variant::Full => assert_eq!((m, l), d),
-                Variant::NoAps => assert!(!m.aps && l == d.1),
-                Variant::NoLimit => assert!(m.aps && l.limit == 0.0 && l.section > 0.0),
+                Variant::NoAps => assert!(!m.options.aps && l == d.1),
+                Variant::NoLimit => assert!(m.options.aps && l.limit == 0.0 && l.section > 0.0),
                 Variant::NoSection => assert!(l.section == 0.0 && l.limit > 0.0),
                 Variant::NoPerimeter => assert!(l.perimeter == 0.0 && l.limit > 0.0),
                 Variant::NasaLike => {
-                    assert!(!m.aps && l.recon_parts == ReconParts::NearestBone)
+                    assert!(!m.options.aps && l.recon_parts == ReconParts::NearestBone)
                 }
             }
         }

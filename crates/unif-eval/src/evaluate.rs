@@ -11,6 +11,8 @@ use unif_data::Sequence;
 use unif_mesh::sample::{SurfaceSamples, resample_cloud, sample_mesh};
 use unif_mesh::{Aabb, FieldChoice, Mesh, MeshConfig, Mesher};
 
+use crate::EvalError;
+
 use crate::metrics::{PartMetrics, SurfaceMetrics, compare_scan_to_mesh, normal_consistency};
 use crate::occupancy::{box_points, iou, mesh_occupancy};
 
@@ -284,7 +286,7 @@ pub fn open_mesher<'m>(
 pub fn model_occupancy(
     posed: &unif_core::PosedModel<'_>,
     points: &[Vec3],
-) -> anyhow::Result<Vec<bool>> {
+) -> Result<Vec<bool>, EvalError> {
     use unif_mesh::UnionField;
     let mask = unif_mesh::all_parts(posed.model.part_count());
     let packed = unif_mesh::CpuModel::new(posed.model);
@@ -355,17 +357,16 @@ pub fn evaluate_frame(
     i: usize,
     cfg: &EvalConfig,
     mesher: &mut Mesher<'_>,
-) -> anyhow::Result<FrameReport> {
-    use anyhow::Context;
+) -> Result<FrameReport, EvalError> {
     let frame = &seq.frames[i];
     let posed = model
         .pose(&frame.pose)
-        .with_context(|| format!("posing the model for frame {i} ('{}')", frame.name))?;
+        .map_err(|e| EvalError::frame(i, &frame.name, "posing the model")(e.into()))?;
     let bounds = Aabb::body(&posed.joints);
     let t0 = Instant::now();
     let mesh = mesher
         .mesh_posed(&posed, bounds)
-        .with_context(|| format!("meshing frame {i} ('{}')", frame.name))?
+        .map_err(|e| EvalError::frame(i, &frame.name, "meshing")(e.into()))?
         .0;
     let seconds_meshing = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
@@ -376,9 +377,12 @@ pub fn evaluate_frame(
     let scan_spacing_mm = faces.is_none().then(|| point_spacing_mm(&frame.points));
     let scan = scan_samples_from(frame, faces, cfg.points, seed ^ 1);
     let cmp = compare_scan_to_mesh(&scan, surface, &mesh_samples, cfg.tau_mm);
-    let gt = seq
-        .ground_truth_mesh(i)
-        .with_context(|| format!("reading the ground-truth mesh of frame {i}"))?;
+    let gt = seq.ground_truth_mesh(i).map_err(|source| {
+        EvalError::frame(i, &frame.name, "reading the ground-truth mesh")(EvalError::Data {
+            what: "the ground-truth mesh".into(),
+            source,
+        })
+    })?;
     let mut warnings = Vec::new();
     let (iou_value, nc, gt_metrics) = match gt {
         Some(gt) => {
@@ -455,7 +459,7 @@ pub fn evaluate_split(
     cfg: &EvalConfig,
     mesher: &mut Mesher<'_>,
     mut on_frame: impl FnMut(&FrameReport),
-) -> anyhow::Result<SplitReport> {
+) -> Result<SplitReport, EvalError> {
     let mut out = Vec::with_capacity(frames.len());
     for &i in frames {
         let r = evaluate_frame(model, seq, i, cfg, mesher)?;

@@ -15,7 +15,10 @@
 //! Units: metres inside, millimetres and percent in reports.
 
 pub mod bench;
+pub mod error;
 pub mod evaluate;
 pub mod metrics;
 pub mod occupancy;
 pub mod surface;
+
+pub use error::EvalError;

@@ -108,7 +108,6 @@ enum Command {
 }
 
 fn run(args: Args) -> Result<()> {
-    unif_train::runtime::init_cpu_runtime();
     match args.command {
         Command::Eval {
             model,

@@ -2,6 +2,10 @@
 //! generation, training every listed variant, evaluation of both splits,
 //! and the Table-1 markdown and JSON with the right columns.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use unif_eval::bench::{BenchBudget, BenchReport, Variant, run_benchmark};
 
 #[test]

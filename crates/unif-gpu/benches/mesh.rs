@@ -7,6 +7,10 @@
 //! initial one; `UNIF_BENCH_REPEAT=N` meshes each resolution N times and
 //! prints the min and median).
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::time::Instant;
 
 use glam::Vec3;

@@ -3,6 +3,10 @@
 //!
 //! `cargo run --release -p unif-gpu --example pictures -- <out-dir> [resolution]`
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::path::PathBuf;
 
 use glam::Vec3;

@@ -28,7 +28,7 @@ impl GpuContext {
             compatible_surface: None,
             apply_limit_buckets: false,
         }))
-        .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+        .map_err(GpuError::NoAdapter)?;
         let info = adapter.get_info();
         let supported = adapter.limits();
         let limits = wgpu::Limits {
@@ -42,7 +42,10 @@ impl GpuContext {
             required_limits: limits,
             ..Default::default()
         }))
-        .map_err(|e| GpuError::Device(e.to_string()))?;
+        .map_err(|source| GpuError::Device {
+            adapter: format!("{} ({:?})", info.name, info.backend),
+            source,
+        })?;
         Ok(Self {
             device,
             queue,
@@ -75,7 +78,7 @@ impl GpuContext {
         let callback_state = state.clone();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let mut s = callback_state.lock().unwrap_or_else(|e| e.into_inner());
-            s.result = Some(r.map_err(|e| e.to_string()));
+            s.result = Some(r);
             if let Some(w) = s.waker.take() {
                 w.wake();
             }
@@ -83,11 +86,20 @@ impl GpuContext {
         #[cfg(not(target_arch = "wasm32"))]
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Readback(e.to_string()))?;
-        MapFuture(state).await.map_err(GpuError::Readback)?;
+            .map_err(|e| GpuError::Readback {
+                what: "waiting for the device",
+                source: Box::new(e),
+            })?;
+        MapFuture(state).await.map_err(|e| GpuError::Readback {
+            what: "mapping the buffer",
+            source: Box::new(e),
+        })?;
         let bytes = slice
             .get_mapped_range()
-            .map_err(|e| GpuError::Readback(e.to_string()))?
+            .map_err(|e| GpuError::Readback {
+                what: "reading the mapped range",
+                source: Box::new(e),
+            })?
             .to_vec();
         buffer.unmap();
         Ok(bytes)
@@ -97,7 +109,7 @@ impl GpuContext {
 /// What a buffer-mapping callback reported, and who waits for it.
 #[derive(Default)]
 struct MapState {
-    result: Option<Result<(), String>>,
+    result: Option<Result<(), wgpu::BufferAsyncError>>,
     waker: Option<Waker>,
 }
 
@@ -105,7 +117,7 @@ struct MapState {
 struct MapFuture(Arc<Mutex<MapState>>);
 
 impl Future for MapFuture {
-    type Output = Result<(), String>;
+    type Output = Result<(), wgpu::BufferAsyncError>;
 
     fn poll(self: std::pin::Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Self::Output> {
         let mut s = self.0.lock().unwrap_or_else(|e| e.into_inner());

@@ -4,12 +4,22 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {
-    #[error("no GPU adapter (Vulkan/Metal/DX12; install mesa-vulkan-drivers for lavapipe): {0}")]
-    NoAdapter(String),
-    #[error("could not open the GPU device: {0}")]
-    Device(String),
-    #[error("GPU buffer readback failed: {0}")]
-    Readback(String),
+    #[error("no GPU adapter (Vulkan/Metal/DX12; install mesa-vulkan-drivers for lavapipe)")]
+    NoAdapter(#[source] wgpu::RequestAdapterError),
+    #[error("could not open the GPU device {adapter}")]
+    Device {
+        adapter: String,
+        #[source]
+        source: wgpu::RequestDeviceError,
+    },
+    #[error("GPU buffer readback failed while {what}")]
+    Readback {
+        what: &'static str,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
+    #[error("the model is not valid")]
+    InvalidModel(#[source] unif_core::model::ModelError),
     #[error("model does not fit the shader: {0}")]
     Model(String),
     #[error("pose: {0}")]

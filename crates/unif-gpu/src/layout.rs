@@ -6,8 +6,9 @@ use bytemuck::{Pod, Zeroable};
 use glam::Vec3;
 use unif_core::PosedModel;
 
-/// APS groups per part the shader holds (`MAX_GROUPS` in WGSL).
-pub const MAX_GROUPS: usize = 8;
+/// APS groups per part the shader holds (`MAX_GROUPS` in WGSL): the
+/// model limit, `unif_core::limits::MAX_APS_GROUPS`.
+pub const MAX_GROUPS: usize = unif_core::limits::MAX_APS_GROUPS;
 /// Widest layer output a model may have (outputs are padded to a multiple
 /// of [`OUT_TILE`]; `MAX_OUT4` vec4s in WGSL).
 pub const MAX_WIDTH: usize = 128;
@@ -19,8 +20,9 @@ pub const MAX_IN4: usize = 64;
 pub const OUT_TILE: usize = 16;
 /// vec4s of weights staged in workgroup memory per tile (`TILE_VEC4`).
 pub const TILE_VEC4: usize = 512;
-/// Parts per model: a point's part mask has 32 bits.
-pub const MAX_PARTS: usize = 32;
+/// Parts per model: a point's part mask has 32 bits
+/// (`unif_core::limits::MAX_PARTS`).
+pub const MAX_PARTS: usize = unif_core::limits::MAX_PARTS;
 /// Invocations per workgroup of both entry points.
 pub const WORKGROUP_SIZE: u32 = 64;
 /// Points per block (workgroup) of `part_sdf`: four per invocation
@@ -28,6 +30,35 @@ pub const WORKGROUP_SIZE: u32 = 64;
 pub const BLOCK: usize = 4 * WORKGROUP_SIZE as usize;
 /// Job value padding a part's last block (`NO_POINT` in WGSL).
 pub const NO_POINT: u32 = u32::MAX;
+
+const _: () = assert!(
+    MAX_WIDTH.is_multiple_of(4),
+    "MAX_WIDTH is a whole number of vec4s"
+);
+
+/// The constants `shaders/union_sdf.wgsl` is written against, as WGSL
+/// declarations prepended to the file: each limit is defined once, here in
+/// Rust (and in `unif_core::limits`), never again in the shader.
+pub fn wgsl_prelude() -> String {
+    format!(
+        "// Prepended by unif_gpu::layout::wgsl_prelude (the Rust side's limits).\n\
+         const MAX_GROUPS: u32 = {MAX_GROUPS}u;\n\
+         const BLOCK: u32 = {BLOCK}u;\n\
+         const MAX_IN4: u32 = {MAX_IN4}u;\n\
+         const MAX_OUT4: u32 = {}u;\n\
+         const TILE_VEC4: u32 = {TILE_VEC4}u;\n\
+         const SKIPPED: f32 = {:e};\n\
+         const NO_POINT: u32 = {NO_POINT}u;\n",
+        MAX_WIDTH / 4,
+        unif_mesh::SKIPPED,
+    )
+}
+
+/// `shaders/union_sdf.wgsl` with [`wgsl_prelude`] in front: what the
+/// pipeline compiles.
+pub fn union_sdf_source() -> String {
+    wgsl_prelude() + include_str!("../../../shaders/union_sdf.wgsl")
+}
 
 /// `Params` (uniform).
 #[repr(C)]

@@ -29,6 +29,8 @@ use std::path::PathBuf;
 ///
 /// Changes the process environment: call it at the start of `main`,
 /// before any thread exists (see [`std::env::set_var`]).
+// Unsafe because it changes the process environment (`std::env::set_var`).
+#[allow(unsafe_code)]
 pub unsafe fn ensure_xdg_runtime_dir() -> Option<PathBuf> {
     if runtime_dir_is_valid(std::env::var_os("XDG_RUNTIME_DIR").as_deref()) {
         return None;

@@ -188,9 +188,7 @@ fn dispatch_grid(n: usize) -> (u32, u32, u32) {
 impl SdfPipeline {
     /// Compiles `shaders/union_sdf.wgsl` and uploads the model's weights.
     pub fn new(ctx: &GpuContext, model: &UnifModel) -> Result<Self, GpuError> {
-        model
-            .validate()
-            .map_err(|e| GpuError::Model(e.to_string()))?;
+        model.validate().map_err(GpuError::InvalidModel)?;
         let (table, flat) = pack_weights(model)?;
         if 3 + model.latent_dim() > MAX_WIDTH {
             return Err(GpuError::Model(format!(
@@ -202,9 +200,7 @@ impl SdfPipeline {
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some("union_sdf.wgsl"),
-                source: wgpu::ShaderSource::Wgsl(
-                    include_str!("../../../shaders/union_sdf.wgsl").into(),
-                ),
+                source: wgpu::ShaderSource::Wgsl(crate::layout::union_sdf_source().into()),
             });
         let make = |entry: &str| {
             ctx.device

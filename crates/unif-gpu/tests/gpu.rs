@@ -2,13 +2,15 @@
 //! pruning invariance of meshes, headless rendering. They run for real on
 //! lavapipe and skip (printing why) only when no adapter exists.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::sync::{Mutex, OnceLock};
 
 use glam::Vec3;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
-use unif_core::aps::alpha_from_raw;
 use unif_core::init::{InitConfig, init_model};
-use unif_core::model::zero_model;
 use unif_core::{PartTable, Pose, Skeleton, UnifModel};
 use unif_gpu::{Camera, GpuContext, GpuField, RenderConfig, Renderer, SdfPipeline};
 use unif_mesh::field::{all_parts, masked_soft_union};
@@ -23,19 +25,25 @@ fn gpu() -> Option<&'static Mutex<GpuContext>> {
             Some(Mutex::new(c))
         }
         Err(e) => {
-            eprintln!("SKIPPING GPU TESTS: {e}");
+            GPU_ERROR.get_or_init(|| e.to_string());
             None
         }
     })
     .as_ref()
 }
 
+static GPU_ERROR: OnceLock<String> = OnceLock::new();
+
 macro_rules! gpu_or_skip {
     () => {
         match gpu() {
             Some(c) => c.lock().unwrap_or_else(|e| e.into_inner()),
             None => {
-                eprintln!("skipped: no GPU adapter");
+                let why = format!(
+                    "no GPU adapter ({})",
+                    GPU_ERROR.get().map_or("unknown", |e| e.as_str())
+                );
+                unif_core::fixtures::unavailable(module_path!(), &why);
                 return;
             }
         }
@@ -43,30 +51,12 @@ macro_rules! gpu_or_skip {
 }
 
 fn random_model(seed: u64, width: usize, beta: f32) -> UnifModel {
-    let mut rng = StdRng::seed_from_u64(seed);
-    let s = Skeleton::smpl_mean();
-    let t = PartTable::smpl(&s).unwrap();
-    let mut m = zero_model(s, t, width, 4);
-    for mlp in [&mut m.sdf, &mut m.projector] {
-        for layer in &mut mlp.layers {
-            let sc = 1.2 / (layer.in_dim as f32).sqrt();
-            layer
-                .weight
-                .iter_mut()
-                .for_each(|w| *w = rng.random_range(-sc..sc));
-            layer
-                .bias
-                .iter_mut()
-                .for_each(|b| *b = rng.random_range(-0.1..0.1));
-        }
-    }
-    m.sdf.arch.softplus_beta = beta;
-    for p in &mut m.pair_params {
-        p.alpha = alpha_from_raw(rng.random_range(1.0..3.0));
-        p.beta = rng.random_range(-0.5..0.5);
-    }
-    m.validate().unwrap();
-    m
+    unif_core::fixtures::model(&unif_core::fixtures::ModelCase {
+        seed,
+        width,
+        softplus_beta: beta,
+        ..Default::default()
+    })
 }
 
 fn random_pose(rng: &mut StdRng, scale: f32) -> Pose {
@@ -233,9 +223,15 @@ fn pruning_changes_nothing_and_saves_work() {
     );
     assert_eq!(pruned.triangles, full.triangles);
     assert_eq!(pruned.labels, full.labels);
-    for (a, b) in pruned.positions.iter().zip(&full.positions) {
-        assert!((*a - *b).length() < 1e-5, "{a} vs {b}");
-    }
+    let flat = |m: &unif_mesh::Mesh| -> Vec<f32> {
+        m.positions.iter().flat_map(|p| p.to_array()).collect()
+    };
+    unif_core::fixtures::assert_close(
+        "pruned vs full vertices",
+        &flat(&pruned),
+        &flat(&full),
+        1e-5,
+    );
     // The surface is closed and lies on the reference zero level: linear
     // interpolation on edges of h ≈ 2.2 cm misses curvature by < 0.2 h.
     // No cracks: the only open edges lie on the box faces (this narrow
@@ -284,9 +280,10 @@ fn gpu_and_cpu_fields_give_the_same_mesh() {
     assert!(!g.triangles.is_empty());
     assert_eq!(g.triangles.len(), c.triangles.len());
     assert_eq!(g.labels, c.labels);
-    for (a, b) in g.positions.iter().zip(&c.positions) {
-        assert!((*a - *b).length() < 1e-4);
-    }
+    let flat = |m: &unif_mesh::Mesh| -> Vec<f32> {
+        m.positions.iter().flat_map(|p| p.to_array()).collect()
+    };
+    unif_core::fixtures::assert_close("GPU vs CPU vertices", &flat(&g), &flat(&c), 1e-4);
 }
 
 #[test]

@@ -6,6 +6,10 @@
 //! (a `.unif` file), else `runs/demo/demo.unif` when it exists, else the
 //! bone-centred initial model (7 cm spheres).
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::time::Instant;
 
 use glam::Vec3;

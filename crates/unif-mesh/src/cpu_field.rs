@@ -313,6 +313,7 @@ impl UnionField for CpuField<'_, '_> {
 /// The unif-core reference evaluator point by point, one thread (the
 /// ground truth of the parity tests; slow).
 pub struct ReferenceField<'a, 'm> {
+    /// The posed model evaluated point by point.
     pub posed: &'a PosedModel<'m>,
 }
 
@@ -349,34 +350,17 @@ impl UnionField for ReferenceField<'_, '_> {
 mod tests {
     use super::*;
     use crate::field::all_parts;
-    use unif_core::init::{InitConfig, init_model};
-    use unif_core::{PartTable, Pose, Skeleton};
+    use unif_core::Pose;
 
-    /// A model with perturbed weights (not just the initial spheres), its
-    /// pose condition and APS on.
+    /// The shared fixture with the paper's Softplus β = 100, its pose
+    /// condition and APS on.
     fn model() -> unif_core::UnifModel {
-        let s = Skeleton::smpl_mean();
-        let t = PartTable::smpl(&s).unwrap();
-        let mut m = init_model(
-            s,
-            t,
-            &InitConfig {
-                radius: 0.06,
-                ..Default::default()
-            },
-        );
-        let mut rng = unif_core::init::SplitMix64::new(5);
-        for layer in &mut m.sdf.layers {
-            for w in &mut layer.weight {
-                *w += 0.05 * rng.normal() as f32;
-            }
-        }
-        for layer in &mut m.projector.layers {
-            for w in &mut layer.weight {
-                *w += 0.3 * rng.normal() as f32;
-            }
-        }
-        m
+        unif_core::fixtures::model(&unif_core::fixtures::ModelCase {
+            seed: 5,
+            width: 64,
+            softplus_beta: 100.0,
+            ..Default::default()
+        })
     }
 
     #[test]
@@ -429,6 +413,7 @@ mod tests {
         let reference = ReferenceField { posed: &posed }
             .evaluate(&pts, &masks)
             .unwrap();
+        assert_eq!(fast.parts.len(), reference.parts.len());
         let worst = fast
             .parts
             .iter()
@@ -443,9 +428,7 @@ mod tests {
             })
             .fold(0.0f32, f32::max);
         assert!(worst <= 1e-5, "worst part difference {worst} m");
-        for (a, b) in fast.sdf.iter().zip(&reference.sdf) {
-            assert!((a - b).abs() <= 1e-5, "{a} vs {b}");
-        }
+        unif_core::fixtures::assert_close("CpuField F", &fast.sdf, &reference.sdf, 1e-5);
         // Labels agree except where two parts tie within the tolerance.
         for (i, (a, b)) in fast.label.iter().zip(&reference.label).enumerate() {
             let row = &reference.parts[i * 20..(i + 1) * 20];

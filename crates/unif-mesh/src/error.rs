@@ -7,6 +7,7 @@ use std::path::PathBuf;
 pub type BackendError = Box<dyn std::error::Error + Send + Sync + 'static>;
 
 #[derive(Debug, thiserror::Error)]
+/// Why a field could not be evaluated or a mesh made or written.
 pub enum MeshError {
     /// A meshing setting out of range (names the setting and the range).
     #[error("bad mesh config: {0}")]
@@ -16,7 +17,13 @@ pub enum MeshError {
     Model(String),
     /// Points and part masks of different lengths were given to a field.
     #[error("{points} points but {masks} part masks")]
-    Lengths { points: usize, masks: usize },
+    Lengths {
+        /// Points given.
+        points: usize,
+        /// Masks given.
+        masks: usize,
+    },
+    /// The pose does not fit the model.
     #[error("pose")]
     Pose(#[from] unif_core::model::ModelError),
     /// A mesh that cannot be written (out-of-range index, non-finite value).
@@ -25,20 +32,27 @@ pub enum MeshError {
     /// The field backend failed (e.g. the GPU device or a readback).
     #[error("{what}")]
     Field {
+        /// What was being done.
         what: String,
+        /// The backend's error.
         #[source]
         source: BackendError,
     },
     /// An explicit field choice that cannot be honoured here.
     #[error("the {choice} field was asked for but is not available")]
     Unavailable {
+        /// The choice asked for (`"gpu"`).
         choice: &'static str,
+        /// Why it cannot be honoured (no adapter, no pipeline).
         #[source]
         source: BackendError,
     },
+    /// Writing a file failed.
     #[error("{path}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },

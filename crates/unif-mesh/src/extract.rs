@@ -32,7 +32,9 @@ use crate::mesh::Mesh;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Aabb {
+    /// Lowest corner (metres, world).
     pub min: Vec3,
+    /// Highest corner (metres, world).
     pub max: Vec3,
 }
 
@@ -70,6 +72,7 @@ impl Aabb {
         }
     }
 
+    /// Edge lengths (metres).
     pub fn size(&self) -> Vec3 {
         self.max - self.min
     }
@@ -115,6 +118,7 @@ impl Default for MeshConfig {
 pub const MAX_RESOLUTION: u32 = 1024;
 
 impl MeshConfig {
+    /// The defaults at a finest resolution (cells along the box's longest axis).
     pub fn with_resolution(resolution: u32) -> Self {
         Self {
             resolution,
@@ -156,8 +160,11 @@ impl MeshConfig {
 pub struct LevelStats {
     /// Cells along the longest axis at this level.
     pub resolution: u32,
+    /// Cells the surface may cross at this level.
     pub active_cells: usize,
+    /// Grid nodes evaluated at this level.
     pub nodes_evaluated: usize,
+    /// (point, part) evaluations at this level.
     pub part_evaluations: u64,
 }
 
@@ -168,13 +175,19 @@ pub struct ExtractStats {
     pub grid: [u32; 3],
     /// Finest cell size, metres.
     pub cell_size: f32,
+    /// Per refinement level, coarse first.
     pub levels: Vec<LevelStats>,
+    /// Points evaluated over all levels.
     pub points_evaluated: u64,
+    /// (point, part) evaluations over all levels, after pruning.
     pub part_evaluations: u64,
     /// Part evaluations without pruning (points × parts).
     pub part_evaluations_unpruned: u64,
+    /// Wall time in the field, seconds.
     pub seconds_evaluating: f64,
+    /// Wall time in marching cubes, seconds.
     pub seconds_marching: f64,
+    /// Wall time of the whole extraction, seconds.
     pub seconds_total: f64,
 }
 
@@ -649,9 +662,9 @@ mod tests {
         );
         assert_eq!(a.triangles, f.triangles);
         assert_eq!(a.labels, f.labels);
-        for (p, q) in a.positions.iter().zip(&f.positions) {
-            assert!((*p - *q).length() < 1e-6);
-        }
+        let flat =
+            |m: &Mesh| -> Vec<f32> { m.positions.iter().flat_map(|p| p.to_array()).collect() };
+        unif_core::fixtures::assert_close("pruned vs full vertices", &flat(&a), &flat(&f), 1e-6);
         assert_eq!(a.boundary_edge_count(), 0);
         for (p, &l) in a.positions.iter().zip(a.labels.as_ref().unwrap()) {
             let nearest = (0..centres.len())

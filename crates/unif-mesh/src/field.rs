@@ -34,6 +34,7 @@ pub struct FieldValues {
 /// A union of part SDFs that can be evaluated on a batch of world points,
 /// each with a mask of the parts to evaluate (bit n: part n).
 pub trait UnionField {
+    /// Number of parts n (mask bits used).
     fn part_count(&self) -> usize;
     /// Soft-union sharpness k (per metre) used to combine the parts.
     fn union_k(&self) -> f32;
@@ -76,7 +77,9 @@ pub fn masked_soft_union(values: &[f32], mask: u32, k: f32) -> (f32, u32) {
 
 /// Closed-form part SDFs (metres) combined with the soft union.
 pub struct AnalyticField {
+    /// f_n as closures of a world point (metres).
     pub parts: Vec<Box<dyn Fn(Vec3) -> f32 + Send + Sync>>,
+    /// Soft-union sharpness k, per metre.
     pub union_k: f32,
 }
 
@@ -119,9 +122,12 @@ impl UnionField for AnalyticField {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FieldChoice {
+    /// A hardware GPU if one opens, else the CPU field.
     #[default]
     Auto,
+    /// The WGSL field on any adapter; an error without one.
     Gpu,
+    /// The CPU field.
     Cpu,
 }
 

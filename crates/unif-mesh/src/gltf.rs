@@ -239,8 +239,11 @@ pub fn write_glb(
 /// keyframe, `frame_seconds` apart.
 #[derive(Debug, Clone, Copy)]
 pub struct RigMotion<'a> {
+    /// The animation's name in the file.
     pub name: &'a str,
+    /// One pose per keyframe.
     pub poses: &'a [Pose],
+    /// Seconds between keyframes.
     pub frame_seconds: f32,
 }
 

@@ -135,9 +135,11 @@ pub fn case_table() -> &'static [Vec<[u8; 3]>] {
 /// A regular grid of nodes `origin + h·(i, j, k)` whose values a closure
 /// gives: `(value, label, node id)`; ids must be unique per node.
 pub struct GridSource<'a> {
+    /// World position of grid node (0, 0, 0), metres.
     pub origin: Vec3,
     /// Node spacing, metres.
     pub h: f32,
+    /// Value, label and a unique id of the node at grid coordinates.
     pub node: &'a dyn Fn([u32; 3]) -> (f32, u32, u64),
 }
 

@@ -16,6 +16,7 @@ use crate::palette::part_colour;
 pub struct Mesh {
     /// Vertex positions (metres).
     pub positions: Vec<Vec3>,
+    /// Vertex indices, counter-clockwise seen from outside.
     pub triangles: Vec<[u32; 3]>,
     /// Unit normal per vertex, if known (a scan's, or computed on export).
     pub normals: Option<Vec<Vec3>>,
@@ -51,6 +52,7 @@ impl Mesh {
         }
     }
 
+    /// Number of vertices.
     pub fn vertex_count(&self) -> usize {
         self.positions.len()
     }
@@ -152,6 +154,7 @@ impl Mesh {
         edges
     }
 
+    /// Number of [`Mesh::boundary_edges`] (0 for a closed mesh).
     pub fn boundary_edge_count(&self) -> usize {
         self.boundary_edges().len()
     }

@@ -33,6 +33,7 @@ pub struct CpuModelField {
 }
 
 impl CpuModelField {
+    /// Packs `model`'s part networks.
     pub fn new(model: &UnifModel) -> Self {
         Self {
             packed: CpuModel::new(model),
@@ -59,6 +60,7 @@ impl ModelField for CpuModelField {
 pub struct Mesher<'m> {
     model: &'m UnifModel,
     field: Box<dyn ModelField + 'm>,
+    /// The extraction settings of the next meshes.
     pub config: MeshConfig,
 }
 
@@ -82,6 +84,7 @@ impl<'m> Mesher<'m> {
         Self::new(model, Box::new(CpuModelField::new(model)), config)
     }
 
+    /// The model this mesher meshes.
     pub fn model(&self) -> &'m UnifModel {
         self.model
     }
@@ -91,6 +94,7 @@ impl<'m> Mesher<'m> {
         self.field.describe()
     }
 
+    /// Whether the field is the WGSL one on a GPU adapter.
     pub fn is_gpu(&self) -> bool {
         self.field.is_gpu()
     }

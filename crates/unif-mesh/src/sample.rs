@@ -11,6 +11,7 @@ use crate::Mesh;
 /// Points on a surface with where they came from.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SurfaceSamples {
+    /// The sampled points (metres, world).
     pub points: Vec<Vec3>,
     /// Unit normal at each point (the face normal, or the scan's normal).
     pub normals: Vec<Vec3>,

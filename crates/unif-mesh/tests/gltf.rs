@@ -1,6 +1,10 @@
 //! GLB export parsed back with the `gltf` crate: structure, accessors,
 //! data and the flip-book animation.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use glam::Vec3;
 use unif_mesh::AnalyticField;
 use unif_mesh::gltf::glb_bytes;

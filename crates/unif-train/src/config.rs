@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use unif_core::WeightGradient;
+use unif_core::ModelOptions;
 use unif_core::init::SphereInit;
 use unif_data::{SamplingConfig, SplitConfig};
 
@@ -60,12 +60,11 @@ pub struct ModelConfig {
     pub width: usize,
     /// Length of the pose code z (4).
     pub latent: usize,
-    pub aps: bool,
-    pub pose_condition: bool,
-    /// Soft-union sharpness k, per metre.
-    pub union_k: f32,
-    /// Whether ∇ₓ includes ∂w/∂x inside APS (`exclude` = the authors' code).
-    pub aps_weight_gradient: WeightGradient,
+    /// `aps`, `pose_condition`, `union_k` (per metre) and
+    /// `aps_weight_gradient` (`exclude` = the authors' code): the model's own
+    /// options, written into the exported `.unif`; keys of `[model]`.
+    #[serde(flatten)]
+    pub options: ModelOptions,
     /// One weight-normalisation gain per part per layer (authors' code).
     pub weight_norm: bool,
     /// `exact_radius` (default) or `authors` (bias −r, no surface at init).
@@ -82,10 +81,7 @@ impl Default for ModelConfig {
         Self {
             width: 64,
             latent: 4,
-            aps: true,
-            pose_condition: true,
-            union_k: 200.0,
-            aps_weight_gradient: WeightGradient::Include,
+            options: ModelOptions::default(),
             weight_norm: true,
             init: SphereInit::ExactRadius,
             init_radius: 0.01,
@@ -130,7 +126,8 @@ impl ScheduleConfig {
 }
 
 /// Compute device.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum DeviceChoice {
     /// burn's pure-Rust CPU backend (Flex).
@@ -197,8 +194,18 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
-    #[error("config {path} is not valid: {message}")]
-    Parse { path: PathBuf, message: String },
+    #[error("config {path} cannot be read")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: unif_data::DataError,
+    },
+    #[error("config {path} is not valid")]
+    Parse {
+        path: PathBuf,
+        #[source]
+        source: toml::de::Error,
+    },
     #[error("config {path}: {message}")]
     Invalid { path: PathBuf, message: String },
 }
@@ -213,14 +220,14 @@ impl TrainConfig {
         )
         .map_err(|e| match e {
             unif_data::DataError::Io { path, source } => ConfigError::Io { path, source },
-            other => ConfigError::Parse {
+            other => ConfigError::Read {
                 path: path.to_path_buf(),
-                message: other.to_string(),
+                source: other,
             },
         })?;
-        let mut cfg: TrainConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        let mut cfg: TrainConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            source,
         })?;
         let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
         cfg.resolve_paths(&base);
@@ -314,7 +321,7 @@ impl TrainConfig {
         int("model.latent", m.latent, 1, MAX_LATENT)?;
         real(
             "model.union_k",
-            m.union_k as f64,
+            m.options.union_k as f64,
             0.0,
             unif_core::model::MAX_UNION_K as f64,
         )?;
@@ -380,6 +387,7 @@ pub fn check_run_name(name: &str) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use unif_core::report::ErrorReport;
 
     fn parse(text: &str) -> Result<TrainConfig, String> {
         toml::from_str::<TrainConfig>(text)
@@ -463,7 +471,7 @@ mod tests {
     fn special_files_are_refused() {
         let e = TrainConfig::load(Path::new("/dev/zero"))
             .unwrap_err()
-            .to_string();
+            .report();
         assert!(
             e.contains("/dev/zero") && e.contains("not a regular file"),
             "{e}"

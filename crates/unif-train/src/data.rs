@@ -1,10 +1,31 @@
 //! Loading the training frames a config names (train split only).
 
+use std::path::PathBuf;
+
 use unif_core::PartTable;
-use unif_data::{Sequence, load_sequence};
+use unif_data::{DataError, Sequence, load_sequence};
 
 use crate::config::{DataConfig, TrainConfig};
-use crate::trainer::TrainData;
+use crate::trainer::{TrainData, TrainError};
+
+/// Why the training frames could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error("preparing the synthetic demo sequence{}", .dir.as_ref().map(|d| format!(" in {}", d.display())).unwrap_or_default())]
+    Demo {
+        dir: Option<PathBuf>,
+        #[source]
+        source: DataError,
+    },
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error("the split of {manifest} has no training frames")]
+    NoTrainFrames { manifest: PathBuf },
+    #[error("the skeleton's part table")]
+    Parts(#[from] unif_core::parts::PartError),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+}
 
 /// The loaded sequence and the indices of its training frames.
 pub struct LoadedData {
@@ -13,19 +34,17 @@ pub struct LoadedData {
 }
 
 /// Loads the sequence of `cfg.data` and its train split.
-pub fn load(cfg: &TrainConfig) -> anyhow::Result<LoadedData> {
-    use anyhow::Context;
+pub fn load(cfg: &TrainConfig) -> Result<LoadedData, LoadError> {
     let (sequence, split) = match &cfg.data {
         DataConfig::SyntheticDemo { dir } => {
             let manifest = match dir {
-                Some(dir) => {
-                    unif_data::synthetic::ensure_demo_sequence(dir).with_context(|| {
-                        format!("preparing the synthetic demo sequence in {}", dir.display())
-                    })?
-                }
-                None => unif_data::synthetic::demo_manifest()
-                    .context("preparing the synthetic demo sequence")?,
-            };
+                Some(dir) => unif_data::synthetic::ensure_demo_sequence(dir),
+                None => unif_data::synthetic::demo_manifest(),
+            }
+            .map_err(|source| LoadError::Demo {
+                dir: dir.clone(),
+                source,
+            })?;
             let s = load_sequence(&manifest)?;
             let split = s.split(cfg.split.as_ref());
             (s, split)
@@ -69,17 +88,17 @@ pub fn load(cfg: &TrainConfig) -> anyhow::Result<LoadedData> {
         let n = cfg.run.max_train_frames;
         train = (0..n).map(|i| train[i * train.len() / n]).collect();
     }
-    anyhow::ensure!(
-        !train.is_empty(),
-        "the split of {} has no training frames",
-        sequence.manifest_path.display()
-    );
+    if train.is_empty() {
+        return Err(LoadError::NoTrainFrames {
+            manifest: sequence.manifest_path.clone(),
+        });
+    }
     Ok(LoadedData { sequence, train })
 }
 
 impl LoadedData {
     /// The training frames with their constants.
-    pub fn train_data(&self) -> anyhow::Result<TrainData> {
+    pub fn train_data(&self) -> Result<TrainData, LoadError> {
         let table = PartTable::smpl(&self.sequence.skeleton)?;
         let frames = self
             .train

@@ -2,8 +2,9 @@
 //! on the CPU and uploaded as tensors: part frames, padded APS groups, pose
 //! conditions, limit points and section normals.
 //!
-//! Shapes use P parts and G = [`MAX_GROUPS`] groups per part (padded with
-//! identity groups: φ = 0, zero axes, so they contribute nothing).
+//! Shapes use P parts and G = [`padded_groups`] groups per part (the
+//! skeleton's most; parts with fewer are padded with identity groups: φ = 0,
+//! zero axes, so they contribute nothing).
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use glam::Vec3;
@@ -12,13 +13,19 @@ use unif_core::condition::pose_conditions;
 use unif_core::parts::{limit_points, local_groups, part_frames};
 use unif_core::{PartTable, Pose, Skeleton};
 
-/// Groups per part after padding (SMPL's spine3 part has 4).
-pub const MAX_GROUPS: usize = 4;
+/// Groups per part after padding: the part table's most (SMPL's spine3
+/// part has 4), at least 1; [`PartTable::new`] keeps it within
+/// `unif_core::limits::MAX_APS_GROUPS`.
+pub fn padded_groups(table: &PartTable) -> usize {
+    table.max_groups().max(1)
+}
 
 /// Per-frame constants on the CPU (f32, row-major).
 #[derive(Debug, Clone)]
 pub struct FrameConstants {
     pub parts: usize,
+    /// G, groups per part after padding ([`padded_groups`]).
+    pub groups: usize,
     /// R_n row-major `[P][3][3]` (world from part).
     pub rotation: Vec<f32>,
     /// t_n `[P][3]`, metres.
@@ -58,9 +65,11 @@ impl FrameConstants {
         let conditions = pose_conditions(table, &posed, &frames);
         let limits = limit_points(table, &posed, &frames);
         let p = table.part_count();
-        let pg3 = p * MAX_GROUPS * 3;
+        let g_pad = padded_groups(table);
+        let pg3 = p * g_pad * 3;
         let mut out = Self {
             parts: p,
+            groups: g_pad,
             rotation: Vec::with_capacity(p * 9),
             translation: Vec::with_capacity(p * 3),
             q: vec![0.0; pg3],
@@ -68,13 +77,13 @@ impl FrameConstants {
             a_n: vec![0.0; pg3],
             c: vec![0.0; pg3],
             axis: vec![0.0; pg3],
-            angle: vec![0.0; p * MAX_GROUPS],
-            pair: vec![0; p * MAX_GROUPS],
-            reverse_pair: vec![0; p * MAX_GROUPS],
+            angle: vec![0.0; p * g_pad],
+            pair: vec![0; p * g_pad],
+            reverse_pair: vec![0; p * g_pad],
             condition: conditions.concat(),
             limit_points: vec![0.0; pg3],
             section_normals: vec![0.0; pg3],
-            limit_mask: vec![0.0; p * MAX_GROUPS],
+            limit_mask: vec![0.0; p * g_pad],
         };
         for (n, f) in frames.iter().enumerate() {
             for r in 0..3 {
@@ -85,13 +94,9 @@ impl FrameConstants {
                 ]);
             }
             out.translation.extend_from_slice(&f.translation.to_array());
-            assert!(
-                groups[n].len() <= MAX_GROUPS,
-                "part {n} has too many groups"
-            );
             for (g, lg) in groups[n].iter().enumerate() {
                 let (q, a_s, a_n) = chord_axes(lg);
-                let i = (n * MAX_GROUPS + g) * 3;
+                let i = (n * g_pad + g) * 3;
                 out.q[i..i + 3].copy_from_slice(&q.to_array());
                 out.a_s[i..i + 3].copy_from_slice(&a_s.to_array());
                 out.a_n[i..i + 3].copy_from_slice(&a_n.to_array());
@@ -99,19 +104,19 @@ impl FrameConstants {
                 let angle = lg.phi.length();
                 let axis = if angle > 0.0 { lg.phi / angle } else { Vec3::X };
                 out.axis[i..i + 3].copy_from_slice(&axis.to_array());
-                out.angle[n * MAX_GROUPS + g] = angle;
-                out.pair[n * MAX_GROUPS + g] = lg.pair as i64;
-                out.reverse_pair[n * MAX_GROUPS + g] = lg.reverse_pair as i64;
+                out.angle[n * g_pad + g] = angle;
+                out.pair[n * g_pad + g] = lg.pair as i64;
+                out.reverse_pair[n * g_pad + g] = lg.reverse_pair as i64;
             }
         }
         let mut slot = vec![0usize; p];
         for (l, normal) in limits.iter().zip(section_normals) {
             let k = slot[l.part];
             slot[l.part] += 1;
-            let i = (l.part * MAX_GROUPS + k) * 3;
+            let i = (l.part * g_pad + k) * 3;
             out.limit_points[i..i + 3].copy_from_slice(&l.point_in_part.to_array());
             out.section_normals[i..i + 3].copy_from_slice(&normal.to_array());
-            out.limit_mask[l.part * MAX_GROUPS + k] = 1.0;
+            out.limit_mask[l.part * g_pad + k] = 1.0;
         }
         Ok(out)
     }
@@ -213,7 +218,7 @@ fn components(v: &[f32], shape: [usize; 3], device: &Device) -> V3<3> {
 impl FrameTensors {
     pub fn new(c: &FrameConstants, device: &Device) -> Self {
         let p = c.parts;
-        let g = MAX_GROUPS;
+        let g = c.groups;
         let rot = Tensor::<3>::from_data(TensorData::new(c.rotation.clone(), [p, 3, 3]), device);
         let entry = |i: usize, j: usize| {
             rot.clone()

@@ -9,6 +9,11 @@
 //! `δ_{l−1} = e_l^a ⊙ σ(β y_{l−1})`. Weights of a part are packed as
 //! `θ = [W_0 (in×out, row-major), b_0, W_1, b_1, …]`.
 
+// SIMD dispatch (`#[target_feature]` functions called after run-time
+// detection) and the gemm micro-kernels need unsafe; every block says why it
+// is sound.
+#![allow(unsafe_code)]
+
 use rayon::prelude::*;
 
 /// Shape of the packed network.
@@ -576,7 +581,7 @@ pub fn forward(arch: &PackedArch, parts: usize, rows: usize, x: &[f32], theta: &
     let mut out = vec![0.0f32; parts * rows * 4];
     let avx2 = has_avx2();
     out.par_chunks_mut(rows * 4).enumerate().for_each(|(p, o)| {
-        crate::runtime::flush_subnormals_on_this_thread();
+        let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
         let th = &theta[p * k..(p + 1) * k];
         let xp = &x[p * rows * ni..(p + 1) * rows * ni];
         let mut start = 0;
@@ -612,7 +617,7 @@ pub fn backward(
         .zip(tg.par_chunks_mut(k))
         .enumerate()
         .for_each(|(p, (xgp, tgp))| {
-            crate::runtime::flush_subnormals_on_this_thread();
+            let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
             let th = &theta[p * k..(p + 1) * k];
             let xp = &x[p * rows * ni..(p + 1) * rows * ni];
             let go = &grad_out[p * rows * 4..(p + 1) * rows * 4];

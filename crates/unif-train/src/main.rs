@@ -37,7 +37,6 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<()> {
-    unif_train::runtime::init_cpu_runtime();
     let mut cfg = TrainConfig::load(&args.config)?;
     if let Some(e) = args.epochs {
         cfg.schedule.epochs = e;
@@ -187,7 +186,10 @@ fn main() -> ExitCode {
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
         .init();
-    match run(Args::parse()) {
+    let args = Args::parse();
+    // FTZ/DAZ for the whole training run (this binary's explicit opt-in;
+    // see unif_train::runtime), undone when it ends.
+    match unif_train::runtime::with_flushed_subnormals(|| run(args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", unif_core::report::error_report(e.as_ref()));

@@ -10,11 +10,11 @@
 use burn::module::{Module, Param, ParamId, Parameter};
 use burn::tensor::activation::{sigmoid, softmax, softplus};
 use burn::tensor::{Device, Tensor, TensorData};
-use unif_core::WeightGradient;
 use unif_core::mlp::{GroupedLinear, GroupedMlp, MlpArchitecture};
 use unif_core::model::UnifModel;
+use unif_core::{ModelOptions, WeightGradient};
 
-use crate::frame::{FrameTensors, MAX_GROUPS, V3};
+use crate::frame::{FrameTensors, V3};
 
 /// One grouped linear layer: `W = g·V/‖V‖_F` per part (weight normalisation
 /// with one gain per part per layer) or `W = V`.
@@ -57,12 +57,13 @@ pub struct UnifNet {
 #[derive(Debug, Clone)]
 pub struct NetSpec {
     pub parts: usize,
+    /// APS groups per part after padding (the skeleton's most, at most
+    /// `unif_core::limits::MAX_APS_GROUPS`; SMPL: 4).
+    pub groups: usize,
     pub sdf_arch: MlpArchitecture,
     pub projector_arch: MlpArchitecture,
-    pub aps: bool,
-    pub pose_condition: bool,
-    pub union_k: f32,
-    pub weight_gradient: WeightGradient,
+    /// The model's options (APS, pose condition, union k, ∂w/∂x in ∇ₓ).
+    pub options: ModelOptions,
     pub weight_norm: bool,
     /// Run the part MLPs through the fused CPU op ([`crate::fused`]) instead
     /// of the composite of burn ops (the reference).
@@ -211,7 +212,7 @@ impl UnifNet {
     /// z_n for a frame `[P, 1, latent]`.
     fn latent(&self, spec: &NetSpec, c: &FrameTensors) -> Tensor<3> {
         let z = grouped_mlp_values(&self.projector, &spec.projector_arch, c.condition.clone());
-        if spec.pose_condition {
+        if spec.options.pose_condition {
             z
         } else {
             z.zeros_like()
@@ -243,7 +244,7 @@ impl UnifNet {
         });
         let b = x.x.dims()[1];
         let parts = spec.parts;
-        if !spec.aps {
+        if !spec.options.aps {
             let dp = dp.map(|t| V3 {
                 x: t.x.expand([parts, b]),
                 y: t.y.expand([parts, b]),
@@ -251,7 +252,7 @@ impl UnifNet {
             });
             return (p, dp);
         }
-        let g = MAX_GROUPS;
+        let g = spec.groups;
         let alpha = alpha_from_raw(self.alpha_raw.val());
         let beta = self.beta.val();
         let pick = |t: &Tensor<1>, idx| t.clone().select(0, idx).reshape([parts, g, 1]);
@@ -292,7 +293,7 @@ impl UnifNet {
             z: p.z + sq(delta.z),
         };
         // Weight-gradient pieces: ∂w/∂p = w(1−w)(α_mn a_n − α_nm a_s), ∂u/∂w = −θ a × u.
-        let wg = (spec.weight_gradient == WeightGradient::Include).then(|| {
+        let wg = (spec.options.aps_weight_gradient == WeightGradient::Include).then(|| {
             let dwdp = c.a_n.scale(&a_oth).sub(&c.a_s.scale(&a_own));
             let ww = w.clone() * w.clone().neg().add_scalar(1.0);
             let dudw = c.axis.cross(&u).scale(&c.angle.clone().neg());
@@ -323,7 +324,7 @@ impl UnifNet {
     /// limit points of each frame are rows of the same batch).
     pub fn forward(&self, spec: &NetSpec, frames: &[FrameInput]) -> Vec<FrameOutput> {
         let parts = spec.parts;
-        let g = MAX_GROUPS;
+        let g = spec.groups;
         let device = frames[0].points.device();
         let mut values = Vec::new();
         let mut tangents: [Vec<Tensor<3>>; 3] = [Vec::new(), Vec::new(), Vec::new()];
@@ -404,7 +405,7 @@ impl UnifNet {
                 2,
             );
             offset += b + g;
-            let (sdf, grad) = soft_union(&part_sdf, &part_grad, spec.union_k);
+            let (sdf, grad) = soft_union(&part_sdf, &part_grad, spec.options.union_k);
             outputs.push(FrameOutput {
                 part_sdf,
                 part_grad,
@@ -441,7 +442,7 @@ impl UnifNet {
         canon_tangents: Vec<[V3<2>; 3]>,
     ) -> Vec<FrameOutput> {
         let parts = spec.parts;
-        let g = MAX_GROUPS;
+        let g = spec.groups;
         let arch = &spec.sdf_arch;
         assert!(
             arch.hidden.iter().all(|&w| w == arch.hidden[0]),
@@ -490,7 +491,7 @@ impl UnifNet {
                 .clone()
                 .slice([0..parts, offset + b..offset + b + g, 1..4]);
             offset += b + g;
-            let (sdf, grad) = soft_union(&part_sdf, &part_grad, spec.union_k);
+            let (sdf, grad) = soft_union(&part_sdf, &part_grad, spec.options.union_k);
             outputs.push(FrameOutput {
                 part_sdf,
                 part_grad,

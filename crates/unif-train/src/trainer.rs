@@ -10,7 +10,6 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use glam::Vec3;
 use unif_core::init::{InitConfig, SplitMix64, init_model};
-use unif_core::model::ModelOptions;
 use unif_core::parts::section_normals;
 use unif_core::{PartTable, Skeleton, UnifModel};
 use unif_data::{SamplingConfig, ScanFrame, sample_training_points};
@@ -163,12 +162,10 @@ pub struct Trainer {
 fn spec_of(cfg: &TrainConfig, m: &UnifModel) -> NetSpec {
     NetSpec {
         parts: m.part_count(),
+        groups: crate::frame::padded_groups(&m.parts),
         sdf_arch: m.sdf.arch.clone(),
         projector_arch: m.projector.arch.clone(),
-        aps: cfg.model.aps,
-        pose_condition: cfg.model.pose_condition,
-        union_k: cfg.model.union_k,
-        weight_gradient: cfg.model.aps_weight_gradient,
+        options: cfg.model.options.clone(),
         weight_norm: cfg.model.weight_norm,
         fused: cfg.model.fused_mlp,
     }
@@ -186,12 +183,7 @@ impl Trainer {
             ..Default::default()
         };
         let mut template = init_model(data.skeleton.clone(), data.table.clone(), &init);
-        template.options = ModelOptions {
-            aps: cfg.model.aps,
-            pose_condition: cfg.model.pose_condition,
-            union_k: cfg.model.union_k,
-            aps_weight_gradient: cfg.model.aps_weight_gradient,
-        };
+        template.options = cfg.model.options.clone();
         let net = UnifNet::from_core(&template, cfg.model.weight_norm, &device);
         let optim = AdamConfig::new()
             .with_epsilon(cfg.schedule.adam_epsilon)

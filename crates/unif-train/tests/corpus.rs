@@ -3,7 +3,12 @@
 //! shipped `configs/demo.toml`), each with the error it must give; special
 //! files are refused. The other formats: `crates/unif-data/tests/corpus.rs`.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
+use unif_core::report::ErrorReport;
 
 use unif_train::checkpoint::{Checkpoint, NamedTensor};
 use unif_train::config::TrainConfig;
@@ -97,7 +102,7 @@ fn checkpoint_corpus() {
         match (Checkpoint::load(&p), want) {
             (Ok(_), None) => {}
             (Err(e), Some(w)) => {
-                let m = e.to_string();
+                let m = e.report();
                 assert!(m.contains(w) && m.contains(name), "{name}: {m}");
             }
             (r, w) => panic!("{name}: {:?} vs expected {w:?}", r.map(|c| c.epoch)),
@@ -214,7 +219,7 @@ fn train_config_corpus() {
         match (TrainConfig::load(&p), want) {
             (Ok(_), None) => {}
             (Err(e), Some(w)) => {
-                let m = e.to_string();
+                let m = e.report();
                 assert!(
                     m.contains(w) && m.contains(name),
                     "{name}: '{m}' lacks '{w}'"
@@ -225,7 +230,7 @@ fn train_config_corpus() {
         }
     }
     for (p, want) in special_paths(&dir, "toml") {
-        let m = TrainConfig::load(&p).unwrap_err().to_string();
+        let m = TrainConfig::load(&p).unwrap_err().report();
         assert!(m.contains(want) && m.contains(&*p.to_string_lossy()), "{m}");
     }
     // A config whose manifest is /dev/zero (or a symlink to it) is refused
@@ -241,7 +246,8 @@ fn train_config_corpus() {
         )
         .unwrap();
         let cfg = TrainConfig::load(&p).unwrap();
-        let e = format!("{:#}", unif_train::data::load(&cfg).err().expect("refused"));
+        let e =
+            unif_core::report::error_report(&unif_train::data::load(&cfg).err().expect("refused"));
         assert!(
             e.contains(&manifest) && e.contains("character device"),
             "{e}"

@@ -2,6 +2,10 @@
 //! the adapter or driver) stops at start with an error naming the device,
 //! never a panic, and before the run folder is written.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::process::Command;
 
 use unif_train::config::DeviceChoice;

@@ -2,57 +2,38 @@
 //! unif-core reference evaluator on random models, poses and points.
 //! Tolerances (f32): SDF 2e-5 m absolute, gradients 2e-4 absolute.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use burn::tensor::{Device, Tensor, TensorData};
 use glam::Vec3;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
-use unif_core::init::{InitConfig, init_model};
 use unif_core::parts::section_normals;
-use unif_core::{PartTable, Pose, Skeleton, UnifModel, WeightGradient};
+use unif_core::{Pose, UnifModel, WeightGradient};
 use unif_train::frame::{FrameConstants, FrameTensors};
 use unif_train::net::{FrameInput, NetSpec, UnifNet};
 
+/// The shared fixture (`unif_core::fixtures::model`) at width 32 with the
+/// paper's Softplus β = 100.
 fn random_model(seed: u64, weight_gradient: WeightGradient, aps: bool) -> UnifModel {
-    let s = Skeleton::smpl_mean();
-    let t = PartTable::smpl(&s).unwrap();
-    let mut m = init_model(
-        s,
-        t,
-        &InitConfig {
-            seed,
-            width: 32,
-            ..Default::default()
-        },
-    );
-    let mut rng = StdRng::seed_from_u64(seed);
-    for layer in m.sdf.layers.iter_mut().chain(m.projector.layers.iter_mut()) {
-        let s = 0.3 / (layer.in_dim as f32).sqrt();
-        layer
-            .weight
-            .iter_mut()
-            .for_each(|w| *w += rng.random_range(-s..s));
-        layer
-            .bias
-            .iter_mut()
-            .for_each(|b| *b += rng.random_range(-0.02..0.02));
-    }
-    for p in &mut m.pair_params {
-        p.alpha = rng.random_range(0.5..4.0);
-        p.beta = rng.random_range(-0.5..0.5);
-    }
-    m.options.aps_weight_gradient = weight_gradient;
-    m.options.aps = aps;
-    m
+    unif_core::fixtures::model(&unif_core::fixtures::ModelCase {
+        seed,
+        width: 32,
+        aps,
+        weight_gradient,
+        softplus_beta: 100.0,
+        ..Default::default()
+    })
 }
 
 fn spec(m: &UnifModel) -> NetSpec {
     NetSpec {
         parts: m.part_count(),
+        groups: unif_train::frame::padded_groups(&m.parts),
         sdf_arch: m.sdf.arch.clone(),
         projector_arch: m.projector.arch.clone(),
-        aps: m.options.aps,
-        pose_condition: m.options.pose_condition,
-        union_k: m.options.union_k,
-        weight_gradient: m.options.aps_weight_gradient,
+        options: m.options.clone(),
         weight_norm: true,
         fused: false,
     }
@@ -144,11 +125,11 @@ fn check(weight_gradient: WeightGradient, aps: bool, seed: u64) {
         let lf = to_vec(o.limit_sdf);
         let lg = to_vec(o.limit_grad);
         for n in 0..20 {
-            for k in 0..4 {
-                if c.limit_mask[n * 4 + k] == 0.0 {
+            for k in 0..c.groups {
+                if c.limit_mask[n * c.groups + k] == 0.0 {
                     continue;
                 }
-                let i = (n * 4 + k) * 3;
+                let i = (n * c.groups + k) * 3;
                 let mut input = c.limit_points[i..i + 3].to_vec();
                 input.extend_from_slice(&posed.latents[n]);
                 let tang: Vec<Vec<f32>> = (0..3)
@@ -159,7 +140,7 @@ fn check(weight_gradient: WeightGradient, aps: bool, seed: u64) {
                     })
                     .collect();
                 let (v, t) = m.sdf.forward(n, &input, &tang);
-                worst_f = worst_f.max((lf[n * 4 + k] - v[0]).abs());
+                worst_f = worst_f.max((lf[n * c.groups + k] - v[0]).abs());
                 for d in 0..3 {
                     worst_g = worst_g.max((lg[i + d] - t[d][0]).abs());
                 }

@@ -2,6 +2,10 @@
 //! and trained model), the loss falls, a killed run resumes exactly, a
 //! non-finite loss stops the run with a clear error.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use burn::tensor::{Device, Tensor, TensorData};
 use glam::Vec3;
 use unif_core::{PartTable, Skeleton};

@@ -8,6 +8,10 @@
 //! --test wgpu`. Without a wgpu adapter the tests fail under `CI=true` and
 //! otherwise say on the terminal that they were skipped.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::io::Write;
 
 use burn::tensor::Device;

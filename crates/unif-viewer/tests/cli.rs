@@ -2,6 +2,10 @@
 //! usage and exits 0; a bad option is one line on stderr naming the flag,
 //! exit status 2, before anything opens.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::process::Command;
 
 fn viewer(args: &[&str]) -> std::process::Output {

@@ -3,6 +3,10 @@
 //! the model, reset restores the rest pose, clicking a joint in the view
 //! selects it, the timeline plays a motion, the mesh follows and exports.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::path::PathBuf;
 use std::time::Duration;
 

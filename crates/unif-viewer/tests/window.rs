@@ -8,6 +8,10 @@
 //! a copy of the picture (how `docs/unif-viewer.png` is made).
 //! Skips (loudly) where `xvfb-run` is not installed.
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -19,7 +23,10 @@ const SELECTED: [u8; 3] = [255, 140, 0];
 #[test]
 fn the_window_under_xvfb_shows_the_posed_avatar() {
     if Command::new("xvfb-run").arg("--help").output().is_err() {
-        eprintln!("SKIPPED: xvfb-run is not installed (apt-get install xvfb); no window test");
+        unif_core::fixtures::unavailable(
+            "the_window_under_xvfb_shows_the_posed_avatar",
+            "xvfb-run is not installed (apt-get install xvfb)",
+        );
         return;
     }
     let dir = std::env::temp_dir().join("unif-viewer-window-test");

@@ -13,6 +13,9 @@
 //! `CI=true`, where that is a failure. Screenshots go to
 //! `$UNIF_WEB_SCREENSHOTS` (default: this crate's test temp folder).
 
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
 #![cfg(not(target_arch = "wasm32"))]
 
 use std::net::TcpStream;
@@ -28,16 +31,9 @@ use tungstenite::{Message, WebSocket};
 const BACKGROUND: [u8; 3] = [238, 240, 244];
 const VIEWPORT: (u32, u32) = (1200, 760);
 
-fn in_ci() -> bool {
-    std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
-}
-
-/// Skips (or fails under CI) with a reason.
+/// Skips (or fails under CI) with a reason, visibly.
 fn unavailable(why: &str) {
-    if in_ci() {
-        panic!("{why}");
-    }
-    eprintln!("SKIPPED: {why}");
+    unif_core::fixtures::unavailable("the headless-Chromium test", why);
 }
 
 fn workspace_root() -> PathBuf {

@@ -3,6 +3,10 @@
 //! and header floods are refused, many connections at once are served or
 //! told 503, symlinks out of the folder are refused, names are
 //! percent-decoded, and `--help` prints usage.
+
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
 #![cfg(not(target_arch = "wasm32"))]
 
 use std::io::{Read, Write};

@@ -216,7 +216,7 @@ impl BodyModel {
             .iter()
             .map(|part| (part.shape.sdf(p), part.bone))
             .min_by(|a, b| a.0.total_cmp(&b.0))
-            .unwrap()
+            .expect("a body has parts")
             .1
     }
 
@@ -329,7 +329,7 @@ impl BodyModel {
         self.components(p)
             .into_iter()
             .min_by(|a, b| a.0.total_cmp(&b.0))
-            .unwrap()
+            .expect("a body has components")
             .1
     }
 }

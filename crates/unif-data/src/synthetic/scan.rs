@@ -186,9 +186,9 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
         let r2 = cfg.hole_radius_m * cfg.hole_radius_m;
         let keep: Vec<bool> = pts.iter().map(|p| (*p - c).length_squared() > r2).collect();
         let mut k = keep.iter();
-        pts.retain(|_| *k.next().unwrap());
+        pts.retain(|_| *k.next().expect("one flag per point"));
         let mut k = keep.iter();
-        nrm.retain(|_| *k.next().unwrap());
+        nrm.retain(|_| *k.next().expect("one flag per normal"));
     }
     // Subsample to the target count (uniformly, seeded).
     if cfg.points > 0 && pts.len() > cfg.points {

@@ -58,7 +58,11 @@ fn main() -> Result<()> {
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
         .init();
-    unif_train::runtime::init_cpu_runtime();
+    // FTZ/DAZ as in training (the training binary's opt-in).
+    unif_train::runtime::with_flushed_subnormals(|| bench(args))
+}
+
+fn bench(args: Args) -> Result<()> {
     let opened = device::open(args.device)?;
     println!("device {}", opened.description);
     if args.probe {

@@ -188,6 +188,8 @@ fn report(e: &anyhow::Error) -> String {
     unif_core::report::error_report(e.as_ref())
 }
 
+// Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
+#[allow(unsafe_code)]
 fn main() -> ExitCode {
     // SAFETY: first thing in main, before any thread exists.
     unsafe { unif_gpu::runtime_dir::ensure_xdg_runtime_dir() };
