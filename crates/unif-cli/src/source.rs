@@ -184,10 +184,10 @@ fn json_format(path: &Path) -> Result<Option<String>, DataError> {
         path: path.into(),
         source: e,
     })?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::Malformed {
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::Parse {
         path: path.into(),
         format: "json",
-        message: e.to_string(),
+        source: Box::new(e),
     })?;
     Ok(v.get("format").and_then(|f| f.as_str()).map(str::to_string))
 }

@@ -14,6 +14,13 @@ pub enum DataError {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
+    #[error("{path}: array '{name}' cannot be read")]
+    NpzArray {
+        path: PathBuf,
+        name: String,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

@@ -27,6 +27,11 @@ fn convert<R: std::io::Read>(
     use npyz::{DType, TypeChar};
     let order = npy.order();
     let bad = |m: String| DataError::malformed(path, "npz", format!("array '{name}': {m}"));
+    let unreadable = |e: std::io::Error| DataError::NpzArray {
+        path: path.to_path_buf(),
+        name: name.to_string(),
+        source: e,
+    };
     let shape: Vec<usize> = npy
         .shape()
         .iter()
@@ -51,34 +56,34 @@ fn convert<R: std::io::Read>(
         }
     }
     let data: Vec<f64> = match (ts.type_char(), size) {
-        (TypeChar::Float, 8) => npy.into_vec::<f64>().map_err(|e| bad(e.to_string()))?,
+        (TypeChar::Float, 8) => npy.into_vec::<f64>().map_err(unreadable)?,
         (TypeChar::Float, 4) => npy
             .into_vec::<f32>()
-            .map_err(|e| bad(e.to_string()))?
+            .map_err(unreadable)?
             .into_iter()
             .map(f64::from)
             .collect(),
         (TypeChar::Int, 8) => npy
             .into_vec::<i64>()
-            .map_err(|e| bad(e.to_string()))?
+            .map_err(unreadable)?
             .into_iter()
             .map(|x| x as f64)
             .collect(),
         (TypeChar::Int, 4) => npy
             .into_vec::<i32>()
-            .map_err(|e| bad(e.to_string()))?
+            .map_err(unreadable)?
             .into_iter()
             .map(f64::from)
             .collect(),
         (TypeChar::Uint, 8) => npy
             .into_vec::<u64>()
-            .map_err(|e| bad(e.to_string()))?
+            .map_err(unreadable)?
             .into_iter()
             .map(|x| x as f64)
             .collect(),
         (TypeChar::Uint, 4) => npy
             .into_vec::<u32>()
-            .map_err(|e| bad(e.to_string()))?
+            .map_err(unreadable)?
             .into_iter()
             .map(f64::from)
             .collect(),

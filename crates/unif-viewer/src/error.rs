@@ -26,6 +26,12 @@ pub enum ViewerError {
     Mesh(#[from] unif_mesh::MeshError),
     #[error("{path}: {message}")]
     Export { path: PathBuf, message: String },
+    #[error("{path}: writing the picture")]
+    Image {
+        path: PathBuf,
+        #[source]
+        source: image::ImageError,
+    },
 }
 
 impl ViewerError {

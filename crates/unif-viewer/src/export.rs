@@ -49,9 +49,9 @@ pub fn write_screenshot(image: &egui::ColorImage, path: &Path) -> Result<(), Vie
         *px = image::Rgb([c.r(), c.g(), c.b()]);
     }
     rgb.save_with_format(path, image::ImageFormat::Png)
-        .map_err(|e| ViewerError::Export {
+        .map_err(|source| ViewerError::Image {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            source,
         })
 }
 
