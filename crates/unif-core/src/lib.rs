@@ -17,6 +17,7 @@
 
 pub mod aps;
 pub mod condition;
+pub mod fast_math;
 pub mod init;
 pub mod mlp;
 pub mod model;

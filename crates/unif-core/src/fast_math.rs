@@ -1,0 +1,264 @@
+//! Branch-free f32 exp / log1p / softplus / sigmoid for the hot loops of the
+//! part MLPs (training kernel, CPU field), written so that a loop over them
+//! vectorises: no calls into libm, selects instead of branches, and every
+//! division by β hoistable (`* (1/β)`).
+//!
+//! Two flavours with the same semantics and the same error bound:
+//! - the functions at the top level use plain multiply + add: portable,
+//!   vectorise on every target (SSE2, wasm simd128, NEON);
+//! - [`fma`] uses fused multiply-add (`f32::mul_add`): for code compiled
+//!   with FMA enabled (x86-64 `target_feature(enable = "fma")`, aarch64),
+//!   where `mul_add` is one instruction. Elsewhere `mul_add` is a libm call:
+//!   do not use [`fma`] there.
+//!
+//! Error bounds, tested against f64 over the ranges the kernels use
+//! (`tests::error_bounds_against_f64`):
+//! - [`exp_neg`]: e^x for x ≤ 0, relative error ≤ [`EXP_REL_ERR`] for
+//!   x ∈ [−87, 0]; below −87 it returns e^−87 ≈ 1.6·10⁻³⁸ (absolute error
+//!   < 2·10⁻³⁸: f32's normal range ends there);
+//! - [`ln_1p_unit`]: ln(1 + e) for e ∈ [0, 1], relative error ≤ [`LN1P_REL_ERR`];
+//! - [`softplus`]: `ln(1 + e^(βy))/β`, relative error ≤ [`SOFTPLUS_REL_ERR`]
+//!   for |βy| ≤ 87 (absolute < 2·10⁻³⁸/β below);
+//! - [`sigmoid`]: `1/(1 + e^(−x))`, relative error ≤ [`SIGMOID_REL_ERR`] for
+//!   |x| ≤ 87 (absolute < 2·10⁻³⁸ below);
+//! - [`softplus_sigmoid`]: both of the above, `σ(βy)` being softplus' slope,
+//!   from one exponential and one division.
+//!
+//! NaN in gives NaN out (a diverging run is not hidden).
+
+/// Relative error bound of [`exp_neg`] on [−87, 0].
+pub const EXP_REL_ERR: f32 = 3.0e-7;
+/// Relative error bound of [`ln_1p_unit`] on [0, 1].
+pub const LN1P_REL_ERR: f32 = 3.0e-7;
+/// Relative error bound of [`softplus`] (and of the first value of
+/// [`softplus_sigmoid`]).
+pub const SOFTPLUS_REL_ERR: f32 = 5.0e-7;
+/// Relative error bound of [`sigmoid`] (and of the second value of
+/// [`softplus_sigmoid`]).
+pub const SIGMOID_REL_ERR: f32 = 4.0e-7;
+
+const LOG2E: f32 = std::f32::consts::LOG2_E;
+// ln 2 split so that n·LN2_HI is exact for |n| < 2⁹.
+const LN2_HI: f32 = 0.693_145_75;
+const LN2_LO: f32 = 1.428_606_8e-6;
+// 1.5·2²³: adding it rounds to the nearest integer, kept in the low mantissa bits.
+const MAGIC: f32 = 12_582_912.0;
+
+macro_rules! kernels {
+    ($madd:path) => {
+        /// e^x for x ≤ 0 (clamped at −87): x = n·ln2 + r, |r| ≤ ln2/2, e^r
+        /// by a degree-6 Taylor polynomial, 2ⁿ from the exponent bits.
+        #[inline(always)]
+        pub fn exp_neg(x: f32) -> f32 {
+            // A select, not `max`, so that NaN stays NaN.
+            let x = if x < -87.0 { -87.0 } else { x };
+            let t = $madd(x, LOG2E, MAGIC);
+            let n = t - MAGIC;
+            let r = $madd(n, -LN2_HI, x);
+            let r = $madd(n, -LN2_LO, r);
+            let mut p: f32 = 1.0 / 720.0;
+            p = $madd(p, r, 1.0 / 120.0);
+            p = $madd(p, r, 1.0 / 24.0);
+            p = $madd(p, r, 1.0 / 6.0);
+            p = $madd(p, r, 0.5);
+            p = $madd(p, r, 1.0);
+            p = $madd(p, r, 1.0);
+            // n ∈ [−126, 0] here, so the biased exponent is ≥ 1.
+            let k = t.to_bits() as i32 - MAGIC.to_bits() as i32;
+            p * f32::from_bits(((k + 127) << 23) as u32)
+        }
+
+        /// ln(1 + e) for e ∈ [0, 1] without forming 1 + e: 2·atanh(s),
+        /// s = e/(2 + e) ≤ 1/3, series to s¹³.
+        #[inline(always)]
+        pub fn ln_1p_unit(e: f32) -> f32 {
+            atanh_series(e / (2.0 + e))
+        }
+
+        #[inline(always)]
+        fn atanh_series(s: f32) -> f32 {
+            let s2 = s * s;
+            let mut p: f32 = 1.0 / 13.0;
+            p = $madd(p, s2, 1.0 / 11.0);
+            p = $madd(p, s2, 1.0 / 9.0);
+            p = $madd(p, s2, 1.0 / 7.0);
+            p = $madd(p, s2, 1.0 / 5.0);
+            p = $madd(p, s2, 1.0 / 3.0);
+            p = $madd(p, s2, 1.0);
+            2.0 * s * p
+        }
+
+        /// Softplus_β(y) = ln(1 + e^(βy))/β = max(y, 0) + ln(1 + e^(−|βy|))/β.
+        #[inline(always)]
+        pub fn softplus(y: f32, beta: f32) -> f32 {
+            let e = exp_neg(-(beta * y).abs());
+            $madd(ln_1p_unit(e), 1.0 / beta, relu(y))
+        }
+
+        /// σ(x) = 1/(1 + e^(−x)), from e = e^(−|x|): 1/(1+e) or e/(1+e).
+        #[inline(always)]
+        pub fn sigmoid(x: f32) -> f32 {
+            let e = exp_neg(-x.abs());
+            let inv = 1.0 / (1.0 + e);
+            if x >= 0.0 { inv } else { e * inv }
+        }
+
+        /// (Softplus_β(y), σ(βy)) from one exponential and one division:
+        /// with e = e^(−|βy|) and d = 1/((1 + e)(2 + e)), 1/(1+e) = (2+e)·d
+        /// and e/(2+e) = e(1+e)·d.
+        #[inline(always)]
+        pub fn softplus_sigmoid(y: f32, beta: f32) -> (f32, f32) {
+            let by = beta * y;
+            let e = exp_neg(-by.abs());
+            let one_e = 1.0 + e;
+            let two_e = 2.0 + e;
+            let d = 1.0 / (one_e * two_e);
+            let inv = two_e * d;
+            let s = (e * one_e) * d;
+            let sp = $madd(atanh_series(s), 1.0 / beta, relu(y));
+            (sp, if by >= 0.0 { inv } else { e * inv })
+        }
+    };
+}
+
+/// max(y, 0) keeping NaN.
+#[inline(always)]
+fn relu(y: f32) -> f32 {
+    if y < 0.0 { 0.0 } else { y }
+}
+
+#[inline(always)]
+fn madd_plain(a: f32, b: f32, c: f32) -> f32 {
+    a * b + c
+}
+
+kernels!(madd_plain);
+
+/// The same functions with fused multiply-add; only for code compiled with
+/// FMA (see the module documentation).
+pub mod fma {
+    use super::{LN2_HI, LN2_LO, LOG2E, MAGIC, relu};
+
+    #[inline(always)]
+    fn madd_fused(a: f32, b: f32, c: f32) -> f32 {
+        a.mul_add(b, c)
+    }
+
+    kernels!(madd_fused);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Softplus of the f32 product βy (both sides round it the same way: the
+    /// bound is the approximation's, not the argument's rounding, which
+    /// alone is |βy|·2⁻²⁴ relative for negative βy).
+    fn softplus64(y: f32, beta: f32) -> f64 {
+        let by = (beta * y) as f64;
+        (by.max(0.0) + (-by.abs()).exp().ln_1p()) / beta as f64
+    }
+
+    fn sigmoid64(x: f64) -> f64 {
+        if x >= 0.0 {
+            1.0 / (1.0 + (-x).exp())
+        } else {
+            let e = x.exp();
+            e / (1.0 + e)
+        }
+    }
+
+    /// Largest relative error of `got` against `want` over the samples.
+    fn worst(samples: impl Iterator<Item = (f32, f64)>) -> f64 {
+        samples.fold(0.0, |m, (got, want)| {
+            m.max((got as f64 - want).abs() / want.abs().max(1e-37))
+        })
+    }
+
+    type Fns = (
+        fn(f32) -> f32,
+        fn(f32) -> f32,
+        fn(f32, f32) -> f32,
+        fn(f32) -> f32,
+        fn(f32, f32) -> (f32, f32),
+    );
+
+    fn check(name: &str, (exp, ln1p, sp, sig, spsig): Fns) {
+        // exp on [−87, 0] (the kernels' argument is −|βy|), 10⁶ samples.
+        let n = 1_000_000;
+        let e = worst((0..=n).map(|k| {
+            let x = -87.0 * k as f32 / n as f32;
+            (exp(x), (x as f64).exp())
+        }));
+        let l = worst((0..=n).map(|k| {
+            let v = k as f32 / n as f32;
+            (ln1p(v), (v as f64).ln_1p())
+        }));
+        // Softplus(β) for the β the models use (1, 10, 100) over βy ∈ [−86.9, 86.9],
+        // and σ(x) over the same range.
+        let (mut s, mut g, mut s2, mut g2) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for beta in [1.0f32, 10.0, 100.0] {
+            for k in -86_900..=86_900 {
+                let y = k as f32 * 1e-3 / beta;
+                let want = softplus64(y, beta);
+                let want_s = sigmoid64((beta * y) as f64);
+                let rel = |a: f32, w: f64| (a as f64 - w).abs() / w.max(1e-37);
+                s = s.max(rel(sp(y, beta), want));
+                g = g.max(rel(sig(beta * y), want_s));
+                let (a, b) = spsig(y, beta);
+                s2 = s2.max(rel(a, want));
+                g2 = g2.max(rel(b, want_s));
+            }
+        }
+        println!(
+            "{name}: exp {e:.2e}, ln1p {l:.2e}, softplus {s:.2e} / {s2:.2e}, sigmoid {g:.2e} / {g2:.2e} (relative)"
+        );
+        assert!(e <= EXP_REL_ERR as f64, "{name} exp_neg: {e:e}");
+        assert!(l <= LN1P_REL_ERR as f64, "{name} ln_1p_unit: {l:e}");
+        assert!(
+            s.max(s2) <= SOFTPLUS_REL_ERR as f64,
+            "{name} softplus: {s:e} {s2:e}"
+        );
+        assert!(
+            g.max(g2) <= SIGMOID_REL_ERR as f64,
+            "{name} sigmoid: {g:e} {g2:e}"
+        );
+        // A test that cannot fail is a defect: the approximations are not exact.
+        assert!(e > 0.0 && l > 0.0, "{name}: compared with itself?");
+    }
+
+    #[test]
+    fn error_bounds_against_f64() {
+        check(
+            "plain",
+            (exp_neg, ln_1p_unit, softplus, sigmoid, softplus_sigmoid),
+        );
+        check(
+            "fma",
+            (
+                fma::exp_neg,
+                fma::ln_1p_unit,
+                fma::softplus,
+                fma::sigmoid,
+                fma::softplus_sigmoid,
+            ),
+        );
+    }
+
+    #[test]
+    fn limits() {
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(-200.0), exp_neg(-87.0));
+        assert!(exp_neg(-87.0) < 2e-38);
+        assert_eq!(sigmoid(0.0), 0.5);
+        assert_eq!(softplus(50.0, 100.0), 50.0);
+        assert!(softplus(-1.0, 100.0) < 1e-37);
+        assert!(exp_neg(f32::NEG_INFINITY) < 2e-38);
+        for f in [exp_neg, ln_1p_unit, sigmoid, fma::exp_neg, fma::sigmoid] {
+            assert!(f(f32::NAN).is_nan());
+        }
+        assert!(softplus(f32::NAN, 100.0).is_nan());
+        let (a, b) = softplus_sigmoid(f32::NAN, 100.0);
+        assert!(a.is_nan() && b.is_nan());
+    }
+}
