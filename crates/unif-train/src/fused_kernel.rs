@@ -1,6 +1,6 @@
 //! CPU kernels of the fused part-MLP op: value and input-gradient forward,
 //! and the hand-derived backward of both (a second-order pass written out),
-//! so training needs no double backward and no per-op temporaries.
+//! so training needs no double backward.
 //!
 //! Per part and row: `a_0 = x` (input I), layer l: `in_l = a_l` (or
 //! `cat(a_l, x)/√2` at the skip layer), `y_l = in_l W_l + b_l`,
@@ -8,8 +8,27 @@
 //! `g = ∂f/∂x[0..3]` comes from a reverse sweep `e_l = δ_l W_lᵀ`,
 //! `δ_{l−1} = e_l^a ⊙ σ(β y_{l−1})`. Weights of a part are packed as
 //! `θ = [W_0 (in×out, row-major), b_0, W_1, b_1, …]`.
+//!
+//! Three code paths ([`SimdPath`]), the best the CPU supports chosen at run
+//! time ([`simd_path`], overridable with [`force_simd_path`]):
+//! - `portable`: the `gemm` crate's matmul and plain loops with
+//!   [`unif_core::fast_math`] (any CPU; the reference of the other two);
+//! - `avx2` (AVX2 + FMA) and `avx512` (AVX-512F): this file's
+//!   register-tiled matmul micro-kernels (6 rows × 16 / 64 columns) and the
+//!   same loops compiled for that instruction set, with fused multiply-add.
+//!
+//! Rows go through in blocks of [`BLOCK_ROWS`]; every buffer a block needs
+//! (all layers' inputs, σ, δ, e, the backward's adjoints and the transposed
+//! weights) lives in one [`Workspace`] allocated once per part and call: the
+//! block and layer loops allocate nothing. The backward recomputes the
+//! block's forward (keeping a whole batch's activations would take about
+//! 9 KiB a row, 10 GiB at the paper batch).
+
+use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
+use std::time::Instant;
 
 use rayon::prelude::*;
+use unif_core::fast_math;
 
 /// Shape of the packed network.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,6 +46,7 @@ impl PackedArch {
     pub fn packed_len(&self) -> usize {
         self.dims.iter().map(|(i, o)| i * o + o).sum()
     }
+    /// Offset of every layer's `W` in θ (its `b` follows it).
     fn offsets(&self) -> Vec<usize> {
         let mut at = 0;
         self.dims
@@ -38,87 +58,178 @@ impl PackedArch {
             })
             .collect()
     }
+    /// Floating-point operations of the matrix products (2 per
+    /// multiply-add) of [`forward`] and of [`backward`] for `rows` rows of
+    /// one part: the forward is 2 products a layer (value, reverse sweep),
+    /// the backward recomputes it and adds 4 a layer.
+    pub fn matmul_flops(&self, rows: usize) -> (u64, u64) {
+        let per_row: u64 = self.dims.iter().map(|&(i, o)| 2 * (i * o) as u64).sum();
+        let last = self.dims.last().map_or(0, |&(i, o)| 2 * (i * o) as u64);
+        // Forward: every layer's value product and reverse-sweep product.
+        let fwd = 2 * per_row * rows as u64;
+        // Backward: the forward again, ē-sweep (W̄ and δ̄, no δ̄ at the last
+        // layer), value backprop (W̄ and the input adjoint).
+        let bwd = fwd + (2 * per_row - last) * rows as u64 + 2 * per_row * rows as u64;
+        (fwd, bwd)
+    }
 }
 
-/// Rows processed together (all buffers of a block stay in L1/L2).
-const BLOCK: usize = 256;
+/// Rows processed together: a block's buffers (about 3000 floats a row at
+/// width 64) stay in a core's L2.
+pub const BLOCK_ROWS: usize = 128;
 const INV_SQRT2: f32 = std::f32::consts::FRAC_1_SQRT_2;
 
-/// e^x for x ≤ 0 (x < −87 gives 0), branch-free so loops vectorise:
-/// x = n·ln2 + r, |r| ≤ ln2/2, e^r by a degree-6 polynomial (rel. err. < 2e-7).
-#[inline(always)]
-fn exp_neg(x: f32) -> f32 {
-    let x = x.max(-87.0);
-    let n = (x * std::f32::consts::LOG2_E + 0.5).floor();
-    let r = n.mul_add(-0.693_145_75, x);
-    let r = n.mul_add(-1.428_606_8e-6, r);
-    let mut p: f32 = 1.0 / 720.0;
-    p = p.mul_add(r, 1.0 / 120.0);
-    p = p.mul_add(r, 1.0 / 24.0);
-    p = p.mul_add(r, 1.0 / 6.0);
-    p = p.mul_add(r, 0.5);
-    p = p.mul_add(r, 1.0);
-    p = p.mul_add(r, 1.0);
-    p * f32::from_bits(((n as i32 + 127).max(0) as u32) << 23)
+/// The kernel's instruction-set paths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SimdPath {
+    Portable,
+    Avx2Fma,
+    Avx512,
 }
 
-/// ln(1 + e) for e in [0, 1] via t = e/(2 + e): 2·atanh(t) series to t¹³.
-#[inline(always)]
-fn ln_1p_unit(e: f32) -> f32 {
-    let t = e / (2.0 + e);
-    let t2 = t * t;
-    let mut p: f32 = 1.0 / 13.0;
-    p = p.mul_add(t2, 1.0 / 11.0);
-    p = p.mul_add(t2, 1.0 / 9.0);
-    p = p.mul_add(t2, 1.0 / 7.0);
-    p = p.mul_add(t2, 1.0 / 5.0);
-    p = p.mul_add(t2, 1.0 / 3.0);
-    p = p.mul_add(t2, 1.0);
-    2.0 * t * p
-}
+impl SimdPath {
+    /// Every path, slowest first.
+    pub const ALL: [SimdPath; 3] = [SimdPath::Portable, SimdPath::Avx2Fma, SimdPath::Avx512];
 
-/// Softplus_β(y) and σ(βy) from one exponential: with `e = exp(−|βy|)`,
-/// `softplus = max(y, 0) + ln(1 + e)/β` and `σ = 1/(1+e)` or `e/(1+e)`.
-#[inline(always)]
-fn softplus_sigmoid(y: f32, beta: f32) -> (f32, f32) {
-    let by = beta * y;
-    let e = exp_neg(-by.abs());
-    let inv = 1.0 / (1.0 + e);
-    let sp = y.max(0.0) + ln_1p_unit(e) / beta;
-    (sp, if by >= 0.0 { inv } else { e * inv })
-}
+    /// Name used by `--simd` and in reports: `portable`, `avx2`, `avx512`.
+    pub fn name(self) -> &'static str {
+        match self {
+            SimdPath::Portable => "portable",
+            SimdPath::Avx2Fma => "avx2",
+            SimdPath::Avx512 => "avx512",
+        }
+    }
 
-#[cfg(test)]
-#[inline(always)]
-fn softplus(y: f32, beta: f32) -> f32 {
-    let by = beta * y;
-    if by > 20.0 {
-        y
-    } else if by < -20.0 {
-        // e^(βy)/β underflows to 0 long before it matters; no subnormals.
-        if by < -80.0 { 0.0 } else { by.exp() / beta }
-    } else {
-        by.exp().ln_1p() / beta
+    pub fn parse(s: &str) -> Option<SimdPath> {
+        SimdPath::ALL.into_iter().find(|p| p.name() == s)
+    }
+
+    /// CPU features the path needs.
+    pub fn needs(self) -> &'static str {
+        match self {
+            SimdPath::Portable => "nothing",
+            SimdPath::Avx2Fma => "x86-64 with AVX2 and FMA",
+            SimdPath::Avx512 => "x86-64 with AVX-512F, AVX2 and FMA",
+        }
+    }
+
+    /// Whether this CPU (and OS) can run the path.
+    pub fn is_supported(self) -> bool {
+        match self {
+            SimdPath::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            SimdPath::Avx2Fma => {
+                std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+            }
+            #[cfg(target_arch = "x86_64")]
+            SimdPath::Avx512 => {
+                SimdPath::Avx2Fma.is_supported() && std::is_x86_feature_detected!("avx512f")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The fastest supported path.
+    pub fn detected() -> SimdPath {
+        SimdPath::ALL
+            .into_iter()
+            .rev()
+            .find(|p| p.is_supported())
+            .unwrap_or(SimdPath::Portable)
+    }
+
+    /// Supported paths, slowest first.
+    pub fn supported() -> Vec<SimdPath> {
+        SimdPath::ALL
+            .into_iter()
+            .filter(|p| p.is_supported())
+            .collect()
     }
 }
 
-#[cfg(test)]
-#[inline(always)]
-fn sigmoid(x: f32) -> f32 {
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else if x < -80.0 {
-        0.0
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
+impl std::fmt::Display for SimdPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
+}
+
+/// A forced path this CPU cannot run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the fused kernel's '{path}' path needs {needs}, which this CPU does not have; supported here: {supported}"
+)]
+pub struct UnsupportedPath {
+    pub path: SimdPath,
+    needs: &'static str,
+    supported: String,
+}
+
+/// 0: automatic, else 1 + index in [`SimdPath::ALL`].
+static FORCED: AtomicU8 = AtomicU8::new(0);
+
+/// Makes [`forward`] and [`backward`] use `path` (`None`: the detected best)
+/// for the rest of the process; refuses a path the CPU cannot run.
+pub fn force_simd_path(path: Option<SimdPath>) -> Result<(), UnsupportedPath> {
+    let code = match path {
+        None => 0,
+        Some(p) if p.is_supported() => 1 + SimdPath::ALL.iter().position(|&q| q == p).unwrap_or(0),
+        Some(p) => {
+            return Err(UnsupportedPath {
+                path: p,
+                needs: p.needs(),
+                supported: SimdPath::supported()
+                    .iter()
+                    .map(|p| p.name())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            });
+        }
+    };
+    FORCED.store(code as u8, Ordering::Relaxed);
+    Ok(())
+}
+
+/// The path [`forward`] and [`backward`] use.
+pub fn simd_path() -> SimdPath {
+    match FORCED.load(Ordering::Relaxed) {
+        0 => SimdPath::detected(),
+        k => SimdPath::ALL[(k as usize - 1).min(2)],
+    }
+}
+
+static MATMUL_FLOPS: AtomicU64 = AtomicU64::new(0);
+static FORWARD_NS: AtomicU64 = AtomicU64::new(0);
+static BACKWARD_NS: AtomicU64 = AtomicU64::new(0);
+
+/// Totals over every [`forward`] / [`backward`] call since the last
+/// [`reset_kernel_stats`] (all threads).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct KernelStats {
+    /// Floating-point operations of the matrix products actually issued.
+    pub matmul_flops: u64,
+    /// Wall time inside [`forward`] and inside [`backward`].
+    pub forward_seconds: f64,
+    pub backward_seconds: f64,
+}
+
+pub fn kernel_stats() -> KernelStats {
+    KernelStats {
+        matmul_flops: MATMUL_FLOPS.load(Ordering::Relaxed),
+        forward_seconds: FORWARD_NS.load(Ordering::Relaxed) as f64 * 1e-9,
+        backward_seconds: BACKWARD_NS.load(Ordering::Relaxed) as f64 * 1e-9,
+    }
+}
+
+pub fn reset_kernel_stats() {
+    MATMUL_FLOPS.store(0, Ordering::Relaxed);
+    FORWARD_NS.store(0, Ordering::Relaxed);
+    BACKWARD_NS.store(0, Ordering::Relaxed);
 }
 
 /// `dst[m×n] (+)= lhs[m×k] · rhs[k×n]` with (row, column) strides, through
 /// the `gemm` crate (the CPU matmul burn's Flex backend uses), single-threaded
 /// (the caller parallelises over parts).
-#[allow(clippy::too_many_arguments)]
 fn gemm_f32(
     (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
@@ -178,144 +289,715 @@ fn gemm_f32(
     }
 }
 
-/// `out[r][o] += Σ_i a[r][i] w[i][o]` for `rows` rows.
-#[inline(always)]
-fn matmul(a: &[f32], w: &[f32], out: &mut [f32], rows: usize, i_dim: usize, o_dim: usize) {
-    gemm_f32(
-        (rows, o_dim, i_dim),
-        out,
-        (o_dim, 1),
-        true,
-        a,
-        (i_dim, 1),
-        w,
-        (o_dim, 1),
+/// Largest index a strided `rows × cols` operand touches, plus one.
+fn extent(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
+    (rows - 1) * rs + (cols - 1) * cs + 1
+}
+
+/// Checks a [`Isa::gemm`] call's operands against their slices.
+fn check_gemm(
+    (m, n, k): (usize, usize, usize),
+    dst: &[f32],
+    drs: usize,
+    lhs: &[f32],
+    (lrs, lcs): (usize, usize),
+    rhs: &[f32],
+    rrs: usize,
+) {
+    assert!(extent(m, n, drs, 1) <= dst.len(), "gemm dst out of bounds");
+    if k > 0 {
+        assert!(
+            extent(m, k, lrs, lcs) <= lhs.len(),
+            "gemm lhs out of bounds"
+        );
+        assert!(extent(k, n, rrs, 1) <= rhs.len(), "gemm rhs out of bounds");
+    }
+}
+
+/// What differs between the paths: the matmul and the activation's
+/// arithmetic (plain or fused multiply-add).
+trait Isa: Copy {
+    /// `dst[m×n] (+)= lhs[m×k] · rhs[k×n]` (`accumulate`: add to dst);
+    /// dst and rhs rows are contiguous with row strides `drs`, `rrs`; lhs
+    /// element (i, p) is `lhs[i·lrs + p·lcs]`.
+    fn gemm(
+        self,
+        mnk: (usize, usize, usize),
+        dst: &mut [f32],
+        drs: usize,
+        accumulate: bool,
+        lhs: &[f32],
+        lstrides: (usize, usize),
+        rhs: &[f32],
+        rrs: usize,
     );
+    fn softplus_sigmoid(self, y: f32, beta: f32) -> (f32, f32);
+    /// a·b + c.
+    fn madd(self, a: f32, b: f32, c: f32) -> f32;
 }
 
-/// `out[r][i] = Σ_o b[r][o] w[i][o]` (times Wᵀ).
+#[derive(Clone, Copy)]
+struct Portable;
+
+impl Isa for Portable {
+    #[inline(always)]
+    fn gemm(
+        self,
+        (m, n, k): (usize, usize, usize),
+        dst: &mut [f32],
+        drs: usize,
+        accumulate: bool,
+        lhs: &[f32],
+        lstrides: (usize, usize),
+        rhs: &[f32],
+        rrs: usize,
+    ) {
+        if m == 0 || n == 0 {
+            return;
+        }
+        gemm_f32(
+            (m, n, k),
+            dst,
+            (drs, 1),
+            accumulate,
+            lhs,
+            lstrides,
+            rhs,
+            (rrs, 1),
+        );
+    }
+    #[inline(always)]
+    fn softplus_sigmoid(self, y: f32, beta: f32) -> (f32, f32) {
+        fast_math::softplus_sigmoid(y, beta)
+    }
+    #[inline(always)]
+    fn madd(self, a: f32, b: f32, c: f32) -> f32 {
+        a * b + c
+    }
+}
+
+/// `dst[i] (+)= Σ_p lhs[i·lrs + p] · rhs[p]`: the n = 1 products (the output
+/// layer), as dot products over contiguous rows in 16 lanes.
 #[inline(always)]
-fn matmul_t(b: &[f32], w: &[f32], out: &mut [f32], rows: usize, i_dim: usize, o_dim: usize) {
-    gemm_f32(
-        (rows, i_dim, o_dim),
-        out,
-        (i_dim, 1),
-        false,
-        b,
-        (o_dim, 1),
-        w,
-        (1, o_dim),
-    );
+fn dot_rows(
+    m: usize,
+    k: usize,
+    dst: &mut [f32],
+    drs: usize,
+    accumulate: bool,
+    lhs: &[f32],
+    lrs: usize,
+    rhs: &[f32],
+) {
+    for i in 0..m {
+        let row = &lhs[i * lrs..i * lrs + k];
+        let mut acc = [0.0f32; 16];
+        let mut rc = row.chunks_exact(16);
+        let mut wc = rhs[..k].chunks_exact(16);
+        for (a, w) in (&mut rc).zip(&mut wc) {
+            for j in 0..16 {
+                acc[j] = a[j].mul_add(w[j], acc[j]);
+            }
+        }
+        let mut s: f32 = acc.iter().sum();
+        for (&a, &w) in rc.remainder().iter().zip(wc.remainder()) {
+            s = a.mul_add(w, s);
+        }
+        let d = &mut dst[i * drs];
+        *d = if accumulate { *d + s } else { s };
+    }
 }
 
-/// `acc[i][o] += Σ_r a[r][i] b[r][o]`.
+macro_rules! simd_isa {
+    ($name:ident, $gemm:path) => {
+        /// Exists only once [`SimdPath::is_supported`] said yes (built in
+        /// [`run_part`] alone).
+        #[cfg(target_arch = "x86_64")]
+        #[derive(Clone, Copy)]
+        struct $name(());
+
+        #[cfg(target_arch = "x86_64")]
+        impl Isa for $name {
+            #[inline(always)]
+            fn gemm(
+                self,
+                (m, n, k): (usize, usize, usize),
+                dst: &mut [f32],
+                drs: usize,
+                accumulate: bool,
+                lhs: &[f32],
+                (lrs, lcs): (usize, usize),
+                rhs: &[f32],
+                rrs: usize,
+            ) {
+                if m == 0 || n == 0 {
+                    return;
+                }
+                check_gemm((m, n, k), dst, drs, lhs, (lrs, lcs), rhs, rrs);
+                if n == 1 && lcs == 1 && rrs == 1 {
+                    return dot_rows(m, k, dst, drs, accumulate, lhs, lrs, rhs);
+                }
+                // SAFETY: the CPU has the path's features (a value of this
+                // type exists only then) and every element the micro-kernels
+                // touch is inside the bounds just checked (masked lanes
+                // beyond a row's n columns are neither read nor written).
+                unsafe {
+                    $gemm(
+                        (m, n, k),
+                        dst.as_mut_ptr(),
+                        drs,
+                        accumulate,
+                        lhs.as_ptr(),
+                        (lrs, lcs),
+                        rhs.as_ptr(),
+                        rrs,
+                    )
+                }
+            }
+            #[inline(always)]
+            fn softplus_sigmoid(self, y: f32, beta: f32) -> (f32, f32) {
+                fast_math::fma::softplus_sigmoid(y, beta)
+            }
+            #[inline(always)]
+            fn madd(self, a: f32, b: f32, c: f32) -> f32 {
+                a.mul_add(b, c)
+            }
+        }
+    };
+}
+
+simd_isa!(Avx2, simd::gemm_avx2);
+simd_isa!(Avx512, simd::gemm_avx512);
+
+/// Register-tiled matmul micro-kernels: a tile of MR rows × NV vectors of
+/// dst stays in registers over the whole k loop (one rhs row of NV vectors
+/// loaded, MR lhs values broadcast, MR·NV fused multiply-adds per step); the
+/// last vector of a tile is masked to the columns left.
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use std::arch::x86_64::*;
+
+    pub(super) trait Lanes {
+        type V: Copy;
+        type M: Copy;
+        /// f32 lanes of a vector.
+        const N: usize;
+        /// Vectors per tile row (dst tile: 6 rows × NV·N columns).
+        const NV: usize;
+        unsafe fn zero() -> Self::V;
+        unsafe fn splat(x: f32) -> Self::V;
+        unsafe fn load(p: *const f32) -> Self::V;
+        unsafe fn load_m(p: *const f32, m: Self::M) -> Self::V;
+        unsafe fn store(p: *mut f32, v: Self::V);
+        unsafe fn store_m(p: *mut f32, m: Self::M, v: Self::V);
+        unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+        unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
+        /// The first `n` lanes (1 ≤ n ≤ N).
+        unsafe fn mask(n: usize) -> Self::M;
+    }
+
+    pub(super) struct Ymm;
+    pub(super) struct Zmm;
+
+    static YMM_MASKS: [i32; 16] = [-1, -1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0];
+
+    // SAFETY (all methods): callers run with AVX2 + FMA enabled and pass
+    // pointers valid for the lanes they access.
+    impl Lanes for Ymm {
+        type V = __m256;
+        type M = __m256i;
+        const N: usize = 8;
+        const NV: usize = 2;
+        #[inline(always)]
+        unsafe fn zero() -> __m256 {
+            unsafe { _mm256_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> __m256 {
+            unsafe { _mm256_set1_ps(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> __m256 {
+            unsafe { _mm256_loadu_ps(p) }
+        }
+        #[inline(always)]
+        unsafe fn load_m(p: *const f32, m: __m256i) -> __m256 {
+            unsafe { _mm256_maskload_ps(p, m) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: __m256) {
+            unsafe { _mm256_storeu_ps(p, v) }
+        }
+        #[inline(always)]
+        unsafe fn store_m(p: *mut f32, m: __m256i, v: __m256) {
+            unsafe { _mm256_maskstore_ps(p, m, v) }
+        }
+        #[inline(always)]
+        unsafe fn fmadd(a: __m256, b: __m256, c: __m256) -> __m256 {
+            unsafe { _mm256_fmadd_ps(a, b, c) }
+        }
+        #[inline(always)]
+        unsafe fn add(a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_add_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn mask(n: usize) -> __m256i {
+            unsafe { _mm256_loadu_si256(YMM_MASKS.as_ptr().add(8 - n) as *const __m256i) }
+        }
+    }
+
+    // SAFETY (all methods): callers run with AVX-512F enabled and pass
+    // pointers valid for the lanes they access.
+    impl Lanes for Zmm {
+        type V = __m512;
+        type M = __mmask16;
+        const N: usize = 16;
+        const NV: usize = 4;
+        #[inline(always)]
+        unsafe fn zero() -> __m512 {
+            unsafe { _mm512_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> __m512 {
+            unsafe { _mm512_set1_ps(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> __m512 {
+            unsafe { _mm512_loadu_ps(p) }
+        }
+        #[inline(always)]
+        unsafe fn load_m(p: *const f32, m: __mmask16) -> __m512 {
+            unsafe { _mm512_maskz_loadu_ps(m, p) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: __m512) {
+            unsafe { _mm512_storeu_ps(p, v) }
+        }
+        #[inline(always)]
+        unsafe fn store_m(p: *mut f32, m: __mmask16, v: __m512) {
+            unsafe { _mm512_mask_storeu_ps(p, m, v) }
+        }
+        #[inline(always)]
+        unsafe fn fmadd(a: __m512, b: __m512, c: __m512) -> __m512 {
+            unsafe { _mm512_fmadd_ps(a, b, c) }
+        }
+        #[inline(always)]
+        unsafe fn add(a: __m512, b: __m512) -> __m512 {
+            unsafe { _mm512_add_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn mask(n: usize) -> __mmask16 {
+            ((1u32 << n) - 1) as __mmask16
+        }
+    }
+
+    /// One MR × NV tile: `dst (+)= lhs[MR × k] · rhs[k × cols]`.
+    #[inline(always)]
+    unsafe fn tile<L: Lanes, const MR: usize, const NV: usize>(
+        k: usize,
+        dst: *mut f32,
+        drs: usize,
+        accumulate: bool,
+        lhs: *const f32,
+        (lrs, lcs): (usize, usize),
+        rhs: *const f32,
+        rrs: usize,
+        mask: L::M,
+    ) {
+        unsafe {
+            let mut c = [[L::zero(); NV]; MR];
+            let (mut a, mut b) = (lhs, rhs);
+            for _ in 0..k {
+                let mut w = [L::zero(); NV];
+                for (v, wv) in w.iter_mut().enumerate() {
+                    *wv = if v + 1 == NV {
+                        L::load_m(b.add(v * L::N), mask)
+                    } else {
+                        L::load(b.add(v * L::N))
+                    };
+                }
+                for (r, cr) in c.iter_mut().enumerate() {
+                    let s = L::splat(*a.add(r * lrs));
+                    for (cv, &wv) in cr.iter_mut().zip(&w) {
+                        *cv = L::fmadd(s, wv, *cv);
+                    }
+                }
+                a = a.wrapping_add(lcs);
+                b = b.wrapping_add(rrs);
+            }
+            for (r, cr) in c.iter().enumerate() {
+                let d = dst.add(r * drs);
+                for (v, &cv) in cr.iter().enumerate() {
+                    let p = d.add(v * L::N);
+                    if v + 1 == NV {
+                        let x = if accumulate {
+                            L::add(cv, L::load_m(p, mask))
+                        } else {
+                            cv
+                        };
+                        L::store_m(p, mask, x);
+                    } else {
+                        let x = if accumulate {
+                            L::add(cv, L::load(p))
+                        } else {
+                            cv
+                        };
+                        L::store(p, x);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Tiles of 6 rows × NV vectors over dst (columns outer, so one rhs
+    /// column panel stays in L1 across the rows).
+    #[inline(always)]
+    unsafe fn gemm<L: Lanes>(
+        (m, n, k): (usize, usize, usize),
+        dst: *mut f32,
+        drs: usize,
+        accumulate: bool,
+        lhs: *const f32,
+        (lrs, lcs): (usize, usize),
+        rhs: *const f32,
+        rrs: usize,
+    ) {
+        const MR: usize = 6;
+        let cols = L::N * L::NV;
+        let mut c0 = 0;
+        while c0 < n {
+            let w = cols.min(n - c0);
+            let nv = w.div_ceil(L::N);
+            unsafe {
+                let mask = L::mask(w - (nv - 1) * L::N);
+                let mut r0 = 0;
+                while r0 < m {
+                    let mr = MR.min(m - r0);
+                    let d = dst.add(r0 * drs + c0);
+                    let a = lhs.add(r0 * lrs);
+                    let b = rhs.add(c0);
+                    let s = (lrs, lcs);
+                    macro_rules! rows {
+                        ($nv:literal) => {
+                            match mr {
+                                1 => tile::<L, 1, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                2 => tile::<L, 2, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                3 => tile::<L, 3, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                4 => tile::<L, 4, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                5 => tile::<L, 5, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                _ => tile::<L, 6, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                            }
+                        };
+                    }
+                    match nv.min(L::NV) {
+                        1 => rows!(1),
+                        2 => rows!(2),
+                        3 => rows!(3),
+                        _ => rows!(4),
+                    }
+                    r0 += mr;
+                }
+            }
+            c0 += w;
+        }
+    }
+
+    /// [`gemm`] with 8-lane vectors, 6 × 16 tiles.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA; the operands are valid for the strided
+    /// extents of an m × k, k × n and m × n product.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn gemm_avx2(
+        mnk: (usize, usize, usize),
+        dst: *mut f32,
+        drs: usize,
+        accumulate: bool,
+        lhs: *const f32,
+        ls: (usize, usize),
+        rhs: *const f32,
+        rrs: usize,
+    ) {
+        unsafe { gemm::<Ymm>(mnk, dst, drs, accumulate, lhs, ls, rhs, rrs) }
+    }
+
+    /// [`gemm`] with 16-lane vectors, 6 × 64 tiles.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F; the operands are valid for the strided extents
+    /// of an m × k, k × n and m × n product.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn gemm_avx512(
+        mnk: (usize, usize, usize),
+        dst: *mut f32,
+        drs: usize,
+        accumulate: bool,
+        lhs: *const f32,
+        ls: (usize, usize),
+        rhs: *const f32,
+        rrs: usize,
+    ) {
+        unsafe { gemm::<Zmm>(mnk, dst, drs, accumulate, lhs, ls, rhs, rrs) }
+    }
+}
+
+/// Every buffer a part's blocks need, allocated once per part and call.
+struct Workspace {
+    /// Per layer: offset of its `[BLOCK_ROWS][in_l]` region in `inputs`/`e`,
+    /// and of its `[BLOCK_ROWS][out_l]` region in `sig`/`delta`/`inj`.
+    in_off: Vec<usize>,
+    out_off: Vec<usize>,
+    /// Input of every layer.
+    inputs: Vec<f32>,
+    /// e_l = δ_l W_lᵀ of the reverse sweep.
+    e: Vec<f32>,
+    /// σ(β y_l) of the hidden layers.
+    sig: Vec<f32>,
+    /// δ_l of the reverse sweep.
+    delta: Vec<f32>,
+    /// ȳ injected by the adjoint of the reverse sweep (backward).
+    inj: Vec<f32>,
+    /// y of the current layer; after a forward block, f.
+    y: Vec<f32>,
+    /// ∂f/∂x (all inputs) of a block.
+    gx: Vec<f32>,
+    /// ḡ padded to the input width.
+    gpad: Vec<f32>,
+    /// Ping-pong adjoints (ē, then ȳ) and a scratch product (δ̄, in̄).
+    bar_a: Vec<f32>,
+    bar_b: Vec<f32>,
+    tmp: Vec<f32>,
+    /// W_lᵀ (out × in) at the offsets of W_l in θ.
+    theta_t: Vec<f32>,
+    /// Matrix-product flops issued.
+    flops: u64,
+}
+
+impl Workspace {
+    fn new(arch: &PackedArch) -> Workspace {
+        let mut in_off = Vec::with_capacity(arch.dims.len());
+        let mut out_off = Vec::with_capacity(arch.dims.len());
+        let (mut ia, mut oa) = (0, 0);
+        for &(i, o) in &arch.dims {
+            in_off.push(ia);
+            out_off.push(oa);
+            ia += BLOCK_ROWS * i;
+            oa += BLOCK_ROWS * o;
+        }
+        let wide = arch
+            .dims
+            .iter()
+            .map(|&(i, o)| i.max(o))
+            .max()
+            .unwrap_or(1)
+            .max(arch.input);
+        let z = |n: usize| vec![0.0f32; n];
+        Workspace {
+            in_off,
+            out_off,
+            inputs: z(ia),
+            e: z(ia),
+            sig: z(oa),
+            delta: z(oa),
+            inj: z(oa),
+            y: z(BLOCK_ROWS * wide),
+            gx: z(BLOCK_ROWS * arch.input),
+            gpad: z(BLOCK_ROWS * arch.input),
+            bar_a: z(BLOCK_ROWS * wide),
+            bar_b: z(BLOCK_ROWS * wide),
+            tmp: z(BLOCK_ROWS * wide),
+            theta_t: z(arch.packed_len()),
+            flops: 0,
+        }
+    }
+
+    /// W_lᵀ of every layer of θ.
+    fn transpose_weights(&mut self, arch: &PackedArch, offs: &[usize], theta: &[f32]) {
+        for (&(i_dim, o_dim), &at) in arch.dims.iter().zip(offs) {
+            let w = &theta[at..at + i_dim * o_dim];
+            let wt = &mut self.theta_t[at..at + i_dim * o_dim];
+            for (i, wr) in w.chunks_exact(o_dim).enumerate() {
+                for (o, &v) in wr.iter().enumerate() {
+                    wt[o * i_dim + i] = v;
+                }
+            }
+        }
+    }
+}
+
+/// `gemm` that counts its flops.
 #[inline(always)]
-fn outer_acc(a: &[f32], b: &[f32], acc: &mut [f32], rows: usize, i_dim: usize, o_dim: usize) {
-    gemm_f32(
-        (i_dim, o_dim, rows),
-        acc,
-        (o_dim, 1),
-        true,
-        a,
-        (1, i_dim),
-        b,
-        (o_dim, 1),
-    );
+fn mm<I: Isa>(
+    isa: I,
+    flops: &mut u64,
+    (m, n, k): (usize, usize, usize),
+    dst: &mut [f32],
+    drs: usize,
+    accumulate: bool,
+    lhs: &[f32],
+    ls: (usize, usize),
+    rhs: &[f32],
+    rrs: usize,
+) {
+    *flops += 2 * (m * n * k) as u64;
+    isa.gemm((m, n, k), dst, drs, accumulate, lhs, ls, rhs, rrs);
 }
 
-/// Per-block forward state kept for the backward sweep.
-struct Block {
-    /// Input of every layer `[rows][in_l]`.
-    inputs: Vec<Vec<f32>>,
-    /// σ(β y_l) for hidden layers `[rows][out_l]`.
-    sig: Vec<Vec<f32>>,
-    /// δ_l of the reverse sweep `[rows][out_l]` and e_l `[rows][in_l]`.
-    delta: Vec<Vec<f32>>,
-    e: Vec<Vec<f32>>,
-    f: Vec<f32>,
-    g: Vec<f32>,
-}
-
+/// `acc[i][o] += Σ_r a[r][i] b[r][o]` (a: rows × i_dim, b: rows × o_dim).
 #[inline(always)]
-fn forward_block(arch: &PackedArch, theta: &[f32], x: &[f32], rows: usize, keep: bool) -> Block {
-    let offs = arch.offsets();
+fn outer_acc<I: Isa>(
+    isa: I,
+    flops: &mut u64,
+    a: &[f32],
+    b: &[f32],
+    acc: &mut [f32],
+    rows: usize,
+    i_dim: usize,
+    o_dim: usize,
+) {
+    if o_dim == 1 {
+        // acc is then one contiguous row: acc[i] += Σ_r b[r] a[r][i].
+        mm(
+            isa,
+            flops,
+            (1, i_dim, rows),
+            acc,
+            i_dim,
+            true,
+            b,
+            (0, 1),
+            a,
+            i_dim,
+        );
+    } else {
+        mm(
+            isa,
+            flops,
+            (i_dim, o_dim, rows),
+            acc,
+            o_dim,
+            true,
+            a,
+            (1, i_dim),
+            b,
+            o_dim,
+        );
+    }
+}
+
+/// Forward of one block of `rows ≤ BLOCK_ROWS` rows: leaves every layer's
+/// input, σ, δ and e in `ws`, f in `ws.y[..rows]` and ∂f/∂x in `ws.gx`.
+/// Needs `ws.theta_t` of θ.
+#[inline(always)]
+fn forward_block<I: Isa>(
+    isa: I,
+    arch: &PackedArch,
+    offs: &[usize],
+    ws: &mut Workspace,
+    theta: &[f32],
+    x: &[f32],
+    rows: usize,
+) {
     let layers = arch.dims.len();
     let ni = arch.input;
     let beta = arch.beta;
-    let mut inputs = Vec::with_capacity(layers);
-    let mut sig = Vec::with_capacity(layers);
-    let mut a = x.to_vec();
-    let mut f = vec![0.0; rows];
+    let Workspace {
+        in_off,
+        out_off,
+        inputs,
+        e,
+        sig,
+        delta,
+        y,
+        gx,
+        theta_t,
+        flops,
+        ..
+    } = ws;
+    inputs[..rows * ni].copy_from_slice(&x[..rows * ni]);
     for (l, &(i_dim, o_dim)) in arch.dims.iter().enumerate() {
-        let input = if arch.skip == Some(l) {
-            let prev = i_dim - ni;
-            let mut cat = vec![0.0; rows * i_dim];
-            for ((cr, ar), xr) in cat
-                .chunks_exact_mut(i_dim)
-                .zip(a.chunks_exact(prev))
-                .zip(x.chunks_exact(ni))
-            {
-                let (head, tail) = cr.split_at_mut(prev);
-                for (c, &v) in head.iter_mut().zip(ar) {
-                    *c = v * INV_SQRT2;
-                }
-                for (c, &v) in tail.iter_mut().zip(xr) {
-                    *c = v * INV_SQRT2;
-                }
-            }
-            cat
-        } else {
-            a
-        };
         let w = &theta[offs[l]..offs[l] + i_dim * o_dim];
         let b = &theta[offs[l] + i_dim * o_dim..offs[l] + i_dim * o_dim + o_dim];
-        let mut y = Vec::with_capacity(rows * o_dim);
-        for _ in 0..rows {
-            y.extend_from_slice(b);
+        let y = &mut y[..rows * o_dim];
+        for yr in y.chunks_exact_mut(o_dim) {
+            yr.copy_from_slice(b);
         }
-        matmul(&input, w, &mut y, rows, i_dim, o_dim);
-        if l + 1 < layers {
-            let mut s = vec![0.0f32; y.len()];
-            a = vec![0.0f32; y.len()];
-            // Indexed writes (no push) so this loop vectorises.
-            for ((av, sv), &v) in a.iter_mut().zip(s.iter_mut()).zip(&y) {
-                let (sp, sg) = softplus_sigmoid(v, beta);
-                *av = sp;
+        let (cur, next) = inputs.split_at_mut(in_off[l] + BLOCK_ROWS * i_dim);
+        let input = &cur[in_off[l]..in_off[l] + rows * i_dim];
+        mm(
+            isa,
+            flops,
+            (rows, o_dim, i_dim),
+            y,
+            o_dim,
+            true,
+            input,
+            (i_dim, 1),
+            w,
+            o_dim,
+        );
+        if l + 1 == layers {
+            break;
+        }
+        let i1 = arch.dims[l + 1].0;
+        let skip = arch.skip == Some(l + 1);
+        let scale = if skip { INV_SQRT2 } else { 1.0 };
+        let s = &mut sig[out_off[l]..out_off[l] + rows * o_dim];
+        // Row slices zipped (no index arithmetic) so the loops vectorise.
+        for (((nr, sr), yr), xr) in next[..rows * i1]
+            .chunks_exact_mut(i1)
+            .zip(s.chunks_exact_mut(o_dim))
+            .zip(y.chunks_exact(o_dim))
+            .zip(x.chunks_exact(ni))
+        {
+            let (head, tail) = nr.split_at_mut(o_dim);
+            for ((h, sv), &v) in head.iter_mut().zip(sr.iter_mut()).zip(yr) {
+                let (sp, sg) = isa.softplus_sigmoid(v, beta);
+                *h = sp * scale;
                 *sv = sg;
             }
-            sig.push(s);
-        } else {
-            f.copy_from_slice(&y[..rows]);
-            a = Vec::new();
+            if skip {
+                for (t, &v) in tail.iter_mut().zip(xr) {
+                    *t = v * INV_SQRT2;
+                }
+            }
         }
-        inputs.push(input);
     }
-    // Reverse sweep for g = ∂f/∂x.
-    let mut delta: Vec<Vec<f32>> = vec![Vec::new(); layers];
-    let mut e: Vec<Vec<f32>> = vec![Vec::new(); layers];
-    delta[layers - 1] = vec![1.0; rows];
-    let mut gx = vec![0.0f32; rows * ni];
+    // Reverse sweep for g = ∂f/∂x, δ_{L−1} = 1.
+    let last = layers - 1;
+    delta[out_off[last]..out_off[last] + rows * arch.dims[last].1].fill(1.0);
+    let gx = &mut gx[..rows * ni];
+    gx.fill(0.0);
     for l in (0..layers).rev() {
         let (i_dim, o_dim) = arch.dims[l];
-        let w = &theta[offs[l]..offs[l] + i_dim * o_dim];
-        let mut el = vec![0.0; rows * i_dim];
-        matmul_t(&delta[l], w, &mut el, rows, i_dim, o_dim);
-        let prev = if arch.skip == Some(l) {
-            i_dim - ni
-        } else {
-            i_dim
-        };
-        if arch.skip == Some(l) {
-            for r in 0..rows {
-                for k in 0..ni {
-                    gx[r * ni + k] += el[r * i_dim + prev + k] * INV_SQRT2;
+        let wt = &theta_t[offs[l]..offs[l] + i_dim * o_dim];
+        let el = &mut e[in_off[l]..in_off[l] + rows * i_dim];
+        let (dlo, dhi) = delta.split_at_mut(out_off[l]);
+        mm(
+            isa,
+            flops,
+            (rows, i_dim, o_dim),
+            el,
+            i_dim,
+            false,
+            &dhi[..rows * o_dim],
+            (o_dim, 1),
+            wt,
+            i_dim,
+        );
+        let skip = arch.skip == Some(l);
+        let prev = if skip { i_dim - ni } else { i_dim };
+        if skip {
+            for (gr, er) in gx.chunks_exact_mut(ni).zip(el.chunks_exact(i_dim)) {
+                for (g, &v) in gr.iter_mut().zip(&er[prev..]) {
+                    *g += v * INV_SQRT2;
                 }
             }
         }
         if l > 0 {
-            let s = &sig[l - 1];
-            let scale = if arch.skip == Some(l) { INV_SQRT2 } else { 1.0 };
-            let mut d = vec![0.0; rows * prev];
+            let scale = if skip { INV_SQRT2 } else { 1.0 };
+            let s = &sig[out_off[l - 1]..out_off[l - 1] + rows * prev];
+            let d = &mut dlo[out_off[l - 1]..out_off[l - 1] + rows * prev];
             for ((dr, er), sr) in d
                 .chunks_exact_mut(prev)
                 .zip(el.chunks_exact(i_dim))
@@ -325,72 +1007,71 @@ fn forward_block(arch: &PackedArch, theta: &[f32], x: &[f32], rows: usize, keep:
                     *dv = ev * scale * sv;
                 }
             }
-            delta[l - 1] = d;
         } else {
-            for r in 0..rows {
-                for k in 0..ni {
-                    gx[r * ni + k] += el[r * i_dim + k];
+            for (gr, er) in gx.chunks_exact_mut(ni).zip(el.chunks_exact(i_dim)) {
+                for (g, &v) in gr.iter_mut().zip(er) {
+                    *g += v;
                 }
             }
         }
-        e[l] = el;
-    }
-    let mut g = vec![0.0; rows * 3];
-    for r in 0..rows {
-        g[r * 3..r * 3 + 3].copy_from_slice(&gx[r * ni..r * ni + 3]);
-    }
-    if !keep {
-        return Block {
-            inputs: Vec::new(),
-            sig: Vec::new(),
-            delta: Vec::new(),
-            e: Vec::new(),
-            f,
-            g,
-        };
-    }
-    Block {
-        inputs,
-        sig,
-        delta,
-        e,
-        f,
-        g,
     }
 }
 
-/// Backward of one block: adds to `theta_grad` and writes `x_grad`.
+/// Backward of one block: recomputes its forward, adds to `theta_grad`
+/// and writes `x_grad` (`rows × input`) from `grad_out` (`rows × 4`).
 #[inline(always)]
-fn backward_block(
+fn backward_block<I: Isa>(
+    isa: I,
     arch: &PackedArch,
+    offs: &[usize],
+    ws: &mut Workspace,
     theta: &[f32],
     x: &[f32],
     rows: usize,
-    f_bar: &[f32],
-    g_bar: &[f32],
+    grad_out: &[f32],
     theta_grad: &mut [f32],
     x_grad: &mut [f32],
 ) {
-    let blk = forward_block(arch, theta, x, rows, true);
-    let offs = arch.offsets();
+    forward_block(isa, arch, offs, ws, theta, x, rows);
     let layers = arch.dims.len();
     let ni = arch.input;
     let beta = arch.beta;
-    // ḡ padded to the input width.
-    let mut gpad = vec![0.0f32; rows * ni];
-    for r in 0..rows {
-        gpad[r * ni..r * ni + 3].copy_from_slice(&g_bar[r * 3..r * 3 + 3]);
+    let Workspace {
+        in_off,
+        out_off,
+        inputs,
+        e,
+        sig,
+        delta,
+        inj,
+        gpad,
+        bar_a,
+        bar_b,
+        tmp,
+        theta_t,
+        flops,
+        ..
+    } = ws;
+    let grad_out = &grad_out[..rows * 4];
+    // ḡ padded to the input width: ē_0 (in_0 = I).
+    let gpad = &mut gpad[..rows * ni];
+    for (gp, go) in gpad.chunks_exact_mut(ni).zip(grad_out.chunks_exact(4)) {
+        gp.fill(0.0);
+        gp[..3].copy_from_slice(&go[1..4]);
     }
+    let (mut cur, mut next) = (bar_a.as_mut_slice(), bar_b.as_mut_slice());
+    cur[..rows * ni].copy_from_slice(gpad);
     // Adjoint of the reverse sweep, l = 0 → L−1.
-    let mut y_inj: Vec<Vec<f32>> = vec![Vec::new(); layers];
-    let mut e_bar = gpad.clone(); // ē_0 (in_0 = I)
     for l in 0..layers {
         let (i_dim, o_dim) = arch.dims[l];
-        let w = &theta[offs[l]..offs[l] + i_dim * o_dim];
+        let e_bar = &cur[..rows * i_dim];
+        let dl = &delta[out_off[l]..out_off[l] + rows * o_dim];
         // W̄_l += ē_lᵀ δ_l
         outer_acc(
-            &e_bar,
-            &blk.delta[l],
+            isa,
+            flops,
+            e_bar,
+            dl,
             &mut theta_grad[offs[l]..offs[l] + i_dim * o_dim],
             rows,
             i_dim,
@@ -400,27 +1081,37 @@ fn backward_block(
             break;
         }
         // δ̄_l = ē_l W_l
-        let mut d_bar = vec![0.0f32; rows * o_dim];
-        matmul(&e_bar, w, &mut d_bar, rows, i_dim, o_dim);
+        let w = &theta[offs[l]..offs[l] + i_dim * o_dim];
+        let d_bar = &mut tmp[..rows * o_dim];
+        mm(
+            isa,
+            flops,
+            (rows, o_dim, i_dim),
+            d_bar,
+            o_dim,
+            false,
+            e_bar,
+            (i_dim, 1),
+            w,
+            o_dim,
+        );
         // δ_l = e_{l+1}^a ⊙ σ_l  (e^a = head of e_{l+1}, /√2 at the skip)
-        let (ni1, _) = arch.dims[l + 1];
+        let i1 = arch.dims[l + 1].0;
         let skip = arch.skip == Some(l + 1);
         let scale = if skip { INV_SQRT2 } else { 1.0 };
-        let e_next = &blk.e[l + 1];
-        let s = &blk.sig[l];
-        let mut next = vec![0.0f32; rows * ni1];
-        let mut inj = vec![0.0f32; rows * o_dim];
-        // Row slices zipped (no index arithmetic) so the loops vectorise.
-        for ((((nx, ij), db), sv), (ea, gp)) in next
-            .chunks_exact_mut(ni1)
-            .zip(inj.chunks_exact_mut(o_dim))
+        let e_next = &e[in_off[l + 1]..in_off[l + 1] + rows * i1];
+        let s = &sig[out_off[l]..out_off[l] + rows * o_dim];
+        let ij = &mut inj[out_off[l]..out_off[l] + rows * o_dim];
+        for ((((nx, ir), db), sv), (ea, gp)) in next[..rows * i1]
+            .chunks_exact_mut(i1)
+            .zip(ij.chunks_exact_mut(o_dim))
             .zip(d_bar.chunks_exact(o_dim))
             .zip(s.chunks_exact(o_dim))
-            .zip(e_next.chunks_exact(ni1).zip(gpad.chunks_exact(ni)))
+            .zip(e_next.chunks_exact(i1).zip(gpad.chunks_exact(ni)))
         {
             let (head, tail) = nx.split_at_mut(o_dim);
             for ((((h, i), &d), &sg), &e) in
-                head.iter_mut().zip(ij.iter_mut()).zip(db).zip(sv).zip(ea)
+                head.iter_mut().zip(ir.iter_mut()).zip(db).zip(sv).zip(ea)
             {
                 *h = d * sg * scale;
                 // σ̄ = δ̄ ⊙ e^a; ȳ += σ̄ β σ (1 − σ)
@@ -432,169 +1123,254 @@ fn backward_block(
                 }
             }
         }
-        y_inj[l] = inj;
-        e_bar = next;
+        std::mem::swap(&mut cur, &mut next);
     }
-    // Value backprop with the injected ȳ, l = L−1 → 0.
-    let mut y_bar: Vec<f32> = f_bar[..rows].to_vec(); // out_{L−1} = 1
+    // Value backprop with the injected ȳ, l = L−1 → 0 (out_{L−1} = 1).
+    for (v, go) in cur[..rows].iter_mut().zip(grad_out.chunks_exact(4)) {
+        *v = go[0];
+    }
     let xg = &mut x_grad[..rows * ni];
-    xg.iter_mut().for_each(|v| *v = 0.0);
+    xg.fill(0.0);
     for l in (0..layers).rev() {
         let (i_dim, o_dim) = arch.dims[l];
-        let w = &theta[offs[l]..offs[l] + i_dim * o_dim];
+        let y_bar = &cur[..rows * o_dim];
+        let (wg, bg) =
+            theta_grad[offs[l]..offs[l] + i_dim * o_dim + o_dim].split_at_mut(i_dim * o_dim);
         outer_acc(
-            &blk.inputs[l],
-            &y_bar,
-            &mut theta_grad[offs[l]..offs[l] + i_dim * o_dim],
+            isa,
+            flops,
+            &inputs[in_off[l]..in_off[l] + rows * i_dim],
+            y_bar,
+            wg,
             rows,
             i_dim,
             o_dim,
         );
-        let bg = &mut theta_grad[offs[l] + i_dim * o_dim..offs[l] + i_dim * o_dim + o_dim];
         for yr in y_bar.chunks_exact(o_dim) {
             for (b, &y) in bg.iter_mut().zip(yr) {
                 *b += y;
             }
         }
-        let mut in_bar = vec![0.0f32; rows * i_dim];
-        matmul_t(&y_bar, w, &mut in_bar, rows, i_dim, o_dim);
-        let prev = if arch.skip == Some(l) {
-            i_dim - ni
-        } else {
-            i_dim
-        };
-        let scale = if arch.skip == Some(l) { INV_SQRT2 } else { 1.0 };
-        if arch.skip == Some(l) {
-            for r in 0..rows {
-                for k in 0..ni {
-                    xg[r * ni + k] += in_bar[r * i_dim + prev + k] * INV_SQRT2;
+        let wt = &theta_t[offs[l]..offs[l] + i_dim * o_dim];
+        let in_bar = &mut tmp[..rows * i_dim];
+        mm(
+            isa,
+            flops,
+            (rows, i_dim, o_dim),
+            in_bar,
+            i_dim,
+            false,
+            y_bar,
+            (o_dim, 1),
+            wt,
+            i_dim,
+        );
+        let skip = arch.skip == Some(l);
+        let prev = if skip { i_dim - ni } else { i_dim };
+        let scale = if skip { INV_SQRT2 } else { 1.0 };
+        if skip {
+            for (gr, ir) in xg.chunks_exact_mut(ni).zip(in_bar.chunks_exact(i_dim)) {
+                for (g, &v) in gr.iter_mut().zip(&ir[prev..]) {
+                    *g += v * INV_SQRT2;
                 }
             }
         }
         if l == 0 {
-            for r in 0..rows {
-                for k in 0..ni {
-                    xg[r * ni + k] += in_bar[r * i_dim + k];
+            for (gr, ir) in xg.chunks_exact_mut(ni).zip(in_bar.chunks_exact(i_dim)) {
+                for (g, &v) in gr.iter_mut().zip(ir) {
+                    *g += v;
                 }
             }
             break;
         }
-        let s = &blk.sig[l - 1];
-        let inj = &y_inj[l - 1];
-        let mut next = vec![0.0f32; rows * prev];
-        for (((nx, ib), sv), ij) in next
+        let s = &sig[out_off[l - 1]..out_off[l - 1] + rows * prev];
+        let ij = &inj[out_off[l - 1]..out_off[l - 1] + rows * prev];
+        for (((nx, ib), sv), jr) in next[..rows * prev]
             .chunks_exact_mut(prev)
             .zip(in_bar.chunks_exact(i_dim))
             .zip(s.chunks_exact(prev))
-            .zip(inj.chunks_exact(prev))
+            .zip(ij.chunks_exact(prev))
         {
-            for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(ij) {
-                *n = (b * scale).mul_add(sg, j);
+            for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(jr) {
+                *n = isa.madd(b * scale, sg, j);
             }
         }
-        y_bar = next;
+        std::mem::swap(&mut cur, &mut next);
     }
 }
 
-/// [`forward_block`] compiled for AVX2 + FMA.
+/// One part's forward or backward.
+enum PartJob<'a> {
+    /// → `out [rows][4]`.
+    Forward { out: &'a mut [f32] },
+    /// `grad_out [rows][4]` → `theta_grad [K]` (added), `x_grad [rows][I]`.
+    Backward {
+        grad_out: &'a [f32],
+        theta_grad: &'a mut [f32],
+        x_grad: &'a mut [f32],
+    },
+}
+
+#[inline(always)]
+fn part<I: Isa>(
+    isa: I,
+    arch: &PackedArch,
+    offs: &[usize],
+    ws: &mut Workspace,
+    theta: &[f32],
+    x: &[f32],
+    rows: usize,
+    job: PartJob<'_>,
+) {
+    ws.transpose_weights(arch, offs, theta);
+    let ni = arch.input;
+    match job {
+        PartJob::Forward { out } => {
+            for start in (0..rows).step_by(BLOCK_ROWS) {
+                let n = BLOCK_ROWS.min(rows - start);
+                forward_block(
+                    isa,
+                    arch,
+                    offs,
+                    ws,
+                    theta,
+                    &x[start * ni..(start + n) * ni],
+                    n,
+                );
+                for ((o, &f), g) in out[start * 4..(start + n) * 4]
+                    .chunks_exact_mut(4)
+                    .zip(&ws.y[..n])
+                    .zip(ws.gx.chunks_exact(ni))
+                {
+                    o[0] = f;
+                    o[1..4].copy_from_slice(&g[..3]);
+                }
+            }
+        }
+        PartJob::Backward {
+            grad_out,
+            theta_grad,
+            x_grad,
+        } => {
+            for start in (0..rows).step_by(BLOCK_ROWS) {
+                let n = BLOCK_ROWS.min(rows - start);
+                backward_block(
+                    isa,
+                    arch,
+                    offs,
+                    ws,
+                    theta,
+                    &x[start * ni..(start + n) * ni],
+                    n,
+                    &grad_out[start * 4..(start + n) * 4],
+                    theta_grad,
+                    &mut x_grad[start * ni..(start + n) * ni],
+                );
+            }
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn forward_block_avx2(arch: &PackedArch, theta: &[f32], x: &[f32], rows: usize) -> Block {
-    forward_block(arch, theta, x, rows, false)
+fn part_avx2(
+    arch: &PackedArch,
+    offs: &[usize],
+    ws: &mut Workspace,
+    theta: &[f32],
+    x: &[f32],
+    rows: usize,
+    job: PartJob<'_>,
+) {
+    part(Avx2(()), arch, offs, ws, theta, x, rows, job)
 }
 
-/// [`backward_block`] compiled for AVX2 + FMA.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn backward_block_avx2(
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn part_avx512(
     arch: &PackedArch,
+    offs: &[usize],
+    ws: &mut Workspace,
     theta: &[f32],
     x: &[f32],
     rows: usize,
-    f_bar: &[f32],
-    g_bar: &[f32],
-    theta_grad: &mut [f32],
-    x_grad: &mut [f32],
+    job: PartJob<'_>,
 ) {
-    backward_block(arch, theta, x, rows, f_bar, g_bar, theta_grad, x_grad)
+    part(Avx512(()), arch, offs, ws, theta, x, rows, job)
 }
 
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
-fn run_forward_block(
-    avx2: bool,
+/// Runs one part on `path` (which must be supported).
+fn run_part(
+    path: SimdPath,
     arch: &PackedArch,
+    offs: &[usize],
+    ws: &mut Workspace,
     theta: &[f32],
     x: &[f32],
     rows: usize,
-) -> Block {
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: the CPU supports AVX2 and FMA (checked by `has_avx2`).
-        return unsafe { forward_block_avx2(arch, theta, x, rows) };
-    }
-    let _ = avx2;
-    forward_block(arch, theta, x, rows, false)
-}
-
-fn run_backward_block(
-    avx2: bool,
-    arch: &PackedArch,
-    theta: &[f32],
-    x: &[f32],
-    rows: usize,
-    f_bar: &[f32],
-    g_bar: &[f32],
-    theta_grad: &mut [f32],
-    x_grad: &mut [f32],
+    job: PartJob<'_>,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: the CPU supports AVX2 and FMA (checked by `has_avx2`).
-        return unsafe {
-            backward_block_avx2(arch, theta, x, rows, f_bar, g_bar, theta_grad, x_grad)
-        };
+    assert!(
+        path.is_supported(),
+        "fused kernel: the '{path}' path needs {}",
+        path.needs()
+    );
+    match path {
+        // SAFETY: the CPU supports the path's features (asserted above).
+        #[cfg(target_arch = "x86_64")]
+        SimdPath::Avx2Fma => unsafe { part_avx2(arch, offs, ws, theta, x, rows, job) },
+        #[cfg(target_arch = "x86_64")]
+        SimdPath::Avx512 => unsafe { part_avx512(arch, offs, ws, theta, x, rows, job) },
+        _ => part(Portable, arch, offs, ws, theta, x, rows, job),
     }
-    let _ = avx2;
-    backward_block(arch, theta, x, rows, f_bar, g_bar, theta_grad, x_grad)
 }
 
 /// Forward for all parts: `x [P][M][I]`, `theta [P][K]` → `[P][M][4]`
-/// (f, ∂f/∂x₀, ∂f/∂x₁, ∂f/∂x₂).
+/// (f, ∂f/∂x₀, ∂f/∂x₁, ∂f/∂x₂), on [`simd_path`].
 pub fn forward(arch: &PackedArch, parts: usize, rows: usize, x: &[f32], theta: &[f32]) -> Vec<f32> {
+    forward_with(simd_path(), arch, parts, rows, x, theta)
+}
+
+/// [`forward`] on a given (supported) path.
+pub fn forward_with(
+    path: SimdPath,
+    arch: &PackedArch,
+    parts: usize,
+    rows: usize,
+    x: &[f32],
+    theta: &[f32],
+) -> Vec<f32> {
+    let t0 = Instant::now();
     let ni = arch.input;
     let k = arch.packed_len();
+    let offs = arch.offsets();
     let mut out = vec![0.0f32; parts * rows * 4];
-    let avx2 = has_avx2();
+    if rows == 0 {
+        return out;
+    }
     out.par_chunks_mut(rows * 4).enumerate().for_each(|(p, o)| {
         crate::runtime::flush_subnormals_on_this_thread();
+        let mut ws = Workspace::new(arch);
         let th = &theta[p * k..(p + 1) * k];
         let xp = &x[p * rows * ni..(p + 1) * rows * ni];
-        let mut start = 0;
-        while start < rows {
-            let n = BLOCK.min(rows - start);
-            let blk = run_forward_block(avx2, arch, th, &xp[start * ni..(start + n) * ni], n);
-            for r in 0..n {
-                o[(start + r) * 4] = blk.f[r];
-                o[(start + r) * 4 + 1..(start + r) * 4 + 4]
-                    .copy_from_slice(&blk.g[r * 3..r * 3 + 3]);
-            }
-            start += n;
-        }
+        run_part(
+            path,
+            arch,
+            &offs,
+            &mut ws,
+            th,
+            xp,
+            rows,
+            PartJob::Forward { out: o },
+        );
+        MATMUL_FLOPS.fetch_add(ws.flops, Ordering::Relaxed);
     });
+    FORWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
     out
 }
 
-/// Backward for all parts: `grad_out [P][M][4]` → (`x_grad [P][M][I]`, `theta_grad [P][K]`).
+/// Backward for all parts: `grad_out [P][M][4]` → (`x_grad [P][M][I]`,
+/// `theta_grad [P][K]`), on [`simd_path`].
 pub fn backward(
     arch: &PackedArch,
     parts: usize,
@@ -603,95 +1379,407 @@ pub fn backward(
     theta: &[f32],
     grad_out: &[f32],
 ) -> (Vec<f32>, Vec<f32>) {
+    backward_with(simd_path(), arch, parts, rows, x, theta, grad_out)
+}
+
+/// [`backward`] on a given (supported) path.
+pub fn backward_with(
+    path: SimdPath,
+    arch: &PackedArch,
+    parts: usize,
+    rows: usize,
+    x: &[f32],
+    theta: &[f32],
+    grad_out: &[f32],
+) -> (Vec<f32>, Vec<f32>) {
+    let t0 = Instant::now();
     let ni = arch.input;
     let k = arch.packed_len();
+    let offs = arch.offsets();
     let mut xg = vec![0.0f32; parts * rows * ni];
     let mut tg = vec![0.0f32; parts * k];
-    let avx2 = has_avx2();
+    if rows == 0 {
+        return (xg, tg);
+    }
     xg.par_chunks_mut(rows * ni)
         .zip(tg.par_chunks_mut(k))
         .enumerate()
         .for_each(|(p, (xgp, tgp))| {
             crate::runtime::flush_subnormals_on_this_thread();
+            let mut ws = Workspace::new(arch);
             let th = &theta[p * k..(p + 1) * k];
             let xp = &x[p * rows * ni..(p + 1) * rows * ni];
             let go = &grad_out[p * rows * 4..(p + 1) * rows * 4];
-            let mut start = 0;
-            let mut fb = vec![0.0f32; BLOCK];
-            let mut gb = vec![0.0f32; BLOCK * 3];
-            while start < rows {
-                let n = BLOCK.min(rows - start);
-                for r in 0..n {
-                    fb[r] = go[(start + r) * 4];
-                    gb[r * 3..r * 3 + 3]
-                        .copy_from_slice(&go[(start + r) * 4 + 1..(start + r) * 4 + 4]);
-                }
-                run_backward_block(
-                    avx2,
-                    arch,
-                    th,
-                    &xp[start * ni..(start + n) * ni],
-                    n,
-                    &fb,
-                    &gb,
-                    tgp,
-                    &mut xgp[start * ni..(start + n) * ni],
-                );
-                start += n;
-            }
+            let job = PartJob::Backward {
+                grad_out: go,
+                theta_grad: tgp,
+                x_grad: xgp,
+            };
+            run_part(path, arch, &offs, &mut ws, th, xp, rows, job);
+            MATMUL_FLOPS.fetch_add(ws.flops, Ordering::Relaxed);
         });
+    BACKWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
     (xg, tg)
+}
+
+/// Measured rate of the matmul implementation a path uses, on the shapes of
+/// the kernel's products (a block of [`BLOCK_ROWS`] rows × width × width,
+/// and the weight-gradient product width × width over the block), one
+/// product stream per rayon thread as in the kernel: GFLOP/s of all threads
+/// together, over about `seconds`.
+pub fn matmul_rate(path: SimdPath, width: usize, seconds: f64) -> f64 {
+    assert!(path.is_supported(), "matmul_rate: '{path}' not supported");
+    let threads = rayon::current_num_threads();
+    let t0 = Instant::now();
+    let flops: u64 = (0..threads)
+        .into_par_iter()
+        .map(|t| {
+            crate::runtime::flush_subnormals_on_this_thread();
+            let mut r = unif_core::init::SplitMix64::new(t as u64 + 1);
+            let mut v = |n: usize| -> Vec<f32> { (0..n).map(|_| r.normal() as f32).collect() };
+            let a = v(BLOCK_ROWS * width);
+            let w = v(width * width);
+            let mut y = vec![0.0f32; BLOCK_ROWS * width];
+            let mut acc = vec![0.0f32; width * width];
+            let mut flops = 0u64;
+            let run = |flops: &mut u64, y: &mut [f32], acc: &mut [f32]| match path {
+                #[cfg(target_arch = "x86_64")]
+                SimdPath::Avx2Fma => {
+                    let isa = Avx2(());
+                    mm(
+                        isa,
+                        flops,
+                        (BLOCK_ROWS, width, width),
+                        y,
+                        width,
+                        false,
+                        &a,
+                        (width, 1),
+                        &w,
+                        width,
+                    );
+                    outer_acc(isa, flops, &a, y, acc, BLOCK_ROWS, width, width);
+                }
+                #[cfg(target_arch = "x86_64")]
+                SimdPath::Avx512 => {
+                    let isa = Avx512(());
+                    mm(
+                        isa,
+                        flops,
+                        (BLOCK_ROWS, width, width),
+                        y,
+                        width,
+                        false,
+                        &a,
+                        (width, 1),
+                        &w,
+                        width,
+                    );
+                    outer_acc(isa, flops, &a, y, acc, BLOCK_ROWS, width, width);
+                }
+                _ => {
+                    let isa = Portable;
+                    mm(
+                        isa,
+                        flops,
+                        (BLOCK_ROWS, width, width),
+                        y,
+                        width,
+                        false,
+                        &a,
+                        (width, 1),
+                        &w,
+                        width,
+                    );
+                    outer_acc(isa, flops, &a, y, acc, BLOCK_ROWS, width, width);
+                }
+            };
+            while t0.elapsed().as_secs_f64() < seconds {
+                for _ in 0..50 {
+                    run(&mut flops, &mut y, &mut acc);
+                }
+            }
+            std::hint::black_box((&y, &acc));
+            flops
+        })
+        .sum();
+    flops as f64 / t0.elapsed().as_secs_f64() * 1e-9
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn fast_exp_and_log_are_accurate() {
-        for k in 0..=8700 {
-            let x = -(k as f32) * 0.01;
-            let (a, b) = (exp_neg(x), x.exp());
-            assert!((a - b).abs() <= 3e-7 * b + 1e-37, "exp({x}): {a} vs {b}");
-        }
-        for k in 0..=1000 {
-            let e = k as f32 * 1e-3;
-            let (a, b) = (ln_1p_unit(e), e.ln_1p());
-            assert!(
-                (a - b).abs() <= 3e-7 * b.max(1e-30),
-                "ln1p({e}): {a} vs {b}"
-            );
+    /// The paper's part MLP: 7 inputs, 8 hidden layers of 64, skip at 4, β 100.
+    fn paper_arch() -> PackedArch {
+        let core = unif_core::mlp::MlpArchitecture {
+            input_dim: 7,
+            hidden: vec![64; 8],
+            output_dim: 1,
+            skip_layers: vec![4],
+            softplus_beta: 100.0,
+        };
+        PackedArch {
+            dims: core.layer_dims(),
+            skip: Some(4),
+            input: 7,
+            beta: 100.0,
         }
     }
 
+    /// Random weights in the range training produces (pre-activations
+    /// spread over the softplus knee), points, and an output gradient.
+    fn random_case(arch: &PackedArch, parts: usize, rows: usize, seed: u64) -> [Vec<f32>; 3] {
+        let mut r = unif_core::init::SplitMix64::new(seed);
+        let mut theta = Vec::with_capacity(parts * arch.packed_len());
+        for _ in 0..parts {
+            for &(i, o) in &arch.dims {
+                let s = (2.0 / i as f64).sqrt();
+                theta.extend((0..i * o).map(|_| (r.normal() * s) as f32));
+                theta.extend((0..o).map(|_| (r.normal() * 0.02) as f32));
+            }
+        }
+        let x = (0..parts * rows * arch.input)
+            .map(|_| (r.normal() * 0.1) as f32)
+            .collect();
+        let go = (0..parts * rows * 4).map(|_| r.normal() as f32).collect();
+        [x, theta, go]
+    }
+
+    /// Largest |a − b| relative to the largest |b|, and whether any differ.
+    fn diff(a: &[f32], b: &[f32]) -> (f32, bool) {
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-30);
+        let worst = a
+            .iter()
+            .zip(b)
+            .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(worst.is_finite(), "non-finite difference");
+        (worst / scale, a != b)
+    }
+
+    /// Row counts below, at and above the block size, and several blocks
+    /// with a partial last one.
+    fn row_counts() -> [usize; 6] {
+        [
+            1,
+            5,
+            BLOCK_ROWS - 1,
+            BLOCK_ROWS,
+            BLOCK_ROWS + 1,
+            2 * BLOCK_ROWS + 37,
+        ]
+    }
+
+    /// Whether this host is meant to run `path`: its /proc/cpuinfo flags
+    /// advertise the features, or `UNIF_REQUIRE_SIMD` (comma-separated
+    /// names) lists it; on x86-64, AVX2 + FMA always (every machine this
+    /// project runs on has them).
+    fn host_should_have(path: SimdPath) -> Option<String> {
+        if let Ok(list) = std::env::var("UNIF_REQUIRE_SIMD")
+            && list.split(',').any(|n| n.trim() == path.name())
+        {
+            return Some(format!("UNIF_REQUIRE_SIMD={list} requires it"));
+        }
+        let flags = std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("flags"))
+                    .map(|l| l.to_owned())
+            })
+            .unwrap_or_default();
+        let has = |f: &str| flags.split_whitespace().any(|w| w == f);
+        match path {
+            SimdPath::Portable => Some("every host runs it".into()),
+            SimdPath::Avx2Fma if cfg!(target_arch = "x86_64") => {
+                Some("every x86-64 machine of this project has AVX2 + FMA".into())
+            }
+            SimdPath::Avx512 if has("avx512f") => {
+                Some("/proc/cpuinfo lists avx512f (the OS may not enable it)".into())
+            }
+            _ => None,
+        }
+    }
+
+    /// Forward and backward of `path` against the portable path at every
+    /// row count; fails if the outputs are bit-identical everywhere (then
+    /// the same code would have run twice).
+    fn check_against_portable(path: SimdPath) {
+        if !path.is_supported() {
+            let msg = format!(
+                "NOT RUN: the fused kernel's {path} path needs {}, which this host lacks",
+                path.needs()
+            );
+            eprintln!("{msg}");
+            let ci = std::env::var("CI").is_ok_and(|v| v == "true");
+            if let (true, Some(why)) = (ci, host_should_have(path)) {
+                panic!("{msg}, but this host should have it: {why}");
+            }
+            return;
+        }
+        assert_ne!(path, SimdPath::Portable);
+        let arch = paper_arch();
+        let parts = 3;
+        let mut any_diff = false;
+        let mut worst = [0.0f32; 3];
+        for (n, rows) in row_counts().into_iter().enumerate() {
+            let [x, theta, go] = random_case(&arch, parts, rows, 40 + n as u64);
+            let a = forward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta);
+            let b = forward_with(path, &arch, parts, rows, &x, &theta);
+            let (xa, ta) = backward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta, &go);
+            let (xb, tb) = backward_with(path, &arch, parts, rows, &x, &theta, &go);
+            for (k, (u, v)) in [(&b, &a), (&xb, &xa), (&tb, &ta)].into_iter().enumerate() {
+                let (d, differs) = diff(u, v);
+                worst[k] = worst[k].max(d);
+                any_diff |= differs;
+                assert!(
+                    d < 2e-4,
+                    "{path} vs portable, {rows} rows, output {k}: relative difference {d:e}"
+                );
+            }
+        }
+        println!(
+            "compared the {path} path with the portable path at {:?} rows (block {BLOCK_ROWS}): \
+             worst relative difference forward {:.1e}, x̄ {:.1e}, θ̄ {:.1e}",
+            row_counts(),
+            worst[0],
+            worst[1],
+            worst[2]
+        );
+        assert!(
+            any_diff,
+            "{path} and portable gave bit-identical results: the same code ran twice"
+        );
+    }
+
     #[test]
-    fn fused_activation_matches_separate_formulas() {
-        for &beta in &[10.0f32, 100.0] {
-            for k in -400..400 {
-                let y = k as f32 * 1e-3;
-                let (sp, sg) = softplus_sigmoid(y, beta);
-                assert!((sp - softplus(y, beta)).abs() < 1e-6, "softplus at {y}");
-                assert!((sg - sigmoid(beta * y)).abs() < 1e-6, "sigmoid at {y}");
+    fn avx2_path_matches_the_portable_path() {
+        check_against_portable(SimdPath::Avx2Fma);
+    }
+
+    #[test]
+    fn avx512_path_matches_the_portable_path() {
+        check_against_portable(SimdPath::Avx512);
+    }
+
+    /// The portable path against a plain f64 evaluation of the network and
+    /// of ∂f/∂x by central differences, at every row count.
+    #[test]
+    fn portable_path_matches_an_f64_reference() {
+        let arch = paper_arch();
+        let offs = arch.offsets();
+        let f64_net = |theta: &[f32], x: &[f64]| -> f64 {
+            let mut a: Vec<f64> = x.to_vec();
+            for (l, &(i_dim, o_dim)) in arch.dims.iter().enumerate() {
+                let input: Vec<f64> = if arch.skip == Some(l) {
+                    a.iter()
+                        .chain(x.iter())
+                        .map(|v| v * std::f64::consts::FRAC_1_SQRT_2)
+                        .collect()
+                } else {
+                    a.clone()
+                };
+                assert_eq!(input.len(), i_dim);
+                let w = &theta[offs[l]..];
+                let mut y: Vec<f64> = (0..o_dim).map(|o| w[i_dim * o_dim + o] as f64).collect();
+                for (i, &v) in input.iter().enumerate() {
+                    for (o, yo) in y.iter_mut().enumerate() {
+                        *yo += v * w[i * o_dim + o] as f64;
+                    }
+                }
+                let b = arch.beta as f64;
+                a = if l + 1 < arch.dims.len() {
+                    y.iter()
+                        .map(|&v| (b * v).max(0.0) / b + (-(b * v).abs()).exp().ln_1p() / b)
+                        .collect()
+                } else {
+                    y
+                };
+            }
+            a[0]
+        };
+        for rows in row_counts() {
+            let [x, theta, _] = random_case(&arch, 1, rows, 7 + rows as u64);
+            let out = forward_with(SimdPath::Portable, &arch, 1, rows, &x, &theta);
+            for r in (0..rows).step_by(rows.div_ceil(16)) {
+                let xr: Vec<f64> = x[r * 7..r * 7 + 7].iter().map(|&v| v as f64).collect();
+                let f = f64_net(&theta, &xr);
+                assert!(
+                    (out[r * 4] as f64 - f).abs() < 2e-5,
+                    "f row {r}: {} vs {f}",
+                    out[r * 4]
+                );
+                for d in 0..3 {
+                    let h = 1e-5;
+                    let mut p = xr.clone();
+                    let mut m = xr.clone();
+                    p[d] += h;
+                    m[d] -= h;
+                    let g = (f64_net(&theta, &p) - f64_net(&theta, &m)) / (2.0 * h);
+                    let got = out[r * 4 + 1 + d] as f64;
+                    assert!(
+                        (got - g).abs() < 2e-3 * g.abs().max(1.0),
+                        "g{d} row {r}: {got} vs {g}"
+                    );
+                }
             }
         }
     }
 
     #[test]
-    fn simd_and_portable_paths_agree() {
-        let arch = PackedArch {
-            dims: vec![(7, 16), (16, 9), (16, 16), (16, 1)],
-            skip: Some(2),
-            input: 7,
-            beta: 100.0,
-        };
-        let k = arch.packed_len();
-        let mut r = unif_core::init::SplitMix64::new(5);
-        let theta: Vec<f32> = (0..k).map(|_| (r.normal() * 0.3) as f32).collect();
-        let x: Vec<f32> = (0..7 * 50).map(|_| (r.normal() * 0.1) as f32).collect();
-        let a = forward_block(&arch, &theta, &x, 50, false);
-        let b = run_forward_block(has_avx2(), &arch, &theta, &x, 50);
-        for (u, v) in a.f.iter().chain(&a.g).zip(b.f.iter().chain(&b.g)) {
-            assert!((u - v).abs() < 1e-5);
+    fn flop_count_matches_the_products_issued() {
+        let arch = paper_arch();
+        let offs = arch.offsets();
+        for rows in row_counts() {
+            let [x, theta, go] = random_case(&arch, 1, rows, 3);
+            let mut ws = Workspace::new(&arch);
+            let mut out = vec![0.0; rows * 4];
+            part(
+                Portable,
+                &arch,
+                &offs,
+                &mut ws,
+                &theta,
+                &x,
+                rows,
+                PartJob::Forward { out: &mut out },
+            );
+            let fwd = ws.flops;
+            let mut tg = vec![0.0; arch.packed_len()];
+            let mut xg = vec![0.0; rows * 7];
+            let job = PartJob::Backward {
+                grad_out: &go,
+                theta_grad: &mut tg,
+                x_grad: &mut xg,
+            };
+            part(Portable, &arch, &offs, &mut ws, &theta, &x, rows, job);
+            assert_eq!(
+                (fwd, ws.flops - fwd),
+                arch.matmul_flops(rows),
+                "{rows} rows"
+            );
         }
+    }
+
+    #[test]
+    fn path_names_and_selection() {
+        for p in SimdPath::ALL {
+            assert_eq!(SimdPath::parse(p.name()), Some(p));
+        }
+        assert_eq!(SimdPath::parse("sse"), None);
+        assert!(SimdPath::detected().is_supported());
+        assert!(SimdPath::Portable.is_supported());
+        for p in SimdPath::ALL {
+            if !p.is_supported() {
+                let e = force_simd_path(Some(p)).unwrap_err();
+                assert!(e.to_string().contains(p.needs()), "{e}");
+            }
+        }
+        println!(
+            "supported paths here: {:?}, chosen: {}",
+            SimdPath::supported(),
+            simd_path()
+        );
     }
 }

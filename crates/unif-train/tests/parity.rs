@@ -189,20 +189,48 @@ fn burn_matches_reference_without_aps() {
 }
 
 /// The fused CPU op (values, gradients and every parameter and input
-/// gradient of a loss built from them) equals the composite reference.
+/// gradient of a loss built from them) equals the composite reference, on
+/// every kernel path this CPU has, with row counts (points of both frames
+/// plus their limit points) below, at and above the kernel's block size.
 #[test]
 fn fused_op_matches_composite_reference_forward_and_backward() {
+    use unif_train::frame::MAX_GROUPS;
+    use unif_train::fused_kernel::{BLOCK_ROWS, SimdPath, force_simd_path};
+    // 2 frames × (points + MAX_GROUPS limit points) rows per part.
+    let points = |rows: usize| rows / 2 - MAX_GROUPS;
+    let cases = [
+        points(BLOCK_ROWS / 2 + 20),
+        points(BLOCK_ROWS),
+        points(2 * BLOCK_ROWS + 52),
+    ];
+    let rows: Vec<usize> = cases.iter().map(|p| 2 * (p + MAX_GROUPS)).collect();
+    assert!(rows[0] < BLOCK_ROWS && rows[1] == BLOCK_ROWS && rows[2] > 2 * BLOCK_ROWS);
+    let paths = SimdPath::supported();
+    println!(
+        "kernel paths compared with the composite: {:?}, rows {rows:?} (block {BLOCK_ROWS})",
+        paths.iter().map(|p| p.name()).collect::<Vec<_>>()
+    );
+    for (n, &pts) in cases.iter().enumerate() {
+        fused_case(pts, 19 + n as u64, &paths);
+    }
+    force_simd_path(None).unwrap();
+}
+
+type Results = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<Vec<f32>>);
+
+fn fused_case(points: usize, seed: u64, paths: &[unif_train::fused_kernel::SimdPath]) {
     use unif_train::losses::{FrameTargets, LossConfig, losses};
     let device = Device::flex().autodiff();
     let m = random_model(9, WeightGradient::Include, true);
     let normals = section_normals(&m.skeleton, &m.parts);
-    let mut rng = StdRng::seed_from_u64(19);
+    let mut rng = StdRng::seed_from_u64(seed);
     let mut frames = Vec::new();
     let mut targets = Vec::new();
+    let surface = 10;
     for _ in 0..2 {
         let pose = random_pose(&mut rng);
         let posed = m.pose(&pose).unwrap();
-        let pts: Vec<Vec3> = (0..70)
+        let pts: Vec<Vec3> = (0..points)
             .map(|_| {
                 posed.joints[rng.random_range(0..24)]
                     + Vec3::new(
@@ -215,14 +243,14 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
         let c = FrameConstants::new(&m.skeleton, &m.parts, &pose, &normals).unwrap();
         let flat: Vec<f32> = pts.iter().flat_map(|p| p.to_array()).collect();
         let ft = FrameTensors::new(&c, &device);
-        let nrm: Vec<f32> = (0..30)
+        let nrm: Vec<f32> = (0..3 * surface)
             .map(|i| if i % 3 == 1 { 1.0 } else { 0.0 })
             .collect();
         let row = |k: usize| {
             Tensor::<2>::from_data(
                 TensorData::new(
                     nrm.iter().skip(k).step_by(3).copied().collect::<Vec<f32>>(),
-                    [1, 10],
+                    [1, surface],
                 ),
                 &device,
             )
@@ -233,8 +261,8 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
                 y: row(1),
                 z: row(2),
             },
-            surface: 10,
-            free: 60,
+            surface,
+            free: points - surface,
             limit_mask: ft.limit_mask.clone(),
             section_normals: ft.section_normals.clone(),
             surface_owner: None,
@@ -244,8 +272,7 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
             points: Tensor::from_data(TensorData::new(flat, [pts.len(), 3]), &device),
         });
     }
-    let mut results = Vec::new();
-    for fused in [false, true] {
+    let run = |fused: bool| -> Results {
         let net = UnifNet::from_core(&m, true, &device);
         let mut sp = spec(&m);
         sp.fused = fused;
@@ -266,8 +293,8 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
             g1(net.alpha_raw.val()),
             g1(net.beta.val()),
         ];
-        results.push((part_sdf, grad, limit, pg));
-    }
+        (part_sdf, grad, limit, pg)
+    };
     let close = |a: &[f32], b: &[f32], tol: f32, what: &str| {
         let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
         let worst = a
@@ -280,10 +307,7 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
             "{what}: fused differs by {worst} (scale {scale})"
         );
     };
-    let (a, b) = (&results[1], &results[0]);
-    close(&a.0, &b.0, 1e-5, "part sdf");
-    close(&a.1, &b.1, 1e-4, "union gradient");
-    close(&a.2, &b.2, 1e-4, "limit gradient");
+    let reference = run(false);
     let names = [
         "sdf.0.v",
         "sdf.4.v",
@@ -293,7 +317,16 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
         "alpha_raw",
         "beta",
     ];
-    for (k, name) in names.iter().enumerate() {
-        close(&a.3[k], &b.3[k], 2e-3, name);
+    for &path in paths {
+        unif_train::fused_kernel::force_simd_path(Some(path)).unwrap();
+        let a = run(true);
+        let b = &reference;
+        let tag = |w: &str| format!("{path}, {points} points a frame: {w}");
+        close(&a.0, &b.0, 1e-5, &tag("part sdf"));
+        close(&a.1, &b.1, 1e-4, &tag("union gradient"));
+        close(&a.2, &b.2, 1e-4, &tag("limit gradient"));
+        for (k, name) in names.iter().enumerate() {
+            close(&a.3[k], &b.3[k], 2e-3, &tag(name));
+        }
     }
 }
