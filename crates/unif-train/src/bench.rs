@@ -10,6 +10,7 @@ use unif_core::{PartTable, Skeleton};
 use unif_data::SamplingConfig;
 
 use crate::config::{DataConfig, ModelConfig, RunConfig, ScheduleConfig, TrainConfig};
+use crate::fused_kernel::{self, KernelStats};
 use crate::losses::LossConfig;
 use crate::toy::capsule_frames;
 use crate::trainer::{TrainData, TrainError, Trainer};
@@ -41,6 +42,8 @@ impl Default for StepBench {
 pub struct StepTimes {
     pub warmup: f64,
     pub steps: Vec<f64>,
+    /// The fused kernel's figures of each timed step (zero without it).
+    pub kernel: Vec<KernelStats>,
 }
 
 impl StepTimes {
@@ -51,6 +54,18 @@ impl StepTimes {
     }
     pub fn min(&self) -> f64 {
         self.steps.iter().copied().fold(f64::NAN, f64::min)
+    }
+    /// Median over the timed steps of the fused kernel's seconds
+    /// (forward + backward) and its matrix-product flops per step.
+    pub fn kernel_median(&self) -> (f64, u64) {
+        let mut s: Vec<f64> = self
+            .kernel
+            .iter()
+            .map(|k| k.forward_seconds + k.backward_seconds)
+            .collect();
+        s.sort_by(f64::total_cmp);
+        let flops = self.kernel.first().map_or(0, |k| k.matmul_flops);
+        (s.get(s.len() / 2).copied().unwrap_or(f64::NAN), flops)
     }
 }
 
@@ -107,13 +122,20 @@ pub fn run_step_bench_on(
     t.train_step(0, &ids)?;
     let warmup = start.elapsed().as_secs_f64();
     let mut steps = Vec::with_capacity(b.steps);
+    let mut kernel = Vec::with_capacity(b.steps);
     for k in 0..b.steps {
+        fused_kernel::reset_kernel_stats();
         let start = Instant::now();
         t.train_step(0, &ids)?;
         steps.push(start.elapsed().as_secs_f64());
+        kernel.push(fused_kernel::kernel_stats());
         on_step(k, steps[k]);
     }
-    Ok(StepTimes { warmup, steps })
+    Ok(StepTimes {
+        warmup,
+        steps,
+        kernel,
+    })
 }
 
 /// Peak resident set size of this process in MiB (`VmHWM`; NaN where
@@ -130,4 +152,31 @@ pub fn peak_rss_mib() -> f64 {
         })
         .map(|kb| kb / 1024.0)
         .unwrap_or(f64::NAN)
+}
+
+/// Resets the peak resident set size (`VmHWM`) to the current one, so that
+/// [`peak_rss_mib`] measures what follows (Linux `clear_refs`; false where
+/// that is unavailable).
+pub fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// The CPU's model name (`/proc/cpuinfo`) and its logical CPU count.
+pub fn cpu_model() -> (String, usize) {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = info
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split_once(':'))
+        .map(|(_, v)| v.trim().to_owned())
+        .unwrap_or_else(|| "unknown (no /proc/cpuinfo model name)".into());
+    let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
+    (model, cpus)
+}
+
+/// The 1-, 5- and 15-minute load averages (`/proc/loadavg`).
+pub fn load_average() -> Option<[f64; 3]> {
+    let s = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut it = s.split_whitespace().map(|v| v.parse::<f64>().ok());
+    Some([it.next()??, it.next()??, it.next()??])
 }

@@ -1,19 +1,30 @@
-//! Training-step benchmark: step time (forward + backward + Adam) and peak
-//! resident memory at a given batch (default: the paper's 4 frames × 15 000
-//! points = 5k surface + 5k near + 5k uniform, width 64).
+//! Training-step benchmark: step time (forward + backward + Adam), the fused
+//! kernel's matrix-product rate and peak resident memory at a given batch
+//! (default: the paper's 4 frames × 15 000 points = 5k surface + 5k near +
+//! 5k uniform, width 64).
 //!
-//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--frames 4] [--points 5000] [--steps 3] [--json out.json]`
+//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
 //!
 //! Each implementation of the part MLPs the device has is measured in one
 //! run: on the CPU the fused op and the composite of burn ops (with the
 //! ratio); on wgpu/cuda the composite (the fused op has a CPU kernel only,
-//! see docs/training.md). `--mlp fused|composite` measures one.
+//! see docs/training.md). `--mlp fused|composite` measures one. `--simd`
+//! picks the fused kernel's instruction-set path(s): `auto` the best this
+//! CPU has, `all` every one it has, one after the other in this run.
+//!
+//! Printed with the figures: the CPU model, the load average before and
+//! after (other processes on the machine slow the steps), rayon threads,
+//! and the machine's sgemm rate on the kernel's matrix shapes, measured in
+//! this run with the `gemm` crate and with each path's micro-kernel.
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use clap::{Parser, ValueEnum};
-use unif_train::bench::{StepBench, StepTimes, peak_rss_mib, run_step_bench_on};
+use unif_train::bench::{
+    StepBench, StepTimes, cpu_model, load_average, peak_rss_mib, reset_peak_rss, run_step_bench_on,
+};
 use unif_train::config::DeviceChoice;
 use unif_train::device;
+use unif_train::fused_kernel::{self, BLOCK_ROWS, SimdPath};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mlp {
@@ -31,6 +42,9 @@ struct Args {
     /// Part-MLP implementation(s) to measure.
     #[arg(long, value_enum, default_value = "all")]
     mlp: Mlp,
+    /// Fused-kernel path(s): auto, all, portable, avx2, avx512.
+    #[arg(long, default_value = "auto")]
+    simd: String,
     /// Frames per batch.
     #[arg(long, default_value_t = 4)]
     frames: usize,
@@ -38,11 +52,14 @@ struct Args {
     #[arg(long, default_value_t = 5000)]
     points: usize,
     /// Timed steps (after one warm-up step).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 5)]
     steps: usize,
     /// Hidden width of the part MLPs.
     #[arg(long, default_value_t = 64)]
     width: usize,
+    /// Seconds spent measuring each sgemm rate (0: skip).
+    #[arg(long, default_value_t = 1.0)]
+    sgemm_seconds: f64,
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
@@ -50,6 +67,39 @@ struct Args {
     /// cannot be opened).
     #[arg(long)]
     probe: bool,
+}
+
+/// The paths `--simd` names, each checked against this CPU.
+fn simd_paths(arg: &str) -> Result<Vec<SimdPath>> {
+    match arg {
+        "auto" => Ok(vec![SimdPath::detected()]),
+        "all" => Ok(SimdPath::supported()),
+        name => {
+            let Some(p) = SimdPath::parse(name) else {
+                bail!("--simd {name}: unknown path; expected auto, all, portable, avx2 or avx512")
+            };
+            if !p.is_supported() {
+                // The error says what the path needs and what this CPU has.
+                fused_kernel::force_simd_path(Some(p))?;
+            }
+            Ok(vec![p])
+        }
+    }
+}
+
+fn load_string() -> String {
+    match load_average() {
+        Some([a, b, c]) => format!("{a:.2} / {b:.2} / {c:.2} (1 / 5 / 15 min)"),
+        None => "unknown (no /proc/loadavg)".into(),
+    }
+}
+
+struct Run {
+    name: String,
+    simd: Option<SimdPath>,
+    times: StepTimes,
+    peak_rss_mib: f64,
+    load_after: Option<[f64; 3]>,
 }
 
 fn main() -> Result<()> {
@@ -64,6 +114,14 @@ fn main() -> Result<()> {
     if args.probe {
         return Ok(());
     }
+    let (cpu, logical) = cpu_model();
+    let threads = rayon::current_num_threads();
+    let load_before = load_average();
+    println!("cpu {cpu}, {logical} logical CPUs, rayon threads {threads}");
+    println!(
+        "load average before: {} — the machine may be shared; figures include that load",
+        load_string()
+    );
     let b = StepBench {
         frames: args.frames,
         points: args.points,
@@ -72,67 +130,145 @@ fn main() -> Result<()> {
     };
     // The fused op is a burn-flex kernel; GPU devices have the composite.
     let fused_here = args.device == DeviceChoice::Cpu;
-    let mut kinds = Vec::new();
+    let paths = simd_paths(&args.simd)?;
+    let mut kinds: Vec<(String, Option<SimdPath>)> = Vec::new();
     if fused_here && args.mlp != Mlp::Composite {
-        kinds.push(("fused", true));
+        println!(
+            "fused kernel paths this CPU supports: {}; detected best: {}",
+            SimdPath::supported()
+                .iter()
+                .map(|p| p.name())
+                .collect::<Vec<_>>()
+                .join(", "),
+            SimdPath::detected()
+        );
+        for &p in &paths {
+            kinds.push((format!("fused[{p}]"), Some(p)));
+        }
     }
     if args.mlp != Mlp::Fused {
-        kinds.push(("composite", false));
+        kinds.push(("composite".into(), None));
     }
     if kinds.is_empty() {
-        anyhow::bail!(
+        bail!(
             "--mlp fused: the fused part-MLP op has a CPU kernel only, not one for device '{}'",
             device::device_name(args.device)
         );
     }
-    let mut results: Vec<(&str, StepTimes)> = Vec::new();
-    for (name, fused) in kinds {
-        let times = run_step_bench_on(&b, &opened.device, fused, |k, s| {
+    // The machine's sgemm rate on the kernel's shapes, in this run.
+    let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
+    if fused_here && args.mlp != Mlp::Composite && args.sgemm_seconds > 0.0 {
+        let mut measure: Vec<SimdPath> = vec![SimdPath::Portable];
+        measure.extend(paths.iter().copied().filter(|&p| p != SimdPath::Portable));
+        for p in measure {
+            let rate = fused_kernel::matmul_rate(p, args.width, args.sgemm_seconds);
+            let what = if p == SimdPath::Portable {
+                "gemm crate (the portable path's matmul)".to_owned()
+            } else {
+                format!("{p} micro-kernel")
+            };
+            println!(
+                "sgemm {what}: {rate:.1} GFLOP/s on {BLOCK_ROWS}×{w}×{w} products, {threads} threads",
+                w = args.width
+            );
+            sgemm.push((p, rate));
+        }
+    }
+    let mut runs: Vec<Run> = Vec::new();
+    for (name, simd) in kinds {
+        if let Some(p) = simd {
+            fused_kernel::force_simd_path(Some(p))?;
+        }
+        reset_peak_rss();
+        let times = run_step_bench_on(&b, &opened.device, simd.is_some(), |k, s| {
             println!("{name} step {k}: {s:.3} s")
         })?;
+        let peak = peak_rss_mib();
         println!(
-            "{name}: batch {} frames × {} points (width {}): warm-up {:.3} s, median step {:.3} s, min {:.3} s",
+            "{name}: batch {} frames × {} points (width {}): warm-up {:.3} s, min step {:.3} s, median {:.3} s over {} steps; peak RSS {peak:.0} MiB",
             b.frames,
             3 * b.points,
             b.width,
             times.warmup,
-            times.median(),
             times.min(),
+            times.median(),
+            times.steps.len(),
         );
-        results.push((name, times));
+        if simd.is_some() {
+            let (secs, flops) = times.kernel_median();
+            let rate = flops as f64 / secs * 1e-9;
+            let gemm = sgemm
+                .iter()
+                .find(|(p, _)| *p == SimdPath::Portable)
+                .map_or("—".to_owned(), |(_, r)| format!("{r:.1}"));
+            let own = sgemm
+                .iter()
+                .find(|(p, _)| Some(*p) == simd)
+                .map_or("—".to_owned(), |(_, r)| format!("{r:.1}"));
+            println!(
+                "{name}: fused kernel {secs:.3} s of the median step (forward + backward), {:.1} GFLOP of matrix products: {rate:.1} GFLOP/s achieved (sgemm on its shapes: {own} this path's micro-kernel, {gemm} gemm crate)",
+                flops as f64 * 1e-9
+            );
+        }
+        let load_after = load_average();
+        println!("load average after {name}: {}", load_string());
+        runs.push(Run {
+            name,
+            simd,
+            times,
+            peak_rss_mib: peak,
+            load_after,
+        });
     }
-    if let [(_, fused), (_, composite)] = results.as_slice() {
+    let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.simd.is_some()).collect();
+    if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| r.simd.is_none())) {
         println!(
-            "composite / fused (median step): {:.2}×",
-            composite.median() / fused.median()
+            "composite / {} (median step): {:.2}×",
+            f.name,
+            c.times.median() / f.times.median()
         );
     }
-    println!(
-        "peak RSS {:.0} MiB, rayon threads {}",
-        peak_rss_mib(),
-        rayon::current_num_threads()
-    );
+    if fused_runs.len() > 1 {
+        let first = fused_runs[0];
+        for r in &fused_runs[1..] {
+            println!(
+                "{} / {} (median step): {:.2}×",
+                first.name,
+                r.name,
+                first.times.median() / r.times.median()
+            );
+        }
+    }
     if let Some(path) = &args.json {
-        let runs: Vec<serde_json::Value> = results
+        let out: Vec<serde_json::Value> = runs
             .iter()
-            .map(|(name, t)| {
+            .map(|r| {
+                let (ks, kf) = r.times.kernel_median();
                 serde_json::json!({
-                    "mlp": name,
-                    "warmup_s": t.warmup,
-                    "steps_s": t.steps,
-                    "median_s": t.median(),
-                    "min_s": t.min(),
+                    "mlp": r.name,
+                    "simd": r.simd.map(|p| p.name()),
+                    "warmup_s": r.times.warmup,
+                    "steps_s": r.times.steps,
+                    "median_s": r.times.median(),
+                    "min_s": r.times.min(),
+                    "kernel_median_s": ks,
+                    "kernel_matmul_gflop": kf as f64 * 1e-9,
+                    "peak_rss_mib": r.peak_rss_mib,
+                    "load_average_after": r.load_after,
                 })
             })
             .collect();
         let doc = serde_json::json!({
             "device": opened.description,
+            "cpu": cpu,
+            "logical_cpus": logical,
+            "threads": threads,
+            "load_average_before": load_before,
             "frames": b.frames,
             "points_per_frame": 3 * b.points,
             "width": b.width,
-            "runs": runs,
-            "peak_rss_mib": peak_rss_mib(),
-            "threads": rayon::current_num_threads(),
+            "sgemm_gflops": sgemm.iter().map(|(p, r)| serde_json::json!({"path": p.name(), "gflops": r})).collect::<Vec<_>>(),
+            "runs": out,
         });
         std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
