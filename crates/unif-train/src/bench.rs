@@ -44,11 +44,21 @@ pub struct StepTimes {
     pub steps: Vec<f64>,
     /// The fused kernel's figures of each timed step (zero without it).
     pub kernel: Vec<KernelStats>,
+    /// CPU seconds (user + system, all threads) of each timed step: on a
+    /// machine shared with other work, CPU time / threads is what the step
+    /// would take on idle cores (rayon's idle spinning included).
+    pub cpu: Vec<f64>,
 }
 
 impl StepTimes {
     pub fn median(&self) -> f64 {
         let mut s = self.steps.clone();
+        s.sort_by(f64::total_cmp);
+        s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+    }
+    /// Median CPU seconds of a timed step.
+    pub fn cpu_median(&self) -> f64 {
+        let mut s = self.cpu.clone();
         s.sort_by(f64::total_cmp);
         s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
     }
@@ -123,11 +133,14 @@ pub fn run_step_bench_on(
     let warmup = start.elapsed().as_secs_f64();
     let mut steps = Vec::with_capacity(b.steps);
     let mut kernel = Vec::with_capacity(b.steps);
+    let mut cpu = Vec::with_capacity(b.steps);
     for k in 0..b.steps {
         fused_kernel::reset_kernel_stats();
+        let cpu0 = process_cpu_seconds();
         let start = Instant::now();
         t.train_step(0, &ids)?;
         steps.push(start.elapsed().as_secs_f64());
+        cpu.push(process_cpu_seconds() - cpu0);
         kernel.push(fused_kernel::kernel_stats());
         on_step(k, steps[k]);
     }
@@ -135,6 +148,7 @@ pub fn run_step_bench_on(
         warmup,
         steps,
         kernel,
+        cpu,
     })
 }
 
@@ -179,4 +193,19 @@ pub fn load_average() -> Option<[f64; 3]> {
     let s = std::fs::read_to_string("/proc/loadavg").ok()?;
     let mut it = s.split_whitespace().map(|v| v.parse::<f64>().ok());
     Some([it.next()??, it.next()??, it.next()??])
+}
+
+/// User + system CPU seconds of this process, all threads (`/proc/self/stat`
+/// in USER_HZ = 100 ticks a second; NaN where unavailable).
+pub fn process_cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            // Fields after the parenthesised command name; utime, stime are 14, 15.
+            let rest = &s[s.rfind(')')? + 1..];
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+            Some(ticks / 100.0)
+        })
+        .unwrap_or(f64::NAN)
 }

@@ -194,6 +194,11 @@ fn main() -> Result<()> {
             times.median(),
             times.steps.len(),
         );
+        println!(
+            "{name}: CPU time per step (median, all threads) {:.3} s = {:.3} s on {threads} idle cores",
+            times.cpu_median(),
+            times.cpu_median() / threads as f64
+        );
         if simd.is_some() {
             let (secs, flops) = times.kernel_median();
             let rate = flops as f64 / secs * 1e-9;
@@ -251,6 +256,7 @@ fn main() -> Result<()> {
                     "steps_s": r.times.steps,
                     "median_s": r.times.median(),
                     "min_s": r.times.min(),
+                    "cpu_s": r.times.cpu,
                     "kernel_median_s": ks,
                     "kernel_matmul_gflop": kf as f64 * 1e-9,
                     "peak_rss_mib": r.peak_rss_mib,
