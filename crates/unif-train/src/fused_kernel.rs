@@ -22,7 +22,7 @@
 //! weights) lives in one [`Workspace`] allocated once per part and call: the
 //! block and layer loops allocate nothing. The backward recomputes the
 //! block's forward (keeping a whole batch's activations would take about
-//! 9 KiB a row, 10 GiB at the paper batch).
+//! 10 KiB a row, 12 GiB at the paper batch).
 
 use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 use std::time::Instant;
