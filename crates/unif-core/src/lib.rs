@@ -11,7 +11,9 @@
 //! - [`mlp`], [`union`], [`model`]: the grouped part networks, the soft union
 //!   and the reference evaluator of a whole model.
 //! - [`model_file`]: the exported `.unif` model format.
-//! - [`limits`]: the model limits every port holds, defined once.
+//! - [`limits`]: the model limits every port holds, defined once;
+//!   [`fast_math`]: the CPU kernels' exp/log1p/softplus/sigmoid with their
+//!   error bounds, tested once.
 //! - [`fixtures`]: seeded models, poses and points shared by every crate's
 //!   tests and the conformance suite, `assert_close`, and how a test that
 //!   cannot run says so.
@@ -21,6 +23,7 @@
 
 pub mod aps;
 pub mod condition;
+pub mod fast_math;
 pub mod fixtures;
 pub mod init;
 pub mod limits;

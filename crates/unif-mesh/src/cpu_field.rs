@@ -8,8 +8,8 @@
 //! out]` products with a register tile of [`TILE_POINTS`] points ×
 //! [`TILE_OUTPUTS`] outputs, values only (no tangents). Each output is summed
 //! over the inputs in the same order as `GroupedMlp::forward` (no fused
-//! multiply-add); Softplus is a branch-free polynomial version
-//! ([`softplus_fast`], relative error < 3·10⁻⁷), so F agrees with the
+//! multiply-add); Softplus is unif-core's branch-free `fast_math` version
+//! ([`softplus_fast`], relative error < 5·10⁻⁷), so F agrees with the
 //! reference within 1e-5 m (tested; measured in the benchmark), and a
 //! point's value does not depend on the batch it is evaluated in.
 
@@ -70,46 +70,12 @@ fn pack_part(mlp: &GroupedMlp, part: usize) -> Vec<PackedLayer> {
 }
 
 /// Softplus(β) value, branch-free so that loops over it vectorise:
-/// `(max(βx, 0) + ln(1 + e^(−|βx|)))/β`, with [`exp_neg`] and [`ln_1p_unit`]
-/// (relative error < 3·10⁻⁷ against `unif_core::mlp::softplus`, tested).
+/// `unif_core::fast_math::softplus` (relative error below
+/// `fast_math::SOFTPLUS_REL_ERR` = 5·10⁻⁷, tested there once), the same
+/// function the fused training kernel uses.
 #[inline]
 pub fn softplus_fast(x: f32, beta: f32) -> f32 {
-    let bx = beta * x;
-    (bx.max(0.0) + ln_1p_unit(exp_neg(-bx.abs()))) / beta
-}
-
-/// e^x for x ≤ 0 (0 below −87): x = n·ln2 + r, |r| ≤ ln2/2, a degree-6
-/// Taylor polynomial in r (error < 1.3·10⁻⁷ relative), 2ⁿ from the bits.
-#[inline]
-fn exp_neg(x: f32) -> f32 {
-    const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_145_75;
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    // 1.5·2²³: adding it rounds to an integer kept in the low mantissa bits.
-    const MAGIC: f32 = 12_582_912.0;
-    let x = x.max(-87.0);
-    let t = x * LOG2E + MAGIC;
-    let n = t - MAGIC;
-    let r = x - n * LN2_HI - n * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    let k = t.to_bits() as i32 - MAGIC.to_bits() as i32;
-    p * f32::from_bits(((k + 127) << 23) as u32)
-}
-
-/// ln(1 + e) for e in [0, 1] without forming 1 + e: 2·atanh(s) with
-/// s = e/(2 + e) ≤ 1/3, series to s¹³ (error < 10⁻⁸ relative).
-#[inline]
-fn ln_1p_unit(e: f32) -> f32 {
-    let s = e / (2.0 + e);
-    let s2 = s * s;
-    2.0 * s
-        * (1.0
-            + s2 * (1.0 / 3.0
-                + s2 * (1.0 / 5.0
-                    + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0 + s2 * (1.0 / 11.0 + s2 * (1.0 / 13.0)))))))
+    unif_core::fast_math::softplus(x, beta)
 }
 
 /// `y[p] = b + h[p]·W` for a block (rows of `stride` values, the first
@@ -361,23 +327,6 @@ mod tests {
             softplus_beta: 100.0,
             ..Default::default()
         })
-    }
-
-    #[test]
-    fn fast_softplus_matches_the_reference() {
-        let mut worst = 0.0f32;
-        for beta in [1.0f32, 100.0] {
-            for i in -40_000..40_000 {
-                let x = i as f32 * 1e-3 / beta * 10.0;
-                let want = unif_core::mlp::softplus(x, beta).0;
-                let got = softplus_fast(x, beta);
-                let rel = (got - want).abs() / want.abs().max(1e-30);
-                worst = worst.max(rel);
-                assert!(rel < 3e-7, "β {beta} x {x}: {got} vs {want}");
-            }
-        }
-        assert!(worst > 0.0, "compares two different implementations");
-        assert!(exp_neg(-100.0) == 0.0 || exp_neg(-100.0) < 1e-37);
     }
 
     #[test]
