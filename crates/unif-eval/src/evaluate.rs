@@ -75,6 +75,12 @@ pub struct FrameReport {
     pub ground_truth: Option<SurfaceMetrics>,
     pub mesh_vertices: usize,
     pub mesh_triangles: usize,
+    /// Open edges of the extracted mesh: a closed surface inside the
+    /// meshing box has none, so each is where the box cut a surface off
+    /// (e.g. a floater reaching past the body) — surface the metrics do not
+    /// see.
+    #[serde(default)]
+    pub clipped_edges: usize,
     pub seconds_meshing: f64,
     pub seconds_metrics: f64,
     /// Median distance from a scan point to its nearest other scan point,
@@ -362,7 +368,9 @@ pub fn evaluate_frame(
     let posed = model
         .pose(&frame.pose)
         .map_err(|e| EvalError::frame(i, &frame.name, "posing the model")(e.into()))?;
-    let bounds = Aabb::body(&posed.joints);
+    // The body box, grown to hold the scan (plus a margin) where the scan
+    // reaches beyond it, so that the box clips no surface the scan has.
+    let bounds = Aabb::body(&posed.joints).union(&Aabb::around(&frame.points, SCAN_MARGIN_M));
     let t0 = Instant::now();
     let mesh = mesher
         .mesh_posed(&posed, bounds)
@@ -384,6 +392,8 @@ pub fn evaluate_frame(
         })
     })?;
     let mut warnings = Vec::new();
+    let clipped_edges = mesh.boundary_edge_count();
+    warnings.extend(clipping_warning(i, clipped_edges));
     let (iou_value, nc, gt_metrics) = match gt {
         Some(gt) => {
             let open_edges = gt.boundary_edge_count();
@@ -432,10 +442,26 @@ pub fn evaluate_frame(
         ground_truth: gt_metrics,
         mesh_vertices: mesh.vertex_count(),
         mesh_triangles: mesh.triangles.len(),
+        clipped_edges,
         seconds_meshing,
         seconds_metrics: t1.elapsed().as_secs_f64(),
         scan_spacing_mm,
         warnings,
+    })
+}
+
+/// Margin around the scan's points of the meshing box, metres.
+pub const SCAN_MARGIN_M: f32 = 0.05;
+
+/// The warning for a mesh the meshing box cut open (`clipped_edges` open
+/// edges), if any.
+pub fn clipping_warning(frame: usize, clipped_edges: usize) -> Option<String> {
+    (clipped_edges > 0).then(|| {
+        format!(
+            "frame {frame}: the surface reaches the meshing box (the body box and the scan's extent + \
+             {:.0} mm) in {clipped_edges} open edges; what lies beyond was cut off and is not in the metrics",
+            1000.0 * SCAN_MARGIN_M
+        )
     })
 }
 
@@ -528,4 +554,48 @@ pub fn format_split_table(r: &SplitReport) -> String {
         opt2(s.gt_f1_pct)
     );
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::Vec3;
+    use unif_mesh::{AnalyticField, extract_mesh};
+
+    /// A sphere meshed in a box that holds it is closed; in a box that cuts
+    /// it, its open edges count what was cut off, and eval warns.
+    #[test]
+    fn a_box_that_cuts_the_surface_is_reported() {
+        let mut field = AnalyticField {
+            parts: vec![Box::new(|p: Vec3| p.length() - 0.3)],
+            union_k: 200.0,
+        };
+        let cfg = MeshConfig {
+            resolution: 32,
+            coarse_resolution: 8,
+            ..Default::default()
+        };
+        let holds = Aabb::around(&[Vec3::ZERO], 0.4);
+        let (closed, _) = extract_mesh(&mut field, holds, &cfg).unwrap();
+        assert_eq!(closed.boundary_edge_count(), 0);
+        assert!(clipping_warning(0, 0).is_none());
+        // The body box of a point off-centre, grown to a "scan" beyond it.
+        let cuts = Aabb::around(&[Vec3::new(0.0, 0.25, 0.0)], 0.2);
+        let (open, _) = extract_mesh(&mut field, cuts, &cfg).unwrap();
+        let clipped = open.boundary_edge_count();
+        assert!(clipped > 10, "{clipped}");
+        let w = clipping_warning(7, clipped).unwrap();
+        assert!(
+            w.contains("frame 7") && w.contains(&clipped.to_string()),
+            "{w}"
+        );
+        let grown = cuts.union(&Aabb::around(&[Vec3::ZERO], 0.3 + SCAN_MARGIN_M));
+        assert!(grown.min.y < cuts.min.y && grown.max.y >= cuts.max.y);
+        let (whole, _) = extract_mesh(&mut field, grown, &cfg).unwrap();
+        assert_eq!(
+            whole.boundary_edge_count(),
+            0,
+            "the grown box holds the sphere"
+        );
+    }
 }

@@ -60,6 +60,14 @@ impl Aabb {
         Self::around(joints_in_world, BODY_MARGIN)
     }
 
+    /// The smallest box holding both.
+    pub fn union(&self, other: &Aabb) -> Aabb {
+        Aabb {
+            min: self.min.min(other.min),
+            max: self.max.max(other.max),
+        }
+    }
+
     /// The box of `points` scaled by `factor` about its centre (a scan's box
     /// ×1.1, as the method meshes).
     pub fn scaled(points: &[Vec3], factor: f32) -> Self {
