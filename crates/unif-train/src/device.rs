@@ -53,6 +53,10 @@ pub struct OpenedDevice {
     pub device: Device,
     /// e.g. "wgpu: llvmpipe (LLVM 19.1.7, 256 bits) (Vulkan, Cpu)".
     pub description: String,
+    /// A GPU API served by the CPU (Mesa's lavapipe/llvmpipe, SwiftShader,
+    /// WARP: wgpu's `DeviceType::Cpu`): right results, but its timings say
+    /// nothing about a GPU (correctness-grade figures).
+    pub software_adapter: bool,
 }
 
 /// The device (without autodiff) for `choice`, initialised and checked.
@@ -65,6 +69,7 @@ pub fn open(choice: DeviceChoice) -> Result<OpenedDevice, DeviceError> {
         DeviceChoice::Cpu => Ok(OpenedDevice {
             device: Device::flex(),
             description: format!("cpu: burn-flex, {} threads", rayon::current_num_threads()),
+            software_adapter: false,
         }),
         DeviceChoice::Wgpu => open_wgpu(),
         DeviceChoice::Cuda => open_cuda(),
@@ -88,6 +93,7 @@ fn open_wgpu() -> Result<OpenedDevice, DeviceError> {
                 "wgpu: {} ({:?}, {:?})",
                 info.name, info.backend, info.device_type
             ),
+            software_adapter: info.device_type == burn::tensor::wgpu::wgpu::DeviceType::Cpu,
         })
     })
     .clone()
@@ -119,6 +125,7 @@ fn open_cuda() -> Result<OpenedDevice, DeviceError> {
         .map(|device| OpenedDevice {
             device,
             description: "cuda: device 0".into(),
+            software_adapter: false,
         })
         .map_err(|p| DeviceError::Unavailable {
             device: "cuda",

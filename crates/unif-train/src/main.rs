@@ -90,6 +90,7 @@ fn run(args: Args) -> Result<()> {
         opened.description
     );
     let mut trainer = Trainer::new(cfg.clone(), data, opened.device.autodiff());
+    trainer.device_description = opened.description.clone();
     let ckpt = Trainer::checkpoint_path(&out);
     if ckpt.exists() && !args.fresh {
         let report = trainer

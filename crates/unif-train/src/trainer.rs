@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use burn::module::{Module, Param, Parameter};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::{Bytes, Device, ExecutionError, Tensor, TensorData};
 use glam::Vec3;
 use unif_core::init::{InitConfig, SplitMix64, init_model};
 use unif_core::model::ModelOptions;
@@ -50,6 +50,15 @@ pub enum TrainError {
         step: u64,
         term: &'static str,
         value: f64,
+    },
+    /// The device failed to run the work (out of memory, a buffer over the
+    /// adapter's limits, a lost device): reported at the read that waits.
+    #[error("device {device} failed while {what}; stopped, the last good checkpoint is kept")]
+    Device {
+        device: String,
+        what: String,
+        #[source]
+        source: ExecutionError,
     },
     #[error(transparent)]
     Checkpoint(#[from] crate::checkpoint::CheckpointError),
@@ -154,6 +163,9 @@ pub struct Trainer {
     pub template: UnifModel,
     pub data: TrainData,
     pub device: Device,
+    /// How errors name the device: burn's `Debug` of it unless the caller
+    /// sets what [`crate::device::open`] said (e.g. "wgpu: llvmpipe (...)").
+    pub device_description: String,
     /// Epochs completed.
     pub epoch: usize,
     pub step: u64,
@@ -203,6 +215,7 @@ impl Trainer {
             optim,
             template,
             data,
+            device_description: format!("{device:?}"),
             device,
             epoch: 0,
             step: 0,
@@ -286,7 +299,16 @@ impl Trainer {
         let terms = self.evaluate_losses(epoch, frame_ids);
         // One read of all nine scalars.
         let all = Tensor::cat(terms.tensors().iter().map(|t| (*t).clone()).collect(), 0);
-        let values: Vec<f64> = to_vec(all).into_iter().map(f64::from).collect();
+        let values: Vec<f64> = self
+            .read(all, || {
+                format!(
+                    "reading the loss terms of epoch {epoch}, step {}",
+                    self.step
+                )
+            })?
+            .into_iter()
+            .map(f64::from)
+            .collect();
         if let Some(k) = values.iter().position(|v| !v.is_finite()) {
             return Err(TrainError::NonFinite {
                 epoch,
@@ -335,22 +357,23 @@ impl Trainer {
     }
 
     /// Current parameters as named tensors (stable order).
-    pub fn named_params(&self) -> Vec<NamedTensor> {
+    pub fn named_params(&self) -> Result<Vec<NamedTensor>, TrainError> {
         let mut out = Vec::new();
-        let mut push = |name: String, t: Tensor<3>| {
+        let mut push = |name: String, t: Tensor<3>| -> Result<(), TrainError> {
             out.push(NamedTensor {
-                name,
                 shape: t.dims().to_vec(),
-                data: to_vec(t),
-            })
+                data: self.read(t, || format!("reading parameter {name}"))?,
+                name,
+            });
+            Ok(())
         };
         for (prefix, layers) in [("sdf", &self.net.sdf), ("projector", &self.net.projector)] {
             for (l, layer) in layers.iter().enumerate() {
-                push(format!("{prefix}.{l}.v"), layer.v.val());
+                push(format!("{prefix}.{l}.v"), layer.v.val())?;
                 if let Some(g) = &layer.g {
-                    push(format!("{prefix}.{l}.g"), g.val());
+                    push(format!("{prefix}.{l}.g"), g.val())?;
                 }
-                push(format!("{prefix}.{l}.b"), layer.b.val());
+                push(format!("{prefix}.{l}.b"), layer.b.val())?;
             }
         }
         for (name, t) in [
@@ -360,10 +383,26 @@ impl Trainer {
             out.push(NamedTensor {
                 name: name.into(),
                 shape: t.dims().to_vec(),
-                data: to_vec(t),
+                data: self.read(t, || format!("reading parameter {name}"))?,
             });
         }
-        out
+        Ok(out)
+    }
+
+    /// The values of `t` on the host; a device failure becomes
+    /// [`TrainError::Device`] with `what` (called only then).
+    fn read<const D: usize>(
+        &self,
+        t: Tensor<D>,
+        what: impl FnOnce() -> String,
+    ) -> Result<Vec<f32>, TrainError> {
+        t.try_into_data()
+            .map(|d| d.convert::<f32>().try_to_vec::<f32>().expect("f32 tensor"))
+            .map_err(|source| TrainError::Device {
+                device: self.device_description.clone(),
+                what: what(),
+                source,
+            })
     }
 
     /// Writes a checkpoint atomically.
@@ -378,7 +417,7 @@ impl Trainer {
             step: self.step,
             config: serde_json::to_value(&self.cfg).expect("config serialises"),
             log: self.log.clone(),
-            params: self.named_params(),
+            params: self.named_params()?,
             optimizer,
             warnings: Vec::new(),
         }
@@ -433,7 +472,7 @@ impl Trainer {
                 changed.join(", ")
             )));
         }
-        let mine = self.named_params();
+        let mine = self.named_params()?;
         if mine.len() != c.params.len() {
             return Err(TrainError::Resume(format!(
                 "{} parameters, checkpoint has {}",
@@ -585,13 +624,6 @@ fn diff_values(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, out: 
         _ if a != b => out.push(format!("{prefix}: {a} → {b}")),
         _ => {}
     }
-}
-
-fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .expect("f32 tensor")
 }
 
 /// Number of learnable scalars.

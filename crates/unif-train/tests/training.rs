@@ -152,7 +152,12 @@ fn loss_falls_and_resume_is_exact() {
     assert_eq!(resumed.epoch, 2);
     resumed.run_epoch(|_, _| {}).unwrap();
     resumed.run_epoch(|_, _| {}).unwrap();
-    for (a, b) in straight.named_params().iter().zip(resumed.named_params()) {
+    for (a, b) in straight
+        .named_params()
+        .unwrap()
+        .iter()
+        .zip(resumed.named_params().unwrap())
+    {
         assert_eq!(a.name, b.name);
         let worst = a
             .data

@@ -104,17 +104,22 @@ fn three_steps_on_wgpu_match_the_cpu() {
                 TERM_NAMES[k], g[k], c[k], f[k]
             );
             worst = worst.max(d).max(d_fused);
-            // Step 0 is the same parameters on two devices: f32 rounding of
-            // sums over ≤ 1200 points and 9 layers, ~1e-6 relative. Steps 1–2
-            // follow Adam updates; the first Adam step moves every parameter
-            // by ≈ lr·sign(g), so a parameter whose gradient is ~1e-7 (f32
-            // noise level) may move the other way on the other device. Those
-            // parameters hardly affect the loss, so the terms still agree to
-            // ~1e-4; 2e-3 relative (+1e-4 absolute floor in the denominator,
-            // for terms near zero) leaves room without hiding a real error —
-            // a wrong gradient on either device changes the terms by > 1e-2
-            // after one step at lr = 3e-3.
-            let tol = if step == 0 { 1e-4 } else { 2e-3 };
+            // Step 0 is the same parameters on two devices, so only f32
+            // rounding differs: the reduction order of the matmuls (sums of
+            // ≤ 64 products, tiled on the GPU) and of the loss means (sums of
+            // ≤ 1200 terms), exp/log/sqrt implementations. Each sum is good
+            // to ~√n·2⁻²⁴ ≈ 2e-6 relative; measured on lavapipe (llvmpipe,
+            // LLVM 15) the worst term differs by 4.7e-7, so 2e-5 leaves 40×.
+            // Steps 1–2 follow Adam updates: the first Adam step moves every
+            // parameter by ≈ lr·sign(g), so a parameter whose gradient is at
+            // f32 noise level may move the other way on the other device and
+            // the difference grows with each step (measured: worst 1.4e-6 at
+            // step 1, 2.4e-5 at step 2). Those parameters hardly affect the
+            // loss; 2e-3 (+1e-4 absolute floor in the denominator, for terms
+            // near zero) leaves 80× over the measurement without hiding a real
+            // error — a wrong gradient on either device changes the terms by
+            // > 1e-2 after one step at lr = 3e-3.
+            let tol = if step == 0 { 2e-5 } else { 2e-3 };
             assert!(
                 d < tol && d_fused < tol,
                 "step {step} term {}: wgpu {} vs cpu {} / cpu fused {}",
@@ -153,13 +158,109 @@ fn a_cpu_checkpoint_resumes_on_wgpu() {
     std::fs::remove_dir_all(&dir).ok();
     for k in 0..9 {
         let rel = (next_gpu[k] - next_cpu[k]).abs() / (next_cpu[k].abs() + 1e-4);
-        // Same parameters and Adam state: rounding only (see the 3-step test).
+        // Same parameters and Adam state: rounding only, as at step 0 of the
+        // 3-step test (measured on lavapipe: ≤ 1e-6).
         assert!(
-            rel < 1e-4,
+            rel < 2e-5,
             "{}: wgpu {} vs cpu {}",
             TERM_NAMES[k],
             next_gpu[k],
             next_cpu[k]
         );
     }
+}
+
+/// `--device wgpu` where no adapter matches what was asked stops at start:
+/// an error naming the device and the selector, no panic, no run folder.
+/// The selector asked for is the 100th discrete GPU (through cubecl's
+/// `CUBECL_WGPU_DEFAULT_DEVICE`), which no machine has; a second case hides
+/// every driver: Vulkan (`VK_ICD_FILENAMES`) and EGL, wgpu's OpenGL
+/// fallback (`__EGL_VENDOR_LIBRARY_FILENAMES`), each naming a file that does
+/// not exist.
+#[test]
+fn an_unavailable_wgpu_adapter_is_a_clear_error_at_start() {
+    let dir = std::env::temp_dir().join(format!("unif-train-no-adapter-{}", std::process::id()));
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/demo.toml");
+    let no_file = "/nonexistent/unif-no-such-driver.json";
+    let cases: [(Vec<(&str, &str)>, &str); 2] = [
+        (
+            vec![("CUBECL_WGPU_DEFAULT_DEVICE", "DiscreteGpu(99)")],
+            "No adapter available for WgpuDevice { kind: DiscreteGpu(99)",
+        ),
+        (
+            vec![
+                ("VK_ICD_FILENAMES", no_file),
+                ("__EGL_VENDOR_LIBRARY_FILENAMES", no_file),
+            ],
+            "No adapter available for WgpuDevice { kind: DefaultDevice",
+        ),
+    ];
+    for (k, (vars, names)) in cases.into_iter().enumerate() {
+        let out = dir.join(format!("run-{k}"));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_unif-train"))
+            .args([config, "--device", "wgpu", "--out-dir"])
+            .arg(&out)
+            .envs(vars.iter().copied())
+            .env_remove("VK_DRIVER_FILES")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let _ = writeln!(std::io::stderr(), "{vars:?}: {}", stderr.trim());
+        assert!(!o.status.success(), "{vars:?}: {stderr}");
+        assert!(
+            stderr.contains("device 'wgpu' was asked for, but it cannot be opened")
+                && stderr.contains(names),
+            "{vars:?}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{vars:?}: {stderr}");
+        assert!(!out.exists(), "{vars:?}: the run folder was created");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A device fault mid-run is an error naming the device and what it was
+/// doing, never a panic, and no checkpoint comes from the failed step. The
+/// fault here is real, not injected: with no Vulkan driver visible, wgpu
+/// falls back to Mesa's llvmpipe through OpenGL (EGL), whose storage-buffer
+/// limit (128 MiB on Mesa 22) is below a 205 MB buffer the demo config's
+/// batch needs, so the first read of the loss terms reports the failed
+/// allocation. Without that GL adapter (no EGL) the case cannot be made:
+/// it says so, and fails under `CI=true` (`.ci/run` installs libegl-mesa0).
+#[test]
+fn a_device_fault_mid_run_is_a_clear_error() {
+    let dir = std::env::temp_dir().join(format!("unif-train-gl-fault-{}", std::process::id()));
+    let out = dir.join("run");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/demo.toml");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_unif-train"))
+        .args([config, "--device", "wgpu", "--epochs", "1", "--out-dir"])
+        .arg(&out)
+        .env("VK_ICD_FILENAMES", "/nonexistent/unif-no-such-icd.json")
+        .env_remove("VK_DRIVER_FILES")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let _ = writeln!(std::io::stderr(), "{}", stderr.trim());
+    let on_gl = stderr.contains("(Gl, ");
+    let ckpt = out.join("checkpoint.ckpt");
+    let ckpt_written = ckpt.exists();
+    std::fs::remove_dir_all(&dir).ok();
+    if !on_gl {
+        if std::env::var("CI").is_ok_and(|v| v == "true") {
+            panic!("CI=true and no GL fallback adapter to fault on: {stderr}");
+        }
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED a_device_fault_mid_run_is_a_clear_error: no GL adapter: {stderr}"
+        );
+        return;
+    }
+    assert!(!o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("device wgpu: ")
+            && stderr.contains("failed while reading the loss terms of epoch 0, step 0")
+            && stderr.contains("the last good checkpoint is kept"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!ckpt_written, "a checkpoint was written from a failed step");
 }

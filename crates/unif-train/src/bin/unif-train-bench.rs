@@ -61,6 +61,12 @@ fn main() -> Result<()> {
     unif_train::runtime::init_cpu_runtime();
     let opened = device::open(args.device)?;
     println!("device {}", opened.description);
+    if opened.software_adapter {
+        println!(
+            "note: {} is a GPU API run on the CPU (e.g. Mesa's lavapipe): the figures below are correctness-grade, not a GPU's",
+            device::device_name(args.device)
+        );
+    }
     if args.probe {
         return Ok(());
     }
