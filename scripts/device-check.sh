@@ -4,8 +4,8 @@
 #   scripts/device-check.sh [--smoke] [--bin DIR] [--loaders DIR] [--out DIR]
 #
 # Runs from prebuilt release binaries (a GPU machine has no Rust toolchain and
-# no network): DIR holds unif-train and unif-train-bench (built with
-# `--features wgpu`, and `cuda` where that builds) and unif-gpu-mesh-bench
+# no network): DIR holds unif-train and unif-train-bench (with wgpu, a default
+# feature, and `cuda` where that builds: UNIF_DEVICE_CHECK_CUDA=1) and unif-gpu-mesh-bench
 # (the `mesh` bench of unif-gpu); `scripts/device-check.sh --build DIR` makes
 # them here. --loaders DIR holds .deb files of the Vulkan/EGL loaders
 # (libvulkan1, libegl1, libglvnd0, ...) unpacked into / when the machine has
@@ -42,9 +42,12 @@ done
 if [ -n "$build" ]; then
   set -e
   export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/unif-target}"
-  features="wgpu${UNIF_DEVICE_CHECK_CUDA:+,cuda}"
-  cargo build --release -p unif-train --features "$features" --bins
-  mesh=$(cargo bench -p unif-gpu --bench mesh --no-run --message-format=json 2>/dev/null |
+  # --workspace: the workspace's feature set (wgpu is a default feature of
+  # unif-train), so this reuses the CI build instead of making another.
+  features=()
+  [ -n "${UNIF_DEVICE_CHECK_CUDA:-}" ] && features=(--features unif-train/cuda)
+  cargo build --release --workspace "${features[@]}" --bin unif-train --bin unif-train-bench
+  mesh=$(cargo bench --workspace --bench mesh --no-run --message-format=json 2>/dev/null |
     python3 -c 'import json,sys
 for l in sys.stdin:
     m=json.loads(l)

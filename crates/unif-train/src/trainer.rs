@@ -319,10 +319,17 @@ impl Trainer {
         }
         let grads = GradientsParams::from_grads(terms.total.backward(), &self.net);
         let lr = self.cfg.schedule.lr_at(epoch);
-        let net = std::mem::replace(
-            &mut self.net,
-            UnifNet::from_core(&self.template, self.spec.weight_norm, &self.device),
-        );
+        // The optimiser takes the net by value; what stands in meanwhile has
+        // no layers and two empty tensors (no upload, no kernel; it was a
+        // whole `from_core` net, ≈ 2.4 MB uploaded each step at width 64).
+        let empty = || Param::from_tensor(Tensor::<1>::empty([0], &self.device));
+        let placeholder = UnifNet {
+            sdf: Vec::new(),
+            projector: Vec::new(),
+            alpha_raw: empty(),
+            beta: empty(),
+        };
+        let net = std::mem::replace(&mut self.net, placeholder);
         self.net = self.optim.step(lr, net, grads);
         self.step += 1;
         Ok(values.try_into().expect("9 terms"))

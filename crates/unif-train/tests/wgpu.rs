@@ -3,10 +3,10 @@
 //! width 16, 2 frames per batch) trains 3 steps on both devices from the
 //! same seed and the nine loss terms of every step agree.
 //!
-//! This file needs `--features wgpu` (`required-features` in Cargo.toml);
-//! `.ci/run` runs it as `cargo test --release -p unif-train --features wgpu
-//! --test wgpu`. Without a wgpu adapter the tests fail under `CI=true` and
-//! otherwise say on the terminal that they were skipped.
+//! `wgpu` is a default feature of unif-train, so the README's `cargo test
+//! --release --workspace` runs these. Built without it
+//! (`--no-default-features`) or without a wgpu adapter, the tests fail under
+//! `CI=true` and otherwise say on the terminal that they were skipped.
 
 use std::io::Write;
 
@@ -52,8 +52,17 @@ fn tiny_config(fused: bool) -> TrainConfig {
     }
 }
 
-/// The wgpu device, or `None` (after saying so) where there is no adapter;
-/// under `CI=true` a missing adapter fails the test.
+/// Says that `test` cannot run and why, straight to the terminal (libtest
+/// captures `eprintln!`); under `CI=true` fails it instead.
+fn skip(test: &str, why: &str) {
+    if std::env::var("CI").is_ok_and(|v| v == "true") {
+        panic!("CI=true and {test} cannot run: {why}");
+    }
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
+}
+
+/// The wgpu device, or `None` (after saying so) where there is no adapter
+/// or the build lacks the feature.
 fn wgpu_or_skip(test: &str) -> Option<Device> {
     match device::open(DeviceChoice::Wgpu) {
         Ok(d) => {
@@ -61,14 +70,19 @@ fn wgpu_or_skip(test: &str) -> Option<Device> {
             Some(d.device)
         }
         Err(e) => {
-            if std::env::var("CI").is_ok_and(|v| v == "true") {
-                panic!("CI=true and no wgpu device: {e}");
-            }
-            // Straight to the terminal: libtest captures eprintln!.
-            let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {e}");
+            skip(test, &e.to_string());
             None
         }
     }
+}
+
+/// Whether the `unif-train` binary has the wgpu backend (said if not).
+fn wgpu_built_or_skip(test: &str) -> bool {
+    let built = device::is_built(DeviceChoice::Wgpu);
+    if !built {
+        skip(test, "unif-train was built without the wgpu feature");
+    }
+    built
 }
 
 /// Loss terms of 3 steps (the same two batches of frames each epoch order).
@@ -179,6 +193,9 @@ fn a_cpu_checkpoint_resumes_on_wgpu() {
 /// not exist.
 #[test]
 fn an_unavailable_wgpu_adapter_is_a_clear_error_at_start() {
+    if !wgpu_built_or_skip("an_unavailable_wgpu_adapter_is_a_clear_error_at_start") {
+        return;
+    }
     let dir = std::env::temp_dir().join(format!("unif-train-no-adapter-{}", std::process::id()));
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/demo.toml");
     let no_file = "/nonexistent/unif-no-such-driver.json";
@@ -228,6 +245,10 @@ fn an_unavailable_wgpu_adapter_is_a_clear_error_at_start() {
 /// it says so, and fails under `CI=true` (`.ci/run` installs libegl-mesa0).
 #[test]
 fn a_device_fault_mid_run_is_a_clear_error() {
+    let test = "a_device_fault_mid_run_is_a_clear_error";
+    if !wgpu_built_or_skip(test) {
+        return;
+    }
     let dir = std::env::temp_dir().join(format!("unif-train-gl-fault-{}", std::process::id()));
     let out = dir.join("run");
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/demo.toml");
@@ -245,13 +266,7 @@ fn a_device_fault_mid_run_is_a_clear_error() {
     let ckpt_written = ckpt.exists();
     std::fs::remove_dir_all(&dir).ok();
     if !on_gl {
-        if std::env::var("CI").is_ok_and(|v| v == "true") {
-            panic!("CI=true and no GL fallback adapter to fault on: {stderr}");
-        }
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED a_device_fault_mid_run_is_a_clear_error: no GL adapter: {stderr}"
-        );
+        skip(test, &format!("no GL adapter to fault on: {stderr}"));
         return;
     }
     assert!(!o.status.success(), "{stderr}");
