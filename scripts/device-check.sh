@@ -103,7 +103,7 @@ mesh_bench="$bin/unif-gpu-mesh-bench"
 
 if [ "$smoke" = 1 ]; then
   bench_args=(--frames 1 --points 300 --width 16 --steps 2)
-  mesh_res=48
+  mesh_res=64  # the extraction needs 32 (its coarse grid) × a power of two
   mesh_points=2000
   mesh_repeat=2
   train_epochs=2
@@ -194,6 +194,8 @@ if "wgpu" in curves and "cpu" in curves and curves["wgpu"] and curves["cpu"]:
     doc["training_total_max_rel_diff"] = max(rel)
 json.dump(doc, open(os.path.join(out, "device-check.json"), "w"), indent=2)
 md = [f"# Device check ({doc['mode']}, {seconds} s, {'ok' if doc['ok'] else 'FAILED'})", ""]
+if any(b and "(Vulkan, Cpu)" in b["device"] or b and "(Gl, Cpu)" in b["device"] for b in doc["bench"].values()):
+    md += ["The wgpu adapter is a CPU one (lavapipe/llvmpipe): its figures are correctness-grade, not a GPU's.", ""]
 md += ["| benchmark | device | what | median | min |", "|---|---|---|---|---|"]
 for d, b in doc["bench"].items():
     if not b: continue
