@@ -4,7 +4,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/unif-target}"
 cargo fmt --all --check
-cargo clippy --release --workspace --all-targets -- -D warnings
+cargo clippy --release --workspace --all-targets -- -D warnings   # with wgpu (via unif-conformance)
+cargo clippy --release -p unif-train --all-targets -- -D warnings   # unif-train alone, CPU only
+if command -v cargo-deny >/dev/null 2>&1; then cargo deny check bans licenses sources; fi
 cargo clippy --release --target wasm32-unknown-unknown -p unif-web --lib -- -D warnings
 scripts/build-web.sh
 cargo test --release --workspace
