@@ -73,6 +73,12 @@ pub enum CheckpointError {
     },
     #[error("checkpoint {path} is not valid: {message}")]
     Invalid { path: PathBuf, message: String },
+    #[error("checkpoint {path} cannot be read")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: Box<unif_data::DataError>,
+    },
 }
 
 /// A writer that keeps the CRC-32 of what passes through.
@@ -136,9 +142,9 @@ impl Checkpoint {
 
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         let bytes = unif_data::input::read_bytes(path, MAX_CHECKPOINT_BYTES, "checkpoint")
-            .map_err(|e| CheckpointError::Invalid {
+            .map_err(|source| CheckpointError::Read {
                 path: path.to_path_buf(),
-                message: e.to_string(),
+                source: Box::new(source),
             })?;
         Self::decode(&bytes, path)
     }

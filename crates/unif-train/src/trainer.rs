@@ -61,8 +61,12 @@ pub enum TrainError {
     },
     #[error(transparent)]
     Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    /// A checkpoint that cannot be resumed (mismatch, or burn's optimizer
+    /// record, whose error is only `Debug`).
     #[error("resume: {0}")]
     Resume(String),
+    #[error("resume: the config stored in the checkpoint cannot be read")]
+    ResumeConfig(#[source] serde_json::Error),
 }
 
 impl TrainData {
@@ -444,8 +448,8 @@ impl Trainer {
         allow_config_change: bool,
     ) -> Result<ResumeReport, TrainError> {
         let c = Checkpoint::load(path)?;
-        let saved: crate::config::TrainConfig = serde_json::from_value(c.config.clone())
-            .map_err(|e| TrainError::Resume(format!("config in checkpoint: {e}")))?;
+        let saved: crate::config::TrainConfig =
+            serde_json::from_value(c.config.clone()).map_err(TrainError::ResumeConfig)?;
         let changed = config_changes(&saved, &self.cfg);
         let fatal: Vec<&String> = changed
             .iter()

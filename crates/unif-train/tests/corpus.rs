@@ -109,7 +109,7 @@ fn checkpoint_corpus() {
         }
     }
     for (p, want) in special_paths(&dir, "ckpt") {
-        let m = Checkpoint::load(&p).unwrap_err().to_string();
+        let m = Checkpoint::load(&p).unwrap_err().report();
         assert!(m.contains(want) && m.contains(&*p.to_string_lossy()), "{m}");
     }
 }
