@@ -580,21 +580,25 @@ pub fn open_field<'m>(
     choice: FieldChoice,
 ) -> Result<(Box<dyn ModelField + 'm>, Option<GpuContext>), MeshError> {
     let cpu = || -> Box<dyn ModelField + 'm> { Box::new(CpuModelField::new(model)) };
+    // `Cpu` never opens an adapter; everything else is `wants_gpu`'s policy.
     if choice == FieldChoice::Cpu {
         return Ok((cpu(), None));
     }
     let ctx = match GpuContext::new() {
         Ok(ctx) => ctx,
-        Err(e) if choice == FieldChoice::Gpu => {
-            return Err(MeshError::Unavailable {
-                choice: "gpu",
-                source: Box::new(e),
-            });
+        Err(e) => {
+            return match choice.wants_gpu(None) {
+                Ok(_) => Ok((cpu(), None)),
+                Err(choice) => Err(MeshError::Unavailable {
+                    choice,
+                    source: Box::new(e),
+                }),
+            };
         }
-        Err(_) => return Ok((cpu(), None)),
     };
     let hardware = ctx.info.device_type != wgpu::DeviceType::Cpu;
-    if !choice.wants_gpu(Some(hardware)).unwrap_or(false) {
+    // With an adapter open the policy never refuses.
+    if choice.wants_gpu(Some(hardware)) != Ok(true) {
         return Ok((cpu(), None));
     }
     match GpuModelField::new(&ctx, model) {

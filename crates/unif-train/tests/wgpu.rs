@@ -14,6 +14,8 @@
 
 use std::io::Write;
 
+use unif_core::fixtures::unavailable;
+
 use burn::tensor::Device;
 use unif_core::{PartTable, Skeleton};
 use unif_data::SamplingConfig;
@@ -56,15 +58,6 @@ fn tiny_config(fused: bool) -> TrainConfig {
     }
 }
 
-/// Says that `test` cannot run and why, straight to the terminal (libtest
-/// captures `eprintln!`); under `CI=true` fails it instead.
-fn skip(test: &str, why: &str) {
-    if std::env::var("CI").is_ok_and(|v| v == "true") {
-        panic!("CI=true and {test} cannot run: {why}");
-    }
-    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
-}
-
 /// The wgpu device, or `None` (after saying so) where there is no adapter
 /// or the build lacks the feature.
 fn wgpu_or_skip(test: &str) -> Option<Device> {
@@ -74,7 +67,7 @@ fn wgpu_or_skip(test: &str) -> Option<Device> {
             Some(d.device)
         }
         Err(e) => {
-            skip(test, &e.to_string());
+            unavailable(test, &e.to_string());
             None
         }
     }
@@ -84,7 +77,7 @@ fn wgpu_or_skip(test: &str) -> Option<Device> {
 fn wgpu_built_or_skip(test: &str) -> bool {
     let built = device::is_built(DeviceChoice::Wgpu);
     if !built {
-        skip(test, "unif-train was built without the wgpu feature");
+        unavailable(test, "unif-train was built without the wgpu feature");
     }
     built
 }
@@ -270,7 +263,7 @@ fn a_device_fault_mid_run_is_a_clear_error() {
     let ckpt_written = ckpt.exists();
     std::fs::remove_dir_all(&dir).ok();
     if !on_gl {
-        skip(test, &format!("no GL adapter to fault on: {stderr}"));
+        unavailable(test, &format!("no GL adapter to fault on: {stderr}"));
         return;
     }
     assert!(!o.status.success(), "{stderr}");
