@@ -47,6 +47,17 @@ pub enum EvalError {
     },
     #[error("encoding the report")]
     Json(#[from] serde_json::Error),
+    /// A request refused before any work: `what` names it, `message` says
+    /// why.
+    #[error("{what}: {message}")]
+    Invalid { what: String, message: String },
+    /// A training preset that does not read, parse or validate.
+    #[error("training preset {path}")]
+    Config {
+        path: PathBuf,
+        #[source]
+        source: Box<unif_train::config::ConfigError>,
+    },
 }
 
 impl EvalError {

@@ -8,6 +8,8 @@
 //! - [`evaluate`]: a model on the frames of a split.
 //! - [`bench`]: the Table-1 benchmark (full model, ablations, NASA-like
 //!   baseline) and the speed benchmark.
+//! - [`curve`]: quality against training time, per training preset.
+//! - [`plot`]: line plots of those figures as PNG.
 //!
 //! Meshes come from `unif_mesh::Mesher` on the field `EvalConfig::field`
 //! chooses (the CPU field by default, through `unif_gpu::open_field`).
@@ -15,10 +17,12 @@
 //! Units: metres inside, millimetres and percent in reports.
 
 pub mod bench;
+pub mod curve;
 pub mod error;
 pub mod evaluate;
 pub mod metrics;
 pub mod occupancy;
+pub mod plot;
 pub mod surface;
 
 pub use error::EvalError;

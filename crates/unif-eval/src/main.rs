@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use unif_eval::bench::{BenchBudget, SpeedConfig, run_benchmark, run_speed};
+use unif_eval::curve::{CurveConfig, run_curve};
 use unif_eval::evaluate::{
     EvalConfig, evaluate_split, format_part_table, format_split_table, sparse_scan_caveat,
 };
@@ -104,6 +105,24 @@ enum Command {
         /// Which field meshes: cpu, gpu or auto (a hardware GPU, else the CPU).
         #[arg(long, default_value = "cpu")]
         field: FieldChoice,
+        /// The quality-vs-time curve instead: train the long-sleeve subject
+        /// with each --preset for --minutes of training wall time, GT-CD and
+        /// GT-F1 (10 and 5 mm) every --every minutes; curve.json and
+        /// curve.png in --out (resumes from its last point).
+        #[arg(long)]
+        curve: bool,
+        /// Curve: training presets (unif-train configs; repeatable).
+        #[arg(long, default_values = ["configs/synthetic.toml", "configs/accelerated.toml"])]
+        preset: Vec<PathBuf>,
+        /// Curve: training minutes per preset.
+        #[arg(long, default_value_t = 60.0)]
+        minutes: f64,
+        /// Curve: a point every this many training minutes.
+        #[arg(long, default_value_t = 5.0)]
+        every: f64,
+        /// Curve: discard a stored curve and its checkpoints.
+        #[arg(long)]
+        fresh: bool,
     },
 }
 
@@ -229,8 +248,56 @@ fn run(args: Args) -> Result<()> {
             steps,
             model,
             field,
+            curve,
+            preset,
+            minutes,
+            every,
+            fresh,
         } => {
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            if curve {
+                let mut cfg = CurveConfig::standard(preset);
+                cfg.minutes = minutes;
+                cfg.every_minutes = every;
+                cfg.eval.field = field;
+                if let Some(m) = max_eval_frames {
+                    cfg.eval_frames = m;
+                }
+                if let Some(s) = subject.first() {
+                    cfg.long_sleeves = match s.as_str() {
+                        "long" => true,
+                        "short" => false,
+                        other => anyhow::bail!("unknown subject '{other}' (long or short)"),
+                    };
+                }
+                let r = run_curve(&cfg, &work.join("curve"), &out, fresh, |l| eprintln!("{l}"))?;
+                for p in &r.presets {
+                    if let Some(last) = p.points.last() {
+                        println!(
+                            "{}: after {:.1} training minutes (epoch {}): {}",
+                            p.name,
+                            last.train_minutes,
+                            last.epoch,
+                            last.splits
+                                .iter()
+                                .map(|s| format!(
+                                    "{} GT-CD {:.2} mm, GT-F1 {} %",
+                                    s.split,
+                                    s.gt_chamfer_mm,
+                                    s.gt_f1_pct
+                                        .iter()
+                                        .zip(&cfg.taus_mm)
+                                        .map(|(f, t)| format!("{f:.1} @{t} mm"))
+                                        .collect::<Vec<_>>()
+                                        .join(", ")
+                                ))
+                                .collect::<Vec<_>>()
+                                .join("; ")
+                        );
+                    }
+                }
+                return Ok(());
+            }
             if speed {
                 let cfg = SpeedConfig {
                     steps,

@@ -216,6 +216,22 @@ pub fn summarise(scan_to_mesh_m: &[f32], mesh_to_scan_m: &[f32], tau_mm: f64) ->
     }
 }
 
+/// The two directions of a comparison, metres: for every reference sample
+/// its distance to `mesh`'s surface and the triangle that gave it, and for
+/// every one of `mesh_samples` its distance to the nearest reference
+/// sample. Both sample sets must be non-empty.
+pub fn two_way_distances(
+    reference: &SurfaceSamples,
+    mesh: &Mesh,
+    mesh_samples: &SurfaceSamples,
+) -> (Vec<(f32, u32)>, Vec<f32>) {
+    let mesh_index = PointIndex::new(&mesh_samples.points);
+    let reference_index = PointIndex::new(&reference.points);
+    let to_mesh = surface_distances(&reference.points, mesh, mesh_samples, &mesh_index);
+    let to_reference = cloud_distances(&mesh_samples.points, &reference_index);
+    (to_mesh, to_reference)
+}
+
 /// Compares scan samples with an extracted mesh (sampled `mesh_samples`).
 /// An empty mesh gives infinite distances and zero recall/precision.
 pub fn compare_scan_to_mesh(
@@ -231,10 +247,7 @@ pub fn compare_scan_to_mesh(
             parts: Vec::new(),
         };
     }
-    let mesh_index = PointIndex::new(&mesh_samples.points);
-    let scan_index = PointIndex::new(&scan.points);
-    let s2m = surface_distances(&scan.points, mesh, mesh_samples, &mesh_index);
-    let m2s = cloud_distances(&mesh_samples.points, &scan_index);
+    let (s2m, m2s) = two_way_distances(scan, mesh, mesh_samples);
     let s2m_d: Vec<f32> = s2m.iter().map(|d| d.0).collect();
     let metrics = summarise(&s2m_d, &m2s, tau_mm);
     let mut parts = Vec::new();

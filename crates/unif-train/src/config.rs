@@ -71,6 +71,11 @@ pub struct ModelConfig {
     pub init: SphereInit,
     /// Radius of the initial spheres, metres.
     pub init_radius: f32,
+    /// Each part network starts as g(s·x)/s with g the geometric init
+    /// (`unif_core::init::geometric_init`): 1 is the paper's, whose zero sets
+    /// start as blobs (radii spread over 0.2 m) under Softplus(100); 10
+    /// brings them to ≈ 1–7 cm round shapes around the bone centres.
+    pub init_input_scale: f32,
     /// Evaluate the part MLPs with the fused CPU op (fast; default) instead
     /// of the composite of burn ops (the reference, any device).
     pub fused_mlp: bool,
@@ -85,22 +90,53 @@ impl Default for ModelConfig {
             weight_norm: true,
             init: SphereInit::ExactRadius,
             init_radius: 0.01,
+            init_input_scale: 1.0,
             fused_mlp: true,
         }
     }
 }
 
-/// Optimisation schedule; `Default` is the paper's.
+/// How the learning rate falls after the warm-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// ×`lr_decay` at each of `lr_milestones` (the paper's).
+    #[default]
+    Step,
+    /// Half a cosine from `lr` after the warm-up down to `lr_min` at the
+    /// last epoch (`lr_milestones` and `lr_decay` unused).
+    Cosine,
+}
+
+/// Optimisation schedule; `Default` is the paper's (no warm-up, no point
+/// ramp, step decay).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScheduleConfig {
     /// An epoch is one pass over the training frames.
     pub epochs: usize,
+    /// Frames in one optimisation step (4 in the paper).
     pub frames_per_batch: usize,
+    /// Peak learning rate of Adam.
     pub lr: f64,
     /// The learning rate is multiplied by this after each milestone epoch.
     pub lr_decay: f64,
+    /// Epochs after which the step schedule multiplies by `lr_decay`.
     pub lr_milestones: Vec<usize>,
+    /// `step` (the paper's) or `cosine`.
+    pub lr_schedule: LrSchedule,
+    /// Final learning rate of the cosine schedule.
+    pub lr_min: f64,
+    /// Epochs of linear warm-up from `lr / (warmup_epochs + 1)` to `lr`
+    /// (0: none, the paper's).
+    pub warmup_epochs: usize,
+    /// Epochs over which the sampled point counts grow linearly from
+    /// `point_ramp_start` × to 1 × the `[sampling]` counts (0: no ramp, the
+    /// paper's): early steps are cheaper while the shape is coarse.
+    pub point_ramp_epochs: usize,
+    /// Share of the `[sampling]` counts at epoch 0 of the ramp, in (0, 1].
+    pub point_ramp_start: f64,
+    /// Adam's ε (PyTorch's 1e-8).
     pub adam_epsilon: f32,
 }
 
@@ -112,6 +148,11 @@ impl Default for ScheduleConfig {
             lr: 1e-3,
             lr_decay: 0.3,
             lr_milestones: vec![1000, 2000, 3000],
+            lr_schedule: LrSchedule::Step,
+            lr_min: 1e-5,
+            warmup_epochs: 0,
+            point_ramp_epochs: 0,
+            point_ramp_start: 1.0,
             adam_epsilon: 1e-8,
         }
     }
@@ -120,8 +161,44 @@ impl Default for ScheduleConfig {
 impl ScheduleConfig {
     /// Learning rate during `epoch` (0-based).
     pub fn lr_at(&self, epoch: usize) -> f64 {
-        let passed = self.lr_milestones.iter().filter(|&&m| epoch >= m).count();
-        self.lr * self.lr_decay.powi(passed as i32)
+        if epoch < self.warmup_epochs {
+            return self.lr * (epoch + 1) as f64 / (self.warmup_epochs + 1) as f64;
+        }
+        match self.lr_schedule {
+            LrSchedule::Step => {
+                let passed = self.lr_milestones.iter().filter(|&&m| epoch >= m).count();
+                self.lr * self.lr_decay.powi(passed as i32)
+            }
+            LrSchedule::Cosine => {
+                let span = self.epochs.saturating_sub(self.warmup_epochs + 1).max(1);
+                let t = ((epoch - self.warmup_epochs) as f64 / span as f64).min(1.0);
+                self.lr_min
+                    + 0.5 * (self.lr - self.lr_min) * (1.0 + (std::f64::consts::PI * t).cos())
+            }
+        }
+    }
+
+    /// The point counts sampled per frame during `epoch`: `base` scaled by
+    /// the ramp (each count at least 1 where `base` has any).
+    pub fn sampling_at(&self, base: &SamplingConfig, epoch: usize) -> SamplingConfig {
+        if self.point_ramp_epochs == 0 || epoch >= self.point_ramp_epochs {
+            return base.clone();
+        }
+        let t = epoch as f64 / self.point_ramp_epochs as f64;
+        let share = self.point_ramp_start + (1.0 - self.point_ramp_start) * t;
+        let scale = |n: usize| {
+            if n == 0 {
+                0
+            } else {
+                ((n as f64 * share).round() as usize).clamp(1, n)
+            }
+        };
+        SamplingConfig {
+            surface_points: scale(base.surface_points),
+            near_points: scale(base.near_points),
+            uniform_points: scale(base.uniform_points),
+            ..base.clone()
+        }
     }
 }
 
@@ -310,6 +387,21 @@ impl TrainConfig {
         real("schedule.lr", s.lr, 0.0, 1.0)?;
         real("schedule.lr_decay", s.lr_decay, 0.0, 1.0)?;
         real("schedule.adam_epsilon", s.adam_epsilon as f64, 0.0, 1.0)?;
+        real("schedule.lr_min", s.lr_min, 0.0, 1.0)?;
+        real("schedule.point_ramp_start", s.point_ramp_start, 0.0, 1.0)?;
+        int("schedule.warmup_epochs", s.warmup_epochs, 0, MAX_EPOCHS)?;
+        int(
+            "schedule.point_ramp_epochs",
+            s.point_ramp_epochs,
+            0,
+            MAX_EPOCHS,
+        )?;
+        if s.lr_schedule == LrSchedule::Cosine && s.lr_min > s.lr {
+            return Err(format!(
+                "schedule.lr_min = {} must not exceed schedule.lr = {} (the cosine falls from lr to lr_min)",
+                s.lr_min, s.lr
+            ));
+        }
         int(
             "schedule.lr_milestones (count)",
             s.lr_milestones.len(),
@@ -326,6 +418,12 @@ impl TrainConfig {
             unif_core::model::MAX_UNION_K as f64,
         )?;
         real("model.init_radius", m.init_radius as f64, 0.0, 1.0)?;
+        real(
+            "model.init_input_scale",
+            m.init_input_scale as f64,
+            0.0,
+            1000.0,
+        )?;
         let p = &self.sampling;
         int("sampling.surface_points", p.surface_points, 1, MAX_POINTS)?;
         int("sampling.near_points", p.near_points, 0, MAX_POINTS)?;
@@ -409,6 +507,44 @@ mod tests {
     }
 
     #[test]
+    fn warm_up_cosine_and_point_ramp() {
+        let c = parse(
+            "[data]\nkind = \"synthetic_demo\"\n[schedule]\nepochs = 101\nlr = 4e-3\nlr_min = 1e-4\n\
+             lr_schedule = \"cosine\"\nwarmup_epochs = 4\npoint_ramp_epochs = 10\npoint_ramp_start = 0.2\n",
+        )
+        .unwrap();
+        let s = &c.schedule;
+        // Linear warm-up to the peak, then a monotone cosine down to lr_min.
+        assert!((s.lr_at(0) - 4e-3 / 5.0).abs() < 1e-12);
+        assert!((s.lr_at(3) - 4e-3 * 4.0 / 5.0).abs() < 1e-12);
+        assert!((s.lr_at(4) - 4e-3).abs() < 1e-12);
+        assert!((s.lr_at(100) - 1e-4).abs() < 1e-12);
+        assert!((1..100).all(|e| s.lr_at(e + 1) <= s.lr_at(e) || e < 4));
+        let mid = s.lr_at(4 + 48);
+        assert!((mid - (1e-4 + 0.5 * (4e-3 - 1e-4))).abs() < 1e-9, "{mid}");
+        // The ramp starts at 20 % of the counts and reaches them at epoch 10.
+        let r0 = s.sampling_at(&c.sampling, 0);
+        assert_eq!(r0.surface_points, 1000);
+        assert_eq!(r0.uniform_points, 1000);
+        let r5 = s.sampling_at(&c.sampling, 5);
+        assert_eq!(r5.surface_points, 3000);
+        assert_eq!(s.sampling_at(&c.sampling, 10), c.sampling);
+        assert_eq!(s.sampling_at(&c.sampling, 1000), c.sampling);
+        // The paper's schedule has neither.
+        let p = ScheduleConfig::default();
+        assert_eq!(p.sampling_at(&c.sampling, 0), c.sampling);
+        assert_eq!(p.lr_at(0), p.lr);
+        let e = parse(
+            "[data]\nkind = \"synthetic_demo\"\n[schedule]\nlr = 1e-3\nlr_min = 1e-2\nlr_schedule = \"cosine\"\n",
+        )
+        .unwrap_err();
+        assert!(e.contains("schedule.lr_min"), "{e}");
+        let e = parse("[data]\nkind = \"synthetic_demo\"\n[schedule]\npoint_ramp_start = 0\n")
+            .unwrap_err();
+        assert!(e.contains("schedule.point_ramp_start"), "{e}");
+    }
+
+    #[test]
     fn unknown_keys_are_named() {
         let e =
             parse("[data]\nkind = \"synthetic_demo\"\n[loss]\nunit_weight = 0.1\n").unwrap_err();
@@ -481,8 +617,21 @@ mod tests {
     #[test]
     fn shipped_configs_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        for name in ["demo.toml", "synthetic.toml", "cape.toml", "clothseq.toml"] {
+        for name in [
+            "demo.toml",
+            "synthetic.toml",
+            "accelerated.toml",
+            "cape.toml",
+            "clothseq.toml",
+        ] {
             TrainConfig::load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
         }
+        // The accelerated preset keeps the paper's method and final sampling.
+        let paper = TrainConfig::load(&dir.join("synthetic.toml")).unwrap();
+        let fast = TrainConfig::load(&dir.join("accelerated.toml")).unwrap();
+        assert_eq!(fast.loss, paper.loss);
+        assert_eq!(fast.sampling, paper.sampling);
+        assert_eq!(fast.model.options, paper.model.options);
+        assert_eq!(fast.model.width, paper.model.width);
     }
 }

@@ -193,6 +193,7 @@ impl Trainer {
         let init = InitConfig {
             seed: cfg.run.seed,
             radius: cfg.model.init_radius,
+            input_scale: cfg.model.init_input_scale,
             sphere: cfg.model.init,
             width: cfg.model.width,
             latent: cfg.model.latent,
@@ -229,7 +230,7 @@ impl Trainer {
 
     /// The inputs and targets of one batch of frames in an epoch.
     fn batch(&self, epoch: usize, frame_ids: &[usize]) -> (Vec<FrameInput>, Vec<FrameTargets>) {
-        let s: &SamplingConfig = &self.cfg.sampling;
+        let s: &SamplingConfig = &self.cfg.schedule.sampling_at(&self.cfg.sampling, epoch);
         let mut inputs = Vec::with_capacity(frame_ids.len());
         let mut targets = Vec::with_capacity(frame_ids.len());
         for &i in frame_ids {
