@@ -15,12 +15,15 @@ use crate::{PartTable, Pose, Skeleton, UnifModel, WeightGradient};
 /// What a fixture model looks like.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ModelCase {
+    /// Seed of the weights and pair parameters (SplitMix64).
     pub seed: u64,
     /// Hidden width of the part networks.
     pub width: usize,
     /// The IGR skip connection at layer 4 (off: a plain 8-layer MLP).
     pub skip: bool,
+    /// Adjacent Part Seaming on (off: rigid parts).
     pub aps: bool,
+    /// Whether APS differentiates through its blending weights w.
     pub weight_gradient: WeightGradient,
     /// Softplus β of the part networks (100 in the paper; smaller values
     /// make the networks smoother and the tolerances meaningful).

@@ -17,10 +17,12 @@ use crate::skeleton::Skeleton;
 pub struct SplitMix64(u64);
 
 impl SplitMix64 {
+    /// A generator seeded with `seed` (mixed with the golden-ratio constant, so 0 is fine).
     pub fn new(seed: u64) -> Self {
         Self(seed ^ 0x9E37_79B9_7F4A_7C15)
     }
 
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
@@ -59,9 +61,11 @@ pub enum SphereInit {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct InitConfig {
+    /// Seed of the weight draws.
     pub seed: u64,
     /// Radius r of the initial spheres, metres.
     pub radius: f32,
+    /// How the last layer's bias is set.
     pub sphere: SphereInit,
     /// Hidden width of the part networks (64 in the paper).
     pub width: usize,

@@ -11,9 +11,11 @@ use serde::{Deserialize, Serialize};
 /// Shape of a grouped MLP.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MlpArchitecture {
+    /// Width of the network input (SDF nets: 3 + latent; projectors: 12 · parts).
     pub input_dim: usize,
     /// Widths of the hidden activations (IGR: 8 × 64).
     pub hidden: Vec<usize>,
+    /// Width of the output (1 for the SDF nets, the latent length for projectors).
     pub output_dim: usize,
     /// Layer indices whose input is `cat(h, input)/√2` (IGR: `[4]`).
     pub skip_layers: Vec<usize>,
@@ -125,6 +127,7 @@ impl MlpArchitecture {
             .collect()
     }
 
+    /// Number of linear layers (hidden layers + the output layer).
     pub fn layer_count(&self) -> usize {
         self.hidden.len() + 1
     }
@@ -133,7 +136,9 @@ impl MlpArchitecture {
 /// One grouped linear layer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GroupedLinear {
+    /// Input width of the layer.
     pub in_dim: usize,
+    /// Output width of the layer.
     pub out_dim: usize,
     /// `[parts][in][out]`
     pub weight: Vec<f32>,
@@ -145,8 +150,11 @@ pub struct GroupedLinear {
 /// (weight normalisation already folded in).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GroupedMlp {
+    /// The layer widths, skips and softplus β shared by every part.
     pub arch: MlpArchitecture,
+    /// Number of parts (independent networks) in the group.
     pub parts: usize,
+    /// The layers, input first.
     pub layers: Vec<GroupedLinear>,
 }
 

@@ -61,8 +61,11 @@ impl Default for ModelOptions {
 /// A trained (or initial) UNIF model with effective weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct UnifModel {
+    /// The kinematic tree the parts ride on.
     pub skeleton: Skeleton,
+    /// Joint-to-part mapping and APS neighbour groups.
     pub parts: PartTable,
+    /// The model contract: APS on/off, its weight gradient, the soft union.
     pub options: ModelOptions,
     /// Part networks: input `[x̄ (3), z (latent)]`, output 1.
     pub sdf: GroupedMlp,
@@ -72,15 +75,19 @@ pub struct UnifModel {
     pub pair_params: Vec<PairParams>,
 }
 
+/// Why a model is inconsistent or cannot be posed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ModelError {
+    /// Weights, part table or options disagree with each other (says which).
     #[error("{0}")]
     Shape(String),
+    /// The skeleton or the pose was rejected.
     #[error(transparent)]
     Skeleton(#[from] SkeletonError),
 }
 
 impl UnifModel {
+    /// Number of parts (20 on SMPL).
     pub fn part_count(&self) -> usize {
         self.parts.part_count()
     }
@@ -177,6 +184,7 @@ impl UnifModel {
 /// A model in one pose.
 #[derive(Debug, Clone)]
 pub struct PosedModel<'a> {
+    /// The model being evaluated.
     pub model: &'a UnifModel,
     /// World from part frames (R_n, t_n).
     pub frames: Vec<PartFrame>,
@@ -208,6 +216,7 @@ pub struct PointEval {
     pub gradient: Vec3,
     /// argmin_n f_n.
     pub label: usize,
+    /// Every part's own value and gradient at the point, indexed by part.
     pub parts: Vec<PartEval>,
 }
 

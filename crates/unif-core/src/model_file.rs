@@ -23,6 +23,7 @@ use crate::model::{ModelOptions, UnifModel};
 use crate::parts::PartTable;
 use crate::skeleton::Skeleton;
 
+/// The first 8 bytes of every `.unif` file.
 pub const MAGIC: &[u8; 8] = b"UNIFMDL\0";
 /// The version [`encode`] writes.
 pub const FORMAT_VERSION: u32 = 2;
@@ -31,26 +32,40 @@ pub const OLDEST_READ_VERSION: u32 = 1;
 /// Largest header, bytes.
 pub const MAX_HEADER_BYTES: usize = 16 << 20;
 
+/// Why a `.unif` model file could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelFileError {
+    /// The file does not start with [`MAGIC`].
     #[error("not a UNIF model file (bad magic bytes)")]
     BadMagic,
+    /// The file ends before a length, the header or a tensor it declares (says where).
     #[error("model file is truncated: {0}")]
     Truncated(String),
+    /// A format version outside [`OLDEST_READ_VERSION`]..=[`FORMAT_VERSION`].
     #[error(
         "model file format version {0} is not supported (this build reads versions \
          {OLDEST_READ_VERSION} to {FORMAT_VERSION})"
     )]
     Version(u32),
+    /// The JSON header does not parse as a model header.
     #[error("model file header is not valid: {0}")]
     Header(#[from] serde_json::Error),
+    /// The header and the tensors disagree (missing tensor, wrong shape, missing option).
     #[error("model file is inconsistent: {0}")]
     Inconsistent(String),
+    /// The stored CRC-32 differs from the one computed over header and weights.
     #[error(
         "model file is corrupt: checksum {stored:#010x} stored, {computed:#010x} computed \
          (a changed byte in the header or the weights)"
     )]
-    Checksum { stored: u32, computed: u32 },
+    Checksum {
+        /// The CRC-32 in the file.
+        stored: u32,
+        /// The CRC-32 of the bytes read.
+        computed: u32,
+    },
+
+    /// This many bytes follow the last tensor.
     #[error("model file has {0} bytes after its end (trailing data)")]
     TrailingBytes(usize),
 }
@@ -80,7 +95,9 @@ struct Header {
 /// A decoded model file.
 #[derive(Debug, Clone)]
 pub struct DecodedModel {
+    /// The model, effective weights.
     pub model: UnifModel,
+    /// Free-form metadata from the header (training config, epoch, dataset, units).
     pub metadata: serde_json::Value,
     /// The file's format version.
     pub version: u32,
@@ -302,6 +319,7 @@ fn require_every_option(header: &serde_json::Value) -> Result<(), ModelFileError
     Ok(())
 }
 
+/// [`decode_file`] keeping only the model and its metadata.
 pub fn decode(bytes: &[u8]) -> Result<(UnifModel, serde_json::Value), ModelFileError> {
     decode_file(bytes).map(|d| (d.model, d.metadata))
 }

@@ -30,6 +30,7 @@ pub enum NeighbourKind {
 pub struct NeighbourGroup {
     /// The neighbour part index m.
     pub neighbour: usize,
+    /// Whether the neighbour is the parent's part or a child's.
     pub kind: NeighbourKind,
     /// Index of the shared joint C in the skeleton.
     pub shared_joint: usize,
@@ -53,33 +54,65 @@ pub struct PartTable {
     pub pairs: Vec<(usize, usize)>,
 }
 
+/// Why a part table was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PartError {
+    /// A dropped joint index is not a joint of the skeleton.
     #[error("dropped joint {0} is out of range")]
     DroppedOutOfRange(usize),
+    /// Joint 0 cannot be dropped.
     #[error("the root joint cannot be dropped")]
     RootDropped,
+    /// Only leaf chains can be dropped: `joint` is kept under the dropped `parent`.
     #[error(
         "joint {joint} is kept but its parent {parent} is dropped; only leaf chains may be dropped"
     )]
-    KeptUnderDropped { joint: usize, parent: usize },
+    KeptUnderDropped {
+        /// The kept joint.
+        joint: usize,
+        /// Its dropped parent.
+        parent: usize,
+    },
+    /// The table's joint count differs from the skeleton's.
     #[error("the part table lists {got} joints, the skeleton has {expected}")]
-    JointCount { expected: usize, got: usize },
+    JointCount {
+        /// Joints of the skeleton.
+        expected: usize,
+        /// Joints the table lists.
+        got: usize,
+    },
+    /// A stored table differs from the one its skeleton and dropped joints give.
     #[error(
         "the part table does not match the one its skeleton and dropped joints {dropped:?} give"
     )]
-    Mismatch { dropped: Vec<usize> },
+    Mismatch {
+        /// The dropped joints the table was checked against.
+        dropped: Vec<usize>,
+    },
+    /// More parts than the 32-bit part masks hold.
     #[error("{parts} parts; a model holds at most {max} (part masks are 32-bit)")]
-    TooManyParts { parts: usize, max: usize },
+    TooManyParts {
+        /// Parts the table would have.
+        parts: usize,
+        /// The limit ([`crate::limits::MAX_PARTS`]).
+        max: usize,
+    },
+
+    /// A part has more adjacent parts than APS holds ([`crate::limits`]).
     #[error(
         "part {part} (joint {joint}) has {groups} adjacent parts; APS holds at most {max} per part"
     )]
     TooManyGroups {
+        /// The part.
         part: usize,
+        /// Its joint in the skeleton.
         joint: usize,
+        /// Its adjacent parts.
         groups: usize,
+        /// The limit.
         max: usize,
     },
+    /// The skeleton was rejected.
     #[error(transparent)]
     Skeleton(#[from] SkeletonError),
 }
@@ -205,6 +238,7 @@ impl PartTable {
         Self::new(skeleton, &SMPL_DROPPED_JOINTS)
     }
 
+    /// Number of parts (20 on SMPL).
     pub fn part_count(&self) -> usize {
         self.part_joint.len()
     }
@@ -256,7 +290,9 @@ pub fn part_centre(skeleton: &Skeleton, posed: &PosedSkeleton, joint: usize) -> 
 /// A rigid frame, world from part: `x_world = rotation * x_part + translation`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PartFrame {
+    /// R_n: world from part rotation.
     pub rotation: Mat3,
+    /// t_n: the part's origin in world coordinates, metres.
     pub translation: Vec3,
 }
 
@@ -266,6 +302,7 @@ impl PartFrame {
         self.rotation.transpose() * (point_in_world - self.translation)
     }
 
+    /// `x = R x⁽ⁿ⁾ + t`.
     pub fn point_to_world(&self, point_in_part: Vec3) -> Vec3 {
         self.rotation * point_in_part + self.translation
     }
@@ -305,6 +342,7 @@ pub struct LocalGroup {
     pub phi: Vec3,
     /// Ordered pair indices for α/β: (n, m) and (m, n).
     pub pair: usize,
+    /// Index of the reverse pair (m, n).
     pub reverse_pair: usize,
 }
 
@@ -365,6 +403,7 @@ pub fn local_groups(
 /// One limit point: the shared joint of a group, in its part's local frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LimitPoint {
+    /// The part whose frame holds the point.
     pub part: usize,
     /// Skeleton index of the joint.
     pub joint: usize,

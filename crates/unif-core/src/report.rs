@@ -21,6 +21,7 @@ pub fn error_report(e: &(dyn std::error::Error + 'static)) -> String {
 /// [`error_report`] as a method of every error (`e.report()`), for tests
 /// and front ends that check or show the whole chain.
 pub trait ErrorReport {
+    /// The error and its sources, joined by `": "`.
     fn report(&self) -> String;
 }
 

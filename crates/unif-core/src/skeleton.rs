@@ -102,38 +102,71 @@ pub const SMPL_MEAN_REST_JOINTS: [[f32; 3]; SMPL_JOINT_COUNT] = [
 /// Why a skeleton or pose was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SkeletonError {
+    /// No joints at all.
     #[error("skeleton has no joints")]
     Empty,
+    /// More joints than [`MAX_JOINTS`].
     #[error("skeleton has {0} joints, more than the limit of {MAX_JOINTS}")]
     TooManyJoints(usize),
+    /// The names, parents and rest joints have different lengths.
     #[error(
         "skeleton lists {names} names, {parents} parents and {rest} rest joints; they must agree"
     )]
     LengthMismatch {
+        /// Joint names given.
         names: usize,
+        /// Parents given.
         parents: usize,
+        /// Rest joints given.
         rest: usize,
     },
+    /// A parent that is not an earlier joint (parents must come before children).
     #[error("joint {joint} ('{name}') has parent {parent}, which is not an earlier joint")]
     BadParent {
+        /// The joint.
         joint: usize,
+        /// Its name.
         name: String,
+        /// The parent index given.
         parent: usize,
     },
+    /// A joint other than 0 without a parent.
     #[error("joint {joint} ('{name}') has no parent, but only joint 0 may be the root")]
-    ExtraRoot { joint: usize, name: String },
+    ExtraRoot {
+        /// The joint.
+        joint: usize,
+        /// Its name.
+        name: String,
+    },
+    /// Joint 0 (named here) has a parent.
     #[error("joint 0 ('{0}') must be the root (no parent)")]
     RootHasParent(String),
+    /// A rest joint position is NaN or infinite.
     #[error("rest joint {joint} ('{name}') is not finite: {value:?}")]
     NonFinite {
+        /// The joint.
         joint: usize,
+        /// Its name.
         name: String,
+        /// The position given, metres.
         value: [f32; 3],
     },
+    /// A pose whose joint count differs from the skeleton's.
     #[error("pose has {got} joint rotations, the skeleton has {expected} joints")]
-    PoseJointCount { expected: usize, got: usize },
+    PoseJointCount {
+        /// Joints of the skeleton.
+        expected: usize,
+        /// Rotations in the pose.
+        got: usize,
+    },
+    /// A pose rotation or translation is NaN or infinite.
     #[error("pose value is not finite at joint {joint}: {value:?}")]
-    PoseNonFinite { joint: usize, value: [f32; 3] },
+    PoseNonFinite {
+        /// The joint (`usize::MAX`: the root translation).
+        joint: usize,
+        /// The value given.
+        value: [f32; 3],
+    },
 }
 
 /// A kinematic tree: joint names, parents (each before its children) and
@@ -242,22 +275,27 @@ impl Skeleton {
         .expect("the built-in SMPL table is valid")
     }
 
+    /// Number of joints.
     pub fn len(&self) -> usize {
         self.names.len()
     }
 
+    /// Whether there are no joints (never true for a validated skeleton).
     pub fn is_empty(&self) -> bool {
         self.names.is_empty()
     }
 
+    /// Joint names, in joint order.
     pub fn names(&self) -> &[String] {
         &self.names
     }
 
+    /// Each joint's parent (`None` for the root), in joint order.
     pub fn parents(&self) -> &[Option<usize>] {
         &self.parents
     }
 
+    /// The parent of `joint` (`None` for the root); panics if `joint` is out of range.
     pub fn parent(&self, joint: usize) -> Option<usize> {
         self.parents[joint]
     }
@@ -300,7 +338,9 @@ impl Skeleton {
 /// orientation) and the root translation (metres, world frame).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
+    /// Per joint, the rotation relative to the parent as axis-angle (radians); joint 0's is the global orientation.
     pub local_axis_angles: Vec<Vec3>,
+    /// World translation of the root joint, metres.
     pub root_translation: Vec3,
 }
 
