@@ -21,11 +21,17 @@ use crate::input::limits::{MAX_BVH_DEPTH, MAX_BVH_FRAMES, MAX_BVH_JOINTS, MAX_BV
 /// One channel of a joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Channel {
+    /// Translation along x (file units).
     Xposition,
+    /// Translation along y (file units).
     Yposition,
+    /// Translation along z (file units).
     Zposition,
+    /// Rotation about x (degrees).
     Xrotation,
+    /// Rotation about y (degrees).
     Yrotation,
+    /// Rotation about z (degrees).
     Zrotation,
 }
 
@@ -46,10 +52,13 @@ impl Channel {
 /// One joint of the hierarchy (parents precede children).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BvhJoint {
+    /// The joint's name as written after `ROOT`/`JOINT`.
     pub name: String,
+    /// Index of the parent joint (`None` for the root).
     pub parent: Option<usize>,
     /// Rest offset from the parent joint, parent frame, file units.
     pub offset: Vec3,
+    /// The joint's channels in file order (the order its values are applied).
     pub channels: Vec<Channel>,
     /// Index of this joint's first value in a frame's value row.
     pub first_value: usize,
@@ -60,6 +69,7 @@ pub struct BvhJoint {
 /// A parsed BVH file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Bvh {
+    /// The hierarchy in file order (parents first).
     pub joints: Vec<BvhJoint>,
     /// Seconds per frame (`Frame Time`).
     pub frame_seconds: f32,
@@ -421,6 +431,7 @@ fn axis_rotation(ch: Channel, deg: f32) -> Mat3 {
 }
 
 impl Bvh {
+    /// Index of the joint named `name`, if any.
     pub fn joint_index(&self, name: &str) -> Option<usize> {
         self.joints.iter().position(|j| j.name == name)
     }

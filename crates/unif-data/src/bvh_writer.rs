@@ -20,8 +20,11 @@ use crate::error::DataError;
 /// retargeter sees), offset in metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExtraJoint {
+    /// Skeleton joint it hangs under.
     pub parent: usize,
+    /// Its BVH name.
     pub name: String,
+    /// Offset from the parent joint, metres, parent frame.
     pub offset_m: Vec3,
 }
 
@@ -32,7 +35,9 @@ pub struct BvhWriteConfig {
     pub names: Vec<String>,
     /// File units per metre (100 for centimetres).
     pub units_per_metre: f32,
+    /// Seconds per frame (`Frame Time`).
     pub frame_seconds: f32,
+    /// Joints added under skeleton joints (written without channels).
     pub extra: Vec<ExtraJoint>,
 }
 

@@ -29,6 +29,7 @@ pub const FLOOR_MARGIN_M: f32 = 0.06;
 pub struct CapeConfig {
     /// The CAPE root (holding `raw_scans/` and `sequences/`).
     pub root: PathBuf,
+    /// Subject folder name (e.g. `00032`).
     pub subject: String,
     /// Clip folder names; empty = every clip of the subject.
     #[serde(default)]

@@ -23,6 +23,7 @@ pub const SCALE_FIX_RATIO: f32 = 50.0;
 /// A loaded ClothSeq clip and whether the scale fix was applied.
 #[derive(Debug, Clone)]
 pub struct ClothSeq {
+    /// The clip as a sequence (scans in metres).
     pub sequence: Sequence,
     /// Frames whose scans were scaled by 1/1000.
     pub rescaled_frames: Vec<usize>,

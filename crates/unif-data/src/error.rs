@@ -9,60 +9,103 @@ pub enum DataError {
     /// A file whose format a parser rejected; the parser's error is kept.
     #[error("{path}: malformed {format}")]
     Parse {
+        /// The file.
         path: PathBuf,
+        /// The format it was read as.
         format: &'static str,
+        /// The parser's error.
         #[source]
         source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
+    /// An array of an `.npz` that cannot be read (decompression, IO).
     #[error("{path}: array '{name}' cannot be read")]
     NpzArray {
+        /// The `.npz` file.
         path: PathBuf,
+        /// The array's name.
         name: String,
+        /// The IO error.
         #[source]
         source: std::io::Error,
     },
+    /// The file could not be opened, read or written.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
+    /// A file that breaks its format, found by this crate's own checks (says how).
     #[error("{path}: malformed {format}: {message}")]
     Malformed {
+        /// The file.
         path: PathBuf,
+        /// The format it was read as.
         format: &'static str,
+        /// What is wrong.
         message: String,
     },
+    /// A NaN or infinite value in the file.
     #[error("{path}: {what} is not finite at index {index}")]
     NonFinite {
+        /// The file.
         path: PathBuf,
+        /// What holds it (vertices, normals, ...).
         what: &'static str,
+        /// Index of the first bad element.
         index: usize,
     },
+    /// A scan file without any points.
     #[error("{path}: the scan has no points")]
-    EmptyScan { path: PathBuf },
+    EmptyScan {
+        /// The scan file.
+        path: PathBuf,
+    },
+    /// Contents that parse but make no sense (counts, shapes, limits; says which).
     #[error("{path}: {message}")]
-    Invalid { path: PathBuf, message: String },
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A skeleton the file gives is rejected.
     #[error("{path}: bad skeleton: {source}")]
     Skeleton {
+        /// The file.
         path: PathBuf,
+        /// Why the skeleton was rejected.
         #[source]
         source: unif_core::skeleton::SkeletonError,
     },
+    /// A mesh that cannot be written (out-of-range index, non-finite value).
     #[error("{path}: the mesh cannot be written")]
     InvalidMesh {
+        /// The file being written.
         path: PathBuf,
+        /// What is wrong with the mesh.
         #[source]
         source: unif_mesh::mesh::InvalidMesh,
     },
+    /// An output mesh path without a `.ply`, `.obj` or `.glb` extension.
     #[error("{path}: unknown mesh extension (use .ply, .obj or .glb)")]
-    MeshExtension { path: PathBuf },
+    MeshExtension {
+        /// The path given.
+        path: PathBuf,
+    },
+
+    /// Writing a GLB failed.
     #[error("{path}: GLB")]
     Glb {
+        /// The file.
         path: PathBuf,
+        /// The meshing layer's error.
         #[source]
         source: unif_mesh::MeshError,
     },
+    /// A generator or loader setting out of range (names the setting).
     #[error("bad configuration: {0}")]
     Config(String),
 }

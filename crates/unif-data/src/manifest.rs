@@ -16,11 +16,14 @@ pub const MANIFEST_VERSION: u32 = 1;
 /// Length unit of the scan files (poses and skeleton are always metres).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum Units {
+    /// Metres (`"m"`).
     #[default]
     #[serde(rename = "m")]
     Metres,
+    /// Centimetres (`"cm"`).
     #[serde(rename = "cm")]
     Centimetres,
+    /// Millimetres (`"mm"`).
     #[serde(rename = "mm")]
     Millimetres,
 }
@@ -40,7 +43,9 @@ impl Units {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ClipRole {
+    /// Trains (its in-between frames are the interpolation test).
     Train,
+    /// Held out whole, to test pose extrapolation.
     Extrapolation,
 }
 
@@ -49,8 +54,11 @@ pub enum ClipRole {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SkeletonEntry {
+    /// Joint names.
     pub joint_names: Vec<String>,
+    /// Parent per joint (`null` for the root; parents before children).
     pub parents: Vec<Option<usize>>,
+    /// Rest-pose joint positions, metres, world frame.
     pub rest_joints_m: Vec<[f32; 3]>,
 }
 
@@ -60,11 +68,16 @@ pub struct SkeletonEntry {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrameEntry {
+    /// Frame name (shown in logs and reports).
     pub name: String,
+    /// The scan's path, relative to the manifest.
     pub scan: String,
+    /// Ground-truth mesh path, relative to the manifest, when there is one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mesh: Option<String>,
+    /// Local axis-angle per joint, radians (joint 0: global orientation).
     pub pose: Vec<[f32; 3]>,
+    /// Root translation, metres, world frame.
     pub root_translation_m: [f32; 3],
 }
 
@@ -72,9 +85,12 @@ pub struct FrameEntry {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClipEntry {
+    /// Clip name.
     pub name: String,
+    /// Role in the split; when every clip has one, the roles replace the shuffle.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub role: Option<ClipRole>,
+    /// The clip's frames in time order.
     pub frames: Vec<FrameEntry>,
 }
 
@@ -82,16 +98,22 @@ pub struct ClipEntry {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
+    /// Always [`MANIFEST_FORMAT`].
     pub format: String,
+    /// Always [`MANIFEST_VERSION`].
     pub version: u32,
+    /// Sequence name.
     pub name: String,
+    /// Length unit of the scan files.
     pub units: Units,
     /// Total number of frames over all clips (checked on load).
     pub frame_count: usize,
+    /// The skeleton every pose is on.
     pub skeleton: SkeletonEntry,
     /// The split this sequence suggests (stride etc.); see [`crate::splits`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub split: Option<SplitConfig>,
+    /// The clips, in order.
     pub clips: Vec<ClipEntry>,
 }
 

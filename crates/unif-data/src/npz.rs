@@ -12,7 +12,9 @@ use crate::input::{limits, open_regular, read_bytes};
 /// A dense array: shape and row-major values.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Array {
+    /// Dimensions, outermost first.
     pub shape: Vec<usize>,
+    /// Values in row-major order, converted to f64.
     pub data: Vec<f64>,
 }
 

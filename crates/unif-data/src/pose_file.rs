@@ -20,7 +20,9 @@ pub const POSE_FORMAT_VERSION: u32 = 1;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseFrameEntry {
+    /// Axis-angle per joint, in `joint_names` order, radians (joint 0: global orientation).
     pub local_axis_angles: Vec<[f32; 3]>,
+    /// Root translation, metres, world frame.
     pub root_translation_m: [f32; 3],
 }
 
@@ -28,20 +30,26 @@ pub struct PoseFrameEntry {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseFileEntry {
+    /// Always [`POSE_FORMAT`].
     pub format: String,
+    /// Always [`POSE_FORMAT_VERSION`].
     pub version: u32,
+    /// Joint names, in the order of every frame's rotations.
     pub joint_names: Vec<String>,
     /// Duration of one frame, seconds (> 0).
     pub frame_seconds: f32,
+    /// The frames in time order.
     pub frames: Vec<PoseFrameEntry>,
 }
 
 /// A pose sequence in memory: poses in the joint order of `joint_names`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoseSequence {
+    /// Joint names, in the order of every pose's rotations.
     pub joint_names: Vec<String>,
     /// Seconds per frame.
     pub frame_seconds: f32,
+    /// One pose per frame, in time order.
     pub poses: Vec<Pose>,
 }
 

@@ -150,10 +150,12 @@ pub struct JointMapFile {
     /// When true, only `joints` is used (no default table).
     #[serde(default)]
     pub replace_defaults: bool,
+    /// BVH joint name → skeleton joint name (`None`: ignore that BVH joint).
     pub joints: BTreeMap<String, Option<String>>,
 }
 
 impl JointMapFile {
+    /// Reads and checks a joint-map JSON file.
     pub fn read(path: &Path) -> Result<Self, DataError> {
         let text =
             crate::input::read_text(path, crate::input::limits::MAX_DOCUMENT_BYTES, "joint map")?;
@@ -180,6 +182,7 @@ pub struct RetargetConfig {
     /// Metres per BVH unit (0.01 for centimetres); `None`: from the rest
     /// poses (see the module docs).
     pub metres_per_unit: Option<f32>,
+    /// Joint-name overrides on top of (or replacing) the default table.
     pub overrides: Option<JointMapFile>,
 }
 

@@ -9,6 +9,7 @@ use unif_core::init::SplitMix64;
 pub struct Rng(SplitMix64);
 
 impl Rng {
+    /// A generator seeded with `seed`.
     pub fn new(seed: u64) -> Self {
         Self(SplitMix64::new(seed))
     }

@@ -38,6 +38,7 @@ impl Default for SamplingConfig {
 }
 
 impl SamplingConfig {
+    /// Checks every setting's range; the error names the setting.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.near_sigma_m.is_finite() && self.near_sigma_m >= 0.0 && self.near_sigma_m <= 10.0)
         {
@@ -59,10 +60,13 @@ impl SamplingConfig {
 /// One frame's training points, world frame, metres.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrainingSamples {
+    /// Points drawn from the scan.
     pub surface: Vec<Vec3>,
     /// Unit normal of each surface point.
     pub surface_normals: Vec<Vec3>,
+    /// Surface points moved by N(0, σ² I) offsets (σ = `near_sigma_m`).
     pub near: Vec<Vec3>,
+    /// Points uniform in the enlarged bounding box of the scan.
     pub uniform: Vec<Vec3>,
 }
 

@@ -21,9 +21,13 @@ use unif_mesh::Mesh;
 /// and the fitted skeleton pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScanFrame {
+    /// Scan points, metres, world frame.
     pub points: Vec<Vec3>,
+    /// Unit normal per point, outward.
     pub normals: Vec<Vec3>,
+    /// The fitted skeleton pose of this frame.
     pub pose: Pose,
+    /// Frame name from the manifest.
     pub name: String,
 }
 
@@ -34,27 +38,37 @@ pub struct FrameInfo {
     pub clip: usize,
     /// Index of the frame inside its clip.
     pub index_in_clip: usize,
+    /// The scan file it was read from.
     pub scan_path: PathBuf,
     /// Ground-truth mesh (synthetic data), if the manifest names one.
     pub mesh_path: Option<PathBuf>,
+    /// Where its normals came from.
     pub normal_source: NormalSource,
 }
 
 /// A clip: a range of global frame indices.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Clip {
+    /// Clip name.
     pub name: String,
+    /// Global frame indices of the clip.
     pub frames: Range<usize>,
+    /// Role in the split, if the manifest gives one.
     pub role: Option<ClipRole>,
 }
 
 /// A loaded sequence: skeleton, frames (all clips concatenated) and clips.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sequence {
+    /// Sequence name.
     pub name: String,
+    /// The skeleton every frame's pose is on.
     pub skeleton: Skeleton,
+    /// Every clip's frames, concatenated in clip order.
     pub frames: Vec<ScanFrame>,
+    /// Book-keeping per frame, parallel to `frames`.
     pub frame_info: Vec<FrameInfo>,
+    /// The clips, in order.
     pub clips: Vec<Clip>,
     /// The split settings the manifest suggests (`None`: the paper's).
     pub split_config: Option<SplitConfig>,
@@ -292,6 +306,7 @@ impl SequenceWriter {
         self
     }
 
+    /// Sets the split written into the manifest.
     pub fn set_split(&mut self, split: SplitConfig) {
         self.manifest.split = Some(split);
     }

@@ -15,16 +15,19 @@ use crate::npz::read_npz_array;
 /// The parts of an SMPL model this crate uses.
 #[derive(Debug, Clone)]
 pub struct SmplModel {
+    /// Template vertices (`v_template`, V × 3), metres.
     pub v_template: Vec<Vec3>,
     /// `[vertex][axis][beta]` flattened row-major.
     shapedirs: Vec<f64>,
     betas: usize,
     /// `[joint][vertex]` row-major.
     j_regressor: Vec<f64>,
+    /// Parent per joint from `kintree_table` (`None` for the root).
     pub parents: Vec<Option<usize>>,
 }
 
 impl SmplModel {
+    /// Reads the `.npz` and checks its arrays' shapes against each other.
     pub fn load(path: &Path) -> Result<Self, DataError> {
         let vt = read_npz_array(path, "v_template")?;
         vt.expect_shape(&[None, Some(3)], path, "v_template")?;

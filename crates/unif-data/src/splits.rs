@@ -44,6 +44,7 @@ impl Default for SplitConfig {
 }
 
 impl SplitConfig {
+    /// Checks strides and fractions; the error names the setting.
     pub fn validate(&self) -> Result<(), String> {
         if self.stride == 0 || self.extrapolation_stride == 0 {
             return Err("split strides must be at least 1".into());
@@ -61,16 +62,22 @@ impl SplitConfig {
 /// Global frame indices of the three sets (sorted, disjoint).
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Split {
+    /// Training frames.
     pub train: Vec<usize>,
+    /// Interpolation test frames (between training frames of training clips).
     pub interpolation: Vec<usize>,
+    /// Extrapolation test frames (held-out clips or the tail of the sequence).
     pub extrapolation: Vec<usize>,
 }
 
 /// A clip as the splitter sees it: its global frame range and optional role.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClipSpan {
+    /// Clip name.
     pub name: String,
+    /// Global frame indices of the clip.
     pub frames: Range<usize>,
+    /// Role in the split, if the clip has one.
     pub role: Option<ClipRole>,
 }
 

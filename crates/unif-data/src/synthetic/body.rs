@@ -16,7 +16,9 @@ use unif_mesh::Mesh;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Top {
+    /// Long-sleeved shirt.
     LongSleeves,
+    /// Short-sleeved shirt.
     ShortSleeves,
 }
 
@@ -24,8 +26,11 @@ pub enum Top {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Bottom {
+    /// Long trousers.
     Trousers,
+    /// Shorts.
     Shorts,
+    /// A skirt.
     Skirt,
 }
 
@@ -33,7 +38,9 @@ pub enum Bottom {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Outfit {
+    /// The shirt.
     pub top: Top,
+    /// Trousers, shorts or skirt.
     pub bottom: Bottom,
     /// Extra looseness of the shirt over the body, metres.
     pub shirt_looseness_m: f32,
@@ -55,10 +62,15 @@ impl Default for Outfit {
 /// What a vertex is made of (drives colours and clothing behaviour).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Material {
+    /// Bare skin.
     Skin,
+    /// The top garment.
     Shirt,
+    /// The bottom garment.
     Lower,
+    /// Hair.
     Hair,
+    /// Shoes.
     Shoe,
 }
 
@@ -81,6 +93,7 @@ impl Material {
         }
     }
 
+    /// Whether the material is clothing (shirt or bottom), which folds and lags.
     pub fn is_cloth(self) -> bool {
         matches!(self, Material::Shirt | Material::Lower)
     }
@@ -337,10 +350,13 @@ impl BodyModel {
 /// The rest-pose mesh with everything the animator needs per vertex.
 #[derive(Debug, Clone)]
 pub struct RestAvatar {
+    /// The rest-pose mesh, metres, world frame.
     pub mesh: Mesh,
+    /// Material per vertex.
     pub materials: Vec<Material>,
     /// Up to 4 (joint, weight) pairs per vertex, weights summing to 1.
     pub weights: Vec<[(u16, f32); 4]>,
+    /// The outfit the mesh was made with.
     pub outfit: Outfit,
 }
 

@@ -41,10 +41,14 @@ pub const GENERATOR_VERSION: u32 = 1;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ClipSpec {
+    /// The motion played.
     pub motion: Motion,
+    /// Number of frames sampled over the clip.
     pub frames: usize,
+    /// Motion cycles over the clip (default 1).
     #[serde(default = "one")]
     pub cycles: f32,
+    /// Scale of the motion's joint angles (1 = nominal range; default 1).
     #[serde(default = "one")]
     pub amplitude: f32,
     /// Train or extrapolation; default: extrapolation for the extreme
@@ -61,12 +65,17 @@ fn one() -> f32 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GeneratorConfig {
+    /// Sequence name (written to the manifest).
     pub name: String,
+    /// Seed of the scan simulation (mixed with each frame index).
     pub seed: u64,
+    /// The subject's clothing.
     pub outfit: Outfit,
     /// Surface-nets cell of the rest mesh, metres.
     pub mesh_cell_m: f32,
+    /// How the scans are simulated.
     pub scan: ScanConfig,
+    /// The clips, in order.
     pub clips: Vec<ClipSpec>,
     /// Split written into the manifest.
     #[serde(default)]

@@ -13,11 +13,17 @@ use unif_core::rotation::{axis_angle_from_matrix, rodrigues};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Motion {
+    /// A walk cycle.
     Walk,
+    /// Lateral arm raises to about horizontal, the arms out of phase.
     ArmRaise,
+    /// A squat with the arms swinging forward.
     Squat,
+    /// The torso twisting left and right.
     TorsoTwist,
+    /// A forward kick of the right leg.
     Kick,
+    /// The right arm raised sideways, waving.
     Wave,
     /// Arms straight overhead, torso bent sideways.
     ArmsOverheadExtreme,
@@ -28,6 +34,7 @@ pub enum Motion {
 }
 
 impl Motion {
+    /// Every motion, the ordinary ones first.
     pub const ALL: [Motion; 9] = [
         Motion::Walk,
         Motion::ArmRaise,
@@ -40,6 +47,7 @@ impl Motion {
         Motion::LungeExtreme,
     ];
 
+    /// The motion's snake_case name (as in configs).
     pub fn name(self) -> &'static str {
         match self {
             Motion::Walk => "walk",

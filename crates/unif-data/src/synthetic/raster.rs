@@ -9,11 +9,15 @@ use unif_mesh::Mesh;
 /// A pinhole camera looking from `eye` at `target` (world frame, metres).
 #[derive(Debug, Clone, Copy)]
 pub struct Camera {
+    /// Camera position, metres, world frame.
     pub eye: Vec3,
+    /// The point looked at, metres, world frame.
     pub target: Vec3,
     /// Vertical field of view, radians.
     pub fov_y: f32,
+    /// Image width, pixels.
     pub width: usize,
+    /// Image height, pixels.
     pub height: usize,
 }
 
@@ -54,10 +58,15 @@ impl Camera {
 
 /// What each pixel sees: depth, face and barycentric coordinates.
 pub struct Frame {
+    /// Image width, pixels.
     pub width: usize,
+    /// Image height, pixels.
     pub height: usize,
+    /// Depth along the view axis per pixel, row-major, metres (∞: nothing hit).
     pub depth: Vec<f32>,
+    /// Triangle index per pixel (`u32::MAX`: nothing hit).
     pub face: Vec<u32>,
+    /// Perspective-correct barycentric coordinates in that triangle per pixel.
     pub bary: Vec<[f32; 3]>,
 }
 

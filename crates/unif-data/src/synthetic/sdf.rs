@@ -14,13 +14,18 @@ pub fn smin(a: f32, b: f32, k: f32) -> f32 {
 /// A capsule whose radius tapers linearly from `ra` at `a` to `rb` at `b`.
 #[derive(Debug, Clone, Copy)]
 pub struct Capsule {
+    /// One end, metres.
     pub a: Vec3,
+    /// The other end, metres.
     pub b: Vec3,
+    /// Radius at `a`, metres.
     pub ra: f32,
+    /// Radius at `b`, metres.
     pub rb: f32,
 }
 
 impl Capsule {
+    /// Signed distance from `p`, metres (exact).
     pub fn sdf(&self, p: Vec3) -> f32 {
         let ab = self.b - self.a;
         let t = ((p - self.a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
@@ -31,11 +36,14 @@ impl Capsule {
 /// An axis-aligned ellipsoid (approximate distance, exact sign).
 #[derive(Debug, Clone, Copy)]
 pub struct Ellipsoid {
+    /// Centre, metres.
     pub centre: Vec3,
+    /// Semi-axes along x, y, z, metres.
     pub radii: Vec3,
 }
 
 impl Ellipsoid {
+    /// Approximate signed distance from `p`, metres (exact sign).
     pub fn sdf(&self, p: Vec3) -> f32 {
         let q = (p - self.centre) / self.radii;
         let k0 = q.length();
@@ -50,11 +58,14 @@ impl Ellipsoid {
 /// A primitive of the body.
 #[derive(Debug, Clone, Copy)]
 pub enum Shape {
+    /// A tapered capsule.
     Capsule(Capsule),
+    /// An ellipsoid.
     Ellipsoid(Ellipsoid),
 }
 
 impl Shape {
+    /// Signed distance of the primitive at `p`, metres.
     pub fn sdf(&self, p: Vec3) -> f32 {
         match self {
             Shape::Capsule(c) => c.sdf(p),
