@@ -18,9 +18,11 @@ use crate::trainer::{TrainData, TrainError, Trainer};
 /// Batch shape of the benchmark (paper: 4 frames × 5000 of each point kind, width 64).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepBench {
+    /// Frames per batch.
     pub frames: usize,
     /// Surface points per frame; near and uniform use the same count.
     pub points: usize,
+    /// Hidden width of the part networks.
     pub width: usize,
     /// Timed steps after one warm-up step.
     pub steps: usize,
@@ -40,7 +42,9 @@ impl Default for StepBench {
 /// Seconds of the warm-up and of each timed step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepTimes {
+    /// Seconds of the warm-up step.
     pub warmup: f64,
+    /// Seconds of each timed step.
     pub steps: Vec<f64>,
     /// The fused kernel's figures of each timed step (zero without it).
     pub kernel: Vec<KernelStats>,
@@ -51,6 +55,7 @@ pub struct StepTimes {
 }
 
 impl StepTimes {
+    /// Median seconds of a timed step (NaN without steps).
     pub fn median(&self) -> f64 {
         let mut s = self.steps.clone();
         s.sort_by(f64::total_cmp);
@@ -62,6 +67,7 @@ impl StepTimes {
         s.sort_by(f64::total_cmp);
         s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
     }
+    /// Fastest timed step, seconds (NaN without steps).
     pub fn min(&self) -> f64 {
         self.steps.iter().copied().fold(f64::NAN, f64::min)
     }

@@ -18,6 +18,7 @@ use unif_core::model_file::{crc32, crc32_update};
 use crate::log::EpochLog;
 use crate::run_dir::atomic_write;
 
+/// The first 8 bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"UNIFCKPT";
 /// The version [`Checkpoint::save`] writes.
 pub const VERSION: u32 = 2;
@@ -29,8 +30,11 @@ pub const MAX_HEADER_BYTES: usize = 256 << 20;
 /// One named parameter tensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NamedTensor {
+    /// The parameter's path in the model (burn's record name).
     pub name: String,
+    /// Tensor shape, outermost first.
     pub shape: Vec<usize>,
+    /// Row-major values (stored after the header, not in its JSON).
     #[serde(skip)]
     pub data: Vec<f32>,
 }
@@ -52,30 +56,50 @@ struct Header {
 /// Everything needed to resume.
 #[derive(Debug, Clone)]
 pub struct Checkpoint {
+    /// Epochs completed.
     pub epoch: usize,
+    /// Optimiser steps taken.
     pub step: u64,
+    /// The training config of the run, as JSON (a resume must match it).
     pub config: serde_json::Value,
+    /// One entry per epoch completed.
     pub log: Vec<EpochLog>,
+    /// The model's parameters.
     pub params: Vec<NamedTensor>,
+    /// burn's optimiser record (Adam moments), as its bytes.
     pub optimizer: Vec<u8>,
     /// Set by [`Checkpoint::load`]: things to tell the user (an old
     /// version without a checksum). Not saved.
     pub warnings: Vec<String>,
 }
 
+/// Why a checkpoint could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
+    /// Writing the file failed.
     #[error("checkpoint {path}: {source}")]
     Io {
+        /// The checkpoint file.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
+    /// A file that is not a checkpoint this build reads (magic, version, checksum, sizes; says which).
     #[error("checkpoint {path} is not valid: {message}")]
-    Invalid { path: PathBuf, message: String },
+    Invalid {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+
+    /// Reading the file failed (missing, too large, IO).
     #[error("checkpoint {path} cannot be read")]
     Read {
+        /// The checkpoint file.
         path: PathBuf,
+        /// The reader's error.
         #[source]
         source: Box<unif_data::DataError>,
     },
@@ -140,6 +164,7 @@ impl Checkpoint {
         .map_err(io)
     }
 
+    /// Reads and checks a checkpoint (magic, version, checksum, sizes).
     pub fn load(path: &Path) -> Result<Self, CheckpointError> {
         let bytes = unif_data::input::read_bytes(path, MAX_CHECKPOINT_BYTES, "checkpoint")
             .map_err(|source| CheckpointError::Read {

@@ -18,15 +18,20 @@ pub enum DataConfig {
     /// use into `dir` (relative to the config file) or, without `dir`, into
     /// the user cache (`$UNIF_DEMO_DIR`, else `~/.cache/unif/demo-v<N>`).
     SyntheticDemo {
+        /// Where to generate it (relative to the config file); `None`: the user cache.
         #[serde(default)]
         dir: Option<PathBuf>,
     },
     /// A sequence in the project's manifest format (`docs/data-format.md`).
-    Sequence { manifest: PathBuf },
+    Sequence {
+        /// The manifest JSON (relative to the config file).
+        manifest: PathBuf,
+    },
     /// CAPE raw scans of one subject (one clothing type: name its clips).
     Cape {
         /// The CAPE root (holding `raw_scans/` and `sequences/`).
         root: PathBuf,
+        /// Subject folder name (e.g. `00032`).
         subject: String,
         /// Clip folder names of one clothing type; empty = every clip.
         #[serde(default)]
@@ -42,8 +47,11 @@ pub enum DataConfig {
     },
     /// One ClothSeq sequence: registration file, scan folder, SMPL model.
     Clothseq {
+        /// `smpl_registration.npz`: betas, per-frame thetas and translations.
         registration: PathBuf,
+        /// Folder of the per-frame scans (`.ply`/`.obj`, sorted by name).
         scans: PathBuf,
+        /// SMPL model `.npz`, for the rest joints.
         smpl_model: PathBuf,
     },
 }
@@ -96,11 +104,15 @@ impl Default for ModelConfig {
 pub struct ScheduleConfig {
     /// An epoch is one pass over the training frames.
     pub epochs: usize,
+    /// Frames in one optimiser step.
     pub frames_per_batch: usize,
+    /// Adam's initial learning rate.
     pub lr: f64,
     /// The learning rate is multiplied by this after each milestone epoch.
     pub lr_decay: f64,
+    /// Epochs after which the learning rate is multiplied by `lr_decay`.
     pub lr_milestones: Vec<usize>,
+    /// Adam's ε.
     pub adam_epsilon: f32,
 }
 
@@ -143,12 +155,15 @@ pub enum DeviceChoice {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
+    /// Run name: names the model file in the run folder (a plain file name).
     pub name: String,
     /// Run folder (relative to the config file).
     pub out_dir: PathBuf,
+    /// Seed of the point sampling, batching and initial weights.
     pub seed: u64,
     /// Write a checkpoint every this many epochs (and at the end).
     pub checkpoint_every: usize,
+    /// Where the model trains.
     pub device: DeviceChoice,
     /// Use at most this many training frames (0: all), evenly spaced.
     pub max_train_frames: usize,
@@ -171,43 +186,66 @@ impl Default for RunConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
+    /// Which frames to train on.
     pub data: DataConfig,
+    /// Train/test split; `None`: the one the data suggests, else the paper's.
     #[serde(default)]
     pub split: Option<SplitConfig>,
+    /// Training points per frame.
     #[serde(default)]
     pub sampling: SamplingConfig,
+    /// The network and the model contract.
     #[serde(default)]
     pub model: ModelConfig,
+    /// Loss weights.
     #[serde(default)]
     pub loss: LossConfig,
+    /// Optimisation schedule.
     #[serde(default)]
     pub schedule: ScheduleConfig,
+    /// Output, seeds and checkpoints.
     #[serde(default)]
     pub run: RunConfig,
 }
 
+/// Why a training config could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The file could not be opened or read.
     #[error("cannot read config {path}: {source}")]
     Io {
+        /// The config file.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
+    /// The file was rejected before parsing (too large, not UTF-8).
     #[error("config {path} cannot be read")]
     Read {
+        /// The config file.
         path: PathBuf,
+        /// The reader's error.
         #[source]
         source: unif_data::DataError,
     },
+    /// The TOML does not parse into a config (unknown key, wrong type).
     #[error("config {path} is not valid")]
     Parse {
+        /// The config file.
         path: PathBuf,
+        /// The TOML error.
         #[source]
         source: toml::de::Error,
     },
+    /// A setting out of range (names it).
     #[error("config {path}: {message}")]
-    Invalid { path: PathBuf, message: String },
+    Invalid {
+        /// The config file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 impl TrainConfig {

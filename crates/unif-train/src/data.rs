@@ -11,25 +11,38 @@ use crate::trainer::{TrainData, TrainError};
 /// Why the training frames could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
+    /// Generating or finding the synthetic demo sequence failed.
     #[error("preparing the synthetic demo sequence{}", .dir.as_ref().map(|d| format!(" in {}", d.display())).unwrap_or_default())]
     Demo {
+        /// The demo folder the config names, if any.
         dir: Option<PathBuf>,
+        /// The generator's or reader's error.
         #[source]
         source: DataError,
     },
+    /// The sequence could not be read.
     #[error(transparent)]
     Data(#[from] DataError),
+    /// The split leaves no frame to train on.
     #[error("the split of {manifest} has no training frames")]
-    NoTrainFrames { manifest: PathBuf },
+    NoTrainFrames {
+        /// The sequence's manifest.
+        manifest: PathBuf,
+    },
+
+    /// The skeleton gives no valid part table.
     #[error("the skeleton's part table")]
     Parts(#[from] unif_core::parts::PartError),
+    /// The loaded frames do not make training data.
     #[error(transparent)]
     Train(#[from] TrainError),
 }
 
 /// The loaded sequence and the indices of its training frames.
 pub struct LoadedData {
+    /// The whole sequence.
     pub sequence: Sequence,
+    /// Global indices of its training frames.
     pub train: Vec<usize>,
 }
 

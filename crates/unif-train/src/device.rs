@@ -19,11 +19,17 @@ pub enum DeviceError {
     #[error(
         "device '{device}' was asked for, but unif-train was built without it: rebuild with `--features {device}`"
     )]
-    NotBuilt { device: &'static str },
+    NotBuilt {
+        /// The device asked for (`"wgpu"`, `"cuda"`).
+        device: &'static str,
+    },
+
     /// The feature is built but the machine has no usable adapter/driver.
     #[error("device '{device}' was asked for, but it cannot be opened on this machine: {message}")]
     Unavailable {
+        /// The device asked for (`"wgpu"`, `"cuda"`).
         device: &'static str,
+        /// Why it cannot be opened (the backend's words).
         message: String,
     },
 }

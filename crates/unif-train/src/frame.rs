@@ -23,6 +23,7 @@ pub fn padded_groups(table: &PartTable) -> usize {
 /// Per-frame constants on the CPU (f32, row-major).
 #[derive(Debug, Clone)]
 pub struct FrameConstants {
+    /// P, the number of parts.
     pub parts: usize,
     /// G, groups per part after padding ([`padded_groups`]).
     pub groups: usize,
@@ -32,21 +33,28 @@ pub struct FrameConstants {
     pub translation: Vec<f32>,
     /// APS groups, part-local: Q, a_s, a_n, C, unit axis of φ `[P][G][3]`.
     pub q: Vec<f32>,
+    /// a_s `[P][G][3]`.
     pub a_s: Vec<f32>,
+    /// a_n `[P][G][3]`.
     pub a_n: Vec<f32>,
+    /// C, the shared joint `[P][G][3]`.
     pub c: Vec<f32>,
+    /// Unit axis of φ `[P][G][3]` (x when φ = 0, zero for padding).
     pub axis: Vec<f32>,
     /// |φ| `[P][G]` (0 for padding).
     pub angle: Vec<f32>,
     /// Ordered-pair indices (n, m) and (m, n) `[P][G]` (0 for padding).
     pub pair: Vec<i64>,
+    /// Index of the reverse pair (m, n) `[P][G]` (0 for padding).
     pub reverse_pair: Vec<i64>,
     /// Pose condition c_n `[P][12P]`.
     pub condition: Vec<f32>,
     /// Limit points in the part frame `[P][G][3]` and section normals, with a
     /// 0/1 mask `[P][G]` (part n's k-th adjacent joint).
     pub limit_points: Vec<f32>,
+    /// Section normals at the limit points `[P][G][3]`, part frame.
     pub section_normals: Vec<f32>,
+    /// 1 where part n has its k-th limit point, 0 for padding `[P][G]`.
     pub limit_mask: Vec<f32>,
 }
 
@@ -125,15 +133,20 @@ impl FrameConstants {
 /// Vector quantities as three component tensors of one shape.
 #[derive(Debug, Clone)]
 pub struct V3<const D: usize> {
+    /// x components.
     pub x: Tensor<D>,
+    /// y components.
     pub y: Tensor<D>,
+    /// z components.
     pub z: Tensor<D>,
 }
 
 impl<const D: usize> V3<D> {
+    /// Componentwise dot product.
     pub fn dot(&self, o: &V3<D>) -> Tensor<D> {
         self.x.clone() * o.x.clone() + self.y.clone() * o.y.clone() + self.z.clone() * o.z.clone()
     }
+    /// Componentwise cross product.
     pub fn cross(&self, o: &V3<D>) -> V3<D> {
         V3 {
             x: self.y.clone() * o.z.clone() - self.z.clone() * o.y.clone(),
@@ -141,6 +154,7 @@ impl<const D: usize> V3<D> {
             z: self.x.clone() * o.y.clone() - self.y.clone() * o.x.clone(),
         }
     }
+    /// Componentwise sum.
     pub fn add(&self, o: &V3<D>) -> V3<D> {
         V3 {
             x: self.x.clone() + o.x.clone(),
@@ -148,6 +162,7 @@ impl<const D: usize> V3<D> {
             z: self.z.clone() + o.z.clone(),
         }
     }
+    /// Componentwise difference.
     pub fn sub(&self, o: &V3<D>) -> V3<D> {
         V3 {
             x: self.x.clone() - o.x.clone(),
@@ -163,6 +178,7 @@ impl<const D: usize> V3<D> {
             z: self.z.clone() * s.clone(),
         }
     }
+    /// Each component summed over `dim` (kept as size 1).
     pub fn sum_dim(&self, dim: usize) -> V3<D> {
         V3 {
             x: self.x.clone().sum_dim(dim),
@@ -170,6 +186,7 @@ impl<const D: usize> V3<D> {
             z: self.z.clone().sum_dim(dim),
         }
     }
+    /// Squared length, `self · self`.
     pub fn norm_sq(&self) -> Tensor<D> {
         self.dot(self)
     }
@@ -185,20 +202,27 @@ pub struct FrameTensors {
     pub translation: V3<2>,
     /// Group constants, each component `[P, G, 1]`.
     pub q: V3<3>,
+    /// a_s, each component `[P, G, 1]`.
     pub a_s: V3<3>,
+    /// a_n, each component `[P, G, 1]`.
     pub a_n: V3<3>,
+    /// C, each component `[P, G, 1]`.
     pub c: V3<3>,
+    /// Unit axis of φ, each component `[P, G, 1]`.
     pub axis: V3<3>,
     /// `[P, G, 1]`
     pub angle: Tensor<3>,
     /// `[P·G]` indices.
     pub pair: Tensor<1, Int>,
+    /// `[P·G]` indices of the reverse pairs.
     pub reverse_pair: Tensor<1, Int>,
     /// `[P, 1, 12P]`
     pub condition: Tensor<3>,
     /// Limit points `[P, G, 3]` (part frame), normals `[P, G, 3]`, mask `[P, G]`.
     pub limit_points: Tensor<3>,
+    /// Section normals `[P, G, 3]`, part frame.
     pub section_normals: Tensor<3>,
+    /// 1 where part n has its k-th limit point `[P, G]`.
     pub limit_mask: Tensor<2>,
 }
 
@@ -216,6 +240,7 @@ fn components(v: &[f32], shape: [usize; 3], device: &Device) -> V3<3> {
 }
 
 impl FrameTensors {
+    /// Uploads the constants to `device`.
     pub fn new(c: &FrameConstants, device: &Device) -> Self {
         let p = c.parts;
         let g = c.groups;

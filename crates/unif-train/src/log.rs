@@ -7,9 +7,12 @@ use serde::{Deserialize, Serialize};
 use crate::losses::TERM_NAMES;
 use crate::run_dir::atomic_write;
 
+/// One epoch's line of the training log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpochLog {
+    /// The epoch (0-based).
     pub epoch: usize,
+    /// Learning rate used during the epoch.
     pub lr: f64,
     /// Mean of each term in [`TERM_NAMES`] order.
     pub terms: Vec<f64>,

@@ -50,9 +50,11 @@ pub struct LossConfig {
     pub limit: f32,
     /// λ_sec (section normal loss).
     pub section: f32,
+    /// How the section term reduces its residuals.
     pub section_reduction: SectionReduction,
     /// λ_perim (minimal perimeter loss).
     pub perimeter: f32,
+    /// Add the per-part perimeter term to the union's.
     pub perimeter_per_part: bool,
     /// β of σ(x) = 1/(1 + e^(−βx)) in the perimeter loss, per metre.
     pub perimeter_beta: f32,
@@ -78,6 +80,7 @@ impl Default for LossConfig {
 }
 
 impl LossConfig {
+    /// Checks that every weight is finite and non-negative; the error names it.
     pub fn validate(&self) -> Result<(), String> {
         for (name, v) in [
             ("normal_weight", self.normal_weight),
@@ -106,6 +109,7 @@ impl LossConfig {
 pub struct FrameTargets {
     /// Surface normals per component, each `[1, S]`.
     pub normals: V3<2>,
+    /// S, the surface rows of the frame's points.
     pub surface: usize,
     /// near + uniform rows after the surface rows.
     pub free: usize,
@@ -122,14 +126,23 @@ pub struct FrameTargets {
 /// Every loss term of a batch (unweighted) and the weighted total.
 #[derive(Debug, Clone)]
 pub struct LossTerms {
+    /// The weighted sum that is minimised.
     pub total: Tensor<1>,
+    /// Mean |F| at the surface points.
     pub recon_sdf: Tensor<1>,
+    /// Mean ‖∇F − n‖ at the surface points.
     pub recon_normal: Tensor<1>,
+    /// Mean (‖∇F‖ − 1)² at the near and uniform points.
     pub unit: Tensor<1>,
+    /// Mean (‖∇f_n‖ − 1)² over every part at the near and uniform points.
     pub unit_parts: Tensor<1>,
+    /// Mean |f_n| at each part's limit points.
     pub limit: Tensor<1>,
+    /// Section normal residual at the limit points ([`SectionReduction`]).
     pub section: Tensor<1>,
+    /// Minimal perimeter term of F at the near and uniform points.
     pub perimeter: Tensor<1>,
+    /// Minimal perimeter term of every f_n at the near and uniform points.
     pub perimeter_parts: Tensor<1>,
 }
 
@@ -147,6 +160,7 @@ pub const TERM_NAMES: [&str; 9] = [
 ];
 
 impl LossTerms {
+    /// The terms in [`TERM_NAMES`] order.
     pub fn tensors(&self) -> [&Tensor<1>; 9] {
         [
             &self.total,

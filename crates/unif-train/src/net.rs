@@ -45,7 +45,9 @@ impl GroupedLayer {
 /// All learnable parameters.
 #[derive(Module, Debug)]
 pub struct UnifNet {
+    /// The part SDF networks' layers, input first.
     pub sdf: Vec<GroupedLayer>,
+    /// The pose-condition projectors' layers, input first.
     pub projector: Vec<GroupedLayer>,
     /// Raw α per ordered adjacent pair: α = ELU(a − 1) + 1.
     pub alpha_raw: Param<Tensor<1>>,
@@ -56,14 +58,18 @@ pub struct UnifNet {
 /// The parts of the model that are not parameters.
 #[derive(Debug, Clone)]
 pub struct NetSpec {
+    /// P, the number of parts.
     pub parts: usize,
     /// APS groups per part after padding (the skeleton's most, at most
     /// `unif_core::limits::MAX_APS_GROUPS`; SMPL: 4).
     pub groups: usize,
+    /// Layer widths of the part SDF networks.
     pub sdf_arch: MlpArchitecture,
+    /// Layer widths of the pose-condition projectors.
     pub projector_arch: MlpArchitecture,
     /// The model's options (APS, pose condition, union k, ∂w/∂x in ∇ₓ).
     pub options: ModelOptions,
+    /// Weight normalisation (a gain per part per layer) on.
     pub weight_norm: bool,
     /// Run the part MLPs through the fused CPU op ([`crate::fused`]) instead
     /// of the composite of burn ops (the reference).
@@ -73,7 +79,9 @@ pub struct NetSpec {
 /// Inputs of one frame: its constants and world points `[B, 3]` (metres).
 #[derive(Debug, Clone)]
 pub struct FrameInput {
+    /// The frame's constants on the device.
     pub constants: FrameTensors,
+    /// World points `[B, 3]`, metres.
     pub points: Tensor<2>,
 }
 
@@ -82,12 +90,15 @@ pub struct FrameInput {
 pub struct FrameOutput {
     /// f_n at the points `[P, B]` and ∇ₓ f_n (world) per component `[P, B]`.
     pub part_sdf: Tensor<2>,
+    /// ∇ₓ f_n (world) per component `[P, B]`.
     pub part_grad: V3<2>,
     /// F `[1, B]` and ∇ₓF (world) per component `[1, B]`.
     pub sdf: Tensor<2>,
+    /// ∇ₓF (world) per component `[1, B]`.
     pub grad: V3<2>,
     /// f_n at its limit points `[P, G]` and the part-local gradient `[P, G, 3]`.
     pub limit_sdf: Tensor<2>,
+    /// Part-local ∇ f_n at its limit points `[P, G, 3]`.
     pub limit_grad: Tensor<3>,
 }
 

@@ -16,19 +16,29 @@ pub const LOCK_FILE: &str = "run.lock";
 /// Suffix of temporary files (removed on start).
 pub const TMP_SUFFIX: &str = ".tmp";
 
+/// Why a run folder could not be prepared or locked.
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
+    /// Creating, locking or cleaning the folder failed.
     #[error("run folder {dir}: {source}")]
     Io {
+        /// The run folder.
         dir: PathBuf,
+        /// The OS error.
         #[source]
         source: io::Error,
     },
+    /// Another live process holds the folder's lock.
     #[error(
         "run folder {dir} is in use by another training run (process {holder}); \
          wait for it to finish or use another run.out_dir"
     )]
-    Locked { dir: PathBuf, holder: String },
+    Locked {
+        /// The run folder.
+        dir: PathBuf,
+        /// What the lock file says of its holder (its PID).
+        holder: String,
+    },
 }
 
 /// An exclusive lock on a run folder, held until dropped (or the process
@@ -37,6 +47,7 @@ pub enum RunDirError {
 #[derive(Debug)]
 pub struct RunLock {
     _file: File,
+    /// The lock file.
     pub path: PathBuf,
 }
 
@@ -118,6 +129,7 @@ pub fn atomic_write(
 
 /// What [`atomic_write_via`] writes into: a file that can be synced.
 pub trait SyncWrite: Write {
+    /// Flushes the file's data to disk (`fsync`).
     fn sync(&mut self) -> io::Result<()>;
 }
 

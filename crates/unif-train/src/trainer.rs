@@ -25,46 +25,66 @@ use crate::net::{FrameInput, GroupedLayer, NetSpec, UnifNet};
 /// The frames a run trains on, with their pose-dependent constants.
 #[derive(Debug, Clone)]
 pub struct TrainData {
+    /// The skeleton of every frame's pose.
     pub skeleton: Skeleton,
+    /// Its part table.
     pub table: PartTable,
+    /// The scans, world frame, metres.
     pub frames: Vec<ScanFrame>,
+    /// Per-frame constants (frames, APS groups, condition), parallel to `frames`.
     pub constants: Vec<FrameConstants>,
 }
 
+/// Why training could not start or had to stop.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// The data holds no frame.
     #[error("no training frames")]
     NoFrames,
+    /// A frame that cannot be trained on (no points, counts differ, non-finite values).
     #[error("frame {index} ('{name}'): {message}")]
     Frame {
+        /// Index of the frame.
         index: usize,
+        /// Its name.
         name: String,
+        /// What is wrong.
         message: String,
     },
+    /// A loss term became NaN or infinite.
     #[error(
         "loss became {value} at epoch {epoch}, step {step} (term '{term}'); stopped, the last good checkpoint is kept"
     )]
     NonFinite {
+        /// The epoch (0-based).
         epoch: usize,
+        /// The optimiser step.
         step: u64,
+        /// The first non-finite term ([`TERM_NAMES`]).
         term: &'static str,
+        /// Its value.
         value: f64,
     },
     /// The device failed to run the work (out of memory, a buffer over the
     /// adapter's limits, a lost device): reported at the read that waits.
     #[error("device {device} failed while {what}; stopped, the last good checkpoint is kept")]
     Device {
+        /// The device as [`Trainer::device_description`] names it.
         device: String,
+        /// What was being done.
         what: String,
+        /// burn's execution error.
         #[source]
         source: ExecutionError,
     },
+    /// Saving or reading a checkpoint failed.
     #[error(transparent)]
     Checkpoint(#[from] crate::checkpoint::CheckpointError),
     /// A checkpoint that cannot be resumed (mismatch, or burn's optimizer
     /// record, whose error is only `Debug`).
     #[error("resume: {0}")]
     Resume(String),
+    /// The config stored in the checkpoint does not parse as a training config.
     #[error("resume: the config stored in the checkpoint cannot be read")]
     ResumeConfig(#[source] serde_json::Error),
 }
@@ -159,19 +179,27 @@ fn row_components(v: &[Vec3], device: &Device) -> V3<2> {
 
 /// A training run in memory.
 pub struct Trainer {
+    /// The run's config.
     pub cfg: TrainConfig,
+    /// The network's shape, derived from the config and the data.
     pub spec: NetSpec,
+    /// The learnable parameters.
     pub net: UnifNet,
     optim: ModuleOptimizer,
+    /// The initial model: skeleton, parts and options that exports fill with the trained weights.
     pub template: UnifModel,
+    /// The training frames.
     pub data: TrainData,
+    /// The burn device the net lives on.
     pub device: Device,
     /// How errors name the device: burn's `Debug` of it unless the caller
     /// sets what [`crate::device::open`] said (e.g. "wgpu: llvmpipe (...)").
     pub device_description: String,
     /// Epochs completed.
     pub epoch: usize,
+    /// Optimiser steps taken.
     pub step: u64,
+    /// One entry per epoch completed.
     pub log: Vec<EpochLog>,
 }
 
@@ -578,7 +606,9 @@ impl Trainer {
 /// (accepted with `allow_config_change`) and checkpoint warnings.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ResumeReport {
+    /// Config keys that differ (`section.key: old → new`).
     pub changed: Vec<String>,
+    /// What the checkpoint reader said (e.g. an old version without a checksum).
     pub warnings: Vec<String>,
 }
 
