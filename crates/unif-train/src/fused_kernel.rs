@@ -42,7 +42,9 @@ pub struct PackedArch {
     pub dims: Vec<(usize, usize)>,
     /// Layer whose input is `cat(a, x)/√2`, if any.
     pub skip: Option<usize>,
+    /// Width of the network input x (what a skip layer concatenates again).
     pub input: usize,
+    /// β of the Softplus(β) activations.
     pub beta: f32,
 }
 
@@ -87,8 +89,11 @@ const INV_SQRT2: f32 = std::f32::consts::FRAC_1_SQRT_2;
 /// The kernel's instruction-set paths.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SimdPath {
+    /// The `gemm` crate's matmul and plain loops; any CPU, the reference.
     Portable,
+    /// This file's micro-kernels for x86-64 AVX2 + FMA.
     Avx2Fma,
+    /// This file's micro-kernels for x86-64 AVX-512F.
     Avx512,
 }
 
@@ -105,6 +110,7 @@ impl SimdPath {
         }
     }
 
+    /// The path named `s` ([`SimdPath::name`]), if any.
     pub fn parse(s: &str) -> Option<SimdPath> {
         SimdPath::ALL.into_iter().find(|p| p.name() == s)
     }
@@ -165,6 +171,7 @@ impl std::fmt::Display for SimdPath {
     "the fused kernel's '{path}' path needs {needs}, which this CPU does not have; supported here: {supported}"
 )]
 pub struct UnsupportedPath {
+    /// The path that was forced.
     pub path: SimdPath,
     needs: &'static str,
     supported: String,
@@ -213,11 +220,13 @@ static BACKWARD_NS: AtomicU64 = AtomicU64::new(0);
 pub struct KernelStats {
     /// Floating-point operations of the matrix products actually issued.
     pub matmul_flops: u64,
-    /// Wall time inside [`forward`] and inside [`backward`].
+    /// Wall time inside [`forward`], seconds.
     pub forward_seconds: f64,
+    /// Wall time inside [`backward`], seconds.
     pub backward_seconds: f64,
 }
 
+/// The totals since the last [`reset_kernel_stats`].
 pub fn kernel_stats() -> KernelStats {
     KernelStats {
         matmul_flops: MATMUL_FLOPS.load(Ordering::Relaxed),
@@ -226,6 +235,7 @@ pub fn kernel_stats() -> KernelStats {
     }
 }
 
+/// Sets the totals to zero (call before a measured step).
 pub fn reset_kernel_stats() {
     MATMUL_FLOPS.store(0, Ordering::Relaxed);
     FORWARD_NS.store(0, Ordering::Relaxed);
