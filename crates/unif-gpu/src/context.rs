@@ -10,8 +10,11 @@ use crate::GpuError;
 /// A device, its queue and what the adapter says about itself.
 #[derive(Debug, Clone)]
 pub struct GpuContext {
+    /// The logical device buffers and pipelines are made on.
     pub device: wgpu::Device,
+    /// Its command queue.
     pub queue: wgpu::Queue,
+    /// Name, backend and driver of the adapter (shown in reports and errors).
     pub info: wgpu::AdapterInfo,
 }
 

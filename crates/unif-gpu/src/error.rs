@@ -2,39 +2,57 @@
 
 use std::path::PathBuf;
 
+/// Why the GPU could not be opened, a model uploaded, a field evaluated or a picture made.
 #[derive(Debug, thiserror::Error)]
 pub enum GpuError {
+    /// No adapter on a native backend, not even lavapipe.
     #[error("no GPU adapter (Vulkan/Metal/DX12; install mesa-vulkan-drivers for lavapipe)")]
     NoAdapter(#[source] wgpu::RequestAdapterError),
+    /// The adapter was found but its device could not be opened.
     #[error("could not open the GPU device {adapter}")]
     Device {
+        /// The adapter's description.
         adapter: String,
+        /// wgpu's error.
         #[source]
         source: wgpu::RequestDeviceError,
     },
+    /// Mapping a buffer back to the host failed.
     #[error("GPU buffer readback failed while {what}")]
     Readback {
+        /// What was being read back.
         what: &'static str,
+        /// wgpu's or the channel's error.
         #[source]
         source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
+    /// The model fails [`unif_core::UnifModel::validate`].
     #[error("the model is not valid")]
     InvalidModel(#[source] unif_core::model::ModelError),
+    /// The model exceeds a limit of the shader (width, groups, parts, offsets; names it).
     #[error("model does not fit the shader: {0}")]
     Model(String),
+    /// The pose does not fit the model.
     #[error("pose: {0}")]
     Pose(#[from] unif_core::model::ModelError),
+    /// A render or field setting out of range (names it).
     #[error("bad mesh config: {0}")]
     Config(String),
+    /// Writing a picture failed.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
+    /// Encoding a PNG failed.
     #[error("{path}: image encoding failed: {source}")]
     Image {
+        /// The file.
         path: PathBuf,
+        /// The encoder's error.
         #[source]
         source: image::ImageError,
     },

@@ -64,17 +64,22 @@ pub fn union_sdf_source() -> String {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct GpuParams {
+    /// Points in the current dispatch.
     pub point_count: u32,
     /// Blocks (workgroups with work) of `part_sdf`.
     pub block_count: u32,
+    /// Parts of the model.
     pub part_count: u32,
+    /// Length of the latent code z.
     pub latent_dim: u32,
+    /// Layers per part network.
     pub layer_count: u32,
     /// Row of the 2-D dispatch grid: workgroups (`part_sdf`) or invocations
     /// (`soft_union`).
     pub dispatch_row: u32,
     /// Soft-union k, per metre.
     pub union_k: f32,
+    /// Softplus β of the part networks.
     pub softplus_beta: f32,
 }
 
@@ -83,9 +88,13 @@ pub struct GpuParams {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct GpuGroup {
+    /// S (part-local, metres); `w`: α_nm.
     pub s: [f32; 4],
+    /// C, the shared joint (part-local, metres); `w`: β_nm.
     pub c: [f32; 4],
+    /// N, the neighbour's far end (part-local, metres); `w`: α_mn.
     pub n: [f32; 4],
+    /// φ, relative rotation at C as axis-angle (radians); `w`: β_mn.
     pub phi: [f32; 4],
 }
 
@@ -94,12 +103,19 @@ pub struct GpuGroup {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct GpuPartPose {
+    /// First column of R_n; `w` = 0.
     pub rot_x: [f32; 4],
+    /// Second column of R_n; `w` = 0.
     pub rot_y: [f32; 4],
+    /// Third column of R_n; `w` = 0.
     pub rot_z: [f32; 4],
+    /// t_n, metres; `w` = 1.
     pub translation: [f32; 4],
+    /// APS groups in use (0 with APS off).
     pub group_count: u32,
+    /// Padding to 16 bytes.
     pub _pad: [u32; 3],
+    /// The groups; entries past `group_count` are zero.
     pub groups: [GpuGroup; MAX_GROUPS],
 }
 
@@ -112,12 +128,17 @@ pub struct GpuLayer {
     pub in4: u32,
     /// Output vec4s (a multiple of `OUT_TILE / 4`).
     pub out4: u32,
+    /// Index (in vec4s) of the layer's weights in the weight buffer.
     pub weight_offset: u32,
+    /// Index (in vec4s) of the layer's biases in the weight buffer.
     pub bias_offset: u32,
+    /// 1 at the skip layer (input `cat(h, x)/√2`), else 0.
     pub skip: u32,
+    /// 1 when Softplus follows the layer (every layer but the last), else 0.
     pub activation: u32,
     /// Input chunks staged per tile.
     pub tile4: u32,
+    /// Padding to 32 bytes.
     pub _pad: u32,
 }
 
@@ -125,7 +146,9 @@ pub struct GpuLayer {
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct GpuPointResult {
+    /// F, metres.
     pub sdf: f32,
+    /// The argmin part.
     pub label: u32,
 }
 

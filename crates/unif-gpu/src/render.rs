@@ -18,8 +18,11 @@ use unif_mesh::palette::{part_colour_linear, srgb8_to_linear};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Camera {
+    /// Camera position.
     pub eye: Vec3,
+    /// The point looked at.
     pub target: Vec3,
+    /// Up direction of the picture, world frame (usually +y).
     pub up: Vec3,
     /// Vertical field of view, degrees.
     pub fov_y_deg: f32,
@@ -57,7 +60,9 @@ impl Camera {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RenderConfig {
+    /// Picture width, pixels.
     pub width: u32,
+    /// Picture height, pixels.
     pub height: u32,
     /// sRGB background.
     pub background: [u8; 3],
@@ -106,6 +111,7 @@ pub struct Renderer {
 }
 
 impl Renderer {
+    /// Compiles `shaders/render.wgsl` on `ctx`.
     pub fn new(ctx: &GpuContext) -> Self {
         let d = &ctx.device;
         let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {

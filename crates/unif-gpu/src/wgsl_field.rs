@@ -248,6 +248,7 @@ impl SdfPipeline {
         })
     }
 
+    /// Number of parts of the uploaded model.
     pub fn part_count(&self) -> usize {
         self.parts
     }
@@ -512,10 +513,12 @@ impl SdfPipeline {
 
 /// The GPU pipeline posed once, as a [`UnionField`].
 pub struct GpuField<'a> {
+    /// The pipeline, posed.
     pub pipeline: &'a mut SdfPipeline,
 }
 
 impl<'a> GpuField<'a> {
+    /// Poses `pipeline` (uploads the part frames and APS groups of `posed`).
     pub fn new(pipeline: &'a mut SdfPipeline, posed: &PosedModel<'_>) -> Result<Self, GpuError> {
         pipeline.set_pose(posed)?;
         Ok(Self { pipeline })
@@ -550,6 +553,7 @@ impl GpuModelField {
         })
     }
 
+    /// The pipeline, e.g. to read its evaluation counters.
     pub fn pipeline_mut(&mut self) -> &mut SdfPipeline {
         &mut self.pipeline
     }
