@@ -29,14 +29,20 @@ pub enum Variant {
     /// Pose-conditioned rigid parts: no APS, each surface point supervises
     /// only the part of its nearest bone.
     NasaLike,
+    /// UNIF without Adjacent Part Seaming (rigid parts, union supervision).
     NoAps,
+    /// UNIF without the bone limit loss.
     NoLimit,
+    /// UNIF without the section normal loss.
     NoSection,
+    /// UNIF without the minimal perimeter loss.
     NoPerimeter,
+    /// The full UNIF model and losses.
     Full,
 }
 
 impl Variant {
+    /// Every variant, in table order.
     pub const ALL: [Variant; 6] = [
         Variant::NasaLike,
         Variant::NoAps,
@@ -46,6 +52,7 @@ impl Variant {
         Variant::Full,
     ];
 
+    /// Row label in the table.
     pub fn label(self) -> &'static str {
         match self {
             Variant::NasaLike => "NASA-like (rigid parts, nearest bone)",
@@ -57,6 +64,7 @@ impl Variant {
         }
     }
 
+    /// snake_case key (run folder and model file names, configs).
     pub fn key(self) -> &'static str {
         match self {
             Variant::NasaLike => "nasa_like",
@@ -88,28 +96,43 @@ impl Variant {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BenchBudget {
+    /// Budget name (appended to the subjects' names and their data folders).
     pub name: String,
     /// Subjects: `true` = long sleeves + trousers, `false` = short sleeves + skirt.
     pub subjects: Vec<bool>,
     /// Training clips (frames each) and extrapolation clips (frames each).
     pub train_motions: Vec<Motion>,
+    /// Frames of each training clip.
     pub train_clip_frames: usize,
+    /// Motions of the extrapolation clips.
     pub extrapolation_motions: Vec<Motion>,
+    /// Frames of each extrapolation clip.
     pub extrapolation_clip_frames: usize,
     /// Synthetic subject: rest-mesh cell (metres) and scanner.
     pub mesh_cell_m: f32,
+    /// The simulated scanner.
     pub scan: ScanConfig,
+    /// Train/test split of the generated sequences.
     pub split: SplitConfig,
+    /// Training points per frame.
     pub sampling: SamplingConfig,
+    /// Hidden width of the part networks.
     pub width: usize,
+    /// Training epochs per variant.
     pub epochs: usize,
+    /// Frames per optimiser step.
     pub frames_per_batch: usize,
+    /// Adam's initial learning rate.
     pub lr: f64,
+    /// Epochs after which the learning rate decays.
     pub lr_milestones: Vec<usize>,
+    /// How meshes are extracted and compared.
     pub eval: EvalConfig,
     /// Test frames evaluated per split (evenly spaced; 0: all).
     pub max_eval_frames: usize,
+    /// The variants trained on each subject.
     pub variants: Vec<Variant>,
+    /// Seed of every run's sampling, batching and initial weights.
     pub seed: u64,
 }
 
@@ -312,24 +335,38 @@ impl BenchBudget {
 /// One (subject, variant) cell of the table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BenchEntry {
+    /// Subject (generated sequence) name.
     pub subject: String,
+    /// The variant trained.
     pub variant: Variant,
+    /// Training frames.
     pub train_frames: usize,
+    /// Optimiser steps taken.
     pub train_steps: u64,
+    /// Training wall time, seconds.
     pub train_seconds: f64,
+    /// Total loss of the last epoch (NaN without epochs).
     pub final_loss: f64,
+    /// Metrics on the extrapolation test frames.
     pub extrapolation: SplitReport,
+    /// Metrics on the interpolation test frames.
     pub interpolation: SplitReport,
+    /// Meshing and evaluation wall time of both splits, seconds.
     pub eval_seconds: f64,
 }
 
 /// The whole benchmark.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BenchReport {
+    /// The settings the benchmark ran with.
     pub budget: BenchBudget,
+    /// Subject names, in table order.
     pub subjects: Vec<String>,
+    /// One entry per (subject, variant).
     pub entries: Vec<BenchEntry>,
+    /// Wall time of the whole benchmark, seconds.
     pub seconds: f64,
+    /// rayon worker threads.
     pub threads: usize,
 }
 
@@ -524,13 +561,17 @@ pub struct SpeedConfig {
     /// Frames per batch and surface points per frame (near and uniform use
     /// the same count): the paper's batch is 4 × (5k + 5k + 5k).
     pub frames: usize,
+    /// Surface points per frame.
     pub points: usize,
+    /// Hidden width of the part networks.
     pub width: usize,
     /// Timed steps after one warm-up step.
     pub steps: usize,
     /// Meshing resolutions and poses timed at each.
     pub resolutions: Vec<u32>,
+    /// Poses meshed at each resolution.
     pub poses: usize,
+    /// Which field meshes (Auto, CPU or GPU).
     pub field: unif_mesh::FieldChoice,
     /// Mesh this trained model (`.unif`) instead of an initialised one.
     #[serde(default)]
@@ -555,21 +596,32 @@ impl Default for SpeedConfig {
 /// Speed figures (seconds, MiB).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SpeedReport {
+    /// The settings measured.
     pub config: SpeedConfig,
+    /// Seconds of the warm-up step.
     pub warmup_step_seconds: f64,
+    /// Seconds of each timed step.
     pub step_seconds: Vec<f64>,
+    /// Median of `step_seconds`.
     pub median_step_seconds: f64,
     /// Peak resident set of the process after training (VmHWM), MiB.
     pub peak_rss_mib: f64,
+    /// Meshing time at each resolution.
     pub meshing: Vec<MeshingTime>,
+    /// rayon worker threads.
     pub threads: usize,
 }
 
+/// Meshing figures at one resolution, averaged over the poses.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MeshingTime {
+    /// Grid resolution per axis.
     pub resolution: u32,
+    /// Wall time per pose, seconds.
     pub seconds_per_pose: f64,
+    /// Part-network evaluations per pose.
     pub points_evaluated_per_pose: f64,
+    /// Triangles of the last pose's mesh.
     pub triangles: usize,
 }
 

@@ -3,48 +3,71 @@
 
 use std::path::PathBuf;
 
+/// Why an evaluation or benchmark failed: what was being done, the cause as the source.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
+    /// Reading or writing a file failed.
     #[error("{path}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The OS error.
         #[source]
         source: std::io::Error,
     },
+    /// Reading or generating data failed.
     #[error("{what}")]
     Data {
+        /// What was being done.
         what: String,
+        /// The data layer's error.
         #[source]
         source: unif_data::DataError,
     },
+    /// The training frames a benchmark run names could not be loaded.
     #[error("loading the training frames")]
     Load(#[from] unif_train::data::LoadError),
+    /// Training a benchmark variant failed.
     #[error("{what}")]
     Train {
+        /// What was being trained.
         what: String,
+        /// The trainer's error.
         #[source]
         source: unif_train::trainer::TrainError,
     },
+    /// A file that is not a readable `.unif` model.
     #[error("{path}: not a .unif model")]
     ModelFile {
+        /// The file.
         path: PathBuf,
+        /// The model-file reader's error.
         #[source]
         source: unif_core::model_file::ModelFileError,
     },
+    /// Meshing failed.
     #[error("meshing")]
     Mesh(#[from] unif_mesh::MeshError),
+    /// The model could not be posed.
     #[error("posing the model")]
     Pose(#[from] unif_core::model::ModelError),
+    /// The skeleton gives no valid part table.
     #[error("the part table")]
     Parts(#[from] unif_core::parts::PartError),
+    /// Evaluating one frame failed.
     #[error("frame {index} ('{name}'): {what}")]
     Frame {
+        /// Global index of the frame.
         index: usize,
+        /// Its name.
         name: String,
+        /// What was being done.
         what: &'static str,
+        /// The cause.
         #[source]
         source: Box<EvalError>,
     },
+    /// Encoding a report as JSON failed.
     #[error("encoding the report")]
     Json(#[from] serde_json::Error),
 }

@@ -29,6 +29,7 @@ pub struct EvalConfig {
     pub points: usize,
     /// Points in the body box for IoU (0: no IoU).
     pub iou_points: usize,
+    /// Seed of the surface and IoU samples (mixed with each frame index).
     pub seed: u64,
     /// Which field meshes (`unif_mesh::FieldChoice`; the CPU field by
     /// default, so that reports do not depend on the machine's GPU).
@@ -49,6 +50,7 @@ impl Default for EvalConfig {
 }
 
 impl EvalConfig {
+    /// The extraction settings: `resolution` cells, refined from a coarse grid of at most 32 per axis.
     pub fn mesh_config(&self) -> MeshConfig {
         MeshConfig {
             resolution: self.resolution,
@@ -61,10 +63,15 @@ impl EvalConfig {
 /// Figures of one test frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FrameReport {
+    /// Global frame index in the sequence.
     pub frame: usize,
+    /// Frame name.
     pub name: String,
+    /// Name of its clip.
     pub clip: String,
+    /// Scan-to-mesh surface metrics.
     pub metrics: SurfaceMetrics,
+    /// The same figures per part label.
     pub parts: Vec<PartMetrics>,
     /// Occupancy IoU against the ground-truth mesh (None without one).
     pub iou: Option<f64>,
@@ -73,7 +80,9 @@ pub struct FrameReport {
     /// The same surface metrics against the ground-truth mesh's surface
     /// (None without one): free of the scan's holes, noise and point spacing.
     pub ground_truth: Option<SurfaceMetrics>,
+    /// Vertices of the extracted mesh.
     pub mesh_vertices: usize,
+    /// Triangles of the extracted mesh.
     pub mesh_triangles: usize,
     /// Open edges of the extracted mesh: a closed surface inside the
     /// meshing box has none, so each is where the box cut a surface off
@@ -81,7 +90,9 @@ pub struct FrameReport {
     /// see.
     #[serde(default)]
     pub clipped_edges: usize,
+    /// Wall time of meshing the frame, seconds.
     pub seconds_meshing: f64,
+    /// Wall time of sampling and metrics, seconds.
     pub seconds_metrics: f64,
     /// Median distance from a scan point to its nearest other scan point,
     /// mm, when the scan is a bare point cloud (None for scans with faces,
@@ -98,19 +109,25 @@ pub struct FrameReport {
 /// where the part has points; mm and %).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PartSummary {
+    /// Part index.
     pub part: u32,
+    /// The part's name (the skeleton joint that owns it).
     pub name: String,
     /// Frames in which the part had scan or mesh points.
     pub frames: usize,
+    /// Mean scan → mesh distance, mm.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub p2s_mm: f64,
+    /// Mean mesh → scan distance, mm.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub s2p_mm: f64,
     /// (p2s + s2p) / 2, the order of [`part_summary`] (worst first).
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub chamfer_mm: f64,
+    /// Share of the part's scan points within τ of the mesh, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub recall_pct: f64,
+    /// Share of the part's mesh samples within τ of the scan, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub precision_pct: f64,
 }
@@ -211,24 +228,35 @@ pub fn sparse_scan_caveat(r: &SplitReport) -> Option<String> {
 /// values; `frames` counts all).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SplitSummary {
+    /// Frames evaluated.
     pub frames: usize,
+    /// Chamfer distance (p2s + s2p) / 2, mm.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub chamfer_mm: f64,
+    /// Mean scan → mesh distance, mm.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub p2s_mm: f64,
+    /// Mean mesh → scan distance, mm.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub s2p_mm: f64,
+    /// Recall at τ, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub recall_pct: f64,
+    /// Precision at τ, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub precision_pct: f64,
+    /// F1 at τ, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub f1_pct: f64,
+    /// Mean occupancy IoU against the ground-truth meshes, where present.
     pub iou: Option<f64>,
+    /// Mean normal consistency against the ground-truth meshes, where present.
     pub normal_consistency: Option<f64>,
     /// Chamfer and F1 against the ground-truth meshes, where present.
     pub gt_chamfer_mm: Option<f64>,
+    /// F1 at τ against the ground-truth meshes, %, where present.
     pub gt_f1_pct: Option<f64>,
+    /// τ of recall, precision and F1, mm.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub tau_mm: f64,
 }
@@ -236,11 +264,14 @@ pub struct SplitSummary {
 /// One split's evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SplitReport {
+    /// Split name (`interpolation`, `extrapolation`).
     pub split: String,
+    /// Means over the frames.
     pub summary: SplitSummary,
     /// Per-part means over the frames, worst first ([`part_summary`]).
     #[serde(default)]
     pub parts: Vec<PartSummary>,
+    /// Every frame's figures.
     pub frames: Vec<FrameReport>,
 }
 

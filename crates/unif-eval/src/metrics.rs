@@ -31,6 +31,7 @@ pub struct PointIndex {
 }
 
 impl PointIndex {
+    /// Builds the tree over `points` (metres).
     pub fn new(points: &[Vec3]) -> Self {
         let rows: Vec<[f32; 3]> = points.iter().map(|p| p.to_array()).collect();
         Self {
@@ -39,10 +40,12 @@ impl PointIndex {
         }
     }
 
+    /// Number of points.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// Whether the index holds no points.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
@@ -124,15 +127,19 @@ pub struct SurfaceMetrics {
     /// Harmonic mean of recall and precision, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub f1_pct: f64,
+    /// τ of recall, precision and F1, mm.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub tau_mm: f64,
+    /// Scan points compared.
     pub scan_points: usize,
+    /// Mesh samples compared.
     pub mesh_points: usize,
 }
 
 /// Figures of one part label.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PartMetrics {
+    /// The part label.
     pub part: u32,
     /// The part's name: the skeleton joint that owns it (empty where the
     /// comparison had no model, filled in by the evaluator).
@@ -148,8 +155,10 @@ pub struct PartMetrics {
     /// Mean mesh → scan distance of those mesh samples, mm (NaN if none).
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub s2p_mm: f64,
+    /// Share of those scan points within τ of the mesh, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub recall_pct: f64,
+    /// Share of those mesh samples within τ of the scan, %.
     #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub precision_pct: f64,
 }
@@ -157,7 +166,9 @@ pub struct PartMetrics {
 /// All surface figures of one frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Comparison {
+    /// Whole-surface figures.
     pub metrics: SurfaceMetrics,
+    /// Figures per part label present.
     pub parts: Vec<PartMetrics>,
 }
 

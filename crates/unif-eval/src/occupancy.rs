@@ -114,6 +114,7 @@ impl AxisGrid {
 }
 
 impl ParityIndex {
+    /// Bins the triangles of a closed `surface` for ray casts along x, y and z.
     pub fn new(surface: &Mesh) -> Self {
         let grids = (0..3)
             .map(|a| AxisGrid::new(&surface.positions, &surface.triangles, a))
