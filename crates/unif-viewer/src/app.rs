@@ -38,21 +38,28 @@ pub enum Automation {
     Screenshot(PathBuf),
     /// Swing the left shoulder every frame for `seconds` as a slider drag
     /// would, print frames per second and mesh updates, close.
-    PoseBench { seconds: f32 },
+    PoseBench {
+        /// How long to swing, seconds.
+        seconds: f32,
+    },
 }
 
 /// Start-up settings (the binary fills them from its arguments).
 #[derive(Debug, Clone)]
 pub struct ViewerOptions {
+    /// `.unif` model to open (`None`: the demo avatar, else an initialised model).
     pub model_path: Option<PathBuf>,
+    /// Motion file to open at start (JSON, NPZ or BVH).
     pub motion_path: Option<PathBuf>,
     /// Motions are z-up (AMASS): turn them to unif's y-up world.
     pub z_up: bool,
+    /// Which field meshes (Auto, CPU or GPU).
     pub backend: FieldChoice,
     /// Finest cells along the body box while posing (power of two).
     pub interactive_resolution: u32,
     /// Finest cells once the pose is still (power of two).
     pub refined_resolution: u32,
+    /// A scripted run instead of an interactive session.
     pub automation: Option<Automation>,
 }
 
@@ -76,18 +83,26 @@ pub type Outcome = Arc<Mutex<Option<Result<String, String>>>>;
 
 /// An extracted mesh and the pose it was extracted in.
 pub struct ShownMesh {
+    /// The extracted mesh, world frame, metres.
     pub mesh: unif_mesh::Mesh,
+    /// The pose it was extracted in.
     pub pose: Pose,
+    /// Finest cells along the body box it was extracted with.
     pub resolution: u32,
+    /// World-from-part frames of that pose (to carry the mesh rigidly while posing).
     pub frames: Vec<PartFrame>,
+    /// Wall time of the extraction, seconds.
     pub seconds: f32,
 }
 
 /// Figures shown in the panel and printed by [`Automation::PoseBench`].
 #[derive(Debug, Clone, Default)]
 pub struct Stats {
+    /// Frames drawn.
     pub frames: u64,
+    /// Meshes received from the mesher.
     pub meshes_received: u64,
+    /// Extraction seconds of those meshes, summed.
     pub mesh_seconds_total: f64,
     /// Seconds spent in [`ViewerApp::show`] (building the UI and the view).
     pub ui_seconds_total: f64,
@@ -96,6 +111,7 @@ pub struct Stats {
 }
 
 impl Stats {
+    /// Frames per second over `recent_dt` (0 before any frame).
     pub fn fps(&self) -> f32 {
         let total: f32 = self.recent_dt.iter().sum();
         if total > 0.0 {
@@ -106,16 +122,27 @@ impl Stats {
     }
 }
 
+/// The viewer: the model, its pose and motion, the mesher and the UI state.
 pub struct ViewerApp {
+    /// The model shown.
     pub model: Arc<UnifModel>,
+    /// Where it came from.
     pub source: ModelSource,
+    /// The pose being edited and the selected joint.
     pub editor: PoseEditor,
+    /// The motion opened, if any.
     pub motion: Option<Motion>,
+    /// Playback clock of the motion.
     pub playback: Playback,
+    /// The last mesh received, if any.
     pub shown: Option<ShownMesh>,
+    /// How the surface is coloured.
     pub shading: Shading,
+    /// Draw the skeleton over the mesh.
     pub show_skeleton: bool,
+    /// Draw the mesh.
     pub show_mesh: bool,
+    /// The 3-D view's camera.
     pub camera: OrbitCamera,
     /// The camera follows the root across the floor (a walker stays in
     /// view) while this is on.
@@ -123,20 +150,29 @@ pub struct ViewerApp {
     follower: RootFollower,
     /// A frame-all or reset asked for by a button, applied in the view.
     pending_view: Option<ViewAction>,
+    /// Finest cells along the body box while posing (power of two).
     pub interactive_resolution: u32,
+    /// Finest cells once the pose is still (power of two).
     pub refined_resolution: u32,
+    /// Which field the mesher was asked for.
     pub backend: FieldChoice,
+    /// What the mesher reports about its field (shown in the panel).
     pub backend_name: String,
     /// Messages for the user (newest last): errors, exports, warnings.
     pub log: Vec<String>,
+    /// Figures shown in the panel.
     pub stats: Stats,
+    /// Text of the model path box.
     pub model_path_text: String,
+    /// Text of the motion path box.
     pub motion_path_text: String,
     /// Motions opened from now on are z-up (AMASS) and are turned to y-up.
     pub z_up: bool,
+    /// Text of the export path box (`.ply` or `.glb`).
     pub export_path_text: String,
     /// GLB exports stand on the floor (origin under the pelvis).
     pub export_on_floor: bool,
+    /// Text of the screenshot path box (`.png`).
     pub screenshot_path_text: String,
     /// Screen rectangle of the 3-D view in the last frame (points).
     pub last_view_rect: egui::Rect,

@@ -32,20 +32,28 @@ pub fn mesh_config(resolution: u32) -> MeshConfig {
 /// One meshing job.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MeshRequest {
+    /// Request id, increasing from 1 (what [`Mesher::request`] returned).
     pub id: u64,
+    /// The pose to mesh.
     pub pose: Pose,
+    /// Finest cells along the body box.
     pub resolution: u32,
 }
 
 /// A finished job.
 #[derive(Debug, Clone)]
 pub struct MeshResult {
+    /// Id of the request this answers.
     pub id: u64,
+    /// The pose meshed.
     pub pose: Pose,
+    /// Finest cells along the body box.
     pub resolution: u32,
+    /// The mesh, or what went wrong (the error and its causes).
     pub mesh: Result<Mesh, String>,
     /// Wall time of the extraction, seconds.
     pub seconds: f32,
+    /// Points the field evaluated.
     pub points_evaluated: u64,
 }
 
@@ -57,6 +65,7 @@ pub enum MesherEvent {
     /// The field asked for cannot be opened (the error and its causes);
     /// the worker has stopped.
     Failed(String),
+    /// A job finished.
     Mesh(MeshResult),
 }
 

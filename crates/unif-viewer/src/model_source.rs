@@ -35,8 +35,11 @@ impl ModelSource {
 
 /// A model with its source and the metadata stored in its file.
 pub struct LoadedModel {
+    /// The model, validated.
     pub model: UnifModel,
+    /// The metadata stored in the file (`null` for an initialised model).
     pub metadata: serde_json::Value,
+    /// Where it came from.
     pub source: ModelSource,
 }
 

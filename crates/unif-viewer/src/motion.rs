@@ -20,19 +20,23 @@ pub const DEFAULT_FPS: f32 = 30.0;
 /// Poses over time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Motion {
+    /// One pose per frame, on the model's skeleton.
     pub poses: Vec<Pose>,
     /// Frames per second.
     pub fps: f32,
+    /// The file it was read from.
     pub path: PathBuf,
     /// For a BVH: the scale and the joint mapping of its retargeting.
     pub retarget: Option<RetargetSummary>,
 }
 
 impl Motion {
+    /// Number of frames.
     pub fn len(&self) -> usize {
         self.poses.len()
     }
 
+    /// Whether there are no frames.
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
     }
@@ -140,7 +144,9 @@ fn load_manifest_motion(path: &Path) -> Result<Motion, ViewerError> {
 /// The playback clock: a time in seconds mapped to a frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Playback {
+    /// The clock advances.
     pub playing: bool,
+    /// Wrap around at the end instead of stopping.
     pub looping: bool,
     /// Seconds since the first frame.
     pub time_s: f32,

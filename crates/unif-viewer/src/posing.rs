@@ -33,8 +33,11 @@ pub fn axis_angle_from_euler_deg(euler_deg: [f32; 3]) -> Vec3 {
 /// The edited pose, the selected joint and the pose to reset to.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoseEditor {
+    /// The pose being edited.
     pub pose: Pose,
+    /// The pose a reset returns to.
     pub rest: Pose,
+    /// The joint the sliders edit.
     pub selected: Option<usize>,
     /// Euler angles shown by the sliders for each joint (degrees); kept so
     /// that a slider does not jump between equivalent angle triples.
@@ -53,6 +56,7 @@ impl PoseEditor {
         }
     }
 
+    /// Joints of the pose.
     pub fn joint_count(&self) -> usize {
         self.pose.local_axis_angles.len()
     }
@@ -90,6 +94,7 @@ impl PoseEditor {
         self.set_euler_deg(joint, [0.0; 3]);
     }
 
+    /// Whether the pose equals the reset pose.
     pub fn is_rest(&self) -> bool {
         self.pose == self.rest
     }

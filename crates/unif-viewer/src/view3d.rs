@@ -20,6 +20,7 @@ use glam::{Mat4, Vec3, Vec4Swizzles};
 /// Default view direction of [`OrbitCamera::framing`] and of a reset:
 /// azimuth and elevation, degrees.
 pub const HOME_AZIMUTH_DEG: f32 = 20.0;
+/// Default elevation above the horizon, degrees.
 pub const HOME_ELEVATION_DEG: f32 = 10.0;
 /// Vertical field of view, degrees.
 pub const FOV_Y_DEG: f32 = 35.0;
@@ -28,16 +29,20 @@ pub const FOV_Y_DEG: f32 = 35.0;
 pub const FRAME_MARGIN: f32 = 0.1;
 /// Camera distance limits, metres.
 pub const MIN_DISTANCE_M: f32 = 0.05;
+/// Farthest camera distance, metres.
 pub const MAX_DISTANCE_M: f32 = 50.0;
 
 /// A ray from the eye through a pixel (world, metres; `dir` unit length).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ray {
+    /// Start point, world frame, metres.
     pub origin: Vec3,
+    /// Unit direction.
     pub dir: Vec3,
 }
 
 impl Ray {
+    /// The point `origin + t · dir`.
     pub fn at(&self, t: f32) -> Vec3 {
         self.origin + t * self.dir
     }
@@ -47,10 +52,15 @@ impl Ray {
 /// +z, the SMPL front), elevation above the horizon, both degrees.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OrbitCamera {
+    /// The point orbited and looked at.
     pub target: Vec3,
+    /// Azimuth about +y, degrees (0: from +z).
     pub azimuth_deg: f32,
+    /// Elevation above the horizon, degrees.
     pub elevation_deg: f32,
+    /// Distance from the target, metres.
     pub distance_m: f32,
+    /// Vertical field of view, degrees.
     pub fov_y_deg: f32,
 }
 
@@ -68,6 +78,7 @@ impl OrbitCamera {
         }
     }
 
+    /// Eye position, world frame, metres.
     pub fn eye(&self) -> Vec3 {
         self.target - self.distance_m * self.basis().0
     }
@@ -371,6 +382,7 @@ pub struct Projector {
 }
 
 impl Projector {
+    /// The projection of `camera` into the screen rectangle `rect` (points).
     pub fn new(camera: &OrbitCamera, rect: Rect) -> Self {
         Self {
             clip_from_world: camera.clip_from_world(rect.width() / rect.height().max(1.0)),
