@@ -6,34 +6,57 @@ use std::path::{Path, PathBuf};
 /// A problem with an output path, found before anything is computed.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
+    /// The file's extension is not one the flag takes.
     #[error("{flag} {path}: unknown extension (use {allowed})")]
     Extension {
+        /// The command-line flag the path was given with.
         flag: &'static str,
+        /// The path given.
         path: PathBuf,
+        /// The extensions the flag takes (`.ply, .obj, ...`).
         allowed: String,
     },
+    /// The folder the output would go in does not exist.
     #[error("{flag} {path}: the folder {dir} does not exist")]
     NoFolder {
+        /// The command-line flag the path was given with.
         flag: &'static str,
+        /// The path given.
         path: PathBuf,
+        /// The missing folder.
         dir: PathBuf,
     },
+    /// Something that is not a folder stands where the output's folder should be.
     #[error("{flag} {path}: {dir} is not a folder")]
     NotAFolder {
+        /// The command-line flag the path was given with.
         flag: &'static str,
+        /// The path given.
         path: PathBuf,
+        /// The would-be folder.
         dir: PathBuf,
     },
+    /// The folder cannot be created or a file cannot be created in it.
     #[error("{flag} {path}: cannot write in {dir}: {source}")]
     NotWritable {
+        /// The command-line flag the path was given with.
         flag: &'static str,
+        /// The path given.
         path: PathBuf,
+        /// The folder.
         dir: PathBuf,
+        /// The OS error of the probe file or the creation.
         #[source]
         source: std::io::Error,
     },
+    /// An output file path that is an existing folder.
     #[error("{flag} {path}: is a folder, not a file")]
-    IsAFolder { flag: &'static str, path: PathBuf },
+    IsAFolder {
+        /// The command-line flag the path was given with.
+        flag: &'static str,
+        /// The path given.
+        path: PathBuf,
+    },
 }
 
 /// The lower-case extension of `path`, if any.

@@ -30,7 +30,9 @@ pub struct PoseOptions {
 /// Poses on the model's skeleton, with a name per frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoseSet {
+    /// The poses, in frame order.
     pub poses: Vec<Pose>,
+    /// A name per pose: the manifest's frame names, else `<file stem>_<index>` (`walk_0000`).
     pub names: Vec<String>,
     /// Seconds per frame.
     pub frame_seconds: f32,
@@ -45,7 +47,9 @@ pub struct PoseSet {
 /// or `clip:index` (the index inside that clip).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum FrameSpec {
+    /// A global frame index (across a manifest's clips).
     Global(usize),
+    /// A clip's name and the frame index inside that clip.
     InClip(String, usize),
 }
 

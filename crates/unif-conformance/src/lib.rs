@@ -41,6 +41,7 @@ pub enum Port {
 }
 
 impl Port {
+    /// Every port, the reference first.
     pub const ALL: [Port; 5] = [
         Port::Reference,
         Port::BurnComposite,
@@ -49,6 +50,7 @@ impl Port {
         Port::Wgsl,
     ];
 
+    /// The port's name in test output and summaries.
     pub fn name(self) -> &'static str {
         match self {
             Port::Reference => "unif-core reference",

@@ -25,6 +25,7 @@ use unif_mesh::FieldChoice;
 
 /// Frames per built-in motion cycle, and their rate (a 2 s loop).
 pub const MOTION_FRAMES: usize = 60;
+/// Frame rate of the built-in motions, frames per second.
 pub const MOTION_FPS: f32 = 30.0;
 
 /// The joint whose sliders show first.
@@ -46,7 +47,9 @@ pub fn builtin_motion(kind: BuiltinMotion) -> Motion {
 /// to 256) and `?cpu` (the CPU field even where WebGPU works).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct PageOptions {
+    /// `?resolution=N`: finest meshing resolution (`None`: the field's default).
     pub resolution: Option<u32>,
+    /// `?cpu`: use the CPU field even where WebGPU works.
     pub force_cpu: bool,
 }
 
@@ -310,6 +313,7 @@ impl WebApp {
         }
     }
 
+    /// The page's state (what the page writes into its `status` element).
     pub fn status(&self) -> &Status {
         &self.status
     }

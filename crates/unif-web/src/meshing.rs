@@ -47,12 +47,15 @@ pub fn describe(path: FieldChoice) -> &'static str {
 /// A finished mesh with the pose it was meshed in.
 #[derive(Debug, Clone)]
 pub struct MeshedPose {
+    /// The mesh, world frame, metres.
     pub mesh: Mesh,
+    /// The pose it was meshed in.
     pub pose: Pose,
     /// World-from-part frames of `pose` (to carry the mesh rigidly).
     pub frames: Vec<PartFrame>,
     /// Wall time from the job's start to its mesh, seconds.
     pub seconds: f32,
+    /// Points the field evaluated.
     pub points_evaluated: u64,
 }
 
@@ -127,6 +130,7 @@ impl WebMesher {
         self.path
     }
 
+    /// Finest cells along the body box's longest axis.
     pub fn resolution(&self) -> u32 {
         self.cfg.resolution
     }

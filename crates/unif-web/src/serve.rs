@@ -148,6 +148,7 @@ pub fn resolve_file(root: &Path, request_path: &str) -> Result<Option<PathBuf>, 
 
 /// A running server; it stops with the process.
 pub struct Server {
+    /// The address the server listens on.
     pub addr: SocketAddr,
     _thread: JoinHandle<()>,
 }

@@ -13,6 +13,7 @@ use unif_mesh::FieldChoice;
 pub struct Status {
     /// "starting", "meshing", "ready" or "error".
     pub phase: String,
+    /// The field that meshes, once chosen (`Gpu` or `Cpu`).
     pub path: Option<FieldChoice>,
     /// How egui draws: "WebGPU" or "WebGL2" (natively: the wgpu backend).
     pub renderer: String,
@@ -24,6 +25,7 @@ pub struct Status {
     pub resolution: u32,
     /// Meshes finished since the page loaded.
     pub meshes: u32,
+    /// Triangles of the last mesh.
     pub triangles: usize,
     /// Wall time of the last mesh, milliseconds.
     pub last_mesh_ms: f32,
@@ -31,6 +33,7 @@ pub struct Status {
     pub first_mesh_at_ms: Option<f64>,
     /// Pose edits made with the sliders.
     pub slider_edits: u32,
+    /// Whether the motion is playing.
     pub playing: bool,
     /// The X, Y and Z sliders of the selected joint (−180° at the left
     /// end, +180° at the right): [left, top, width, height].
@@ -41,12 +44,14 @@ pub struct Status {
     pub motion_frames: u32,
     /// The 3-D view: [left, top, width, height].
     pub view_rect: Option<[f32; 4]>,
+    /// The last error shown, if any.
     pub error: Option<String>,
     /// Notes (e.g. why WebGPU was not used).
     pub notes: Vec<String>,
 }
 
 impl Status {
+    /// The status as one JSON object (the browser test reads it).
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).expect("the status serialises")
     }
