@@ -19,8 +19,6 @@
 //! Units: metres, world frame (y up) unless a name says otherwise. No GPU,
 //! no IO beyond writing GLB files; unif-data reads and writes PLY/OBJ.
 
-#![warn(missing_docs)]
-
 pub mod cpu_field;
 pub mod error;
 pub mod extract;
