@@ -6,7 +6,7 @@
 //!   figures, normal consistency (millimetres, percent).
 //! - [`occupancy`]: ray-parity inside tests and IoU.
 //! - [`evaluate`]: a model on the frames of a split.
-//! - [`bench`]: the Table-1 benchmark (full model, ablations, NASA-like
+//! - [`mod@bench`]: the Table-1 benchmark (full model, ablations, NASA-like
 //!   baseline) and the speed benchmark.
 //!
 //! Meshes come from `unif_mesh::Mesher` on the field `EvalConfig::field`
