@@ -19,7 +19,7 @@
 //!
 //! Rows go through in blocks of [`BLOCK_ROWS`]; every buffer a block needs
 //! (all layers' inputs, σ, δ, e, the backward's adjoints and the transposed
-//! weights) lives in one [`Workspace`] allocated once per part and call: the
+//! weights) lives in one `Workspace` allocated once per part and call: the
 //! block and layer loops allocate nothing. The backward recomputes the
 //! block's forward (keeping a whole batch's activations would take about
 //! 10 KiB a row, 12 GiB at the paper batch).
