@@ -65,7 +65,7 @@ pub struct UnifModel {
     pub skeleton: Skeleton,
     /// Joint-to-part mapping and APS neighbour groups.
     pub parts: PartTable,
-    /// The model contract: APS on/off, its weight gradient, the soft union.
+    /// The model contract: APS, pose condition, soft-union k, APS weight gradient.
     pub options: ModelOptions,
     /// Part networks: input `[x̄ (3), z (latent)]`, output 1.
     pub sdf: GroupedMlp,

@@ -20,7 +20,7 @@ use crate::error::DataError;
 /// retargeter sees), offset in metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExtraJoint {
-    /// Skeleton joint it hangs under.
+    /// Index of the skeleton joint it hangs under.
     pub parent: usize,
     /// Its BVH name.
     pub name: String,
@@ -37,7 +37,7 @@ pub struct BvhWriteConfig {
     pub units_per_metre: f32,
     /// Seconds per frame (`Frame Time`).
     pub frame_seconds: f32,
-    /// Joints added under skeleton joints (written without channels).
+    /// Joints added under skeleton joints (their rotation channels stay zero).
     pub extra: Vec<ExtraJoint>,
 }
 

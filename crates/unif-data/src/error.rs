@@ -105,7 +105,7 @@ pub enum DataError {
         #[source]
         source: unif_mesh::MeshError,
     },
-    /// A generator or loader setting out of range (names the setting).
+    /// A setting the generator, the BVH writer or the retargeter cannot use (says which).
     #[error("bad configuration: {0}")]
     Config(String),
 }

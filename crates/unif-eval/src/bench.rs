@@ -619,7 +619,7 @@ pub struct MeshingTime {
     pub resolution: u32,
     /// Wall time per pose, seconds.
     pub seconds_per_pose: f64,
-    /// Part-network evaluations per pose.
+    /// Points the field evaluated per pose, all refinement levels.
     pub points_evaluated_per_pose: f64,
     /// Triangles of the last pose's mesh.
     pub triangles: usize,

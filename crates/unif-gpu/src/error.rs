@@ -22,7 +22,7 @@ pub enum GpuError {
     Readback {
         /// What was being read back.
         what: &'static str,
-        /// wgpu's or the channel's error.
+        /// wgpu's error (poll, map or mapped range).
         #[source]
         source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
@@ -35,7 +35,7 @@ pub enum GpuError {
     /// The pose does not fit the model.
     #[error("pose: {0}")]
     Pose(#[from] unif_core::model::ModelError),
-    /// A render or field setting out of range (names it).
+    /// A picture size out of range, or an empty mesh for a turntable (says which).
     #[error("bad mesh config: {0}")]
     Config(String),
     /// Writing a picture failed.

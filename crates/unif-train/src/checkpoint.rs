@@ -30,7 +30,7 @@ pub const MAX_HEADER_BYTES: usize = 256 << 20;
 /// One named parameter tensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NamedTensor {
-    /// The parameter's path in the model (burn's record name).
+    /// The parameter's name: `sdf.<layer>.v` / `.g` / `.b`, the same under `projector.`, `alpha_raw`, `beta`.
     pub name: String,
     /// Tensor shape, outermost first.
     pub shape: Vec<usize>,
@@ -60,7 +60,7 @@ pub struct Checkpoint {
     pub epoch: usize,
     /// Optimiser steps taken.
     pub step: u64,
-    /// The training config of the run, as JSON (a resume must match it).
+    /// The training config of the run, as JSON (a resume compares it with its own).
     pub config: serde_json::Value,
     /// One entry per epoch completed.
     pub log: Vec<EpochLog>,

@@ -17,7 +17,7 @@ pub enum Motion {
     Walk,
     /// Lateral arm raises to about horizontal, the arms out of phase.
     ArmRaise,
-    /// A squat with the arms swinging forward.
+    /// Squatting down and up, the arms swinging with it.
     Squat,
     /// The torso twisting left and right.
     TorsoTwist,
