@@ -89,7 +89,8 @@ pub fn run_step_bench(
 }
 
 /// Runs the benchmark on `device` (without autodiff; it is added here), the
-/// part MLPs as the fused op (`fused`; burn-flex only) or as the composite
+/// part MLPs as the fused op (`fused`: burn-flex, or the Cube backend when
+/// built with `wgpu`/`cuda`) or as the composite
 /// of burn ops. A step's time ends with the read of its loss terms (the one
 /// readback of every step), so device work is included; the parameter
 /// update's kernels are queued by then and finish within the next step.

@@ -71,8 +71,9 @@ pub struct ModelConfig {
     pub init: SphereInit,
     /// Radius of the initial spheres, metres.
     pub init_radius: f32,
-    /// Evaluate the part MLPs with the fused CPU op (fast; default) instead
-    /// of the composite of burn ops (the reference, any device).
+    /// Evaluate the part MLPs with the fused op (default; its CPU kernel on
+    /// `cpu`, its CubeCL kernels on `wgpu`/`cuda`) instead of the composite
+    /// of burn ops (the reference, any device).
     pub fused_mlp: bool,
 }
 

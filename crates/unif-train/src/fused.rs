@@ -1,8 +1,15 @@
 //! The fused part-MLP op as a burn backend extension: one call evaluates the
 //! 20 grouped MLPs with their input gradients, `[P, M, I]` × θ `[P, K]` →
 //! `[P, M, 4]` (f, ∂f/∂x̄), on the pure-Rust CPU backend with a threaded
-//! kernel ([`crate::fused_kernel`]) and a hand-written backward. The
+//! kernel ([`crate::fused_kernel`]), on burn's Cube backend (wgpu; built
+//! with the `wgpu` or `cuda` feature) with CubeCL kernels
+//! (`crate::fused_cube`), and a hand-written backward on both. The
 //! composite of ordinary burn ops in [`crate::net`] is its reference.
+//!
+//! burn 0.22.1 is built here without its `fusion` feature, so burn's `Cube`
+//! is the undecorated `CubeBackend` and the extension needs no Fusion impl;
+//! under autodiff the generic `Autodiff<B>` impl below records the op and
+//! calls the inner backend's forward and backward.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -40,7 +47,7 @@ fn floats<B: Backend>(t: FloatTensor<B>) -> Vec<f32> {
 }
 
 /// Grouped IGR MLP with input gradients.
-#[backend_extension(Flex, Autodiff)]
+#[backend_extension(Flex, Cube: cfg(any(feature = "wgpu", feature = "cuda")), Autodiff)]
 pub trait FusedMlpBackend: Backend {
     /// `x [P, M, input]`, packed θ `[P, K]` → `[P, M, 4]`: f and ∂f/∂x[0..3].
     /// `skip ≥ hidden` means no skip layer.
@@ -119,6 +126,32 @@ impl FusedMlpBackend for Flex {
             Self::float_from_data(TensorData::new(xg, [p, m, i]), &device),
             Self::float_from_data(TensorData::new(tg, [p, k]), &device),
         )
+    }
+}
+
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+impl FusedMlpBackend for burn::backend::Cube {
+    fn fused_mlp(
+        x: FloatTensor<Self>,
+        theta: FloatTensor<Self>,
+        width: usize,
+        hidden: usize,
+        skip: usize,
+        beta: f32,
+    ) -> FloatTensor<Self> {
+        crate::fused_cube::forward(x, theta, width, hidden, skip, beta)
+    }
+
+    fn fused_mlp_backward(
+        x: FloatTensor<Self>,
+        theta: FloatTensor<Self>,
+        grad_out: FloatTensor<Self>,
+        width: usize,
+        hidden: usize,
+        skip: usize,
+        beta: f32,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        crate::fused_cube::backward(x, theta, grad_out, width, hidden, skip, beta)
     }
 }
 

@@ -15,6 +15,8 @@ pub mod data;
 pub mod device;
 pub mod frame;
 pub mod fused;
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+pub mod fused_cube;
 pub mod fused_kernel;
 pub mod log;
 pub mod losses;

@@ -47,13 +47,6 @@ fn run(args: Args) -> Result<()> {
     if let Some(d) = args.device {
         cfg.run.device = d;
     }
-    if cfg.run.device != DeviceChoice::Cpu && cfg.model.fused_mlp {
-        eprintln!(
-            "note: the fused MLP op has a CPU kernel only; on {:?} the part MLPs run as burn ops",
-            cfg.run.device
-        );
-        cfg.model.fused_mlp = false;
-    }
     // The overrides are options too.
     cfg.validate().map_err(|m| {
         anyhow::anyhow!(

@@ -65,8 +65,9 @@ pub struct NetSpec {
     /// The model's options (APS, pose condition, union k, ∂w/∂x in ∇ₓ).
     pub options: ModelOptions,
     pub weight_norm: bool,
-    /// Run the part MLPs through the fused CPU op ([`crate::fused`]) instead
-    /// of the composite of burn ops (the reference).
+    /// Run the part MLPs through the fused op ([`crate::fused`]: a CPU
+    /// kernel on burn-flex, CubeCL kernels on the Cube backend) instead of
+    /// the composite of burn ops (the reference).
     pub fused: bool,
 }
 

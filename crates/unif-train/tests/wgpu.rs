@@ -102,19 +102,26 @@ fn three_steps_on_wgpu_match_the_cpu() {
     // The composite of burn ops on both devices: the same graph, so the only
     // differences are f32 rounding (reduction order of matmuls and sums,
     // exp/log implementations) — and the fused CPU op as a second reference.
-    let on_gpu = three_steps(tiny_config(false), gpu.autodiff());
+    // The GPU's fused op (CubeCL kernels, the default on wgpu) is checked
+    // against the CPU composite with the same tolerances.
+    let on_gpu = three_steps(tiny_config(false), gpu.clone().autodiff());
+    let on_gpu_fused = three_steps(tiny_config(true), gpu.autodiff());
     let on_cpu = three_steps(tiny_config(false), Device::flex().autodiff());
     let on_cpu_fused = three_steps(tiny_config(true), Device::flex().autodiff());
     let mut worst = 0.0f64;
+    let mut worst_gpu_fused = 0.0f64;
     for (step, ((g, c), f)) in on_gpu.iter().zip(&on_cpu).zip(&on_cpu_fused).enumerate() {
+        let gf = &on_gpu_fused[step];
         for k in 0..9 {
             let rel = |a: f64, b: f64| (a - b).abs() / (b.abs() + 1e-4);
             let (d, d_fused) = (rel(g[k], c[k]), rel(g[k], f[k]));
+            let d_gf = rel(gf[k], c[k]);
             eprintln!(
-                "step {step} {:<16} wgpu {:>12.6e} cpu {:>12.6e} cpu-fused {:>12.6e} rel {d:.1e} / {d_fused:.1e}",
-                TERM_NAMES[k], g[k], c[k], f[k]
+                "step {step} {:<16} wgpu {:>12.6e} wgpu-fused {:>12.6e} cpu {:>12.6e} cpu-fused {:>12.6e} rel {d:.1e} / {d_fused:.1e} / {d_gf:.1e}",
+                TERM_NAMES[k], g[k], gf[k], c[k], f[k]
             );
             worst = worst.max(d).max(d_fused);
+            worst_gpu_fused = worst_gpu_fused.max(d_gf);
             // Step 0 is the same parameters on two devices, so only f32
             // rounding differs: the reduction order of the matmuls (sums of
             // ≤ 64 products, tiled on the GPU) and of the loss means (sums of
@@ -132,10 +139,11 @@ fn three_steps_on_wgpu_match_the_cpu() {
             // > 1e-2 after one step at lr = 3e-3.
             let tol = if step == 0 { 2e-5 } else { 2e-3 };
             assert!(
-                d < tol && d_fused < tol,
-                "step {step} term {}: wgpu {} vs cpu {} / cpu fused {}",
+                d < tol && d_fused < tol && d_gf < tol,
+                "step {step} term {}: wgpu {} / wgpu fused {} vs cpu {} / cpu fused {}",
                 TERM_NAMES[k],
                 g[k],
+                gf[k],
                 c[k],
                 f[k]
             );
@@ -143,7 +151,7 @@ fn three_steps_on_wgpu_match_the_cpu() {
     }
     let _ = writeln!(
         std::io::stderr(),
-        "wgpu vs cpu, 3 steps × 9 loss terms: worst relative difference {worst:.2e}"
+        "wgpu vs cpu, 3 steps × 9 loss terms: worst relative difference {worst:.2e}; wgpu fused vs cpu composite {worst_gpu_fused:.2e}"
     );
 }
 
@@ -156,28 +164,34 @@ fn a_cpu_checkpoint_resumes_on_wgpu() {
     let t = PartTable::smpl(&s).unwrap();
     let frames = capsule_frames(&s, 4, 2000, 3);
     let data = TrainData::new(s, t, frames).unwrap();
-    // Written by the fused CPU op, resumed by the composite on wgpu.
+    // Written by the fused CPU op, resumed by the fused op on wgpu (its
+    // CubeCL kernels, the default there) and by the composite on wgpu.
     let mut cpu = Trainer::new(tiny_config(true), data.clone(), Device::flex().autodiff());
     cpu.train_step(0, &[0, 1]).unwrap();
     let dir = std::env::temp_dir().join(format!("unif-train-wgpu-resume-{}", std::process::id()));
     let ckpt = dir.join("checkpoint.ckpt");
     cpu.save_checkpoint(&ckpt).unwrap();
     let next_cpu = cpu.train_step(0, &[2, 3]).unwrap();
-    let mut gpu_run = Trainer::new(tiny_config(false), data, gpu.autodiff());
-    gpu_run.resume(&ckpt).unwrap();
-    let next_gpu = gpu_run.train_step(0, &[2, 3]).unwrap();
+    let mut next = Vec::new();
+    for fused in [true, false] {
+        let mut gpu_run = Trainer::new(tiny_config(fused), data.clone(), gpu.clone().autodiff());
+        gpu_run.resume(&ckpt).unwrap();
+        next.push((fused, gpu_run.train_step(0, &[2, 3]).unwrap()));
+    }
     std::fs::remove_dir_all(&dir).ok();
-    for k in 0..9 {
-        let rel = (next_gpu[k] - next_cpu[k]).abs() / (next_cpu[k].abs() + 1e-4);
-        // Same parameters and Adam state: rounding only, as at step 0 of the
-        // 3-step test (measured on lavapipe: ≤ 1e-6).
-        assert!(
-            rel < 2e-5,
-            "{}: wgpu {} vs cpu {}",
-            TERM_NAMES[k],
-            next_gpu[k],
-            next_cpu[k]
-        );
+    for (fused, next_gpu) in next {
+        for k in 0..9 {
+            let rel = (next_gpu[k] - next_cpu[k]).abs() / (next_cpu[k].abs() + 1e-4);
+            // Same parameters and Adam state: rounding only, as at step 0 of the
+            // 3-step test (measured on lavapipe: ≤ 1e-6).
+            assert!(
+                rel < 2e-5,
+                "{} (wgpu fused: {fused}): wgpu {} vs cpu {}",
+                TERM_NAMES[k],
+                next_gpu[k],
+                next_cpu[k]
+            );
+        }
     }
 }
 
@@ -248,9 +262,25 @@ fn a_device_fault_mid_run_is_a_clear_error() {
     }
     let dir = std::env::temp_dir().join(format!("unif-train-gl-fault-{}", std::process::id()));
     let out = dir.join("run");
-    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/demo.toml");
+    // The demo config with the part MLPs as the composite of burn ops, whose
+    // tangent activations are the 205 MB buffer (the fused op's scratch is
+    // held below 128 MiB, so it would not fault here).
+    let demo = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/demo.toml"
+    ))
+    .unwrap();
+    assert!(demo.contains("[model]\n"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("demo-composite.toml");
+    std::fs::write(
+        &config,
+        demo.replace("[model]\n", "[model]\nfused_mlp = false\n"),
+    )
+    .unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_unif-train"))
-        .args([config, "--device", "wgpu", "--epochs", "1", "--out-dir"])
+        .arg(&config)
+        .args(["--device", "wgpu", "--epochs", "1", "--out-dir"])
         .arg(&out)
         .env("VK_ICD_FILENAMES", "/nonexistent/unif-no-such-icd.json")
         .env_remove("VK_DRIVER_FILES")
@@ -275,4 +305,196 @@ fn a_device_fault_mid_run_is_a_clear_error() {
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(!ckpt_written, "a checkpoint was written from a failed step");
+}
+
+/// One case of the GPU fused op against the composite on the same device.
+#[derive(Debug, Clone, Copy)]
+struct OpCase {
+    width: usize,
+    skip: bool,
+    rows: usize,
+    /// Workgroups a part's rows are split into at most (`None`: automatic);
+    /// 2 makes one workgroup walk several blocks of rows.
+    chunks: Option<usize>,
+}
+
+/// Worst |Δ| / max |reference| of each compared quantity of one case.
+fn op_case(gpu: &Device, case: OpCase) -> Vec<(String, f32)> {
+    use burn::tensor::{Tensor, TensorData};
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+    use unif_train::net::{UnifNet, grouped_mlp_tangents};
+    let m = unif_core::fixtures::model(&unif_core::fixtures::ModelCase {
+        seed: 5 + case.rows as u64,
+        width: case.width,
+        skip: case.skip,
+        softplus_beta: 100.0,
+        ..Default::default()
+    });
+    let arch = m.sdf.arch.clone();
+    let (parts, rows, ni) = (m.part_count(), case.rows, arch.input_dim);
+    let mut rng = StdRng::seed_from_u64(case.rows as u64 * 31 + case.width as u64);
+    // Coordinates within ±0.3 m of the bone frame's origin, latents ±1.
+    let x: Vec<f32> = (0..parts * rows * ni)
+        .map(|k| {
+            if k % ni < 3 {
+                rng.random_range(-0.3..0.3)
+            } else {
+                rng.random_range(-1.0..1.0)
+            }
+        })
+        .collect();
+    let weights: Vec<f32> = (0..parts * rows * 4)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let device = gpu.clone().autodiff();
+    let skip = arch
+        .skip_layers
+        .first()
+        .copied()
+        .unwrap_or(arch.hidden.len());
+    let run = |fused: bool| {
+        let net = UnifNet::from_core(&m, true, &device);
+        let xt = Tensor::<3>::from_data(TensorData::new(x.clone(), [parts, rows, ni]), &device)
+            .require_grad();
+        let out = if fused {
+            unif_train::fused_cube::force_chunks(case.chunks);
+            unif_train::fused::fused_mlp(
+                xt.clone(),
+                net.packed_sdf_weights(),
+                arch.hidden[0],
+                arch.hidden.len(),
+                skip,
+                arch.softplus_beta,
+            )
+        } else {
+            // Tangent rows: e_k for the three coordinates, direction-major.
+            let e: Vec<f32> = (0..3 * rows * ni)
+                .map(|k| if k % ni == k / (rows * ni) { 1.0 } else { 0.0 })
+                .collect();
+            let t = Tensor::<3>::from_data(TensorData::new(e, [1, 3 * rows, ni]), &device)
+                .expand([parts, 3 * rows, ni]);
+            let (v, t) = grouped_mlp_tangents(&net.sdf, &arch, xt.clone(), t);
+            let t = t.reshape([parts, 3, rows]).swap_dims(1, 2);
+            Tensor::cat(vec![v, t], 2)
+        };
+        let w = Tensor::<3>::from_data(TensorData::new(weights.clone(), [parts, rows, 4]), &device);
+        let loss = (out.clone() * w).sum();
+        let grads = loss.backward();
+        let v = |t: Tensor<3>| t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap();
+        let mut got = vec![
+            (
+                "f".to_string(),
+                v(out.clone().slice([0..parts, 0..rows, 0..1])),
+            ),
+            ("∂f/∂x̄".to_string(), v(out.slice([0..parts, 0..rows, 1..4]))),
+            (
+                "x̄ grad".to_string(),
+                v(Tensor::from_inner(xt.grad(&grads).unwrap())),
+            ),
+        ];
+        for (l, layer) in net.sdf.iter().enumerate() {
+            let g = |t: Tensor<3>| v(Tensor::from_inner(t.grad(&grads).unwrap()));
+            got.push((format!("sdf.{l}.v"), g(layer.v.val())));
+            got.push((format!("sdf.{l}.b"), g(layer.b.val())));
+            if let Some(gain) = &layer.g {
+                got.push((format!("sdf.{l}.g"), g(gain.val())));
+            }
+        }
+        got
+    };
+    let reference = run(false);
+    let fused = run(true);
+    unif_train::fused_cube::force_chunks(None);
+    reference
+        .into_iter()
+        .zip(fused)
+        .map(|((name, r), (_, f))| {
+            let scale = r.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+            let worst = r
+                .iter()
+                .zip(&f)
+                .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            assert!(
+                f.iter().all(|v| v.is_finite()),
+                "{case:?} {name}: not finite"
+            );
+            (name, worst / scale)
+        })
+        .collect()
+}
+
+/// The fused op's GPU kernels (`fused_cube`) against the composite of burn
+/// ops on the same wgpu device: f, ∂f/∂x̄, and the gradients of a random
+/// linear loss of all four outputs with respect to x̄ and to every layer's
+/// V, gain and bias (θ through weight normalisation). Rows below, at and
+/// above the kernels' block of 64 rows, with one workgroup walking several
+/// blocks (chunks forced to 2) and a partial last block; widths 16 and 64;
+/// with and without the skip layer; Softplus β = 100 (the paper's).
+///
+/// Tolerances, relative to the largest |reference value| of each quantity:
+/// f and ∂f/∂x̄ 1e-5 (f32 sums of ≤ 64 products in another order, ~√64·6e-8
+/// a layer over 9 layers, the composite's matmuls tiled differently);
+/// every gradient (x̄ and the parameters) 1e-4: second-order terms through
+/// σ' = βσ(1−σ) ≤ 25 amplify rounding, and the weight gradients are sums
+/// over all rows of a part. Measured on lavapipe (llvmpipe, LLVM 15): worst
+/// 5.3e-7 (f), 9.3e-7 (∂f/∂x̄), 1.7e-6 (x̄), 2.9e-6 (parameters), so the
+/// margins are 19×, 58× and 35×; a wrong term of the hand-written backward
+/// is off by O(1) of the scale.
+#[test]
+fn fused_gpu_op_matches_the_composite_on_wgpu() {
+    let Some(gpu) = wgpu_or_skip("fused_gpu_op_matches_the_composite_on_wgpu") else {
+        return;
+    };
+    let block = unif_train::fused_cube::BLOCK;
+    let mut cases = Vec::new();
+    for (width, skip) in [(16, true), (16, false), (64, true), (64, false)] {
+        for (rows, chunks) in [(block / 2 + 5, None), (block, None), (block + 1, None)] {
+            cases.push(OpCase {
+                width,
+                skip,
+                rows,
+                chunks,
+            });
+        }
+        // 4 blocks, the last with 7 rows, through 1 or 2 workgroups a part
+        // (4 or 2 rounds of launches of the backward, the forward's
+        // workgroups walking 4 or 2 blocks).
+        for chunks in [1, 2] {
+            cases.push(OpCase {
+                width,
+                skip,
+                rows: 3 * block + 7,
+                chunks: Some(chunks),
+            });
+        }
+    }
+    let mut worst: Vec<(String, f32)> = Vec::new();
+    for case in cases {
+        let got = op_case(&gpu, case);
+        for (name, rel) in &got {
+            let tol = match name.as_str() {
+                "f" | "∂f/∂x̄" => 1e-5,
+                _ => 1e-4,
+            };
+            eprintln!("{case:?} {name}: max |Δ| / scale = {rel:.2e} (tolerance {tol:.0e})");
+            assert!(
+                *rel <= tol,
+                "{case:?} {name}: fused differs by {rel:.2e} of the scale"
+            );
+            let group = name.split('.').take(2).collect::<Vec<_>>().join(".");
+            let group = if name.starts_with("sdf.") {
+                format!("sdf.*.{}", name.rsplit('.').next().unwrap())
+            } else {
+                group
+            };
+            match worst.iter_mut().find(|(n, _)| *n == group) {
+                Some((_, w)) => *w = w.max(*rel),
+                None => worst.push((group, *rel)),
+            }
+        }
+    }
+    let _ = writeln!(
+        std::io::stderr(),
+        "fused GPU op vs composite on wgpu, worst relative differences: {worst:?}"
+    );
 }

@@ -6,9 +6,9 @@
 //! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
 //!
 //! Each implementation of the part MLPs the device has is measured in one
-//! run: on the CPU the fused op and the composite of burn ops (with the
-//! ratio); on wgpu/cuda the composite (the fused op has a CPU kernel only,
-//! see docs/training.md). `--mlp fused|composite` measures one. `--simd`
+//! run: the fused op (its CPU kernel on `cpu`, its CubeCL kernels on
+//! `wgpu`/`cuda`) and the composite of burn ops (the reference), with the
+//! ratio. `--mlp fused|composite` measures one. `--simd`
 //! picks the fused kernel's instruction-set path(s): `auto` the best this
 //! CPU has, `all` every one it has, one after the other in this run.
 //!
@@ -96,6 +96,8 @@ fn load_string() -> String {
 
 struct Run {
     name: String,
+    /// The fused op (else the composite).
+    fused: bool,
     simd: Option<SimdPath>,
     times: StepTimes,
     peak_rss_mib: f64,
@@ -138,10 +140,15 @@ fn bench(args: Args) -> Result<()> {
         width: args.width,
         steps: args.steps.max(1),
     };
-    // The fused op is a burn-flex kernel; GPU devices have the composite.
+    // The fused op's CPU kernel has SIMD paths; on a GPU device it is the
+    // CubeCL kernels (`fused_cube`).
     let fused_here = args.device == DeviceChoice::Cpu;
     let paths = simd_paths(&args.simd)?;
-    let mut kinds: Vec<(String, Option<SimdPath>)> = Vec::new();
+    // (name, fused, CPU kernel path)
+    let mut kinds: Vec<(String, bool, Option<SimdPath>)> = Vec::new();
+    if !fused_here && args.mlp != Mlp::Composite {
+        kinds.push(("fused[gpu]".into(), true, None));
+    }
     if fused_here && args.mlp != Mlp::Composite {
         println!(
             "fused kernel paths this CPU supports: {}; detected best: {}",
@@ -153,17 +160,11 @@ fn bench(args: Args) -> Result<()> {
             SimdPath::detected()
         );
         for &p in &paths {
-            kinds.push((format!("fused[{p}]"), Some(p)));
+            kinds.push((format!("fused[{p}]"), true, Some(p)));
         }
     }
     if args.mlp != Mlp::Fused {
-        kinds.push(("composite".into(), None));
-    }
-    if kinds.is_empty() {
-        bail!(
-            "--mlp fused: the fused part-MLP op has a CPU kernel only, not one for device '{}'",
-            device::device_name(args.device)
-        );
+        kinds.push(("composite".into(), false, None));
     }
     // The machine's sgemm rate on the kernel's shapes, in this run.
     let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
@@ -185,12 +186,12 @@ fn bench(args: Args) -> Result<()> {
         }
     }
     let mut runs: Vec<Run> = Vec::new();
-    for (name, simd) in kinds {
+    for (name, fused, simd) in kinds {
         if let Some(p) = simd {
             fused_kernel::force_simd_path(Some(p))?;
         }
         reset_peak_rss();
-        let times = run_step_bench_on(&b, &opened.device, simd.is_some(), |k, s| {
+        let times = run_step_bench_on(&b, &opened.device, fused, |k, s| {
             println!("{name} step {k}: {s:.3} s")
         })?;
         let peak = peak_rss_mib();
@@ -229,17 +230,24 @@ fn bench(args: Args) -> Result<()> {
         println!("load average after {name}: {}", load_string());
         runs.push(Run {
             name,
+            fused,
             simd,
             times,
             peak_rss_mib: peak,
             load_after,
         });
     }
-    let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.simd.is_some()).collect();
-    if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| r.simd.is_none())) {
+    let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.fused).collect();
+    if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| !r.fused)) {
+        let software = if opened.software_adapter {
+            " (software adapter: correctness-grade)"
+        } else {
+            ""
+        };
         println!(
-            "composite / {} (median step): {:.2}×",
+            "composite / {} (median step) on {}: {:.2}×{software}",
             f.name,
+            device::device_name(args.device),
             c.times.median() / f.times.median()
         );
     }
@@ -261,6 +269,7 @@ fn bench(args: Args) -> Result<()> {
                 let (ks, kf) = r.times.kernel_median();
                 serde_json::json!({
                     "mlp": r.name,
+                    "fused": r.fused,
                     "simd": r.simd.map(|p| p.name()),
                     "warmup_s": r.times.warmup,
                     "steps_s": r.times.steps,
@@ -276,6 +285,7 @@ fn bench(args: Args) -> Result<()> {
             .collect();
         let doc = serde_json::json!({
             "device": opened.description,
+            "software_adapter": opened.software_adapter,
             "cpu": cpu,
             "logical_cpus": logical,
             "threads": threads,
