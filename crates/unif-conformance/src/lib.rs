@@ -34,6 +34,9 @@ pub enum Port {
     BurnComposite,
     /// unif-train's fused CPU op (hand-written forward and tangents).
     FusedCpu,
+    /// unif-train's fused op on burn's wgpu backend (its CubeCL kernels;
+    /// lavapipe in CI).
+    FusedGpu,
     /// `unif_mesh::CpuField` (batched, blocked; values only).
     CpuField,
     /// `shaders/union_sdf.wgsl` through wgpu (lavapipe in CI; values only).
@@ -41,10 +44,11 @@ pub enum Port {
 }
 
 impl Port {
-    pub const ALL: [Port; 5] = [
+    pub const ALL: [Port; 6] = [
         Port::Reference,
         Port::BurnComposite,
         Port::FusedCpu,
+        Port::FusedGpu,
         Port::CpuField,
         Port::Wgsl,
     ];
@@ -54,6 +58,7 @@ impl Port {
             Port::Reference => "unif-core reference",
             Port::BurnComposite => "burn composite",
             Port::FusedCpu => "fused CPU op",
+            Port::FusedGpu => "fused GPU op (wgpu)",
             Port::CpuField => "unif-mesh CpuField",
             Port::Wgsl => "WGSL field",
         }
@@ -132,7 +137,19 @@ fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 /// unif-train's forward pass on the CPU (Flex): the composite of burn ops,
 /// or the fused CPU op.
 pub fn burn(model: &UnifModel, pose: &Pose, points: &[Vec3], fused: bool) -> PortValues {
-    let device = Device::flex();
+    burn_on(&Device::flex(), model, pose, points, fused)
+}
+
+/// unif-train's forward pass on `device` (Flex, or wgpu: there the fused
+/// op runs its CubeCL kernels).
+pub fn burn_on(
+    device: &Device,
+    model: &UnifModel,
+    pose: &Pose,
+    points: &[Vec3],
+    fused: bool,
+) -> PortValues {
+    let device = device.clone();
     let net = UnifNet::from_core(model, true, &device);
     let spec = NetSpec {
         parts: model.part_count(),

@@ -5,19 +5,21 @@
 //! ∂w/∂x excluded, rigid parts), with row counts below, at and above every
 //! block size of the batched ports (CPU field: 4-point tiles, 64-point
 //! blocks; WGSL: 256-point workgroup blocks; fused op: 256-row blocks, rows
-//! = points + the frame's limit points), from the shared seeded fixtures of
+//! = points + the frame's limit points; its GPU kernels: 64-row blocks),
+//! from the shared seeded fixtures of
 //! `unif_core::fixtures` (points near the posed joints, where APS blends and
 //! parts compete).
 //!
 //! It prints one line per port (cases run, worst differences) and, for a
 //! port that cannot run here, why; under `CI=true` a missing port (no
-//! Vulkan adapter for the WGSL field) is a failure.
+//! Vulkan adapter for the WGSL field or burn's wgpu backend) is a failure.
 //!
 //! Tolerances (absolute; metres for values, dimensionless for gradients):
 //! - CPU field and WGSL, F and f_n: 1e-5 m — the same sums in the same
 //!   order as the reference with a polynomial softplus (relative error
 //!   < 3·10⁻⁷) through nine layers;
-//! - burn composite and fused op, F and f_n: 2e-5 m, ∇ₓF and ∇ₓf_n: 2e-4
+//! - burn composite and fused op (CPU and GPU), F and f_n: 2e-5 m, ∇ₓF and
+//!   ∇ₓf_n: 2e-4
 //!   — burn's matmuls sum in another order and the tangents pass through
 //!   APS's Jacobian (as in unif-train's parity tests).
 
@@ -27,7 +29,7 @@
 
 use std::io::Write;
 
-use unif_conformance::{Port, PortValues, burn, cpu_field, reference, wgsl};
+use unif_conformance::{Port, PortValues, burn, burn_on, cpu_field, reference, wgsl};
 use unif_core::WeightGradient;
 use unif_core::fixtures::{ModelCase, in_ci, model, points_near_joints, pose, worst_difference};
 
@@ -95,13 +97,24 @@ fn main() {
             skipped: None,
         })
         .collect();
+    let slot = |p: Port| Port::ALL.iter().position(|&q| q == p).unwrap();
     let gpu = match unif_gpu::GpuContext::new() {
         Ok(ctx) => {
             let _ = writeln!(out, "conformance: WGSL field on {}", ctx.describe());
             Some(ctx)
         }
         Err(e) => {
-            tallies[4].skipped = Some(format!("no Vulkan adapter ({e})"));
+            tallies[slot(Port::Wgsl)].skipped = Some(format!("no Vulkan adapter ({e})"));
+            None
+        }
+    };
+    let burn_gpu = match unif_train::device::open(unif_train::config::DeviceChoice::Wgpu) {
+        Ok(d) => {
+            let _ = writeln!(out, "conformance: fused GPU op on {}", d.description);
+            Some(d.device)
+        }
+        Err(e) => {
+            tallies[slot(Port::FusedGpu)].skipped = Some(e.to_string());
             None
         }
     };
@@ -141,27 +154,42 @@ fn main() {
                     failures.push(e);
                 }
             };
-            run(Port::Reference, want.clone(), 0.0, 0.0, &mut tallies[0]);
+            run(
+                Port::Reference,
+                want.clone(),
+                0.0,
+                0.0,
+                &mut tallies[slot(Port::Reference)],
+            );
             run(
                 Port::BurnComposite,
                 burn(&m, &p, pts, false),
                 2e-5,
                 2e-4,
-                &mut tallies[1],
+                &mut tallies[slot(Port::BurnComposite)],
             );
             run(
                 Port::FusedCpu,
                 burn(&m, &p, pts, true),
                 2e-5,
                 2e-4,
-                &mut tallies[2],
+                &mut tallies[slot(Port::FusedCpu)],
             );
+            if let Some(d) = &burn_gpu {
+                run(
+                    Port::FusedGpu,
+                    burn_on(d, &m, &p, pts, true),
+                    2e-5,
+                    2e-4,
+                    &mut tallies[slot(Port::FusedGpu)],
+                );
+            }
             run(
                 Port::CpuField,
                 cpu_field(&m, &p, pts),
                 1e-5,
                 0.0,
-                &mut tallies[3],
+                &mut tallies[slot(Port::CpuField)],
             );
             if let Some(pl) = pipeline.as_mut() {
                 run(
@@ -169,7 +197,7 @@ fn main() {
                     wgsl(pl, &m, &p, pts),
                     1e-5,
                     0.0,
-                    &mut tallies[4],
+                    &mut tallies[slot(Port::Wgsl)],
                 );
             }
         }
@@ -188,7 +216,9 @@ fn main() {
                 port.name(),
                 t.cases,
                 t.worst_value,
-                if t.worst_grad > 0.0 || matches!(port, Port::BurnComposite | Port::FusedCpu) {
+                if t.worst_grad > 0.0
+                    || matches!(port, Port::BurnComposite | Port::FusedCpu | Port::FusedGpu)
+                {
                     format!(", worst |Δ∇| {:.1e}", t.worst_grad)
                 } else {
                     String::new()

@@ -10,7 +10,8 @@
 //! device scratch buffer, slot-major (`scratch[slot · N + column]`, N the
 //! launch's invocations), so neighbouring invocations touch neighbouring
 //! words; the workgroup's columns are reused block after block, which bounds
-//! the scratch to [`SCRATCH_BYTES`] whatever the batch.
+//! the scratch (to [`SCRATCH_BYTES`], or 15/16 of the device's largest
+//! buffer where that is less) whatever the batch.
 //!
 //! - forward ([`forward`]): per row the value pass (inputs and
 //!   pre-activations of every layer into the scratch) and the reverse sweep
@@ -41,10 +42,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Rows a workgroup evaluates together (one invocation each).
 pub const BLOCK: usize = 64;
-/// Upper bound of one launch's scratch buffer in bytes (below wgpu's
-/// default 128 MiB storage-binding limit); it sets how many chunks of rows
-/// a part is split into, and so how many workgroups run at once.
-pub const SCRATCH_BYTES: usize = 120 << 20;
+/// Upper bound of one call's scratch buffer in bytes (lowered to 15/16 of
+/// the device's largest storage binding, e.g. 128 MiB on OpenGL); it sets
+/// how many chunks of rows a part is split into, and so how many
+/// workgroups run at once.
+pub const SCRATCH_BYTES: usize = 1 << 30;
 /// Chunks a part's rows are split into at most (workgroups per part).
 pub const MAX_CHUNKS: usize = 256;
 
@@ -119,11 +121,18 @@ impl Dims {
     }
 }
 
+/// The scratch budget in bytes on the device of `t`.
+fn scratch_budget(t: &CubeTensor) -> usize {
+    let page = t.client.properties().memory.max_page_size;
+    let page = usize::try_from(page - page / 16).unwrap_or(usize::MAX);
+    page.min(SCRATCH_BYTES)
+}
+
 /// Workgroups per part for `blocks` blocks of rows, `slots` scratch floats a
-/// row and `parts` parts.
-fn chunks(blocks: usize, parts: usize, slots: usize) -> usize {
+/// row, `parts` parts and a scratch of at most `budget` bytes.
+fn chunks(blocks: usize, parts: usize, slots: usize, budget: usize) -> usize {
     let per_chunk = parts * BLOCK * slots * 4;
-    let mut c = (SCRATCH_BYTES / per_chunk.max(1)).clamp(1, MAX_CHUNKS);
+    let mut c = (budget / per_chunk.max(1)).clamp(1, MAX_CHUNKS);
     let forced = FORCED_CHUNKS.load(Ordering::Relaxed);
     if forced > 0 {
         c = c.min(forced);
@@ -966,7 +975,7 @@ pub fn forward(
     }
     let blocks = m.div_ceil(BLOCK);
     let slots = d.slots(false);
-    let c = chunks(blocks, p, slots);
+    let c = chunks(blocks, p, slots, scratch_budget(&x));
     let scratch = empty_device_dtype(
         client.clone(),
         device,
@@ -1029,7 +1038,7 @@ pub fn backward(
     }
     let blocks = m.div_ceil(BLOCK);
     let slots = d.slots(true);
-    let c = chunks(blocks, p, slots);
+    let c = chunks(blocks, p, slots, scratch_budget(&x));
     let scratch = empty_device_dtype(
         client.clone(),
         device.clone(),
@@ -1068,27 +1077,6 @@ pub fn backward(
         CubeBackend::float_reshape(summed, Shape::new([p, k]))
     };
     (x_grad, theta_grad)
-}
-
-/// Bytes of the device scratch buffer of one forward and of one backward
-/// call for `parts × rows` rows of an `input`-wide network (`skip ≥ hidden`:
-/// none); it never leaves the device.
-pub fn scratch_bytes(
-    parts: usize,
-    rows: usize,
-    input: usize,
-    width: usize,
-    hidden: usize,
-    skip: usize,
-) -> (usize, usize) {
-    let d = Dims::new(input, width, hidden, skip);
-    let blocks = rows.div_ceil(BLOCK).max(1);
-    let f = d.slots(false);
-    let b = d.slots(true);
-    (
-        f * parts * chunks(blocks, parts, f) * BLOCK * 4,
-        b * parts * chunks(blocks, parts, b) * BLOCK * 4,
-    )
 }
 
 #[cfg(test)]
