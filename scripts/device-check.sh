@@ -4,8 +4,9 @@
 #   scripts/device-check.sh [--smoke] [--bin DIR] [--loaders DIR] [--out DIR]
 #
 # Runs from prebuilt release binaries (a GPU machine has no Rust toolchain and
-# no network): DIR holds unif-train and unif-train-bench (with wgpu, a default
-# feature, and `cuda` where that builds: UNIF_DEVICE_CHECK_CUDA=1) and unif-gpu-mesh-bench
+# no network): DIR holds unif-train and unif-train-bench (with wgpu, which the
+# workspace's test build turns on, and `cuda` where that builds:
+# UNIF_DEVICE_CHECK_CUDA=1) and unif-gpu-mesh-bench
 # (the `mesh` bench of unif-gpu); `scripts/device-check.sh --build DIR` makes
 # them here. --loaders DIR holds .deb files of the Vulkan/EGL loaders
 # (libvulkan1, libegl1, libglvnd0, ...) unpacked into / when the machine has
@@ -42,12 +43,19 @@ done
 if [ -n "$build" ]; then
   set -e
   export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/unif-target}"
-  # --workspace: the workspace's feature set (wgpu is a default feature of
-  # unif-train), so this reuses the CI build instead of making another.
+  # Through the workspace's *test* build (`cargo test --release --workspace
+  # --no-run`, what CI and the README build): an integration test of
+  # unif-train builds its binaries with that build's features (wgpu on
+  # through unif-conformance, dev-dependencies unified), so they come from
+  # the same artifacts. `cargo build --workspace` or `cargo bench` resolve
+  # features without the dev-dependencies (or another profile) and rebuild
+  # cubecl, cubek and burn's GPU crates (~25 min on 2 cores).
   features=()
   [ -n "${UNIF_DEVICE_CHECK_CUDA:-}" ] && features=(--features unif-train/cuda)
-  cargo build --release --workspace "${features[@]}" --bin unif-train --bin unif-train-bench
-  mesh=$(cargo bench --workspace --bench mesh --no-run --message-format=json 2>/dev/null |
+  cargo test --release --workspace "${features[@]}" --test wgpu --no-run
+  # The mesh bench has harness = false: built by `cargo test` it is the same
+  # program `cargo bench` runs.
+  mesh=$(cargo test --release --workspace "${features[@]}" --bench mesh --no-run --message-format=json 2>/dev/null |
     python3 -c 'import json,sys
 for l in sys.stdin:
     m=json.loads(l)
@@ -150,7 +158,7 @@ fi
 export UNIF_DEMO_DIR="$out/demo-data"
 train_cfg=configs/demo.toml
 if [ "$smoke" = 1 ]; then
-  # The demo's data and schedule at toy sizes (lavapipe runs the composite).
+  # The demo's data and schedule at toy sizes (the fused op, as on a GPU).
   train_cfg="$out/smoke.toml"
   sed -e 's/^surface_points = .*/surface_points = 300/' -e 's/^near_points = .*/near_points = 200/' \
     -e 's/^uniform_points = .*/uniform_points = 100/' -e 's/^width = .*/width = 16/' \
