@@ -307,120 +307,183 @@ fn a_device_fault_mid_run_is_a_clear_error() {
     assert!(!ckpt_written, "a checkpoint was written from a failed step");
 }
 
-/// One case of the GPU fused op against the composite on the same device.
-#[derive(Debug, Clone, Copy)]
-struct OpCase {
-    width: usize,
-    skip: bool,
-    rows: usize,
-    /// Workgroups a part's rows are split into at most (`None`: automatic);
-    /// 2 makes one workgroup walk several blocks of rows.
-    chunks: Option<usize>,
-}
+/// The GPU op's cases (they need the `wgpu` feature's `fused_cube`).
+#[cfg(feature = "wgpu")]
+mod fused_gpu {
+    use super::*;
 
-/// Worst |Δ| / max |reference| of each compared quantity of one case.
-fn op_case(gpu: &Device, case: OpCase) -> Vec<(String, f32)> {
-    use burn::tensor::{Tensor, TensorData};
-    use rand::{RngExt, SeedableRng, rngs::StdRng};
-    use unif_train::net::{UnifNet, grouped_mlp_tangents};
-    let m = unif_core::fixtures::model(&unif_core::fixtures::ModelCase {
-        seed: 5 + case.rows as u64,
-        width: case.width,
-        skip: case.skip,
-        softplus_beta: 100.0,
-        ..Default::default()
-    });
-    let arch = m.sdf.arch.clone();
-    let (parts, rows, ni) = (m.part_count(), case.rows, arch.input_dim);
-    let mut rng = StdRng::seed_from_u64(case.rows as u64 * 31 + case.width as u64);
-    // Coordinates within ±0.3 m of the bone frame's origin, latents ±1.
-    let x: Vec<f32> = (0..parts * rows * ni)
-        .map(|k| {
-            if k % ni < 3 {
-                rng.random_range(-0.3..0.3)
+    /// One case of the GPU fused op against the composite on the same device.
+    #[derive(Debug, Clone, Copy)]
+    struct OpCase {
+        width: usize,
+        skip: bool,
+        rows: usize,
+        /// Workgroups a part's rows are split into at most (`None`: automatic);
+        /// 2 makes one workgroup walk several blocks of rows.
+        chunks: Option<usize>,
+    }
+
+    /// Worst |Δ| / max |reference| of each compared quantity of one case.
+    fn op_case(gpu: &Device, case: OpCase) -> Vec<(String, f32)> {
+        use burn::tensor::{Tensor, TensorData};
+        use rand::{RngExt, SeedableRng, rngs::StdRng};
+        use unif_train::net::{UnifNet, grouped_mlp_tangents};
+        let m = unif_core::fixtures::model(&unif_core::fixtures::ModelCase {
+            seed: 5 + case.rows as u64,
+            width: case.width,
+            skip: case.skip,
+            softplus_beta: 100.0,
+            ..Default::default()
+        });
+        let arch = m.sdf.arch.clone();
+        let (parts, rows, ni) = (m.part_count(), case.rows, arch.input_dim);
+        let mut rng = StdRng::seed_from_u64(case.rows as u64 * 31 + case.width as u64);
+        // Coordinates within ±0.3 m of the bone frame's origin, latents ±1.
+        let x: Vec<f32> = (0..parts * rows * ni)
+            .map(|k| {
+                if k % ni < 3 {
+                    rng.random_range(-0.3..0.3)
+                } else {
+                    rng.random_range(-1.0..1.0)
+                }
+            })
+            .collect();
+        let weights: Vec<f32> = (0..parts * rows * 4)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let device = gpu.clone().autodiff();
+        let skip = arch
+            .skip_layers
+            .first()
+            .copied()
+            .unwrap_or(arch.hidden.len());
+        let run = |fused: bool| {
+            let net = UnifNet::from_core(&m, true, &device);
+            let xt = Tensor::<3>::from_data(TensorData::new(x.clone(), [parts, rows, ni]), &device)
+                .require_grad();
+            let out = if fused {
+                unif_train::fused_cube::force_chunks(case.chunks);
+                unif_train::fused::fused_mlp(
+                    xt.clone(),
+                    net.packed_sdf_weights(),
+                    arch.hidden[0],
+                    arch.hidden.len(),
+                    skip,
+                    arch.softplus_beta,
+                )
             } else {
-                rng.random_range(-1.0..1.0)
+                // Tangent rows: e_k for the three coordinates, direction-major.
+                let e: Vec<f32> = (0..3 * rows * ni)
+                    .map(|k| if k % ni == k / (rows * ni) { 1.0 } else { 0.0 })
+                    .collect();
+                let t = Tensor::<3>::from_data(TensorData::new(e, [1, 3 * rows, ni]), &device)
+                    .expand([parts, 3 * rows, ni]);
+                let (v, t) = grouped_mlp_tangents(&net.sdf, &arch, xt.clone(), t);
+                let t = t.reshape([parts, 3, rows]).swap_dims(1, 2);
+                Tensor::cat(vec![v, t], 2)
+            };
+            let w =
+                Tensor::<3>::from_data(TensorData::new(weights.clone(), [parts, rows, 4]), &device);
+            let loss = (out.clone() * w).sum();
+            let grads = loss.backward();
+            let v = |t: Tensor<3>| t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap();
+            let mut got = vec![
+                (
+                    "f".to_string(),
+                    v(out.clone().slice([0..parts, 0..rows, 0..1])),
+                ),
+                ("∂f/∂x̄".to_string(), v(out.slice([0..parts, 0..rows, 1..4]))),
+                (
+                    "x̄ grad".to_string(),
+                    v(Tensor::from_inner(xt.grad(&grads).unwrap())),
+                ),
+            ];
+            for (l, layer) in net.sdf.iter().enumerate() {
+                let g = |t: Tensor<3>| v(Tensor::from_inner(t.grad(&grads).unwrap()));
+                got.push((format!("sdf.{l}.v"), g(layer.v.val())));
+                got.push((format!("sdf.{l}.b"), g(layer.b.val())));
+                if let Some(gain) = &layer.g {
+                    got.push((format!("sdf.{l}.g"), g(gain.val())));
+                }
             }
-        })
-        .collect();
-    let weights: Vec<f32> = (0..parts * rows * 4)
-        .map(|_| rng.random_range(-1.0..1.0))
-        .collect();
-    let device = gpu.clone().autodiff();
-    let skip = arch
-        .skip_layers
-        .first()
-        .copied()
-        .unwrap_or(arch.hidden.len());
-    let run = |fused: bool| {
-        let net = UnifNet::from_core(&m, true, &device);
-        let xt = Tensor::<3>::from_data(TensorData::new(x.clone(), [parts, rows, ni]), &device)
-            .require_grad();
-        let out = if fused {
-            unif_train::fused_cube::force_chunks(case.chunks);
-            unif_train::fused::fused_mlp(
-                xt.clone(),
-                net.packed_sdf_weights(),
-                arch.hidden[0],
-                arch.hidden.len(),
-                skip,
-                arch.softplus_beta,
-            )
-        } else {
-            // Tangent rows: e_k for the three coordinates, direction-major.
-            let e: Vec<f32> = (0..3 * rows * ni)
-                .map(|k| if k % ni == k / (rows * ni) { 1.0 } else { 0.0 })
-                .collect();
-            let t = Tensor::<3>::from_data(TensorData::new(e, [1, 3 * rows, ni]), &device)
-                .expand([parts, 3 * rows, ni]);
-            let (v, t) = grouped_mlp_tangents(&net.sdf, &arch, xt.clone(), t);
-            let t = t.reshape([parts, 3, rows]).swap_dims(1, 2);
-            Tensor::cat(vec![v, t], 2)
+            got
         };
-        let w = Tensor::<3>::from_data(TensorData::new(weights.clone(), [parts, rows, 4]), &device);
-        let loss = (out.clone() * w).sum();
-        let grads = loss.backward();
-        let v = |t: Tensor<3>| t.into_data().convert::<f32>().try_to_vec::<f32>().unwrap();
-        let mut got = vec![
-            (
-                "f".to_string(),
-                v(out.clone().slice([0..parts, 0..rows, 0..1])),
-            ),
-            ("∂f/∂x̄".to_string(), v(out.slice([0..parts, 0..rows, 1..4]))),
-            (
-                "x̄ grad".to_string(),
-                v(Tensor::from_inner(xt.grad(&grads).unwrap())),
-            ),
-        ];
-        for (l, layer) in net.sdf.iter().enumerate() {
-            let g = |t: Tensor<3>| v(Tensor::from_inner(t.grad(&grads).unwrap()));
-            got.push((format!("sdf.{l}.v"), g(layer.v.val())));
-            got.push((format!("sdf.{l}.b"), g(layer.b.val())));
-            if let Some(gain) = &layer.g {
-                got.push((format!("sdf.{l}.g"), g(gain.val())));
+        let reference = run(false);
+        let fused = run(true);
+        unif_train::fused_cube::force_chunks(None);
+        reference
+            .into_iter()
+            .zip(fused)
+            .map(|((name, r), (_, f))| {
+                let scale = r.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+                let worst = r
+                    .iter()
+                    .zip(&f)
+                    .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(
+                    f.iter().all(|v| v.is_finite()),
+                    "{case:?} {name}: not finite"
+                );
+                (name, worst / scale)
+            })
+            .collect()
+    }
+
+    /// Runs every case and asserts the tolerances (see the test).
+    pub fn check_all(gpu: &Device) {
+        let block = unif_train::fused_cube::BLOCK;
+        let mut cases = Vec::new();
+        for (width, skip) in [(16, true), (16, false), (64, true), (64, false)] {
+            for (rows, chunks) in [(block / 2 + 5, None), (block, None), (block + 1, None)] {
+                cases.push(OpCase {
+                    width,
+                    skip,
+                    rows,
+                    chunks,
+                });
+            }
+            // 4 blocks, the last with 7 rows, through 1 or 2 workgroups a part
+            // (4 or 2 rounds of launches of the backward, the forward's
+            // workgroups walking 4 or 2 blocks).
+            for chunks in [1, 2] {
+                cases.push(OpCase {
+                    width,
+                    skip,
+                    rows: 3 * block + 7,
+                    chunks: Some(chunks),
+                });
             }
         }
-        got
-    };
-    let reference = run(false);
-    let fused = run(true);
-    unif_train::fused_cube::force_chunks(None);
-    reference
-        .into_iter()
-        .zip(fused)
-        .map(|((name, r), (_, f))| {
-            let scale = r.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
-            let worst = r
-                .iter()
-                .zip(&f)
-                .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-            assert!(
-                f.iter().all(|v| v.is_finite()),
-                "{case:?} {name}: not finite"
-            );
-            (name, worst / scale)
-        })
-        .collect()
+        let mut worst: Vec<(String, f32)> = Vec::new();
+        for case in cases {
+            let got = op_case(gpu, case);
+            for (name, rel) in &got {
+                let tol = match name.as_str() {
+                    "f" | "∂f/∂x̄" => 1e-5,
+                    _ => 1e-4,
+                };
+                eprintln!("{case:?} {name}: max |Δ| / scale = {rel:.2e} (tolerance {tol:.0e})");
+                assert!(
+                    *rel <= tol,
+                    "{case:?} {name}: fused differs by {rel:.2e} of the scale"
+                );
+                let group = name.split('.').take(2).collect::<Vec<_>>().join(".");
+                let group = if name.starts_with("sdf.") {
+                    format!("sdf.*.{}", name.rsplit('.').next().unwrap())
+                } else {
+                    group
+                };
+                match worst.iter_mut().find(|(n, _)| *n == group) {
+                    Some((_, w)) => *w = w.max(*rel),
+                    None => worst.push((group, *rel)),
+                }
+            }
+        }
+        let _ = writeln!(
+            std::io::stderr(),
+            "fused GPU op vs composite on wgpu, worst relative differences: {worst:?}"
+        );
+    }
 }
 
 /// The fused op's GPU kernels (`fused_cube`) against the composite of burn
@@ -438,63 +501,16 @@ fn op_case(gpu: &Device, case: OpCase) -> Vec<(String, f32)> {
 /// σ' = βσ(1−σ) ≤ 25 amplify rounding, and the weight gradients are sums
 /// over all rows of a part. Measured on lavapipe (llvmpipe, LLVM 15): worst
 /// 5.3e-7 (f), 9.3e-7 (∂f/∂x̄), 1.7e-6 (x̄), 2.9e-6 (parameters), so the
-/// margins are 19×, 58× and 35×; a wrong term of the hand-written backward
-/// is off by O(1) of the scale.
+/// margins are 19×, 11×, 58× and 35×; a wrong term of the hand-written
+/// backward is off by O(1) of the scale.
 #[test]
 fn fused_gpu_op_matches_the_composite_on_wgpu() {
     let Some(gpu) = wgpu_or_skip("fused_gpu_op_matches_the_composite_on_wgpu") else {
         return;
     };
-    let block = unif_train::fused_cube::BLOCK;
-    let mut cases = Vec::new();
-    for (width, skip) in [(16, true), (16, false), (64, true), (64, false)] {
-        for (rows, chunks) in [(block / 2 + 5, None), (block, None), (block + 1, None)] {
-            cases.push(OpCase {
-                width,
-                skip,
-                rows,
-                chunks,
-            });
-        }
-        // 4 blocks, the last with 7 rows, through 1 or 2 workgroups a part
-        // (4 or 2 rounds of launches of the backward, the forward's
-        // workgroups walking 4 or 2 blocks).
-        for chunks in [1, 2] {
-            cases.push(OpCase {
-                width,
-                skip,
-                rows: 3 * block + 7,
-                chunks: Some(chunks),
-            });
-        }
-    }
-    let mut worst: Vec<(String, f32)> = Vec::new();
-    for case in cases {
-        let got = op_case(&gpu, case);
-        for (name, rel) in &got {
-            let tol = match name.as_str() {
-                "f" | "∂f/∂x̄" => 1e-5,
-                _ => 1e-4,
-            };
-            eprintln!("{case:?} {name}: max |Δ| / scale = {rel:.2e} (tolerance {tol:.0e})");
-            assert!(
-                *rel <= tol,
-                "{case:?} {name}: fused differs by {rel:.2e} of the scale"
-            );
-            let group = name.split('.').take(2).collect::<Vec<_>>().join(".");
-            let group = if name.starts_with("sdf.") {
-                format!("sdf.*.{}", name.rsplit('.').next().unwrap())
-            } else {
-                group
-            };
-            match worst.iter_mut().find(|(n, _)| *n == group) {
-                Some((_, w)) => *w = w.max(*rel),
-                None => worst.push((group, *rel)),
-            }
-        }
-    }
-    let _ = writeln!(
-        std::io::stderr(),
-        "fused GPU op vs composite on wgpu, worst relative differences: {worst:?}"
-    );
+    #[cfg(feature = "wgpu")]
+    fused_gpu::check_all(&gpu);
+    // Unreachable without the feature: `device::open` refuses wgpu there.
+    #[cfg(not(feature = "wgpu"))]
+    let _ = gpu;
 }
