@@ -7,9 +7,12 @@
 //! (`CUBE_POS_Y`) and one chunk of its rows (`CUBE_POS_X`): it walks the
 //! part's blocks of [`BLOCK`] rows `c, c + C, c + 2C, …` (C chunks a part),
 //! one invocation a row. Each invocation keeps its row's activations in a
-//! device scratch buffer, slot-major (`scratch[slot · N + column]`, N the
-//! launch's invocations), so neighbouring invocations touch neighbouring
-//! words; the workgroup's columns are reused block after block, which bounds
+//! device scratch buffer, workgroup-major, then slot-major
+//! (`scratch[(workgroup · slots + slot) · 64 + invocation]`): neighbouring
+//! invocations touch neighbouring words and a workgroup's data is one
+//! contiguous range (a slot-major layout over the whole launch, slots of
+//! a row tens of KiB apart, made the backward ~20 % slower on lavapipe). The
+//! workgroup's range is reused block after block, which bounds
 //! the scratch (to [`SCRATCH_BYTES`], or 15/16 of the device's largest
 //! buffer where that is less) whatever the batch.
 //!
@@ -30,6 +33,10 @@
 
 // Kernel code: CubeCL expands `(n + d − 1) / d` but has no `usize::div_ceil`.
 #![allow(clippy::manual_div_ceil)]
+// The kernels launch unchecked (no bounds test on every load: they cost
+// as much as the loads on lavapipe); each launch says why its indices are
+// in bounds, and the parity tests run with the checks' absence.
+#![allow(unsafe_code)]
 
 use burn::backend::ops::FloatTensorOps;
 use burn::backend::{DType, Shape, TensorMetadata};
@@ -447,7 +454,7 @@ fn row_forward(
 }
 
 /// `x [P, M, I]`, θ `[P, K]` → `out [P, M, 4]` (f, ∂f/∂x̄₀..₂).
-#[cube(launch)]
+#[cube(launch_unchecked)]
 fn fused_forward_kernel(
     x: &[f32],
     theta: &[f32],
@@ -456,6 +463,7 @@ fn fused_forward_kernel(
     rows: usize,
     parts: usize,
     chunks: usize,
+    slots: usize,
     k: usize,
     ni: usize,
     w: usize,
@@ -468,8 +476,11 @@ fn fused_forward_kernel(
     let c = CUBE_POS_X as usize;
     let p = CUBE_POS_Y as usize;
     let nb = (rows + block - 1) / block;
-    let nt = parts * chunks * block;
-    let col = (p * chunks + c) * block + t;
+    // Workgroup-major scratch: a workgroup's slots are contiguous, slot s
+    // of invocation t at base + s · block + t.
+    let _ = parts;
+    let nt = block;
+    let col = (p * chunks + c) * slots * block + t;
     let iters = (nb - c + chunks - 1) / chunks;
     for s in 0..iters {
         let b = c + s * chunks;
@@ -866,7 +877,7 @@ fn block_reduce(
 /// the blocks `round · C + c` (one a workgroup: the host launches one round
 /// after the other; a loop over the rounds inside the kernel, with its
 /// barriers, gave wrong results on lavapipe from the third round on).
-#[cube(launch)]
+#[cube(launch_unchecked)]
 fn fused_backward_kernel(
     x: &[f32],
     theta: &[f32],
@@ -878,6 +889,7 @@ fn fused_backward_kernel(
     round: usize,
     parts: usize,
     chunks: usize,
+    slots: usize,
     k: usize,
     ni: usize,
     w: usize,
@@ -889,8 +901,9 @@ fn fused_backward_kernel(
     let t = UNIT_POS as usize;
     let c = CUBE_POS_X as usize;
     let p = CUBE_POS_Y as usize;
-    let nt = parts * chunks * block;
-    let base = (p * chunks + c) * block;
+    let _ = parts;
+    let nt = block;
+    let base = (p * chunks + c) * slots * block;
     let col = base + t;
     let pb = (p * chunks + c) * k;
     let b = round * chunks + c;
@@ -982,24 +995,30 @@ pub fn forward(
         Shape::new([slots * p * c * BLOCK]),
         DType::F32,
     );
-    fused_forward_kernel::launch(
-        &client,
-        CubeCount::Static(c as u32, p as u32, 1),
-        CubeDim::new_1d(BLOCK as u32),
-        x.into_buffer_arg(),
-        theta.into_buffer_arg(),
-        scratch.into_buffer_arg(),
-        out.clone().into_buffer_arg(),
-        m,
-        p,
-        c,
-        k,
-        d.ni,
-        d.w,
-        d.h,
-        d.skip,
-        beta,
-    );
+    // SAFETY: every index the kernel forms is in bounds: θ (tile columns
+    // clamped to the layer), x and out only for rows < M, the scratch
+    // below `slots · P · C · BLOCK` by construction (`Dims::slots`).
+    unsafe {
+        fused_forward_kernel::launch_unchecked(
+            &client,
+            CubeCount::Static(c as u32, p as u32, 1),
+            CubeDim::new_1d(BLOCK as u32),
+            x.into_buffer_arg(),
+            theta.into_buffer_arg(),
+            scratch.into_buffer_arg(),
+            out.clone().into_buffer_arg(),
+            m,
+            p,
+            c,
+            slots,
+            k,
+            d.ni,
+            d.w,
+            d.h,
+            d.skip,
+            beta,
+        );
+    }
     out
 }
 
@@ -1048,27 +1067,32 @@ pub fn backward(
     let partial = zeros_client(client.clone(), device, Shape::new([p, c, k]), DType::F32);
     for round in 0..blocks.div_ceil(c) {
         let groups = c.min(blocks - round * c);
-        fused_backward_kernel::launch(
-            &client,
-            CubeCount::Static(groups as u32, p as u32, 1),
-            CubeDim::new_1d(BLOCK as u32),
-            x.clone().into_buffer_arg(),
-            theta.clone().into_buffer_arg(),
-            grad_out.clone().into_buffer_arg(),
-            scratch.clone().into_buffer_arg(),
-            x_grad.clone().into_buffer_arg(),
-            partial.clone().into_buffer_arg(),
-            m,
-            round,
-            p,
-            c,
-            k,
-            d.ni,
-            d.w,
-            d.h,
-            d.skip,
-            beta,
-        );
+        // SAFETY: as in `forward`; x̄ and grad_out only for rows < M, the
+        // partial θ̄ below `P · C · K` (`w_off` of the layers of one part).
+        unsafe {
+            fused_backward_kernel::launch_unchecked(
+                &client,
+                CubeCount::Static(groups as u32, p as u32, 1),
+                CubeDim::new_1d(BLOCK as u32),
+                x.clone().into_buffer_arg(),
+                theta.clone().into_buffer_arg(),
+                grad_out.clone().into_buffer_arg(),
+                scratch.clone().into_buffer_arg(),
+                x_grad.clone().into_buffer_arg(),
+                partial.clone().into_buffer_arg(),
+                m,
+                round,
+                p,
+                c,
+                slots,
+                k,
+                d.ni,
+                d.w,
+                d.h,
+                d.skip,
+                beta,
+            );
+        }
     }
     let theta_grad = if c == 1 {
         CubeBackend::float_reshape(partial, Shape::new([p, k]))
