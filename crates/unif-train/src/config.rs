@@ -84,8 +84,9 @@ pub struct ModelConfig {
     /// start as blobs (radii spread over 0.2 m) under Softplus(100); 10
     /// brings them to ≈ 1–7 cm round shapes around the bone centres.
     pub init_input_scale: f32,
-    /// Evaluate the part MLPs with the fused CPU op (fast; default) instead
-    /// of the composite of burn ops (the reference, any device).
+    /// Evaluate the part MLPs with the fused op (default; its CPU kernel on
+    /// `cpu`, its CubeCL kernels on `wgpu`/`cuda`) instead of the composite
+    /// of burn ops (the reference, any device).
     pub fused_mlp: bool,
 }
 
