@@ -643,9 +643,25 @@ fn outputs_are_checked_before_meshing() {
             &["mesh", "--out", "x.ply", "--frame", "walk:x"],
             "neither a frame index nor clip:index",
         ),
+        (
+            &[
+                "mesh", "--out", "x.ply", "--png", "x.png", "--look", "plastic",
+            ],
+            "invalid value 'plastic' for '--look <LOOK>'",
+        ),
+        (
+            &["check", "--json", "report.txt"],
+            "--json report.txt: unknown extension (use .json)",
+        ),
+        (&["check", "--resolution", "100"], "--resolution 100"),
+        (
+            &["check", "--json", "/no/such/folder/r.json"],
+            "the folder /no/such/folder does not exist",
+        ),
     ];
     for (args, want) in cases {
         let mut full: Vec<&str> = vec![args[0], s(&model)];
+        // (`--look`'s values are listed in the error: clay and parts.)
         full.extend(&args[1..]);
         full.extend(["--field", "cpu"]);
         let (success, err) = unif(&full);
@@ -767,5 +783,275 @@ fn a_missing_file_is_reported_once() {
         line.matches("No such file or directory").count(),
         1,
         "{line}"
+    );
+}
+
+/// Pixels that are not the white background (GIF quantisation and
+/// anti-aliasing leave the background at ≥ 250).
+fn is_body(p: &image::Rgba<u8>) -> bool {
+    p.0[..3].iter().any(|&c| c < 250)
+}
+
+/// A walk 3 m across (root translation −1.5 → +1.5 m along x) with the
+/// left knee bending: six frames.
+fn write_far_walk(dir: &Path) -> PathBuf {
+    let poses = (0..6)
+        .map(|i| {
+            let mut p = Pose::rest(24);
+            p.root_translation = Vec3::new(-1.5 + 0.6 * i as f32, 0.0, 0.0);
+            p.local_axis_angles[4] = Vec3::new(0.2 * i as f32, 0.0, 0.0);
+            p
+        })
+        .collect();
+    let seq = PoseSequence {
+        joint_names: SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        frame_seconds: 0.1,
+        poses,
+    };
+    let path = dir.join("far.poses.json");
+    write_pose_file(&path, &seq).unwrap();
+    path
+}
+
+/// `--look clay` paints the body one shaded grey (the part colours are
+/// gone), and the GIF's one camera holds a walk 3 m across in every frame:
+/// no body pixel on the border, the body in every frame, moving across the
+/// picture rather than re-centred.
+#[test]
+fn clay_pictures_and_a_gif_that_frames_the_whole_motion() {
+    if !has_adapter() {
+        return;
+    }
+    let dir = scratch("clay");
+    let model = write_model(&dir);
+    let common = ["--resolution", "32", "--field", "cpu", "--size", "96"];
+    let ply = dir.join("m.ply");
+    let picture = |look: &str| {
+        let png = dir.join(format!("{look}.png"));
+        let mut args = vec![
+            "mesh",
+            s(&model),
+            "--out",
+            s(&ply),
+            "--png",
+            s(&png),
+            "--look",
+            look,
+        ];
+        args.extend(common);
+        ok(&args);
+        image::open(&png).unwrap().to_rgba8()
+    };
+    let spread = |p: &image::Rgba<u8>| {
+        let [r, g, b, _] = p.0;
+        r.max(g).max(b) - r.min(g).min(b)
+    };
+    let clay = picture("clay");
+    let parts = picture("parts");
+    let body: Vec<_> = clay.pixels().filter(|p| is_body(p)).collect();
+    assert!(body.len() > 96 * 96 / 20, "{} body pixels", body.len());
+    let worst = body.iter().map(|p| spread(p)).max().unwrap();
+    assert!(worst <= 3, "a clay pixel {worst} levels from grey");
+    // Shaded: more than a few grey levels on the body.
+    let levels: std::collections::BTreeSet<u8> = body.iter().map(|p| p.0[0] / 8).collect();
+    assert!(levels.len() >= 4, "{} grey levels", levels.len());
+    let coloured = parts
+        .pixels()
+        .filter(|p| is_body(p) && spread(p) > 40)
+        .count();
+    assert!(coloured > body.len() / 4, "{coloured} coloured part pixels");
+    assert_ne!(clay, parts);
+    // The same camera: the two pictures cover the same pixels.
+    let mask = |img: &image::RgbaImage| img.pixels().map(is_body).collect::<Vec<_>>();
+    let (a, b) = (mask(&clay), mask(&parts));
+    let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
+    assert!(differ < 96 * 96 / 100, "{differ} pixels differ in coverage");
+
+    let walk = write_far_walk(&dir);
+    let gif = dir.join("far.gif");
+    let far_frames = dir.join("far");
+    let mut args = vec![
+        "animate",
+        s(&model),
+        "--poses",
+        s(&walk),
+        "--out-dir",
+        s(&far_frames),
+        "--gif",
+        s(&gif),
+        "--look",
+        "clay",
+    ];
+    args.extend(common);
+    ok(&args);
+    use image::AnimationDecoder;
+    let decoder = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(
+        std::fs::File::open(&gif).unwrap(),
+    ))
+    .unwrap();
+    let frames: Vec<image::RgbaImage> = decoder
+        .into_frames()
+        .map(|f| f.unwrap().into_buffer())
+        .collect();
+    assert_eq!(frames.len(), 6);
+    let mut centres = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        assert_eq!(f.dimensions(), (96, 96));
+        let (w, h) = f.dimensions();
+        let border = f
+            .enumerate_pixels()
+            .filter(|(x, y, p)| (*x == 0 || *y == 0 || *x == w - 1 || *y == h - 1) && is_body(p))
+            .count();
+        assert_eq!(border, 0, "frame {i}: {border} body pixels on the border");
+        let xs: Vec<u32> = f
+            .enumerate_pixels()
+            .filter(|(_, _, p)| is_body(p))
+            .map(|(x, _, _)| x)
+            .collect();
+        assert!(xs.len() > 50, "frame {i}: {} body pixels", xs.len());
+        centres.push(xs.iter().sum::<u32>() as f32 / xs.len() as f32);
+    }
+    // Seen from azimuth 25° the walk along +x runs left to right across
+    // the picture: the camera stays put.
+    assert!(
+        centres.windows(2).all(|c| c[1] > c[0] + 3.0),
+        "body centres {centres:?}"
+    );
+    assert!(centres[5] - centres[0] > 40.0, "body centres {centres:?}");
+}
+
+/// `unif check` meshes the model in the rest pose and the walk, squat and
+/// arms-overhead frames, prints a line per frame and writes the report:
+/// its shell count agrees with the rest-pose mesh `unif mesh` writes,
+/// measured here with unif-mesh's topology functions.
+#[test]
+fn check_reports_shells_cavities_and_reach() {
+    let dir = scratch("check");
+    let model = write_model(&dir);
+    let json = dir.join("check.json");
+    let frames_dir = dir.join("frames");
+    let (success, out, err) = unif_out(&[
+        "check",
+        s(&model),
+        "--resolution",
+        "32",
+        "--field",
+        "cpu",
+        "--json",
+        s(&json),
+        "--out-dir",
+        s(&frames_dir),
+        "--size",
+        "64",
+    ]);
+    assert!(success, "{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let r = &v["report"];
+    assert_eq!(r["resolution"], 32);
+    let frames = r["frames"].as_array().unwrap();
+    let names: Vec<&str> = frames
+        .iter()
+        .map(|f| f["frame"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "rest",
+            "walk t=0.00",
+            "walk t=0.25",
+            "walk t=0.50",
+            "walk t=0.75",
+            "squat t=0.50",
+            "arms_overhead_extreme t=0.25",
+            "arms_overhead_extreme t=0.50"
+        ]
+    );
+    for (f, name) in frames.iter().zip(&names) {
+        assert!(
+            out.contains(&format!("{name}: ")),
+            "no line for {name}:\n{out}"
+        );
+        let shells = f["shells"].as_u64().unwrap();
+        let outer = f["outer_shells"].as_u64().unwrap();
+        let cavities = f["cavities"].as_u64().unwrap();
+        assert!(outer >= 1);
+        // Every shell is a piece or the wall of a cavity.
+        assert_eq!(shells, outer + cavities);
+        assert_eq!(
+            f["detached"].as_array().unwrap().len() as u64,
+            (outer - 1).min(8)
+        );
+        assert!(f["triangles"].as_u64().unwrap() > 500);
+        assert_eq!(
+            f["cavity_list"].as_array().unwrap().len() as u64,
+            cavities.min(8)
+        );
+        assert!(f["cavity_volume_cm3"].as_f64().unwrap() >= 0.0);
+        let reach = f["part_reach"].as_array().unwrap();
+        assert!(reach.len() >= 15, "{name}: {} parts", reach.len());
+        for p in reach {
+            assert!(SMPL_JOINT_NAMES.contains(&p["name"].as_str().unwrap()));
+            let cm = p["reach_cm"].as_f64().unwrap();
+            // Inside the meshing box (posed joints + 0.25 m).
+            assert!(cm > 0.5 && cm < 250.0, "{name}: {p}");
+            assert!(p["excess_cm"].as_f64().unwrap() <= cm + 1e-3);
+            // Growth over the rest pose: for the parts the rest mesh has.
+            let in_rest = frames[0]["part_reach"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|q| q["part"] == p["part"]);
+            assert_eq!(
+                p["growth_over_rest_cm"].is_null(),
+                *name == "rest" || !in_rest,
+                "{name}: {p}"
+            );
+        }
+        let worst = f["worst_reach"]["reach_cm"].as_f64().unwrap();
+        let max = reach
+            .iter()
+            .map(|p| p["reach_cm"].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        assert_eq!(worst, max);
+    }
+    let all_one = frames.iter().all(|f| f["shells"] == 1);
+    assert_eq!(r["one_shell_everywhere"], all_one);
+    let max_shells = frames.iter().map(|f| f["shells"].as_u64().unwrap()).max();
+    assert_eq!(r["max_shells"].as_u64(), max_shells);
+
+    // The rest pose's shells, counted on the mesh `unif mesh` writes.
+    let ply = dir.join("rest.ply");
+    ok(&[
+        "mesh",
+        s(&model),
+        "--out",
+        s(&ply),
+        "--resolution",
+        "32",
+        "--field",
+        "cpu",
+    ]);
+    let mesh = unif_data::ply::read_ply(&ply).unwrap();
+    // `--out-dir` wrote each frame's mesh (and a picture where there is an adapter).
+    let written = unif_data::ply::read_ply(&frames_dir.join("rest.ply")).unwrap();
+    assert_eq!(written.positions, mesh.positions);
+    for stem in ["walk_025", "squat_050", "arms_overhead_extreme_050"] {
+        assert!(frames_dir.join(format!("{stem}.ply")).is_file(), "{stem}");
+        if unif_gpu::GpuContext::new().is_ok() {
+            let img = image::open(frames_dir.join(format!("{stem}.png")))
+                .unwrap()
+                .to_rgba8();
+            assert_eq!(img.dimensions(), (64, 64));
+        }
+    }
+    let shells = unif_mesh::topology::shells(&mesh, unif_mesh::topology::WELD_TOLERANCE_M).unwrap();
+    assert_eq!(
+        frames[0]["shells"].as_u64(),
+        Some(shells.shells.len() as u64)
+    );
+    assert_eq!(
+        frames[0]["triangles"].as_u64(),
+        Some(mesh.triangles.len() as u64)
     );
 }

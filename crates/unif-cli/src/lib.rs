@@ -6,7 +6,10 @@
 //! - [`source`]: poses from a sequence manifest, a unif pose file, an npz
 //!   or a BVH file (formats in unif-data; see `docs/pose-format.md`).
 //! - [`output`]: output paths checked before any heavy work.
+//! - [`check`]: `unif check` — shells, cavities and part reach of a model
+//!   meshed in the rest pose and frames of walk, squat and arms overhead.
 
+pub mod check;
 pub mod output;
 pub mod source;
 

@@ -1,6 +1,7 @@
 //! `unif`: mesh a trained model in one pose (`unif mesh`), along a motion
-//! (`unif animate`), export it as a rigged GLB (`unif export-rig`) or print
-//! the posed joints of a frame (`unif joints`). Poses come from a sequence
+//! (`unif animate`), export it as a rigged GLB (`unif export-rig`), print
+//! the posed joints of a frame (`unif joints`) or check its shells in a few
+//! poses (`unif check`). Poses come from a sequence
 //! manifest, a unif pose file, CAPE/AMASS npz or BVH (see
 //! `docs/pose-format.md`).
 
@@ -16,7 +17,7 @@ use unif_cli::{
 };
 use unif_core::{Pose, UnifModel};
 use unif_gpu::GpuContext;
-use unif_gpu::render::{Camera, RenderConfig, Renderer, write_gif, write_png};
+use unif_gpu::render::{Camera, Look, RenderConfig, Renderer, write_gif, write_png};
 use unif_mesh::extract::{MAX_RESOLUTION, MeshConfig};
 use unif_mesh::gltf::RigMotion;
 use unif_mesh::rig::{Rig, floor_offset};
@@ -44,6 +45,10 @@ enum Command {
     /// Print the posed joints of one frame as JSON (to check a skeleton
     /// convention).
     Joints(JointsArgs),
+    /// Mesh the model in the rest pose and in walk, squat and arms-overhead
+    /// frames and measure each mesh: connected shells, closed internal
+    /// cavities, how far each part reaches from its bone.
+    Check(CheckArgs),
 }
 
 #[derive(Args)]
@@ -83,7 +88,25 @@ struct PictureArgs {
     /// Camera elevation, degrees.
     #[arg(long, default_value_t = 10.0, allow_negative_numbers = true)]
     elevation: f32,
+    /// Colours of the picture: parts (the part palette; the default of
+    /// mesh and animate) or clay (one uniform grey, shaded: the shape
+    /// alone; the default of check).
+    #[arg(long, value_enum)]
+    look: Option<LookArg>,
 }
+
+/// `--look`: how pictures colour the mesh.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum LookArg {
+    /// The part palette.
+    Parts,
+    /// Uniform grey, shaded.
+    Clay,
+}
+
+/// Free margin around the framed box at every side, as a fraction of the
+/// picture's width.
+const PICTURE_MARGIN: f32 = 0.04;
 
 /// Where the written files put the origin.
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -193,6 +216,28 @@ struct RigArgs {
     /// Origin of the rig (default: floor).
     #[arg(long, value_enum)]
     origin: Option<Origin>,
+}
+
+#[derive(Args)]
+struct CheckArgs {
+    /// The `.unif` model file.
+    model: PathBuf,
+    /// Finest grid cells along the body box's longest axis (32·2ᵏ, at most 1024).
+    #[arg(long, default_value_t = 128)]
+    resolution: u32,
+    /// Which evaluator meshes (as for `unif mesh`).
+    #[arg(long, default_value = "auto")]
+    field: FieldChoice,
+    /// Also write the full report as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Also write each frame's mesh here (`rest.ply`, `walk_025.ply`, …,
+    /// the model's frame) and, where a GPU adapter is found, a clay
+    /// picture of it (`rest.png`, …); created if missing.
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+    #[command(flatten)]
+    picture: PictureArgs,
 }
 
 #[derive(Args)]
@@ -350,8 +395,31 @@ fn picture_config(p: &PictureArgs) -> RenderConfig {
     RenderConfig {
         width: p.size,
         height: p.size,
+        look: match p.look {
+            Some(LookArg::Parts) | None => Look::Parts,
+            Some(LookArg::Clay) => Look::Clay,
+        },
         ..RenderConfig::default()
     }
+}
+
+/// One camera for every mesh: the box of all of them (a whole motion)
+/// fills the square picture, seen from the flags' direction.
+fn picture_camera(meshes: &[Mesh], p: &PictureArgs) -> Result<Camera> {
+    let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
+    for (l, h) in meshes.iter().filter_map(|m| m.bounds()) {
+        lo = lo.min(l);
+        hi = hi.max(h);
+    }
+    ensure!(lo.cmple(hi).all(), "nothing to picture (empty meshes)");
+    Ok(Camera::fitting(
+        lo,
+        hi,
+        p.azimuth,
+        p.elevation,
+        1.0,
+        PICTURE_MARGIN,
+    ))
 }
 
 fn run_mesh(a: MeshArgs) -> Result<()> {
@@ -381,12 +449,8 @@ fn run_mesh(a: MeshArgs) -> Result<()> {
     eprintln!("wrote {}", a.out.display());
     if let Some(png) = &a.png {
         let r = renderer(&m)?;
-        let (lo, hi) = mesh.bounds().context("empty mesh")?;
-        let img = r.render(
-            &mesh,
-            &Camera::framing(lo, hi, a.picture.azimuth, a.picture.elevation),
-            &picture_config(&a.picture),
-        )?;
+        let camera = picture_camera(std::slice::from_ref(&mesh), &a.picture)?;
+        let img = r.render(&mesh, &camera, &picture_config(&a.picture))?;
         write_png(&img, png)?;
         eprintln!("wrote {}", png.display());
     }
@@ -444,13 +508,9 @@ fn run_animate(a: AnimateArgs) -> Result<()> {
     }
     if let Some(gif) = &a.gif {
         let r = renderer(&m)?;
-        // One camera for every frame: the box of all frames.
-        let (mut lo, mut hi) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
-        for (l, h) in meshes.iter().filter_map(|m| m.bounds()) {
-            lo = lo.min(l);
-            hi = hi.max(h);
-        }
-        let camera = Camera::framing(lo, hi, a.picture.azimuth, a.picture.elevation);
+        // One camera for every frame: the box of all frames, so that no
+        // frame is cut off and the avatar does not jump.
+        let camera = picture_camera(&meshes, &a.picture)?;
         let cfg = picture_config(&a.picture);
         let frames = meshes
             .iter()
@@ -616,6 +676,83 @@ fn run_joints(a: JointsArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_check(a: CheckArgs) -> Result<()> {
+    let cfg = check_model_args(&ModelArgs {
+        model: a.model.clone(),
+        resolution: a.resolution,
+        field: a.field,
+    })?;
+    if let Some(json) = &a.json {
+        check_output_file(json, "--json", &["json"])?;
+    }
+    check_picture_args(&a.picture)?;
+    if let Some(dir) = &a.out_dir {
+        prepare_output_folder(dir, "--out-dir")?;
+    }
+    let model = load_model(&a.model)?;
+    let mut m = mesher(&model, cfg, a.field)?;
+    let pictures = match &a.out_dir {
+        Some(_) => match renderer(&m) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                eprintln!(
+                    "no pictures: {}",
+                    unif_core::report::error_report(e.as_ref())
+                );
+                None
+            }
+        },
+        None => None,
+    };
+    let mut picture = a.picture;
+    // Clay by default here: the shape is what is checked.
+    picture.look = picture.look.or(Some(LookArg::Clay));
+    let t = Instant::now();
+    let report = unif_cli::check::check_model(&model, &mut m, |frame, c, mesh| -> Result<()> {
+        println!("{}", c.summary());
+        if let Some(dir) = &a.out_dir {
+            let stem = frame.file_stem();
+            unif_data::export::write_mesh(mesh, &dir.join(format!("{stem}.ply")))?;
+            if let Some(r) = &pictures {
+                let camera = picture_camera(std::slice::from_ref(mesh), &picture)?;
+                let img = r.render(mesh, &camera, &picture_config(&picture))?;
+                write_png(&img, &dir.join(format!("{stem}.png")))?;
+            }
+        }
+        Ok(())
+    })
+    .with_context(|| format!("checking {}", a.model.display()))?;
+    println!(
+        "{}: {} frames in {:.1} s at {}³: one shell in every frame: {}; no cavities: {}; at most {} shells ({} pieces), {:.1} cm³ of cavities, part reach {:.1} cm, excess {:.1} cm",
+        a.model.display(),
+        report.frames.len(),
+        t.elapsed().as_secs_f64(),
+        report.resolution,
+        yes_no(report.one_shell_everywhere),
+        yes_no(report.no_cavities_anywhere),
+        report.max_shells,
+        report.max_outer_shells,
+        report.max_cavity_volume_cm3,
+        report.max_reach_cm,
+        report.max_excess_cm
+    );
+    if let Some(json) = &a.json {
+        let doc = serde_json::json!({
+            "model": a.model.display().to_string(),
+            "units": "cm, cm², cm³; positions (*_m) in metres, world frame (y up)",
+            "report": report,
+        });
+        let text = serde_json::to_string_pretty(&doc)? + "\n";
+        std::fs::write(json, text).with_context(|| format!("writing {}", json.display()))?;
+        eprintln!("wrote {}", json.display());
+    }
+    Ok(())
+}
+
+fn yes_no(b: bool) -> &'static str {
+    if b { "yes" } else { "no" }
+}
+
 // Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
 #[allow(unsafe_code)]
 fn main() -> ExitCode {
@@ -628,6 +765,7 @@ fn main() -> ExitCode {
         Command::Animate(a) => run_animate(a),
         Command::ExportRig(a) => run_export_rig(a),
         Command::Joints(a) => run_joints(a),
+        Command::Check(a) => run_check(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -287,6 +287,51 @@ pub fn part_centre(skeleton: &Skeleton, posed: &PosedSkeleton, joint: usize) -> 
     sum / (children.len() + 1) as f32
 }
 
+/// Posed bone segments with their part, `(start, end, part)` in world
+/// coordinates (metres). A part's bone is the set of segments from its
+/// joint to each child joint (to [`far_end`] for a leaf); segments of
+/// joints without a part (SMPL's hands and feet) belong to the nearest
+/// ancestor that has one.
+pub fn part_segments(
+    skeleton: &Skeleton,
+    table: &PartTable,
+    pose: &crate::Pose,
+) -> Result<Vec<(Vec3, Vec3, usize)>, SkeletonError> {
+    let posed = skeleton.forward_kinematics(pose)?;
+    let owner = |mut j: usize| -> Option<usize> {
+        loop {
+            if let Some(p) = table.joint_part.get(j).copied().flatten() {
+                return Some(p);
+            }
+            j = skeleton.parent(j)?;
+        }
+    };
+    let mut out = Vec::new();
+    for j in 0..skeleton.len() {
+        let Some(part) = owner(j) else { continue };
+        let children = skeleton.children(j);
+        if children.is_empty() && skeleton.parent(j).is_some() {
+            out.push((posed.joints[j], far_end(skeleton, &posed, j), part));
+        }
+        for c in children {
+            out.push((posed.joints[j], posed.joints[c], part));
+        }
+    }
+    Ok(out)
+}
+
+/// Distance (metres) from `p` to the segment `a..b` (to `a` when the
+/// segment has no length).
+pub fn segment_distance(p: Vec3, a: Vec3, b: Vec3) -> f32 {
+    let ab = b - a;
+    let t = if ab.length_squared() > 0.0 {
+        ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    p.distance(a + ab * t)
+}
+
 /// A rigid frame, world from part: `x_world = rotation * x_part + translation`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PartFrame {

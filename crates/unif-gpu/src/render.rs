@@ -1,6 +1,7 @@
-//! Headless pictures of meshes with wgpu: shaded, part-coloured, a chosen
-//! camera, rendered at 2× and box-filtered (simple anti-aliasing); PNG and
-//! animated GIF output.
+//! Headless pictures of meshes with wgpu: shaded, part-coloured or clay
+//! grey ([`Look`]), a chosen camera ([`Camera::framing`] for turntables,
+//! [`Camera::fitting`] to fill the picture with a box), rendered at 2× and
+//! box-filtered (simple anti-aliasing); PNG and animated GIF output.
 
 use std::path::Path;
 
@@ -47,7 +48,61 @@ impl Camera {
         }
     }
 
-    fn view_proj(&self, aspect: f32) -> Mat4 {
+    /// A camera looking at the centre of the box `lo..hi` from azimuth
+    /// (degrees about +y, 0 = from +z) and elevation (degrees, clamped to
+    /// ±89°), as close as it can be with all eight corners of the box in a
+    /// picture of `aspect` (width / height) and `margin` (a fraction of
+    /// the picture's width, resp. height, 0..0.45) left free at every side. One such camera
+    /// for the union of a motion's boxes keeps every frame in the picture
+    /// without the avatar jumping.
+    pub fn fitting(
+        lo: Vec3,
+        hi: Vec3,
+        azimuth_deg: f32,
+        elevation_deg: f32,
+        aspect: f32,
+        margin: f32,
+    ) -> Self {
+        let fov_y_deg = 35.0f32;
+        let target = 0.5 * (lo + hi);
+        let (az, el) = (
+            azimuth_deg.to_radians(),
+            elevation_deg.clamp(-89.0, 89.0).to_radians(),
+        );
+        let dir = Vec3::new(az.sin() * el.cos(), el.sin(), az.cos() * el.cos());
+        let right = (-dir).cross(Vec3::Y).normalize();
+        let up = right.cross(-dir);
+        let keep = 1.0 - 2.0 * margin.clamp(0.0, 0.45);
+        let tan_y = (0.5 * fov_y_deg.to_radians()).tan() * keep;
+        let tan_x = tan_y * aspect.max(1e-3);
+        let radius = (0.5 * (hi - lo)).length().max(1e-3);
+        let mut distance = 0.0f32;
+        for i in 0..8 {
+            let corner = Vec3::new(
+                if i & 1 == 0 { lo.x } else { hi.x },
+                if i & 2 == 0 { lo.y } else { hi.y },
+                if i & 4 == 0 { lo.z } else { hi.z },
+            );
+            let q = corner - target;
+            // Depth of the corner in front of the eye is distance − q·dir.
+            let along = q.dot(dir);
+            distance = distance
+                .max(along + q.dot(right).abs() / tan_x)
+                .max(along + q.dot(up).abs() / tan_y)
+                // Keep the nearest corner well beyond the near plane.
+                .max(along / 0.9 + 0.1 * radius);
+        }
+        Self {
+            eye: target + dir * distance,
+            target,
+            up: Vec3::Y,
+            fov_y_deg,
+        }
+    }
+
+    /// The camera's view-projection matrix (clip from world) for a picture
+    /// of `aspect` (width / height).
+    pub fn view_proj(&self, aspect: f32) -> Mat4 {
         let distance = (self.eye - self.target).length();
         let near = (distance * 0.05).max(1e-3);
         let far = distance * 4.0 + 10.0;
@@ -55,6 +110,21 @@ impl Camera {
             * Mat4::look_at_rh(self.eye, self.target, self.up)
     }
 }
+
+/// How a mesh is coloured.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Look {
+    /// The part palette where the mesh has labels, else its own colours,
+    /// else white.
+    #[default]
+    Parts,
+    /// One uniform grey ([`CLAY_SRGB`]), shaded: the shape alone.
+    Clay,
+}
+
+/// The clay look's colour, sRGB.
+pub const CLAY_SRGB: [u8; 3] = [196, 196, 196];
 
 /// Picture settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -68,6 +138,9 @@ pub struct RenderConfig {
     pub background: [u8; 3],
     /// Direction towards the key light, world frame.
     pub light: Vec3,
+    /// Part colours or clay grey.
+    #[serde(default)]
+    pub look: Look,
 }
 
 impl Default for RenderConfig {
@@ -77,6 +150,7 @@ impl Default for RenderConfig {
             height: 512,
             background: [255, 255, 255],
             light: Vec3::new(0.4, 0.8, 0.6),
+            look: Look::Parts,
         }
     }
 }
@@ -198,11 +272,13 @@ impl Renderer {
         );
         let depth = texture(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT);
         let normals = mesh.vertex_normals();
-        // Part colours, else the mesh's own colours, else white.
-        let vertex_colour = |i: usize| match (&mesh.labels, &mesh.colors) {
-            (Some(l), _) => part_colour_linear(l[i]),
-            (None, Some(c)) => srgb8_to_linear(c[i]),
-            (None, None) => [1.0; 3],
+        // Part colours, else the mesh's own colours, else white; or clay.
+        let clay = srgb8_to_linear(CLAY_SRGB);
+        let vertex_colour = |i: usize| match (cfg.look, &mesh.labels, &mesh.colors) {
+            (Look::Clay, _, _) => clay,
+            (Look::Parts, Some(l), _) => part_colour_linear(l[i]),
+            (Look::Parts, None, Some(c)) => srgb8_to_linear(c[i]),
+            (Look::Parts, None, None) => [1.0; 3],
         };
         let vertices: Vec<Vertex> = (0..mesh.vertex_count())
             .map(|i| Vertex {
@@ -383,4 +459,58 @@ pub fn turntable(
             renderer.render(mesh, &Camera::framing(lo, hi, az, elevation_deg), cfg)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Normalised device coordinates of the box's corners seen by `cam`.
+    fn corners_ndc(cam: &Camera, lo: Vec3, hi: Vec3, aspect: f32) -> Vec<Vec3> {
+        let m = cam.view_proj(aspect);
+        (0..8)
+            .map(|i| {
+                let c = Vec3::new(
+                    if i & 1 == 0 { lo.x } else { hi.x },
+                    if i & 2 == 0 { lo.y } else { hi.y },
+                    if i & 4 == 0 { lo.z } else { hi.z },
+                );
+                m.project_point3(c)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn fitting_holds_every_corner_within_the_margin_and_touches_it() {
+        // A standing body, and a walk 3 m long: long flat boxes too.
+        let boxes = [
+            (Vec3::new(-0.4, -1.0, -0.2), Vec3::new(0.4, 0.8, 0.2)),
+            (Vec3::new(-1.9, -1.2, -0.3), Vec3::new(1.9, 0.6, 0.4)),
+        ];
+        for (lo, hi) in boxes {
+            for (az, el, aspect) in [(25.0, 10.0, 1.0), (0.0, 0.0, 0.75), (-120.0, 60.0, 1.6)] {
+                let margin = 0.05;
+                let cam = Camera::fitting(lo, hi, az, el, aspect, margin);
+                let ndc = corners_ndc(&cam, lo, hi, aspect);
+                let mut extent = 0.0f32;
+                for p in &ndc {
+                    assert!(p.z > 0.0 && p.z < 1.0, "corner outside depth range: {p}");
+                    assert!(
+                        p.x.abs() <= 1.0 - 2.0 * margin + 1e-4
+                            && p.y.abs() <= 1.0 - 2.0 * margin + 1e-4,
+                        "{az}/{el}/{aspect}: corner at {p}"
+                    );
+                    extent = extent.max(p.x.abs()).max(p.y.abs());
+                }
+                // As close as it can be: some corner is at the margin.
+                assert!(
+                    extent > 1.0 - 2.0 * margin - 0.02,
+                    "{az}/{el}: extent {extent}"
+                );
+            }
+        }
+        // Looking straight down stays defined (clamped to 89°).
+        let cam = Camera::fitting(boxes[0].0, boxes[0].1, 0.0, 90.0, 1.0, 0.05);
+        assert!(cam.view_proj(1.0).is_finite());
+    }
 }

@@ -15,6 +15,8 @@
 //!   triangles, optional normals, colours and part labels); [`sample`]:
 //!   seeded area-weighted samples on it; [`palette`]: part colours.
 //! - [`gltf`]: GLB flip-books and the skinned rig ([`rig`]).
+//! - [`topology`]: shell checks — connected shells after welding, closed
+//!   internal cavities, how far each part reaches from its posed bone.
 //!
 //! Units: metres, world frame (y up) unless a name says otherwise. No GPU,
 //! no IO beyond writing GLB files; unif-data reads and writes PLY/OBJ.
@@ -30,6 +32,7 @@ pub mod mesher;
 pub mod palette;
 pub mod rig;
 pub mod sample;
+pub mod topology;
 
 pub use cpu_field::{CpuField, CpuModel, ReferenceField};
 pub use error::MeshError;

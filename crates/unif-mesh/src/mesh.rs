@@ -257,6 +257,68 @@ pub mod test_meshes {
         m.labels = None;
         m
     }
+
+    /// A closed UV sphere (metres) around `centre`: `rings` latitude bands
+    /// (≥ 2) of `segments` quads (≥ 3), the poles shared, every vertex at
+    /// distance `radius`; triangles counter-clockwise seen from outside
+    /// (outward normals, positive volume). No labels.
+    pub fn uv_sphere(centre: Vec3, radius: f32, rings: u32, segments: u32) -> Mesh {
+        capsule(centre, Vec3::Z, 0.0, radius, rings, segments)
+    }
+
+    /// A closed capsule (metres): the points within `radius` of the segment
+    /// from `start` to `start + axis·length` (`axis` is normalised), as a
+    /// UV sphere whose upper half is moved `length` along the axis (so
+    /// `rings` is made even). Every vertex lies at distance `radius` from
+    /// the segment; outward triangles. No labels.
+    pub fn capsule(
+        start: Vec3,
+        axis: Vec3,
+        length: f32,
+        radius: f32,
+        rings: u32,
+        segments: u32,
+    ) -> Mesh {
+        let rings = rings.max(2).next_multiple_of(2);
+        let segments = segments.max(3);
+        let rot = glam::Quat::from_rotation_arc(Vec3::Z, axis.normalize_or(Vec3::Z));
+        let place = |p: Vec3| start + rot * p;
+        // Vertex 0: the south pole (−z), then rings 1..rings-1, then the north pole.
+        let mut positions = vec![place(Vec3::new(0.0, 0.0, -radius))];
+        for i in 1..rings {
+            let theta = std::f32::consts::PI * i as f32 / rings as f32;
+            // z from −r (south) to +r (north).
+            let z = -radius * theta.cos();
+            let shift = if 2 * i > rings { length } else { 0.0 };
+            let rho = radius * theta.sin();
+            for j in 0..segments {
+                let phi = std::f32::consts::TAU * j as f32 / segments as f32;
+                positions.push(place(Vec3::new(
+                    rho * phi.cos(),
+                    rho * phi.sin(),
+                    z + shift,
+                )));
+            }
+        }
+        let north = positions.len() as u32;
+        positions.push(place(Vec3::new(0.0, 0.0, radius + length)));
+        let ring = |i: u32, j: u32| 1 + (i - 1) * segments + j % segments;
+        let mut triangles = Vec::new();
+        for j in 0..segments {
+            // Seen from outside (−z) the south cap runs clockwise in φ.
+            triangles.push([0, ring(1, j + 1), ring(1, j)]);
+            triangles.push([north, ring(rings - 1, j), ring(rings - 1, j + 1)]);
+        }
+        for i in 1..rings - 1 {
+            for j in 0..segments {
+                let (a, b) = (ring(i, j), ring(i, j + 1));
+                let (c, d) = (ring(i + 1, j), ring(i + 1, j + 1));
+                triangles.push([a, b, d]);
+                triangles.push([a, d, c]);
+            }
+        }
+        Mesh::new(positions, triangles)
+    }
 }
 
 #[cfg(test)]

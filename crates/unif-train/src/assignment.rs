@@ -7,47 +7,8 @@
 //! the nearest ancestor that has one. World frame, metres.
 
 use glam::Vec3;
-use unif_core::parts::far_end;
-use unif_core::{PartTable, Pose, Skeleton};
-
-/// Posed bone segments with their part: `(start, end, part)`.
-pub fn part_segments(
-    skeleton: &Skeleton,
-    table: &PartTable,
-    pose: &Pose,
-) -> Result<Vec<(Vec3, Vec3, usize)>, unif_core::skeleton::SkeletonError> {
-    let posed = skeleton.forward_kinematics(pose)?;
-    let owner = |mut j: usize| -> Option<usize> {
-        loop {
-            if let Some(p) = table.joint_part[j] {
-                return Some(p);
-            }
-            j = skeleton.parent(j)?;
-        }
-    };
-    let mut out = Vec::new();
-    for j in 0..skeleton.len() {
-        let Some(part) = owner(j) else { continue };
-        let children = skeleton.children(j);
-        if children.is_empty() {
-            out.push((posed.joints[j], far_end(skeleton, &posed, j), part));
-        }
-        for c in children {
-            out.push((posed.joints[j], posed.joints[c], part));
-        }
-    }
-    Ok(out)
-}
-
-fn segment_distance(p: Vec3, a: Vec3, b: Vec3) -> f32 {
-    let ab = b - a;
-    let t = if ab.length_squared() > 0.0 {
-        ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    p.distance(a + ab * t)
-}
+pub use unif_core::parts::part_segments;
+use unif_core::parts::segment_distance;
 
 /// The part of the nearest bone segment of each point.
 pub fn nearest_bone_parts(segments: &[(Vec3, Vec3, usize)], points: &[Vec3]) -> Vec<usize> {
@@ -67,6 +28,7 @@ pub fn nearest_bone_parts(segments: &[(Vec3, Vec3, usize)], points: &[Vec3]) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use unif_core::{PartTable, Pose, Skeleton};
 
     #[test]
     fn points_on_a_bone_belong_to_its_part() {
