@@ -987,7 +987,11 @@ fn check_reports_shells_cavities_and_reach() {
             f["cavity_list"].as_array().unwrap().len() as u64,
             cavities.min(8)
         );
-        assert!(f["cavity_volume_cm3"].as_f64().unwrap() >= 0.0);
+        // Sums over nothing are +0 (an empty f64 sum is −0).
+        for key in ["cavity_volume_cm3", "detached_area_cm2"] {
+            let v = f[key].as_f64().unwrap();
+            assert!(v >= 0.0 && v.is_sign_positive(), "{name}: {key} {v}");
+        }
         let reach = f["part_reach"].as_array().unwrap();
         assert!(reach.len() >= 15, "{name}: {} parts", reach.len());
         for p in reach {

@@ -426,9 +426,16 @@ pub fn check_mesh(
             .take(8)
             .map(|x| shell_report(x))
             .collect(),
-        detached_area_cm2: outer.iter().skip(1).map(|x| x.area_m2 * 1e4).sum(),
+        detached_area_cm2: outer
+            .iter()
+            .skip(1)
+            .map(|x| x.area_m2 * 1e4)
+            .fold(0.0, |a, x| a + x),
         cavities: cav.len(),
-        cavity_volume_cm3: cav.iter().map(|c| c.volume_m3 * 1e6).sum(),
+        cavity_volume_cm3: cav
+            .iter()
+            .map(|c| c.volume_m3 * 1e6)
+            .fold(0.0, |a, x| a + x),
         cavity_list: cavity_list.into_iter().take(8).collect(),
         unboned_vertices: reach.unboned_vertices,
         worst_reach: worst(&|r| r.reach_cm),
