@@ -222,7 +222,9 @@ struct RigArgs {
 struct CheckArgs {
     /// The `.unif` model file.
     model: PathBuf,
-    /// Finest grid cells along the body box's longest axis (32·2ᵏ, at most 1024).
+    /// Finest grid cells along the body box's longest axis (32·2ᵏ, at
+    /// most 1024). Gaps and pockets narrower than a cell (~2 cm at 128)
+    /// can hide: 256 finds the shipped avatar's detached hand, 128 does not.
     #[arg(long, default_value_t = 128)]
     resolution: u32,
     /// Which evaluator meshes (as for `unif mesh`).
