@@ -177,6 +177,15 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], tolerance: f32) -> f3
     }
 }
 
+/// [`assert_close`] on two point lists (e.g. mesh vertices, metres),
+/// compared coordinate by coordinate (x, y, z of each point in turn): the
+/// point counts must match; returns the worst coordinate difference.
+#[track_caller]
+pub fn assert_points_close(what: &str, got: &[Vec3], want: &[Vec3], tolerance: f32) -> f32 {
+    let flat = |p: &[Vec3]| -> Vec<f32> { p.iter().flat_map(|v| v.to_array()).collect() };
+    assert_close(what, &flat(got), &flat(want), tolerance)
+}
+
 /// Whether this run is CI (`CI=true` or `CI=1`), where every test must run.
 pub fn in_ci() -> bool {
     std::env::var("CI").is_ok_and(|v| v == "true" || v == "1")
@@ -226,5 +235,9 @@ mod tests {
         );
         assert!(std::panic::catch_unwind(|| assert_close("x", &[1.0], &[1.0, 2.0], 1.0)).is_err());
         assert_eq!(assert_close("x", &[1.0], &[1.25], 0.5), 0.25);
+        let (a, b) = (Vec3::new(1.0, 2.0, 3.0), Vec3::new(1.0, 2.5, 3.0));
+        assert_eq!(assert_points_close("p", &[a, a], &[a, b], 1.0), 0.5);
+        assert!(std::panic::catch_unwind(|| assert_points_close("p", &[a], &[a, b], 1.0)).is_err());
+        assert!(std::panic::catch_unwind(|| assert_points_close("p", &[a], &[b], 0.1)).is_err());
     }
 }

@@ -670,9 +670,12 @@ mod tests {
         );
         assert_eq!(a.triangles, f.triangles);
         assert_eq!(a.labels, f.labels);
-        let flat =
-            |m: &Mesh| -> Vec<f32> { m.positions.iter().flat_map(|p| p.to_array()).collect() };
-        unif_core::fixtures::assert_close("pruned vs full vertices", &flat(&a), &flat(&f), 1e-6);
+        unif_core::fixtures::assert_points_close(
+            "pruned vs full vertices",
+            &a.positions,
+            &f.positions,
+            1e-6,
+        );
         assert_eq!(a.boundary_edge_count(), 0);
         for (p, &l) in a.positions.iter().zip(a.labels.as_ref().unwrap()) {
             let nearest = (0..centres.len())
