@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use unif_core::UnifModel;
 use unif_data::Sequence;
 use unif_mesh::sample::{SurfaceSamples, resample_cloud, sample_mesh};
-use unif_mesh::{Aabb, FieldChoice, Mesh, MeshConfig, Mesher};
+use unif_mesh::{Aabb, CpuModel, FieldChoice, Mesh, MeshConfig, Mesher};
 
 use crate::EvalError;
 
@@ -319,14 +319,15 @@ pub fn open_mesher<'m>(
 }
 
 /// Inside flags of the posed model at `points` (F < 0, every part
-/// evaluated, unif-gpu's CPU field).
+/// evaluated, unif-mesh's CPU field); `packed` is the model `posed` was
+/// posed from, packed once (per split, [`evaluate_split`]).
 pub fn model_occupancy(
+    packed: &CpuModel,
     posed: &unif_core::PosedModel<'_>,
     points: &[Vec3],
 ) -> Result<Vec<bool>, EvalError> {
     use unif_mesh::UnionField;
     let mask = unif_mesh::all_parts(posed.model.part_count());
-    let packed = unif_mesh::CpuModel::new(posed.model);
     let values = packed
         .field(posed)
         .evaluate(points, &vec![mask; points.len()])?;
@@ -387,9 +388,11 @@ fn scan_samples_from(
     }
 }
 
-/// Evaluates `model` on frame `i` of `seq`.
+/// Evaluates `model` on frame `i` of `seq`; `packed` is `model` packed for
+/// the CPU field (the IoU's inside test).
 pub fn evaluate_frame(
     model: &UnifModel,
+    packed: &CpuModel,
     seq: &Sequence,
     i: usize,
     cfg: &EvalConfig,
@@ -443,7 +446,7 @@ pub fn evaluate_frame(
             } else {
                 let pts: Vec<Vec3> = box_points(bounds.min, bounds.max, cfg.iou_points, seed ^ 3);
                 let inside_gt = mesh_occupancy(&gt, &pts);
-                let inside_model = model_occupancy(&posed, &pts)?;
+                let inside_model = model_occupancy(packed, &posed, &pts)?;
                 Some(iou(&inside_gt, &inside_model))
             };
             (iou_value, Some(nc), Some(gt_metrics))
@@ -518,8 +521,10 @@ pub fn evaluate_split(
     mut on_frame: impl FnMut(&FrameReport),
 ) -> Result<SplitReport, EvalError> {
     let mut out = Vec::with_capacity(frames.len());
+    // Packed once for every frame's IoU (the mesher's field may be the GPU).
+    let packed = CpuModel::new(model);
     for &i in frames {
-        let r = evaluate_frame(model, seq, i, cfg, mesher)?;
+        let r = evaluate_frame(model, &packed, seq, i, cfg, mesher)?;
         on_frame(&r);
         out.push(r);
     }
@@ -592,6 +597,41 @@ mod tests {
     use super::*;
     use glam::Vec3;
     use unif_mesh::{AnalyticField, extract_mesh};
+
+    /// One packed model serves every pose's IoU: its inside flags are the
+    /// sign of unif-core's reference field (away from the zero level) in
+    /// each pose, and a split's frames see both sides.
+    #[test]
+    fn one_packed_model_gives_each_poses_occupancy() {
+        use unif_core::fixtures::{points_near_joints, pose};
+        use unif_core::init::{InitConfig, init_model};
+        let s = unif_core::Skeleton::smpl_mean();
+        let t = unif_core::PartTable::smpl(&s).unwrap();
+        let model = init_model(
+            s,
+            t,
+            &InitConfig {
+                radius: 0.07,
+                ..Default::default()
+            },
+        );
+        let packed = CpuModel::new(&model);
+        for seed in [1, 2] {
+            let p = pose(seed, 0.4);
+            let posed = model.pose(&p).unwrap();
+            let pts = points_near_joints(&model, &p, 400, seed, 0.08);
+            let inside = model_occupancy(&packed, &posed, &pts).unwrap();
+            let mut sides = [0usize; 2];
+            for (x, &got) in pts.iter().zip(&inside) {
+                let f = posed.evaluate(*x).sdf;
+                if f.abs() > 1e-3 {
+                    assert_eq!(got, f < 0.0, "pose {seed}, point {x}: F = {f}");
+                    sides[usize::from(got)] += 1;
+                }
+            }
+            assert!(sides[0] > 20 && sides[1] > 20, "{sides:?}");
+        }
+    }
 
     /// A sphere meshed in a box that holds it is closed; in a box that cuts
     /// it, its open edges count what was cut off, and eval warns.
