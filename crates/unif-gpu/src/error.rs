@@ -32,6 +32,16 @@ pub enum GpuError {
     /// The model exceeds a limit of the shader (width, groups, parts, offsets; names it).
     #[error("model does not fit the shader: {0}")]
     Model(String),
+    /// Points and part masks of different lengths were given to the
+    /// pipeline (becomes [`unif_mesh::MeshError::Lengths`] through a
+    /// `UnionField`).
+    #[error("{points} points but {masks} part masks")]
+    Lengths {
+        /// Points given.
+        points: usize,
+        /// Masks given.
+        masks: usize,
+    },
     /// The pose does not fit the model.
     #[error("pose: {0}")]
     Pose(#[from] unif_core::model::ModelError),
@@ -68,7 +78,37 @@ impl GpuError {
 }
 
 impl From<GpuError> for unif_mesh::MeshError {
+    /// The caller's mistake stays typed ([`GpuError::Lengths`] →
+    /// `MeshError::Lengths`); the rest is the backend's failure.
     fn from(e: GpuError) -> Self {
-        unif_mesh::MeshError::field("the WGSL field failed", e)
+        match e {
+            GpuError::Lengths { points, masks } => unif_mesh::MeshError::Lengths { points, masks },
+            e => unif_mesh::MeshError::field("the WGSL field failed", e),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mismatched_lengths_stay_typed_as_a_mesh_error() {
+        let e = unif_mesh::MeshError::from(GpuError::Lengths {
+            points: 3,
+            masks: 2,
+        });
+        assert!(
+            matches!(
+                e,
+                unif_mesh::MeshError::Lengths {
+                    points: 3,
+                    masks: 2
+                }
+            ),
+            "{e:?}"
+        );
+        let e = unif_mesh::MeshError::from(GpuError::Config("x".into()));
+        assert!(matches!(e, unif_mesh::MeshError::Field { .. }), "{e:?}");
     }
 }

@@ -14,7 +14,8 @@ use crate::layout::{
     NO_POINT, OUT_TILE, TILE_VEC4, WORKGROUP_SIZE, part_poses,
 };
 use unif_mesh::{
-    CpuModelField, FieldChoice, FieldValues, MeshError, ModelField, SKIPPED, UnionField, all_parts,
+    CpuModelField, FieldChoice, FieldPath, FieldValues, MeshError, ModelField, SKIPPED, UnionField,
+    all_parts,
 };
 
 /// Most points per dispatch (bounded by the part-value buffer size).
@@ -486,11 +487,10 @@ impl SdfPipeline {
             return Err(GpuError::Model("set_pose was not called".into()));
         }
         if points.len() != masks.len() {
-            return Err(GpuError::Model(format!(
-                "{} points but {} masks",
-                points.len(),
-                masks.len()
-            )));
+            return Err(GpuError::Lengths {
+                points: points.len(),
+                masks: masks.len(),
+            });
         }
         let full = all_parts(self.parts);
         if let Some(i) = masks.iter().position(|&m| m & full == 0) {
@@ -532,8 +532,9 @@ impl UnionField for GpuField<'_> {
     fn union_k(&self) -> f32 {
         self.pipeline.params.union_k
     }
+    /// The pipeline checks the lengths ([`GpuError::Lengths`] arrives as
+    /// `MeshError::Lengths`).
     fn evaluate(&mut self, points: &[Vec3], masks: &[u32]) -> Result<FieldValues, MeshError> {
-        unif_mesh::field::check_lengths(points, masks)?;
         Ok(self.pipeline.evaluate(points, masks)?)
     }
 }
@@ -584,14 +585,14 @@ pub fn open_field<'m>(
     choice: FieldChoice,
 ) -> Result<(Box<dyn ModelField + 'm>, Option<GpuContext>), MeshError> {
     let cpu = || -> Box<dyn ModelField + 'm> { Box::new(CpuModelField::new(model)) };
-    // `Cpu` never opens an adapter; everything else is `wants_gpu`'s policy.
+    // `Cpu` never opens an adapter; everything else is `resolve`'s policy.
     if choice == FieldChoice::Cpu {
         return Ok((cpu(), None));
     }
     let ctx = match GpuContext::new() {
         Ok(ctx) => ctx,
         Err(e) => {
-            return match choice.wants_gpu(None) {
+            return match choice.resolve(None) {
                 Ok(_) => Ok((cpu(), None)),
                 Err(choice) => Err(MeshError::Unavailable {
                     choice,
@@ -602,7 +603,7 @@ pub fn open_field<'m>(
     };
     let hardware = ctx.info.device_type != wgpu::DeviceType::Cpu;
     // With an adapter open the policy never refuses.
-    if choice.wants_gpu(Some(hardware)) != Ok(true) {
+    if choice.resolve(Some(hardware)) != Ok(FieldPath::Gpu) {
         return Ok((cpu(), None));
     }
     match GpuModelField::new(&ctx, model) {
