@@ -12,9 +12,9 @@ use glam::Vec3;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton, UnifModel};
-use unif_gpu::{Camera, GpuContext, GpuField, RenderConfig, Renderer, SdfPipeline};
+use unif_gpu::{Camera, GpuContext, GpuError, GpuField, RenderConfig, Renderer, SdfPipeline};
 use unif_mesh::field::{all_parts, masked_soft_union};
-use unif_mesh::{Aabb, CpuModel, MeshConfig, extract_mesh};
+use unif_mesh::{Aabb, CpuModel, MeshConfig, UnionField, extract_mesh};
 
 /// One device for all tests, created on first use; `None` without adapter.
 fn gpu() -> Option<&'static Mutex<GpuContext>> {
@@ -179,11 +179,25 @@ fn bad_inputs_are_errors() {
         pipeline.evaluate(&[Vec3::ZERO], &[1]).is_err(),
         "no pose yet"
     );
-    pipeline
-        .set_pose(&model.pose(&Pose::rest(24)).unwrap())
-        .unwrap();
-    assert!(pipeline.evaluate(&[Vec3::ZERO], &[]).is_err());
+    let posed = model.pose(&Pose::rest(24)).unwrap();
+    pipeline.set_pose(&posed).unwrap();
+    assert!(matches!(
+        pipeline.evaluate(&[Vec3::ZERO], &[]),
+        Err(GpuError::Lengths {
+            points: 1,
+            masks: 0
+        })
+    ));
     assert!(pipeline.evaluate(&[Vec3::ZERO], &[0]).is_err());
+    // Through the `UnionField` the same check gives the mesh layer's type.
+    let mut field = GpuField::new(&mut pipeline, &posed).unwrap();
+    assert!(matches!(
+        UnionField::evaluate(&mut field, &[Vec3::ZERO; 2], &[1]),
+        Err(unif_mesh::MeshError::Lengths {
+            points: 2,
+            masks: 1
+        })
+    ));
     let mut wide = random_model(4, 16, 100.0);
     wide.sdf = unif_core::mlp::GroupedMlp::zeros(unif_core::mlp::MlpArchitecture::igr(7, 200), 20);
     assert!(SdfPipeline::new(&ctx, &wide).is_err());
@@ -223,13 +237,10 @@ fn pruning_changes_nothing_and_saves_work() {
     );
     assert_eq!(pruned.triangles, full.triangles);
     assert_eq!(pruned.labels, full.labels);
-    let flat = |m: &unif_mesh::Mesh| -> Vec<f32> {
-        m.positions.iter().flat_map(|p| p.to_array()).collect()
-    };
-    unif_core::fixtures::assert_close(
+    unif_core::fixtures::assert_points_close(
         "pruned vs full vertices",
-        &flat(&pruned),
-        &flat(&full),
+        &pruned.positions,
+        &full.positions,
         1e-5,
     );
     // The surface is closed and lies on the reference zero level: linear
@@ -280,10 +291,12 @@ fn gpu_and_cpu_fields_give_the_same_mesh() {
     assert!(!g.triangles.is_empty());
     assert_eq!(g.triangles.len(), c.triangles.len());
     assert_eq!(g.labels, c.labels);
-    let flat = |m: &unif_mesh::Mesh| -> Vec<f32> {
-        m.positions.iter().flat_map(|p| p.to_array()).collect()
-    };
-    unif_core::fixtures::assert_close("GPU vs CPU vertices", &flat(&g), &flat(&c), 1e-4);
+    unif_core::fixtures::assert_points_close(
+        "GPU vs CPU vertices",
+        &g.positions,
+        &c.positions,
+        1e-4,
+    );
 }
 
 #[test]

@@ -141,17 +141,52 @@ impl FieldChoice {
         }
     }
 
-    /// Whether a GPU adapter should be used, given whether one opened and
-    /// whether it is hardware: the policy above as a pure function.
-    /// `Err` for an explicit `Gpu` without an adapter.
-    pub fn wants_gpu(self, adapter: Option<bool>) -> Result<bool, &'static str> {
+    /// The field this choice resolves to, given whether an adapter opened
+    /// and whether it is hardware (`adapter`: `Some(hardware)`): the policy
+    /// above as a pure function. `Err` (the choice's name) for an explicit
+    /// `Gpu` without an adapter.
+    pub fn resolve(self, adapter: Option<bool>) -> Result<FieldPath, &'static str> {
         match (self, adapter) {
-            (FieldChoice::Cpu, _) => Ok(false),
-            (FieldChoice::Gpu, Some(_)) => Ok(true),
+            (FieldChoice::Cpu, _) => Ok(FieldPath::Cpu),
+            (FieldChoice::Gpu, Some(_)) => Ok(FieldPath::Gpu),
             (FieldChoice::Gpu, None) => Err("gpu"),
-            (FieldChoice::Auto, Some(hardware)) => Ok(hardware),
-            (FieldChoice::Auto, None) => Ok(false),
+            (FieldChoice::Auto, Some(true)) => Ok(FieldPath::Gpu),
+            (FieldChoice::Auto, Some(false) | None) => Ok(FieldPath::Cpu),
         }
+    }
+}
+
+/// The field a [`FieldChoice`] resolved to: what actually evaluates (no
+/// `Auto`). Serialised as `"gpu"` / `"cpu"`, the names of the matching
+/// choices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FieldPath {
+    /// The WGSL field on a GPU adapter.
+    Gpu,
+    /// The CPU field.
+    Cpu,
+}
+
+impl FieldPath {
+    /// The lowercase name (that of the explicit [`FieldChoice`]).
+    pub fn name(self) -> &'static str {
+        FieldChoice::from(self).name()
+    }
+}
+
+impl From<FieldPath> for FieldChoice {
+    fn from(path: FieldPath) -> Self {
+        match path {
+            FieldPath::Gpu => FieldChoice::Gpu,
+            FieldPath::Cpu => FieldChoice::Cpu,
+        }
+    }
+}
+
+impl std::fmt::Display for FieldPath {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -180,14 +215,22 @@ mod tests {
     #[test]
     fn the_policy_falls_back_only_on_auto() {
         use FieldChoice::*;
-        assert_eq!(Auto.wants_gpu(Some(true)), Ok(true));
-        assert_eq!(Auto.wants_gpu(Some(false)), Ok(false));
-        assert_eq!(Auto.wants_gpu(None), Ok(false));
-        assert_eq!(Gpu.wants_gpu(Some(false)), Ok(true));
-        assert_eq!(Gpu.wants_gpu(None), Err("gpu"));
-        assert_eq!(Cpu.wants_gpu(Some(true)), Ok(false));
+        assert_eq!(Auto.resolve(Some(true)), Ok(FieldPath::Gpu));
+        assert_eq!(Auto.resolve(Some(false)), Ok(FieldPath::Cpu));
+        assert_eq!(Auto.resolve(None), Ok(FieldPath::Cpu));
+        assert_eq!(Gpu.resolve(Some(false)), Ok(FieldPath::Gpu));
+        assert_eq!(Gpu.resolve(None), Err("gpu"));
+        assert_eq!(Cpu.resolve(Some(true)), Ok(FieldPath::Cpu));
         for c in [Auto, Gpu, Cpu] {
             assert_eq!(c.name().parse::<FieldChoice>(), Ok(c));
+        }
+        // A resolved path keeps its choice's name, in words and in JSON.
+        for p in [FieldPath::Gpu, FieldPath::Cpu] {
+            assert_eq!(p.name(), FieldChoice::from(p).name());
+            assert_eq!(
+                serde_json::to_string(&p).unwrap(),
+                serde_json::to_string(&FieldChoice::from(p)).unwrap()
+            );
         }
         assert!("vulkan".parse::<FieldChoice>().is_err());
     }

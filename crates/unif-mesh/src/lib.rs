@@ -3,8 +3,8 @@
 //! [`ModelField`].
 //!
 //! - [`field`]: the [`UnionField`] trait, [`FieldValues`], the masked soft
-//!   union, closed-form [`AnalyticField`], and [`FieldChoice`] (the one
-//!   Auto/Gpu/Cpu policy).
+//!   union, closed-form [`AnalyticField`], [`FieldChoice`] (the one
+//!   Auto/Gpu/Cpu policy) and [`FieldPath`] (what a choice resolved to).
 //! - [`cpu_field`]: the batched parallel CPU field ([`CpuModel`] packs a
 //!   model once; [`CpuField`] is it in one pose) and the per-point
 //!   [`ReferenceField`] it is tested against.
@@ -34,7 +34,9 @@ pub mod sample;
 pub use cpu_field::{CpuField, CpuModel, ReferenceField};
 pub use error::MeshError;
 pub use extract::{Aabb, ExtractStats, Extraction, MeshConfig, extract_mesh};
-pub use field::{AnalyticField, FieldChoice, FieldValues, SKIPPED, UnionField, all_parts};
+pub use field::{
+    AnalyticField, FieldChoice, FieldPath, FieldValues, SKIPPED, UnionField, all_parts,
+};
 pub use mesh::Mesh;
 pub use mesher::{CpuModelField, Mesher, ModelField};
 pub use rig::Rig;

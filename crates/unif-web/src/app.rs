@@ -21,7 +21,7 @@ use unif_viewer::view3d::{
 
 use crate::meshing::{MeshedPose, WebMesher, describe};
 use crate::status::{Status, page_time_ms, write_element};
-use unif_mesh::FieldChoice;
+use unif_mesh::FieldPath;
 
 /// Frames per built-in motion cycle, and their rate (a 2 s loop).
 pub const MOTION_FRAMES: usize = 60;
@@ -255,7 +255,7 @@ impl WebApp {
         let model = Rc::new(model);
         let resolution = self.mesher.resolution();
         let mut mesher = match (&self.gpu, self.mesher.path()) {
-            (Some(ctx), FieldChoice::Gpu) => {
+            (Some(ctx), FieldPath::Gpu) => {
                 WebMesher::gpu(model.clone(), ctx).map_err(|e| format!("{name}: {e}"))?
             }
             _ => WebMesher::cpu(model.clone()),
@@ -424,8 +424,8 @@ impl WebApp {
     fn controls(&mut self, ui: &mut egui::Ui) {
         ui.heading("UNIF avatar");
         let colour = match self.mesher.path() {
-            FieldChoice::Gpu => Color32::from_rgb(20, 120, 60),
-            FieldChoice::Cpu | FieldChoice::Auto => Color32::from_rgb(160, 90, 0),
+            FieldPath::Gpu => Color32::from_rgb(20, 120, 60),
+            FieldPath::Cpu => Color32::from_rgb(160, 90, 0),
         };
         ui.label(
             RichText::new(format!(

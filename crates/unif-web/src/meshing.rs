@@ -1,8 +1,9 @@
 //! Meshing that never blocks a browser's only thread.
 //!
-//! Each job is one [`Extraction`] (unif-gpu's multiresolution extraction,
+//! Each job is one [`Extraction`] (unif-mesh's multiresolution extraction,
 //! resumable level by level). The page resolves `FieldChoice::Auto` as the
-//! other front ends do, with WebGPU in the role of the hardware adapter:
+//! other front ends do, into a [`FieldPath`], with WebGPU in the role of the
+//! hardware adapter:
 //! `Gpu` evaluates a level with the WGSL pipeline and waits for the readback
 //! asynchronously; `Cpu` evaluates it with unif-mesh's CPU field (weights
 //! packed once per model) in slices of a few milliseconds per frame, at a
@@ -18,29 +19,29 @@ use glam::Vec3;
 use unif_core::{PartFrame, Pose, UnifModel};
 use unif_gpu::{GpuContext, GpuError, SdfPipeline};
 use unif_mesh::{
-    Aabb, CpuModel, Extraction, FieldChoice, FieldValues, Mesh, MeshConfig, MeshError, UnionField,
+    Aabb, CpuModel, Extraction, FieldPath, FieldValues, Mesh, MeshConfig, MeshError, UnionField,
 };
 use web_time::{Duration, Instant};
 
 /// Finest cells along the body box's longest axis on a resolved field
 /// (`Gpu`: WebGPU compute, `Cpu`: one browser thread).
-pub fn resolution(path: FieldChoice) -> u32 {
+pub fn resolution(path: FieldPath) -> u32 {
     match path {
-        FieldChoice::Gpu => 128,
-        FieldChoice::Cpu | FieldChoice::Auto => 64,
+        FieldPath::Gpu => 128,
+        FieldPath::Cpu => 64,
     }
 }
 
 /// The extraction settings of a resolved field.
-pub fn mesh_config(path: FieldChoice) -> MeshConfig {
+pub fn mesh_config(path: FieldPath) -> MeshConfig {
     unif_viewer::mesher::mesh_config(resolution(path))
 }
 
 /// The resolved field in words.
-pub fn describe(path: FieldChoice) -> &'static str {
+pub fn describe(path: FieldPath) -> &'static str {
     match path {
-        FieldChoice::Gpu => "WebGPU compute (union_sdf.wgsl)",
-        FieldChoice::Cpu | FieldChoice::Auto => "CPU field (unif-mesh, one thread)",
+        FieldPath::Gpu => "WebGPU compute (union_sdf.wgsl)",
+        FieldPath::Cpu => "CPU field (unif-mesh, one thread)",
     }
 }
 
@@ -84,7 +85,7 @@ pub fn spawn(future: impl Future<Output = ()> + 'static) {
 /// Meshes poses of one model, a job at a time, driven by [`WebMesher::step`].
 pub struct WebMesher {
     model: Rc<UnifModel>,
-    path: FieldChoice,
+    path: FieldPath,
     cfg: MeshConfig,
     /// The WGSL pipeline while it is not in flight (WebGPU path only).
     pipeline: Option<SdfPipeline>,
@@ -101,16 +102,16 @@ pub struct WebMesher {
 impl WebMesher {
     /// The CPU path.
     pub fn cpu(model: Rc<UnifModel>) -> Self {
-        Self::with_path(model, FieldChoice::Cpu, None)
+        Self::with_path(model, FieldPath::Cpu, None)
     }
 
     /// The WebGPU path on `ctx` (the device egui draws with).
     pub fn gpu(model: Rc<UnifModel>, ctx: &GpuContext) -> Result<Self, GpuError> {
         let pipeline = SdfPipeline::new(ctx, &model)?;
-        Ok(Self::with_path(model, FieldChoice::Gpu, Some(pipeline)))
+        Ok(Self::with_path(model, FieldPath::Gpu, Some(pipeline)))
     }
 
-    fn with_path(model: Rc<UnifModel>, path: FieldChoice, pipeline: Option<SdfPipeline>) -> Self {
+    fn with_path(model: Rc<UnifModel>, path: FieldPath, pipeline: Option<SdfPipeline>) -> Self {
         let packed = pipeline.is_none().then(|| CpuModel::new(&model));
         Self {
             model,
@@ -126,7 +127,7 @@ impl WebMesher {
     }
 
     /// The resolved field: `Gpu` or `Cpu`.
-    pub fn path(&self) -> FieldChoice {
+    pub fn path(&self) -> FieldPath {
         self.path
     }
 
@@ -156,8 +157,8 @@ impl WebMesher {
     /// starts it).
     pub fn wants_frames(&self) -> bool {
         match self.path {
-            FieldChoice::Gpu => self.job.is_none() && self.queued.is_some(),
-            FieldChoice::Cpu | FieldChoice::Auto => self.is_busy(),
+            FieldPath::Gpu => self.job.is_none() && self.queued.is_some(),
+            FieldPath::Cpu => self.is_busy(),
         }
     }
 
@@ -178,8 +179,8 @@ impl WebMesher {
             }
         }
         let result = match self.path {
-            FieldChoice::Gpu => self.gpu_step(wake),
-            FieldChoice::Cpu | FieldChoice::Auto => self.cpu_slice(),
+            FieldPath::Gpu => self.gpu_step(wake),
+            FieldPath::Cpu => self.cpu_slice(),
         };
         match result {
             Ok(false) => None,
@@ -327,7 +328,7 @@ mod tests {
         let posed = model.pose(&pose).unwrap();
         let packed = CpuModel::new(&model);
         let mut field = packed.field(&posed);
-        let cfg = mesh_config(FieldChoice::Cpu);
+        let cfg = mesh_config(FieldPath::Cpu);
         let (whole, _) = extract_mesh(&mut field, Aabb::body(&posed.joints), &cfg).unwrap();
         assert!(
             whole.triangles.len() > 1000,
@@ -375,7 +376,7 @@ mod tests {
         let pose = bent(&model);
         let mut gpu = WebMesher::gpu(model.clone(), &ctx).unwrap();
         // The CPU path's resolution keeps this quick on lavapipe.
-        gpu.set_resolution(resolution(FieldChoice::Cpu));
+        gpu.set_resolution(resolution(FieldPath::Cpu));
         assert!(!gpu.wants_frames(), "idle");
         gpu.request(pose.clone());
         assert!(gpu.wants_frames(), "a queued pose needs a frame to start");

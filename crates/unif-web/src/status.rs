@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use unif_mesh::FieldChoice;
+use unif_mesh::FieldPath;
 
 /// The page's state. Rectangles are in egui points (CSS pixels of the
 /// canvas, origin at its top-left).
@@ -13,8 +13,8 @@ use unif_mesh::FieldChoice;
 pub struct Status {
     /// "starting", "meshing", "ready" or "error".
     pub phase: String,
-    /// The field that meshes, once chosen (`Gpu` or `Cpu`).
-    pub path: Option<FieldChoice>,
+    /// The field that meshes, once chosen (`"gpu"` or `"cpu"` in the JSON).
+    pub path: Option<FieldPath>,
     /// How egui draws: "WebGPU" or "WebGL2" (natively: the wgpu backend).
     pub renderer: String,
     /// The adapter's own description.
