@@ -224,7 +224,7 @@ impl WebMesher {
 
     /// Evaluates CPU slices for up to `slice_budget`; true when the job's
     /// extraction is complete.
-    fn cpu_slice(&mut self) -> Result<bool, MeshError> {
+    fn cpu_slice(&mut self) -> Result<bool, StepError> {
         let t0 = Instant::now();
         let job = self.job.as_mut().expect("a running job");
         let posed = self.model.pose(&job.pose)?;
@@ -251,7 +251,7 @@ impl WebMesher {
     }
 
     /// Sends the current request to the GPU, or takes back its values.
-    fn gpu_step(&mut self, wake: impl Fn() + 'static) -> Result<bool, MeshError> {
+    fn gpu_step(&mut self, wake: impl Fn() + 'static) -> Result<bool, StepError> {
         let job = self.job.as_mut().expect("a running job");
         if let Some(inbox) = &job.inflight {
             let Some((pipeline, values)) = inbox.borrow_mut().take() else {
@@ -259,7 +259,7 @@ impl WebMesher {
             };
             self.pipeline = Some(pipeline);
             job.inflight = None;
-            job.extraction.supply(values.map_err(MeshError::from)?)?;
+            job.extraction.supply(values?)?;
         }
         let Some((points, masks)) = job.extraction.request() else {
             return Ok(true);
@@ -278,6 +278,46 @@ impl WebMesher {
             wake();
         });
         Ok(false)
+    }
+}
+
+/// Why a meshing step failed, shown to the visitor as text. The WGSL
+/// pipeline's error stays a [`GpuError`] here instead of going through
+/// `MeshError::from`, which boxes it as a `dyn Error`: that vtable brings
+/// `GpuError`'s `Debug` and its sources' (wgpu's device and naga's
+/// validation error trees) into the page, about 70 KB of formatting code
+/// and names that the page never prints.
+enum StepError {
+    /// The extraction, the pose or the CPU field.
+    Mesh(MeshError),
+    /// The WGSL pipeline.
+    Gpu(GpuError),
+}
+
+impl From<MeshError> for StepError {
+    fn from(e: MeshError) -> Self {
+        Self::Mesh(e)
+    }
+}
+
+impl From<GpuError> for StepError {
+    fn from(e: GpuError) -> Self {
+        Self::Gpu(e)
+    }
+}
+
+impl From<unif_core::model::ModelError> for StepError {
+    fn from(e: unif_core::model::ModelError) -> Self {
+        Self::Mesh(e.into())
+    }
+}
+
+impl std::fmt::Display for StepError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Mesh(e) => e.fmt(f),
+            Self::Gpu(e) => e.fmt(f),
+        }
     }
 }
 
