@@ -303,14 +303,24 @@ fn take_mlp(
 /// Parses a model file; returns the model and its metadata. Warnings (an
 /// old version without a checksum) are dropped: use [`decode_file`] to get
 /// them.
+/// The keys of the header's `options` object, read straight from the
+/// header's text. (Parsing the header into a `serde_json::Value` and the
+/// `Header` from that would put a second deserializer, `Value`'s, into
+/// every binary that reads models: about 5 KB of the web page.)
+#[derive(Deserialize)]
+struct OptionKeys {
+    #[serde(default)]
+    options: Option<std::collections::BTreeMap<String, serde::de::IgnoredAny>>,
+}
+
 /// `ModelOptions` fills missing keys with defaults (for training configs);
 /// a model file must state every option, so that a hand-edited header
 /// cannot change the surface by omission.
-fn require_every_option(header: &serde_json::Value) -> Result<(), ModelFileError> {
-    let defaults = serde_json::to_value(ModelOptions::default()).expect("options serialise");
-    let Some(given) = header.get("options").and_then(|o| o.as_object()) else {
+fn require_every_option(header_json: &[u8]) -> Result<(), ModelFileError> {
+    let Some(given) = serde_json::from_slice::<OptionKeys>(header_json)?.options else {
         return Err(inconsistent("the header has no options object"));
     };
+    let defaults = serde_json::to_value(ModelOptions::default()).expect("options serialise");
     for key in defaults.as_object().expect("options are a struct").keys() {
         if !given.contains_key(key) {
             return Err(inconsistent(format!("options.{key} is missing")));
@@ -377,9 +387,8 @@ pub fn decode_file(bytes: &[u8]) -> Result<DecodedModel, ModelFileError> {
     if padding.iter().any(|&b| b != 0) {
         return Err(inconsistent("the padding after the header is not zero"));
     }
-    let header_value: serde_json::Value = serde_json::from_slice(json)?;
-    require_every_option(&header_value)?;
-    let header: Header = serde_json::from_value(header_value)?;
+    require_every_option(json)?;
+    let header: Header = serde_json::from_slice(json)?;
     let body = &bytes[start..];
     if body.len() % 4 != 0 {
         return Err(ModelFileError::Truncated(
