@@ -10,6 +10,7 @@ use std::sync::{Mutex, OnceLock};
 
 use glam::Vec3;
 use rand::{RngExt, SeedableRng, rngs::StdRng};
+use unif_core::fixtures::assert_points_close;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton, UnifModel};
 use unif_gpu::{Camera, GpuContext, GpuError, GpuField, RenderConfig, Renderer, SdfPipeline};
@@ -237,7 +238,7 @@ fn pruning_changes_nothing_and_saves_work() {
     );
     assert_eq!(pruned.triangles, full.triangles);
     assert_eq!(pruned.labels, full.labels);
-    unif_core::fixtures::assert_points_close(
+    assert_points_close(
         "pruned vs full vertices",
         &pruned.positions,
         &full.positions,
@@ -291,12 +292,7 @@ fn gpu_and_cpu_fields_give_the_same_mesh() {
     assert!(!g.triangles.is_empty());
     assert_eq!(g.triangles.len(), c.triangles.len());
     assert_eq!(g.labels, c.labels);
-    unif_core::fixtures::assert_points_close(
-        "GPU vs CPU vertices",
-        &g.positions,
-        &c.positions,
-        1e-4,
-    );
+    assert_points_close("GPU vs CPU vertices", &g.positions, &c.positions, 1e-4);
 }
 
 #[test]

@@ -595,6 +595,7 @@ mod tests {
     use super::*;
     use crate::field::AnalyticField;
     use std::f64::consts::PI;
+    use unif_core::fixtures::assert_points_close;
 
     fn spheres(centres: Vec<(Vec3, f32)>) -> AnalyticField {
         AnalyticField {
@@ -670,12 +671,7 @@ mod tests {
         );
         assert_eq!(a.triangles, f.triangles);
         assert_eq!(a.labels, f.labels);
-        unif_core::fixtures::assert_points_close(
-            "pruned vs full vertices",
-            &a.positions,
-            &f.positions,
-            1e-6,
-        );
+        assert_points_close("pruned vs full vertices", &a.positions, &f.positions, 1e-6);
         assert_eq!(a.boundary_edge_count(), 0);
         for (p, &l) in a.positions.iter().zip(a.labels.as_ref().unwrap()) {
             let nearest = (0..centres.len())
