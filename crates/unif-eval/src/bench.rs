@@ -274,29 +274,18 @@ impl BenchBudget {
 
     /// The synthetic subject of this budget.
     pub fn generator(&self, long: bool) -> GeneratorConfig {
-        let mut g = GeneratorConfig::benchmark(long);
-        g.name = format!("{}-{}", g.name, self.name);
-        g.mesh_cell_m = self.mesh_cell_m;
-        g.scan = self.scan.clone();
-        g.split = self.split.clone();
-        let clip = |motion: Motion, frames| ClipSpec {
-            motion,
-            frames,
-            cycles: 1.0,
-            amplitude: 1.0,
-            role: None,
-        };
-        g.clips = self
-            .train_motions
-            .iter()
-            .map(|&m| clip(m, self.train_clip_frames))
-            .chain(
-                self.extrapolation_motions
-                    .iter()
-                    .map(|&m| clip(m, self.extrapolation_clip_frames)),
-            )
-            .collect();
-        g
+        SubjectSpec {
+            long_sleeves: long,
+            suffix: &self.name,
+            train_motions: &self.train_motions,
+            train_clip_frames: self.train_clip_frames,
+            extrapolation_motions: &self.extrapolation_motions,
+            extrapolation_clip_frames: self.extrapolation_clip_frames,
+            mesh_cell_m: self.mesh_cell_m,
+            scan: &self.scan,
+            split: &self.split,
+        }
+        .generator()
     }
 
     /// The training config of one variant on one manifest.
@@ -329,6 +318,60 @@ impl BenchBudget {
                 ..RunConfig::default()
             },
         }
+    }
+}
+
+/// A benchmark subject: one of the generator's two outfits, with its own
+/// clips (one cycle each, full amplitude), mesh cell and scanner. The
+/// Table-1 benchmark and the curve describe their subjects with it.
+#[derive(Debug, Clone, Copy)]
+pub struct SubjectSpec<'a> {
+    /// Long sleeves + trousers (`true`) or short sleeves + skirt.
+    pub long_sleeves: bool,
+    /// Appended to the generator's subject name (`<name>-<suffix>`).
+    pub suffix: &'a str,
+    /// Training clips, `train_clip_frames` frames each.
+    pub train_motions: &'a [Motion],
+    /// Frames of each training clip.
+    pub train_clip_frames: usize,
+    /// Extrapolation clips, `extrapolation_clip_frames` frames each.
+    pub extrapolation_motions: &'a [Motion],
+    /// Frames of each extrapolation clip.
+    pub extrapolation_clip_frames: usize,
+    /// Rest-mesh cell, metres.
+    pub mesh_cell_m: f32,
+    /// The simulated scanner.
+    pub scan: &'a ScanConfig,
+    /// The split of the clips.
+    pub split: &'a SplitConfig,
+}
+
+impl SubjectSpec<'_> {
+    /// The generator config of this subject.
+    pub fn generator(&self) -> GeneratorConfig {
+        let mut g = GeneratorConfig::benchmark(self.long_sleeves);
+        g.name = format!("{}-{}", g.name, self.suffix);
+        g.mesh_cell_m = self.mesh_cell_m;
+        g.scan = self.scan.clone();
+        g.split = self.split.clone();
+        let clip = |motion: Motion, frames| ClipSpec {
+            motion,
+            frames,
+            cycles: 1.0,
+            amplitude: 1.0,
+            role: None,
+        };
+        g.clips = self
+            .train_motions
+            .iter()
+            .map(|&m| clip(m, self.train_clip_frames))
+            .chain(
+                self.extrapolation_motions
+                    .iter()
+                    .map(|&m| clip(m, self.extrapolation_clip_frames)),
+            )
+            .collect();
+        g
     }
 }
 

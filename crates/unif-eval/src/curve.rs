@@ -15,14 +15,14 @@ use serde::{Deserialize, Serialize};
 use unif_core::UnifModel;
 use unif_data::Sequence;
 use unif_data::splits::SplitConfig;
-use unif_data::synthetic::{ClipSpec, GeneratorConfig, Motion, ScanConfig, ensure_generated};
+use unif_data::synthetic::{GeneratorConfig, Motion, ScanConfig, ensure_generated};
 use unif_mesh::sample::sample_mesh;
 use unif_mesh::{Aabb, Mesher};
 use unif_train::config::{DataConfig, TrainConfig};
 use unif_train::trainer::Trainer;
 
 use crate::EvalError;
-use crate::bench::evenly;
+use crate::bench::{SubjectSpec, evenly};
 use crate::evaluate::{EvalConfig, SCAN_MARGIN_M, open_mesher, part_name};
 use crate::metrics::{summarise, two_way_distances};
 
@@ -111,29 +111,18 @@ impl CurveConfig {
 
     /// The synthetic subject.
     pub fn generator(&self) -> GeneratorConfig {
-        let mut g = GeneratorConfig::benchmark(self.long_sleeves);
-        g.name = format!("{}-curve", g.name);
-        g.mesh_cell_m = self.mesh_cell_m;
-        g.scan = self.scan.clone();
-        g.split = self.split.clone();
-        let clip = |motion: Motion, frames| ClipSpec {
-            motion,
-            frames,
-            cycles: 1.0,
-            amplitude: 1.0,
-            role: None,
-        };
-        g.clips = self
-            .train_motions
-            .iter()
-            .map(|&m| clip(m, self.train_clip_frames))
-            .chain(
-                self.extrapolation_motions
-                    .iter()
-                    .map(|&m| clip(m, self.extrapolation_clip_frames)),
-            )
-            .collect();
-        g
+        SubjectSpec {
+            long_sleeves: self.long_sleeves,
+            suffix: "curve",
+            train_motions: &self.train_motions,
+            train_clip_frames: self.train_clip_frames,
+            extrapolation_motions: &self.extrapolation_motions,
+            extrapolation_clip_frames: self.extrapolation_clip_frames,
+            mesh_cell_m: self.mesh_cell_m,
+            scan: &self.scan,
+            split: &self.split,
+        }
+        .generator()
     }
 
     /// Checks the budget and the request before anything is generated or
