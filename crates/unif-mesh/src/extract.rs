@@ -174,6 +174,9 @@ pub struct LevelStats {
     pub nodes_evaluated: usize,
     /// (point, part) evaluations at this level.
     pub part_evaluations: u64,
+    /// Wall time from asking for this level's nodes to their values
+    /// (seconds): the field's share of the level.
+    pub seconds_evaluating: f64,
 }
 
 /// Counters and timings of one extraction.
@@ -419,8 +422,9 @@ impl Extraction {
                 values.parts.len()
             )));
         }
-        self.stats.seconds_evaluating += self.asked.elapsed().as_secs_f64();
-        self.advance(values);
+        let seconds = self.asked.elapsed().as_secs_f64();
+        self.stats.seconds_evaluating += seconds;
+        self.advance(values, seconds);
         self.plan();
         Ok(())
     }
@@ -480,14 +484,14 @@ impl Extraction {
             if !self.request.points.is_empty() {
                 break;
             }
-            self.advance(FieldValues::default());
+            self.advance(FieldValues::default(), 0.0);
         }
         self.asked = Instant::now();
     }
 
     /// Stores the current level's values, then refines the cells the
     /// surface may cross (children inherit the pruned mask).
-    fn advance(&mut self, values: FieldValues) {
+    fn advance(&mut self, values: FieldValues, seconds_evaluating: f64) {
         let parts = self.store.part_count;
         let req = std::mem::take(&mut self.request);
         let evaluations: u64 = req.masks.iter().map(|m| m.count_ones() as u64).sum();
@@ -499,6 +503,7 @@ impl Extraction {
             active_cells: self.cells.len(),
             nodes_evaluated: req.points.len(),
             part_evaluations: evaluations,
+            seconds_evaluating,
         });
         self.store.insert_sorted(&req.ids, values);
         if self.level == self.refinements {
