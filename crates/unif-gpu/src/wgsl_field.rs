@@ -20,6 +20,21 @@ use unif_mesh::{
 /// Most points per dispatch (bounded by the part-value buffer size).
 const MAX_CHUNK_POINTS: usize = 1 << 18;
 
+/// Where [`SdfPipeline::evaluate`]'s wall time went, summed over calls
+/// (seconds, host clock).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EvalTimings {
+    /// Sorting the (point, part) jobs into per-part blocks on the host.
+    pub prepare: f64,
+    /// Writing the inputs to the device, encoding and submitting (on
+    /// lavapipe the passes run inside the submissions, so this holds them).
+    pub submit: f64,
+    /// Waiting for the device and mapping the results.
+    pub device: f64,
+    /// Copying the results out and marking the skipped parts.
+    pub unpack: f64,
+}
+
 /// The compute pipelines and the weights of one model on the device.
 pub struct SdfPipeline {
     ctx: GpuContext,
@@ -37,6 +52,8 @@ pub struct SdfPipeline {
     pub part_evaluations: u64,
     /// Points evaluated since creation.
     pub points_evaluated: u64,
+    /// Wall time of the evaluations since creation, by phase.
+    pub timings: EvalTimings,
 }
 
 struct ChunkBuffers {
@@ -245,6 +262,7 @@ impl SdfPipeline {
             posed: false,
             part_evaluations: 0,
             points_evaluated: 0,
+            timings: EvalTimings::default(),
         })
     }
 
@@ -369,6 +387,7 @@ impl SdfPipeline {
     ) -> Result<(), GpuError> {
         let parts = self.parts;
         let n = points.len();
+        let t0 = web_time::Instant::now();
         // Per part, the points whose mask selects it, in blocks of BLOCK
         // (the last one padded with NO_POINT): one workgroup per block.
         let mut jobs = Vec::with_capacity(n * 3);
@@ -396,6 +415,8 @@ impl SdfPipeline {
             block_count: block_parts.len() as u32,
             ..self.params
         };
+        let t1 = web_time::Instant::now();
+        self.timings.prepare += (t1 - t0).as_secs_f64();
         let ctx = self.ctx.clone();
         let part_pipeline = self.part_pipeline.clone();
         let union_pipeline = self.union_pipeline.clone();
@@ -444,8 +465,10 @@ impl SdfPipeline {
         enc.copy_buffer_to_buffer(&chunk.part_values, 0, &chunk.read_values, 0, values_bytes);
         enc.copy_buffer_to_buffer(&chunk.results, 0, &chunk.read_results, 0, result_bytes);
         q.submit([enc.finish()]);
+        let t2 = web_time::Instant::now();
         let values = ctx.read_buffer(&chunk.read_values, values_bytes).await?;
         let results = ctx.read_buffer(&chunk.read_results, result_bytes).await?;
+        let t3 = web_time::Instant::now();
         let start = out.parts.len();
         out.parts
             .extend_from_slice(bytemuck::cast_slice::<u8, f32>(&values));
@@ -464,6 +487,10 @@ impl SdfPipeline {
             out.sdf.push(r.sdf);
             out.label.push(r.label);
         }
+        let timings = &mut self.timings;
+        timings.submit += (t2 - t1).as_secs_f64();
+        timings.device += (t3 - t2).as_secs_f64();
+        timings.unpack += t3.elapsed().as_secs_f64();
         Ok(())
     }
 
