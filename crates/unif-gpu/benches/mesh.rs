@@ -5,7 +5,10 @@
 //! `cargo bench -p unif-gpu` (set `UNIF_BENCH_RES=128` to skip 256³;
 //! `UNIF_MODEL=assets/demo.unif` meshes a trained model instead of the
 //! initial one; `UNIF_BENCH_REPEAT=N` meshes each resolution N times and
-//! prints the min and median).
+//! prints the min and median; `UNIF_BENCH_CPU=1` meshes each time on the
+//! CPU field too, alternating, and prints the GPU/CPU time ratio, the load
+//! average and each level's time on both fields, and the raw rate on both;
+//! `UNIF_BENCH_WIDTH=N` sets the initial model's width).
 
 // Test, benchmark and example code may unwrap (the workspace lint is for
 // library and binary code).
@@ -16,8 +19,8 @@ use std::time::Instant;
 use glam::Vec3;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton};
-use unif_gpu::{GpuContext, GpuModelField};
-use unif_mesh::{MeshConfig, Mesher};
+use unif_gpu::{GpuContext, GpuField, GpuModelField};
+use unif_mesh::{Aabb, CpuModel, MeshConfig, UnionField, extract_mesh};
 
 fn main() {
     let ctx = match GpuContext::new() {
@@ -40,11 +43,17 @@ fn main() {
             println!("model: initial (7 cm spheres)");
             let s = Skeleton::smpl_mean();
             let t = PartTable::smpl(&s).unwrap();
+            let width = std::env::var("UNIF_BENCH_WIDTH")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(InitConfig::default().width);
+            println!("width {width}");
             init_model(
                 s,
                 t,
                 &InitConfig {
                     radius: 0.07,
+                    width,
                     ..Default::default()
                 },
             )
@@ -97,34 +106,76 @@ fn main() {
             n_rate as f64 / min,
             (n_rate * model.part_count()) as f64 / min
         );
+        if std::env::var("UNIF_BENCH_CPU").is_ok_and(|v| v == "1") {
+            let cpu = CpuModel::new(&model);
+            let mut secs = Vec::new();
+            for _ in 0..repeat {
+                let t0 = Instant::now();
+                cpu.field(&posed).evaluate(&xs, &masks).unwrap();
+                secs.push(t0.elapsed().as_secs_f64());
+            }
+            let (cmin, cmed) = min_median(&mut secs);
+            println!(
+                "  the same on the CPU field: min {cmin:.3} s, median {cmed:.3} s; GPU/CPU {:.2} at the min (load average {})",
+                min / cmin,
+                load_average()
+            );
+        }
     }
     let resolutions: Vec<u32> = match std::env::var("UNIF_BENCH_RES") {
         Ok(v) => v.split(',').filter_map(|x| x.trim().parse().ok()).collect(),
         Err(_) => vec![128, 256],
     };
-    let mut mesher = Mesher::new(&model, Box::new(gpu_field), MeshConfig::default()).unwrap();
+    // With UNIF_BENCH_CPU=1 every GPU meshing is followed by one on the CPU
+    // field (unif-mesh's `CpuField`, all cores) of the same pose and box, in
+    // this process: on a shared, loaded machine the two then see the same
+    // load, and the ratio of their times is what the bench reports.
+    let compare = std::env::var("UNIF_BENCH_CPU").is_ok_and(|v| v == "1");
+    let cpu_model = compare.then(|| CpuModel::new(&model));
+    let posed = model.pose(&pose).unwrap();
+    let bounds = Aabb::body(&posed.joints);
+    let pipeline = gpu_field.pipeline_mut();
     for res in resolutions {
         let cfg = MeshConfig::with_resolution(res);
-        mesher.config = cfg.clone();
+        println!("load average before {res}³: {}", load_average());
         let mut walls = Vec::new();
         let mut evals = Vec::new();
+        let mut cpu_walls = Vec::new();
         let mut last = None;
+        let mut cpu_last = None;
+        let timings_before = pipeline.timings;
         for _ in 0..repeat {
             let t0 = Instant::now();
-            let (mesh, st) = mesher.mesh(&pose).unwrap();
+            let mut field = GpuField::new(pipeline, &posed).unwrap();
+            let (mesh, st) = extract_mesh(&mut field, bounds, &cfg).unwrap();
             walls.push(t0.elapsed().as_secs_f64());
             evals.push(st.seconds_evaluating);
             last = Some((mesh, st));
+            if let Some(cpu) = &cpu_model {
+                let t0 = Instant::now();
+                let (mesh, st) = extract_mesh(&mut cpu.field(&posed), bounds, &cfg).unwrap();
+                cpu_walls.push(t0.elapsed().as_secs_f64());
+                cpu_last = Some((mesh, st));
+            }
         }
+        let t = pipeline.timings;
         let (mesh, st) = last.expect("at least one run");
         let wall = walls[walls.len() - 1];
+        let (wmin, wmed) = min_median(&mut walls);
         if repeat > 1 {
-            let (wmin, wmed) = min_median(&mut walls);
             let (emin, emed) = min_median(&mut evals);
             println!(
                 "{res}³ over {repeat} runs: total min {wmin:.3} s, median {wmed:.3} s; evaluating min {emin:.3} s, median {emed:.3} s"
             );
         }
+        println!(
+            "  GPU field time by phase over the runs: host job lists {:.3} s, upload+submit {:.3} s, \
+             device (both passes) + map {:.3} s, unpack {:.3} s",
+            t.prepare - timings_before.prepare,
+            t.submit - timings_before.submit,
+            t.device - timings_before.device,
+            t.unpack - timings_before.unpack
+        );
         println!(
             "{res}³ (grid {:?}, h = {:.1} mm): {:.2} s total, {:.2} s evaluating, {:.3} s marching cubes (CPU); \
              {} vertices, {} triangles",
@@ -146,13 +197,51 @@ fn main() {
             st.part_evaluations_unpruned,
             100.0 * (1.0 - st.part_evaluations as f64 / st.part_evaluations_unpruned as f64)
         );
-        for l in &st.levels {
+        let cpu_levels = cpu_last.as_ref().map(|(_, s)| &s.levels);
+        for (i, l) in st.levels.iter().enumerate() {
+            let cpu = cpu_levels
+                .and_then(|c| c.get(i))
+                .map(|c| format!(", CPU field {:.3} s", c.seconds_evaluating))
+                .unwrap_or_default();
             println!(
-                "  level {:>4}: {:>8} cells, {:>8} new nodes, {:>9} part evaluations",
-                l.resolution, l.active_cells, l.nodes_evaluated, l.part_evaluations
+                "  level {:>4}: {:>8} cells, {:>8} new nodes, {:>9} part evaluations, GPU field {:.3} s{cpu}",
+                l.resolution,
+                l.active_cells,
+                l.nodes_evaluated,
+                l.part_evaluations,
+                l.seconds_evaluating
+            );
+        }
+        if let Some((cpu_mesh, cpu_st)) = cpu_last {
+            let (cmin, cmed) = min_median(&mut cpu_walls);
+            println!(
+                "{res}³ CPU field ({} rayon threads), alternating with the GPU runs: total min {cmin:.3} s, median {cmed:.3} s; \
+                 {} triangles ({} on the GPU field), {} part evaluations",
+                rayon_threads(),
+                cpu_mesh.triangles.len(),
+                mesh.triangles.len(),
+                cpu_st.part_evaluations
+            );
+            println!(
+                "{res}³ GPU/CPU time ratio: {:.2} at the min, {:.2} at the median (load average after: {})",
+                wmin / cmin,
+                wmed / cmed,
+                load_average()
             );
         }
     }
+}
+
+/// `/proc/loadavg`'s first three fields, or "unknown".
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// Threads the CPU field runs on (rayon's global pool).
+fn rayon_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
 /// (min, median) of a non-empty list.
