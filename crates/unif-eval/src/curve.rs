@@ -215,12 +215,14 @@ pub struct CurveSplit {
     pub split: String,
     /// Sequence indices of the evaluated frames.
     pub frames: Vec<usize>,
-    /// Chamfer distance to the ground-truth meshes, mm.
+    /// Chamfer distance to the ground-truth meshes, mm (∞ without surface).
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub gt_chamfer_mm: f64,
     /// GT-F1 at each of `taus_mm`, percent.
     pub gt_f1_pct: Vec<f64>,
     /// Mean distance from the mesh to the ground truth, mm (high where the
     /// model has surface where the person is not).
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub mesh_to_gt_mm: f64,
     /// Mean mesh-to-ground-truth distance of each part's surface, mm,
     /// worst first (`(part name, mm)`; parts without surface left out).
@@ -238,7 +240,8 @@ pub struct CurvePoint {
     pub epoch: usize,
     /// Optimisation steps done.
     pub step: u64,
-    /// Total loss of the last epoch (NaN before training).
+    /// Total loss of the last epoch (NaN before training; `null` in JSON).
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub loss: f64,
     /// The extrapolation and the interpolation figures.
     pub splits: Vec<CurveSplit>,
@@ -817,6 +820,18 @@ mod tests {
             machine: "m".into(),
             presets: vec![preset("a"), preset("b")],
         };
+        // The stored curve reads back (a resume or a replot needs it): NaN
+        // losses and infinite distances are JSON nulls.
+        let mut nan = r.clone();
+        nan.presets[0].points[0].loss = f64::NAN;
+        let back: CurveReport =
+            serde_json::from_str(&serde_json::to_string(&nan).unwrap()).unwrap();
+        assert!(back.presets[0].points[0].loss.is_nan());
+        assert!(back.presets[0].points[0].splits[1].gt_chamfer_mm.is_nan());
+        assert_eq!(
+            back.presets[1].points[1].splits[0],
+            r.presets[1].points[1].splits[0]
+        );
         let p = panels(&r);
         assert_eq!(p.len(), 3, "two F1 thresholds and the CD");
         assert!(p.iter().all(|x| x.series.len() == 4));
