@@ -393,7 +393,7 @@ pub fn run_curve(
             train,
             &run_dir,
             stored_preset,
-            &mut report,
+            &report,
             &json_path,
             &mut log,
         )?;
@@ -424,10 +424,14 @@ fn run_preset(
     train: TrainConfig,
     run_dir: &Path,
     stored: Option<PresetCurve>,
-    report: &mut CurveReport,
+    report: &CurveReport,
     json_path: &Path,
     log: &mut impl FnMut(&str),
 ) -> Result<PresetCurve> {
+    if let Some(s) = stored.as_ref().filter(|s| s.finished) {
+        log(&format!("preset {name}: finished earlier, kept"));
+        return Ok(s.clone());
+    }
     let loaded = unif_train::data::load(&train)?;
     let data = loaded.train_data()?;
     let train_frames = data.frames.len();
@@ -441,12 +445,7 @@ fn run_preset(
         finished: false,
     };
     if let Some(s) = stored {
-        let last_epoch = s.points.last().map(|p| p.epoch);
-        if s.finished {
-            log(&format!("preset {name}: finished earlier, kept"));
-            return Ok(s);
-        }
-        match last_epoch {
+        match s.points.last().map(|p| p.epoch) {
             Some(e) if e > 0 && ckpt.exists() => {
                 trainer.resume(&ckpt).map_err(|source| EvalError::Train {
                     what: format!("resuming {name} from {}", ckpt.display()),
@@ -644,12 +643,17 @@ pub fn evaluate_split_gt(
         let gt_samples = sample_mesh(&gt, cfg.eval.points, seed ^ 2);
         let (to_mesh, to_gt) = two_way_distances(&gt_samples, &mesh, &mesh_samples);
         let to_mesh: Vec<f32> = to_mesh.iter().map(|d| d.0).collect();
-        for (f, &tau) in f1.iter_mut().zip(&cfg.taus_mm) {
-            *f += summarise(&to_mesh, &to_gt, tau).f1_pct / n;
+        let per_tau: Vec<_> = cfg
+            .taus_mm
+            .iter()
+            .map(|&tau| summarise(&to_mesh, &to_gt, tau))
+            .collect();
+        for (f, m) in f1.iter_mut().zip(&per_tau) {
+            *f += m.f1_pct / n;
         }
-        let m = summarise(&to_mesh, &to_gt, cfg.taus_mm[0]);
-        chamfer += m.chamfer_mm / n;
-        mesh_to_gt += m.s2p_mm / n;
+        // The distances (CD, mesh → GT) do not depend on τ.
+        chamfer += per_tau[0].chamfer_mm / n;
+        mesh_to_gt += per_tau[0].s2p_mm / n;
         if let (Some(tris), true) = (&mesh_samples.triangles, mesh.labels.is_some()) {
             for (&t, &d) in tris.iter().zip(&to_gt) {
                 if let Some(slot) = mesh

@@ -109,7 +109,7 @@ enum Command {
         /// with each --preset for --minutes of training wall time, GT-CD and
         /// GT-F1 (10 and 5 mm) every --every minutes; curve.json and
         /// curve.png in --out (resumes from its last point).
-        #[arg(long)]
+        #[arg(long, conflicts_with_all = ["speed", "epochs", "model"])]
         curve: bool,
         /// Curve: training presets (unif-train configs; repeatable).
         #[arg(long, default_values = ["configs/synthetic.toml", "configs/accelerated.toml"])]
@@ -263,12 +263,13 @@ fn run(args: Args) -> Result<()> {
                 if let Some(m) = max_eval_frames {
                     cfg.eval_frames = m;
                 }
-                if let Some(s) = subject.first() {
-                    cfg.long_sleeves = match s.as_str() {
-                        "long" => true,
-                        "short" => false,
-                        other => anyhow::bail!("unknown subject '{other}' (long or short)"),
-                    };
+                match subject.as_slice() {
+                    [] => {}
+                    [s] => cfg.long_sleeves = long_sleeves(s)?,
+                    more => anyhow::bail!(
+                        "the curve trains one subject; --subject was given {} times",
+                        more.len()
+                    ),
                 }
                 let r = run_curve(&cfg, &work.join("curve"), &out, fresh, |l| eprintln!("{l}"))?;
                 for p in &r.presets {
@@ -342,11 +343,7 @@ fn run(args: Args) -> Result<()> {
             if !subject.is_empty() {
                 b.subjects = subject
                     .iter()
-                    .map(|s| match s.as_str() {
-                        "long" => Ok(true),
-                        "short" => Ok(false),
-                        other => anyhow::bail!("unknown subject '{other}' (long or short)"),
-                    })
+                    .map(|s| long_sleeves(s))
                     .collect::<Result<_>>()?;
             }
             let r = run_benchmark(&b, &work.join(&b.name), &out, |l| eprintln!("{l}"))?;
@@ -360,6 +357,16 @@ fn run(args: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `--subject`: `long` (long sleeves + trousers) is `true`, `short` (short
+/// sleeves + skirt) `false`.
+fn long_sleeves(subject: &str) -> Result<bool> {
+    match subject {
+        "long" => Ok(true),
+        "short" => Ok(false),
+        other => anyhow::bail!("unknown subject '{other}' (long or short)"),
+    }
 }
 
 fn main() -> ExitCode {
