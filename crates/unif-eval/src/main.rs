@@ -112,7 +112,7 @@ enum Command {
         #[arg(long, conflicts_with_all = ["speed", "epochs", "model"])]
         curve: bool,
         /// Curve: training presets (unif-train configs; repeatable).
-        #[arg(long, default_values = ["configs/synthetic.toml", "configs/accelerated.toml"])]
+        #[arg(long, default_values = ["configs/synthetic.toml", "configs/accelerated.toml", "configs/avatar.toml"])]
         preset: Vec<PathBuf>,
         /// Curve: training minutes per preset.
         #[arg(long, default_value_t = 60.0)]

@@ -656,6 +656,7 @@ mod tests {
             "demo.toml",
             "synthetic.toml",
             "accelerated.toml",
+            "avatar.toml",
             "cape.toml",
             "clothseq.toml",
         ] {
@@ -668,5 +669,13 @@ mod tests {
         assert_eq!(fast.sampling, paper.sampling);
         assert_eq!(fast.model.options, paper.model.options);
         assert_eq!(fast.model.width, paper.model.width);
+        // The avatar preset is the accelerated one plus the interior and
+        // support terms (off in the paper's).
+        let mut avatar = TrainConfig::load(&dir.join("avatar.toml")).unwrap();
+        assert!(avatar.loss.interior > 0.0 && avatar.loss.support > 0.0);
+        assert!(paper.loss.interior == 0.0 && paper.loss.support == 0.0);
+        (avatar.loss.interior, avatar.loss.support) = (0.0, 0.0);
+        avatar.run = fast.run.clone();
+        assert_eq!(avatar, fast);
     }
 }

@@ -18,11 +18,13 @@ pub mod fused;
 #[cfg(any(feature = "wgpu", feature = "cuda"))]
 pub mod fused_cube;
 pub mod fused_kernel;
+pub mod interior;
 pub mod log;
 pub mod losses;
 pub mod net;
 pub mod partition;
 pub mod run_dir;
 pub mod runtime;
+pub mod support;
 pub mod toy;
 pub mod trainer;

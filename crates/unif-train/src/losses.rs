@@ -5,7 +5,7 @@
 //! ordinary function of tensors and one backward pass trains them all.
 
 use burn::tensor::Tensor;
-use burn::tensor::activation::sigmoid;
+use burn::tensor::activation::{relu, sigmoid};
 use serde::{Deserialize, Serialize};
 
 use crate::frame::V3;
@@ -60,6 +60,20 @@ pub struct LossConfig {
     pub perimeter_beta: f32,
     /// What the reconstruction term supervises (`union` or `nearest_bone`).
     pub recon_parts: ReconParts,
+    /// λ_interior: mean max(F + μ, 0) at the near and uniform points that
+    /// lie clearly inside the scan, μ = half their depth below
+    /// `interior_min_depth_m` ([`crate::interior`]); removes closed
+    /// cavities between parts. Not in the paper: 0 (off) by default.
+    pub interior: f32,
+    /// Points closer to the scan than this (metres) get no interior hint.
+    pub interior_min_depth_m: f32,
+    /// λ_support: per near/uniform point, the summed max(−f_n, 0) of the
+    /// parts it lies beyond the support of ([`crate::support`]); keeps a
+    /// part from hiding inside where its bone does not reach. Not in the
+    /// paper: 0 (off) by default.
+    pub support: f32,
+    /// Added to each part's support radius, metres.
+    pub support_margin_m: f32,
 }
 
 impl Default for LossConfig {
@@ -75,6 +89,10 @@ impl Default for LossConfig {
             perimeter_per_part: true,
             perimeter_beta: 10.0,
             recon_parts: ReconParts::Union,
+            interior: 0.0,
+            interior_min_depth_m: 0.005,
+            support: 0.0,
+            support_margin_m: 0.05,
         }
     }
 }
@@ -89,6 +107,10 @@ impl LossConfig {
             ("section", self.section),
             ("perimeter", self.perimeter),
             ("perimeter_beta", self.perimeter_beta),
+            ("interior", self.interior),
+            ("interior_min_depth_m", self.interior_min_depth_m),
+            ("support", self.support),
+            ("support_margin_m", self.support_margin_m),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("loss.{name} = {v} must be finite and ≥ 0"));
@@ -121,6 +143,13 @@ pub struct FrameTargets {
     /// s `[P, S]`; the reconstruction term then supervises f_n there
     /// instead of F.
     pub surface_owner: Option<Tensor<2>>,
+    /// With `loss.interior` > 0: 1 where near/uniform row r lies clearly
+    /// inside the scan, and the margin μ_r (metres) F must stay below zero
+    /// by there, each `[1, free]` ([`crate::interior`]).
+    pub interior_mask: Option<(Tensor<2>, Tensor<2>)>,
+    /// With `loss.support` > 0: 1 where near/uniform row r is beyond part
+    /// n's support `[P, free]` ([`crate::support`]).
+    pub support_mask: Option<Tensor<2>>,
 }
 
 /// Every loss term of a batch (unweighted) and the weighted total.
@@ -144,10 +173,20 @@ pub struct LossTerms {
     pub perimeter: Tensor<1>,
     /// Minimal perimeter term of every f_n at the near and uniform points.
     pub perimeter_parts: Tensor<1>,
+    /// Mean max(F + μ, 0) at the hinted interior points (0 without hints).
+    pub interior: Tensor<1>,
+    /// Σ_n max(−f_n, 0) beyond the parts' supports, per free point (0 off).
+    pub support: Tensor<1>,
 }
 
+/// How many terms [`LossTerms`] reports.
+pub const TERM_COUNT: usize = 11;
+
+/// One value per term, in [`TERM_NAMES`] order.
+pub type TermValues = [f64; TERM_COUNT];
+
 /// Names of [`LossTerms`] fields in log order.
-pub const TERM_NAMES: [&str; 9] = [
+pub const TERM_NAMES: [&str; TERM_COUNT] = [
     "total",
     "recon_sdf",
     "recon_normal",
@@ -157,11 +196,13 @@ pub const TERM_NAMES: [&str; 9] = [
     "section",
     "perimeter",
     "perimeter_parts",
+    "interior",
+    "support",
 ];
 
 impl LossTerms {
     /// The terms in [`TERM_NAMES`] order.
-    pub fn tensors(&self) -> [&Tensor<1>; 9] {
+    pub fn tensors(&self) -> [&Tensor<1>; TERM_COUNT] {
         [
             &self.total,
             &self.recon_sdf,
@@ -172,6 +213,8 @@ impl LossTerms {
             &self.section,
             &self.perimeter,
             &self.perimeter_parts,
+            &self.interior,
+            &self.support,
         ]
     }
 }
@@ -200,7 +243,7 @@ fn sigmoid_slope_sq<const D: usize>(x: Tensor<D>, beta: f32) -> Tensor<D> {
 /// authors' section reduction takes one L2 norm over the whole batch).
 pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets]) -> LossTerms {
     let frames = outputs.len() as f32;
-    let mut sums: Option<[Tensor<1>; 8]> = None;
+    let mut sums: Option<[Tensor<1>; TERM_COUNT - 1]> = None;
     for (o, t) in outputs.iter().zip(targets) {
         let (s, f) = (t.surface, t.free);
         // Reconstruction on surface points.
@@ -226,7 +269,8 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         let ff = o.sdf.clone().narrow(1, s, f);
         let perimeter = (sigmoid_slope_sq(ff, cfg.perimeter_beta) * gf.norm_sq()).mean();
         let pff = o.part_sdf.clone().narrow(1, s, f);
-        let perimeter_parts = (sigmoid_slope_sq(pff, cfg.perimeter_beta) * pf.norm_sq()).mean();
+        let perimeter_parts =
+            (sigmoid_slope_sq(pff.clone(), cfg.perimeter_beta) * pf.norm_sq()).mean();
         // Bone limit and section normals at each part's adjacent joints.
         let count = t.limit_mask.clone().sum();
         let limit = (o.limit_sdf.clone().abs() * t.limit_mask.clone()).sum() / count.clone();
@@ -241,6 +285,21 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
             // Sum of squares here; the root is taken over the batch below.
             SectionReduction::AuthorsL2 => (residual_sq * t.limit_mask.clone()).sum(),
         };
+        // max(F + μ, 0) where the scan says the point is inside.
+        let interior = match &t.interior_mask {
+            None => Tensor::zeros([1], &o.sdf.device()),
+            Some((mask, margin)) => {
+                let ff = o.sdf.clone().narrow(1, s, f);
+                (relu(ff + margin.clone()) * mask.clone()).sum() / mask.clone().sum().clamp_min(1.0)
+            }
+        };
+        // max(−f_n, 0) where part n is beyond its support.
+        let support = match &t.support_mask {
+            None => Tensor::zeros([1], &o.sdf.device()),
+            Some(mask) => (relu(pff.clone().neg()) * mask.clone())
+                .sum()
+                .div_scalar(f.max(1) as f32),
+        };
         let terms = [
             recon_sdf,
             recon_normal,
@@ -250,12 +309,14 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
             section,
             perimeter,
             perimeter_parts,
+            interior,
+            support,
         ];
         sums = Some(match sums {
             None => terms,
             Some(acc) => {
                 let mut it = terms.into_iter();
-                acc.map(|a| a + it.next().expect("8 terms"))
+                acc.map(|a| a + it.next().expect("one per term"))
             }
         });
     }
@@ -268,6 +329,8 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         section,
         perimeter,
         perimeter_parts,
+        interior,
+        support,
     ] = sums.expect("at least one frame");
     let mean = |t: Tensor<1>| t.div_scalar(frames);
     let (recon_sdf, recon_normal, unit, unit_parts) = (
@@ -277,6 +340,7 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         mean(unit_parts),
     );
     let (limit, perimeter, perimeter_parts) = (mean(limit), mean(perimeter), mean(perimeter_parts));
+    let (interior, support) = (mean(interior), mean(support));
     let section = match cfg.section_reduction {
         SectionReduction::Mean => mean(section),
         SectionReduction::AuthorsL2 => section.add_scalar(1e-12).sqrt(),
@@ -302,6 +366,12 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         }
         total = total + p.mul_scalar(cfg.perimeter);
     }
+    if cfg.interior > 0.0 {
+        total = total + interior.clone().mul_scalar(cfg.interior);
+    }
+    if cfg.support > 0.0 {
+        total = total + support.clone().mul_scalar(cfg.support);
+    }
     LossTerms {
         total,
         recon_sdf,
@@ -312,6 +382,8 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         section,
         perimeter,
         perimeter_parts,
+        interior,
+        support,
     }
 }
 
@@ -352,12 +424,71 @@ mod tests {
             limit_mask: t2(vec![1.0, 1.0, 0.0], [1, 3], d),
             section_normals: Tensor::zeros([1, 3, 3], d),
             surface_owner: None,
+            interior_mask: None,
+            support_mask: None,
         };
         (out, targets)
     }
 
     fn value(t: &Tensor<1>) -> f32 {
         t.clone().into_scalar::<f32>()
+    }
+
+    #[test]
+    fn support_term_sums_the_inside_of_parts_beyond_their_support() {
+        let d = Device::flex();
+        let (mut o, mut t) = frame(&d);
+        // One part, rows [2 surface | 2 free]; f = −0.1 and +0.2 at the free rows.
+        o.part_sdf = t2(vec![0.0, 0.0, -0.1, 0.2], [1, 4], &d);
+        let on = LossConfig {
+            support: 3.0,
+            ..Default::default()
+        };
+        let off = losses(&on, std::slice::from_ref(&o), std::slice::from_ref(&t));
+        assert_eq!(value(&off.support), 0.0);
+        // Both free rows beyond the support: 0.1 (inside) + 0 (outside), per free row.
+        t.support_mask = Some(t2(vec![1.0, 1.0], [1, 2], &d));
+        let on_both = losses(&on, std::slice::from_ref(&o), std::slice::from_ref(&t));
+        assert!((value(&on_both.support) - 0.05).abs() < 1e-6);
+        assert!((value(&on_both.total) - value(&off.total) - 3.0 * 0.05).abs() < 1e-5);
+        // The inside row within the support: nothing.
+        t.support_mask = Some(t2(vec![0.0, 1.0], [1, 2], &d));
+        assert_eq!(value(&losses(&on, &[o], &[t]).support), 0.0);
+    }
+
+    #[test]
+    fn interior_term_is_the_mean_positive_part_of_f_at_hinted_rows() {
+        let d = Device::flex();
+        let (mut o, mut t) = frame(&d);
+        // Rows: 2 surface, then free rows with F = +0.3 and −0.2.
+        o.sdf = t2(vec![0.0, 0.0, 0.3, -0.2], [1, 4], &d);
+        let on = LossConfig {
+            interior: 2.0,
+            ..Default::default()
+        };
+        // No mask (off): the term is 0 and the total has no share of it.
+        let off = losses(&on, std::slice::from_ref(&o), std::slice::from_ref(&t));
+        assert_eq!(value(&off.interior), 0.0);
+        let zero = t2(vec![0.0, 0.0], [1, 2], &d);
+        // Both rows hinted, no margin: (0.3 + 0) / 2.
+        t.interior_mask = Some((t2(vec![1.0, 1.0], [1, 2], &d), zero.clone()));
+        let both = losses(&on, std::slice::from_ref(&o), std::slice::from_ref(&t));
+        assert!((value(&both.interior) - 0.15).abs() < 1e-6);
+        assert!((value(&both.total) - value(&off.total) - 2.0 * 0.15).abs() < 1e-5);
+        // Only the negative row hinted: nothing to push without a margin,
+        // 0.05 with a margin of 0.25 (F = −0.2 must be ≤ −0.25).
+        t.interior_mask = Some((t2(vec![0.0, 1.0], [1, 2], &d), zero.clone()));
+        let neg = losses(&on, &[o.clone()], &[t.clone()]);
+        assert_eq!(value(&neg.interior), 0.0);
+        t.interior_mask = Some((
+            t2(vec![0.0, 1.0], [1, 2], &d),
+            t2(vec![0.0, 0.25], [1, 2], &d),
+        ));
+        let deep = losses(&on, &[o.clone()], &[t.clone()]);
+        assert!((value(&deep.interior) - 0.05).abs() < 1e-6);
+        // No hinted row at all: 0, not NaN.
+        t.interior_mask = Some((zero.clone(), zero));
+        assert_eq!(value(&losses(&on, &[o], &[t]).interior), 0.0);
     }
 
     #[test]

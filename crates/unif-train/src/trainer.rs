@@ -3,6 +3,7 @@
 //! resume, NaN/Inf guard, export to a `.unif` model.
 
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 use std::time::Instant;
 
 use burn::module::{Module, Param, Parameter};
@@ -18,9 +19,11 @@ use crate::assignment::{nearest_bone_parts, part_segments};
 use crate::checkpoint::{Checkpoint, NamedTensor};
 use crate::config::TrainConfig;
 use crate::frame::{FrameConstants, FrameTensors, V3};
+use crate::interior::ScanSides;
 use crate::log::EpochLog;
-use crate::losses::{FrameTargets, LossTerms, ReconParts, TERM_NAMES, losses};
+use crate::losses::{FrameTargets, LossTerms, ReconParts, TERM_NAMES, TermValues, losses};
 use crate::net::{FrameInput, GroupedLayer, NetSpec, UnifNet};
+use crate::support::PartSupport;
 
 /// The frames a run trains on, with their pose-dependent constants.
 #[derive(Debug, Clone)]
@@ -201,6 +204,12 @@ pub struct Trainer {
     pub step: u64,
     /// One entry per epoch completed.
     pub log: Vec<EpochLog>,
+    /// kd-trees over the training scans for the interior hints, built at
+    /// the first batch that needs them (`loss.interior` > 0).
+    sides: OnceLock<Vec<ScanSides>>,
+    /// The parts' support radii (`loss.support` > 0), from the training
+    /// scans at the first batch that needs them.
+    support: OnceLock<PartSupport>,
 }
 
 fn spec_of(cfg: &TrainConfig, m: &UnifModel) -> NetSpec {
@@ -245,7 +254,34 @@ impl Trainer {
             epoch: 0,
             step: 0,
             log: Vec::new(),
+            sides: OnceLock::new(),
+            support: OnceLock::new(),
         }
+    }
+
+    /// The parts' support radii, computed once from the training scans.
+    pub fn part_support(&self) -> &PartSupport {
+        self.support.get_or_init(|| {
+            PartSupport::from_frames(
+                &self.data.skeleton,
+                &self.data.table,
+                &self.data.frames,
+                self.cfg.loss.support_margin_m,
+            )
+            .expect("poses checked by TrainData::new")
+        })
+    }
+
+    /// The scan of training frame `i`, indexed for interior hints.
+    fn sides(&self, i: usize) -> &ScanSides {
+        &self.sides.get_or_init(|| {
+            use rayon::prelude::*;
+            self.data
+                .frames
+                .par_iter()
+                .map(|f| ScanSides::new(&f.points, &f.normals))
+                .collect()
+        })[i]
     }
 
     /// Steps per epoch.
@@ -275,7 +311,38 @@ impl Trainer {
                 ReconParts::Union => None,
                 ReconParts::NearestBone => Some(self.owner_mask(i, &samples.surface)),
             };
+            // Near + uniform rows, for the masks of the terms that need them.
+            let loss = &self.cfg.loss;
+            let free = if loss.interior > 0.0 || loss.support > 0.0 {
+                [samples.near.as_slice(), samples.uniform.as_slice()].concat()
+            } else {
+                Vec::new()
+            };
+            let interior_mask = (loss.interior > 0.0).then(|| {
+                let (mask, margin) = self
+                    .sides(i)
+                    .interior_rows(&free, loss.interior_min_depth_m);
+                let row = |v: Vec<f32>| {
+                    Tensor::from_data(TensorData::new(v, [1, free.len()]), &self.device)
+                };
+                (row(mask), row(margin))
+            });
+            let support_mask = (loss.support > 0.0).then(|| {
+                let mask = self
+                    .part_support()
+                    .mask(
+                        &self.data.skeleton,
+                        &self.data.table,
+                        &self.data.frames[i].pose,
+                        &free,
+                    )
+                    .expect("poses checked by TrainData::new");
+                let parts = self.data.table.part_count();
+                Tensor::from_data(TensorData::new(mask, [parts, free.len()]), &self.device)
+            });
             targets.push(FrameTargets {
+                interior_mask,
+                support_mask,
                 normals: row_components(&samples.surface_normals, &self.device),
                 surface: samples.surface.len(),
                 free: samples.near.len() + samples.uniform.len(),
@@ -320,9 +387,9 @@ impl Trainer {
         &mut self,
         epoch: usize,
         frame_ids: &[usize],
-    ) -> Result<[f64; 9], TrainError> {
+    ) -> Result<TermValues, TrainError> {
         let terms = self.evaluate_losses(epoch, frame_ids);
-        // One read of all nine scalars.
+        // One read of all the scalars.
         let all = Tensor::cat(terms.tensors().iter().map(|t| (*t).clone()).collect(), 0);
         let values: Vec<f64> = self
             .read(all, || {
@@ -357,18 +424,18 @@ impl Trainer {
         let net = std::mem::replace(&mut self.net, placeholder);
         self.net = self.optim.step(lr, net, grads);
         self.step += 1;
-        Ok(values.try_into().expect("9 terms"))
+        Ok(values.try_into().expect("one value per term"))
     }
 
     /// Runs one epoch (all training frames once) and appends its log row.
     pub fn run_epoch(
         &mut self,
-        mut on_step: impl FnMut(usize, &[f64; 9]),
+        mut on_step: impl FnMut(usize, &TermValues),
     ) -> Result<&EpochLog, TrainError> {
         let start = Instant::now();
         let epoch = self.epoch;
         let order = epoch_order(self.cfg.run.seed, epoch, self.data.frames.len());
-        let mut sums = [0.0f64; 9];
+        let mut sums: TermValues = [0.0; crate::losses::TERM_COUNT];
         let mut steps = 0;
         for (k, chunk) in order.chunks(self.cfg.schedule.frames_per_batch).enumerate() {
             let v = self.train_step(epoch, chunk)?;

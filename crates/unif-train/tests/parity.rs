@@ -250,6 +250,8 @@ fn fused_case(points: usize, seed: u64, paths: &[unif_train::fused_kernel::SimdP
             limit_mask: ft.limit_mask.clone(),
             section_normals: ft.section_normals.clone(),
             surface_owner: None,
+            interior_mask: None,
+            support_mask: None,
         });
         frames.push(FrameInput {
             constants: ft,

@@ -1,7 +1,7 @@
 //! Training on `--device wgpu` (lavapipe in CI) against the CPU (burn-flex):
 //! a tiny run (4 capsule-body frames, 300 + 200 + 100 points per frame,
 //! width 16, 2 frames per batch) trains 3 steps on both devices from the
-//! same seed and the nine loss terms of every step agree.
+//! same seed and the loss terms of every step agree.
 //!
 //! `wgpu` is a default feature of unif-train, so the README's `cargo test
 //! --release --workspace` runs these. Built without it
@@ -23,7 +23,7 @@ use unif_train::config::{
     DataConfig, DeviceChoice, ModelConfig, RunConfig, ScheduleConfig, TrainConfig,
 };
 use unif_train::device;
-use unif_train::losses::{LossConfig, TERM_NAMES};
+use unif_train::losses::{LossConfig, TERM_COUNT, TERM_NAMES, TermValues};
 use unif_train::toy::capsule_frames;
 use unif_train::trainer::{TrainData, Trainer};
 
@@ -44,7 +44,13 @@ fn tiny_config(fused: bool) -> TrainConfig {
             fused_mlp: fused,
             ..Default::default()
         },
-        loss: LossConfig::default(),
+        // The interior and support terms on, so that their masks and hinges
+        // are compared too.
+        loss: LossConfig {
+            interior: 1.0,
+            support: 1.0,
+            ..Default::default()
+        },
         schedule: ScheduleConfig {
             epochs: 1,
             frames_per_batch: 2,
@@ -83,7 +89,7 @@ fn wgpu_built_or_skip(test: &str) -> bool {
 }
 
 /// Loss terms of 3 steps (the same two batches of frames each epoch order).
-fn three_steps(cfg: TrainConfig, device: Device) -> Vec<[f64; 9]> {
+fn three_steps(cfg: TrainConfig, device: Device) -> Vec<TermValues> {
     let s = Skeleton::smpl_mean();
     let t = PartTable::smpl(&s).unwrap();
     let frames = capsule_frames(&s, 4, 2000, 3);
@@ -112,7 +118,7 @@ fn three_steps_on_wgpu_match_the_cpu() {
     let mut worst_gpu_fused = 0.0f64;
     for (step, ((g, c), f)) in on_gpu.iter().zip(&on_cpu).zip(&on_cpu_fused).enumerate() {
         let gf = &on_gpu_fused[step];
-        for k in 0..9 {
+        for k in 0..TERM_COUNT {
             let rel = |a: f64, b: f64| (a - b).abs() / (b.abs() + 1e-4);
             let (d, d_fused) = (rel(g[k], c[k]), rel(g[k], f[k]));
             let d_gf = rel(gf[k], c[k]);
@@ -151,7 +157,7 @@ fn three_steps_on_wgpu_match_the_cpu() {
     }
     let _ = writeln!(
         std::io::stderr(),
-        "wgpu vs cpu, 3 steps × 9 loss terms: worst relative difference {worst:.2e}; wgpu fused vs cpu composite {worst_gpu_fused:.2e}"
+        "wgpu vs cpu, 3 steps × {TERM_COUNT} loss terms: worst relative difference {worst:.2e}; wgpu fused vs cpu composite {worst_gpu_fused:.2e}"
     );
 }
 
@@ -180,7 +186,7 @@ fn a_cpu_checkpoint_resumes_on_wgpu() {
     }
     std::fs::remove_dir_all(&dir).ok();
     for (fused, next_gpu) in next {
-        for k in 0..9 {
+        for k in 0..TERM_COUNT {
             let rel = (next_gpu[k] - next_cpu[k]).abs() / (next_cpu[k].abs() + 1e-4);
             // Same parameters and Adam state: rounding only, as at step 0 of the
             // 3-step test (measured on lavapipe: ≤ 1e-6).
