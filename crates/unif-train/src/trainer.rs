@@ -506,6 +506,10 @@ impl Trainer {
 
     /// Writes a checkpoint atomically.
     pub fn save_checkpoint(&self, path: &Path) -> Result<(), TrainError> {
+        // The parameters first: reading them reports a device fault of the
+        // last step's backward or update as an error (burn's optimizer
+        // record would panic on it), and nothing is written then.
+        let params = self.named_params()?;
         let optimizer = self
             .optim
             .into_bytes()
@@ -516,7 +520,7 @@ impl Trainer {
             step: self.step,
             config: serde_json::to_value(&self.cfg).expect("config serialises"),
             log: self.log.clone(),
-            params: self.named_params()?,
+            params,
             optimizer,
             warnings: Vec::new(),
         }

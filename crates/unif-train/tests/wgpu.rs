@@ -303,9 +303,14 @@ fn a_device_fault_mid_run_is_a_clear_error() {
         return;
     }
     assert!(!o.status.success(), "{stderr}");
+    // cubecl reports a failed allocation at the first read that waits on
+    // the failed work: the loss terms when the forward faulted, or the
+    // parameters the checkpoint reads first when the backward did (which
+    // one comes first depends on the memory pool; both were seen here).
     assert!(
         stderr.contains("device wgpu: ")
-            && stderr.contains("failed while reading the loss terms of epoch 0, step 0")
+            && (stderr.contains("failed while reading the loss terms of epoch 0, step ")
+                || stderr.contains("failed while reading parameter "))
             && stderr.contains("the last good checkpoint is kept"),
         "{stderr}"
     );
