@@ -530,11 +530,12 @@ mod tests {
         assert_eq!(d.model, m);
         assert_eq!(d.version, 1);
         assert!(d.warnings[0].contains("no checksum"), "{:?}", d.warnings);
-        // The shipped demo model (the web demo embeds it) is version 1.
+        // The shipped demo model (the web demo embeds it; version 1 until
+        // 2026-12-18) is the current version, checksummed: no warning.
         let demo = include_bytes!("../../../assets/demo.unif");
         let d = decode_file(demo).unwrap();
-        assert_eq!(d.version, 1);
-        assert_eq!(d.warnings.len(), 1);
+        assert_eq!(d.version, FORMAT_VERSION);
+        assert!(d.warnings.is_empty(), "{:?}", d.warnings);
         // Trailing data after a version 1 weight block is refused.
         let mut long = assemble(1, &h, &w);
         long.extend_from_slice(&[0; 4]);
