@@ -650,12 +650,14 @@ fn model_file_corpus() {
         read_model,
         vec![
             ok("m.unif", good.clone()),
-            ok("demo-v1.unif", demo.clone()),
+            // The shipped demo (version 2 since 2026-12-18; version 1 files
+            // and their trailing-data refusal are covered in unif-core).
+            ok("demo.unif", demo.clone()),
             bad("header-digit.unif", flip(40), "checksum"),
             bad("weight.unif", flip(good.len() - 100), "checksum"),
             bad("exponent.unif", flip(good.len() - 7), "checksum"),
             bad("trailing.unif", trailing, "checksum"),
-            bad("demo-trailing.unif", demo_trailing, "after its end"),
+            bad("demo-trailing.unif", demo_trailing, "checksum"),
             bad("cut.unif", good[..good.len() / 3].to_vec(), "checksum"),
             bad("short.unif", good[..10].to_vec(), "truncated"),
             bad(
