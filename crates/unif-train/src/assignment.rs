@@ -10,18 +10,21 @@ use glam::Vec3;
 pub use unif_core::parts::part_segments;
 use unif_core::parts::segment_distance;
 
+/// The part of the bone segment nearest to `p` and its distance (metres),
+/// which is also the distance from `p` to that part's whole bone; `None`
+/// without segments.
+pub fn nearest_bone(segments: &[(Vec3, Vec3, usize)], p: Vec3) -> Option<(usize, f32)> {
+    segments
+        .iter()
+        .map(|&(a, b, part)| (part, segment_distance(p, a, b)))
+        .min_by(|x, y| x.1.total_cmp(&y.1))
+}
+
 /// The part of the nearest bone segment of each point.
 pub fn nearest_bone_parts(segments: &[(Vec3, Vec3, usize)], points: &[Vec3]) -> Vec<usize> {
     points
         .iter()
-        .map(|&p| {
-            segments
-                .iter()
-                .map(|&(a, b, part)| (segment_distance(p, a, b), part))
-                .min_by(|x, y| x.0.total_cmp(&y.0))
-                .map(|x| x.1)
-                .unwrap_or(0)
-        })
+        .map(|&p| nearest_bone(segments, p).map(|x| x.0).unwrap_or(0))
         .collect()
 }
 

@@ -267,7 +267,7 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         let pf = cols(&o.part_grad, s, f);
         let unit_parts = norm(&pf).sub_scalar(1.0).powi_scalar(2).mean();
         let ff = o.sdf.clone().narrow(1, s, f);
-        let perimeter = (sigmoid_slope_sq(ff, cfg.perimeter_beta) * gf.norm_sq()).mean();
+        let perimeter = (sigmoid_slope_sq(ff.clone(), cfg.perimeter_beta) * gf.norm_sq()).mean();
         let pff = o.part_sdf.clone().narrow(1, s, f);
         let perimeter_parts =
             (sigmoid_slope_sq(pff.clone(), cfg.perimeter_beta) * pf.norm_sq()).mean();
@@ -289,7 +289,6 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         let interior = match &t.interior_mask {
             None => Tensor::zeros([1], &o.sdf.device()),
             Some((mask, margin)) => {
-                let ff = o.sdf.clone().narrow(1, s, f);
                 (relu(ff + margin.clone()) * mask.clone()).sum() / mask.clone().sum().clamp_min(1.0)
             }
         };

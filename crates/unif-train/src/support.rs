@@ -19,7 +19,7 @@ use unif_core::skeleton::SkeletonError;
 use unif_core::{PartTable, Pose, Skeleton};
 use unif_data::ScanFrame;
 
-use crate::assignment::nearest_bone_parts;
+use crate::assignment::nearest_bone;
 
 /// Every part's support radius.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,12 +28,10 @@ pub struct PartSupport {
     pub radius_m: Vec<f32>,
 }
 
-/// Distance from `p` to part `part`'s bone (its nearest segment), metres.
-fn bone_distance(segments: &[(Vec3, Vec3, usize)], part: usize, p: Vec3) -> f32 {
-    segments
-        .iter()
-        .filter(|s| s.2 == part)
-        .map(|&(a, b, _)| segment_distance(p, a, b))
+/// Distance from `p` to a bone given as its segments, metres (∞ without).
+fn bone_distance(bone: &[(Vec3, Vec3)], p: Vec3) -> f32 {
+    bone.iter()
+        .map(|&(a, b)| segment_distance(p, a, b))
         .fold(f32::INFINITY, f32::min)
 }
 
@@ -51,9 +49,10 @@ impl PartSupport {
         let mut reach = vec![0.0f32; parts];
         for f in frames {
             let segs = part_segments(skeleton, table, &f.pose)?;
-            let owner = nearest_bone_parts(&segs, &f.points);
-            for (p, &n) in f.points.iter().zip(&owner) {
-                reach[n] = reach[n].max(bone_distance(&segs, n, *p));
+            for &p in &f.points {
+                if let Some((n, d)) = nearest_bone(&segs, p) {
+                    reach[n] = reach[n].max(d);
+                }
             }
         }
         Ok(Self {
@@ -71,14 +70,18 @@ impl PartSupport {
         points: &[Vec3],
     ) -> Result<Vec<f32>, SkeletonError> {
         use rayon::prelude::*;
-        let segs = part_segments(skeleton, table, pose)?;
-        let mut out = vec![0.0f32; self.radius_m.len() * points.len()];
+        let parts = self.radius_m.len();
+        let mut bones = vec![Vec::new(); parts];
+        for (a, b, n) in part_segments(skeleton, table, pose)? {
+            bones[n].push((a, b));
+        }
+        let mut out = vec![0.0f32; parts * points.len()];
         out.par_chunks_mut(points.len().max(1))
-            .enumerate()
-            .for_each(|(n, row)| {
-                let r = self.radius_m[n];
-                for (m, p) in row.iter_mut().zip(points) {
-                    if bone_distance(&segs, n, *p) > r {
+            .zip(&bones)
+            .zip(&self.radius_m)
+            .for_each(|((row, bone), &r)| {
+                for (m, &p) in row.iter_mut().zip(points) {
+                    if bone_distance(bone, p) > r {
                         *m = 1.0;
                     }
                 }
@@ -90,6 +93,7 @@ impl PartSupport {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::assignment::nearest_bone_parts;
     use crate::config::TrainConfig;
     use crate::trainer::{TrainData, Trainer};
 

@@ -313,15 +313,9 @@ impl Trainer {
             };
             // Near + uniform rows, for the masks of the terms that need them.
             let loss = &self.cfg.loss;
-            let free = if loss.interior > 0.0 || loss.support > 0.0 {
-                [samples.near.as_slice(), samples.uniform.as_slice()].concat()
-            } else {
-                Vec::new()
-            };
+            let free = &pts[samples.surface.len()..];
             let interior_mask = (loss.interior > 0.0).then(|| {
-                let (mask, margin) = self
-                    .sides(i)
-                    .interior_rows(&free, loss.interior_min_depth_m);
+                let (mask, margin) = self.sides(i).interior_rows(free, loss.interior_min_depth_m);
                 let row = |v: Vec<f32>| {
                     Tensor::from_data(TensorData::new(v, [1, free.len()]), &self.device)
                 };
@@ -334,7 +328,7 @@ impl Trainer {
                         &self.data.skeleton,
                         &self.data.table,
                         &self.data.frames[i].pose,
-                        &free,
+                        free,
                     )
                     .expect("poses checked by TrainData::new");
                 let parts = self.data.table.part_count();
