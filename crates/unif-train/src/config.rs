@@ -678,4 +678,50 @@ mod tests {
         avatar.run = fast.run.clone();
         assert_eq!(avatar, fast);
     }
+
+    /// Each ablation of the accelerated preset (configs/ablation/, the
+    /// curve's per-lever lines) puts exactly its one lever back to the
+    /// paper's value and keeps everything else.
+    #[test]
+    fn ablation_configs_change_one_lever_each() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let fast = TrainConfig::load(&dir.join("accelerated.toml")).unwrap();
+        let paper = TrainConfig::load(&dir.join("synthetic.toml")).unwrap();
+        let load = |name: &str| {
+            let mut c = TrainConfig::load(&dir.join("ablation").join(name))
+                .unwrap_or_else(|e| panic!("{e}"));
+            c.run = fast.run.clone();
+            c
+        };
+        let mut frames = load("accelerated-4-frames.toml");
+        assert_eq!(
+            frames.schedule.frames_per_batch,
+            paper.schedule.frames_per_batch
+        );
+        frames.schedule.frames_per_batch = fast.schedule.frames_per_batch;
+        assert_eq!(frames, fast);
+
+        let mut ramp = load("accelerated-no-ramp.toml");
+        assert_eq!(ramp.schedule.point_ramp_epochs, 0);
+        ramp.schedule.point_ramp_epochs = fast.schedule.point_ramp_epochs;
+        ramp.schedule.point_ramp_start = fast.schedule.point_ramp_start;
+        assert_eq!(ramp, fast);
+
+        let mut lr = load("accelerated-paper-lr.toml");
+        let s = &lr.schedule;
+        assert_eq!(
+            (s.lr, s.lr_schedule, s.warmup_epochs),
+            (paper.schedule.lr, paper.schedule.lr_schedule, 0)
+        );
+        lr.schedule.lr = fast.schedule.lr;
+        lr.schedule.lr_schedule = fast.schedule.lr_schedule;
+        lr.schedule.lr_min = fast.schedule.lr_min;
+        lr.schedule.warmup_epochs = fast.schedule.warmup_epochs;
+        assert_eq!(lr, fast);
+
+        let mut init = load("accelerated-paper-init.toml");
+        assert_eq!(init.model.init_input_scale, paper.model.init_input_scale);
+        init.model.init_input_scale = fast.model.init_input_scale;
+        assert_eq!(init, fast);
+    }
 }
