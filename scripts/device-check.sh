@@ -148,8 +148,10 @@ run bench-cpu "$bin/unif-train-bench" --device cpu "${bench_args[@]}" --json "$o
 
 # --- Meshing benchmark of the trained demo model on wgpu. ---
 if [ -x "$mesh_bench" ]; then
+  # Both weight sources of part_sdf (workgroup memory, the GPU default;
+  # a texture, the CPU-adapter default), one after the other.
   UNIF_MODEL=assets/demo.unif UNIF_BENCH_RES=$mesh_res UNIF_BENCH_REPEAT=$mesh_repeat UNIF_BENCH_POINTS=$mesh_points \
-    run mesh-wgpu "$mesh_bench"
+    UNIF_BENCH_WEIGHTS=workgroup,texture run mesh-wgpu "$mesh_bench"
 else
   say "== mesh-wgpu: skipped ($mesh_bench missing)"; status=1
 fi
@@ -184,11 +186,15 @@ doc = {"mode": "smoke" if smoke else "full", "seconds": seconds, "ok": status ==
 doc["bench"] = {d: load(f"bench-{d}.json") for d in ("wgpu", "cuda", "cpu")}
 mesh = text("mesh-wgpu.txt")
 m = re.search(r"device: (.*)", mesh)
-runs = re.search(r"(\d+)³ over \d+ runs: total min ([\d.]+) s, median ([\d.]+) s; evaluating min ([\d.]+) s, median ([\d.]+) s", mesh)
-doc["mesh"] = {"device": m.group(1) if m else None,
-               **({"resolution": int(runs.group(1)), "total_min_s": float(runs.group(2)),
-                   "total_median_s": float(runs.group(3)), "eval_min_s": float(runs.group(4)),
-                   "eval_median_s": float(runs.group(5))} if runs else {})}
+doc["mesh"] = {"device": m.group(1) if m else None, "sources": {}}
+# One section per weight source ("== part_sdf weights from: NAME").
+for name, body in re.findall(r"== part_sdf weights from: (\w+)\n(.*?)(?=\n== part_sdf|\Z)", mesh, re.S):
+    runs = re.search(r"(\d+)³ over \d+ runs: total min ([\d.]+) s, median ([\d.]+) s; evaluating min ([\d.]+) s, median ([\d.]+) s", body)
+    if runs:
+        doc["mesh"]["sources"][name] = {
+            "resolution": int(runs.group(1)), "total_min_s": float(runs.group(2)),
+            "total_median_s": float(runs.group(3)), "eval_min_s": float(runs.group(4)),
+            "eval_median_s": float(runs.group(5))}
 curves = {}
 for d in ("wgpu", "cpu"):
     p = os.path.join(out, f"run-{d}", "log.csv")
@@ -209,10 +215,10 @@ for d, b in doc["bench"].items():
     if not b: continue
     for r in b["runs"]:
         md.append(f"| step, {b['frames']} frames × {b['points_per_frame']} points, width {b['width']} | {b['device']} | {r['mlp']} | {r['median_s']*1000:.1f} ms | {r['min_s']*1000:.1f} ms |")
-if doc["mesh"].get("resolution"):
-    mm = doc["mesh"]
-    md.append(f"| meshing assets/demo.unif {mm['resolution']}³ (total) | {mm['device']} | WGSL | {mm['total_median_s']*1000:.0f} ms | {mm['total_min_s']*1000:.0f} ms |")
-    md.append(f"| meshing assets/demo.unif {mm['resolution']}³ (evaluating) | {mm['device']} | WGSL | {mm['eval_median_s']*1000:.0f} ms | {mm['eval_min_s']*1000:.0f} ms |")
+for src, mm in doc["mesh"]["sources"].items():
+    dev = doc["mesh"]["device"]
+    md.append(f"| meshing assets/demo.unif {mm['resolution']}³ (total) | {dev} | WGSL, {src} weights | {mm['total_median_s']*1000:.0f} ms | {mm['total_min_s']*1000:.0f} ms |")
+    md.append(f"| meshing assets/demo.unif {mm['resolution']}³ (evaluating) | {dev} | WGSL, {src} weights | {mm['eval_median_s']*1000:.0f} ms | {mm['eval_min_s']*1000:.0f} ms |")
 if curves:
     md += ["", "| epoch | " + " | ".join(f"total ({d})" for d in curves) + " |", "|---|" + "---|" * len(curves)]
     n = min(len(c) for c in curves.values())

@@ -7,11 +7,15 @@
 // Pass 1 (`part_sdf`) is written the way GPU MLP inference is: one workgroup
 // evaluates one part at a block of BLOCK points (one point per invocation),
 // so the part — and every weight address — is the same across the workgroup.
-// Each layer is a [BLOCK × in] · [in × out] product: the part's weights are
-// staged tile by tile (rows of the layer) in workgroup memory, and each
-// invocation keeps a register tile of 16 outputs (four vec4 accumulators)
-// while it runs down the tile's rows, four inputs (one vec4) at a time.
-// Pass 2 (`soft_union`) combines the parts per point.
+// Each layer is a [BLOCK × in] · [in × out] product. The part's weights
+// come from one of two places, fixed when the pipeline is made
+// (`WEIGHTS_FROM_TEXTURE`, `unif_gpu::WeightSource`): staged tile by tile
+// (rows of the layer) in workgroup memory — the GPU way — or read straight
+// from a texture holding the same packed vec4s — the fast way on CPU
+// rasterisers (lavapipe), whose workgroup and storage loads go lane by lane
+// while a texel fetch is vector loads. Each invocation keeps a register tile
+// of 4 points × 8 outputs while it runs down the rows, four inputs (one vec4)
+// at a time. Pass 2 (`soft_union`) combines the parts per point.
 //
 // Host packing (`wgsl_field::pack_weights`): every layer's outputs are padded
 // with zero columns to a multiple of 16 and its input rows to the layout of
@@ -102,6 +106,13 @@ struct PointResult {
 @group(0) @binding(6) var<storage, read> jobs: array<u32>;
 // The part of each block.
 @group(0) @binding(10) var<storage, read> block_parts: array<u32>;
+// The packed weights again, as Rgba32Float texels: vec4 i at
+// (i mod 2^WEIGHT_TEX_SHIFT, i >> WEIGHT_TEX_SHIFT). Read when
+// WEIGHTS_FROM_TEXTURE; bound either way.
+@group(0) @binding(11) var weight_tex: texture_2d<f32>;
+
+// true: the weights are read from `weight_tex`; false: staged in `w_tile`.
+override WEIGHTS_FROM_TEXTURE: bool = false;
 // [point][part]
 @group(0) @binding(7) var<storage, read_write> part_values: array<f32>;
 // bit n set: part n was evaluated at this point
@@ -165,6 +176,28 @@ fn aps(part: u32, p: vec3<f32>) -> vec3<f32> {
 }
 
 var<workgroup> w_tile: array<vec4<f32>, TILE_VEC4>;
+
+// Vec4 `r` of the current tile, whose first vec4 is `src` of `weights`.
+fn tile_weight(src: u32, r: u32) -> vec4<f32> {
+    if WEIGHTS_FROM_TEXTURE {
+        return texel(src + r);
+    }
+    return w_tile[r];
+}
+
+// Vec4 `i` of `weights`, not staged (biases).
+fn weight_vec4(i: u32) -> vec4<f32> {
+    if WEIGHTS_FROM_TEXTURE {
+        return texel(i);
+    }
+    return weights[i];
+}
+
+// Vec4 `i` of the packed weights, from the texture.
+fn texel(i: u32) -> vec4<f32> {
+    let mask = (1u << WEIGHT_TEX_SHIFT) - 1u;
+    return textureLoad(weight_tex, vec2<u32>(i & mask, i >> WEIGHT_TEX_SHIFT), 0);
+}
 
 fn block_index(wid: vec3<u32>) -> u32 {
     return wid.x + wid.y * params.dispatch_row;
@@ -232,33 +265,54 @@ fn part_sdf(
         }
         let w0 = layer.weight_offset + part * in4 * 4u * out4;
         let b0 = layer.bias_offset + part * out4;
-        for (var j = 0u; j < out4; j++) {
-            let b = weights[b0 + j];
-            for (var q = 0u; q < 4u; q++) {
-                y[4u * j + q] = b;
-            }
-        }
-        let tile4 = layer.tile4;
+        // With the weights in a texture nothing is staged, so the whole layer
+        // is one tile: the accumulators go through `y` once per layer.
+        let tile4 = select(layer.tile4, in4, WEIGHTS_FROM_TEXTURE);
         for (var t = 0u; t < in4; t += tile4) {
             let rows4 = min(tile4, in4 - t);
             let count = rows4 * 4u * out4;
             let src = w0 + t * 4u * out4;
-            workgroupBarrier();
-            for (var k = lid; k < count; k += 64u) {
-                w_tile[k] = weights[src + k];
+            if !WEIGHTS_FROM_TEXTURE {
+                workgroupBarrier();
+                for (var k = lid; k < count; k += 64u) {
+                    w_tile[k] = weights[src + k];
+                }
+                workgroupBarrier();
             }
-            workgroupBarrier();
             // Register tile: 4 points × outputs 4j..4j+8 over the tile's
             // rows, in order; each weight loaded serves four points.
             for (var j = 0u; j < out4; j += 2u) {
-                var a00 = y[4u * j + 0u];
-                var a01 = y[4u * (j + 1u) + 0u];
-                var a10 = y[4u * j + 1u];
-                var a11 = y[4u * (j + 1u) + 1u];
-                var a20 = y[4u * j + 2u];
-                var a21 = y[4u * (j + 1u) + 2u];
-                var a30 = y[4u * j + 3u];
-                var a31 = y[4u * (j + 1u) + 3u];
+                // The first tile starts from the biases, later ones from
+                // the sums so far (the reference's order: bias, then rows).
+                var a00: vec4<f32>;
+                var a01: vec4<f32>;
+                var a10: vec4<f32>;
+                var a11: vec4<f32>;
+                var a20: vec4<f32>;
+                var a21: vec4<f32>;
+                var a30: vec4<f32>;
+                var a31: vec4<f32>;
+                if t == 0u {
+                    let ba = weight_vec4(b0 + j);
+                    let bb = weight_vec4(b0 + j + 1u);
+                    a00 = ba;
+                    a10 = ba;
+                    a20 = ba;
+                    a30 = ba;
+                    a01 = bb;
+                    a11 = bb;
+                    a21 = bb;
+                    a31 = bb;
+                } else {
+                    a00 = y[4u * j + 0u];
+                    a01 = y[4u * (j + 1u) + 0u];
+                    a10 = y[4u * j + 1u];
+                    a11 = y[4u * (j + 1u) + 1u];
+                    a20 = y[4u * j + 2u];
+                    a21 = y[4u * (j + 1u) + 2u];
+                    a30 = y[4u * j + 3u];
+                    a31 = y[4u * (j + 1u) + 3u];
+                }
                 var wa: vec4<f32>;
                 var wb: vec4<f32>;
                 for (var c = 0u; c < rows4; c++) {
@@ -267,8 +321,8 @@ fn part_sdf(
                     let h2 = h[4u * (t + c) + 2u];
                     let h3 = h[4u * (t + c) + 3u];
                     var r = 4u * c * out4 + j;
-                    wa = w_tile[r];
-                    wb = w_tile[r + 1u];
+                    wa = tile_weight(src, r);
+                    wb = tile_weight(src, r + 1u);
                     a00 = a00 + h0.x * wa;
                     a01 = a01 + h0.x * wb;
                     a10 = a10 + h1.x * wa;
@@ -278,8 +332,8 @@ fn part_sdf(
                     a30 = a30 + h3.x * wa;
                     a31 = a31 + h3.x * wb;
                     r += out4;
-                    wa = w_tile[r];
-                    wb = w_tile[r + 1u];
+                    wa = tile_weight(src, r);
+                    wb = tile_weight(src, r + 1u);
                     a00 = a00 + h0.y * wa;
                     a01 = a01 + h0.y * wb;
                     a10 = a10 + h1.y * wa;
@@ -289,8 +343,8 @@ fn part_sdf(
                     a30 = a30 + h3.y * wa;
                     a31 = a31 + h3.y * wb;
                     r += out4;
-                    wa = w_tile[r];
-                    wb = w_tile[r + 1u];
+                    wa = tile_weight(src, r);
+                    wb = tile_weight(src, r + 1u);
                     a00 = a00 + h0.z * wa;
                     a01 = a01 + h0.z * wb;
                     a10 = a10 + h1.z * wa;
@@ -300,8 +354,8 @@ fn part_sdf(
                     a30 = a30 + h3.z * wa;
                     a31 = a31 + h3.z * wb;
                     r += out4;
-                    wa = w_tile[r];
-                    wb = w_tile[r + 1u];
+                    wa = tile_weight(src, r);
+                    wb = tile_weight(src, r + 1u);
                     a00 = a00 + h0.w * wa;
                     a01 = a01 + h0.w * wb;
                     a10 = a10 + h1.w * wa;

@@ -8,7 +8,10 @@
 //! prints the min and median; `UNIF_BENCH_CPU=1` meshes each time on the
 //! CPU field too, alternating, and prints the GPU/CPU time ratio, the load
 //! average and each level's time on both fields, and the raw rate on both;
-//! `UNIF_BENCH_WIDTH=N` sets the initial model's width).
+//! `UNIF_BENCH_WIDTH=N` sets the initial model's width;
+//! `UNIF_BENCH_WEIGHTS=workgroup,texture` runs everything once per weight
+//! source of `part_sdf`, in that order; the default is the one the adapter
+//! gets).
 
 // Test, benchmark and example code may unwrap (the workspace lint is for
 // library and binary code).
@@ -19,7 +22,7 @@ use std::time::Instant;
 use glam::Vec3;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton};
-use unif_gpu::{GpuContext, GpuField, GpuModelField};
+use unif_gpu::{GpuContext, GpuField, SdfPipeline, WeightSource};
 use unif_mesh::{Aabb, CpuModel, MeshConfig, UnionField, extract_mesh};
 
 fn main() {
@@ -68,7 +71,26 @@ fn main() {
     pose.local_axis_angles[16] = Vec3::new(0.0, 0.0, -0.9);
     pose.local_axis_angles[18] = Vec3::new(0.0, -1.0, 0.0);
     pose.local_axis_angles[4] = Vec3::new(0.7, 0.0, 0.0);
-    let mut gpu_field = GpuModelField::new(&ctx, &model).unwrap();
+    let sources: Vec<WeightSource> = match std::env::var("UNIF_BENCH_WEIGHTS") {
+        Ok(v) => v
+            .split(',')
+            .map(|s| match s.trim() {
+                "workgroup" => WeightSource::Workgroup,
+                "texture" => WeightSource::Texture,
+                other => panic!("UNIF_BENCH_WEIGHTS: {other:?} is not workgroup or texture"),
+            })
+            .collect(),
+        Err(_) => vec![WeightSource::for_adapter(&ctx.info)],
+    };
+    for source in sources {
+        println!("== part_sdf weights from: {}", source.name());
+        let mut pipeline = SdfPipeline::with_weight_source(&ctx, &model, source).unwrap();
+        run(&model, &pose, repeat, &mut pipeline);
+    }
+}
+
+/// The raw rate and the meshings on one pipeline.
+fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut SdfPipeline) {
     // Raw field rate: `UNIF_BENCH_POINTS` random points in the body's box,
     // every part at every point (as the CPU field bench's rate).
     let n_rate: usize = std::env::var("UNIF_BENCH_POINTS")
@@ -76,7 +98,7 @@ fn main() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(20_000);
     if n_rate > 0 {
-        let posed = model.pose(&pose).unwrap();
+        let posed = model.pose(pose).unwrap();
         let bounds = unif_mesh::Aabb::body(&posed.joints);
         let mut rng = unif_core::init::SplitMix64::new(1);
         let xs: Vec<Vec3> = (0..n_rate)
@@ -90,7 +112,6 @@ fn main() {
             })
             .collect();
         let masks = vec![unif_mesh::all_parts(model.part_count()); n_rate];
-        let pipeline = gpu_field.pipeline_mut();
         pipeline.set_pose(&posed).unwrap();
         pipeline.evaluate(&xs[..64], &masks[..64]).unwrap(); // compile/warm
         let mut secs = Vec::new();
@@ -107,7 +128,7 @@ fn main() {
             (n_rate * model.part_count()) as f64 / min
         );
         if std::env::var("UNIF_BENCH_CPU").is_ok_and(|v| v == "1") {
-            let cpu = CpuModel::new(&model);
+            let cpu = CpuModel::new(model);
             let mut secs = Vec::new();
             for _ in 0..repeat {
                 let t0 = Instant::now();
@@ -131,10 +152,9 @@ fn main() {
     // this process: on a shared, loaded machine the two then see the same
     // load, and the ratio of their times is what the bench reports.
     let compare = std::env::var("UNIF_BENCH_CPU").is_ok_and(|v| v == "1");
-    let cpu_model = compare.then(|| CpuModel::new(&model));
-    let posed = model.pose(&pose).unwrap();
+    let cpu_model = compare.then(|| CpuModel::new(model));
+    let posed = model.pose(pose).unwrap();
     let bounds = Aabb::body(&posed.joints);
-    let pipeline = gpu_field.pipeline_mut();
     for res in resolutions {
         let cfg = MeshConfig::with_resolution(res);
         println!("load average before {res}³: {}", load_average());

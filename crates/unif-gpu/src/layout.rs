@@ -28,6 +28,9 @@ pub const WORKGROUP_SIZE: u32 = 64;
 /// Points per block (workgroup) of `part_sdf`: four per invocation
 /// (`BLOCK` in WGSL).
 pub const BLOCK: usize = 4 * WORKGROUP_SIZE as usize;
+/// log2 of the weight texture's width in texels (`WEIGHT_TEX_SHIFT`): 2048
+/// texels, within WebGPU's downlevel 2-D texture limit.
+pub const WEIGHT_TEX_SHIFT: u32 = 11;
 /// Job value padding a part's last block (`NO_POINT` in WGSL).
 pub const NO_POINT: u32 = u32::MAX;
 
@@ -48,7 +51,8 @@ pub fn wgsl_prelude() -> String {
          const MAX_OUT4: u32 = {}u;\n\
          const TILE_VEC4: u32 = {TILE_VEC4}u;\n\
          const SKIPPED: f32 = {:e};\n\
-         const NO_POINT: u32 = {NO_POINT}u;\n",
+         const NO_POINT: u32 = {NO_POINT}u;\n\
+         const WEIGHT_TEX_SHIFT: u32 = {WEIGHT_TEX_SHIFT}u;\n",
         MAX_WIDTH / 4,
         unif_mesh::SKIPPED,
     )

@@ -26,7 +26,7 @@ pub mod wgsl_field;
 pub use context::GpuContext;
 pub use error::GpuError;
 pub use render::{Camera, Look, RenderConfig, Renderer};
-pub use wgsl_field::{EvalTimings, GpuField, GpuModelField, SdfPipeline, open_field};
+pub use wgsl_field::{EvalTimings, GpuField, GpuModelField, SdfPipeline, WeightSource, open_field};
 
 /// The WGSL sources in `shaders/`, by file name.
 pub const SHADERS: &[(&str, &str)] = &[

@@ -36,6 +36,39 @@ pub struct EvalTimings {
     pub unpack: f64,
 }
 
+/// Where `part_sdf` reads a part's weights from (the shader's
+/// `WEIGHTS_FROM_TEXTURE`); both give the same sums in the same order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightSource {
+    /// Staged tile by tile in workgroup memory from the weight buffer: the
+    /// usual structure on GPUs.
+    Workgroup,
+    /// Fetched from an Rgba32Float texture of the packed weights: on a CPU
+    /// rasteriser (lavapipe in Mesa 22–23), whose workgroup and storage
+    /// loads run lane by lane, a texel fetch is a few vector loads.
+    Texture,
+}
+
+impl WeightSource {
+    /// The faster source for this adapter: [`WeightSource::Texture`] on CPU
+    /// devices, [`WeightSource::Workgroup`] on everything else.
+    pub fn for_adapter(info: &wgpu::AdapterInfo) -> Self {
+        if info.device_type == wgpu::DeviceType::Cpu {
+            WeightSource::Texture
+        } else {
+            WeightSource::Workgroup
+        }
+    }
+
+    /// Name in reports (`workgroup`, `texture`).
+    pub fn name(self) -> &'static str {
+        match self {
+            WeightSource::Workgroup => "workgroup",
+            WeightSource::Texture => "texture",
+        }
+    }
+}
+
 /// The compute pipelines and the weights of one model on the device.
 pub struct SdfPipeline {
     ctx: GpuContext,
@@ -43,6 +76,8 @@ pub struct SdfPipeline {
     union_pipeline: wgpu::ComputePipeline,
     layers_buf: wgpu::Buffer,
     weights_buf: wgpu::Buffer,
+    weights_view: wgpu::TextureView,
+    weight_source: WeightSource,
     poses_buf: wgpu::Buffer,
     latents_buf: wgpu::Buffer,
     params: GpuParams,
@@ -189,6 +224,49 @@ fn storage(ctx: &GpuContext, label: &str, bytes: &[u8]) -> wgpu::Buffer {
 }
 
 /// Workgroup counts (x, y) for `blocks` workgroups (at least one).
+/// The packed weights (`pack_weights`' vec4s) as an Rgba32Float texture
+/// `2^WEIGHT_TEX_SHIFT` texels wide, zero-padded to whole rows.
+fn weight_texture(ctx: &GpuContext, flat: &[f32]) -> Result<wgpu::TextureView, GpuError> {
+    let width = 1usize << crate::layout::WEIGHT_TEX_SHIFT;
+    let texels = flat.len().div_ceil(4).max(1);
+    let height = texels.div_ceil(width);
+    let limit = ctx.device.limits().max_texture_dimension_2d as usize;
+    if width.max(height) > limit {
+        return Err(GpuError::Model(format!(
+            "the weights need a {width}×{height} texture; {} allows {limit}×{limit}",
+            ctx.describe()
+        )));
+    }
+    let mut data = flat.to_vec();
+    data.resize(width * height * 4, 0.0);
+    let size = wgpu::Extent3d {
+        width: width as u32,
+        height: height as u32,
+        depth_or_array_layers: 1,
+    };
+    let tex = ctx.device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("weights texture"),
+        size,
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    ctx.queue.write_texture(
+        tex.as_image_copy(),
+        bytemuck::cast_slice(&data),
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some((width * 16) as u32),
+            rows_per_image: Some(height as u32),
+        },
+        size,
+    );
+    Ok(tex.create_view(&Default::default()))
+}
+
 fn block_grid(blocks: usize) -> (u32, u32) {
     let groups = blocks.max(1) as u32;
     let x = groups.min(65535);
@@ -204,8 +282,18 @@ fn dispatch_grid(n: usize) -> (u32, u32, u32) {
 }
 
 impl SdfPipeline {
-    /// Compiles `shaders/union_sdf.wgsl` and uploads the model's weights.
+    /// Compiles `shaders/union_sdf.wgsl` and uploads the model's weights,
+    /// read from the source [`WeightSource::for_adapter`] picks.
     pub fn new(ctx: &GpuContext, model: &UnifModel) -> Result<Self, GpuError> {
+        Self::with_weight_source(ctx, model, WeightSource::for_adapter(&ctx.info))
+    }
+
+    /// [`SdfPipeline::new`] with the weights read from `source`.
+    pub fn with_weight_source(
+        ctx: &GpuContext,
+        model: &UnifModel,
+        source: WeightSource,
+    ) -> Result<Self, GpuError> {
         model.validate().map_err(GpuError::InvalidModel)?;
         let (table, flat) = pack_weights(model)?;
         if 3 + model.latent_dim() > MAX_WIDTH {
@@ -220,25 +308,34 @@ impl SdfPipeline {
                 label: Some("union_sdf.wgsl"),
                 source: wgpu::ShaderSource::Wgsl(crate::layout::union_sdf_source().into()),
             });
-        let make = |entry: &str| {
+        let from_texture = [(
+            "WEIGHTS_FROM_TEXTURE",
+            f64::from(source == WeightSource::Texture),
+        )];
+        let make = |entry: &str, constants: &[(&str, f64)]| {
             ctx.device
                 .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(entry),
                     layout: None,
                     module: &module,
                     entry_point: Some(entry),
-                    compilation_options: Default::default(),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants,
+                        ..Default::default()
+                    },
                     cache: None,
                 })
         };
-        let part_pipeline = make("part_sdf");
-        let union_pipeline = make("soft_union");
+        let part_pipeline = make("part_sdf", &from_texture);
+        let union_pipeline = make("soft_union", &[]);
         let parts = model.part_count();
         let poses = vec![bytemuck::Zeroable::zeroed(); parts];
         let poses: Vec<GpuPartPose> = poses;
         Ok(Self {
             layers_buf: storage(ctx, "layers", bytemuck::cast_slice(&table)),
             weights_buf: storage(ctx, "weights", bytemuck::cast_slice(&flat)),
+            weights_view: weight_texture(ctx, &flat)?,
+            weight_source: source,
             poses_buf: storage(ctx, "part poses", bytemuck::cast_slice(&poses)),
             latents_buf: storage(
                 ctx,
@@ -265,6 +362,11 @@ impl SdfPipeline {
             points_evaluated: 0,
             timings: EvalTimings::default(),
         })
+    }
+
+    /// Where `part_sdf` reads the weights from.
+    pub fn weight_source(&self) -> WeightSource {
+        self.weight_source
     }
 
     /// Number of parts of the uploaded model.
@@ -349,6 +451,10 @@ impl SdfPipeline {
                     entry(6, &jobs),
                     entry(7, &part_values),
                     entry(10, &blocks),
+                    wgpu::BindGroupEntry {
+                        binding: 11,
+                        resource: wgpu::BindingResource::TextureView(&self.weights_view),
+                    },
                 ],
             });
             let union_group = d.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -575,9 +681,15 @@ pub struct GpuModelField {
 impl GpuModelField {
     /// Uploads `model` to a pipeline on `ctx`.
     pub fn new(ctx: &GpuContext, model: &UnifModel) -> Result<Self, GpuError> {
+        let pipeline = SdfPipeline::new(ctx, model)?;
+        let description = format!(
+            "GPU field on {} ({} weights)",
+            ctx.describe(),
+            pipeline.weight_source().name()
+        );
         Ok(Self {
-            pipeline: SdfPipeline::new(ctx, model)?,
-            description: format!("GPU field on {}", ctx.describe()),
+            pipeline,
+            description,
         })
     }
 

@@ -13,7 +13,9 @@ use rand::{RngExt, SeedableRng, rngs::StdRng};
 use unif_core::fixtures::assert_points_close;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton, UnifModel};
-use unif_gpu::{Camera, GpuContext, GpuError, GpuField, RenderConfig, Renderer, SdfPipeline};
+use unif_gpu::{
+    Camera, GpuContext, GpuError, GpuField, RenderConfig, Renderer, SdfPipeline, WeightSource,
+};
 use unif_mesh::field::{all_parts, masked_soft_union};
 use unif_mesh::{Aabb, CpuModel, MeshConfig, UnionField, extract_mesh};
 
@@ -88,12 +90,37 @@ fn sphere_model(width: usize, radius: f32) -> UnifModel {
     )
 }
 
+/// [`check_parity_of`] for both weight sources, which must also agree with
+/// each other within 1e-6 m (the same products in the same order).
+fn check_parity(ctx: &GpuContext, model: &UnifModel, seed: u64, poses: usize, points: usize) {
+    let staged = check_parity_of(ctx, model, WeightSource::Workgroup, seed, poses, points);
+    let fetched = check_parity_of(ctx, model, WeightSource::Texture, seed, poses, points);
+    assert_eq!(staged.len(), fetched.len());
+    let worst = staged
+        .iter()
+        .zip(&fetched)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    eprintln!("seed {seed}: workgroup vs texture weights, worst |Δ| = {worst:.2e} m");
+    assert!(worst < 1e-6, "the weight sources differ by {worst} m");
+}
+
 /// F agrees within 1e-5 m (absolute; f32 through 9 layers; measured worst
 /// 8e-7 m on lavapipe), every part
 /// value within 1e-5 m, labels agree except at near ties (< 1e-5 m).
-fn check_parity(ctx: &GpuContext, model: &UnifModel, seed: u64, poses: usize, points: usize) {
+/// Returns every F and part value evaluated, in order.
+fn check_parity_of(
+    ctx: &GpuContext,
+    model: &UnifModel,
+    source: WeightSource,
+    seed: u64,
+    poses: usize,
+    points: usize,
+) -> Vec<f32> {
     let mut rng = StdRng::seed_from_u64(seed);
-    let mut pipeline = SdfPipeline::new(ctx, model).unwrap();
+    let mut pipeline = SdfPipeline::with_weight_source(ctx, model, source).unwrap();
+    assert_eq!(pipeline.weight_source(), source);
+    let mut values = Vec::new();
     let parts = model.part_count();
     let mut worst = 0.0f32;
     for _ in 0..poses {
@@ -121,8 +148,14 @@ fn check_parity(ctx: &GpuContext, model: &UnifModel, seed: u64, poses: usize, po
             })
             .collect();
         let got = pipeline.evaluate(&xs, &masks).unwrap();
+        values.extend_from_slice(&got.sdf);
         for (i, &x) in xs.iter().enumerate() {
             let reference: Vec<f32> = (0..parts).map(|n| posed.part_sdf(n, x).sdf).collect();
+            values.extend(
+                (0..parts)
+                    .filter(|&n| masks[i] & (1 << n) != 0)
+                    .map(|n| got.parts[i * parts + n]),
+            );
             for n in 0..parts {
                 if masks[i] & (1 << n) != 0 {
                     let d = (got.parts[i * parts + n] - reference[n]).abs();
@@ -150,7 +183,23 @@ fn check_parity(ctx: &GpuContext, model: &UnifModel, seed: u64, poses: usize, po
             }
         }
     }
-    eprintln!("parity seed {seed}: worst |Δ| = {worst:.2e} m");
+    eprintln!(
+        "parity seed {seed}, {} weights: worst |Δ| = {worst:.2e} m",
+        source.name()
+    );
+    values
+}
+
+#[test]
+fn the_weight_source_follows_the_adapter() {
+    let ctx = gpu_or_skip!();
+    let expected = if ctx.info.device_type == wgpu::DeviceType::Cpu {
+        WeightSource::Texture
+    } else {
+        WeightSource::Workgroup
+    };
+    let pipeline = SdfPipeline::new(&ctx, &random_model(4, 16, 100.0)).unwrap();
+    assert_eq!(pipeline.weight_source(), expected, "{}", ctx.describe());
 }
 
 #[test]
