@@ -6,14 +6,8 @@
 
 use glam::Vec3;
 use unif_core::UnifModel;
-use unif_core::parts::far_end;
+use unif_core::parts::{far_end, segment_distance};
 use unif_data::ScanFrame;
-
-fn segment_distance(p: Vec3, a: Vec3, b: Vec3) -> f32 {
-    let ab = b - a;
-    let t = ((p - a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
-    (p - (a + ab * t)).length()
-}
 
 /// Share in [0, 1] of up to `max_points` scan points (evenly strided) whose
 /// label equals the nearest bone's part.

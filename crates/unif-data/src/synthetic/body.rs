@@ -7,6 +7,7 @@
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
 use unif_core::Skeleton;
+use unif_core::parts::segment_distance;
 
 use super::mesher::surface_nets;
 use super::sdf::{Capsule, Ellipsoid, Shape, smin};
@@ -413,12 +414,6 @@ fn bone_end(skeleton: &Skeleton, j: usize) -> Vec3 {
     children.iter().map(|&c| r[c]).sum::<Vec3>() / children.len() as f32
 }
 
-fn segment_distance(a: Vec3, b: Vec3, p: Vec3) -> f32 {
-    let ab = b - a;
-    let t = ((p - a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
-    (p - (a + ab * t)).length()
-}
-
 /// Smooth skinning weights: the bone of the nearest body primitive, its
 /// parent and children, weighted by inverse distance to their bone segments
 /// (power 8 for skin; 4 for cloth, which blends over a wider band).
@@ -439,7 +434,7 @@ fn skin_weights(skeleton: &Skeleton, model: &BodyModel, p: Vec3, cloth: bool) ->
     let mut ws: Vec<(usize, f32)> = cand
         .iter()
         .map(|&b| {
-            let d = segment_distance(r[b], bone_end(skeleton, b), p).max(0.005);
+            let d = segment_distance(p, r[b], bone_end(skeleton, b)).max(0.005);
             (b, d)
         })
         .collect();
