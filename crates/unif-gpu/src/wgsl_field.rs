@@ -223,9 +223,10 @@ fn storage(ctx: &GpuContext, label: &str, bytes: &[u8]) -> wgpu::Buffer {
         })
 }
 
-/// Workgroup counts (x, y) for `blocks` workgroups (at least one).
 /// The packed weights (`pack_weights`' vec4s) as an Rgba32Float texture
-/// `2^WEIGHT_TEX_SHIFT` texels wide, zero-padded to whole rows.
+/// `2^WEIGHT_TEX_SHIFT` texels wide, zero-padded to whole rows: a second
+/// copy beside the storage buffer the workgroup source reads, made for
+/// either source since the shader binds both.
 fn weight_texture(ctx: &GpuContext, flat: &[f32]) -> Result<wgpu::TextureView, GpuError> {
     let width = 1usize << crate::layout::WEIGHT_TEX_SHIFT;
     let texels = flat.len().div_ceil(4).max(1);
@@ -267,6 +268,7 @@ fn weight_texture(ctx: &GpuContext, flat: &[f32]) -> Result<wgpu::TextureView, G
     Ok(tex.create_view(&Default::default()))
 }
 
+/// Workgroup counts (x, y) for `blocks` workgroups (at least one).
 fn block_grid(blocks: usize) -> (u32, u32) {
     let groups = blocks.max(1) as u32;
     let x = groups.min(65535);
