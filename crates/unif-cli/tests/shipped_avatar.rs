@@ -55,7 +55,7 @@ fn the_shipped_demo_avatar_is_one_shell_without_cavities_in_every_check_frame() 
                 f.detached.iter().map(|d| &d.parts).collect::<Vec<_>>()
             ));
         }
-        // Largest first: a speck-sized first one means all are.
+        // Every cavity above the speck threshold fails the frame.
         let large: Vec<_> = f
             .cavity_list
             .iter()

@@ -295,7 +295,7 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         // max(−f_n, 0) where part n is beyond its support.
         let support = match &t.support_mask {
             None => Tensor::zeros([1], &o.sdf.device()),
-            Some(mask) => (relu(pff.clone().neg()) * mask.clone())
+            Some(mask) => (relu(pff.neg()) * mask.clone())
                 .sum()
                 .div_scalar(f.max(1) as f32),
         };
