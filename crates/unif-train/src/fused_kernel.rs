@@ -612,7 +612,7 @@ mod simd {
 
     /// One MR × NV tile: `dst (+)= lhs[MR × k] · rhs[k × cols]`.
     #[inline(always)]
-    unsafe fn tile<L: Lanes, const MR: usize, const NV: usize>(
+    unsafe fn tile<L: Lanes, const MR: usize, const NV: usize, const MASKED: bool>(
         k: usize,
         dst: *mut f32,
         drs: usize,
@@ -629,7 +629,7 @@ mod simd {
             for _ in 0..k {
                 let mut w = [L::zero(); NV];
                 for (v, wv) in w.iter_mut().enumerate() {
-                    *wv = if v + 1 == NV {
+                    *wv = if MASKED && v + 1 == NV {
                         L::load_m(b.add(v * L::N), mask)
                     } else {
                         L::load(b.add(v * L::N))
@@ -648,7 +648,7 @@ mod simd {
                 let d = dst.add(r * drs);
                 for (v, &cv) in cr.iter().enumerate() {
                     let p = d.add(v * L::N);
-                    if v + 1 == NV {
+                    if MASKED && v + 1 == NV {
                         let x = if accumulate {
                             L::add(cv, L::load_m(p, mask))
                         } else {
@@ -697,22 +697,29 @@ mod simd {
                     let b = rhs.add(c0);
                     let s = (lrs, lcs);
                     macro_rules! rows {
-                        ($nv:literal) => {
+                        ($nv:literal, $m:literal) => {
                             match mr {
-                                1 => tile::<L, 1, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                2 => tile::<L, 2, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                3 => tile::<L, 3, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                4 => tile::<L, 4, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                5 => tile::<L, 5, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                _ => tile::<L, 6, $nv>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                1 => tile::<L, 1, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                2 => tile::<L, 2, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                3 => tile::<L, 3, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                4 => tile::<L, 4, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                5 => tile::<L, 5, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                _ => tile::<L, 6, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
                             }
                         };
                     }
-                    match nv.min(L::NV) {
-                        1 => rows!(1),
-                        2 => rows!(2),
-                        3 => rows!(3),
-                        _ => rows!(4),
+                    // Masked loads and stores (slow on some CPUs, and the
+                    // mask takes a register) only where the last vector is
+                    // partial.
+                    match (nv.min(L::NV), w % L::N != 0) {
+                        (1, false) => rows!(1, false),
+                        (2, false) => rows!(2, false),
+                        (3, false) => rows!(3, false),
+                        (_, false) => rows!(4, false),
+                        (1, true) => rows!(1, true),
+                        (2, true) => rows!(2, true),
+                        (3, true) => rows!(3, true),
+                        (_, true) => rows!(4, true),
                     }
                     r0 += mr;
                 }
