@@ -641,7 +641,7 @@ pub fn evaluate_split_gt(
             continue;
         }
         let gt_samples = sample_mesh(&gt, cfg.eval.points, seed ^ 2);
-        let (to_mesh, to_gt) = two_way_distances(&gt_samples, &mesh, &mesh_samples);
+        let (to_mesh, to_gt) = two_way_distances(&gt_samples, Some(&gt), &mesh, &mesh_samples);
         let to_mesh: Vec<f32> = to_mesh.iter().map(|d| d.0).collect();
         let per_tau: Vec<_> = cfg
             .taus_mm

@@ -13,7 +13,9 @@ use unif_mesh::{Aabb, CpuModel, FieldChoice, Mesh, MeshConfig, Mesher};
 
 use crate::EvalError;
 
-use crate::metrics::{PartMetrics, SurfaceMetrics, compare_scan_to_mesh, normal_consistency};
+use crate::metrics::{
+    PartMetrics, SurfaceMetrics, compare_mesh_to_mesh, compare_scan_to_mesh, normal_consistency,
+};
 use crate::occupancy::{box_points, iou, mesh_occupancy};
 
 /// Evaluation settings.
@@ -440,7 +442,7 @@ pub fn evaluate_frame(
             let gt_samples = sample_mesh(&gt, cfg.points, seed ^ 2);
             let nc = normal_consistency(&mesh_samples, &gt_samples);
             let gt_metrics =
-                compare_scan_to_mesh(&gt_samples, surface, &mesh_samples, cfg.tau_mm).metrics;
+                compare_mesh_to_mesh(&gt, &gt_samples, surface, &mesh_samples, cfg.tau_mm).metrics;
             let iou_value = if cfg.iou_points == 0 {
                 None
             } else {

@@ -3,12 +3,14 @@
 //! means), recall / precision within τ and F1, with per-part figures from
 //! the mesh's part labels; normal consistency between two meshes.
 //!
-//! Scan → mesh distances are point-to-triangle: for each scan point the
-//! [`REFINE_NEIGHBOURS`] nearest mesh samples are found with a kd-tree and
-//! the exact distance to each of their source triangles is taken (never more
-//! than the distance to the nearest sample; exact whenever the closest
-//! triangle holds one of those samples). Mesh → scan distances are
-//! point-to-point to the scan samples (a raw scan is a point cloud).
+//! Distances to a mesh are exact point-to-triangle distances
+//! ([`TriangleIndex`]): scan → mesh always; mesh → ground truth too
+//! ([`compare_mesh_to_mesh`]). Mesh → scan distances are point-to-point to
+//! the scan samples (a raw scan is a point cloud). A point cloud would not
+//! do for a ground truth: to N samples over an area A the mean
+//! nearest-sample distance of a point on the surface itself is about
+//! 0.5·√(A/N), 5 mm for 20 000 samples on a 2 m² body, which would bury the
+//! model's own error.
 
 use std::num::NonZero;
 
@@ -20,9 +22,6 @@ use serde::{Deserialize, Serialize};
 use crate::surface::point_triangle_distance;
 use unif_mesh::Mesh;
 use unif_mesh::sample::SurfaceSamples;
-
-/// Mesh samples whose triangles are tested for each scan point.
-pub const REFINE_NEIGHBOURS: usize = 8;
 
 /// A kd-tree over points (metres).
 pub struct PointIndex {
@@ -56,6 +55,18 @@ impl PointIndex {
         (n.item as usize, n.distance.max(0.0).sqrt())
     }
 
+    /// Indices of the points within `radius` metres of `q`, in no order.
+    pub fn within(&self, q: Vec3, radius: f32) -> Vec<usize> {
+        if self.len == 0 {
+            return Vec::new();
+        }
+        self.tree
+            .within_unsorted::<SquaredEuclidean>(&q.to_array(), radius * radius)
+            .into_iter()
+            .map(|n| n.item as usize)
+            .collect()
+    }
+
     /// Indices of the `k` nearest points, nearest first.
     pub fn nearest_k(&self, q: Vec3, k: usize) -> Vec<usize> {
         let k = NonZero::new(k.clamp(1, self.len.max(1))).expect("k ≥ 1");
@@ -72,32 +83,62 @@ pub fn cloud_distances(from: &[Vec3], to: &PointIndex) -> Vec<f32> {
     from.par_iter().map(|&p| to.nearest(p).1).collect()
 }
 
-/// For every query point: distance (metres) to `surface` by the refinement
-/// of the module docs, and the source triangle that gave it.
-pub fn surface_distances(
-    queries: &[Vec3],
-    surface: &Mesh,
-    samples: &SurfaceSamples,
-    index: &PointIndex,
-) -> Vec<(f32, u32)> {
-    let tris = samples
-        .triangles
-        .as_ref()
-        .expect("mesh samples carry their triangles");
-    queries
-        .par_iter()
-        .map(|&q| {
-            let mut best = (f32::INFINITY, 0u32);
-            for j in index.nearest_k(q, REFINE_NEIGHBOURS) {
-                let t = tris[j];
-                let d = point_triangle_distance(q, surface.triangle(t as usize));
-                if d < best.0 {
-                    best = (d, t);
+/// Exact point-to-surface distances to a triangle mesh (world frame,
+/// metres). A kd-tree holds the triangles' centroids; the nearest
+/// centroid's triangle gives an upper bound d, and every triangle whose
+/// centroid lies within d + `reach` (the largest centroid-to-vertex
+/// distance of the mesh) is tested, which includes the closest one.
+pub struct TriangleIndex<'a> {
+    mesh: &'a Mesh,
+    centroids: PointIndex,
+    reach: f32,
+}
+
+impl<'a> TriangleIndex<'a> {
+    /// Indexes every triangle of `mesh`.
+    pub fn new(mesh: &'a Mesh) -> Self {
+        let mut reach = 0.0f32;
+        let centroids: Vec<Vec3> = (0..mesh.triangles.len())
+            .map(|t| {
+                let v = mesh.triangle(t);
+                let c = (v[0] + v[1] + v[2]) / 3.0;
+                for p in v {
+                    reach = reach.max(p.distance(c));
                 }
+                c
+            })
+            .collect();
+        Self {
+            mesh,
+            centroids: PointIndex::new(&centroids),
+            // Rounding of the centroids and of the distances.
+            reach: reach * (1.0 + 1e-5) + 1e-7,
+        }
+    }
+
+    /// (distance in metres, triangle) of the closest point of the mesh to
+    /// `q`; infinite (triangle 0) for a mesh without triangles.
+    pub fn nearest(&self, q: Vec3) -> (f32, u32) {
+        if self.centroids.is_empty() {
+            return (f32::INFINITY, 0);
+        }
+        let distance = |t: usize| point_triangle_distance(q, self.mesh.triangle(t));
+        let first = self.centroids.nearest(q).0;
+        let mut best = (distance(first), first as u32);
+        for t in self.centroids.within(q, best.0 + self.reach) {
+            let d = distance(t);
+            if d < best.0 {
+                best = (d, t as u32);
             }
-            best
-        })
-        .collect()
+        }
+        best
+    }
+}
+
+/// For every query point: its exact distance (metres) to `surface` and the
+/// triangle that gives it.
+pub fn surface_distances(queries: &[Vec3], surface: &TriangleIndex<'_>) -> Vec<(f32, u32)> {
+    queries.par_iter().map(|&q| surface.nearest(q)).collect()
 }
 
 /// Reads a number written by serde_json, where NaN and ±∞ became `null`,
@@ -229,24 +270,54 @@ pub fn summarise(scan_to_mesh_m: &[f32], mesh_to_scan_m: &[f32], tau_mm: f64) ->
 
 /// The two directions of a comparison, metres: for every reference sample
 /// its distance to `mesh`'s surface and the triangle that gave it, and for
-/// every one of `mesh_samples` its distance to the nearest reference
+/// every one of `mesh_samples` its distance to the reference: to the
+/// surface of `reference_mesh` when given, else to the nearest reference
 /// sample. Both sample sets must be non-empty.
 pub fn two_way_distances(
     reference: &SurfaceSamples,
+    reference_mesh: Option<&Mesh>,
     mesh: &Mesh,
     mesh_samples: &SurfaceSamples,
 ) -> (Vec<(f32, u32)>, Vec<f32>) {
-    let mesh_index = PointIndex::new(&mesh_samples.points);
-    let reference_index = PointIndex::new(&reference.points);
-    let to_mesh = surface_distances(&reference.points, mesh, mesh_samples, &mesh_index);
-    let to_reference = cloud_distances(&mesh_samples.points, &reference_index);
+    let to_mesh = surface_distances(&reference.points, &TriangleIndex::new(mesh));
+    let to_reference = match reference_mesh {
+        Some(surface) => surface_distances(&mesh_samples.points, &TriangleIndex::new(surface))
+            .into_iter()
+            .map(|d| d.0)
+            .collect(),
+        None => cloud_distances(&mesh_samples.points, &PointIndex::new(&reference.points)),
+    };
     (to_mesh, to_reference)
 }
 
-/// Compares scan samples with an extracted mesh (sampled `mesh_samples`).
+/// Compares scan samples with an extracted mesh (sampled `mesh_samples`);
+/// mesh → scan distances are to the nearest scan sample.
 /// An empty mesh gives infinite distances and zero recall/precision.
 pub fn compare_scan_to_mesh(
     scan: &SurfaceSamples,
+    mesh: &Mesh,
+    mesh_samples: &SurfaceSamples,
+    tau_mm: f64,
+) -> Comparison {
+    compare(scan, None, mesh, mesh_samples, tau_mm)
+}
+
+/// Compares a reference mesh (a ground truth; `reference_samples` drawn on
+/// it) with an extracted mesh, point-to-triangle both ways.
+/// An empty mesh gives infinite distances and zero recall/precision.
+pub fn compare_mesh_to_mesh(
+    reference: &Mesh,
+    reference_samples: &SurfaceSamples,
+    mesh: &Mesh,
+    mesh_samples: &SurfaceSamples,
+    tau_mm: f64,
+) -> Comparison {
+    compare(reference_samples, Some(reference), mesh, mesh_samples, tau_mm)
+}
+
+fn compare(
+    scan: &SurfaceSamples,
+    reference_mesh: Option<&Mesh>,
     mesh: &Mesh,
     mesh_samples: &SurfaceSamples,
     tau_mm: f64,
@@ -258,7 +329,7 @@ pub fn compare_scan_to_mesh(
             parts: Vec::new(),
         };
     }
-    let (s2m, m2s) = two_way_distances(scan, mesh, mesh_samples);
+    let (s2m, m2s) = two_way_distances(scan, reference_mesh, mesh, mesh_samples);
     let s2m_d: Vec<f32> = s2m.iter().map(|d| d.0).collect();
     let metrics = summarise(&s2m_d, &m2s, tau_mm);
     let mut parts = Vec::new();
@@ -423,6 +494,56 @@ mod tests {
         assert_eq!(c.metrics.f1_pct, 0.0);
         let c30 = compare_scan_to_mesh(&scan, &mesh, &mesh_samples, 30.0);
         assert_eq!(c30.metrics.recall_pct, 100.0);
+    }
+
+    #[test]
+    fn triangle_index_matches_brute_force() {
+        // A coarse sphere with jittered vertices (triangles of mixed size and
+        // shape) plus one large triangle beside it; queries near and far.
+        let mut mesh = sphere(0.3, 12);
+        let mut rng = unif_core::init::SplitMix64::new(11);
+        let mut u = || (rng.next_u64() % 20_001) as f32 / 10_000.0 - 1.0;
+        for p in &mut mesh.positions {
+            *p += 0.03 * Vec3::new(u(), u(), u());
+        }
+        let n = mesh.positions.len() as u32;
+        mesh.positions
+            .extend([Vec3::new(1.0, -1.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(0.5, 0.0, 0.9)]);
+        mesh.triangles.push([n, n + 1, n + 2]);
+        let index = TriangleIndex::new(&mesh);
+        for _ in 0..3000 {
+            let q = Vec3::new(u(), u(), u()) * 1.5;
+            let brute = (0..mesh.triangles.len())
+                .map(|t| point_triangle_distance(q, mesh.triangle(t)))
+                .fold(f32::INFINITY, f32::min);
+            let (d, t) = index.nearest(q);
+            assert_eq!(d, brute, "{q}");
+            assert_eq!(point_triangle_distance(q, mesh.triangle(t as usize)), d);
+        }
+        assert_eq!(TriangleIndex::new(&Mesh::default()).nearest(Vec3::ZERO).0, f32::INFINITY);
+    }
+
+    #[test]
+    fn mesh_to_mesh_distances_do_not_depend_on_the_sample_count() {
+        // Two concentric fine spheres 5 mm apart, compared with only 2 000
+        // samples each (spacing ≈ 80 mm on the 12.6 m² sphere): the
+        // point-to-triangle comparison gives the gap both ways; the same
+        // samples taken as a point cloud give mostly their spacing.
+        let (r1, r2) = (1.0f32, 1.005f32);
+        let (gt, mesh) = (sphere(r1, 200), sphere(r2, 200));
+        let gap_mm = 1000.0 * (r2 - r1) as f64;
+        for n in [2_000, 20_000] {
+            let gt_samples = sample_mesh(&gt, n, 7);
+            let mesh_samples = sample_mesh(&mesh, n, 8);
+            let c = compare_mesh_to_mesh(&gt, &gt_samples, &mesh, &mesh_samples, 10.0).metrics;
+            assert!((c.p2s_mm - gap_mm).abs() < 0.3, "{n}: {c:?}");
+            assert!((c.s2p_mm - gap_mm).abs() < 0.3, "{n}: {c:?}");
+            assert!((c.chamfer_mm - gap_mm).abs() < 0.3, "{n}: {c:?}");
+            assert_eq!(c.f1_pct, 100.0, "{n}: every sample within 10 mm");
+            let cloud = compare_scan_to_mesh(&gt_samples, &mesh, &mesh_samples, 10.0).metrics;
+            assert_eq!(cloud.p2s_mm, c.p2s_mm, "the scan → mesh side is the same");
+            assert!(cloud.s2p_mm > gap_mm + 3.0, "{n}: {cloud:?}");
+        }
     }
 
     #[test]
