@@ -343,7 +343,7 @@ pub fn point_spacing_mm(points: &[Vec3]) -> f64 {
     if points.len() < 2 {
         return f64::NAN;
     }
-    let index = crate::metrics::PointIndex::new(points);
+    let index = unif_mesh::PointIndex::new(points);
     let step = (points.len() / 2000).max(1);
     let mut d: Vec<f64> = (0..points.len())
         .step_by(step)

@@ -12,71 +12,13 @@
 //! 0.5·√(A/N), 5 mm for 20 000 samples on a 2 m² body, which would bury the
 //! model's own error.
 
-use std::num::NonZero;
-
 use glam::Vec3;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::surface::point_triangle_distance;
-use unif_mesh::Mesh;
 use unif_mesh::sample::SurfaceSamples;
-
-/// A kd-tree over points (metres).
-pub struct PointIndex {
-    tree: ImmutableKdTree<f32, 3>,
-    len: usize,
-}
-
-impl PointIndex {
-    /// Builds the tree over `points` (metres).
-    pub fn new(points: &[Vec3]) -> Self {
-        let rows: Vec<[f32; 3]> = points.iter().map(|p| p.to_array()).collect();
-        Self {
-            tree: ImmutableKdTree::new_from_slice(&rows),
-            len: points.len(),
-        }
-    }
-
-    /// Number of points.
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    /// Whether the index holds no points.
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
-    /// (index, distance in metres) of the nearest point.
-    pub fn nearest(&self, q: Vec3) -> (usize, f32) {
-        let n = self.tree.nearest_one::<SquaredEuclidean>(&q.to_array());
-        (n.item as usize, n.distance.max(0.0).sqrt())
-    }
-
-    /// Indices of the points within `radius` metres of `q`, in no order.
-    pub fn within(&self, q: Vec3, radius: f32) -> Vec<usize> {
-        if self.len == 0 {
-            return Vec::new();
-        }
-        self.tree
-            .within_unsorted::<SquaredEuclidean>(&q.to_array(), radius * radius)
-            .into_iter()
-            .map(|n| n.item as usize)
-            .collect()
-    }
-
-    /// Indices of the `k` nearest points, nearest first.
-    pub fn nearest_k(&self, q: Vec3, k: usize) -> Vec<usize> {
-        let k = NonZero::new(k.clamp(1, self.len.max(1))).expect("k ≥ 1");
-        self.tree
-            .nearest_n::<SquaredEuclidean>(&q.to_array(), k)
-            .into_iter()
-            .map(|n| n.item as usize)
-            .collect()
-    }
-}
+use unif_mesh::{Mesh, PointIndex};
 
 /// Distances from every point of `from` to the point set `to` (metres).
 pub fn cloud_distances(from: &[Vec3], to: &PointIndex) -> Vec<f32> {

@@ -15,6 +15,8 @@
 //!   triangles, optional normals, colours and part labels); [`sample`]:
 //!   seeded area-weighted samples on it; [`palette`]: part colours.
 //! - [`gltf`]: GLB flip-books and the skinned rig ([`rig`]).
+//! - [`point_index`]: [`PointIndex`], nearest points of a point set
+//!   (kd-tree), for scan hints in training and for the metrics.
 //! - [`topology`]: shell checks — connected shells after welding, closed
 //!   internal cavities, how far each part reaches from its posed bone.
 //!
@@ -30,6 +32,7 @@ pub mod marching;
 pub mod mesh;
 pub mod mesher;
 pub mod palette;
+pub mod point_index;
 pub mod rig;
 pub mod sample;
 pub mod topology;
@@ -42,4 +45,5 @@ pub use field::{
 };
 pub use mesh::Mesh;
 pub use mesher::{CpuModelField, Mesher, ModelField};
+pub use point_index::PointIndex;
 pub use rig::Rig;

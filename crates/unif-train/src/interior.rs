@@ -19,39 +19,34 @@
 //! of scan can only withhold hints, not invert them.
 
 use glam::Vec3;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
+use unif_mesh::PointIndex;
 
 /// Nearest scan points that must agree.
 pub const NEIGHBOURS: usize = 8;
 /// Minimum |cos| between x − q and −n_q at each of them.
 pub const MIN_COS: f32 = 0.5;
 
-/// One scan's points (world frame, metres) and unit outward normals, with a
-/// kd-tree over the points.
-pub struct ScanSides {
-    tree: ImmutableKdTree<f32, 3>,
-    points: Vec<Vec3>,
-    normals: Vec<Vec3>,
+/// One scan's points (world frame, metres), unit outward normals and a
+/// [`PointIndex`] over the points, all borrowed (the trainer keeps one
+/// index per training scan).
+#[derive(Debug, Clone, Copy)]
+pub struct ScanSides<'a> {
+    index: &'a PointIndex,
+    points: &'a [Vec3],
+    normals: &'a [Vec3],
 }
 
-impl std::fmt::Debug for ScanSides {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ScanSides")
-            .field("points", &self.points.len())
-            .finish()
-    }
-}
-
-impl ScanSides {
-    /// Indexes a scan; `points` and `normals` are parallel and not empty
-    /// (checked by `TrainData::new`).
-    pub fn new(points: &[Vec3], normals: &[Vec3]) -> Self {
-        let rows: Vec<[f32; 3]> = points.iter().map(|p| p.to_array()).collect();
+impl<'a> ScanSides<'a> {
+    /// A scan and its index; `points` and `normals` are parallel and not
+    /// empty (checked by `TrainData::new`), `index` is over `points`.
+    pub fn new(index: &'a PointIndex, points: &'a [Vec3], normals: &'a [Vec3]) -> Self {
+        assert_eq!(index.len(), points.len(), "the index is over these points");
+        assert_eq!(points.len(), normals.len(), "a normal per point");
         Self {
-            tree: ImmutableKdTree::new_from_slice(&rows),
-            points: points.to_vec(),
-            normals: normals.to_vec(),
+            index,
+            points,
+            normals,
         }
     }
 
@@ -59,19 +54,17 @@ impl ScanSides {
     /// (world, metres) is at least `min_depth_m` from the scan and behind
     /// all of its [`NEIGHBOURS`] nearest points' normals; `None` otherwise.
     pub fn inside_depth(&self, x: Vec3, min_depth_m: f32) -> Option<f32> {
-        let k = std::num::NonZero::new(NEIGHBOURS.min(self.points.len()).max(1)).expect("k ≥ 1");
-        let near = self.tree.nearest_n::<SquaredEuclidean>(&x.to_array(), k);
-        let first = near.first()?;
-        if first.distance < min_depth_m * min_depth_m {
+        let near = self.index.nearest_k(x, NEIGHBOURS);
+        let depth = x.distance(self.points[*near.first()?]);
+        if depth < min_depth_m {
             return None;
         }
         near.iter()
-            .all(|n| {
-                let i = n.item as usize;
+            .all(|&i| {
                 let v = x - self.points[i];
                 v.dot(self.normals[i]) <= -MIN_COS * v.length()
             })
-            .then(|| first.distance.sqrt())
+            .then_some(depth)
     }
 
     /// True when [`Self::inside_depth`] gives a depth.
@@ -120,7 +113,8 @@ mod tests {
     fn inside_a_sphere_only_behind_its_normals_and_away_from_the_scan() {
         let c = Vec3::new(0.1, 1.0, -0.2);
         let (p, n) = sphere(c, 4000, 2.0);
-        let s = ScanSides::new(&p, &n);
+        let index = PointIndex::new(&p);
+        let s = ScanSides::new(&index, &p, &n);
         // Deep inside, anywhere: a hint.
         for d in [Vec3::ZERO, Vec3::X * 0.2, Vec3::new(0.1, -0.15, 0.1)] {
             assert!(s.inside(c + d, 0.005), "{d}");
@@ -145,7 +139,8 @@ mod tests {
         let c = Vec3::ZERO;
         // The cap beyond z = 0.2 (of 0.3) is not scanned.
         let (p, n) = sphere(c, 4000, 0.2 / 0.3);
-        let s = ScanSides::new(&p, &n);
+        let index = PointIndex::new(&p);
+        let s = ScanSides::new(&index, &p, &n);
         // Outside, in front of the hole: never called inside.
         for z in [0.31, 0.35, 0.45, 0.6] {
             assert!(!s.inside(Vec3::new(0.0, 0.0, z), 0.005), "z = {z}");

@@ -20,6 +20,7 @@ use crate::checkpoint::{Checkpoint, NamedTensor};
 use crate::config::TrainConfig;
 use crate::frame::{FrameConstants, FrameTensors, V3};
 use crate::interior::ScanSides;
+use unif_mesh::PointIndex;
 use crate::log::EpochLog;
 use crate::losses::{FrameTargets, LossTerms, ReconParts, TERM_NAMES, TermValues, losses};
 use crate::net::{FrameInput, GroupedLayer, NetSpec, UnifNet};
@@ -206,7 +207,7 @@ pub struct Trainer {
     pub log: Vec<EpochLog>,
     /// kd-trees over the training scans for the interior hints, built at
     /// the first batch that needs them (`loss.interior` > 0).
-    sides: OnceLock<Vec<ScanSides>>,
+    scan_index: OnceLock<Vec<PointIndex>>,
     /// The parts' support radii (`loss.support` > 0), from the training
     /// scans at the first batch that needs them.
     support: OnceLock<PartSupport>,
@@ -254,7 +255,7 @@ impl Trainer {
             epoch: 0,
             step: 0,
             log: Vec::new(),
-            sides: OnceLock::new(),
+            scan_index: OnceLock::new(),
             support: OnceLock::new(),
         }
     }
@@ -273,15 +274,17 @@ impl Trainer {
     }
 
     /// The scan of training frame `i`, indexed for interior hints.
-    fn sides(&self, i: usize) -> &ScanSides {
-        &self.sides.get_or_init(|| {
+    fn sides(&self, i: usize) -> ScanSides<'_> {
+        let index = &self.scan_index.get_or_init(|| {
             use rayon::prelude::*;
             self.data
                 .frames
                 .par_iter()
-                .map(|f| ScanSides::new(&f.points, &f.normals))
+                .map(|f| PointIndex::new(&f.points))
                 .collect()
-        })[i]
+        })[i];
+        let f = &self.data.frames[i];
+        ScanSides::new(index, &f.points, &f.normals)
     }
 
     /// Steps per epoch.
