@@ -254,7 +254,13 @@ pub fn compare_mesh_to_mesh(
     mesh_samples: &SurfaceSamples,
     tau_mm: f64,
 ) -> Comparison {
-    compare(reference_samples, Some(reference), mesh, mesh_samples, tau_mm)
+    compare(
+        reference_samples,
+        Some(reference),
+        mesh,
+        mesh_samples,
+        tau_mm,
+    )
 }
 
 fn compare(
@@ -449,8 +455,11 @@ mod tests {
             *p += 0.03 * Vec3::new(u(), u(), u());
         }
         let n = mesh.positions.len() as u32;
-        mesh.positions
-            .extend([Vec3::new(1.0, -1.0, 0.0), Vec3::new(1.0, 1.0, 0.0), Vec3::new(0.5, 0.0, 0.9)]);
+        mesh.positions.extend([
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(0.5, 0.0, 0.9),
+        ]);
         mesh.triangles.push([n, n + 1, n + 2]);
         let index = TriangleIndex::new(&mesh);
         for _ in 0..3000 {
@@ -462,7 +471,10 @@ mod tests {
             assert_eq!(d, brute, "{q}");
             assert_eq!(point_triangle_distance(q, mesh.triangle(t as usize)), d);
         }
-        assert_eq!(TriangleIndex::new(&Mesh::default()).nearest(Vec3::ZERO).0, f32::INFINITY);
+        assert_eq!(
+            TriangleIndex::new(&Mesh::default()).nearest(Vec3::ZERO).0,
+            f32::INFINITY
+        );
     }
 
     #[test]

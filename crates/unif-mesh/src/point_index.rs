@@ -82,7 +82,9 @@ mod tests {
     fn queries_match_brute_force() {
         let mut s = 7u64;
         let mut u = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 40) as f32 / (1u64 << 24) as f32 - 0.5
         };
         let pts: Vec<Vec3> = (0..500).map(|_| Vec3::new(u(), u(), u())).collect();
@@ -90,8 +92,11 @@ mod tests {
         assert_eq!(index.len(), 500);
         for _ in 0..200 {
             let q = Vec3::new(u(), u(), u()) * 1.5;
-            let mut by: Vec<(f32, usize)> =
-                pts.iter().enumerate().map(|(i, p)| (p.distance(q), i)).collect();
+            let mut by: Vec<(f32, usize)> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (p.distance(q), i))
+                .collect();
             by.sort_by(|a, b| a.0.total_cmp(&b.0));
             let (i, d) = index.nearest(q);
             assert_eq!(i, by[0].1);

@@ -699,12 +699,24 @@ mod simd {
                     macro_rules! rows {
                         ($nv:literal, $m:literal) => {
                             match mr {
-                                1 => tile::<L, 1, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                2 => tile::<L, 2, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                3 => tile::<L, 3, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                4 => tile::<L, 4, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                5 => tile::<L, 5, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
-                                _ => tile::<L, 6, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask),
+                                1 => {
+                                    tile::<L, 1, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
+                                }
+                                2 => {
+                                    tile::<L, 2, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
+                                }
+                                3 => {
+                                    tile::<L, 3, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
+                                }
+                                4 => {
+                                    tile::<L, 4, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
+                                }
+                                5 => {
+                                    tile::<L, 5, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
+                                }
+                                _ => {
+                                    tile::<L, 6, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
+                                }
                             }
                         };
                     }

@@ -20,11 +20,11 @@ use crate::checkpoint::{Checkpoint, NamedTensor};
 use crate::config::TrainConfig;
 use crate::frame::{FrameConstants, FrameTensors, V3};
 use crate::interior::ScanSides;
-use unif_mesh::PointIndex;
 use crate::log::EpochLog;
 use crate::losses::{FrameTargets, LossTerms, ReconParts, TERM_NAMES, TermValues, losses};
 use crate::net::{FrameInput, GroupedLayer, NetSpec, UnifNet};
 use crate::support::PartSupport;
+use unif_mesh::PointIndex;
 
 /// The frames a run trains on, with their pose-dependent constants.
 #[derive(Debug, Clone)]
