@@ -29,7 +29,10 @@ pub fn cloud_distances(from: &[Vec3], to: &PointIndex) -> Vec<f32> {
 /// metres). A kd-tree holds the triangles' centroids; the nearest
 /// centroid's triangle gives an upper bound d, and every triangle whose
 /// centroid lies within d + `reach` (the largest centroid-to-vertex
-/// distance of the mesh) is tested, which includes the closest one.
+/// distance of the mesh) is tested, which includes the closest one. Exact
+/// for any mesh; fast when its triangles are of similar size (marching
+/// cubes, scanned or generated meshes): one huge triangle widens every
+/// query's range.
 pub struct TriangleIndex<'a> {
     mesh: &'a Mesh,
     centroids: PointIndex,
