@@ -74,10 +74,10 @@ fn main() {
     let sources: Vec<WeightSource> = match std::env::var("UNIF_BENCH_WEIGHTS") {
         Ok(v) => v
             .split(',')
-            .map(|s| match s.trim() {
-                "workgroup" => WeightSource::Workgroup,
-                "texture" => WeightSource::Texture,
-                other => panic!("UNIF_BENCH_WEIGHTS: {other:?} is not workgroup or texture"),
+            .map(|s| {
+                WeightSource::parse(s.trim()).unwrap_or_else(|| {
+                    panic!("UNIF_BENCH_WEIGHTS: {s:?} is not workgroup or texture")
+                })
             })
             .collect(),
         Err(_) => vec![WeightSource::for_adapter(&ctx.info)],

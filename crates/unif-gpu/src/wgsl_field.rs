@@ -60,12 +60,20 @@ impl WeightSource {
         }
     }
 
+    /// Both sources.
+    pub const ALL: [WeightSource; 2] = [WeightSource::Workgroup, WeightSource::Texture];
+
     /// Name in reports (`workgroup`, `texture`).
     pub fn name(self) -> &'static str {
         match self {
             WeightSource::Workgroup => "workgroup",
             WeightSource::Texture => "texture",
         }
+    }
+
+    /// The source named `s` ([`WeightSource::name`]), if any.
+    pub fn parse(s: &str) -> Option<WeightSource> {
+        WeightSource::ALL.into_iter().find(|w| w.name() == s)
     }
 }
 

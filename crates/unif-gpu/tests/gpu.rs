@@ -191,6 +191,14 @@ fn check_parity_of(
 }
 
 #[test]
+fn weight_source_names_round_trip() {
+    for w in WeightSource::ALL {
+        assert_eq!(WeightSource::parse(w.name()), Some(w));
+    }
+    assert_eq!(WeightSource::parse("storage"), None);
+}
+
+#[test]
 fn the_weight_source_follows_the_adapter() {
     let ctx = gpu_or_skip!();
     let expected = if ctx.info.device_type == wgpu::DeviceType::Cpu {
