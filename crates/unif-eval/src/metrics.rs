@@ -266,21 +266,23 @@ pub fn compare_mesh_to_mesh(
     )
 }
 
+/// Both comparisons: `reference` are the scan's or the reference mesh's
+/// samples, `reference_mesh` that mesh (None for a scan).
 fn compare(
-    scan: &SurfaceSamples,
+    reference: &SurfaceSamples,
     reference_mesh: Option<&Mesh>,
     mesh: &Mesh,
     mesh_samples: &SurfaceSamples,
     tau_mm: f64,
 ) -> Comparison {
-    if mesh_samples.points.is_empty() || scan.points.is_empty() {
-        let inf = vec![f32::INFINITY; scan.points.len().max(1)];
+    if mesh_samples.points.is_empty() || reference.points.is_empty() {
+        let inf = vec![f32::INFINITY; reference.points.len().max(1)];
         return Comparison {
             metrics: summarise(&inf, &inf, tau_mm),
             parts: Vec::new(),
         };
     }
-    let (s2m, m2s) = two_way_distances(scan, reference_mesh, mesh, mesh_samples);
+    let (s2m, m2s) = two_way_distances(reference, reference_mesh, mesh, mesh_samples);
     let s2m_d: Vec<f32> = s2m.iter().map(|d| d.0).collect();
     let metrics = summarise(&s2m_d, &m2s, tau_mm);
     let mut parts = Vec::new();
