@@ -137,13 +137,13 @@ fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 }
 
 /// unif-train's forward pass on the CPU (Flex): the composite of burn ops,
-/// or the fused CPU op.
+/// or the fused CPU ops (part MLPs and APS).
 pub fn burn(model: &UnifModel, pose: &Pose, points: &[Vec3], fused: bool) -> PortValues {
     burn_on(&Device::flex(), model, pose, points, fused)
 }
 
 /// unif-train's forward pass on `device` (Flex, or wgpu: there the fused
-/// op runs its CubeCL kernels).
+/// MLP op runs its CubeCL kernels and APS is the composite).
 pub fn burn_on(
     device: &Device,
     model: &UnifModel,
@@ -161,6 +161,8 @@ pub fn burn_on(
         options: model.options.clone(),
         weight_norm: true,
         fused,
+        // The fused APS op runs on the CPU backend only.
+        fused_aps: fused && unif_train::device::is_cpu(&device),
     };
     let normals = unif_core::parts::section_normals(&model.skeleton, &model.parts);
     let c = FrameConstants::new(&model.skeleton, &model.parts, pose, &normals)

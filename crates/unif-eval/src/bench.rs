@@ -686,6 +686,7 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str) + Send) -> Result<
             points: cfg.points,
             width: cfg.width,
             steps: cfg.steps,
+            ..Default::default()
         };
         let t = unif_train::runtime::with_flushed_subnormals(|| {
             unif_train::bench::run_step_bench(&b, |k, s| log(&format!("step {k}: {s:.2} s")))

@@ -26,6 +26,9 @@ pub struct StepBench {
     pub width: usize,
     /// Timed steps after one warm-up step.
     pub steps: usize,
+    /// APS through the fused op (`model.fused_aps`; CPU only) when the part
+    /// MLPs are fused.
+    pub fused_aps: bool,
 }
 
 impl Default for StepBench {
@@ -35,6 +38,7 @@ impl Default for StepBench {
             points: 5000,
             width: 64,
             steps: 3,
+            fused_aps: true,
         }
     }
 }
@@ -124,6 +128,7 @@ pub fn run_step_bench_on(
         model: ModelConfig {
             width: b.width,
             fused_mlp: fused,
+            fused_aps: fused && b.fused_aps,
             ..Default::default()
         },
         loss: LossConfig::default(),

@@ -88,6 +88,10 @@ pub struct ModelConfig {
     /// `cpu`, its CubeCL kernels on `wgpu`/`cuda`) instead of the composite
     /// of burn ops (the reference, any device).
     pub fused_mlp: bool,
+    /// On `cpu`, evaluate APS (canonical points and their Jacobian) with the
+    /// fused op (default; `crate::fused_aps`) instead of the composite of
+    /// burn ops (the reference; always used on `wgpu`/`cuda`).
+    pub fused_aps: bool,
 }
 
 impl Default for ModelConfig {
@@ -101,6 +105,7 @@ impl Default for ModelConfig {
             init_radius: 0.01,
             init_input_scale: 1.0,
             fused_mlp: true,
+            fused_aps: true,
         }
     }
 }

@@ -52,6 +52,12 @@ pub fn is_built(choice: DeviceChoice) -> bool {
     }
 }
 
+/// Whether `device` (with or without autodiff) is the pure-Rust CPU
+/// backend (burn-flex), where the CPU-only fused ops run.
+pub fn is_cpu(device: &Device) -> bool {
+    device.clone().inner() == Device::flex()
+}
+
 /// An opened device and what it is.
 #[derive(Debug, Clone)]
 pub struct OpenedDevice {

@@ -128,6 +128,37 @@ impl FrameConstants {
         }
         Ok(out)
     }
+
+    /// Per part: R (row-major) then t, `[P, 12]` (the fused APS op's pose).
+    pub fn packed_pose(&self) -> Vec<f32> {
+        (0..self.parts)
+            .flat_map(|n| {
+                self.rotation[n * 9..n * 9 + 9]
+                    .iter()
+                    .chain(&self.translation[n * 3..n * 3 + 3])
+                    .copied()
+            })
+            .collect()
+    }
+
+    /// Per part and group: q, a_s, a_n, c, axis, θ, `[P, G, 16]` (the fused
+    /// APS op's groups).
+    pub fn packed_groups(&self) -> Vec<f32> {
+        (0..self.parts * self.groups)
+            .flat_map(|i| {
+                let v = |f: &[f32]| f[3 * i..3 * i + 3].to_vec();
+                [
+                    v(&self.q),
+                    v(&self.a_s),
+                    v(&self.a_n),
+                    v(&self.c),
+                    v(&self.axis),
+                    vec![self.angle[i]],
+                ]
+                .concat()
+            })
+            .collect()
+    }
 }
 
 /// Vector quantities as three component tensors of one shape.
@@ -224,6 +255,12 @@ pub struct FrameTensors {
     pub section_normals: Tensor<3>,
     /// 1 where part n has its k-th limit point `[P, G]`.
     pub limit_mask: Tensor<2>,
+    /// The part frames packed for the fused APS op `[P, 12]`
+    /// ([`crate::fused_aps`]: R row-major, then t; world, metres).
+    pub pose: Tensor<2>,
+    /// The APS groups packed for the fused APS op `[P, G, 16]`
+    /// (q, a_s, a_n, c, axis, θ; part-local).
+    pub aps_groups: Tensor<3>,
 }
 
 fn components(v: &[f32], shape: [usize; 3], device: &Device) -> V3<3> {
@@ -286,6 +323,11 @@ impl FrameTensors {
                 device,
             ),
             limit_mask: Tensor::from_data(TensorData::new(c.limit_mask.clone(), [p, g]), device),
+            pose: Tensor::from_data(TensorData::new(c.packed_pose(), [p, 12]), device),
+            aps_groups: Tensor::from_data(
+                TensorData::new(c.packed_groups(), [p, g, crate::fused_aps::GROUP_FLOATS]),
+                device,
+            ),
         }
     }
 }

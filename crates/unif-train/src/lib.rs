@@ -15,6 +15,7 @@ pub mod data;
 pub mod device;
 pub mod frame;
 pub mod fused;
+pub mod fused_aps;
 #[cfg(any(feature = "wgpu", feature = "cuda"))]
 pub mod fused_cube;
 pub mod fused_kernel;

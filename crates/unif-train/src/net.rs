@@ -75,6 +75,10 @@ pub struct NetSpec {
     /// kernel on burn-flex, CubeCL kernels on the Cube backend) instead of
     /// the composite of burn ops (the reference).
     pub fused: bool,
+    /// Run APS (canonical points and their Jacobian) through the fused op
+    /// ([`crate::fused_aps`], burn-flex only) instead of the composite of
+    /// burn ops (the reference). Needs the CPU device.
+    pub fused_aps: bool,
 }
 
 /// Inputs of one frame: its constants and world points `[B, 3]` (metres).
@@ -231,9 +235,20 @@ impl UnifNet {
         }
     }
 
-    /// Canonical points x̄ `[P, B]` per component and their tangents for the
-    /// three world directions, from world points `[1, B]` per component.
-    fn canonical(&self, spec: &NetSpec, c: &FrameTensors, x: &V3<2>) -> (V3<2>, [V3<2>; 3]) {
+    /// Canonical points x̄ `[P, B]` per component (part-local, metres) and
+    /// their tangents ∂x̄/∂x_k for the three world directions, from world
+    /// points given both as `[B, 3]` and as `[1, B]` per component: the
+    /// composite of burn ops, or the fused op with `spec.fused_aps`.
+    pub fn canonical(
+        &self,
+        spec: &NetSpec,
+        c: &FrameTensors,
+        points: &Tensor<2>,
+        x: &V3<2>,
+    ) -> (V3<2>, [V3<2>; 3]) {
+        if spec.options.aps && spec.fused_aps {
+            return self.canonical_fused(spec, c, points);
+        }
         let r = &c.rotation;
         let d = x.sub(&c.translation); // [P, B]
         // p_i = Σ_j R_ji d_j
@@ -332,6 +347,45 @@ impl UnifNet {
         (xbar, tangents)
     }
 
+    /// [`Self::canonical`] through the fused APS op: one `[P, B, 12]` tensor
+    /// (x̄, then ∂x̄/∂x_k) from world points `[B, 3]`.
+    fn canonical_fused(
+        &self,
+        spec: &NetSpec,
+        c: &FrameTensors,
+        points: &Tensor<2>,
+    ) -> (V3<2>, [V3<2>; 3]) {
+        let (parts, g) = (spec.parts, spec.groups);
+        let alpha = alpha_from_raw(self.alpha_raw.val());
+        let beta = self.beta.val();
+        let pick = |t: &Tensor<1>, idx: &Tensor<1, burn::tensor::Int>| {
+            t.clone().select(0, idx.clone()).reshape([parts, g, 1])
+        };
+        let params = Tensor::cat(
+            vec![
+                pick(&alpha, &c.pair),
+                pick(&beta, &c.pair),
+                pick(&alpha, &c.reverse_pair),
+                pick(&beta, &c.reverse_pair),
+            ],
+            2,
+        ); // [P, G, 4]: α_w, β_w, α_o, β_o
+        let out = crate::fused_aps::fused_aps(
+            points.clone(),
+            c.pose.clone(),
+            c.aps_groups.clone(),
+            params,
+            spec.options.aps_weight_gradient == WeightGradient::Include,
+        );
+        let col = |k: usize| out.clone().narrow(2, k, 1).squeeze_dim::<2>(2); // [P, B]
+        let v3 = |k: usize| V3 {
+            x: col(k),
+            y: col(k + 1),
+            z: col(k + 2),
+        };
+        (v3(0), [v3(3), v3(6), v3(9)])
+    }
+
     /// Evaluates frames in one grouped-MLP pass (points of all frames and the
     /// limit points of each frame are rows of the same batch).
     pub fn forward(&self, spec: &NetSpec, frames: &[FrameInput]) -> Vec<FrameOutput> {
@@ -352,7 +406,7 @@ impl UnifNet {
                 y: comp(1),
                 z: comp(2),
             };
-            let (xbar, dx) = self.canonical(spec, &f.constants, &x);
+            let (xbar, dx) = self.canonical(spec, &f.constants, &f.points, &x);
             let z = self.latent(spec, &f.constants); // [P, 1, L]
             let latent = z.dims()[2];
             let zb = z.clone().expand([parts, b, latent]);

@@ -213,7 +213,7 @@ pub struct Trainer {
     support: OnceLock<PartSupport>,
 }
 
-fn spec_of(cfg: &TrainConfig, m: &UnifModel) -> NetSpec {
+fn spec_of(cfg: &TrainConfig, m: &UnifModel, device: &Device) -> NetSpec {
     NetSpec {
         parts: m.part_count(),
         groups: crate::frame::padded_groups(&m.parts),
@@ -222,6 +222,8 @@ fn spec_of(cfg: &TrainConfig, m: &UnifModel) -> NetSpec {
         options: cfg.model.options.clone(),
         weight_norm: cfg.model.weight_norm,
         fused: cfg.model.fused_mlp,
+        // The fused APS op has a CPU kernel only.
+        fused_aps: cfg.model.fused_aps && crate::device::is_cpu(device),
     }
 }
 
@@ -244,7 +246,7 @@ impl Trainer {
             .with_epsilon(cfg.schedule.adam_epsilon)
             .init();
         Self {
-            spec: spec_of(&cfg, &template),
+            spec: spec_of(&cfg, &template, &device),
             cfg,
             net,
             optim,
@@ -535,7 +537,7 @@ impl Trainer {
     /// Like [`Trainer::resume`]; the whole config must match the
     /// checkpoint's except `schedule.epochs` (a run may be extended),
     /// `run.out_dir`, `run.device`, `run.checkpoint_every` and
-    /// `model.fused_mlp` (same function on any device). With
+    /// `model.fused_mlp` and `model.fused_aps` (same function). With
     /// `allow_config_change`, other differences (learning rate, losses,
     /// data, ...) are accepted and listed in the report; a different model
     /// or seed never is.
@@ -694,6 +696,7 @@ pub fn config_changes(
         c.run.device = crate::config::DeviceChoice::Cpu;
         c.run.checkpoint_every = 1;
         c.model.fused_mlp = true;
+        c.model.fused_aps = true;
         serde_json::to_value(c).expect("config serialises")
     };
     let mut out = Vec::new();

@@ -9,7 +9,7 @@
 use std::process::Command;
 
 use unif_train::config::DeviceChoice;
-use unif_train::device::{DeviceError, is_built, open};
+use unif_train::device::{DeviceError, is_built, is_cpu, open};
 
 #[test]
 fn a_device_not_built_is_a_clear_error() {
@@ -34,6 +34,19 @@ fn a_device_not_built_is_a_clear_error() {
         }
     }
     assert!(open(DeviceChoice::Cpu).is_ok());
+}
+
+/// The CPU-only fused APS op is chosen by `is_cpu`: the CPU device with
+/// and without autodiff, and no other device this build and machine open.
+#[test]
+fn is_cpu_tells_the_cpu_backend_from_the_others() {
+    let cpu = open(DeviceChoice::Cpu).unwrap().device;
+    assert!(is_cpu(&cpu) && is_cpu(&cpu.clone().autodiff()));
+    for choice in [DeviceChoice::Wgpu, DeviceChoice::Cuda] {
+        if let Ok(d) = open(choice) {
+            assert!(!is_cpu(&d.device) && !is_cpu(&d.device.autodiff()));
+        }
+    }
 }
 
 #[test]

@@ -36,6 +36,7 @@ fn spec(m: &UnifModel) -> NetSpec {
         options: m.options.clone(),
         weight_norm: true,
         fused: false,
+        fused_aps: false,
     }
 }
 
@@ -200,12 +201,22 @@ fn fused_op_matches_composite_reference_forward_and_backward() {
     force_simd_path(None).unwrap();
 }
 
-type Results = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<Vec<f32>>);
+type Results = (Vec<f32>, Vec<[Vec<f32>; 3]>, Vec<f32>, Vec<Vec<f32>>);
 
-fn fused_case(points: usize, seed: u64, paths: &[unif_train::fused_kernel::SimdPath]) {
-    use unif_train::losses::{FrameTargets, LossConfig, losses};
+/// A random model (Softplus(100), width 32, with APS), two random poses with
+/// `points` points each near the joints, and their loss targets.
+fn fused_fixture(
+    points: usize,
+    seed: u64,
+    weight_gradient: WeightGradient,
+) -> (
+    UnifModel,
+    Vec<FrameInput>,
+    Vec<unif_train::losses::FrameTargets>,
+) {
+    use unif_train::losses::FrameTargets;
     let device = Device::flex().autodiff();
-    let m = random_model(9, WeightGradient::Include, true);
+    let m = random_model(9, weight_gradient, true);
     let normals = section_normals(&m.skeleton, &m.parts);
     let mut rng = StdRng::seed_from_u64(seed);
     let mut frames = Vec::new();
@@ -258,61 +269,250 @@ fn fused_case(points: usize, seed: u64, paths: &[unif_train::fused_kernel::SimdP
             points: Tensor::from_data(TensorData::new(flat, [pts.len(), 3]), &device),
         });
     }
-    let run = |fused: bool| -> Results {
-        let net = UnifNet::from_core(&m, true, &device);
-        let mut sp = spec(&m);
-        sp.fused = fused;
-        let out = net.forward(&sp, &frames);
-        let part_sdf = to_vec(out[0].part_sdf.clone());
-        let grad = to_vec(out[1].grad.y.clone());
-        let limit = to_vec(out[0].limit_grad.clone());
-        let terms = losses(&LossConfig::default(), &out, &targets);
-        let grads = terms.total.backward();
-        let g = |t: Tensor<3>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
-        let g1 = |t: Tensor<1>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
-        let pg = vec![
-            g(net.sdf[0].v.val()),
-            g(net.sdf[4].v.val()),
-            g(net.sdf[8].b.val()),
-            g(net.sdf[2].g.as_ref().unwrap().val()),
-            g(net.projector[0].v.val()),
-            g1(net.alpha_raw.val()),
-            g1(net.beta.val()),
-        ];
-        (part_sdf, grad, limit, pg)
-    };
-    let close = |a: &[f32], b: &[f32], tol: f32, what: &str| {
-        let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
-        let worst = a
-            .iter()
-            .zip(b)
-            .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
-        println!("{what}: max |Δ| = {worst:.2e} (scale {scale:.2e})");
-        assert!(
-            worst <= tol * scale,
-            "{what}: fused differs by {worst} (scale {scale})"
-        );
-    };
-    let reference = run(false);
-    let names = [
-        "sdf.0.v",
-        "sdf.4.v",
-        "sdf.8.b",
-        "sdf.2.g",
-        "projector.0.v",
-        "alpha_raw",
-        "beta",
+    (m, frames, targets)
+}
+
+/// Names of the parameter gradients [`fused_run`] returns, in order.
+const GRAD_NAMES: [&str; 7] = [
+    "sdf.0.v",
+    "sdf.4.v",
+    "sdf.8.b",
+    "sdf.2.g",
+    "projector.0.v",
+    "alpha_raw",
+    "beta",
+];
+
+/// Both frames' part SDFs and world part gradients, the first frame's limit
+/// gradients, and the [`GRAD_NAMES`] gradients of the paper's total loss.
+fn fused_run(
+    m: &UnifModel,
+    frames: &[FrameInput],
+    targets: &[unif_train::losses::FrameTargets],
+    sp: &NetSpec,
+) -> Results {
+    use unif_train::losses::{LossConfig, losses};
+    let device = Device::flex().autodiff();
+    let net = UnifNet::from_core(m, true, &device);
+    let out = net.forward(sp, frames);
+    let part_sdf: Vec<f32> = out
+        .iter()
+        .flat_map(|o| to_vec(o.part_sdf.clone()))
+        .collect();
+    let grad = out
+        .iter()
+        .map(|o| {
+            [
+                to_vec(o.part_grad.x.clone()),
+                to_vec(o.part_grad.y.clone()),
+                to_vec(o.part_grad.z.clone()),
+            ]
+        })
+        .collect();
+    let limit = to_vec(out[0].limit_grad.clone());
+    let terms = losses(&LossConfig::default(), &out, targets);
+    let grads = terms.total.backward();
+    let g = |t: Tensor<3>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+    let g1 = |t: Tensor<1>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+    let pg = vec![
+        g(net.sdf[0].v.val()),
+        g(net.sdf[4].v.val()),
+        g(net.sdf[8].b.val()),
+        g(net.sdf[2].g.as_ref().unwrap().val()),
+        g(net.projector[0].v.val()),
+        g1(net.alpha_raw.val()),
+        g1(net.beta.val()),
     ];
-    for &path in paths {
-        unif_train::fused_kernel::force_simd_path(Some(path)).unwrap();
-        let a = run(true);
-        let b = &reference;
-        let tag = |w: &str| format!("{path}, {points} points a frame: {w}");
-        close(&a.0, &b.0, 1e-5, &tag("part sdf"));
-        close(&a.1, &b.1, 1e-4, &tag("union gradient"));
-        close(&a.2, &b.2, 1e-4, &tag("limit gradient"));
-        for (k, name) in names.iter().enumerate() {
-            close(&a.3[k], &b.3[k], 2e-3, &tag(name));
+    (part_sdf, grad, limit, pg)
+}
+
+/// Asserts `a` equals `b` within `tol` of b's largest magnitude.
+fn close(a: &[f32], b: &[f32], tol: f32, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+    let worst = a
+        .iter()
+        .zip(b)
+        .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+    println!("{what}: max |Δ| = {worst:.2e} (scale {scale:.2e})");
+    assert!(
+        worst <= tol * scale,
+        "{what}: fused differs by {worst} (scale {scale})"
+    );
+}
+
+/// Compares two runs: values to `tol_value`, parameter gradients to `tol_grad`
+/// (relative to each quantity's largest magnitude).
+fn compare_runs(
+    a: &Results,
+    b: &Results,
+    tol_value: f32,
+    tol_grad: f32,
+    tag: &dyn Fn(&str) -> String,
+) {
+    close(&a.0, &b.0, tol_value, &tag("part sdf"));
+    for (frame, (ga, gb)) in a.1.iter().zip(&b.1).enumerate() {
+        for (axis, (x, y)) in ga.iter().zip(gb).enumerate() {
+            close(
+                x,
+                y,
+                10.0 * tol_value,
+                &tag(&format!("frame {frame} part gradient {axis}")),
+            );
         }
     }
+    close(&a.2, &b.2, 10.0 * tol_value, &tag("limit gradient"));
+    for (k, name) in GRAD_NAMES.iter().enumerate() {
+        close(&a.3[k], &b.3[k], tol_grad, &tag(name));
+    }
+}
+
+fn fused_case(points: usize, seed: u64, paths: &[unif_train::fused_kernel::SimdPath]) {
+    let (m, frames, targets) = fused_fixture(points, seed, WeightGradient::Include);
+    let reference = fused_run(&m, &frames, &targets, &spec(&m));
+    for &path in paths {
+        unif_train::fused_kernel::force_simd_path(Some(path)).unwrap();
+        let mut sp = spec(&m);
+        sp.fused = true;
+        let a = fused_run(&m, &frames, &targets, &sp);
+        let tag = |w: &str| format!("{path}, {points} points a frame: {w}");
+        compare_runs(&a, &reference, 1e-5, 2e-3, &tag);
+    }
+}
+
+/// The fused APS op (canonical points, their Jacobian with and without the
+/// weight-gradient term, and the α/β gradients of a loss built on them)
+/// equals the composite of burn ops, alone and together with the fused MLP.
+#[test]
+fn fused_aps_matches_composite_reference_forward_and_backward() {
+    for (k, wg) in [WeightGradient::Include, WeightGradient::Exclude]
+        .into_iter()
+        .enumerate()
+    {
+        let (m, frames, targets) = fused_fixture(150, 40 + k as u64, wg);
+        let reference = fused_run(&m, &frames, &targets, &spec(&m));
+        // The fixture's poses bend joints: APS moves points, and the α/β
+        // gradients are not zero (a comparison of zeros would prove nothing).
+        for name in ["alpha_raw", "beta"] {
+            let i = GRAD_NAMES.iter().position(|n| *n == name).unwrap();
+            let norm = reference.3[i].iter().map(|v| v * v).sum::<f32>().sqrt();
+            assert!(norm > 1e-6, "{wg:?}: composite {name} gradient is zero");
+        }
+        for mlp_fused in [false, true] {
+            let mut sp = spec(&m);
+            sp.fused_aps = true;
+            sp.fused = mlp_fused;
+            let a = fused_run(&m, &frames, &targets, &sp);
+            let tag = |w: &str| format!("fused APS ({wg:?}, fused MLP {mlp_fused}): {w}");
+            compare_runs(&a, &reference, 1e-5, 2e-3, &tag);
+        }
+    }
+}
+
+/// The fused APS op's backward equals the composite's autodiff for a random
+/// weighting of all twelve outputs (x̄ and the three Jacobian columns), with
+/// and without the weight-gradient term; its values equal the composite's.
+#[test]
+fn fused_aps_backward_matches_composite_for_any_upstream() {
+    use unif_train::frame::V3;
+    let device = Device::flex().autodiff();
+    for (k, wg) in [WeightGradient::Include, WeightGradient::Exclude]
+        .into_iter()
+        .enumerate()
+    {
+        let m = random_model(60 + k as u64, wg, true);
+        let normals = section_normals(&m.skeleton, &m.parts);
+        let mut rng = StdRng::seed_from_u64(70 + k as u64);
+        let pose = random_pose(&mut rng);
+        let posed = m.pose(&pose).unwrap();
+        let b = 300;
+        let flat: Vec<f32> = (0..b)
+            .flat_map(|_| {
+                (posed.joints[rng.random_range(0..24)]
+                    + Vec3::new(
+                        rng.random_range(-0.15..0.15),
+                        rng.random_range(-0.15..0.15),
+                        rng.random_range(-0.15..0.15),
+                    ))
+                .to_array()
+            })
+            .collect();
+        let parts = m.part_count();
+        let weights: Vec<Vec<f32>> = (0..12)
+            .map(|_| {
+                (0..parts * b)
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect()
+            })
+            .collect();
+        let c = FrameConstants::new(&m.skeleton, &m.parts, &pose, &normals).unwrap();
+        let ft = FrameTensors::new(&c, &device);
+        let points = Tensor::<2>::from_data(TensorData::new(flat.clone(), [b, 3]), &device);
+        let comp = |i: usize| {
+            Tensor::<2>::from_data(
+                TensorData::new(
+                    flat.iter().skip(i).step_by(3).copied().collect::<Vec<_>>(),
+                    [1, b],
+                ),
+                &device,
+            )
+        };
+        let x = V3 {
+            x: comp(0),
+            y: comp(1),
+            z: comp(2),
+        };
+        let run = |fused: bool| {
+            let net = UnifNet::from_core(&m, true, &device);
+            let mut sp = spec(&m);
+            sp.fused_aps = fused;
+            let (xbar, cols) = net.canonical(&sp, &ft, &points, &x);
+            let outs: Vec<Tensor<2>> = std::iter::once(xbar)
+                .chain(cols)
+                .flat_map(|v| [v.x, v.y, v.z])
+                .collect();
+            let values: Vec<f32> = outs.iter().flat_map(|t| to_vec(t.clone())).collect();
+            let loss = outs
+                .into_iter()
+                .zip(&weights)
+                .map(|(t, w)| {
+                    (t * Tensor::<2>::from_data(TensorData::new(w.clone(), [parts, b]), &device))
+                        .sum()
+                })
+                .reduce(|a, b| a + b)
+                .unwrap();
+            let grads = loss.backward();
+            let g = |t: Tensor<1>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+            (values, g(net.alpha_raw.val()), g(net.beta.val()))
+        };
+        let (rv, ra, rb) = run(false);
+        let (fv, fa, fb) = run(true);
+        // The pose bends joints, so APS moves points and α, β get gradients.
+        let moved = (0..parts * b).any(|i| {
+            let p = ft_local_unbent(&c, &flat, b, i);
+            (0..3).any(|d| (rv[d * parts * b + i] - p[d]).abs() > 1e-4)
+        });
+        assert!(
+            moved,
+            "{wg:?}: APS moved no point (the test would prove nothing)"
+        );
+        for (name, g) in [("alpha_raw", &ra), ("beta", &rb)] {
+            assert!(
+                g.iter().any(|v| v.abs() > 1e-3),
+                "{wg:?}: composite {name} gradient ~0"
+            );
+        }
+        let tag = |w: &str| format!("fused APS, random upstream ({wg:?}): {w}");
+        close(&fv, &rv, 1e-5, &tag("x̄ and ∂x̄/∂x"));
+        close(&fa, &ra, 1e-4, &tag("alpha_raw"));
+        close(&fb, &rb, 1e-4, &tag("beta"));
+    }
+}
+
+/// p = R_nᵀ (x − t_n) of point `i % b` for part `i / b`: x̄ without APS.
+fn ft_local_unbent(c: &FrameConstants, flat: &[f32], b: usize, i: usize) -> [f32; 3] {
+    let (n, r) = (i / b, i % b);
+    let rot = &c.rotation[n * 9..n * 9 + 9];
+    let d: [f32; 3] = std::array::from_fn(|j| flat[3 * r + j] - c.translation[n * 3 + j]);
+    std::array::from_fn(|col| (0..3).map(|j| rot[j * 3 + col] * d[j]).sum())
 }

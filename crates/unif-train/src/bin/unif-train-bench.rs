@@ -3,7 +3,7 @@
 //! (default: the paper's 4 frames × 15 000 points = 5k surface + 5k near +
 //! 5k uniform, width 64).
 //!
-//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
+//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
 //!
 //! Each implementation of the part MLPs the device has is measured in one
 //! run: the fused op (its CPU kernel on `cpu`, its CubeCL kernels on
@@ -11,6 +11,9 @@
 //! ratio. `--mlp fused|composite` measures one. `--simd`
 //! picks the fused kernel's instruction-set path(s): `auto` the best this
 //! CPU has, `all` every one it has, one after the other in this run.
+//! `--aps` picks how the fused runs on `cpu` evaluate APS: the fused op
+//! (`crate::fused_aps`, default), the composite of burn ops, or `both`, one
+//! after the other (the composite run is always composite throughout).
 //!
 //! Printed with the figures: the CPU model, the load average before and
 //! after (other processes on the machine slow the steps), rayon threads,
@@ -25,6 +28,14 @@ use unif_train::bench::{
 use unif_train::config::DeviceChoice;
 use unif_train::device;
 use unif_train::fused_kernel::{self, BLOCK_ROWS, SimdPath};
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Aps {
+    Fused,
+    Composite,
+    /// The fused op, then the composite.
+    Both,
+}
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mlp {
@@ -45,6 +56,9 @@ struct Args {
     /// Fused-kernel path(s): auto, all, portable, avx2, avx512.
     #[arg(long, default_value = "auto")]
     simd: String,
+    /// APS in the fused runs on `cpu`: fused op, composite, or both.
+    #[arg(long, value_enum, default_value = "fused")]
+    aps: Aps,
     /// Frames per batch.
     #[arg(long, default_value_t = 4)]
     frames: usize,
@@ -98,6 +112,8 @@ struct Run {
     name: String,
     /// The fused op (else the composite).
     fused: bool,
+    /// APS through the fused op.
+    fused_aps: bool,
     simd: Option<SimdPath>,
     times: StepTimes,
     peak_rss_mib: f64,
@@ -134,21 +150,27 @@ fn bench(args: Args) -> Result<()> {
         "load average before: {} — the machine may be shared; figures include that load",
         load_string()
     );
-    let b = StepBench {
+    let mut b = StepBench {
         frames: args.frames,
         points: args.points,
         width: args.width,
         steps: args.steps.max(1),
+        fused_aps: true,
     };
     // The fused op's CPU kernel has SIMD paths; on a GPU device it is the
     // CubeCL kernels (`fused_cube`).
     let fused_here = args.device == DeviceChoice::Cpu;
     let paths = simd_paths(&args.simd)?;
-    // (name, fused, CPU kernel path)
-    let mut kinds: Vec<(String, bool, Option<SimdPath>)> = Vec::new();
+    // (name, fused, CPU kernel path, fused APS)
+    let mut kinds: Vec<(String, bool, Option<SimdPath>, bool)> = Vec::new();
     if !fused_here && args.mlp != Mlp::Composite {
-        kinds.push(("fused[gpu]".into(), true, None));
+        kinds.push(("fused[gpu]".into(), true, None, false));
     }
+    let aps_variants: Vec<bool> = match args.aps {
+        Aps::Fused => vec![true],
+        Aps::Composite => vec![false],
+        Aps::Both => vec![true, false],
+    };
     if fused_here && args.mlp != Mlp::Composite {
         println!(
             "fused kernel paths this CPU supports: {}; detected best: {}",
@@ -160,11 +182,14 @@ fn bench(args: Args) -> Result<()> {
             SimdPath::detected()
         );
         for &p in &paths {
-            kinds.push((format!("fused[{p}]"), true, Some(p)));
+            for &fa in &aps_variants {
+                let aps = if fa { "" } else { "+composite-aps" };
+                kinds.push((format!("fused[{p}]{aps}"), true, Some(p), fa));
+            }
         }
     }
     if args.mlp != Mlp::Fused {
-        kinds.push(("composite".into(), false, None));
+        kinds.push(("composite".into(), false, None, false));
     }
     // The machine's sgemm rate on the kernel's shapes, in this run.
     let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
@@ -186,10 +211,16 @@ fn bench(args: Args) -> Result<()> {
         }
     }
     let mut runs: Vec<Run> = Vec::new();
-    for (name, fused, simd) in kinds {
+    for (name, fused, simd, fused_aps) in kinds {
         if let Some(p) = simd {
             fused_kernel::force_simd_path(Some(p))?;
         }
+        b.fused_aps = fused_aps;
+        println!(
+            "{name}: part MLPs {}, APS {}",
+            if fused { "fused op" } else { "composite" },
+            if fused_aps { "fused op" } else { "composite" }
+        );
         reset_peak_rss();
         let times = run_step_bench_on(&b, &opened.device, fused, |k, s| {
             println!("{name} step {k}: {s:.3} s")
@@ -231,6 +262,7 @@ fn bench(args: Args) -> Result<()> {
         runs.push(Run {
             name,
             fused,
+            fused_aps,
             simd,
             times,
             peak_rss_mib: peak,
@@ -270,6 +302,7 @@ fn bench(args: Args) -> Result<()> {
                 serde_json::json!({
                     "mlp": r.name,
                     "fused": r.fused,
+                    "fused_aps": r.fused_aps,
                     "simd": r.simd.map(|p| p.name()),
                     "warmup_s": r.times.warmup,
                     "steps_s": r.times.steps,

@@ -1,0 +1,683 @@
+//! Adjacent Part Seaming (paper Eq. 5–7) as one fused op with a
+//! hand-written backward: world points → every part's canonical points x̄
+//! and their Jacobian ∂x̄/∂x, on the CPU (burn-flex). The composite of burn
+//! ops in [`crate::net`] (`UnifNet::canonical`) is its reference; it builds
+//! about sixty `[P, G, B]` tensors a frame and keeps them for the backward,
+//! this op keeps nothing but its inputs and recomputes in the backward.
+//!
+//! Per part n and point x (world, metres): `p = R_nᵀ (x − t_n)` (part
+//! frame); per APS group g with chord point q, chord axes a_s and a_n,
+//! centre c, unit axis a and angle θ:
+//! `w = σ(α_o ρ_n + β_o − α_w ρ_s − β_w)`, `ρ_s = (p − q)·a_s`,
+//! `ρ_n = (p − q)·a_n`, ψ = wθ, `u = Rot(−ψ about a)(p − c)`;
+//! `x̄ = p + Σ_g (u_g − (p − c_g))`. The Jacobian column for world
+//! direction k is `R_nᵀ e_k` plus each group's rotated-minus-unrotated
+//! column and, with [`WeightGradient::Include`](unif_core::WeightGradient),
+//! the `∂u/∂w · ∂w/∂p` term. Learnable: (α_w, β_w, α_o, β_o) per part and
+//! group, the pair parameters picked for that group.
+//!
+//! Layouts (row-major f32):
+//! - points `[B, 3]` world, metres;
+//! - pose `[P, 12]`: the part frame's rotation `R` (3 × 3, row-major, columns
+//!   the part axes in world) then its origin `t` (world, metres);
+//! - groups `[P, G, 16]`: q (3), a_s (3), a_n (3), c (3), axis (3), θ (1),
+//!   all part-local; padding groups have θ = 0 (and then no effect);
+//! - params `[P, G, 4]`: α_w, β_w, α_o, β_o;
+//! - output `[P, B, 12]`: x̄ (3), then for k = 0, 1, 2 the column ∂x̄/∂x_k (3).
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::ops::FloatTensorOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
+use burn::tensor::{Tensor, TensorData, read_sync};
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// Floats per group in the `groups` input.
+pub const GROUP_FLOATS: usize = 16;
+/// Floats per part in the `pose` input.
+pub const POSE_FLOATS: usize = 12;
+/// Floats per part and point in the output: x̄ and three Jacobian columns.
+pub const OUT_FLOATS: usize = 12;
+
+/// One part's frame: `p = R_nᵀ (x − t)`.
+#[derive(Debug, Clone, Copy)]
+struct PartPose {
+    /// Rows of R (row k = R_nᵀ e_k, the Jacobian column of p for world
+    /// direction k).
+    rows: [Vec3; 3],
+    t: Vec3,
+}
+
+impl PartPose {
+    fn from(s: &[f32]) -> PartPose {
+        PartPose {
+            rows: [
+                Vec3::new(s[0], s[1], s[2]),
+                Vec3::new(s[3], s[4], s[5]),
+                Vec3::new(s[6], s[7], s[8]),
+            ],
+            t: Vec3::new(s[9], s[10], s[11]),
+        }
+    }
+    /// p_i = Σ_j R_ji d_j.
+    fn local(&self, x: Vec3) -> Vec3 {
+        let d = x - self.t;
+        self.rows[0] * d.x + self.rows[1] * d.y + self.rows[2] * d.z
+    }
+}
+
+/// One APS group's constants (part-local) and parameters.
+#[derive(Debug, Clone, Copy)]
+struct Group {
+    q: Vec3,
+    a_s: Vec3,
+    a_n: Vec3,
+    c: Vec3,
+    axis: Vec3,
+    angle: f32,
+    /// α_w, β_w, α_o, β_o.
+    params: [f32; 4],
+}
+
+impl Group {
+    fn from(s: &[f32], params: &[f32]) -> Group {
+        let v = |i: usize| Vec3::new(s[i], s[i + 1], s[i + 2]);
+        Group {
+            q: v(0),
+            a_s: v(3),
+            a_n: v(6),
+            c: v(9),
+            axis: v(12),
+            angle: s[15],
+            params: [params[0], params[1], params[2], params[3]],
+        }
+    }
+}
+
+/// What a group computes at one point, shared by forward and backward.
+struct GroupEval {
+    rho_s: f32,
+    rho_n: f32,
+    w: f32,
+    cs: f32,
+    sn: f32,
+    v: Vec3,
+    u: Vec3,
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Rot(−ψ about a) v = v cosψ − sinψ (a × v) + (1 − cosψ)(a·v) a.
+fn rotate(a: Vec3, cs: f32, sn: f32, v: Vec3) -> Vec3 {
+    v * cs - a.cross(v) * sn + a * ((1.0 - cs) * a.dot(v))
+}
+
+/// ∂/∂ψ of [`rotate`]: −sinψ v − cosψ (a × v) + sinψ (a·v) a.
+fn rotate_dpsi(a: Vec3, cs: f32, sn: f32, v: Vec3) -> Vec3 {
+    -v * sn - a.cross(v) * cs + a * (sn * a.dot(v))
+}
+
+impl Group {
+    fn eval(&self, p: Vec3) -> GroupEval {
+        let [aw, bw, ao, bo] = self.params;
+        let pq = p - self.q;
+        let rho_s = pq.dot(self.a_s);
+        let rho_n = pq.dot(self.a_n);
+        let w = sigmoid(ao * rho_n + bo - aw * rho_s - bw);
+        let psi = w * self.angle;
+        let (sn, cs) = psi.sin_cos();
+        let v = p - self.c;
+        let u = rotate(self.axis, cs, sn, v);
+        GroupEval {
+            rho_s,
+            rho_n,
+            w,
+            cs,
+            sn,
+            v,
+            u,
+        }
+    }
+    /// ∂w/∂p = w(1 − w)(α_o a_n − α_w a_s), without the w(1 − w).
+    fn dwdp(&self) -> Vec3 {
+        self.a_n * self.params[2] - self.a_s * self.params[0]
+    }
+}
+
+fn check_lengths(
+    points: &[f32],
+    pose: &[f32],
+    groups: &[f32],
+    params: &[f32],
+    parts: usize,
+    g: usize,
+) -> usize {
+    assert_eq!(points.len() % 3, 0, "fused APS: points must be [B, 3]");
+    assert_eq!(
+        pose.len(),
+        parts * POSE_FLOATS,
+        "fused APS: pose must be [P, 12]"
+    );
+    assert_eq!(
+        groups.len(),
+        parts * g * GROUP_FLOATS,
+        "fused APS: groups must be [P, G, 16]"
+    );
+    assert_eq!(
+        params.len(),
+        parts * g * 4,
+        "fused APS: params must be [P, G, 4]"
+    );
+    points.len() / 3
+}
+
+fn point(points: &[f32], b: usize) -> Vec3 {
+    Vec3::new(points[3 * b], points[3 * b + 1], points[3 * b + 2])
+}
+
+fn part_groups(groups: &[f32], params: &[f32], n: usize, g: usize) -> Vec<Group> {
+    (0..g)
+        .map(|k| {
+            let i = n * g + k;
+            Group::from(
+                &groups[i * GROUP_FLOATS..(i + 1) * GROUP_FLOATS],
+                &params[i * 4..i * 4 + 4],
+            )
+        })
+        // θ = 0 (padding, or a straight joint) rotates nothing and gets no
+        // gradient: skipping it is exact.
+        .filter(|gr| gr.angle != 0.0)
+        .collect()
+}
+
+/// Forward: `[P, B, 12]` (x̄, then ∂x̄/∂x_k for k = 0, 1, 2) of the layouts in
+/// the module documentation; `weight_gradient` adds the ∂w/∂p term.
+pub fn forward(
+    points: &[f32],
+    pose: &[f32],
+    groups: &[f32],
+    params: &[f32],
+    parts: usize,
+    g: usize,
+    weight_gradient: bool,
+) -> Vec<f32> {
+    let b = check_lengths(points, pose, groups, params, parts, g);
+    let mut out = vec![0.0f32; parts * b * OUT_FLOATS];
+    if b == 0 {
+        return out;
+    }
+    out.par_chunks_mut(b * OUT_FLOATS)
+        .enumerate()
+        .for_each(|(n, o)| {
+            let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
+            let gs = part_groups(groups, params, n, g);
+            for (i, row) in o.chunks_exact_mut(OUT_FLOATS).enumerate() {
+                let p = pp.local(point(points, i));
+                let mut xbar = p;
+                let mut cols = pp.rows;
+                for gr in &gs {
+                    let e = gr.eval(p);
+                    xbar += e.u - e.v;
+                    let wg = weight_gradient.then(|| {
+                        let dudw = gr.axis.cross(e.u) * -gr.angle;
+                        (gr.dwdp() * (e.w * (1.0 - e.w)), dudw)
+                    });
+                    for (col, d3) in cols.iter_mut().zip(pp.rows) {
+                        *col += rotate(gr.axis, e.cs, e.sn, d3) - d3;
+                        if let Some((dw, dudw)) = wg {
+                            *col += dudw * dw.dot(d3);
+                        }
+                    }
+                }
+                row[..3].copy_from_slice(&xbar.to_array());
+                for (k, col) in cols.iter().enumerate() {
+                    row[3 + 3 * k..6 + 3 * k].copy_from_slice(&col.to_array());
+                }
+            }
+        });
+    out
+}
+
+/// Backward: the gradient `[P, G, 4]` of a scalar loss with respect to
+/// params, given its gradient `[P, B, 12]` with respect to [`forward`]'s
+/// output. Recomputes the forward per point; sums over points in f64.
+pub fn backward(
+    points: &[f32],
+    pose: &[f32],
+    groups: &[f32],
+    params: &[f32],
+    parts: usize,
+    g: usize,
+    weight_gradient: bool,
+    grad_out: &[f32],
+) -> Vec<f32> {
+    let b = check_lengths(points, pose, groups, params, parts, g);
+    assert_eq!(
+        grad_out.len(),
+        parts * b * OUT_FLOATS,
+        "fused APS: grad_out must be [P, B, 12]"
+    );
+    let mut grads = vec![0.0f32; parts * g * 4];
+    grads.par_chunks_mut(g * 4).enumerate().for_each(|(n, gp)| {
+        let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
+        // (group index, group) of the groups that rotate (θ ≠ 0).
+        let gs: Vec<(usize, Group)> = (0..g)
+            .map(|k| {
+                let i = n * g + k;
+                let gr = Group::from(
+                    &groups[i * GROUP_FLOATS..(i + 1) * GROUP_FLOATS],
+                    &params[i * 4..i * 4 + 4],
+                );
+                (k, gr)
+            })
+            .filter(|(_, gr)| gr.angle != 0.0)
+            .collect();
+        // a_n·d3_k and a_s·d3_k per group: ∂(dwdp·d3_k)/∂α_o and −∂/∂α_w.
+        let dots: Vec<([f32; 3], [f32; 3])> = gs
+            .iter()
+            .map(|(_, gr)| {
+                (
+                    std::array::from_fn(|c| gr.a_n.dot(pp.rows[c])),
+                    std::array::from_fn(|c| gr.a_s.dot(pp.rows[c])),
+                )
+            })
+            .collect();
+        let mut acc = vec![[0.0f64; 4]; gs.len()];
+        let go = &grad_out[n * b * OUT_FLOATS..(n + 1) * b * OUT_FLOATS];
+        for (r, up) in go.chunks_exact(OUT_FLOATS).enumerate() {
+            let xbar_bar = Vec3::new(up[0], up[1], up[2]);
+            let col_bar: [Vec3; 3] =
+                std::array::from_fn(|c| Vec3::new(up[3 + 3 * c], up[4 + 3 * c], up[5 + 3 * c]));
+            let p = pp.local(point(points, r));
+            for (((_, gr), (an_d, as_d)), sums) in gs.iter().zip(&dots).zip(acc.iter_mut()) {
+                let a = gr.axis;
+                let theta = gr.angle;
+                let e = gr.eval(p);
+                let ww = e.w * (1.0 - e.w);
+                // ∂L/∂ψ: through x̄ (u) and through each rotated column.
+                let u_psi = rotate_dpsi(a, e.cs, e.sn, e.v);
+                let mut g_psi = xbar_bar.dot(u_psi);
+                for (cb, d3) in col_bar.iter().zip(pp.rows) {
+                    g_psi += cb.dot(rotate_dpsi(a, e.cs, e.sn, d3));
+                }
+                let mut g_w_direct = 0.0f32;
+                let (mut g_ao, mut g_aw) = (0.0f32, 0.0f32);
+                if weight_gradient {
+                    // Column term dudw · dw_k, dudw = −θ (a × u), dw_k = w(1−w) s_k.
+                    let dwdp = gr.dwdp();
+                    let dudw = a.cross(e.u) * -theta;
+                    let dudw_psi = a.cross(u_psi) * -theta;
+                    for (c, (cb, d3)) in col_bar.iter().zip(pp.rows).enumerate() {
+                        let s_k = dwdp.dot(d3);
+                        let cb_dudw = cb.dot(dudw);
+                        g_psi += ww * s_k * cb.dot(dudw_psi);
+                        g_w_direct += cb_dudw * (1.0 - 2.0 * e.w) * s_k;
+                        let g_s = cb_dudw * ww;
+                        g_ao += g_s * an_d[c];
+                        g_aw -= g_s * as_d[c];
+                    }
+                }
+                // logit = α_o ρ_n + β_o − α_w ρ_s − β_w.
+                let g_logit = (theta * g_psi + g_w_direct) * ww;
+                sums[0] += f64::from(g_aw - g_logit * e.rho_s);
+                sums[1] -= f64::from(g_logit);
+                sums[2] += f64::from(g_ao + g_logit * e.rho_n);
+                sums[3] += f64::from(g_logit);
+            }
+        }
+        for ((k, _), sums) in gs.iter().zip(acc) {
+            for (d, s) in gp[4 * k..4 * k + 4].iter_mut().zip(sums) {
+                *d = s as f32;
+            }
+        }
+    });
+    grads
+}
+
+fn floats<B: Backend>(t: FloatTensor<B>) -> Vec<f32> {
+    read_sync(B::float_into_data(t))
+        .expect("read tensor")
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("f32 data")
+}
+
+/// APS canonicalisation with its Jacobian, on the CPU backend only (the
+/// Cube backends use the composite in [`crate::net`]).
+#[backend_extension(Flex, Autodiff)]
+pub trait FusedApsBackend: Backend {
+    /// points `[B, 3]`, pose `[P, 12]`, groups `[P, G, 16]`, params
+    /// `[P, G, 4]` → `[P, B, 12]` (module documentation).
+    fn fused_aps(
+        points: FloatTensor<Self>,
+        pose: FloatTensor<Self>,
+        groups: FloatTensor<Self>,
+        params: FloatTensor<Self>,
+        weight_gradient: bool,
+    ) -> FloatTensor<Self>;
+
+    /// Gradient `[P, G, 4]` with respect to params, given the loss gradient
+    /// `[P, B, 12]` with respect to the output.
+    fn fused_aps_backward(
+        points: FloatTensor<Self>,
+        pose: FloatTensor<Self>,
+        groups: FloatTensor<Self>,
+        params: FloatTensor<Self>,
+        grad_out: FloatTensor<Self>,
+        weight_gradient: bool,
+    ) -> FloatTensor<Self>;
+}
+
+impl FusedApsBackend for Flex {
+    fn fused_aps(
+        points: FloatTensor<Self>,
+        pose: FloatTensor<Self>,
+        groups: FloatTensor<Self>,
+        params: FloatTensor<Self>,
+        weight_gradient: bool,
+    ) -> FloatTensor<Self> {
+        let device = points.device();
+        let [p, g, _]: [usize; 3] = groups.shape().dims();
+        let b = points.shape().dims::<2>()[0];
+        let out = forward(
+            &floats::<Self>(points),
+            &floats::<Self>(pose),
+            &floats::<Self>(groups),
+            &floats::<Self>(params),
+            p,
+            g,
+            weight_gradient,
+        );
+        Self::float_from_data(TensorData::new(out, [p, b, OUT_FLOATS]), &device)
+    }
+
+    fn fused_aps_backward(
+        points: FloatTensor<Self>,
+        pose: FloatTensor<Self>,
+        groups: FloatTensor<Self>,
+        params: FloatTensor<Self>,
+        grad_out: FloatTensor<Self>,
+        weight_gradient: bool,
+    ) -> FloatTensor<Self> {
+        let device = points.device();
+        let [p, g, _]: [usize; 3] = groups.shape().dims();
+        let grads = backward(
+            &floats::<Self>(points),
+            &floats::<Self>(pose),
+            &floats::<Self>(groups),
+            &floats::<Self>(params),
+            p,
+            g,
+            weight_gradient,
+            &floats::<Self>(grad_out),
+        );
+        Self::float_from_data(TensorData::new(grads, [p, g, 4]), &device)
+    }
+}
+
+#[derive(Debug)]
+struct FusedApsGrad;
+
+#[derive(Debug, Clone)]
+struct ApsState<B: Backend> {
+    points: FloatTensor<B>,
+    pose: FloatTensor<B>,
+    groups: FloatTensor<B>,
+    params: FloatTensor<B>,
+    weight_gradient: bool,
+}
+
+impl<B: Backend + FusedApsBackend> Backward<B, 1> for FusedApsGrad {
+    type State = ApsState<B>;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad_out = grads.consume::<B>(&ops.node);
+        let s = ops.state;
+        let g = B::fused_aps_backward(
+            s.points,
+            s.pose,
+            s.groups,
+            s.params,
+            grad_out,
+            s.weight_gradient,
+        );
+        let [parent] = ops.parents;
+        if let Some(node) = parent {
+            grads.register::<B>(node.id, g);
+        }
+    }
+}
+
+impl<B: Backend + FusedApsBackend, C: CheckpointStrategy> FusedApsBackend for Autodiff<B, C> {
+    fn fused_aps(
+        points: FloatTensor<Self>,
+        pose: FloatTensor<Self>,
+        groups: FloatTensor<Self>,
+        params: FloatTensor<Self>,
+        weight_gradient: bool,
+    ) -> FloatTensor<Self> {
+        // Points and frame constants are data: only params are tracked.
+        let points = points.into_primitive();
+        let pose = pose.into_primitive();
+        let groups = groups.into_primitive();
+        match FusedApsGrad
+            .prepare::<C>([params.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let params = params.into_primitive();
+                let out = B::fused_aps(
+                    points.clone(),
+                    pose.clone(),
+                    groups.clone(),
+                    params.clone(),
+                    weight_gradient,
+                );
+                prep.finish(
+                    ApsState {
+                        points,
+                        pose,
+                        groups,
+                        params,
+                        weight_gradient,
+                    },
+                    out,
+                )
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::fused_aps(
+                points,
+                pose,
+                groups,
+                params.into_primitive(),
+                weight_gradient,
+            )),
+        }
+    }
+
+    fn fused_aps_backward(
+        _points: FloatTensor<Self>,
+        _pose: FloatTensor<Self>,
+        _groups: FloatTensor<Self>,
+        _params: FloatTensor<Self>,
+        _grad_out: FloatTensor<Self>,
+        _weight_gradient: bool,
+    ) -> FloatTensor<Self> {
+        unreachable!(
+            "the fused APS backward runs on the inner backend; it is not differentiated again"
+        )
+    }
+}
+
+/// High-level call: points `[B, 3]`, pose `[P, 12]`, groups `[P, G, 16]`,
+/// params `[P, G, 4]` → `[P, B, 12]`. CPU (burn-flex) tensors only; points,
+/// pose and groups are treated as constants.
+pub fn fused_aps(
+    points: Tensor<2>,
+    pose: Tensor<2>,
+    groups: Tensor<3>,
+    params: Tensor<3>,
+    weight_gradient: bool,
+) -> Tensor<3> {
+    Tensor::from_dispatch(<Dispatch as FusedApsBackend>::fused_aps(
+        points.into_dispatch(),
+        pose.into_dispatch(),
+        groups.into_dispatch(),
+        params.into_dispatch(),
+        weight_gradient,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (no dependency for a unit test).
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f32 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        }
+    }
+
+    /// Two parts with three groups each (one of them padding, θ = 0), a
+    /// random rotation-like pose, random points and upstream weights.
+    fn case(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+        let mut r = Lcg(seed);
+        let (parts, g, b) = (2, 3, 40);
+        let points: Vec<f32> = (0..3 * b).map(|_| 0.2 * r.next()).collect();
+        let mut pose = Vec::new();
+        for _ in 0..parts {
+            let q = glam::Quat::from_axis_angle(
+                Vec3::new(r.next(), r.next(), r.next()).normalize(),
+                r.next(),
+            );
+            let m = glam::Mat3::from_quat(q);
+            for row in 0..3 {
+                pose.extend([m.x_axis[row], m.y_axis[row], m.z_axis[row]]);
+            }
+            pose.extend([0.05 * r.next(), 0.05 * r.next(), 0.05 * r.next()]);
+        }
+        let mut groups = Vec::new();
+        let mut params = Vec::new();
+        for _ in 0..parts {
+            for k in 0..g {
+                let mut v = || Vec3::new(r.next(), r.next(), r.next());
+                let (q, a_s, a_n, c) = (v() * 0.05, v().normalize(), v().normalize(), v() * 0.05);
+                let axis = v().normalize();
+                let angle = if k == 2 {
+                    0.0
+                } else {
+                    0.3 + 0.5 * r.next().abs()
+                };
+                for x in [q, a_s, a_n, c, axis] {
+                    groups.extend(x.to_array());
+                }
+                groups.push(angle);
+                params.extend([
+                    20.0 + 5.0 * r.next(),
+                    r.next(),
+                    20.0 + 5.0 * r.next(),
+                    r.next(),
+                ]);
+            }
+        }
+        let upstream: Vec<f32> = (0..parts * b * OUT_FLOATS).map(|_| r.next()).collect();
+        (points, pose, groups, params, upstream)
+    }
+
+    fn loss(
+        points: &[f32],
+        pose: &[f32],
+        groups: &[f32],
+        params: &[f32],
+        up: &[f32],
+        wg: bool,
+    ) -> f64 {
+        forward(points, pose, groups, params, 2, 3, wg)
+            .iter()
+            .zip(up)
+            .map(|(&o, &u)| f64::from(o) * f64::from(u))
+            .sum()
+    }
+
+    /// The hand-written backward against central differences of the
+    /// forward, for every parameter, with and without the weight-gradient
+    /// term; padding groups get exactly zero.
+    #[test]
+    fn backward_matches_finite_differences() {
+        for (seed, wg) in [(1, true), (2, false)] {
+            let (points, pose, groups, params, up) = case(seed);
+            let grads = backward(&points, &pose, &groups, &params, 2, 3, wg, &up);
+            let scale = grads.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            assert!(scale > 1e-2, "gradients ~0: the test would prove nothing");
+            let mut worst = 0.0f64;
+            for i in 0..params.len() {
+                let h = 1e-2f32;
+                let mut plus = params.clone();
+                plus[i] += h;
+                let mut minus = params.clone();
+                minus[i] -= h;
+                let fd = (loss(&points, &pose, &groups, &plus, &up, wg)
+                    - loss(&points, &pose, &groups, &minus, &up, wg))
+                    / f64::from(2.0 * h);
+                worst = worst.max((fd - f64::from(grads[i])).abs());
+                if (i / 4) % 3 == 2 {
+                    assert_eq!(grads[i], 0.0, "padding group {i} got a gradient");
+                }
+            }
+            println!(
+                "weight gradient {wg}: worst |FD − backward| = {worst:.2e} (scale {scale:.2e})"
+            );
+            assert!(
+                worst < 1e-2 * f64::from(scale),
+                "backward differs from FD by {worst}"
+            );
+        }
+    }
+
+    /// The Jacobian columns against central differences of x̄ in the world
+    /// point, with the weight-gradient term (it is then the exact Jacobian).
+    #[test]
+    fn jacobian_matches_finite_differences_of_xbar() {
+        let (points, pose, groups, params, _) = case(3);
+        let out = forward(&points, &pose, &groups, &params, 2, 3, true);
+        let b = points.len() / 3;
+        let mut worst = 0.0f32;
+        for k in 0..3 {
+            let h = 1e-3f32;
+            let shifted = |s: f32| {
+                let mut p = points.clone();
+                for r in 0..b {
+                    p[3 * r + k] += s;
+                }
+                forward(&p, &pose, &groups, &params, 2, 3, true)
+            };
+            let (plus, minus) = (shifted(h), shifted(-h));
+            for row in 0..2 * b {
+                for i in 0..3 {
+                    let fd = (plus[row * OUT_FLOATS + i] - minus[row * OUT_FLOATS + i]) / (2.0 * h);
+                    let j = out[row * OUT_FLOATS + 3 + 3 * k + i];
+                    worst = worst.max((fd - j).abs());
+                }
+            }
+        }
+        println!("worst |FD − Jacobian| = {worst:.2e}");
+        assert!(worst < 5e-3, "Jacobian differs from FD by {worst}");
+    }
+}
