@@ -76,8 +76,9 @@ pub struct NetSpec {
     /// the composite of burn ops (the reference).
     pub fused: bool,
     /// Run APS (canonical points and their Jacobian) through the fused op
-    /// ([`crate::fused_aps`], burn-flex only) instead of the composite of
-    /// burn ops (the reference). Needs the CPU device.
+    /// ([`crate::fused_aps`]) instead of the composite of burn ops (the
+    /// reference). The op has a CPU kernel only: on other devices the
+    /// composite runs whatever this says.
     pub fused_aps: bool,
 }
 
@@ -246,7 +247,8 @@ impl UnifNet {
         points: &Tensor<2>,
         x: &V3<2>,
     ) -> (V3<2>, [V3<2>; 3]) {
-        if spec.options.aps && spec.fused_aps {
+        // The fused op has a CPU kernel only; elsewhere the composite runs.
+        if spec.options.aps && spec.fused_aps && crate::device::is_cpu(&points.device()) {
             return self.canonical_fused(spec, c, points);
         }
         let r = &c.rotation;
