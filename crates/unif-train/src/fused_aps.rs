@@ -555,9 +555,18 @@ mod tests {
         }
     }
 
+    /// The op's inputs and an upstream weight per output float.
+    struct Case {
+        points: Vec<f32>,
+        pose: Vec<f32>,
+        groups: Vec<f32>,
+        params: Vec<f32>,
+        upstream: Vec<f32>,
+    }
+
     /// Two parts with three groups each (one of them padding, θ = 0), a
     /// random rotation-like pose, random points and upstream weights.
-    fn case(seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+    fn case(seed: u64) -> Case {
         let mut r = Lcg(seed);
         let (parts, g, b) = (2, 3, 40);
         let points: Vec<f32> = (0..3 * b).map(|_| 0.2 * r.next()).collect();
@@ -598,7 +607,13 @@ mod tests {
             }
         }
         let upstream: Vec<f32> = (0..parts * b * OUT_FLOATS).map(|_| r.next()).collect();
-        (points, pose, groups, params, upstream)
+        Case {
+            points,
+            pose,
+            groups,
+            params,
+            upstream,
+        }
     }
 
     fn loss(
@@ -622,7 +637,13 @@ mod tests {
     #[test]
     fn backward_matches_finite_differences() {
         for (seed, wg) in [(1, true), (2, false)] {
-            let (points, pose, groups, params, up) = case(seed);
+            let Case {
+                points,
+                pose,
+                groups,
+                params,
+                upstream: up,
+            } = case(seed);
             let grads = backward(&points, &pose, &groups, &params, 2, 3, wg, &up);
             let scale = grads.iter().fold(0.0f32, |m, v| m.max(v.abs()));
             assert!(scale > 1e-2, "gradients ~0: the test would prove nothing");
@@ -655,7 +676,13 @@ mod tests {
     /// point, with the weight-gradient term (it is then the exact Jacobian).
     #[test]
     fn jacobian_matches_finite_differences_of_xbar() {
-        let (points, pose, groups, params, _) = case(3);
+        let Case {
+            points,
+            pose,
+            groups,
+            params,
+            ..
+        } = case(3);
         let out = forward(&points, &pose, &groups, &params, 2, 3, true);
         let b = points.len() / 3;
         let mut worst = 0.0f32;
