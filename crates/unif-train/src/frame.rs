@@ -323,7 +323,10 @@ impl FrameTensors {
                 device,
             ),
             limit_mask: Tensor::from_data(TensorData::new(c.limit_mask.clone(), [p, g]), device),
-            pose: Tensor::from_data(TensorData::new(c.packed_pose(), [p, 12]), device),
+            pose: Tensor::from_data(
+                TensorData::new(c.packed_pose(), [p, crate::fused_aps::POSE_FLOATS]),
+                device,
+            ),
             aps_groups: Tensor::from_data(
                 TensorData::new(c.packed_groups(), [p, g, crate::fused_aps::GROUP_FLOATS]),
                 device,

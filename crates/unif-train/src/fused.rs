@@ -38,7 +38,8 @@ fn arch(input: usize, width: usize, hidden: usize, skip: usize, beta: f32) -> Pa
     }
 }
 
-fn floats<B: Backend>(t: FloatTensor<B>) -> Vec<f32> {
+/// A backend tensor's values on the host, as f32 (the CPU kernels' input).
+pub(crate) fn floats<B: Backend>(t: FloatTensor<B>) -> Vec<f32> {
     read_sync(B::float_into_data(t))
         .expect("read tensor")
         .convert::<f32>()

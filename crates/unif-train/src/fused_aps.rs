@@ -32,7 +32,9 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
-use burn::tensor::{Tensor, TensorData, read_sync};
+use burn::tensor::{Tensor, TensorData};
+
+use crate::fused::floats;
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -338,14 +340,6 @@ pub fn backward(
         }
     });
     grads
-}
-
-fn floats<B: Backend>(t: FloatTensor<B>) -> Vec<f32> {
-    read_sync(B::float_into_data(t))
-        .expect("read tensor")
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .expect("f32 data")
 }
 
 /// APS canonicalisation with its Jacobian, on the CPU backend only (the
