@@ -111,10 +111,6 @@ struct GroupEval {
     u: Vec3,
 }
 
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
-}
-
 /// Rot(−ψ about a) v = v cosψ − sinψ (a × v) + (1 − cosψ)(a·v) a.
 fn rotate(a: Vec3, cs: f32, sn: f32, v: Vec3) -> Vec3 {
     v * cs - a.cross(v) * sn + a * ((1.0 - cs) * a.dot(v))
@@ -131,7 +127,7 @@ impl Group {
         let pq = p - self.q;
         let rho_s = pq.dot(self.a_s);
         let rho_n = pq.dot(self.a_n);
-        let w = sigmoid(ao * rho_n + bo - aw * rho_s - bw);
+        let w = unif_core::aps::sigmoid(ao * rho_n + bo - aw * rho_s - bw);
         let psi = w * self.angle;
         let (sn, cs) = psi.sin_cos();
         let v = p - self.c;
@@ -183,18 +179,20 @@ fn point(points: &[f32], b: usize) -> Vec3 {
     Vec3::new(points[3 * b], points[3 * b + 1], points[3 * b + 2])
 }
 
-fn part_groups(groups: &[f32], params: &[f32], n: usize, g: usize) -> Vec<Group> {
+/// Part n's groups that rotate, with their index in `0..g`: θ = 0 (padding,
+/// or a straight joint) rotates nothing and gets no gradient, so skipping
+/// it is exact.
+fn part_groups(groups: &[f32], params: &[f32], n: usize, g: usize) -> Vec<(usize, Group)> {
     (0..g)
         .map(|k| {
             let i = n * g + k;
-            Group::from(
+            let gr = Group::from(
                 &groups[i * GROUP_FLOATS..(i + 1) * GROUP_FLOATS],
                 &params[i * 4..i * 4 + 4],
-            )
+            );
+            (k, gr)
         })
-        // θ = 0 (padding, or a straight joint) rotates nothing and gets no
-        // gradient: skipping it is exact.
-        .filter(|gr| gr.angle != 0.0)
+        .filter(|(_, gr)| gr.angle != 0.0)
         .collect()
 }
 
@@ -223,7 +221,7 @@ pub fn forward(
                 let p = pp.local(point(points, i));
                 let mut xbar = p;
                 let mut cols = pp.rows;
-                for gr in &gs {
+                for (_, gr) in &gs {
                     let e = gr.eval(p);
                     xbar += e.u - e.v;
                     let wg = weight_gradient.then(|| {
@@ -268,18 +266,7 @@ pub fn backward(
     let mut grads = vec![0.0f32; parts * g * 4];
     grads.par_chunks_mut(g * 4).enumerate().for_each(|(n, gp)| {
         let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
-        // (group index, group) of the groups that rotate (θ ≠ 0).
-        let gs: Vec<(usize, Group)> = (0..g)
-            .map(|k| {
-                let i = n * g + k;
-                let gr = Group::from(
-                    &groups[i * GROUP_FLOATS..(i + 1) * GROUP_FLOATS],
-                    &params[i * 4..i * 4 + 4],
-                );
-                (k, gr)
-            })
-            .filter(|(_, gr)| gr.angle != 0.0)
-            .collect();
+        let gs = part_groups(groups, params, n, g);
         // a_n·d3_k and a_s·d3_k per group: ∂(dwdp·d3_k)/∂α_o and −∂/∂α_w.
         let dots: Vec<([f32; 3], [f32; 3])> = gs
             .iter()

@@ -281,14 +281,7 @@ impl UnifNet {
             });
             return (p, dp);
         }
-        let g = spec.groups;
-        let alpha = alpha_from_raw(self.alpha_raw.val());
-        let beta = self.beta.val();
-        let pick = |t: &Tensor<1>, idx| t.clone().select(0, idx).reshape([parts, g, 1]);
-        let a_own = pick(&alpha, c.pair.clone());
-        let b_own = pick(&beta, c.pair.clone());
-        let a_oth = pick(&alpha, c.reverse_pair.clone());
-        let b_oth = pick(&beta, c.reverse_pair.clone());
+        let [a_own, b_own, a_oth, b_oth] = self.group_pair_params(spec, c);
 
         let u3 = |t: Tensor<2>| t.unsqueeze_dim::<3>(1); // [P, 1, B]
         let p3 = V3 {
@@ -349,6 +342,23 @@ impl UnifNet {
         (xbar, tangents)
     }
 
+    /// (α_w, β_w, α_o, β_o) of every part's APS groups, each `[P, G, 1]`:
+    /// the own pair's parameters and the reverse pair's.
+    fn group_pair_params(&self, spec: &NetSpec, c: &FrameTensors) -> [Tensor<3>; 4] {
+        let (parts, g) = (spec.parts, spec.groups);
+        let alpha = alpha_from_raw(self.alpha_raw.val());
+        let beta = self.beta.val();
+        let pick = |t: &Tensor<1>, idx: &Tensor<1, burn::tensor::Int>| {
+            t.clone().select(0, idx.clone()).reshape([parts, g, 1])
+        };
+        [
+            pick(&alpha, &c.pair),
+            pick(&beta, &c.pair),
+            pick(&alpha, &c.reverse_pair),
+            pick(&beta, &c.reverse_pair),
+        ]
+    }
+
     /// [`Self::canonical`] through the fused APS op: one `[P, B, 12]` tensor
     /// (x̄, then ∂x̄/∂x_k) from world points `[B, 3]`.
     fn canonical_fused(
@@ -357,21 +367,8 @@ impl UnifNet {
         c: &FrameTensors,
         points: &Tensor<2>,
     ) -> (V3<2>, [V3<2>; 3]) {
-        let (parts, g) = (spec.parts, spec.groups);
-        let alpha = alpha_from_raw(self.alpha_raw.val());
-        let beta = self.beta.val();
-        let pick = |t: &Tensor<1>, idx: &Tensor<1, burn::tensor::Int>| {
-            t.clone().select(0, idx.clone()).reshape([parts, g, 1])
-        };
-        let params = Tensor::cat(
-            vec![
-                pick(&alpha, &c.pair),
-                pick(&beta, &c.pair),
-                pick(&alpha, &c.reverse_pair),
-                pick(&beta, &c.reverse_pair),
-            ],
-            2,
-        ); // [P, G, 4]: α_w, β_w, α_o, β_o
+        // [P, G, 4]: α_w, β_w, α_o, β_o
+        let params = Tensor::cat(self.group_pair_params(spec, c).to_vec(), 2);
         let out = crate::fused_aps::fused_aps(
             points.clone(),
             c.pose.clone(),
