@@ -163,6 +163,8 @@ pub fn burn_on(
         fused,
         // The fused APS op runs on the CPU backend only.
         fused_aps: fused && unif_train::device::is_cpu(&device),
+        // Values only here: the losses are not evaluated.
+        fused_losses: false,
     };
     let normals = unif_core::parts::section_normals(&model.skeleton, &model.parts);
     let c = FrameConstants::new(&model.skeleton, &model.parts, pose, &normals)

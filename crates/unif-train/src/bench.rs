@@ -29,6 +29,9 @@ pub struct StepBench {
     /// APS through the fused op (`model.fused_aps`; CPU only) when the part
     /// MLPs are fused.
     pub fused_aps: bool,
+    /// The soft union and the losses through the fused op
+    /// (`model.fused_losses`; CPU only) when the part MLPs are fused.
+    pub fused_losses: bool,
 }
 
 impl Default for StepBench {
@@ -39,6 +42,7 @@ impl Default for StepBench {
             width: 64,
             steps: 3,
             fused_aps: true,
+            fused_losses: true,
         }
     }
 }
@@ -129,6 +133,7 @@ pub fn run_step_bench_on(
             width: b.width,
             fused_mlp: fused,
             fused_aps: fused && b.fused_aps,
+            fused_losses: fused && b.fused_losses,
             ..Default::default()
         },
         loss: LossConfig::default(),

@@ -92,6 +92,10 @@ pub struct ModelConfig {
     /// fused op (default; `crate::fused_aps`) instead of the composite of
     /// burn ops (the reference; always used on `wgpu`/`cuda`).
     pub fused_aps: bool,
+    /// On `cpu` with `fused_mlp`, evaluate the soft union and the losses
+    /// with the fused op (default; `crate::fused_losses`) instead of the
+    /// composite of burn ops (the reference; always used on `wgpu`/`cuda`).
+    pub fused_losses: bool,
 }
 
 impl Default for ModelConfig {
@@ -106,6 +110,7 @@ impl Default for ModelConfig {
             init_input_scale: 1.0,
             fused_mlp: true,
             fused_aps: true,
+            fused_losses: true,
         }
     }
 }

@@ -19,6 +19,7 @@ pub mod fused_aps;
 #[cfg(any(feature = "wgpu", feature = "cuda"))]
 pub mod fused_cube;
 pub mod fused_kernel;
+pub mod fused_losses;
 pub mod interior;
 pub mod log;
 pub mod losses;

@@ -332,16 +332,50 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
         support,
     ] = sums.expect("at least one frame");
     let mean = |t: Tensor<1>| t.div_scalar(frames);
-    let (recon_sdf, recon_normal, unit, unit_parts) = (
-        mean(recon_sdf),
-        mean(recon_normal),
-        mean(unit),
-        mean(unit_parts),
-    );
-    let (limit, perimeter, perimeter_parts) = (mean(limit), mean(perimeter), mean(perimeter_parts));
-    let (interior, support) = (mean(interior), mean(support));
     let section = match cfg.section_reduction {
         SectionReduction::Mean => mean(section),
+        SectionReduction::AuthorsL2 => section,
+    };
+    assemble(
+        cfg,
+        [
+            mean(recon_sdf),
+            mean(recon_normal),
+            mean(unit),
+            mean(unit_parts),
+            mean(limit),
+            section,
+            mean(perimeter),
+            mean(perimeter_parts),
+            mean(interior),
+            mean(support),
+        ],
+    )
+}
+
+/// The terms from the fused op's `[TERMS]` output ([`crate::fused_losses`]).
+pub fn from_terms(cfg: &LossConfig, terms: Tensor<1>) -> LossTerms {
+    assemble(cfg, std::array::from_fn(|k| terms.clone().narrow(0, k, 1)))
+}
+
+/// The batch's terms, each the mean over its frames (`section` with
+/// [`SectionReduction::AuthorsL2`]: the batch's sum of squares), in
+/// [`TERM_NAMES`] order without `total` → every term and the weighted total.
+fn assemble(cfg: &LossConfig, batch: [Tensor<1>; TERM_COUNT - 1]) -> LossTerms {
+    let [
+        recon_sdf,
+        recon_normal,
+        unit,
+        unit_parts,
+        limit,
+        section,
+        perimeter,
+        perimeter_parts,
+        interior,
+        support,
+    ] = batch;
+    let section = match cfg.section_reduction {
+        SectionReduction::Mean => section,
         SectionReduction::AuthorsL2 => section.add_scalar(1e-12).sqrt(),
     };
     let mut total = recon_sdf.clone() + recon_normal.clone().mul_scalar(cfg.normal_weight);

@@ -14,7 +14,11 @@ use unif_core::mlp::{GroupedLinear, GroupedMlp, MlpArchitecture};
 use unif_core::model::UnifModel;
 use unif_core::{ModelOptions, WeightGradient};
 
+use std::sync::Arc;
+
 use crate::frame::{FrameTensors, V3};
+use crate::fused_losses::LossPlan;
+use crate::losses::{FrameTargets, LossConfig, LossTerms};
 
 /// One grouped linear layer: `W = g·V/‖V‖_F` per part (weight normalisation
 /// with one gain per part per layer) or `W = V`.
@@ -80,6 +84,11 @@ pub struct NetSpec {
     /// reference). The op has a CPU kernel only: on other devices the
     /// composite runs whatever this says.
     pub fused_aps: bool,
+    /// With `fused`, evaluate the soft union and the losses through the
+    /// fused op ([`crate::fused_losses`]) instead of the composite of burn
+    /// ops ([`soft_union`], [`crate::losses::losses`]; the reference), in
+    /// [`UnifNet::forward_losses`]. CPU only, like `fused_aps`.
+    pub fused_losses: bool,
 }
 
 /// Inputs of one frame: its constants and world points `[B, 3]` (metres).
@@ -367,15 +376,7 @@ impl UnifNet {
         c: &FrameTensors,
         points: &Tensor<2>,
     ) -> (V3<2>, [V3<2>; 3]) {
-        // [P, G, 4]: α_w, β_w, α_o, β_o
-        let params = Tensor::cat(self.group_pair_params(spec, c).to_vec(), 2);
-        let out = crate::fused_aps::fused_aps(
-            points.clone(),
-            c.pose.clone(),
-            c.aps_groups.clone(),
-            params,
-            spec.options.aps_weight_gradient == WeightGradient::Include,
-        );
+        let out = self.aps_packed(spec, c, points);
         let col = |k: usize| out.clone().narrow(2, k, 1).squeeze_dim::<2>(2); // [P, B]
         let v3 = |k: usize| V3 {
             x: col(k),
@@ -383,6 +384,112 @@ impl UnifNet {
             z: col(k + 2),
         };
         (v3(0), [v3(3), v3(6), v3(9)])
+    }
+
+    /// The fused APS op's output `[P, B, 12]` ([`crate::fused_aps`] layout).
+    fn aps_packed(&self, spec: &NetSpec, c: &FrameTensors, points: &Tensor<2>) -> Tensor<3> {
+        // [P, G, 4]: α_w, β_w, α_o, β_o
+        let params = Tensor::cat(self.group_pair_params(spec, c).to_vec(), 2);
+        crate::fused_aps::fused_aps(
+            points.clone(),
+            c.pose.clone(),
+            c.aps_groups.clone(),
+            params,
+            spec.options.aps_weight_gradient == WeightGradient::Include,
+        )
+    }
+
+    /// [`Self::canonical`] as one `[P, B, 12]` tensor in the fused APS op's
+    /// layout: x̄ (part-local, metres), then ∂x̄/∂x_k for k = 0, 1, 2. The op's
+    /// output itself where it runs, else the composite's pieces side by side.
+    pub fn canonical_packed(
+        &self,
+        spec: &NetSpec,
+        c: &FrameTensors,
+        points: &Tensor<2>,
+    ) -> Tensor<3> {
+        if spec.options.aps && spec.fused_aps && crate::device::is_cpu(&points.device()) {
+            return self.aps_packed(spec, c, points);
+        }
+        let (xbar, dx) = self.canonical(spec, c, points, &world_components(points));
+        let u = |t: Tensor<2>| t.unsqueeze_dim::<3>(2); // [P, B, 1]
+        let mut cols = Vec::with_capacity(crate::fused_aps::OUT_FLOATS);
+        for v in std::iter::once(xbar).chain(dx) {
+            cols.extend([u(v.x), u(v.y), u(v.z)]);
+        }
+        Tensor::cat(cols, 2)
+    }
+
+    /// One frame's MLP input rows: its points `[P, B, 3 + L]` from x̄
+    /// `[P, B, 3]` and its limit points `[P, G, 3 + L]` (part-local, no
+    /// APS, as in the authors' code), each with the part's latent code.
+    fn frame_rows(&self, spec: &NetSpec, c: &FrameTensors, xbar: Tensor<3>) -> [Tensor<3>; 2] {
+        let (parts, g) = (spec.parts, spec.groups);
+        let b = xbar.dims()[1];
+        let z = self.latent(spec, c); // [P, 1, L]
+        let latent = z.dims()[2];
+        let zb = z.clone().expand([parts, b, latent]);
+        let zl = z.expand([parts, g, latent]);
+        [
+            Tensor::cat(vec![xbar, zb], 2),
+            Tensor::cat(vec![c.limit_points.clone(), zl], 2),
+        ]
+    }
+
+    /// The fused MLP op on the batch's rows `[P, M, 3 + L]` → `[P, M, 4]`
+    /// (f, ∂f/∂x̄).
+    fn fused_mlp(&self, spec: &NetSpec, v: Tensor<3>) -> Tensor<3> {
+        let arch = &spec.sdf_arch;
+        assert!(
+            arch.hidden.iter().all(|&w| w == arch.hidden[0]),
+            "fused MLP needs equal hidden widths"
+        );
+        assert!(
+            arch.skip_layers.len() <= 1,
+            "fused MLP supports one skip layer"
+        );
+        let skip = arch
+            .skip_layers
+            .first()
+            .copied()
+            .unwrap_or(arch.hidden.len());
+        crate::fused::fused_mlp(
+            v,
+            self.packed_sdf_weights(),
+            arch.hidden[0],
+            arch.hidden.len(),
+            skip,
+            arch.softplus_beta,
+        )
+    }
+
+    /// The loss terms of a batch: [`Self::forward`] then
+    /// [`crate::losses::losses`], or with `spec.fused` and
+    /// `spec.fused_losses` on the CPU the fused MLP's and APS's packed
+    /// outputs straight into the fused union-and-losses op
+    /// ([`crate::fused_losses`]).
+    pub fn forward_losses(
+        &self,
+        spec: &NetSpec,
+        frames: &[FrameInput],
+        cfg: &LossConfig,
+        targets: &[FrameTargets],
+    ) -> LossTerms {
+        let device = frames[0].points.device();
+        if !(spec.fused && spec.fused_losses && crate::device::is_cpu(&device)) {
+            return crate::losses::losses(cfg, &self.forward(spec, frames), targets);
+        }
+        let mut rows = Vec::with_capacity(2 * frames.len());
+        let mut jacs = Vec::with_capacity(frames.len());
+        for f in frames {
+            let packed = self.canonical_packed(spec, &f.constants, &f.points);
+            rows.extend(self.frame_rows(spec, &f.constants, packed.clone().narrow(2, 0, 3)));
+            jacs.push(packed);
+        }
+        let mlp = self.fused_mlp(spec, Tensor::cat(rows, 1));
+        let plan = LossPlan::new(cfg, spec.options.union_k, spec.parts, spec.groups, targets);
+        let terms = crate::fused_losses::fused_losses(mlp, Tensor::cat(jacs, 1), Arc::new(plan));
+        crate::losses::from_terms(cfg, terms)
     }
 
     /// Evaluates frames in one grouped-MLP pass (points of all frames and the
@@ -398,26 +505,16 @@ impl UnifNet {
         for f in frames {
             let b = f.points.dims()[0];
             sizes.push(b);
-            let cols = f.points.clone().swap_dims(0, 1); // [3, B]
-            let comp = |i: usize| cols.clone().slice([i..i + 1, 0..b]); // [1, B]
-            let x = V3 {
-                x: comp(0),
-                y: comp(1),
-                z: comp(2),
-            };
+            let x = world_components(&f.points);
             let (xbar, dx) = self.canonical(spec, &f.constants, &f.points, &x);
-            let z = self.latent(spec, &f.constants); // [P, 1, L]
-            let latent = z.dims()[2];
-            let zb = z.clone().expand([parts, b, latent]);
-            let zl = z.expand([parts, g, latent]);
             let u = |t: Tensor<2>| t.unsqueeze_dim::<3>(2); // [P, B, 1]
-            // Points, then limit points (part-local, no APS, as in the authors' code).
-            values.push(Tensor::cat(vec![u(xbar.x), u(xbar.y), u(xbar.z), zb], 2));
-            values.push(Tensor::cat(vec![f.constants.limit_points.clone(), zl], 2));
+            let xbar = Tensor::cat(vec![u(xbar.x), u(xbar.y), u(xbar.z)], 2);
+            values.extend(self.frame_rows(spec, &f.constants, xbar));
             if spec.fused {
                 canon_tangents.push(dx);
                 continue;
             }
+            let latent = values[values.len() - 1].dims()[2] - 3;
             let zeros_b = Tensor::<3>::zeros([parts, b, latent], &device);
             let zeros_l = Tensor::<3>::zeros([parts, g, latent], &device);
             for (k, t) in dx.into_iter().enumerate() {
@@ -508,35 +605,12 @@ impl UnifNet {
     ) -> Vec<FrameOutput> {
         let parts = spec.parts;
         let g = spec.groups;
-        let arch = &spec.sdf_arch;
-        assert!(
-            arch.hidden.iter().all(|&w| w == arch.hidden[0]),
-            "fused MLP needs equal hidden widths"
-        );
-        assert!(
-            arch.skip_layers.len() <= 1,
-            "fused MLP supports one skip layer"
-        );
-        let skip = arch
-            .skip_layers
-            .first()
-            .copied()
-            .unwrap_or(arch.hidden.len());
-        let m = v.dims()[1];
-        let out = crate::fused::fused_mlp(
-            v,
-            self.packed_sdf_weights(),
-            arch.hidden[0],
-            arch.hidden.len(),
-            skip,
-            arch.softplus_beta,
-        ); // [P, M, 4]
+        let out = self.fused_mlp(spec, v); // [P, M, 4]
         let col = |k: usize, a: usize, n: usize| -> Tensor<2> {
             out.clone()
                 .slice([0..parts, a..a + n, k..k + 1])
                 .squeeze_dim::<2>(2)
         };
-        let _ = m;
         let mut outputs = Vec::with_capacity(sizes.len());
         let mut offset = 0;
         for (&b, dx) in sizes.iter().zip(canon_tangents) {
@@ -567,6 +641,18 @@ impl UnifNet {
             });
         }
         outputs
+    }
+}
+
+/// World points `[B, 3]` as `[1, B]` per component.
+fn world_components(points: &Tensor<2>) -> V3<2> {
+    let b = points.dims()[0];
+    let cols = points.clone().swap_dims(0, 1); // [3, B]
+    let comp = |i: usize| cols.clone().slice([i..i + 1, 0..b]); // [1, B]
+    V3 {
+        x: comp(0),
+        y: comp(1),
+        z: comp(2),
     }
 }
 

@@ -21,7 +21,7 @@ use crate::config::TrainConfig;
 use crate::frame::{FrameConstants, FrameTensors, V3};
 use crate::interior::ScanSides;
 use crate::log::EpochLog;
-use crate::losses::{FrameTargets, LossTerms, ReconParts, TERM_NAMES, TermValues, losses};
+use crate::losses::{FrameTargets, LossTerms, ReconParts, TERM_NAMES, TermValues};
 use crate::net::{FrameInput, GroupedLayer, NetSpec, UnifNet};
 use crate::support::PartSupport;
 use unif_mesh::PointIndex;
@@ -224,6 +224,8 @@ fn spec_of(cfg: &TrainConfig, m: &UnifModel, device: &Device) -> NetSpec {
         fused: cfg.model.fused_mlp,
         // The fused APS op has a CPU kernel only.
         fused_aps: cfg.model.fused_aps && crate::device::is_cpu(device),
+        // So has the fused union-and-losses op.
+        fused_losses: cfg.model.fused_losses && crate::device::is_cpu(device),
     }
 }
 
@@ -377,8 +379,8 @@ impl Trainer {
     /// Loss terms of a batch with the current parameters (no update).
     pub fn evaluate_losses(&self, epoch: usize, frame_ids: &[usize]) -> LossTerms {
         let (inputs, targets) = self.batch(epoch, frame_ids);
-        let outputs = self.net.forward(&self.spec, &inputs);
-        losses(&self.cfg.loss, &outputs, &targets)
+        self.net
+            .forward_losses(&self.spec, &inputs, &self.cfg.loss, &targets)
     }
 
     /// One optimisation step; returns the loss terms before the update.
@@ -537,7 +539,8 @@ impl Trainer {
     /// Like [`Trainer::resume`]; the whole config must match the
     /// checkpoint's except `schedule.epochs` (a run may be extended),
     /// `run.out_dir`, `run.device`, `run.checkpoint_every` and
-    /// `model.fused_mlp` and `model.fused_aps` (same function). With
+    /// `model.fused_mlp`, `model.fused_aps` and `model.fused_losses` (same
+    /// function). With
     /// `allow_config_change`, other differences (learning rate, losses,
     /// data, ...) are accepted and listed in the report; a different model
     /// or seed never is.
@@ -697,6 +700,7 @@ pub fn config_changes(
         c.run.checkpoint_every = 1;
         c.model.fused_mlp = true;
         c.model.fused_aps = true;
+        c.model.fused_losses = true;
         serde_json::to_value(c).expect("config serialises")
     };
     let mut out = Vec::new();

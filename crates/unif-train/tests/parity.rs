@@ -37,6 +37,7 @@ fn spec(m: &UnifModel) -> NetSpec {
         weight_norm: true,
         fused: false,
         fused_aps: false,
+        fused_losses: false,
     }
 }
 
@@ -515,4 +516,114 @@ fn ft_local_unbent(c: &FrameConstants, flat: &[f32], b: usize, i: usize) -> [f32
     let rot = &c.rotation[n * 9..n * 9 + 9];
     let d: [f32; 3] = std::array::from_fn(|j| flat[3 * r + j] - c.translation[n * 3 + j]);
     std::array::from_fn(|col| (0..3).map(|j| rot[j * 3 + col] * d[j]).sum())
+}
+
+/// Every loss term and the [`GRAD_NAMES`] gradients of the total, through
+/// [`UnifNet::forward_losses`].
+fn losses_run(
+    m: &UnifModel,
+    frames: &[FrameInput],
+    targets: &[unif_train::losses::FrameTargets],
+    sp: &NetSpec,
+    cfg: &unif_train::losses::LossConfig,
+) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let device = Device::flex().autodiff();
+    let net = UnifNet::from_core(m, true, &device);
+    let terms = net.forward_losses(sp, frames, cfg, targets);
+    let values: Vec<f32> = terms
+        .tensors()
+        .iter()
+        .map(|t| to_vec((*t).clone())[0])
+        .collect();
+    let grads = terms.total.backward();
+    let g = |t: Tensor<3>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+    let g1 = |t: Tensor<1>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+    let pg = vec![
+        g(net.sdf[0].v.val()),
+        g(net.sdf[4].v.val()),
+        g(net.sdf[8].b.val()),
+        g(net.sdf[2].g.as_ref().unwrap().val()),
+        g(net.projector[0].v.val()),
+        g1(net.alpha_raw.val()),
+        g1(net.beta.val()),
+    ];
+    (values, pg)
+}
+
+/// The fused union-and-losses op gives the composite's loss terms (soft
+/// union, then `losses::losses`) and the same parameter gradients of the
+/// total: with the paper's weights, and with every term weighted 1, the
+/// authors' section reduction and the interior and support terms on, with
+/// the union or the nearest-bone owner supervising the surface; with APS
+/// fused and composite.
+#[test]
+fn fused_losses_match_composite_terms_and_gradients() {
+    use unif_train::losses::{LossConfig, SectionReduction, TERM_NAMES};
+    let (m, frames, base) = fused_fixture(150, 60, WeightGradient::Include);
+    let device = Device::flex().autodiff();
+    let parts = m.part_count();
+    let mut rng = StdRng::seed_from_u64(61);
+    let mut masked = base.clone();
+    for t in &mut masked {
+        let free = t.free;
+        let bits = |rng: &mut StdRng, n: usize| -> Vec<f32> {
+            (0..n).map(|_| f32::from(rng.random_bool(0.5))).collect()
+        };
+        let t2 = |v: Vec<f32>, shape: [usize; 2]| {
+            Tensor::<2>::from_data(TensorData::new(v, shape), &device)
+        };
+        let margin: Vec<f32> = (0..free).map(|_| rng.random_range(0.0..0.5)).collect();
+        t.interior_mask = Some((t2(bits(&mut rng, free), [1, free]), t2(margin, [1, free])));
+        t.support_mask = Some(t2(bits(&mut rng, parts * free), [parts, free]));
+    }
+    let mut owned = masked.clone();
+    for t in &mut owned {
+        let s = t.surface;
+        let mut owner = vec![0.0f32; parts * s];
+        for k in 0..s {
+            owner[rng.random_range(0..parts) * s + k] = 1.0;
+        }
+        t.surface_owner = Some(Tensor::from_data(
+            TensorData::new(owner, [parts, s]),
+            &device,
+        ));
+    }
+    let every = LossConfig {
+        normal_weight: 1.0,
+        unit: 1.0,
+        limit: 1.0,
+        section: 1.0,
+        section_reduction: SectionReduction::AuthorsL2,
+        perimeter: 1.0,
+        interior: 1.0,
+        support: 1.0,
+        ..Default::default()
+    };
+    let cases = [
+        ("paper", LossConfig::default(), &base),
+        ("every term", every.clone(), &masked),
+        ("every term, nearest-bone owner", every, &owned),
+    ];
+    for (name, cfg, targets) in cases {
+        for fused_aps in [true, false] {
+            let mut sp = spec(&m);
+            sp.fused = true;
+            sp.fused_aps = fused_aps;
+            let reference = losses_run(&m, &frames, targets, &sp, &cfg);
+            sp.fused_losses = true;
+            let a = losses_run(&m, &frames, targets, &sp, &cfg);
+            let tag = |w: &str| format!("{name}, fused APS {fused_aps}: {w}");
+            for (k, term) in TERM_NAMES.iter().enumerate() {
+                close(&a.0[k..=k], &reference.0[k..=k], 1e-5, &tag(term));
+            }
+            // The optional terms are on where their masks are given.
+            let on =
+                |term: &str| reference.0[TERM_NAMES.iter().position(|t| *t == term).unwrap()] > 0.0;
+            assert_eq!(on("interior"), name != "paper", "{name}: interior");
+            assert_eq!(on("support"), name != "paper", "{name}: support");
+            for (k, g) in GRAD_NAMES.iter().enumerate() {
+                close(&a.1[k], &reference.1[k], 1e-4, &tag(g));
+            }
+        }
+    }
 }

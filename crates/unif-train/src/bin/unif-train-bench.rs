@@ -3,7 +3,7 @@
 //! (default: the paper's 4 frames × 15 000 points = 5k surface + 5k near +
 //! 5k uniform, width 64).
 //!
-//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
+//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--losses fused|composite|both] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
 //!
 //! Each implementation of the part MLPs the device has is measured in one
 //! run: the fused op (its CPU kernel on `cpu`, its CubeCL kernels on
@@ -14,6 +14,8 @@
 //! `--aps` picks how the fused runs on `cpu` evaluate APS: the fused op
 //! (`crate::fused_aps`, default), the composite of burn ops, or `both`, one
 //! after the other (the composite run is always composite throughout).
+//! `--losses` does the same for the soft union and the losses
+//! (`crate::fused_losses`); with `both` for both, every combination runs.
 //!
 //! Printed with the figures: the CPU model, the load average before and
 //! after (other processes on the machine slow the steps), rayon threads,
@@ -30,11 +32,21 @@ use unif_train::device;
 use unif_train::fused_kernel::{self, BLOCK_ROWS, SimdPath};
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum Aps {
+enum Variant {
     Fused,
     Composite,
     /// The fused op, then the composite.
     Both,
+}
+
+impl Variant {
+    fn fused(self) -> Vec<bool> {
+        match self {
+            Variant::Fused => vec![true],
+            Variant::Composite => vec![false],
+            Variant::Both => vec![true, false],
+        }
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -58,7 +70,10 @@ struct Args {
     simd: String,
     /// APS in the fused runs on `cpu`: fused op, composite, or both.
     #[arg(long, value_enum, default_value = "fused")]
-    aps: Aps,
+    aps: Variant,
+    /// Soft union and losses in the fused runs on `cpu`: fused op, composite, or both.
+    #[arg(long, value_enum, default_value = "fused")]
+    losses: Variant,
     /// Frames per batch.
     #[arg(long, default_value_t = 4)]
     frames: usize,
@@ -114,6 +129,8 @@ struct Run {
     fused: bool,
     /// APS through the fused op.
     fused_aps: bool,
+    /// Union and losses through the fused op.
+    fused_losses: bool,
     simd: Option<SimdPath>,
     times: StepTimes,
     peak_rss_mib: f64,
@@ -156,21 +173,17 @@ fn bench(args: Args) -> Result<()> {
         width: args.width,
         steps: args.steps.max(1),
         fused_aps: true,
+        fused_losses: true,
     };
     // The fused op's CPU kernel has SIMD paths; on a GPU device it is the
     // CubeCL kernels (`fused_cube`).
     let fused_here = args.device == DeviceChoice::Cpu;
     let paths = simd_paths(&args.simd)?;
-    // (name, fused, CPU kernel path, fused APS)
-    let mut kinds: Vec<(String, bool, Option<SimdPath>, bool)> = Vec::new();
+    // (name, fused, CPU kernel path, fused APS, fused losses)
+    let mut kinds: Vec<(String, bool, Option<SimdPath>, bool, bool)> = Vec::new();
     if !fused_here && args.mlp != Mlp::Composite {
-        kinds.push(("fused[gpu]".into(), true, None, false));
+        kinds.push(("fused[gpu]".into(), true, None, false, false));
     }
-    let aps_variants: Vec<bool> = match args.aps {
-        Aps::Fused => vec![true],
-        Aps::Composite => vec![false],
-        Aps::Both => vec![true, false],
-    };
     if fused_here && args.mlp != Mlp::Composite {
         println!(
             "fused kernel paths this CPU supports: {}; detected best: {}",
@@ -182,14 +195,17 @@ fn bench(args: Args) -> Result<()> {
             SimdPath::detected()
         );
         for &p in &paths {
-            for &fa in &aps_variants {
-                let aps = if fa { "" } else { "+composite-aps" };
-                kinds.push((format!("fused[{p}]{aps}"), true, Some(p), fa));
+            for fa in args.aps.fused() {
+                for fl in args.losses.fused() {
+                    let aps = if fa { "" } else { "+composite-aps" };
+                    let losses = if fl { "" } else { "+composite-losses" };
+                    kinds.push((format!("fused[{p}]{aps}{losses}"), true, Some(p), fa, fl));
+                }
             }
         }
     }
     if args.mlp != Mlp::Fused {
-        kinds.push(("composite".into(), false, None, false));
+        kinds.push(("composite".into(), false, None, false, false));
     }
     // The machine's sgemm rate on the kernel's shapes, in this run.
     let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
@@ -211,15 +227,18 @@ fn bench(args: Args) -> Result<()> {
         }
     }
     let mut runs: Vec<Run> = Vec::new();
-    for (name, fused, simd, fused_aps) in kinds {
+    for (name, fused, simd, fused_aps, fused_losses) in kinds {
         if let Some(p) = simd {
             fused_kernel::force_simd_path(Some(p))?;
         }
         b.fused_aps = fused_aps;
+        b.fused_losses = fused_losses;
+        let how = |f: bool| if f { "fused op" } else { "composite" };
         println!(
-            "{name}: part MLPs {}, APS {}",
-            if fused { "fused op" } else { "composite" },
-            if fused_aps { "fused op" } else { "composite" }
+            "{name}: part MLPs {}, APS {}, union and losses {}",
+            how(fused),
+            how(fused_aps),
+            how(fused_losses)
         );
         reset_peak_rss();
         let times = run_step_bench_on(&b, &opened.device, fused, |k, s| {
@@ -263,6 +282,7 @@ fn bench(args: Args) -> Result<()> {
             name,
             fused,
             fused_aps,
+            fused_losses,
             simd,
             times,
             peak_rss_mib: peak,
@@ -303,6 +323,7 @@ fn bench(args: Args) -> Result<()> {
                     "mlp": r.name,
                     "fused": r.fused,
                     "fused_aps": r.fused_aps,
+                    "fused_losses": r.fused_losses,
                     "simd": r.simd.map(|p| p.name()),
                     "warmup_s": r.times.warmup,
                     "steps_s": r.times.steps,
