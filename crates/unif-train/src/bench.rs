@@ -91,6 +91,13 @@ impl StepTimes {
         let flops = self.kernel.first().map_or(0, |k| k.matmul_flops);
         (s.get(s.len() / 2).copied().unwrap_or(f64::NAN), flops)
     }
+    /// Over the timed steps: (part × row) rows the kernel's backward was
+    /// given, and those it skipped for a zero output gradient.
+    pub fn backward_rows(&self) -> (u64, u64) {
+        self.kernel.iter().fold((0, 0), |(a, b), k| {
+            (a + k.backward_rows, b + k.skipped_rows)
+        })
+    }
 }
 
 /// Runs the benchmark on the CPU with the fused op; `on_step(k, seconds)`

@@ -22,7 +22,10 @@
 //! weights) lives in one `Workspace` allocated once per part and call: the
 //! block and layer loops allocate nothing. The backward recomputes the
 //! block's forward (keeping a whole batch's activations would take about
-//! 10 KiB a row, 12 GiB at the paper batch).
+//! 10 KiB a row, 12 GiB at the paper batch). Rows whose output gradient is
+//! exactly zero are left out of the backward (they add exactly zero): at a
+//! surface point the union gives zero weight to parts far from it
+//! (`crate::fused_losses`), about half of the surface rows' parts.
 
 // SIMD dispatch (`#[target_feature]` functions called after run-time
 // detection) and the gemm micro-kernels need unsafe; every block says why it
@@ -213,6 +216,8 @@ pub fn simd_path() -> SimdPath {
 static MATMUL_FLOPS: AtomicU64 = AtomicU64::new(0);
 static FORWARD_NS: AtomicU64 = AtomicU64::new(0);
 static BACKWARD_NS: AtomicU64 = AtomicU64::new(0);
+static BACKWARD_ROWS: AtomicU64 = AtomicU64::new(0);
+static SKIPPED_ROWS: AtomicU64 = AtomicU64::new(0);
 
 /// Totals over every [`forward`] / [`backward`] call since the last
 /// [`reset_kernel_stats`] (all threads).
@@ -224,6 +229,10 @@ pub struct KernelStats {
     pub forward_seconds: f64,
     /// Wall time inside [`backward`], seconds.
     pub backward_seconds: f64,
+    /// Rows (part × row) the backward was given.
+    pub backward_rows: u64,
+    /// Of those, rows skipped because their output gradient is exactly zero.
+    pub skipped_rows: u64,
 }
 
 /// The totals since the last [`reset_kernel_stats`].
@@ -232,6 +241,8 @@ pub fn kernel_stats() -> KernelStats {
         matmul_flops: MATMUL_FLOPS.load(Ordering::Relaxed),
         forward_seconds: FORWARD_NS.load(Ordering::Relaxed) as f64 * 1e-9,
         backward_seconds: BACKWARD_NS.load(Ordering::Relaxed) as f64 * 1e-9,
+        backward_rows: BACKWARD_ROWS.load(Ordering::Relaxed),
+        skipped_rows: SKIPPED_ROWS.load(Ordering::Relaxed),
     }
 }
 
@@ -240,6 +251,8 @@ pub fn reset_kernel_stats() {
     MATMUL_FLOPS.store(0, Ordering::Relaxed);
     FORWARD_NS.store(0, Ordering::Relaxed);
     BACKWARD_NS.store(0, Ordering::Relaxed);
+    BACKWARD_ROWS.store(0, Ordering::Relaxed);
+    SKIPPED_ROWS.store(0, Ordering::Relaxed);
 }
 
 /// `dst[m×n] (+)= lhs[m×k] · rhs[k×n]` with (row, column) strides, through
@@ -809,6 +822,9 @@ struct Workspace {
     theta_t: Vec<f32>,
     /// Matrix-product flops issued.
     flops: u64,
+    /// Backward rows, and those skipped for a zero output gradient.
+    backward_rows: u64,
+    skipped_rows: u64,
 }
 
 impl Workspace {
@@ -846,6 +862,8 @@ impl Workspace {
             tmp: z(BLOCK_ROWS * wide),
             theta_t: z(arch.packed_len()),
             flops: 0,
+            backward_rows: 0,
+            skipped_rows: 0,
         }
     }
 
@@ -1290,22 +1308,63 @@ fn part<I: Isa>(
             theta_grad,
             x_grad,
         } => {
-            for start in (0..rows).step_by(BLOCK_ROWS) {
-                let n = BLOCK_ROWS.min(rows - start);
-                backward_block(
-                    isa,
-                    arch,
-                    offs,
-                    ws,
-                    theta,
-                    &x[start * ni..(start + n) * ni],
-                    n,
-                    &grad_out[start * 4..(start + n) * 4],
-                    theta_grad,
-                    &mut x_grad[start * ni..(start + n) * ni],
-                );
+            // A row whose output gradient is exactly zero adds exactly zero
+            // to θ̄ and has x̄ = 0 (every adjoint is linear in it): only the
+            // other rows go through, gathered into full blocks.
+            let active: Vec<usize> = (0..rows)
+                .filter(|&r| grad_out[r * 4..r * 4 + 4].iter().any(|&g| g != 0.0))
+                .collect();
+            ws.backward_rows += rows as u64;
+            ws.skipped_rows += (rows - active.len()) as u64;
+            if active.len() == rows {
+                backward_blocks(isa, arch, offs, ws, theta, x, grad_out, theta_grad, x_grad);
+            } else {
+                let mut xs = Vec::with_capacity(active.len() * ni);
+                let mut gs = Vec::with_capacity(active.len() * 4);
+                for &r in &active {
+                    xs.extend_from_slice(&x[r * ni..(r + 1) * ni]);
+                    gs.extend_from_slice(&grad_out[r * 4..r * 4 + 4]);
+                }
+                let mut xg = vec![0.0f32; active.len() * ni];
+                backward_blocks(isa, arch, offs, ws, theta, &xs, &gs, theta_grad, &mut xg);
+                for (k, &r) in active.iter().enumerate() {
+                    x_grad[r * ni..(r + 1) * ni].copy_from_slice(&xg[k * ni..(k + 1) * ni]);
+                }
             }
         }
+    }
+}
+
+/// The backward of `grad_out.len() / 4` rows in blocks of [`BLOCK_ROWS`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn backward_blocks<I: Isa>(
+    isa: I,
+    arch: &PackedArch,
+    offs: &[usize],
+    ws: &mut Workspace,
+    theta: &[f32],
+    x: &[f32],
+    grad_out: &[f32],
+    theta_grad: &mut [f32],
+    x_grad: &mut [f32],
+) {
+    let ni = arch.input;
+    let rows = grad_out.len() / 4;
+    for start in (0..rows).step_by(BLOCK_ROWS) {
+        let n = BLOCK_ROWS.min(rows - start);
+        backward_block(
+            isa,
+            arch,
+            offs,
+            ws,
+            theta,
+            &x[start * ni..(start + n) * ni],
+            n,
+            &grad_out[start * 4..(start + n) * 4],
+            theta_grad,
+            &mut x_grad[start * ni..(start + n) * ni],
+        );
     }
 }
 
@@ -1456,6 +1515,8 @@ pub fn backward_with(
             };
             run_part(path, arch, &offs, &mut ws, th, xp, rows, job);
             MATMUL_FLOPS.fetch_add(ws.flops, Ordering::Relaxed);
+            BACKWARD_ROWS.fetch_add(ws.backward_rows, Ordering::Relaxed);
+            SKIPPED_ROWS.fetch_add(ws.skipped_rows, Ordering::Relaxed);
         });
     BACKWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
     (xg, tg)
@@ -1762,6 +1823,62 @@ mod tests {
                         "g{d} row {r}: {got} vs {g}"
                     );
                 }
+            }
+        }
+    }
+
+    /// Rows whose output gradient is exactly zero are skipped in the
+    /// backward (fewer products issued), and the gradients equal those of
+    /// the same rows with a tiny non-zero output gradient (which run), on
+    /// every path this CPU has.
+    #[test]
+    fn rows_with_zero_output_gradient_are_skipped_exactly() {
+        let arch = paper_arch();
+        let offs = arch.offsets();
+        let rows = 2 * BLOCK_ROWS + 37;
+        let [x, theta, go] = random_case(&arch, 1, rows, 8);
+        // Every third row keeps its gradient, the rest are zero.
+        let keep = |r: usize| r.is_multiple_of(3);
+        let active = (0..rows).filter(|&r| keep(r)).count();
+        let with = |v: f32| -> Vec<f32> {
+            go.iter()
+                .enumerate()
+                .map(|(i, &g)| if keep(i / 4) { g } else { v })
+                .collect()
+        };
+        let (zero, tiny) = (with(0.0), with(1e-30));
+        for path in SimdPath::supported() {
+            let run = |go: &[f32]| {
+                let mut ws = Workspace::new(&arch);
+                let mut tg = vec![0.0; arch.packed_len()];
+                let mut xg = vec![0.0; rows * arch.input];
+                let job = PartJob::Backward {
+                    grad_out: go,
+                    theta_grad: &mut tg,
+                    x_grad: &mut xg,
+                };
+                run_part(path, &arch, &offs, &mut ws, &theta, &x, rows, job);
+                (tg, xg, ws.flops, ws.skipped_rows)
+            };
+            let (ts, xs, flops_s, skipped) = run(&zero);
+            let (tr, xr, flops_r, none) = run(&tiny);
+            assert_eq!((skipped, none), ((rows - active) as u64, 0), "{path}");
+            assert_eq!(
+                flops_s,
+                arch.matmul_flops(active).1,
+                "{path}: products issued"
+            );
+            assert_eq!(flops_r, arch.matmul_flops(rows).1, "{path}");
+            let (d, _) = diff(&ts, &tr);
+            assert!(d < 1e-5, "{path}: θ̄ differs by {d:e}");
+            let (d, _) = diff(&xs, &xr);
+            assert!(d < 1e-5, "{path}: x̄ differs by {d:e}");
+            for r in (0..rows).filter(|&r| !keep(r)) {
+                assert!(
+                    xs[r * arch.input..(r + 1) * arch.input]
+                        .iter()
+                        .all(|&v| v == 0.0)
+                );
             }
         }
     }

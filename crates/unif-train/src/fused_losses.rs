@@ -256,9 +256,22 @@ struct Union {
     grad: V,
 }
 
+/// k (f_n − f_min) beyond which e^(−k (f_n − f_min)) is below f32's
+/// smallest normal number, −ln(`f32::MIN_POSITIVE`): such a part's union
+/// weight is exactly zero, as in the composite's f32 softmax with
+/// subnormals flushed (training flushes them, `crate::runtime`). Its
+/// gradient at a surface row is then exactly zero, and the MLP kernel's
+/// backward skips the row.
+const WEIGHT_CUTOFF: f64 = 87.336_544_750_553_1;
+
+/// e^(−e) for e = k (f_n − f_min) ≥ 0, zero beyond [`WEIGHT_CUTOFF`].
+fn unnormalised_weight(e: f64) -> f64 {
+    if e > WEIGHT_CUTOFF { 0.0 } else { (-e).exp() }
+}
+
 impl Union {
     fn weight(&self, k: f64, f: f64) -> f64 {
-        (-k * (f - self.f_min)).exp() / self.z
+        unnormalised_weight(k * (f - self.f_min)) / self.z
     }
     fn coef(&self, k: f64, f: f64, s: f64) -> f64 {
         s * (1.0 - k * (f - self.value))
@@ -271,7 +284,10 @@ impl Union {
             value: 0.0,
             grad: [0.0; 3],
         };
-        u.z = rows.iter().map(|r| (-k * (r.f - f_min)).exp()).sum();
+        u.z = rows
+            .iter()
+            .map(|r| unnormalised_weight(k * (r.f - f_min)))
+            .sum();
         u.value = rows.iter().map(|r| u.weight(k, r.f) * r.f).sum();
         let mut g = [0.0; 3];
         for r in rows {
@@ -969,6 +985,38 @@ mod tests {
                 err < 2e-4,
                 "seed {seed}: backward differs from central differences by {err}"
             );
+        }
+    }
+
+    #[test]
+    fn weight_cutoff_is_the_f32_normal_limit() {
+        assert!((WEIGHT_CUTOFF - -(f32::MIN_POSITIVE as f64).ln()).abs() < 1e-9);
+    }
+
+    /// A part whose f is far above the nearest part's gets exactly zero
+    /// gradient at the surface rows (union weight below f32's normal range)
+    /// and a non-zero one at the free rows (its own unit and perimeter
+    /// terms), and the backward still matches central differences.
+    #[test]
+    fn far_parts_get_exactly_zero_gradient_at_surface_rows() {
+        let (plan, mut mlp, jac) = case(6, false, false);
+        let far = 2;
+        let margin = WEIGHT_CUTOFF / plan.union_k as f64;
+        for r in 0..plan.mlp_rows {
+            mlp[(far * plan.mlp_rows + r) * MLP_FLOATS] = (1.5 * margin) as f32;
+        }
+        let (mg, _) = backward(&plan, &mlp, &jac, &[1.0; TERMS]);
+        let row = |n: usize, r: usize| &mg[(n * plan.mlp_rows + r) * MLP_FLOATS..][..MLP_FLOATS];
+        for f in &plan.frames {
+            for r in 0..f.surface + f.free {
+                let g = row(far, f.mlp_row + r);
+                if r < f.surface {
+                    assert!(g.iter().all(|&v| v == 0.0), "surface row {r}: {g:?}");
+                    assert!(row(0, f.mlp_row + r).iter().any(|&v| v != 0.0));
+                } else {
+                    assert!(g.iter().any(|&v| v != 0.0), "free row {r}: {g:?}");
+                }
+            }
         }
     }
 

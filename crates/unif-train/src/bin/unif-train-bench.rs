@@ -275,6 +275,11 @@ fn bench(args: Args) -> Result<()> {
                 "{name}: fused kernel {secs:.3} s of the median step (forward + backward), {:.1} GFLOP of matrix products: {rate:.1} GFLOP/s achieved (sgemm on its shapes: {own} this path's micro-kernel, {gemm} gemm crate)",
                 flops as f64 * 1e-9
             );
+            let (rows, skipped) = times.backward_rows();
+            println!(
+                "{name}: the kernel's backward skipped {:.1} % of its part rows (output gradient exactly zero: parts whose union weight at a surface point is below f32's normal range, padding limit points)",
+                100.0 * skipped as f64 / rows.max(1) as f64
+            );
         }
         let load_after = load_average();
         println!("load average after {name}: {}", load_string());
@@ -319,6 +324,7 @@ fn bench(args: Args) -> Result<()> {
             .iter()
             .map(|r| {
                 let (ks, kf) = r.times.kernel_median();
+                let (rows, skipped) = r.times.backward_rows();
                 serde_json::json!({
                     "mlp": r.name,
                     "fused": r.fused,
@@ -332,6 +338,7 @@ fn bench(args: Args) -> Result<()> {
                     "cpu_s": r.times.cpu,
                     "kernel_median_s": ks,
                     "kernel_matmul_gflop": kf as f64 * 1e-9,
+                    "backward_rows_skipped_fraction": skipped as f64 / rows.max(1) as f64,
                     "peak_rss_mib": r.peak_rss_mib,
                     "load_average_after": r.load_after,
                 })
