@@ -29,7 +29,7 @@
 /// Relative error bound of [`exp_neg`] on [−87, 0].
 pub const EXP_REL_ERR: f32 = 3.0e-7;
 /// Relative error bound of [`ln_1p_unit`] on [0, 1].
-pub const LN1P_REL_ERR: f32 = 3.0e-7;
+pub const LN1P_REL_ERR: f32 = 3.2e-7;
 /// Relative error bound of [`softplus`] (and of the first value of
 /// [`softplus_sigmoid`]).
 pub const SOFTPLUS_REL_ERR: f32 = 5.0e-7;
@@ -56,13 +56,17 @@ macro_rules! kernels {
             let n = t - MAGIC;
             let r = $madd(n, -LN2_HI, x);
             let r = $madd(n, -LN2_LO, r);
-            let mut p: f32 = 1.0 / 720.0;
-            p = $madd(p, r, 1.0 / 120.0);
-            p = $madd(p, r, 1.0 / 24.0);
-            p = $madd(p, r, 1.0 / 6.0);
-            p = $madd(p, r, 0.5);
-            p = $madd(p, r, 1.0);
-            p = $madd(p, r, 1.0);
+            // Σ rⁱ/i! to i = 6 by Estrin's scheme: pairs in r, then in r²
+            // and r⁴, a dependency chain of 4 multiply-adds instead of
+            // Horner's 6 (the loops over it are bound by that latency).
+            let r2 = r * r;
+            let a = $madd(r, 1.0, 1.0);
+            let b = $madd(r, 1.0 / 6.0, 0.5);
+            let c = $madd(r, 1.0 / 120.0, 1.0 / 24.0);
+            let r4 = r2 * r2;
+            let ab = $madd(b, r2, a);
+            let cd = $madd(r2, 1.0 / 720.0, c);
+            let p = $madd(cd, r4, ab);
             // n ∈ [−126, 0] here, so the biased exponent is ≥ 1.
             let k = t.to_bits() as i32 - MAGIC.to_bits() as i32;
             p * f32::from_bits(((k + 127) << 23) as u32)
@@ -77,14 +81,16 @@ macro_rules! kernels {
 
         #[inline(always)]
         fn atanh_series(s: f32) -> f32 {
+            // Σ s²ⁱ/(2i + 1) to i = 6 by Estrin's scheme (as in `exp_neg`).
             let s2 = s * s;
-            let mut p: f32 = 1.0 / 13.0;
-            p = $madd(p, s2, 1.0 / 11.0);
-            p = $madd(p, s2, 1.0 / 9.0);
-            p = $madd(p, s2, 1.0 / 7.0);
-            p = $madd(p, s2, 1.0 / 5.0);
-            p = $madd(p, s2, 1.0 / 3.0);
-            p = $madd(p, s2, 1.0);
+            let s4 = s2 * s2;
+            let a = $madd(s2, 1.0 / 3.0, 1.0);
+            let b = $madd(s2, 1.0 / 7.0, 1.0 / 5.0);
+            let c = $madd(s2, 1.0 / 11.0, 1.0 / 9.0);
+            let s8 = s4 * s4;
+            let ab = $madd(b, s4, a);
+            let cd = $madd(s4, 1.0 / 13.0, c);
+            let p = $madd(cd, s8, ab);
             2.0 * s * p
         }
 

@@ -941,6 +941,39 @@ fn outer_acc<I: Isa>(
     }
 }
 
+/// `h = scale · softplus_β(y)`, `sig = σ(βy)` over one row, 16 elements at
+/// a time: the activation is a long dependency chain, and two or more
+/// vectors' chains side by side keep the core busy (about 25 % faster than
+/// one element at a time on a Zen 1 EPYC, measured alone).
+#[inline(always)]
+fn activate<I: Isa>(isa: I, y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
+    const LANES: usize = 16;
+    let mut yc = y.chunks_exact(LANES);
+    let mut hc = h.chunks_exact_mut(LANES);
+    let mut sc = sig.chunks_exact_mut(LANES);
+    for ((y16, h16), s16) in (&mut yc).zip(&mut hc).zip(&mut sc) {
+        let mut a = [0.0f32; LANES];
+        let mut b = [0.0f32; LANES];
+        for j in 0..LANES {
+            let (sp, sg) = isa.softplus_sigmoid(y16[j], beta);
+            a[j] = sp * scale;
+            b[j] = sg;
+        }
+        h16.copy_from_slice(&a);
+        s16.copy_from_slice(&b);
+    }
+    for ((&v, hv), sv) in yc
+        .remainder()
+        .iter()
+        .zip(hc.into_remainder())
+        .zip(sc.into_remainder())
+    {
+        let (sp, sg) = isa.softplus_sigmoid(v, beta);
+        *hv = sp * scale;
+        *sv = sg;
+    }
+}
+
 /// Forward of one block of `rows ≤ BLOCK_ROWS` rows: leaves every layer's
 /// input, σ, δ and e in `ws`, f in `ws.y[..rows]` and ∂f/∂x in `ws.gx`.
 /// Needs `ws.theta_t` of θ.
@@ -1007,11 +1040,7 @@ fn forward_block<I: Isa>(
             .zip(x.chunks_exact(ni))
         {
             let (head, tail) = nr.split_at_mut(o_dim);
-            for ((h, sv), &v) in head.iter_mut().zip(sr.iter_mut()).zip(yr) {
-                let (sp, sg) = isa.softplus_sigmoid(v, beta);
-                *h = sp * scale;
-                *sv = sg;
-            }
+            activate(isa, yr, beta, scale, head, sr);
             if skip {
                 for (t, &v) in tail.iter_mut().zip(xr) {
                     *t = v * INV_SQRT2;
