@@ -256,8 +256,7 @@ impl UnifNet {
         points: &Tensor<2>,
         x: &V3<2>,
     ) -> (V3<2>, [V3<2>; 3]) {
-        // The fused op has a CPU kernel only; elsewhere the composite runs.
-        if spec.options.aps && spec.fused_aps && crate::device::is_cpu(&points.device()) {
+        if fused_aps_here(spec, points) {
             return self.canonical_fused(spec, c, points);
         }
         let r = &c.rotation;
@@ -408,7 +407,7 @@ impl UnifNet {
         c: &FrameTensors,
         points: &Tensor<2>,
     ) -> Tensor<3> {
-        if spec.options.aps && spec.fused_aps && crate::device::is_cpu(&points.device()) {
+        if fused_aps_here(spec, points) {
             return self.aps_packed(spec, c, points);
         }
         let (xbar, dx) = self.canonical(spec, c, points, &world_components(points));
@@ -514,7 +513,7 @@ impl UnifNet {
                 canon_tangents.push(dx);
                 continue;
             }
-            let latent = values[values.len() - 1].dims()[2] - 3;
+            let latent = spec.projector_arch.output_dim;
             let zeros_b = Tensor::<3>::zeros([parts, b, latent], &device);
             let zeros_l = Tensor::<3>::zeros([parts, g, latent], &device);
             for (k, t) in dx.into_iter().enumerate() {
@@ -642,6 +641,12 @@ impl UnifNet {
         }
         outputs
     }
+}
+
+/// Whether APS runs through the fused op: asked for, and on the CPU (its
+/// only kernel); elsewhere the composite runs.
+fn fused_aps_here(spec: &NetSpec, points: &Tensor<2>) -> bool {
+    spec.options.aps && spec.fused_aps && crate::device::is_cpu(&points.device())
 }
 
 /// World points `[B, 3]` as `[1, B]` per component.
