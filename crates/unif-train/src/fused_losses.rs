@@ -839,16 +839,14 @@ pub fn fused_losses(mlp: Tensor<3>, jac: Tensor<3>, plan: Arc<LossPlan>) -> Tens
 mod tests {
     use super::*;
 
-    /// A small deterministic generator (no dependency for a unit test).
-    struct Lcg(u64);
-    impl Lcg {
-        /// Uniform in [−1, 1).
+    /// Uniform numbers in [−1, 1) and 0/1 masks from unif-core's generator.
+    struct Rng(unif_core::init::SplitMix64);
+    impl Rng {
+        fn new(seed: u64) -> Rng {
+            Rng(unif_core::init::SplitMix64::new(seed))
+        }
         fn next(&mut self) -> f32 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+            (self.0.uniform() * 2.0 - 1.0) as f32
         }
         fn mask(&mut self) -> f32 {
             if self.next() > 0.0 { 1.0 } else { 0.0 }
@@ -863,7 +861,7 @@ mod tests {
     /// with or without every optional term.
     fn case(seed: u64, optional: bool, section_l2: bool) -> (LossPlan, Vec<f32>, Vec<f32>) {
         let (parts, groups) = (3, 2);
-        let mut rng = Lcg(seed);
+        let mut rng = Rng::new(seed);
         let sizes = [(4, 5), (3, 6)];
         let mut frames = Vec::new();
         let (mut mlp_row, mut jac_row) = (0, 0);
@@ -935,7 +933,7 @@ mod tests {
     /// largest gradient.
     fn check_case(seed: u64, optional: bool, section_l2: bool) -> f64 {
         let (plan, mlp, jac) = case(seed, optional, section_l2);
-        let mut rng = Lcg(seed + 100);
+        let mut rng = Rng::new(seed + 100);
         let up: [f32; TERMS] = std::array::from_fn(|_| rng.next() + 1.5);
         let (mg, jg) = backward(&plan, &mlp, &jac, &up);
         let fd = |which: usize, i: usize| -> f64 {

@@ -239,6 +239,9 @@ fn sigmoid_slope_sq<const D: usize>(x: Tensor<D>, beta: f32) -> Tensor<D> {
     d.powi_scalar(2).mul_scalar(beta * beta)
 }
 
+/// Index of `section` in the terms without `total`.
+const SECTION: usize = 5;
+
 /// Computes all terms, each averaged over the frames of the batch (the
 /// authors' section reduction takes one L2 norm over the whole batch).
 pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets]) -> LossTerms {
@@ -319,38 +322,14 @@ pub fn losses(cfg: &LossConfig, outputs: &[FrameOutput], targets: &[FrameTargets
             }
         });
     }
-    let [
-        recon_sdf,
-        recon_normal,
-        unit,
-        unit_parts,
-        limit,
-        section,
-        perimeter,
-        perimeter_parts,
-        interior,
-        support,
-    ] = sums.expect("at least one frame");
-    let mean = |t: Tensor<1>| t.div_scalar(frames);
-    let section = match cfg.section_reduction {
-        SectionReduction::Mean => mean(section),
-        SectionReduction::AuthorsL2 => section,
-    };
-    assemble(
-        cfg,
-        [
-            mean(recon_sdf),
-            mean(recon_normal),
-            mean(unit),
-            mean(unit_parts),
-            mean(limit),
-            section,
-            mean(perimeter),
-            mean(perimeter_parts),
-            mean(interior),
-            mean(support),
-        ],
-    )
+    let sums = sums.expect("at least one frame");
+    let section_sum = sums[SECTION].clone();
+    let mut batch = sums.map(|t| t.div_scalar(frames));
+    if cfg.section_reduction == SectionReduction::AuthorsL2 {
+        // One L2 norm over the whole batch: its root is taken in `assemble`.
+        batch[SECTION] = section_sum;
+    }
+    assemble(cfg, batch)
 }
 
 /// The terms from the fused op's `[TERMS]` output ([`crate::fused_losses`]).
@@ -526,6 +505,7 @@ mod tests {
 
     #[test]
     fn limit_and_section_terms_and_both_reductions() {
+        assert_eq!(TERM_NAMES[SECTION + 1], "section");
         let d = Device::flex();
         let (o, t) = frame(&d);
         let mean = losses(

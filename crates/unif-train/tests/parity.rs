@@ -313,9 +313,15 @@ fn fused_run(
     let limit = to_vec(out[0].limit_grad.clone());
     let terms = losses(&LossConfig::default(), &out, targets);
     let grads = terms.total.backward();
-    let g = |t: Tensor<3>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
-    let g1 = |t: Tensor<1>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
-    let pg = vec![
+    let pg = param_grads(&net, &grads);
+    (part_sdf, grad, limit, pg)
+}
+
+/// The [`GRAD_NAMES`] gradients of a backward pass.
+fn param_grads(net: &UnifNet, grads: &burn::tensor::Gradients) -> Vec<Vec<f32>> {
+    let g = |t: Tensor<3>| to_vec(t.grad(grads).map(Tensor::from_inner).unwrap());
+    let g1 = |t: Tensor<1>| to_vec(t.grad(grads).map(Tensor::from_inner).unwrap());
+    vec![
         g(net.sdf[0].v.val()),
         g(net.sdf[4].v.val()),
         g(net.sdf[8].b.val()),
@@ -323,8 +329,7 @@ fn fused_run(
         g(net.projector[0].v.val()),
         g1(net.alpha_raw.val()),
         g1(net.beta.val()),
-    ];
-    (part_sdf, grad, limit, pg)
+    ]
 }
 
 /// Asserts `a` equals `b` within `tol` of b's largest magnitude.
@@ -536,17 +541,7 @@ fn losses_run(
         .map(|t| to_vec((*t).clone())[0])
         .collect();
     let grads = terms.total.backward();
-    let g = |t: Tensor<3>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
-    let g1 = |t: Tensor<1>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
-    let pg = vec![
-        g(net.sdf[0].v.val()),
-        g(net.sdf[4].v.val()),
-        g(net.sdf[8].b.val()),
-        g(net.sdf[2].g.as_ref().unwrap().val()),
-        g(net.projector[0].v.val()),
-        g1(net.alpha_raw.val()),
-        g1(net.beta.val()),
-    ];
+    let pg = param_grads(&net, &grads);
     (values, pg)
 }
 
