@@ -76,6 +76,13 @@ pub struct FrameData {
     pub support: Option<Vec<f32>>,
 }
 
+impl FrameData {
+    /// The surface normal at surface row r.
+    fn normal(&self, r: usize) -> V {
+        std::array::from_fn(|i| self.normals[3 * r + i] as f64)
+    }
+}
+
 /// Everything the op needs besides its two tracked inputs.
 #[derive(Debug, Clone)]
 pub struct LossPlan {
@@ -98,11 +105,7 @@ pub struct LossPlan {
 }
 
 fn host<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
-    t.clone()
-        .into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .expect("f32 data")
+    crate::net::to_vec(t.clone())
 }
 
 impl LossPlan {
@@ -379,12 +382,10 @@ impl LossPlan {
         let mut parts = vec![PartRow::default(); self.parts];
         let mut sums = Sums::default();
         for r in rows {
-            for (n, pr) in parts.iter_mut().enumerate() {
-                *pr = self.part_row(mlp, jac, n, f.mlp_row + r, f.jac_row + r);
-            }
+            self.load_row(mlp, jac, f, r, &mut parts);
             let u = Union::of(&parts, k);
             if r < f.surface {
-                let nrm = std::array::from_fn(|i| f.normals[3 * r + i] as f64);
+                let nrm = f.normal(r);
                 match &f.owner {
                     None => {
                         sums.recon_sdf += u.value.abs();
@@ -417,17 +418,33 @@ impl LossPlan {
         sums
     }
 
+    /// Part n's j-th limit row: its mask, f and the residual ∂f/∂x̄ − section
+    /// normal (part-local).
+    fn limit_row(&self, mlp: &[f32], f: &FrameData, n: usize, j: usize) -> (f64, f64, V) {
+        let row = f.mlp_row + f.surface + f.free + j;
+        let m = &mlp[(n * self.mlp_rows + row) * MLP_FLOATS..][..MLP_FLOATS];
+        let sn = &f.section_normals[(n * self.groups + j) * 3..][..3];
+        (
+            f.limit_mask[n * self.groups + j] as f64,
+            m[0] as f64,
+            std::array::from_fn(|i| m[1 + i] as f64 - sn[i] as f64),
+        )
+    }
+
+    /// Every part's values at row r of frame f, into `parts`.
+    fn load_row(&self, mlp: &[f32], jac: &[f32], f: &FrameData, r: usize, parts: &mut [PartRow]) {
+        for (n, pr) in parts.iter_mut().enumerate() {
+            *pr = self.part_row(mlp, jac, n, f.mlp_row + r, f.jac_row + r);
+        }
+    }
+
     /// Σ |f| and the section residuals over the frame's limit rows.
     fn limit_sums(&self, mlp: &[f32], f: &FrameData) -> (f64, f64) {
         let (mut limit, mut section) = (0.0, 0.0);
-        let b = f.surface + f.free;
         for n in 0..self.parts {
             for j in 0..self.groups {
-                let mask = f.limit_mask[n * self.groups + j] as f64;
-                let m = &mlp[(n * self.mlp_rows + f.mlp_row + b + j) * MLP_FLOATS..][..MLP_FLOATS];
-                let sn = &f.section_normals[(n * self.groups + j) * 3..][..3];
-                let res: V = std::array::from_fn(|i| m[1 + i] as f64 - sn[i] as f64);
-                limit += mask * (m[0] as f64).abs();
+                let (mask, value, res) = self.limit_row(mlp, f, n, j);
+                limit += mask * value.abs();
                 section += mask
                     * if self.section_l2 {
                         dot(res, res)
@@ -549,7 +566,7 @@ impl LossPlan {
             if f.owner.is_some() {
                 return a;
             }
-            let nrm = std::array::from_fn(|i| f.normals[3 * r + i] as f64);
+            let nrm = f.normal(r);
             a.value = w.recon_sdf * sign(u.value);
             let d = sub(u.grad, nrm);
             a.grad = scaled(d, w.recon_normal / norm(d));
@@ -598,7 +615,7 @@ impl LossPlan {
         if r < f.surface {
             if let Some(owner) = &f.owner {
                 let o = owner[n * f.surface + r] as f64;
-                let nrm = std::array::from_fn(|i| f.normals[3 * r + i] as f64);
+                let nrm = f.normal(r);
                 fbar += w.recon_sdf * o * sign(p.f);
                 let d = sub(p.g, nrm);
                 add_to(&mut gbar, d, w.recon_normal * o / norm(d));
@@ -646,9 +663,7 @@ pub fn backward(
                 let mut parts = vec![PartRow::default(); p_count];
                 range
                     .map(|r| {
-                        for (n, pr) in parts.iter_mut().enumerate() {
-                            *pr = plan.part_row(mlp, jac, n, f.mlp_row + r, f.jac_row + r);
-                        }
+                        plan.load_row(mlp, jac, f, r, &mut parts);
                         let u = Union::of(&parts, k);
                         (u, plan.row_adjoint(f, &w, &parts, &u, r))
                     })
@@ -678,18 +693,14 @@ pub fn backward(
                 }
                 // The limit rows: |f| and the section residual, part-local.
                 for j in 0..plan.groups {
-                    let mask = f.limit_mask[n * plan.groups + j] as f64;
-                    let row = f.mlp_row + b + j;
-                    let m = &mlp[(n * plan.mlp_rows + row) * MLP_FLOATS..][..MLP_FLOATS];
-                    let sn = &f.section_normals[(n * plan.groups + j) * 3..][..3];
-                    let res: V = std::array::from_fn(|i| m[1 + i] as f64 - sn[i] as f64);
+                    let (mask, value, res) = plan.limit_row(mlp, f, n, j);
                     let scale = if plan.section_l2 {
                         2.0
                     } else {
                         1.0 / norm(res)
                     };
-                    let out = &mut mg[row * MLP_FLOATS..][..MLP_FLOATS];
-                    out[0] = (w.limit * mask * sign(m[0] as f64)) as f32;
+                    let out = &mut mg[(f.mlp_row + b + j) * MLP_FLOATS..][..MLP_FLOATS];
+                    out[0] = (w.limit * mask * sign(value)) as f32;
                     for i in 0..3 {
                         out[1 + i] = (w.section * mask * scale * res[i]) as f32;
                     }

@@ -167,7 +167,8 @@ fn alpha_from_raw(raw: Tensor<1>) -> Tensor<1> {
     x.clone().clamp_min(0.0) + x.neg().clamp_min(0.0).neg().exp()
 }
 
-fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+/// A tensor's values on the host, as f32.
+pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
         .convert::<f32>()
         .try_to_vec::<f32>()
