@@ -37,12 +37,44 @@ pub const SOFTPLUS_REL_ERR: f32 = 5.0e-7;
 /// [`softplus_sigmoid`]).
 pub const SIGMOID_REL_ERR: f32 = 4.0e-7;
 
-const LOG2E: f32 = std::f32::consts::LOG2_E;
-// ln 2 split so that n·LN2_HI is exact for |n| < 2⁹.
-const LN2_HI: f32 = 0.693_145_75;
-const LN2_LO: f32 = 1.428_606_8e-6;
-// 1.5·2²³: adding it rounds to the nearest integer, kept in the low mantissa bits.
-const MAGIC: f32 = 12_582_912.0;
+/// The constants of the functions below, public so that explicitly
+/// vectorised copies (the training kernel's SIMD activation) compute the
+/// same arithmetic bit for bit.
+pub mod consts {
+    /// log₂ e.
+    pub const LOG2E: f32 = std::f32::consts::LOG2_E;
+    /// ln 2 split so that n·LN2_HI is exact for |n| < 2⁹.
+    pub const LN2_HI: f32 = 0.693_145_75;
+    /// ln 2 − [`LN2_HI`].
+    pub const LN2_LO: f32 = 1.428_606_8e-6;
+    /// 1.5·2²³: adding it rounds to the nearest integer, kept in the low
+    /// mantissa bits.
+    pub const MAGIC: f32 = 12_582_912.0;
+    /// Lower clamp of [`super::exp_neg`]'s argument.
+    pub const EXP_MIN_ARG: f32 = -87.0;
+    /// 1/i! for i = 0..=6: e^r's Taylor coefficients.
+    pub const EXP_TAYLOR: [f32; 7] = [
+        1.0,
+        1.0,
+        0.5,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+    ];
+    /// 1/(2i + 1) for i = 0..=6: atanh(s)/s = Σ s²ⁱ/(2i + 1).
+    pub const ATANH_SERIES: [f32; 7] = [
+        1.0,
+        1.0 / 3.0,
+        1.0 / 5.0,
+        1.0 / 7.0,
+        1.0 / 9.0,
+        1.0 / 11.0,
+        1.0 / 13.0,
+    ];
+}
+
+use consts::{ATANH_SERIES as A, EXP_MIN_ARG, EXP_TAYLOR as T, LN2_HI, LN2_LO, LOG2E, MAGIC};
 
 macro_rules! kernels {
     ($madd:path) => {
@@ -51,7 +83,7 @@ macro_rules! kernels {
         #[inline(always)]
         pub fn exp_neg(x: f32) -> f32 {
             // A select, not `max`, so that NaN stays NaN.
-            let x = if x < -87.0 { -87.0 } else { x };
+            let x = if x < EXP_MIN_ARG { EXP_MIN_ARG } else { x };
             let t = $madd(x, LOG2E, MAGIC);
             let n = t - MAGIC;
             let r = $madd(n, -LN2_HI, x);
@@ -60,12 +92,12 @@ macro_rules! kernels {
             // and r⁴, a dependency chain of 4 multiply-adds instead of
             // Horner's 6 (the loops over it are bound by that latency).
             let r2 = r * r;
-            let a = $madd(r, 1.0, 1.0);
-            let b = $madd(r, 1.0 / 6.0, 0.5);
-            let c = $madd(r, 1.0 / 120.0, 1.0 / 24.0);
+            let a = $madd(r, T[1], T[0]);
+            let b = $madd(r, T[3], T[2]);
+            let c = $madd(r, T[5], T[4]);
             let r4 = r2 * r2;
             let ab = $madd(b, r2, a);
-            let cd = $madd(r2, 1.0 / 720.0, c);
+            let cd = $madd(r2, T[6], c);
             let p = $madd(cd, r4, ab);
             // n ∈ [−126, 0] here, so the biased exponent is ≥ 1.
             let k = t.to_bits() as i32 - MAGIC.to_bits() as i32;
@@ -84,12 +116,12 @@ macro_rules! kernels {
             // Σ s²ⁱ/(2i + 1) to i = 6 by Estrin's scheme (as in `exp_neg`).
             let s2 = s * s;
             let s4 = s2 * s2;
-            let a = $madd(s2, 1.0 / 3.0, 1.0);
-            let b = $madd(s2, 1.0 / 7.0, 1.0 / 5.0);
-            let c = $madd(s2, 1.0 / 11.0, 1.0 / 9.0);
+            let a = $madd(s2, A[1], A[0]);
+            let b = $madd(s2, A[3], A[2]);
+            let c = $madd(s2, A[5], A[4]);
             let s8 = s4 * s4;
             let ab = $madd(b, s4, a);
-            let cd = $madd(s4, 1.0 / 13.0, c);
+            let cd = $madd(s4, A[6], c);
             let p = $madd(cd, s8, ab);
             2.0 * s * p
         }
@@ -143,7 +175,7 @@ kernels!(madd_plain);
 /// The same functions with fused multiply-add; only for code compiled with
 /// FMA (see the module documentation).
 pub mod fma {
-    use super::{LN2_HI, LN2_LO, LOG2E, MAGIC, relu};
+    use super::{A, EXP_MIN_ARG, LN2_HI, LN2_LO, LOG2E, MAGIC, T, relu};
 
     #[inline(always)]
     fn madd_fused(a: f32, b: f32, c: f32) -> f32 {

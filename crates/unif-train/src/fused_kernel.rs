@@ -359,7 +359,9 @@ trait Isa: Copy {
         rhs: &[f32],
         rrs: usize,
     );
-    fn softplus_sigmoid(self, y: f32, beta: f32) -> (f32, f32);
+    /// `h = scale · softplus_β(y)`, `sig = σ(βy)` elementwise over slices
+    /// of one length.
+    fn activate(self, y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]);
     /// a·b + c.
     fn madd(self, a: f32, b: f32, c: f32) -> f32;
 }
@@ -395,8 +397,8 @@ impl Isa for Portable {
         );
     }
     #[inline(always)]
-    fn softplus_sigmoid(self, y: f32, beta: f32) -> (f32, f32) {
-        fast_math::softplus_sigmoid(y, beta)
+    fn activate(self, y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
+        activate_portable(y, beta, scale, h, sig)
     }
     #[inline(always)]
     fn madd(self, a: f32, b: f32, c: f32) -> f32 {
@@ -437,7 +439,7 @@ fn dot_rows(
 }
 
 macro_rules! simd_isa {
-    ($name:ident, $gemm:path) => {
+    ($name:ident, $gemm:path, $activate:path) => {
         /// Exists only once [`SimdPath::is_supported`] said yes (built in
         /// [`run_part`] alone).
         #[cfg(target_arch = "x86_64")]
@@ -483,8 +485,9 @@ macro_rules! simd_isa {
                 }
             }
             #[inline(always)]
-            fn softplus_sigmoid(self, y: f32, beta: f32) -> (f32, f32) {
-                fast_math::fma::softplus_sigmoid(y, beta)
+            fn activate(self, y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
+                // SAFETY: the CPU has the path's features (as above).
+                unsafe { $activate(y, beta, scale, h, sig) }
             }
             #[inline(always)]
             fn madd(self, a: f32, b: f32, c: f32) -> f32 {
@@ -494,8 +497,8 @@ macro_rules! simd_isa {
     };
 }
 
-simd_isa!(Avx2, simd::gemm_avx2);
-simd_isa!(Avx512, simd::gemm_avx512);
+simd_isa!(Avx2, simd::gemm_avx2, simd::activate_avx2);
+simd_isa!(Avx512, simd::gemm_avx512, simd::activate_avx512);
 
 /// Register-tiled matmul micro-kernels: a tile of MR rows × NV vectors of
 /// dst stays in registers over the whole k loop (one rhs row of NV vectors
@@ -508,6 +511,9 @@ simd_isa!(Avx512, simd::gemm_avx512);
 #[allow(clippy::undocumented_unsafe_blocks)]
 mod simd {
     use std::arch::x86_64::*;
+    use unif_core::fast_math::consts::{
+        ATANH_SERIES as A, EXP_MIN_ARG, EXP_TAYLOR as T, LN2_HI, LN2_LO, LOG2E, MAGIC,
+    };
 
     pub(super) trait Lanes {
         type V: Copy;
@@ -526,6 +532,19 @@ mod simd {
         unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
         /// The first `n` lanes (1 ≤ n ≤ N).
         unsafe fn mask(n: usize) -> Self::M;
+        /// Vectors of one [`activate`] step side by side (64 elements).
+        const ACT_V: usize;
+        unsafe fn sub(a: Self::V, b: Self::V) -> Self::V;
+        unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
+        unsafe fn div(a: Self::V, b: Self::V) -> Self::V;
+        unsafe fn or(a: Self::V, b: Self::V) -> Self::V;
+        /// `b` where it is NaN, else max(a, b) (`maxps` semantics).
+        unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
+        /// `b` in the lanes where `sel`'s sign bit is set, `a` elsewhere.
+        unsafe fn select_negative(sel: Self::V, a: Self::V, b: Self::V) -> Self::V;
+        /// 2ⁿ from `t = n + MAGIC` (n an integer in [−126, 127]): the
+        /// biased exponent `(t.bits − MAGIC.bits + 127) << 23`.
+        unsafe fn pow2_magic(t: Self::V) -> Self::V;
     }
 
     pub(super) struct Ymm;
@@ -576,6 +595,39 @@ mod simd {
         unsafe fn mask(n: usize) -> __m256i {
             unsafe { _mm256_loadu_si256(YMM_MASKS.as_ptr().add(8 - n) as *const __m256i) }
         }
+        const ACT_V: usize = 8;
+        #[inline(always)]
+        unsafe fn sub(a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_sub_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn mul(a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_mul_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn div(a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_div_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn or(a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_or_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn max(a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_max_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn select_negative(sel: __m256, a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_blendv_ps(a, b, sel) }
+        }
+        #[inline(always)]
+        unsafe fn pow2_magic(t: __m256) -> __m256 {
+            unsafe {
+                let bias = _mm256_set1_epi32(127 - MAGIC.to_bits() as i32);
+                let e = _mm256_add_epi32(_mm256_castps_si256(t), bias);
+                _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e))
+            }
+        }
     }
 
     // SAFETY (all methods): callers run with AVX-512F enabled and pass
@@ -620,6 +672,47 @@ mod simd {
         #[inline(always)]
         unsafe fn mask(n: usize) -> __mmask16 {
             ((1u32 << n) - 1) as __mmask16
+        }
+        const ACT_V: usize = 4;
+        #[inline(always)]
+        unsafe fn sub(a: __m512, b: __m512) -> __m512 {
+            unsafe { _mm512_sub_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn mul(a: __m512, b: __m512) -> __m512 {
+            unsafe { _mm512_mul_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn div(a: __m512, b: __m512) -> __m512 {
+            unsafe { _mm512_div_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn or(a: __m512, b: __m512) -> __m512 {
+            unsafe {
+                _mm512_castsi512_ps(_mm512_or_si512(
+                    _mm512_castps_si512(a),
+                    _mm512_castps_si512(b),
+                ))
+            }
+        }
+        #[inline(always)]
+        unsafe fn max(a: __m512, b: __m512) -> __m512 {
+            unsafe { _mm512_max_ps(a, b) }
+        }
+        #[inline(always)]
+        unsafe fn select_negative(sel: __m512, a: __m512, b: __m512) -> __m512 {
+            unsafe {
+                let neg = _mm512_cmplt_epi32_mask(_mm512_castps_si512(sel), _mm512_setzero_si512());
+                _mm512_mask_blend_ps(neg, a, b)
+            }
+        }
+        #[inline(always)]
+        unsafe fn pow2_magic(t: __m512) -> __m512 {
+            unsafe {
+                let bias = _mm512_set1_epi32(127 - MAGIC.to_bits() as i32);
+                let e = _mm512_add_epi32(_mm512_castps_si512(t), bias);
+                _mm512_castsi512_ps(_mm512_slli_epi32::<23>(e))
+            }
         }
     }
 
@@ -751,6 +844,138 @@ mod simd {
             }
             c0 += w;
         }
+    }
+
+    /// `V` vectors of [`super::activate`]: the arithmetic of
+    /// `fast_math::fma::softplus_sigmoid` (then `· scale`) step by step over
+    /// all of them, so that `V` independent dependency chains are in flight
+    /// (the loop is bound by one chain's latency otherwise). Bit for bit the
+    /// scalar function's results: the same operations in the same order,
+    /// `max` and a sign-bit select standing in for its selects (equal on
+    /// every input, NaN and −0 included).
+    #[inline(always)]
+    unsafe fn act_vectors<L: Lanes, const V: usize>(
+        y: *const f32,
+        beta: f32,
+        scale: f32,
+        h: *mut f32,
+        sig: *mut f32,
+    ) {
+        unsafe {
+            let c = L::splat;
+            let madd = L::fmadd;
+            let zero = L::zero();
+            let mut by = [zero; V];
+            let mut t = [zero; V];
+            let mut r = [zero; V];
+            for v in 0..V {
+                by[v] = L::mul(c(beta), L::load(y.add(v * L::N)));
+                // −|βy| clamped at −87 (maxps keeps the argument's NaN).
+                let x = L::max(c(EXP_MIN_ARG), L::or(by[v], c(-0.0)));
+                t[v] = madd(x, c(LOG2E), c(MAGIC));
+                let n = L::sub(t[v], c(MAGIC));
+                r[v] = madd(n, c(-LN2_LO), madd(n, c(-LN2_HI), x));
+            }
+            let mut e = [zero; V];
+            for v in 0..V {
+                let r1 = r[v];
+                let r2 = L::mul(r1, r1);
+                let a = madd(r1, c(T[1]), c(T[0]));
+                let b = madd(r1, c(T[3]), c(T[2]));
+                let cc = madd(r1, c(T[5]), c(T[4]));
+                let r4 = L::mul(r2, r2);
+                let ab = madd(b, r2, a);
+                let cd = madd(r2, c(T[6]), cc);
+                e[v] = L::mul(madd(cd, r4, ab), L::pow2_magic(t[v]));
+            }
+            let mut s = [zero; V];
+            for v in 0..V {
+                let one_e = L::add(c(1.0), e[v]);
+                let two_e = L::add(c(2.0), e[v]);
+                let d = L::div(c(1.0), L::mul(one_e, two_e));
+                let inv = L::mul(two_e, d);
+                s[v] = L::mul(L::mul(e[v], one_e), d);
+                // σ(βy): 1/(1+e) for βy ≥ 0 (−0 included: e = 1 there), e/(1+e) below.
+                let g = L::select_negative(by[v], inv, L::mul(e[v], inv));
+                L::store(sig.add(v * L::N), g);
+            }
+            for v in 0..V {
+                let s1 = s[v];
+                let s2 = L::mul(s1, s1);
+                let s4 = L::mul(s2, s2);
+                let a = madd(s2, c(A[1]), c(A[0]));
+                let b = madd(s2, c(A[3]), c(A[2]));
+                let cc = madd(s2, c(A[5]), c(A[4]));
+                let s8 = L::mul(s4, s4);
+                let ab = madd(b, s4, a);
+                let cd = madd(s4, c(A[6]), cc);
+                let series = L::mul(L::mul(c(2.0), s1), madd(cd, s8, ab));
+                // relu(y) keeping NaN (maxps returns its second operand then).
+                let relu = L::max(zero, L::load(y.add(v * L::N)));
+                let sp = madd(series, c(1.0 / beta), relu);
+                L::store(h.add(v * L::N), L::mul(sp, c(scale)));
+            }
+        }
+    }
+
+    /// [`super::activate`] over `y.len()` elements: [`Lanes::ACT_V`]
+    /// vectors at a time, then single vectors, the tail by the scalar
+    /// function.
+    #[inline(always)]
+    unsafe fn activate<L: Lanes>(y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
+        let n = y.len();
+        assert!(h.len() == n && sig.len() == n, "activate: lengths differ");
+        let (yp, hp, sp) = (y.as_ptr(), h.as_mut_ptr(), sig.as_mut_ptr());
+        let mut i = 0;
+        unsafe {
+            let wide = L::ACT_V * L::N;
+            while i + wide <= n {
+                match L::ACT_V {
+                    8 => act_vectors::<L, 8>(yp.add(i), beta, scale, hp.add(i), sp.add(i)),
+                    _ => act_vectors::<L, 4>(yp.add(i), beta, scale, hp.add(i), sp.add(i)),
+                }
+                i += wide;
+            }
+            while i + L::N <= n {
+                act_vectors::<L, 1>(yp.add(i), beta, scale, hp.add(i), sp.add(i));
+                i += L::N;
+            }
+        }
+        for ((&v, hv), sv) in y[i..].iter().zip(&mut h[i..]).zip(&mut sig[i..]) {
+            let (a, b) = unif_core::fast_math::fma::softplus_sigmoid(v, beta);
+            *hv = a * scale;
+            *sv = b;
+        }
+    }
+
+    /// [`activate`] with 8-lane vectors.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn activate_avx2(
+        y: &[f32],
+        beta: f32,
+        scale: f32,
+        h: &mut [f32],
+        sig: &mut [f32],
+    ) {
+        unsafe { activate::<Ymm>(y, beta, scale, h, sig) }
+    }
+
+    /// [`activate`] with 16-lane vectors.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub(super) unsafe fn activate_avx512(
+        y: &[f32],
+        beta: f32,
+        scale: f32,
+        h: &mut [f32],
+        sig: &mut [f32],
+    ) {
+        unsafe { activate::<Zmm>(y, beta, scale, h, sig) }
     }
 
     /// [`gemm`] with 8-lane vectors, 6 × 16 tiles.
@@ -941,13 +1166,17 @@ fn outer_acc<I: Isa>(
     }
 }
 
-/// `h = scale · softplus_β(y)`, `sig = σ(βy)` over one row, 16 elements at
-/// a time: the activation is a long dependency chain, and two or more
-/// vectors' chains side by side keep the core busy (about 25 % faster than
-/// one element at a time on a Zen 1 EPYC, measured alone).
+/// The portable path's activation: `h = scale · softplus_β(y)`,
+/// `sig = σ(βy)` with [`fast_math`]'s plain functions, 16 elements at a time
+/// (two or more vectors' dependency chains side by side; the SIMD paths
+/// write this out explicitly, `simd::act_vectors`).
 #[inline(always)]
-fn activate<I: Isa>(isa: I, y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
+fn activate_portable(y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
     const LANES: usize = 16;
+    assert!(
+        h.len() == y.len() && sig.len() == y.len(),
+        "activate: lengths differ"
+    );
     let mut yc = y.chunks_exact(LANES);
     let mut hc = h.chunks_exact_mut(LANES);
     let mut sc = sig.chunks_exact_mut(LANES);
@@ -955,7 +1184,7 @@ fn activate<I: Isa>(isa: I, y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig
         let mut a = [0.0f32; LANES];
         let mut b = [0.0f32; LANES];
         for j in 0..LANES {
-            let (sp, sg) = isa.softplus_sigmoid(y16[j], beta);
+            let (sp, sg) = fast_math::softplus_sigmoid(y16[j], beta);
             a[j] = sp * scale;
             b[j] = sg;
         }
@@ -968,7 +1197,7 @@ fn activate<I: Isa>(isa: I, y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig
         .zip(hc.into_remainder())
         .zip(sc.into_remainder())
     {
-        let (sp, sg) = isa.softplus_sigmoid(v, beta);
+        let (sp, sg) = fast_math::softplus_sigmoid(v, beta);
         *hv = sp * scale;
         *sv = sg;
     }
@@ -1032,6 +1261,12 @@ fn forward_block<I: Isa>(
         let skip = arch.skip == Some(l + 1);
         let scale = if skip { INV_SQRT2 } else { 1.0 };
         let s = &mut sig[out_off[l]..out_off[l] + rows * o_dim];
+        if i1 == o_dim {
+            // The next layer's input is the activation alone: one call
+            // over the whole block.
+            isa.activate(y, beta, scale, &mut next[..rows * i1], s);
+            continue;
+        }
         // Row slices zipped (no index arithmetic) so the loops vectorise.
         for (((nr, sr), yr), xr) in next[..rows * i1]
             .chunks_exact_mut(i1)
@@ -1040,7 +1275,7 @@ fn forward_block<I: Isa>(
             .zip(x.chunks_exact(ni))
         {
             let (head, tail) = nr.split_at_mut(o_dim);
-            activate(isa, yr, beta, scale, head, sr);
+            isa.activate(yr, beta, scale, head, sr);
             if skip {
                 for (t, &v) in tail.iter_mut().zip(xr) {
                     *t = v * INV_SQRT2;
@@ -1731,20 +1966,117 @@ mod tests {
         }
     }
 
+    /// Whether `path` runs on this host; says NOT RUN when not, and fails
+    /// under `CI=true` where the host should have it.
+    fn runs_here(path: SimdPath) -> bool {
+        if path.is_supported() {
+            return true;
+        }
+        let msg = format!(
+            "NOT RUN: the fused kernel's {path} path needs {}, which this host lacks",
+            path.needs()
+        );
+        eprintln!("{msg}");
+        let ci = std::env::var("CI").is_ok_and(|v| v == "true");
+        if let (true, Some(why)) = (ci, host_should_have(path)) {
+            panic!("{msg}, but this host should have it: {why}");
+        }
+        false
+    }
+
+    /// The SIMD activation against `fast_math::fma::softplus_sigmoid` (then
+    /// `· scale`), its scalar reference: bit for bit, over βy from −120 to
+    /// 120, around 0, and at ±0, ±∞, NaN and subnormals, for lengths that
+    /// take every branch (several vectors at once, single vectors, the
+    /// scalar tail).
+    fn check_activation(path: SimdPath) {
+        if !runs_here(path) {
+            return;
+        }
+        let mut ys: Vec<f32> = (-12_000..=12_000).map(|k| k as f32 * 1e-2).collect();
+        ys.extend((-2000..=2000).map(|k| k as f32 * 1e-6));
+        ys.extend([
+            0.0,
+            -0.0,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+            f32::MIN_POSITIVE / 8.0,
+            -f32::MIN_POSITIVE / 8.0,
+            f32::MAX,
+            f32::MIN,
+        ]);
+        let mut checked = 0usize;
+        for beta in [1.0f32, 100.0] {
+            for scale in [1.0f32, INV_SQRT2] {
+                for len in [
+                    0usize,
+                    1,
+                    7,
+                    8,
+                    15,
+                    16,
+                    17,
+                    63,
+                    64,
+                    65,
+                    127,
+                    128,
+                    200,
+                    ys.len(),
+                ] {
+                    let y: Vec<f32> = ys.iter().map(|v| v / beta).cycle().take(len).collect();
+                    let (mut h, mut sig) = (vec![0.0f32; len], vec![0.0f32; len]);
+                    // SAFETY: runs_here said the CPU has the path's features.
+                    unsafe {
+                        match path {
+                            SimdPath::Avx2Fma => {
+                                simd::activate_avx2(&y, beta, scale, &mut h, &mut sig)
+                            }
+                            SimdPath::Avx512 => {
+                                simd::activate_avx512(&y, beta, scale, &mut h, &mut sig)
+                            }
+                            SimdPath::Portable => unreachable!("the reference itself"),
+                        }
+                    }
+                    for (k, &v) in y.iter().enumerate() {
+                        let (sp, sg) = fast_math::fma::softplus_sigmoid(v, beta);
+                        let same = |a: f32, b: f32| {
+                            a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+                        };
+                        assert!(
+                            same(h[k], sp * scale) && same(sig[k], sg),
+                            "{path} activation at y = {v:e} (β {beta}, scale {scale}, length {len}, \
+                             element {k}): ({}, {}) against the scalar ({}, {})",
+                            h[k],
+                            sig[k],
+                            sp * scale,
+                            sg
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        println!("{path} activation: {checked} elements bit for bit equal to the scalar function");
+    }
+
+    #[test]
+    fn avx2_activation_equals_the_scalar_function() {
+        check_activation(SimdPath::Avx2Fma);
+    }
+
+    #[test]
+    fn avx512_activation_equals_the_scalar_function() {
+        check_activation(SimdPath::Avx512);
+    }
+
     /// Forward and backward of `path` against the portable path at every
     /// row count; fails if the outputs are bit-identical everywhere (then
     /// the same code would have run twice).
     fn check_against_portable(path: SimdPath) {
-        if !path.is_supported() {
-            let msg = format!(
-                "NOT RUN: the fused kernel's {path} path needs {}, which this host lacks",
-                path.needs()
-            );
-            eprintln!("{msg}");
-            let ci = std::env::var("CI").is_ok_and(|v| v == "true");
-            if let (true, Some(why)) = (ci, host_should_have(path)) {
-                panic!("{msg}, but this host should have it: {why}");
-            }
+        if !runs_here(path) {
             return;
         }
         assert_ne!(path, SimdPath::Portable);
