@@ -20,6 +20,8 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{Tensor, TensorData, read_sync};
 
+use std::borrow::Cow;
+
 use crate::fused_kernel::{self, PackedArch};
 
 fn arch(input: usize, width: usize, hidden: usize, skip: usize, beta: f32) -> PackedArch {
@@ -45,6 +47,18 @@ pub(crate) fn floats<B: Backend>(t: FloatTensor<B>) -> Vec<f32> {
         .convert::<f32>()
         .try_to_vec::<f32>()
         .expect("f32 data")
+}
+
+/// A CPU tensor's f32 values for the kernels: borrowed from its storage
+/// where that is contiguous f32 (the usual case), copied otherwise. Reading
+/// through [`floats`] copies a tensor that autodiff also holds two or three
+/// times (`into_data`, its alignment, `to_vec`): about 0.7 GB a paper-batch
+/// step, on one thread.
+pub(crate) fn host_floats(t: &FloatTensor<Flex>) -> Cow<'_, [f32]> {
+    match t.as_slice::<f32>() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(floats::<Flex>(t.clone())),
+    }
 }
 
 /// Grouped IGR MLP with input gradients.
@@ -87,7 +101,7 @@ impl FusedMlpBackend for Flex {
         let [p, m, i]: [usize; 3] = x.shape().dims();
         let a = arch(i, width, hidden, skip, beta);
         let t0 = std::time::Instant::now();
-        let out = fused_kernel::forward(&a, p, m, &floats::<Self>(x), &floats::<Self>(theta));
+        let out = fused_kernel::forward(&a, p, m, &host_floats(&x), &host_floats(&theta));
         tracing::debug!(
             rows = m,
             seconds = t0.elapsed().as_secs_f64(),
@@ -114,9 +128,9 @@ impl FusedMlpBackend for Flex {
             &a,
             p,
             m,
-            &floats::<Self>(x),
-            &floats::<Self>(theta),
-            &floats::<Self>(grad_out),
+            &host_floats(&x),
+            &host_floats(&theta),
+            &host_floats(&grad_out),
         );
         tracing::debug!(
             rows = m,

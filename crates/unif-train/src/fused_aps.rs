@@ -34,7 +34,7 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{Tensor, TensorData};
 
-use crate::fused::floats;
+use crate::fused::host_floats;
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -367,10 +367,10 @@ impl FusedApsBackend for Flex {
         let [p, g, _]: [usize; 3] = groups.shape().dims();
         let b = points.shape().dims::<2>()[0];
         let out = forward(
-            &floats::<Self>(points),
-            &floats::<Self>(pose),
-            &floats::<Self>(groups),
-            &floats::<Self>(params),
+            &host_floats(&points),
+            &host_floats(&pose),
+            &host_floats(&groups),
+            &host_floats(&params),
             p,
             g,
             weight_gradient,
@@ -389,14 +389,14 @@ impl FusedApsBackend for Flex {
         let device = points.device();
         let [p, g, _]: [usize; 3] = groups.shape().dims();
         let grads = backward(
-            &floats::<Self>(points),
-            &floats::<Self>(pose),
-            &floats::<Self>(groups),
-            &floats::<Self>(params),
+            &host_floats(&points),
+            &host_floats(&pose),
+            &host_floats(&groups),
+            &host_floats(&params),
             p,
             g,
             weight_gradient,
-            &floats::<Self>(grad_out),
+            &host_floats(&grad_out),
         );
         Self::float_from_data(TensorData::new(grads, [p, g, 4]), &device)
     }

@@ -38,7 +38,7 @@ use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_e
 use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
-use crate::fused::floats;
+use crate::fused::host_floats;
 use crate::fused_aps::OUT_FLOATS as JAC_FLOATS;
 use crate::losses::{FrameTargets, LossConfig, SectionReduction, TERM_COUNT};
 
@@ -739,7 +739,7 @@ impl FusedLossBackend for Flex {
         plan: Arc<LossPlan>,
     ) -> FloatTensor<Self> {
         let device = mlp.device();
-        let out = forward(&plan, &floats::<Self>(mlp), &floats::<Self>(jac));
+        let out = forward(&plan, &host_floats(&mlp), &host_floats(&jac));
         Self::float_from_data(TensorData::new(out.to_vec(), [TERMS]), &device)
     }
 
@@ -750,10 +750,10 @@ impl FusedLossBackend for Flex {
         plan: Arc<LossPlan>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         let device = mlp.device();
-        let up: [f32; TERMS] = floats::<Self>(grad_terms)
+        let up: [f32; TERMS] = host_floats(&grad_terms)[..]
             .try_into()
             .expect("one gradient per term");
-        let (mg, jg) = backward(&plan, &floats::<Self>(mlp), &floats::<Self>(jac), &up);
+        let (mg, jg) = backward(&plan, &host_floats(&mlp), &host_floats(&jac), &up);
         (
             Self::float_from_data(
                 TensorData::new(mg, [plan.parts, plan.mlp_rows, MLP_FLOATS]),
