@@ -34,6 +34,38 @@ pub struct StepBench {
     pub fused_losses: bool,
 }
 
+impl StepBench {
+    /// The training config the benchmark runs (`fused`: the fused ops),
+    /// checked by [`TrainConfig::validate`] before a step runs.
+    pub fn config(&self, fused: bool) -> TrainConfig {
+        TrainConfig {
+            data: DataConfig::Sequence {
+                manifest: "bench".into(),
+            },
+            split: None,
+            sampling: SamplingConfig {
+                surface_points: self.points,
+                near_points: self.points,
+                uniform_points: self.points,
+                ..Default::default()
+            },
+            model: ModelConfig {
+                width: self.width,
+                fused_mlp: fused,
+                fused_aps: fused && self.fused_aps,
+                fused_losses: fused && self.fused_losses,
+                ..Default::default()
+            },
+            loss: LossConfig::default(),
+            schedule: ScheduleConfig {
+                frames_per_batch: self.frames,
+                ..Default::default()
+            },
+            run: RunConfig::default(),
+        }
+    }
+}
+
 impl Default for StepBench {
     fn default() -> Self {
         Self {
@@ -121,35 +153,12 @@ pub fn run_step_bench_on(
     fused: bool,
     mut on_step: impl FnMut(usize, f64),
 ) -> Result<StepTimes, TrainError> {
+    let cfg = b.config(fused);
+    cfg.validate().map_err(TrainError::InvalidConfig)?;
     let skeleton = Skeleton::smpl_mean();
     let table = PartTable::smpl(&skeleton).expect("SMPL part table");
     let frames = capsule_frames(&skeleton, b.frames, 20_000, 1);
     let data = TrainData::new(skeleton, table, frames)?;
-    let cfg = TrainConfig {
-        data: DataConfig::Sequence {
-            manifest: "bench".into(),
-        },
-        split: None,
-        sampling: SamplingConfig {
-            surface_points: b.points,
-            near_points: b.points,
-            uniform_points: b.points,
-            ..Default::default()
-        },
-        model: ModelConfig {
-            width: b.width,
-            fused_mlp: fused,
-            fused_aps: fused && b.fused_aps,
-            fused_losses: fused && b.fused_losses,
-            ..Default::default()
-        },
-        loss: LossConfig::default(),
-        schedule: ScheduleConfig {
-            frames_per_batch: b.frames,
-            ..Default::default()
-        },
-        run: RunConfig::default(),
-    };
     let mut t = Trainer::new(cfg, data, device.clone().autodiff());
     let ids: Vec<usize> = (0..b.frames).collect();
     let start = Instant::now();

@@ -45,6 +45,10 @@ pub enum TrainError {
     /// The data holds no frame.
     #[error("no training frames")]
     NoFrames,
+    /// A training config built in code that [`TrainConfig::validate`]
+    /// refuses (configs read from files are checked when read).
+    #[error("invalid training config: {0}")]
+    InvalidConfig(String),
     /// A frame that cannot be trained on (no points, counts differ, non-finite values).
     #[error("frame {index} ('{name}'): {message}")]
     Frame {

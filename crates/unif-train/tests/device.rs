@@ -75,3 +75,28 @@ fn the_cli_refuses_an_unavailable_device_before_writing_anything() {
     assert!(!out.exists(), "the run folder was created");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_bench_refuses_an_empty_batch_before_measuring() {
+    for (args, key) in [
+        (["--points", "0"], "sampling.surface_points = 0"),
+        (["--frames", "0"], "schedule.frames_per_batch = 0"),
+        (["--width", "0"], "model.width = 0"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
+            .args(args)
+            .args(["--steps", "1", "--sgemm-seconds", "0"])
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(!o.status.success(), "{args:?}: {stdout}");
+        assert!(
+            stderr.contains(key) && stderr.contains(&args.join(" ")),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert!(!stdout.contains("step 0"), "{args:?}: a step ran: {stdout}");
+    }
+}

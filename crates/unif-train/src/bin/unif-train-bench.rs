@@ -175,6 +175,16 @@ fn bench(args: Args) -> Result<()> {
         fused_aps: true,
         fused_losses: true,
     };
+    // Bad sizes are refused here, before the sgemm figures, by the checks
+    // a config file gets.
+    if let Err(why) = b.config(true).validate() {
+        bail!(
+            "--frames {} --points {} --width {}: {why}",
+            args.frames,
+            args.points,
+            args.width
+        );
+    }
     // The fused op's CPU kernel has SIMD paths; on a GPU device it is the
     // CubeCL kernels (`fused_cube`).
     let fused_here = args.device == DeviceChoice::Cpu;
