@@ -14,8 +14,10 @@
 //! - `portable`: the `gemm` crate's matmul and plain loops with
 //!   [`unif_core::fast_math`] (any CPU; the reference of the other two);
 //! - `avx2` (AVX2 + FMA) and `avx512` (AVX-512F): this file's
-//!   register-tiled matmul micro-kernels (6 rows × 16 / 64 columns) and the
-//!   same loops compiled for that instruction set, with fused multiply-add.
+//!   register-tiled matmul micro-kernels (6 rows × 16 / 64 columns), the
+//!   activation over 8 / 4 vectors at once (`simd::act_vectors`, bit for
+//!   bit `fast_math::fma::softplus_sigmoid`) and the other loops compiled
+//!   for that instruction set, with fused multiply-add.
 //!
 //! Rows go through in blocks of [`BLOCK_ROWS`]; every buffer a block needs
 //! (all layers' inputs, σ, δ, e, the backward's adjoints and the transposed

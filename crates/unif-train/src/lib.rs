@@ -20,6 +20,7 @@ pub mod fused_aps;
 pub mod fused_cube;
 pub mod fused_kernel;
 pub mod fused_losses;
+pub mod fused_rows;
 pub mod interior;
 pub mod log;
 pub mod losses;

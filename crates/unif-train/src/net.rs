@@ -18,6 +18,7 @@ use std::sync::Arc;
 
 use crate::frame::{FrameTensors, V3};
 use crate::fused_losses::LossPlan;
+use crate::fused_rows::RowPlan;
 use crate::losses::{FrameTargets, LossConfig, LossTerms};
 
 /// One grouped linear layer: `W = g·V/‖V‖_F` per part (weight normalisation
@@ -479,16 +480,33 @@ impl UnifNet {
         if !(spec.fused && spec.fused_losses && crate::device::is_cpu(&device)) {
             return crate::losses::losses(cfg, &self.forward(spec, frames), targets);
         }
-        let mut rows = Vec::with_capacity(2 * frames.len());
-        let mut jacs = Vec::with_capacity(frames.len());
+        let n = frames.len();
+        let (mut jacs, mut latents, mut limits) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
         for f in frames {
-            let packed = self.canonical_packed(spec, &f.constants, &f.points);
-            rows.extend(self.frame_rows(spec, &f.constants, packed.clone().narrow(2, 0, 3)));
-            jacs.push(packed);
+            jacs.push(self.canonical_packed(spec, &f.constants, &f.points));
+            latents.push(self.latent(spec, &f.constants));
+            limits.push(f.constants.limit_points.clone());
         }
-        let mlp = self.fused_mlp(spec, Tensor::cat(rows, 1));
+        // The rows of `frame_rows` for every frame, as one op.
+        let row_plan = RowPlan {
+            points: frames.iter().map(|f| f.points.dims()[0]).collect(),
+            groups: spec.groups,
+            latent: spec.projector_arch.output_dim,
+        };
+        let jac = Tensor::cat(jacs, 1);
+        let rows = crate::fused_rows::fused_rows(
+            jac.clone(),
+            Tensor::cat(latents, 1),
+            Tensor::cat(limits, 1),
+            Arc::new(row_plan),
+        );
+        let mlp = self.fused_mlp(spec, rows);
         let plan = LossPlan::new(cfg, spec.options.union_k, spec.parts, spec.groups, targets);
-        let terms = crate::fused_losses::fused_losses(mlp, Tensor::cat(jacs, 1), Arc::new(plan));
+        let terms = crate::fused_losses::fused_losses(mlp, jac, Arc::new(plan));
         crate::losses::from_terms(cfg, terms)
     }
 

@@ -622,3 +622,87 @@ fn fused_losses_match_composite_terms_and_gradients() {
         }
     }
 }
+
+/// The fused rows op against the composite it replaces (per frame: x̄
+/// narrowed from the packed APS output, the latent expanded, both
+/// concatenated with the limit rows, then all frames concatenated): the
+/// same rows exactly, and the same gradients of a random weighting of them
+/// for packed, latent and limits.
+#[test]
+fn fused_rows_match_the_composite_rows_and_gradients() {
+    use std::sync::Arc;
+    use unif_train::fused_rows::{RowPlan, fused_rows};
+    let device = Device::flex().autodiff();
+    let mut rng = StdRng::seed_from_u64(91);
+    let (parts, groups, latent) = (5, 3, 4);
+    let points = vec![7usize, 1, 12];
+    let (frames, total) = (points.len(), points.iter().sum::<usize>());
+    let mut random =
+        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0..1.0)).collect() };
+    let packed_v = random(parts * total * 12);
+    let latent_v = random(parts * frames * latent);
+    let limits_v = random(parts * frames * groups * 3);
+    let plan = RowPlan {
+        points: points.clone(),
+        groups,
+        latent,
+    };
+    let weights = random(parts * plan.rows() * plan.width());
+    let run = |fused: bool| {
+        let t = |v: &Vec<f32>, shape: [usize; 3]| {
+            Tensor::<3>::from_data(TensorData::new(v.clone(), shape), &device).require_grad()
+        };
+        let packed = t(&packed_v, [parts, total, 12]);
+        let lat = t(&latent_v, [parts, frames, latent]);
+        let limits = t(&limits_v, [parts, frames * groups, 3]);
+        let rows = if fused {
+            fused_rows(
+                packed.clone(),
+                lat.clone(),
+                limits.clone(),
+                Arc::new(plan.clone()),
+            )
+        } else {
+            let mut pieces = Vec::new();
+            let mut b0 = 0;
+            for (f, &b) in points.iter().enumerate() {
+                let z = lat.clone().narrow(1, f, 1);
+                let xbar = packed.clone().narrow(1, b0, b).narrow(2, 0, 3);
+                pieces.push(Tensor::cat(
+                    vec![xbar, z.clone().expand([parts, b, latent])],
+                    2,
+                ));
+                let lim = limits.clone().narrow(1, f * groups, groups);
+                pieces.push(Tensor::cat(vec![lim, z.expand([parts, groups, latent])], 2));
+                b0 += b;
+            }
+            Tensor::cat(pieces, 1)
+        };
+        assert_eq!(rows.dims(), [parts, plan.rows(), plan.width()]);
+        let values = to_vec(rows.clone());
+        let w = Tensor::<3>::from_data(
+            TensorData::new(weights.clone(), [parts, plan.rows(), plan.width()]),
+            &device,
+        );
+        let grads = (rows * w).sum().backward();
+        let g = |t: &Tensor<3>| to_vec(t.grad(&grads).map(Tensor::from_inner).unwrap());
+        (values, g(&packed), g(&lat), g(&limits))
+    };
+    let (rv, rp, rl, rm) = run(false);
+    let (fv, fp, fl, fm) = run(true);
+    assert_eq!(fv, rv, "rows differ");
+    assert!(rp.iter().any(|&v| v != 0.0) && rl.iter().any(|&v| v != 0.0));
+    // Only x̄'s columns of packed get a gradient.
+    assert!(
+        fp.chunks_exact(12)
+            .all(|r| r[3..].iter().all(|&v| v == 0.0))
+    );
+    close(&fp, &rp, 1e-6, "fused rows: packed gradient");
+    close(
+        &fl,
+        &rl,
+        1e-5,
+        "fused rows: latent gradient (sums over rows)",
+    );
+    close(&fm, &rm, 1e-6, "fused rows: limits gradient");
+}
