@@ -11,6 +11,8 @@
 //! under autodiff the generic `Autodiff<B>` impl below records the op and
 //! calls the inner backend's forward and backward.
 
+use std::borrow::Cow;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -19,8 +21,6 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{Tensor, TensorData, read_sync};
-
-use std::borrow::Cow;
 
 use crate::fused_kernel::{self, PackedArch};
 

@@ -848,7 +848,7 @@ mod simd {
         }
     }
 
-    /// `V` vectors of [`super::activate`]: the arithmetic of
+    /// `V` vectors of the activation ([`super::Isa::activate`]): the arithmetic of
     /// `fast_math::fma::softplus_sigmoid` (then `· scale`) step by step over
     /// all of them, so that `V` independent dependency chains are in flight
     /// (the loop is bound by one chain's latency otherwise). Bit for bit the
@@ -920,7 +920,7 @@ mod simd {
         }
     }
 
-    /// [`super::activate`] over `y.len()` elements: [`Lanes::ACT_V`]
+    /// The activation over `y.len()` elements: [`Lanes::ACT_V`]
     /// vectors at a time, then single vectors, the tail by the scalar
     /// function.
     #[inline(always)]

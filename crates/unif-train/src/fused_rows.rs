@@ -4,8 +4,7 @@
 //! each followed by the frame's latent code. The composite it replaces
 //! (`UnifNet::frame_rows`: a narrow, two expands and two concatenations a
 //! frame, then one across frames) is its reference; as burn ops on one
-//! thread it took about 0.1 s of a paper-batch step forward and as much in
-//! the backward.
+//! thread it took 0.09 s of a paper-batch step's forward (docs/training.md).
 //!
 //! Layouts (row-major f32), F frames of B_f points, G limit rows a part:
 //! - packed `[P, ΣB, 12]`: x̄ (3), then the Jacobian (9, not read);
@@ -31,9 +30,8 @@ use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
 use crate::fused::host_floats;
-
-/// Floats of a packed APS row (x̄, then ∂x̄/∂x).
-const PACKED_FLOATS: usize = 12;
+// Floats of a packed APS row (x̄, then ∂x̄/∂x).
+use crate::fused_aps::OUT_FLOATS as PACKED_FLOATS;
 
 /// The batch's shape: points per frame, limit rows and latent width.
 #[derive(Debug, Clone, PartialEq, Eq)]
