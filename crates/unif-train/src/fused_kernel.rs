@@ -534,8 +534,6 @@ mod simd {
         unsafe fn add(a: Self::V, b: Self::V) -> Self::V;
         /// The first `n` lanes (1 ≤ n ≤ N).
         unsafe fn mask(n: usize) -> Self::M;
-        /// Vectors of one [`activate`] step side by side (64 elements).
-        const ACT_V: usize;
         unsafe fn sub(a: Self::V, b: Self::V) -> Self::V;
         unsafe fn mul(a: Self::V, b: Self::V) -> Self::V;
         unsafe fn div(a: Self::V, b: Self::V) -> Self::V;
@@ -597,7 +595,6 @@ mod simd {
         unsafe fn mask(n: usize) -> __m256i {
             unsafe { _mm256_loadu_si256(YMM_MASKS.as_ptr().add(8 - n) as *const __m256i) }
         }
-        const ACT_V: usize = 8;
         #[inline(always)]
         unsafe fn sub(a: __m256, b: __m256) -> __m256 {
             unsafe { _mm256_sub_ps(a, b) }
@@ -675,7 +672,6 @@ mod simd {
         unsafe fn mask(n: usize) -> __mmask16 {
             ((1u32 << n) - 1) as __mmask16
         }
-        const ACT_V: usize = 4;
         #[inline(always)]
         unsafe fn sub(a: __m512, b: __m512) -> __m512 {
             unsafe { _mm512_sub_ps(a, b) }
@@ -920,23 +916,24 @@ mod simd {
         }
     }
 
-    /// The activation over `y.len()` elements: [`Lanes::ACT_V`]
-    /// vectors at a time, then single vectors, the tail by the scalar
-    /// function.
+    /// The activation over `y.len()` elements: `V` vectors at a time, then
+    /// single vectors, the tail by the scalar function.
     #[inline(always)]
-    unsafe fn activate<L: Lanes>(y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
+    unsafe fn activate<L: Lanes, const V: usize>(
+        y: &[f32],
+        beta: f32,
+        scale: f32,
+        h: &mut [f32],
+        sig: &mut [f32],
+    ) {
         let n = y.len();
         assert!(h.len() == n && sig.len() == n, "activate: lengths differ");
         let (yp, hp, sp) = (y.as_ptr(), h.as_mut_ptr(), sig.as_mut_ptr());
         let mut i = 0;
         unsafe {
-            let wide = L::ACT_V * L::N;
-            while i + wide <= n {
-                match L::ACT_V {
-                    8 => act_vectors::<L, 8>(yp.add(i), beta, scale, hp.add(i), sp.add(i)),
-                    _ => act_vectors::<L, 4>(yp.add(i), beta, scale, hp.add(i), sp.add(i)),
-                }
-                i += wide;
+            while i + V * L::N <= n {
+                act_vectors::<L, V>(yp.add(i), beta, scale, hp.add(i), sp.add(i));
+                i += V * L::N;
             }
             while i + L::N <= n {
                 act_vectors::<L, 1>(yp.add(i), beta, scale, hp.add(i), sp.add(i));
@@ -950,7 +947,7 @@ mod simd {
         }
     }
 
-    /// [`activate`] with 8-lane vectors.
+    /// [`activate`] with 8-lane vectors, 8 at a time (64 elements).
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
@@ -962,10 +959,10 @@ mod simd {
         h: &mut [f32],
         sig: &mut [f32],
     ) {
-        unsafe { activate::<Ymm>(y, beta, scale, h, sig) }
+        unsafe { activate::<Ymm, 8>(y, beta, scale, h, sig) }
     }
 
-    /// [`activate`] with 16-lane vectors.
+    /// [`activate`] with 16-lane vectors, 4 at a time (64 elements).
     ///
     /// # Safety
     /// The CPU has AVX-512F.
@@ -977,7 +974,7 @@ mod simd {
         h: &mut [f32],
         sig: &mut [f32],
     ) {
-        unsafe { activate::<Zmm>(y, beta, scale, h, sig) }
+        unsafe { activate::<Zmm, 4>(y, beta, scale, h, sig) }
     }
 
     /// [`gemm`] with 8-lane vectors, 6 × 16 tiles.

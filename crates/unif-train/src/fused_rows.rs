@@ -125,10 +125,8 @@ pub fn forward(
     plan.check(parts, packed, latent, limits);
     let (w, m, l, f_count) = (plan.width(), plan.rows(), plan.latent, plan.frames());
     let (pb, lg) = (plan.packed_rows(), f_count * plan.groups);
+    // m > 0: `check` requires every frame to have points.
     let mut out = vec![0.0f32; parts * m * w];
-    if m == 0 {
-        return out;
-    }
     out.par_chunks_mut(m * w).enumerate().for_each(|(p, o)| {
         plan.each_row(|f, src, row| {
             let dst = &mut o[row * w..(row + 1) * w];
