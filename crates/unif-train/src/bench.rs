@@ -221,6 +221,67 @@ pub fn cpu_model() -> (String, usize) {
     (model, cpus)
 }
 
+/// `n` (a multiple of 4, at least 4) integer additions, each depending on
+/// the one before: one a cycle on x86-64 cores.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+fn dependent_adds(n: u64) {
+    let (mut x, mut left) = (0u64, n.max(4) / 4 * 4);
+    // SAFETY: register arithmetic and a backward branch only; `left` is a
+    // positive multiple of 4, so the loop ends at zero.
+    unsafe {
+        std::arch::asm!(
+            "2:",
+            "add {x}, 1",
+            "add {x}, 1",
+            "add {x}, 1",
+            "add {x}, 1",
+            "sub {n}, 4",
+            "jnz 2b",
+            x = inout(reg) x,
+            n = inout(reg) left,
+            options(nomem, nostack),
+        );
+    }
+    std::hint::black_box((x, left));
+}
+
+/// The clock this thread's core runs at now, GHz, from the time a chain of
+/// dependent integer additions takes (the best of a few runs over about
+/// `seconds` in all): figures of different runs and hosts compare only at
+/// the same clock, and a shared host's clock changes during a session.
+/// `None` off x86-64.
+pub fn core_clock_ghz(seconds: f64) -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let runs = 5;
+        let mut n: u64 = 1 << 22;
+        let mut best = 0.0f64;
+        // Grow the chain until one run takes its share of `seconds`.
+        loop {
+            let t0 = std::time::Instant::now();
+            dependent_adds(n);
+            let s = t0.elapsed().as_secs_f64();
+            if s >= seconds / runs as f64 || n >= 1 << 40 {
+                best = best.max(n as f64 / s);
+                break;
+            }
+            n *= 2;
+        }
+        for _ in 1..runs {
+            let t0 = std::time::Instant::now();
+            dependent_adds(n);
+            best = best.max(n as f64 / t0.elapsed().as_secs_f64());
+        }
+        Some(best * 1e-9)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = seconds;
+        None
+    }
+}
+
 /// The 1-, 5- and 15-minute load averages (`/proc/loadavg`).
 pub fn load_average() -> Option<[f64; 3]> {
     let s = std::fs::read_to_string("/proc/loadavg").ok()?;

@@ -76,6 +76,20 @@ fn the_cli_refuses_an_unavailable_device_before_writing_anything() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The clock probe's chain of dependent adds runs at one add a cycle: a
+/// loop the compiler or the assembler made shorter would read far above
+/// any core's clock, a loop that did not end would hang.
+#[test]
+fn the_clock_probe_reads_a_core_clock() {
+    let ghz = unif_train::bench::core_clock_ghz(0.2);
+    if cfg!(target_arch = "x86_64") {
+        let g = ghz.expect("measured on x86-64");
+        assert!((0.2..8.0).contains(&g), "{g} GHz");
+    } else {
+        assert_eq!(ghz, None);
+    }
+}
+
 #[test]
 fn the_bench_refuses_an_empty_batch_before_measuring() {
     for (args, key) in [

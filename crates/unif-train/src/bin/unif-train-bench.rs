@@ -17,15 +17,17 @@
 //! `--losses` does the same for the soft union and the losses
 //! (`crate::fused_losses`); with `both` for both, every combination runs.
 //!
-//! Printed with the figures: the CPU model, the load average before and
-//! after (other processes on the machine slow the steps), rayon threads,
+//! Printed with the figures: the CPU model, the load average and the core
+//! clock before and after (other processes on the machine slow the steps;
+//! a shared host's clock changes), rayon threads,
 //! and the machine's sgemm rate on the kernel's matrix shapes, measured in
 //! this run with the `gemm` crate and with each path's micro-kernel.
 
 use anyhow::{Result, bail};
 use clap::{Parser, ValueEnum};
 use unif_train::bench::{
-    StepBench, StepTimes, cpu_model, load_average, peak_rss_mib, reset_peak_rss, run_step_bench_on,
+    StepBench, StepTimes, core_clock_ghz, cpu_model, load_average, peak_rss_mib, reset_peak_rss,
+    run_step_bench_on,
 };
 use unif_train::config::DeviceChoice;
 use unif_train::device;
@@ -116,6 +118,15 @@ fn simd_paths(arg: &str) -> Result<Vec<SimdPath>> {
     }
 }
 
+fn clock_string(ghz: Option<f64>) -> String {
+    match ghz {
+        Some(g) => format!(
+            "{g:.2} GHz (a chain of dependent integer adds, one a cycle; a shared host's clock varies, so compare runs at the same clock)"
+        ),
+        None => "not measured on this architecture".into(),
+    }
+}
+
 fn load_string() -> String {
     match load_average() {
         Some([a, b, c]) => format!("{a:.2} / {b:.2} / {c:.2} (1 / 5 / 15 min)"),
@@ -167,6 +178,8 @@ fn bench(args: Args) -> Result<()> {
         "load average before: {} — the machine may be shared; figures include that load",
         load_string()
     );
+    let clock_before = core_clock_ghz(0.3);
+    println!("core clock before: {}", clock_string(clock_before));
     let mut b = StepBench {
         frames: args.frames,
         points: args.points,
@@ -304,6 +317,8 @@ fn bench(args: Args) -> Result<()> {
             load_after,
         });
     }
+    let clock_after = core_clock_ghz(0.3);
+    println!("core clock after: {}", clock_string(clock_after));
     let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.fused).collect();
     if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| !r.fused)) {
         let software = if opened.software_adapter {
@@ -361,6 +376,8 @@ fn bench(args: Args) -> Result<()> {
             "logical_cpus": logical,
             "threads": threads,
             "load_average_before": load_before,
+            "core_clock_ghz_before": clock_before,
+            "core_clock_ghz_after": clock_after,
             "frames": b.frames,
             "points_per_frame": 3 * b.points,
             "width": b.width,
