@@ -23,11 +23,14 @@
 //! (all layers' inputs, σ, δ, e, the backward's adjoints and the transposed
 //! weights) lives in one `Workspace` allocated once per part and call: the
 //! block and layer loops allocate nothing. The backward recomputes the
-//! block's forward (keeping a whole batch's activations would take about
-//! 10 KiB a row, 12 GiB at the paper batch). Rows whose output gradient is
-//! exactly zero are left out of the backward (they add exactly zero): at a
-//! surface point the union gives zero weight to parts far from it
-//! (`crate::fused_losses`), about half of the surface rows' parts.
+//! block's forward: keeping a whole batch's activations would take about
+//! 10 KiB a row, 12 GiB at the paper batch, and keeping them for a block of
+//! rows in all 20 parts at once, with the union and losses in between,
+//! made the step slower on a 2-core Zen 3 (docs/training.md). Rows whose
+//! output gradient is exactly zero are left out of the backward (they add
+//! exactly zero): at a surface point the union gives zero weight to parts
+//! far from it (`crate::fused_losses`), about half of the surface rows'
+//! parts.
 
 // SIMD dispatch (`#[target_feature]` functions called after run-time
 // detection) and the gemm micro-kernels need unsafe; every block says why it
