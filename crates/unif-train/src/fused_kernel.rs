@@ -19,10 +19,13 @@
 //!   bit `fast_math::fma::softplus_sigmoid`) and the other loops compiled
 //!   for that instruction set, with fused multiply-add.
 //!
-//! Rows go through in blocks of [`BLOCK_ROWS`]; every buffer a block needs
+//! A call's work is split into tasks of up to [`CHUNK_ROWS`] rows of one
+//! part (each backward task with its own θ̄, summed per part in chunk order
+//! afterwards, so results do not depend on the thread count), and a task's
+//! rows go through in blocks of [`BLOCK_ROWS`]; every buffer a block needs
 //! (all layers' inputs, σ, δ, e, the backward's adjoints and the transposed
-//! weights) lives in one `Workspace` allocated once per part and call: the
-//! block and layer loops allocate nothing. The backward recomputes the
+//! weights) lives in one `Workspace` per thread, kept between tasks and
+//! calls: the block and layer loops allocate nothing. The backward recomputes the
 //! block's forward: keeping a whole batch's activations would take about
 //! 10 KiB a row, 12 GiB at the paper batch, and keeping them for a block of
 //! rows in all 20 parts at once, with the union and losses in between,
@@ -92,6 +95,10 @@ impl PackedArch {
 /// Rows processed together: a block's buffers (about 3000 floats a row at
 /// width 64) stay in a core's L2.
 pub const BLOCK_ROWS: usize = 128;
+/// Rows of one part given to one task (a multiple of [`BLOCK_ROWS`]): a
+/// part's rows split into tasks of about 30 ms each at the paper batch, so
+/// that no thread waits long for the last one.
+pub const CHUNK_ROWS: usize = 64 * BLOCK_ROWS;
 const INV_SQRT2: f32 = std::f32::consts::FRAC_1_SQRT_2;
 
 /// The kernel's instruction-set paths.
@@ -1054,6 +1061,26 @@ struct Workspace {
     skipped_rows: u64,
 }
 
+thread_local! {
+    /// This thread's workspace, kept between tasks and calls: allocating
+    /// and zeroing 1.5 MB for each task of a call would fault its pages in
+    /// again every time.
+    static WORKSPACE: std::cell::RefCell<Option<(PackedArch, Workspace)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` with this thread's workspace for `arch` (made on first use).
+fn with_workspace<R>(arch: &PackedArch, f: impl FnOnce(&mut Workspace) -> R) -> R {
+    let cached = WORKSPACE.with_borrow_mut(Option::take);
+    let (a, mut ws) = match cached {
+        Some((a, ws)) if a == *arch => (a, ws),
+        _ => (arch.clone(), Workspace::new(arch)),
+    };
+    let r = f(&mut ws);
+    WORKSPACE.with_borrow_mut(|c| *c = Some((a, ws)));
+    r
+}
+
 impl Workspace {
     fn new(arch: &PackedArch) -> Workspace {
         let mut in_off = Vec::with_capacity(arch.dims.len());
@@ -1712,23 +1739,39 @@ pub fn forward_with(
     if rows == 0 {
         return out;
     }
-    out.par_chunks_mut(rows * 4).enumerate().for_each(|(p, o)| {
-        let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
-        let mut ws = Workspace::new(arch);
-        let th = &theta[p * k..(p + 1) * k];
-        let xp = &x[p * rows * ni..(p + 1) * rows * ni];
-        run_part(
-            path,
-            arch,
-            &offs,
-            &mut ws,
-            th,
-            xp,
-            rows,
-            PartJob::Forward { out: o },
-        );
-        MATMUL_FLOPS.fetch_add(ws.flops, Ordering::Relaxed);
-    });
+    // Tasks of (part, chunk of rows): the rows are independent, so the
+    // split changes no output, and the last task is short.
+    let tasks: Vec<(usize, usize, &mut [f32])> = out
+        .chunks_mut(rows * 4)
+        .enumerate()
+        .flat_map(|(p, o)| {
+            o.chunks_mut(CHUNK_ROWS * 4)
+                .enumerate()
+                .map(move |(c, oc)| (p, c * CHUNK_ROWS, oc))
+        })
+        .collect();
+    tasks
+        .into_par_iter()
+        .with_max_len(1)
+        .for_each(|(p, start, o)| {
+            let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
+            let n = o.len() / 4;
+            let th = &theta[p * k..(p + 1) * k];
+            let xp = &x[(p * rows + start) * ni..(p * rows + start + n) * ni];
+            with_workspace(arch, |ws| {
+                run_part(
+                    path,
+                    arch,
+                    &offs,
+                    ws,
+                    th,
+                    xp,
+                    n,
+                    PartJob::Forward { out: o },
+                );
+                MATMUL_FLOPS.fetch_add(std::mem::take(&mut ws.flops), Ordering::Relaxed);
+            });
+        });
     FORWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
     out
 }
@@ -1765,25 +1808,50 @@ pub fn backward_with(
     if rows == 0 {
         return (xg, tg);
     }
-    xg.par_chunks_mut(rows * ni)
-        .zip(tg.par_chunks_mut(k))
+    // Tasks of (part, chunk of rows), each with its own θ̄, summed per part
+    // in chunk order afterwards: the sum does not depend on the threads,
+    // and the last task is short.
+    let chunks = rows.div_ceil(CHUNK_ROWS);
+    let mut partial = vec![0.0f32; parts * chunks * k];
+    let tasks: Vec<(usize, usize, &mut [f32], &mut [f32])> = xg
+        .chunks_mut(rows * ni)
         .enumerate()
-        .for_each(|(p, (xgp, tgp))| {
+        .flat_map(|(p, xgp)| {
+            xgp.chunks_mut(CHUNK_ROWS * ni)
+                .enumerate()
+                .map(move |(c, xgc)| (p, c * CHUNK_ROWS, xgc))
+        })
+        .zip(partial.chunks_mut(k))
+        .map(|((p, start, xgc), tgc)| (p, start, xgc, tgc))
+        .collect();
+    tasks
+        .into_par_iter()
+        .with_max_len(1)
+        .for_each(|(p, start, xgc, tgc)| {
             let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
-            let mut ws = Workspace::new(arch);
+            let n = xgc.len() / ni;
             let th = &theta[p * k..(p + 1) * k];
-            let xp = &x[p * rows * ni..(p + 1) * rows * ni];
-            let go = &grad_out[p * rows * 4..(p + 1) * rows * 4];
+            let xp = &x[(p * rows + start) * ni..(p * rows + start + n) * ni];
+            let go = &grad_out[(p * rows + start) * 4..(p * rows + start + n) * 4];
             let job = PartJob::Backward {
                 grad_out: go,
-                theta_grad: tgp,
-                x_grad: xgp,
+                theta_grad: tgc,
+                x_grad: xgc,
             };
-            run_part(path, arch, &offs, &mut ws, th, xp, rows, job);
-            MATMUL_FLOPS.fetch_add(ws.flops, Ordering::Relaxed);
-            BACKWARD_ROWS.fetch_add(ws.backward_rows, Ordering::Relaxed);
-            SKIPPED_ROWS.fetch_add(ws.skipped_rows, Ordering::Relaxed);
+            with_workspace(arch, |ws| {
+                run_part(path, arch, &offs, ws, th, xp, n, job);
+                MATMUL_FLOPS.fetch_add(std::mem::take(&mut ws.flops), Ordering::Relaxed);
+                BACKWARD_ROWS.fetch_add(std::mem::take(&mut ws.backward_rows), Ordering::Relaxed);
+                SKIPPED_ROWS.fetch_add(std::mem::take(&mut ws.skipped_rows), Ordering::Relaxed);
+            });
         });
+    tg.par_chunks_mut(k).enumerate().for_each(|(p, tgp)| {
+        for c in partial[p * chunks * k..(p + 1) * chunks * k].chunks_exact(k) {
+            for (t, &v) in tgp.iter_mut().zip(c) {
+                *t += v;
+            }
+        }
+    });
     BACKWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
     (xg, tg)
 }
@@ -2188,6 +2256,74 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A part's rows split into tasks of [`CHUNK_ROWS`]: the forward and x̄
+    /// equal one pass over all rows bit for bit, θ̄ (summed per chunk, then
+    /// over chunks) equals one pass's accumulation within rounding, and
+    /// every result is the same bit for bit on 1 and 2 threads.
+    #[test]
+    fn chunked_tasks_match_one_pass_and_do_not_depend_on_threads() {
+        let arch = paper_arch();
+        let offs = arch.offsets();
+        let path = simd_path();
+        let (parts, rows) = (2, 2 * CHUNK_ROWS + 300);
+        let [x, theta, mut go] = random_case(&arch, parts, rows, 21);
+        // Some zero rows, so that chunks gather different row counts.
+        for r in (0..parts * rows).filter(|r| r % 5 == 0) {
+            go[r * 4..r * 4 + 4].fill(0.0);
+        }
+        let k = arch.packed_len();
+        let ni = arch.input;
+        let (mut f1, mut x1, mut t1) = (vec![], vec![], vec![0.0f32; parts * k]);
+        for p in 0..parts {
+            let th = &theta[p * k..(p + 1) * k];
+            let xp = &x[p * rows * ni..(p + 1) * rows * ni];
+            let mut out = vec![0.0f32; rows * 4];
+            let mut ws = Workspace::new(&arch);
+            run_part(
+                path,
+                &arch,
+                &offs,
+                &mut ws,
+                th,
+                xp,
+                rows,
+                PartJob::Forward { out: &mut out },
+            );
+            f1.extend(out);
+            let mut xg = vec![0.0f32; rows * ni];
+            let job = PartJob::Backward {
+                grad_out: &go[p * rows * 4..(p + 1) * rows * 4],
+                theta_grad: &mut t1[p * k..(p + 1) * k],
+                x_grad: &mut xg,
+            };
+            run_part(path, &arch, &offs, &mut ws, th, xp, rows, job);
+            x1.extend(xg);
+        }
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let f = forward_with(path, &arch, parts, rows, &x, &theta);
+                let (xg, tg) = backward_with(path, &arch, parts, rows, &x, &theta, &go);
+                (f, xg, tg)
+            })
+        };
+        let (f2, x2, t2) = run(2);
+        assert!(f2 == f1, "chunked forward differs from one pass");
+        assert!(x2 == x1, "chunked x̄ differs from one pass");
+        let (d, differs) = diff(&t2, &t1);
+        assert!(d < 1e-5, "chunked θ̄ vs one pass: relative difference {d:e}");
+        println!(
+            "θ̄ over {} chunks vs one pass: {d:.1e} (bit-identical: {})",
+            rows.div_ceil(CHUNK_ROWS),
+            !differs
+        );
+        let (f3, x3, t3) = run(1);
+        assert!(f3 == f2 && x3 == x2 && t3 == t2, "1 and 2 threads disagree");
     }
 
     /// Rows whose output gradient is exactly zero are skipped in the

@@ -739,7 +739,9 @@ impl FusedLossBackend for Flex {
         plan: Arc<LossPlan>,
     ) -> FloatTensor<Self> {
         let device = mlp.device();
+        let t0 = std::time::Instant::now();
         let out = forward(&plan, &host_floats(&mlp), &host_floats(&jac));
+        tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "fused losses forward");
         Self::float_from_data(TensorData::new(out.to_vec(), [TERMS]), &device)
     }
 
@@ -753,7 +755,12 @@ impl FusedLossBackend for Flex {
         let up: [f32; TERMS] = host_floats(&grad_terms)[..]
             .try_into()
             .expect("one gradient per term");
+        let t0 = std::time::Instant::now();
         let (mg, jg) = backward(&plan, &host_floats(&mlp), &host_floats(&jac), &up);
+        tracing::debug!(
+            seconds = t0.elapsed().as_secs_f64(),
+            "fused losses backward"
+        );
         (
             Self::float_from_data(
                 TensorData::new(mg, [plan.parts, plan.mlp_rows, MLP_FLOATS]),

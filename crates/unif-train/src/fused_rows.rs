@@ -218,6 +218,7 @@ impl FusedRowsBackend for Flex {
     ) -> FloatTensor<Self> {
         let device = packed.device();
         let p = packed.shape().dims::<3>()[0];
+        let t0 = std::time::Instant::now();
         let out = forward(
             &plan,
             p,
@@ -225,6 +226,7 @@ impl FusedRowsBackend for Flex {
             &host_floats(&latent),
             &host_floats(&limits),
         );
+        tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "fused rows forward");
         Self::float_from_data(
             TensorData::new(out, [p, plan.rows(), plan.width()]),
             &device,
@@ -237,7 +239,9 @@ impl FusedRowsBackend for Flex {
         plan: Arc<RowPlan>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
         let device = grad.device();
+        let t0 = std::time::Instant::now();
         let [pk, lt, lm] = backward(&plan, parts, &host_floats(&grad));
+        tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "fused rows backward");
         let (b, f, g) = (plan.packed_rows(), plan.frames(), plan.groups);
         (
             Self::float_from_data(TensorData::new(pk, [parts, b, PACKED_FLOATS]), &device),
