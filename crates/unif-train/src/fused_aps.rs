@@ -44,6 +44,8 @@ pub const GROUP_FLOATS: usize = 16;
 pub const POSE_FLOATS: usize = 12;
 /// Floats per part and point in the output: x̄ and three Jacobian columns.
 pub const OUT_FLOATS: usize = 12;
+/// Points of one part given to one task (about 1–3 ms of work).
+const CHUNK_POINTS: usize = 2048;
 
 /// One part's frame: `p = R_nᵀ (x − t)`.
 #[derive(Debug, Clone, Copy)]
@@ -119,6 +121,32 @@ fn rotate(a: Vec3, cs: f32, sn: f32, v: Vec3) -> Vec3 {
 /// ∂/∂ψ of [`rotate`]: −sinψ v − cosψ (a × v) + sinψ (a·v) a.
 fn rotate_dpsi(a: Vec3, cs: f32, sn: f32, v: Vec3) -> Vec3 {
     -v * sn - a.cross(v) * cs + a * (sn * a.dot(v))
+}
+
+/// A vector that every point of a part rotates about the same axis (a
+/// Jacobian column R_nᵀ e_k): a × v and a·v once, so that [`Fixed::rotate`]
+/// and [`Fixed::rotate_dpsi`] give [`rotate`] and [`rotate_dpsi`] bit for bit.
+#[derive(Debug, Clone, Copy)]
+struct Fixed {
+    v: Vec3,
+    axv: Vec3,
+    adv: f32,
+}
+
+impl Fixed {
+    fn new(a: Vec3, v: Vec3) -> Fixed {
+        Fixed {
+            v,
+            axv: a.cross(v),
+            adv: a.dot(v),
+        }
+    }
+    fn rotate(&self, a: Vec3, cs: f32, sn: f32) -> Vec3 {
+        self.v * cs - self.axv * sn + a * ((1.0 - cs) * self.adv)
+    }
+    fn rotate_dpsi(&self, a: Vec3, cs: f32, sn: f32) -> Vec3 {
+        -self.v * sn - self.axv * cs + a * (sn * self.adv)
+    }
 }
 
 impl Group {
@@ -212,24 +240,40 @@ pub fn forward(
     if b == 0 {
         return out;
     }
-    out.par_chunks_mut(b * OUT_FLOATS)
+    // Tasks of (part, chunk of points): parts rotate different numbers of
+    // groups, so whole parts would leave a thread idle at the end.
+    let tasks: Vec<(usize, usize, &mut [f32])> = out
+        .chunks_mut(b * OUT_FLOATS)
         .enumerate()
-        .for_each(|(n, o)| {
+        .flat_map(|(n, o)| {
+            o.chunks_mut(CHUNK_POINTS * OUT_FLOATS)
+                .enumerate()
+                .map(move |(c, oc)| (n, c * CHUNK_POINTS, oc))
+        })
+        .collect();
+    tasks
+        .into_par_iter()
+        .with_max_len(1)
+        .for_each(|(n, start, o)| {
             let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
             let gs = part_groups(groups, params, n, g);
+            let fixed: Vec<[Fixed; 3]> = gs
+                .iter()
+                .map(|(_, gr)| pp.rows.map(|d3| Fixed::new(gr.axis, d3)))
+                .collect();
             for (i, row) in o.chunks_exact_mut(OUT_FLOATS).enumerate() {
-                let p = pp.local(point(points, i));
+                let p = pp.local(point(points, start + i));
                 let mut xbar = p;
                 let mut cols = pp.rows;
-                for (_, gr) in &gs {
+                for ((_, gr), fx) in gs.iter().zip(&fixed) {
                     let e = gr.eval(p);
                     xbar += e.u - e.v;
                     let wg = weight_gradient.then(|| {
                         let dudw = gr.axis.cross(e.u) * -gr.angle;
                         (gr.dwdp() * (e.w * (1.0 - e.w)), dudw)
                     });
-                    for (col, d3) in cols.iter_mut().zip(pp.rows) {
-                        *col += rotate(gr.axis, e.cs, e.sn, d3) - d3;
+                    for ((col, d3), f) in cols.iter_mut().zip(pp.rows).zip(fx) {
+                        *col += f.rotate(gr.axis, e.cs, e.sn) - d3;
                         if let Some((dw, dudw)) = wg {
                             *col += dudw * dw.dot(d3);
                         }
@@ -263,61 +307,30 @@ pub fn backward(
         parts * b * OUT_FLOATS,
         "fused APS: grad_out must be [P, B, 12]"
     );
+    // Tasks of (part, chunk of points), each summing its own gradients in
+    // f64; a part's are then added in chunk order (no dependence on threads).
+    let chunks = b.div_ceil(CHUNK_POINTS);
+    let sums: Vec<Vec<[f64; 4]>> = (0..parts * chunks)
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|task| {
+            let (n, c) = (task / chunks, task % chunks);
+            let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
+            let gs = part_groups(groups, params, n, g);
+            let rows = c * CHUNK_POINTS..b.min((c + 1) * CHUNK_POINTS);
+            let go = &grad_out[(n * b + rows.start) * OUT_FLOATS..(n * b + rows.end) * OUT_FLOATS];
+            chunk_sums(&pp, &gs, points, rows.start, go, weight_gradient)
+        })
+        .collect();
     let mut grads = vec![0.0f32; parts * g * 4];
-    grads.par_chunks_mut(g * 4).enumerate().for_each(|(n, gp)| {
-        let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
+    for (n, gp) in grads.chunks_exact_mut(g * 4).enumerate() {
         let gs = part_groups(groups, params, n, g);
-        // a_n·d3_k and a_s·d3_k per group: ∂(dwdp·d3_k)/∂α_o and −∂/∂α_w.
-        let dots: Vec<([f32; 3], [f32; 3])> = gs
-            .iter()
-            .map(|(_, gr)| {
-                (
-                    std::array::from_fn(|c| gr.a_n.dot(pp.rows[c])),
-                    std::array::from_fn(|c| gr.a_s.dot(pp.rows[c])),
-                )
-            })
-            .collect();
         let mut acc = vec![[0.0f64; 4]; gs.len()];
-        let go = &grad_out[n * b * OUT_FLOATS..(n + 1) * b * OUT_FLOATS];
-        for (r, up) in go.chunks_exact(OUT_FLOATS).enumerate() {
-            let xbar_bar = Vec3::new(up[0], up[1], up[2]);
-            let col_bar: [Vec3; 3] =
-                std::array::from_fn(|c| Vec3::new(up[3 + 3 * c], up[4 + 3 * c], up[5 + 3 * c]));
-            let p = pp.local(point(points, r));
-            for (((_, gr), (an_d, as_d)), sums) in gs.iter().zip(&dots).zip(acc.iter_mut()) {
-                let a = gr.axis;
-                let theta = gr.angle;
-                let e = gr.eval(p);
-                let ww = e.w * (1.0 - e.w);
-                // ∂L/∂ψ: through x̄ (u) and through each rotated column.
-                let u_psi = rotate_dpsi(a, e.cs, e.sn, e.v);
-                let mut g_psi = xbar_bar.dot(u_psi);
-                for (cb, d3) in col_bar.iter().zip(pp.rows) {
-                    g_psi += cb.dot(rotate_dpsi(a, e.cs, e.sn, d3));
+        for chunk in &sums[n * chunks..(n + 1) * chunks] {
+            for (a, s) in acc.iter_mut().zip(chunk) {
+                for (a, s) in a.iter_mut().zip(s) {
+                    *a += s;
                 }
-                let mut g_w_direct = 0.0f32;
-                let (mut g_ao, mut g_aw) = (0.0f32, 0.0f32);
-                if weight_gradient {
-                    // Column term dudw · dw_k, dudw = −θ (a × u), dw_k = w(1−w) s_k.
-                    let dwdp = gr.dwdp();
-                    let dudw = a.cross(e.u) * -theta;
-                    let dudw_psi = a.cross(u_psi) * -theta;
-                    for (c, (cb, d3)) in col_bar.iter().zip(pp.rows).enumerate() {
-                        let s_k = dwdp.dot(d3);
-                        let cb_dudw = cb.dot(dudw);
-                        g_psi += ww * s_k * cb.dot(dudw_psi);
-                        g_w_direct += cb_dudw * (1.0 - 2.0 * e.w) * s_k;
-                        let g_s = cb_dudw * ww;
-                        g_ao += g_s * an_d[c];
-                        g_aw -= g_s * as_d[c];
-                    }
-                }
-                // logit = α_o ρ_n + β_o − α_w ρ_s − β_w.
-                let g_logit = (theta * g_psi + g_w_direct) * ww;
-                sums[0] += f64::from(g_aw - g_logit * e.rho_s);
-                sums[1] -= f64::from(g_logit);
-                sums[2] += f64::from(g_ao + g_logit * e.rho_n);
-                sums[3] += f64::from(g_logit);
             }
         }
         for ((k, _), sums) in gs.iter().zip(acc) {
@@ -325,8 +338,80 @@ pub fn backward(
                 *d = s as f32;
             }
         }
-    });
+    }
     grads
+}
+
+/// The gradients of (α_w, β_w, α_o, β_o), summed in f64, of one part's
+/// rotating groups `gs` over the points from `start` whose output gradients
+/// are `go`.
+fn chunk_sums(
+    pp: &PartPose,
+    gs: &[(usize, Group)],
+    points: &[f32],
+    start: usize,
+    go: &[f32],
+    weight_gradient: bool,
+) -> Vec<[f64; 4]> {
+    // a_n·d3_k and a_s·d3_k per group: ∂(dwdp·d3_k)/∂α_o and −∂/∂α_w.
+    let dots: Vec<([f32; 3], [f32; 3])> = gs
+        .iter()
+        .map(|(_, gr)| {
+            (
+                std::array::from_fn(|c| gr.a_n.dot(pp.rows[c])),
+                std::array::from_fn(|c| gr.a_s.dot(pp.rows[c])),
+            )
+        })
+        .collect();
+    let fixed: Vec<[Fixed; 3]> = gs
+        .iter()
+        .map(|(_, gr)| pp.rows.map(|d3| Fixed::new(gr.axis, d3)))
+        .collect();
+    let mut acc = vec![[0.0f64; 4]; gs.len()];
+    for (r, up) in go.chunks_exact(OUT_FLOATS).enumerate() {
+        let xbar_bar = Vec3::new(up[0], up[1], up[2]);
+        let col_bar: [Vec3; 3] =
+            std::array::from_fn(|c| Vec3::new(up[3 + 3 * c], up[4 + 3 * c], up[5 + 3 * c]));
+        let p = pp.local(point(points, start + r));
+        for ((((_, gr), (an_d, as_d)), fx), sums) in
+            gs.iter().zip(&dots).zip(&fixed).zip(acc.iter_mut())
+        {
+            let a = gr.axis;
+            let theta = gr.angle;
+            let e = gr.eval(p);
+            let ww = e.w * (1.0 - e.w);
+            // ∂L/∂ψ: through x̄ (u) and through each rotated column.
+            let u_psi = rotate_dpsi(a, e.cs, e.sn, e.v);
+            let mut g_psi = xbar_bar.dot(u_psi);
+            for (cb, f) in col_bar.iter().zip(fx) {
+                g_psi += cb.dot(f.rotate_dpsi(a, e.cs, e.sn));
+            }
+            let mut g_w_direct = 0.0f32;
+            let (mut g_ao, mut g_aw) = (0.0f32, 0.0f32);
+            if weight_gradient {
+                // Column term dudw · dw_k, dudw = −θ (a × u), dw_k = w(1−w) s_k.
+                let dwdp = gr.dwdp();
+                let dudw = a.cross(e.u) * -theta;
+                let dudw_psi = a.cross(u_psi) * -theta;
+                for (c, (cb, d3)) in col_bar.iter().zip(pp.rows).enumerate() {
+                    let s_k = dwdp.dot(d3);
+                    let cb_dudw = cb.dot(dudw);
+                    g_psi += ww * s_k * cb.dot(dudw_psi);
+                    g_w_direct += cb_dudw * (1.0 - 2.0 * e.w) * s_k;
+                    let g_s = cb_dudw * ww;
+                    g_ao += g_s * an_d[c];
+                    g_aw -= g_s * as_d[c];
+                }
+            }
+            // logit = α_o ρ_n + β_o − α_w ρ_s − β_w.
+            let g_logit = (theta * g_psi + g_w_direct) * ww;
+            sums[0] += f64::from(g_aw - g_logit * e.rho_s);
+            sums[1] -= f64::from(g_logit);
+            sums[2] += f64::from(g_ao + g_logit * e.rho_n);
+            sums[3] += f64::from(g_logit);
+        }
+    }
+    acc
 }
 
 /// APS canonicalisation with its Jacobian, on the CPU backend only (the
@@ -366,6 +451,7 @@ impl FusedApsBackend for Flex {
         let device = points.device();
         let [p, g, _]: [usize; 3] = groups.shape().dims();
         let b = points.shape().dims::<2>()[0];
+        let t0 = std::time::Instant::now();
         let out = forward(
             &host_floats(&points),
             &host_floats(&pose),
@@ -374,6 +460,11 @@ impl FusedApsBackend for Flex {
             p,
             g,
             weight_gradient,
+        );
+        tracing::debug!(
+            points = b,
+            seconds = t0.elapsed().as_secs_f64(),
+            "fused APS forward"
         );
         Self::float_from_data(TensorData::new(out, [p, b, OUT_FLOATS]), &device)
     }
@@ -388,6 +479,7 @@ impl FusedApsBackend for Flex {
     ) -> FloatTensor<Self> {
         let device = points.device();
         let [p, g, _]: [usize; 3] = groups.shape().dims();
+        let t0 = std::time::Instant::now();
         let grads = backward(
             &host_floats(&points),
             &host_floats(&pose),
@@ -398,6 +490,7 @@ impl FusedApsBackend for Flex {
             weight_gradient,
             &host_floats(&grad_out),
         );
+        tracing::debug!(seconds = t0.elapsed().as_secs_f64(), "fused APS backward");
         Self::float_from_data(TensorData::new(grads, [p, g, 4]), &device)
     }
 }
@@ -548,8 +641,13 @@ mod tests {
     /// Two parts with three groups each (one of them padding, θ = 0), a
     /// random rotation-like pose, random points and upstream weights.
     fn case(seed: u64) -> Case {
+        case_with(seed, 40)
+    }
+
+    /// [`case`] with `b` points.
+    fn case_with(seed: u64, b: usize) -> Case {
         let mut r = Lcg(seed);
-        let (parts, g, b) = (2, 3, 40);
+        let (parts, g) = (2, 3);
         let points: Vec<f32> = (0..3 * b).map(|_| 0.2 * r.next()).collect();
         let mut pose = Vec::new();
         for _ in 0..parts {
@@ -610,6 +708,58 @@ mod tests {
             .zip(up)
             .map(|(&o, &u)| f64::from(o) * f64::from(u))
             .sum()
+    }
+
+    /// More points than one task takes: the forward equals the op run on
+    /// each point alone, and the backward's per-chunk sums added in chunk
+    /// order equal one pass over all points (both in f64) to f32 rounding.
+    #[test]
+    fn chunked_tasks_match_one_pass() {
+        let b = 2 * CHUNK_POINTS + 100;
+        let Case {
+            points,
+            pose,
+            groups,
+            params,
+            upstream: up,
+        } = case_with(3, b);
+        let out = forward(&points, &pose, &groups, &params, 2, 3, true);
+        for i in (0..b).step_by(97) {
+            let one = forward(
+                &points[3 * i..3 * i + 3],
+                &pose,
+                &groups,
+                &params,
+                2,
+                3,
+                true,
+            );
+            for n in 0..2 {
+                let row = &out[(n * b + i) * OUT_FLOATS..(n * b + i + 1) * OUT_FLOATS];
+                assert_eq!(
+                    row,
+                    &one[n * OUT_FLOATS..(n + 1) * OUT_FLOATS],
+                    "point {i}, part {n}"
+                );
+            }
+        }
+        let grads = backward(&points, &pose, &groups, &params, 2, 3, true, &up);
+        let scale = grads.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for n in 0..2 {
+            let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
+            let gs = part_groups(&groups, &params, n, 3);
+            let go = &up[n * b * OUT_FLOATS..(n + 1) * b * OUT_FLOATS];
+            let whole = chunk_sums(&pp, &gs, &points, 0, go, true);
+            for ((k, _), sums) in gs.iter().zip(whole) {
+                for (j, s) in sums.into_iter().enumerate() {
+                    let got = grads[(n * 3 + k) * 4 + j];
+                    assert!(
+                        (f64::from(got) - s).abs() <= 1e-6 * f64::from(scale),
+                        "part {n} group {k} param {j}: {got} vs one pass {s}"
+                    );
+                }
+            }
+        }
     }
 
     /// The hand-written backward against central differences of the
