@@ -99,6 +99,9 @@ pub const BLOCK_ROWS: usize = 128;
 /// part's rows split into tasks of about 30 ms each at the paper batch, so
 /// that no thread waits long for the last one.
 pub const CHUNK_ROWS: usize = 64 * BLOCK_ROWS;
+/// Rows of a row-major lhs that a product takes at a time (a multiple of
+/// the micro-kernels' 6-row tiles).
+const SLAB: usize = 48;
 const INV_SQRT2: f32 = std::f32::consts::FRAC_1_SQRT_2;
 
 /// The kernel's instruction-set paths.
@@ -782,8 +785,9 @@ mod simd {
         }
     }
 
-    /// Tiles of 6 rows × NV vectors over dst (columns outer, so one rhs
-    /// column panel stays in L1 across the rows).
+    /// Tiles of 6 rows × NV vectors over dst (columns outer within a slab
+    /// of rows, so one rhs column panel stays in L1 across the rows). Every
+    /// output is the same FMA chain over k whatever the tile it falls in.
     #[inline(always)]
     unsafe fn gemm<L: Lanes>(
         (m, n, k): (usize, usize, usize),
@@ -797,60 +801,76 @@ mod simd {
     ) {
         const MR: usize = 6;
         let cols = L::N * L::NV;
-        let mut c0 = 0;
-        while c0 < n {
-            let w = cols.min(n - c0);
-            let nv = w.div_ceil(L::N);
-            unsafe {
-                let mask = L::mask(w - (nv - 1) * L::N);
-                let mut r0 = 0;
-                while r0 < m {
-                    let mr = MR.min(m - r0);
-                    let d = dst.add(r0 * drs + c0);
-                    let a = lhs.add(r0 * lrs);
-                    let b = rhs.add(c0);
-                    let s = (lrs, lcs);
-                    macro_rules! rows {
-                        ($nv:literal, $m:literal) => {
-                            match mr {
-                                1 => {
-                                    tile::<L, 1, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
-                                }
-                                2 => {
-                                    tile::<L, 2, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
-                                }
-                                3 => {
-                                    tile::<L, 3, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
-                                }
-                                4 => {
-                                    tile::<L, 4, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
-                                }
-                                5 => {
-                                    tile::<L, 5, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
-                                }
-                                _ => {
-                                    tile::<L, 6, $nv, $m>(k, d, drs, accumulate, a, s, b, rrs, mask)
-                                }
-                            }
+        // Slabs of SLAB rows when lhs rows are contiguous: a slab's lhs rows
+        // (48 × 64 floats, 12 KiB) stay in L1 across the column panels,
+        // where a whole 128-row block's (32 KiB) would not.
+        let slab = if lcs == 1 { super::SLAB } else { m.max(1) };
+        let mut s0 = 0;
+        while s0 < m {
+            let s1 = m.min(s0 + slab);
+            let mut c0 = 0;
+            while c0 < n {
+                let w = cols.min(n - c0);
+                let nv = w.div_ceil(L::N);
+                unsafe {
+                    let mask = L::mask(w - (nv - 1) * L::N);
+                    let mut r0 = s0;
+                    while r0 < s1 {
+                        // 7 or 8 rows left: two tiles of 4 (3), not 6 and a
+                        // latency-bound tile of 1 or 2 rows.
+                        let left = s1 - r0;
+                        let mr = if left > MR && left <= MR + 2 {
+                            left.div_ceil(2)
+                        } else {
+                            MR.min(left)
                         };
+                        let d = dst.add(r0 * drs + c0);
+                        let a = lhs.add(r0 * lrs);
+                        let b = rhs.add(c0);
+                        let s = (lrs, lcs);
+                        macro_rules! rows {
+                            ($nv:literal, $m:literal) => {
+                                match mr {
+                                    1 => tile::<L, 1, $nv, $m>(
+                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                    ),
+                                    2 => tile::<L, 2, $nv, $m>(
+                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                    ),
+                                    3 => tile::<L, 3, $nv, $m>(
+                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                    ),
+                                    4 => tile::<L, 4, $nv, $m>(
+                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                    ),
+                                    5 => tile::<L, 5, $nv, $m>(
+                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                    ),
+                                    _ => tile::<L, 6, $nv, $m>(
+                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                    ),
+                                }
+                            };
+                        }
+                        // Masked loads and stores (slow on some CPUs, and the
+                        // mask takes a register) only where the last vector is
+                        // partial.
+                        match (nv.min(L::NV), w % L::N != 0) {
+                            (1, false) => rows!(1, false),
+                            (2, false) => rows!(2, false),
+                            (3, false) => rows!(3, false),
+                            (_, false) => rows!(4, false),
+                            (1, true) => rows!(1, true),
+                            (2, true) => rows!(2, true),
+                            (3, true) => rows!(3, true),
+                            (_, true) => rows!(4, true),
+                        }
+                        r0 += mr;
                     }
-                    // Masked loads and stores (slow on some CPUs, and the
-                    // mask takes a register) only where the last vector is
-                    // partial.
-                    match (nv.min(L::NV), w % L::N != 0) {
-                        (1, false) => rows!(1, false),
-                        (2, false) => rows!(2, false),
-                        (3, false) => rows!(3, false),
-                        (_, false) => rows!(4, false),
-                        (1, true) => rows!(1, true),
-                        (2, true) => rows!(2, true),
-                        (3, true) => rows!(3, true),
-                        (_, true) => rows!(4, true),
-                    }
-                    r0 += mr;
                 }
+                c0 += w;
             }
-            c0 += w;
+            s0 = s1;
         }
     }
 
