@@ -24,6 +24,16 @@
 //!   all part-local; padding groups have θ = 0 (and then no effect);
 //! - params `[P, G, 4]`: α_w, β_w, α_o, β_o;
 //! - output `[P, B, 12]`: x̄ (3), then for k = 0, 1, 2 the column ∂x̄/∂x_k (3).
+//!
+//! Work goes out in tasks of (part, [`CHUNK_POINTS`] points); a task runs
+//! its points 8 at a time in structure-of-arrays lanes (`mod lanes`,
+//! compiled for AVX2 where the fused kernel's run-time detection chose a
+//! SIMD path), bit for bit the per-point code, which runs the rest and is
+//! the lanes' reference.
+
+// The lanes' AVX2 build is a `#[target_feature]` function called after
+// run-time detection; each call says why it is sound.
+#![allow(unsafe_code)]
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -46,6 +56,7 @@ pub const POSE_FLOATS: usize = 12;
 pub const OUT_FLOATS: usize = 12;
 /// Points of one part given to one task (about 1–3 ms of work).
 const CHUNK_POINTS: usize = 2048;
+use lanes::LANES;
 
 /// One part's frame: `p = R_nᵀ (x − t)`.
 #[derive(Debug, Clone, Copy)]
@@ -235,6 +246,29 @@ pub fn forward(
     g: usize,
     weight_gradient: bool,
 ) -> Vec<f32> {
+    forward_with(
+        points,
+        pose,
+        groups,
+        params,
+        parts,
+        g,
+        weight_gradient,
+        Mode::best(),
+    )
+}
+
+/// [`forward`] in a given [`Mode`].
+fn forward_with(
+    points: &[f32],
+    pose: &[f32],
+    groups: &[f32],
+    params: &[f32],
+    parts: usize,
+    g: usize,
+    weight_gradient: bool,
+    mode: Mode,
+) -> Vec<f32> {
     let b = check_lengths(points, pose, groups, params, parts, g);
     let mut out = vec![0.0f32; parts * b * OUT_FLOATS];
     if b == 0 {
@@ -261,31 +295,117 @@ pub fn forward(
                 .iter()
                 .map(|(_, gr)| pp.rows.map(|d3| Fixed::new(gr.axis, d3)))
                 .collect();
-            for (i, row) in o.chunks_exact_mut(OUT_FLOATS).enumerate() {
-                let p = pp.local(point(points, start + i));
-                let mut xbar = p;
-                let mut cols = pp.rows;
-                for ((_, gr), fx) in gs.iter().zip(&fixed) {
-                    let e = gr.eval(p);
-                    xbar += e.u - e.v;
-                    let wg = weight_gradient.then(|| {
-                        let dudw = gr.axis.cross(e.u) * -gr.angle;
-                        (gr.dwdp() * (e.w * (1.0 - e.w)), dudw)
-                    });
-                    for ((col, d3), f) in cols.iter_mut().zip(pp.rows).zip(fx) {
-                        *col += f.rotate(gr.axis, e.cs, e.sn) - d3;
-                        if let Some((dw, dudw)) = wg {
-                            *col += dudw * dw.dot(d3);
-                        }
-                    }
-                }
-                row[..3].copy_from_slice(&xbar.to_array());
-                for (k, col) in cols.iter().enumerate() {
-                    row[3 + 3 * k..6 + 3 * k].copy_from_slice(&col.to_array());
-                }
+            let chunk = Chunk {
+                pp: &pp,
+                gs: &gs,
+                fixed: &fixed,
+                points,
+                start,
+                weight_gradient,
+            };
+            match mode {
+                // SAFETY: `Mode::best` picks this only where the CPU has
+                // AVX2 and FMA (the kernel's run-time detection).
+                #[cfg(target_arch = "x86_64")]
+                Mode::LanesAvx2 => unsafe { forward_chunk_avx2(&chunk, o) },
+                _ => forward_chunk(&chunk, o, mode != Mode::Points),
             }
         });
     out
+}
+
+/// One task's part, constants and points.
+struct Chunk<'a> {
+    pp: &'a PartPose,
+    gs: &'a [(usize, Group)],
+    fixed: &'a [[Fixed; 3]],
+    points: &'a [f32],
+    /// Index of the task's first point.
+    start: usize,
+    weight_gradient: bool,
+}
+
+/// A task's output rows `o`: [`LANES`] points at a time (`lanes`), the rest
+/// point by point.
+#[inline(always)]
+fn forward_chunk(c: &Chunk<'_>, o: &mut [f32], lanes: bool) {
+    let mut i = 0;
+    let n_rows = o.len() / OUT_FLOATS;
+    while lanes && i + LANES <= n_rows {
+        let x = lanes::V::load(c.points, c.start + i, 3, 0);
+        let rows = &mut o[i * OUT_FLOATS..(i + LANES) * OUT_FLOATS];
+        lanes::forward_rows(c.pp, c.gs, c.fixed, x, c.weight_gradient, rows);
+        i += LANES;
+    }
+    for (j, row) in o[i * OUT_FLOATS..].chunks_exact_mut(OUT_FLOATS).enumerate() {
+        let p = c.pp.local(point(c.points, c.start + i + j));
+        forward_point(c.pp, c.gs, c.fixed, p, c.weight_gradient, row);
+    }
+}
+
+/// [`forward_chunk`] in lanes, compiled for AVX2 (8 lanes in one register).
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn forward_chunk_avx2(c: &Chunk<'_>, o: &mut [f32]) {
+    forward_chunk(c, o, true)
+}
+
+/// How the op runs its points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// One at a time: the reference.
+    Points,
+    /// [`LANES`] at a time, for the baseline instruction set.
+    Lanes,
+    /// [`LANES`] at a time, compiled for AVX2 (x86-64 only).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    LanesAvx2,
+}
+
+impl Mode {
+    /// Lanes, compiled for AVX2 where the fused kernel's run-time detection
+    /// (or `--simd`) chose a SIMD path.
+    fn best() -> Mode {
+        match crate::fused_kernel::simd_path() {
+            crate::fused_kernel::SimdPath::Portable => Mode::Lanes,
+            _ if cfg!(target_arch = "x86_64") => Mode::LanesAvx2,
+            _ => Mode::Lanes,
+        }
+    }
+}
+
+/// One point's output row from its part-frame position `p`.
+fn forward_point(
+    pp: &PartPose,
+    gs: &[(usize, Group)],
+    fixed: &[[Fixed; 3]],
+    p: Vec3,
+    weight_gradient: bool,
+    row: &mut [f32],
+) {
+    let mut xbar = p;
+    let mut cols = pp.rows;
+    for ((_, gr), fx) in gs.iter().zip(fixed) {
+        let e = gr.eval(p);
+        xbar += e.u - e.v;
+        let wg = weight_gradient.then(|| {
+            let dudw = gr.axis.cross(e.u) * -gr.angle;
+            (gr.dwdp() * (e.w * (1.0 - e.w)), dudw)
+        });
+        for ((col, d3), f) in cols.iter_mut().zip(pp.rows).zip(fx) {
+            *col += f.rotate(gr.axis, e.cs, e.sn) - d3;
+            if let Some((dw, dudw)) = wg {
+                *col += dudw * dw.dot(d3);
+            }
+        }
+    }
+    row[..3].copy_from_slice(&xbar.to_array());
+    for (k, col) in cols.iter().enumerate() {
+        row[3 + 3 * k..6 + 3 * k].copy_from_slice(&col.to_array());
+    }
 }
 
 /// Backward: the gradient `[P, G, 4]` of a scalar loss with respect to
@@ -300,6 +420,31 @@ pub fn backward(
     g: usize,
     weight_gradient: bool,
     grad_out: &[f32],
+) -> Vec<f32> {
+    backward_with(
+        points,
+        pose,
+        groups,
+        params,
+        parts,
+        g,
+        weight_gradient,
+        grad_out,
+        Mode::best(),
+    )
+}
+
+/// [`backward`] in a given [`Mode`].
+fn backward_with(
+    points: &[f32],
+    pose: &[f32],
+    groups: &[f32],
+    params: &[f32],
+    parts: usize,
+    g: usize,
+    weight_gradient: bool,
+    grad_out: &[f32],
+    mode: Mode,
 ) -> Vec<f32> {
     let b = check_lengths(points, pose, groups, params, parts, g);
     assert_eq!(
@@ -319,7 +464,17 @@ pub fn backward(
             let gs = part_groups(groups, params, n, g);
             let rows = c * CHUNK_POINTS..b.min((c + 1) * CHUNK_POINTS);
             let go = &grad_out[(n * b + rows.start) * OUT_FLOATS..(n * b + rows.end) * OUT_FLOATS];
-            chunk_sums(&pp, &gs, points, rows.start, go, weight_gradient)
+            match mode {
+                // SAFETY: as in `forward_with`.
+                #[cfg(target_arch = "x86_64")]
+                Mode::LanesAvx2 => unsafe {
+                    chunk_sums_avx2(&pp, &gs, points, rows.start, go, weight_gradient)
+                },
+                _ => {
+                    let lanes = mode != Mode::Points;
+                    chunk_sums(&pp, &gs, points, rows.start, go, weight_gradient, lanes)
+                }
+            }
         })
         .collect();
     let mut grads = vec![0.0f32; parts * g * 4];
@@ -342,9 +497,27 @@ pub fn backward(
     grads
 }
 
+/// [`chunk_sums`] in lanes, compiled for AVX2.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn chunk_sums_avx2(
+    pp: &PartPose,
+    gs: &[(usize, Group)],
+    points: &[f32],
+    start: usize,
+    go: &[f32],
+    weight_gradient: bool,
+) -> Vec<[f64; 4]> {
+    chunk_sums(pp, gs, points, start, go, weight_gradient, true)
+}
+
 /// The gradients of (α_w, β_w, α_o, β_o), summed in f64, of one part's
 /// rotating groups `gs` over the points from `start` whose output gradients
-/// are `go`.
+/// are `go`: [`LANES`] points at a time (`lanes`), the rest point by point.
+#[inline(always)]
 fn chunk_sums(
     pp: &PartPose,
     gs: &[(usize, Group)],
@@ -352,6 +525,7 @@ fn chunk_sums(
     start: usize,
     go: &[f32],
     weight_gradient: bool,
+    lanes: bool,
 ) -> Vec<[f64; 4]> {
     // a_n·d3_k and a_s·d3_k per group: ∂(dwdp·d3_k)/∂α_o and −∂/∂α_w.
     let dots: Vec<([f32; 3], [f32; 3])> = gs
@@ -368,7 +542,26 @@ fn chunk_sums(
         .map(|(_, gr)| pp.rows.map(|d3| Fixed::new(gr.axis, d3)))
         .collect();
     let mut acc = vec![[0.0f64; 4]; gs.len()];
-    for (r, up) in go.chunks_exact(OUT_FLOATS).enumerate() {
+    let n_rows = go.len() / OUT_FLOATS;
+    let mut done = 0;
+    while lanes && done + LANES <= n_rows {
+        let p = lanes::local(pp, lanes::V::load(points, start + done, 3, 0));
+        let xbar_bar = lanes::V::load(go, done, OUT_FLOATS, 0);
+        let col_bar: [lanes::V; 3] =
+            std::array::from_fn(|c| lanes::V::load(go, done, OUT_FLOATS, 3 + 3 * c));
+        for ((((_, gr), d), fx), sums) in gs.iter().zip(&dots).zip(&fixed).zip(acc.iter_mut()) {
+            let [t0, t1, t2] =
+                lanes::group_terms(gr, fx, d, &pp.rows, p, xbar_bar, &col_bar, weight_gradient);
+            for i in 0..LANES {
+                sums[0] += f64::from(t0.0[i]);
+                sums[1] -= f64::from(t1.0[i]);
+                sums[2] += f64::from(t2.0[i]);
+                sums[3] += f64::from(t1.0[i]);
+            }
+        }
+        done += LANES;
+    }
+    for (r, up) in go.chunks_exact(OUT_FLOATS).enumerate().skip(done) {
         let xbar_bar = Vec3::new(up[0], up[1], up[2]);
         let col_bar: [Vec3; 3] =
             std::array::from_fn(|c| Vec3::new(up[3 + 3 * c], up[4 + 3 * c], up[5 + 3 * c]));
@@ -613,6 +806,338 @@ pub fn fused_aps(
     ))
 }
 
+/// The op's arithmetic on [`LANES`] points at a time, in structure-of-arrays
+/// form so that the compiler vectorises it: every operation of the
+/// per-point code ([`Group::eval`], [`rotate`], [`Fixed`], the loops of
+/// [`forward`] and [`chunk_sums`]) in the same order, so the results are
+/// the per-point code's bit for bit (tested); the sigmoid and sin/cos are
+/// the same scalar calls, lane by lane.
+mod lanes {
+    use super::{Fixed, Group, OUT_FLOATS, PartPose};
+    use glam::Vec3;
+    use std::ops::{Add, Mul, Neg, Sub};
+
+    /// Points taken together.
+    pub(super) const LANES: usize = 8;
+
+    #[derive(Debug, Clone, Copy)]
+    pub(super) struct L(pub(super) [f32; LANES]);
+
+    impl L {
+        #[inline(always)]
+        pub(super) fn splat(v: f32) -> L {
+            L([v; LANES])
+        }
+        #[inline(always)]
+        fn map(self, f: impl Fn(f32) -> f32) -> L {
+            L(self.0.map(f))
+        }
+    }
+
+    macro_rules! binop {
+        ($tr:ident, $f:ident, $op:tt) => {
+            impl $tr for L {
+                type Output = L;
+                #[inline(always)]
+                fn $f(self, o: L) -> L {
+                    L(std::array::from_fn(|i| self.0[i] $op o.0[i]))
+                }
+            }
+            impl $tr<f32> for L {
+                type Output = L;
+                #[inline(always)]
+                fn $f(self, o: f32) -> L {
+                    L(std::array::from_fn(|i| self.0[i] $op o))
+                }
+            }
+        };
+    }
+    binop!(Add, add, +);
+    binop!(Sub, sub, -);
+    binop!(Mul, mul, *);
+
+    impl Neg for L {
+        type Output = L;
+        #[inline(always)]
+        fn neg(self) -> L {
+            self.map(|v| -v)
+        }
+    }
+
+    /// [`LANES`] points' Vec3s.
+    #[derive(Debug, Clone, Copy)]
+    pub(super) struct V {
+        x: L,
+        y: L,
+        z: L,
+    }
+
+    impl V {
+        #[inline(always)]
+        fn splat(v: Vec3) -> V {
+            V {
+                x: L::splat(v.x),
+                y: L::splat(v.y),
+                z: L::splat(v.z),
+            }
+        }
+        /// Floats `off..off + 3` of `LANES` consecutive rows of `stride`
+        /// floats from row `at`.
+        #[inline(always)]
+        pub(super) fn load(s: &[f32], at: usize, stride: usize, off: usize) -> V {
+            let c = |k: usize| L(std::array::from_fn(|i| s[(at + i) * stride + off + k]));
+            V {
+                x: c(0),
+                y: c(1),
+                z: c(2),
+            }
+        }
+        #[inline(always)]
+        fn store(self, s: &mut [f32], stride: usize, k: usize) {
+            for i in 0..LANES {
+                s[i * stride + k] = self.x.0[i];
+                s[i * stride + k + 1] = self.y.0[i];
+                s[i * stride + k + 2] = self.z.0[i];
+            }
+        }
+        #[inline(always)]
+        fn add(self, o: V) -> V {
+            V {
+                x: self.x + o.x,
+                y: self.y + o.y,
+                z: self.z + o.z,
+            }
+        }
+        #[inline(always)]
+        fn sub(self, o: V) -> V {
+            V {
+                x: self.x - o.x,
+                y: self.y - o.y,
+                z: self.z - o.z,
+            }
+        }
+        #[inline(always)]
+        fn sub_c(self, c: Vec3) -> V {
+            V {
+                x: self.x - c.x,
+                y: self.y - c.y,
+                z: self.z - c.z,
+            }
+        }
+        #[inline(always)]
+        fn scale(self, s: L) -> V {
+            V {
+                x: self.x * s,
+                y: self.y * s,
+                z: self.z * s,
+            }
+        }
+        #[inline(always)]
+        fn scale_c(self, s: f32) -> V {
+            V {
+                x: self.x * s,
+                y: self.y * s,
+                z: self.z * s,
+            }
+        }
+        #[inline(always)]
+        fn neg(self) -> V {
+            V {
+                x: -self.x,
+                y: -self.y,
+                z: -self.z,
+            }
+        }
+        /// glam's `Vec3::dot` order: (x x′ + y y′) + z z′.
+        #[inline(always)]
+        fn dot(self, o: V) -> L {
+            self.x * o.x + self.y * o.y + self.z * o.z
+        }
+        #[inline(always)]
+        fn dot_c(self, o: Vec3) -> L {
+            self.x * o.x + self.y * o.y + self.z * o.z
+        }
+        /// `c * s` for a constant c (glam's `Vec3 * f32`, lane by lane).
+        #[inline(always)]
+        fn c_scale(c: Vec3, s: L) -> V {
+            V {
+                x: s * c.x,
+                y: s * c.y,
+                z: s * c.z,
+            }
+        }
+        /// glam's `a.cross(v)` for a constant a.
+        #[inline(always)]
+        fn c_cross(a: Vec3, v: V) -> V {
+            V {
+                x: v.z * a.y - v.y * a.z,
+                y: v.x * a.z - v.z * a.x,
+                z: v.y * a.x - v.x * a.y,
+            }
+        }
+    }
+
+    /// [`PartPose::local`] of `LANES` world points.
+    #[inline(always)]
+    pub(super) fn local(pp: &PartPose, x: V) -> V {
+        let d = x.sub_c(pp.t);
+        let [r0, r1, r2] = pp.rows;
+        V::c_scale(r0, d.x)
+            .add(V::c_scale(r1, d.y))
+            .add(V::c_scale(r2, d.z))
+    }
+
+    /// [`super::GroupEval`] of `LANES` points.
+    pub(super) struct Eval {
+        pub(super) rho_s: L,
+        pub(super) rho_n: L,
+        pub(super) w: L,
+        pub(super) cs: L,
+        pub(super) sn: L,
+        pub(super) v: V,
+        pub(super) u: V,
+    }
+
+    /// [`Group::eval`] of `LANES` points.
+    #[inline(always)]
+    pub(super) fn eval(gr: &Group, p: V) -> Eval {
+        let [aw, bw, ao, bo] = gr.params;
+        let pq = p.sub_c(gr.q);
+        let rho_s = pq.dot_c(gr.a_s);
+        let rho_n = pq.dot_c(gr.a_n);
+        let w = (rho_n * ao + bo - rho_s * aw - bw).map(unif_core::aps::sigmoid);
+        let psi = w * gr.angle;
+        let (mut sn, mut cs) = (L::splat(0.0), L::splat(0.0));
+        for i in 0..LANES {
+            (sn.0[i], cs.0[i]) = psi.0[i].sin_cos();
+        }
+        let v = p.sub_c(gr.c);
+        let u = rotate(gr.axis, cs, sn, v);
+        Eval {
+            rho_s,
+            rho_n,
+            w,
+            cs,
+            sn,
+            v,
+            u,
+        }
+    }
+
+    /// [`super::rotate`] of `LANES` vectors.
+    #[inline(always)]
+    fn rotate(a: Vec3, cs: L, sn: L, v: V) -> V {
+        let axv = V::c_cross(a, v);
+        let adv = v.dot_c(a);
+        v.scale(cs)
+            .sub(axv.scale(sn))
+            .add(V::c_scale(a, (L::splat(1.0) - cs) * adv))
+    }
+
+    /// [`super::rotate_dpsi`] of `LANES` vectors.
+    #[inline(always)]
+    fn rotate_dpsi(a: Vec3, cs: L, sn: L, v: V) -> V {
+        let axv = V::c_cross(a, v);
+        let adv = v.dot_c(a);
+        v.neg()
+            .scale(sn)
+            .sub(axv.scale(cs))
+            .add(V::c_scale(a, sn * adv))
+    }
+
+    /// [`Fixed::rotate`] at `LANES` angles.
+    #[inline(always)]
+    fn fixed_rotate(f: &Fixed, a: Vec3, cs: L, sn: L) -> V {
+        V::c_scale(f.v, cs)
+            .sub(V::c_scale(f.axv, sn))
+            .add(V::c_scale(a, (L::splat(1.0) - cs) * f.adv))
+    }
+
+    /// [`Fixed::rotate_dpsi`] at `LANES` angles.
+    #[inline(always)]
+    fn fixed_rotate_dpsi(f: &Fixed, a: Vec3, cs: L, sn: L) -> V {
+        V::c_scale(-f.v, sn)
+            .sub(V::c_scale(f.axv, cs))
+            .add(V::c_scale(a, sn * f.adv))
+    }
+
+    /// The forward's rows of `LANES` points from world points `x`.
+    #[inline(always)]
+    pub(super) fn forward_rows(
+        pp: &PartPose,
+        gs: &[(usize, Group)],
+        fixed: &[[Fixed; 3]],
+        x: V,
+        weight_gradient: bool,
+        rows: &mut [f32],
+    ) {
+        let p = local(pp, x);
+        let mut xbar = p;
+        let mut cols = pp.rows.map(V::splat);
+        for ((_, gr), fx) in gs.iter().zip(fixed) {
+            let e = eval(gr, p);
+            xbar = xbar.add(e.u.sub(e.v));
+            let wg = weight_gradient.then(|| {
+                let dudw = V::c_cross(gr.axis, e.u).scale_c(-gr.angle);
+                let ww = e.w * (L::splat(1.0) - e.w);
+                (V::c_scale(gr.dwdp(), ww), dudw)
+            });
+            for ((col, d3), f) in cols.iter_mut().zip(pp.rows).zip(fx) {
+                *col = col.add(fixed_rotate(f, gr.axis, e.cs, e.sn).sub_c(d3));
+                if let Some((dw, dudw)) = wg {
+                    *col = col.add(dudw.scale(dw.dot_c(d3)));
+                }
+            }
+        }
+        xbar.store(rows, OUT_FLOATS, 0);
+        for (k, col) in cols.iter().enumerate() {
+            col.store(rows, OUT_FLOATS, 3 + 3 * k);
+        }
+    }
+
+    /// The per-point terms that [`super::chunk_sums`] adds for one group, at
+    /// `LANES` points: (g_aw − g_logit ρ_s, g_logit, g_ao + g_logit ρ_n).
+    #[inline(always)]
+    pub(super) fn group_terms(
+        gr: &Group,
+        fx: &[Fixed; 3],
+        (an_d, as_d): &([f32; 3], [f32; 3]),
+        rows: &[Vec3; 3],
+        p: V,
+        xbar_bar: V,
+        col_bar: &[V; 3],
+        weight_gradient: bool,
+    ) -> [L; 3] {
+        let a = gr.axis;
+        let theta = gr.angle;
+        let e = eval(gr, p);
+        let ww = e.w * (L::splat(1.0) - e.w);
+        let u_psi = rotate_dpsi(a, e.cs, e.sn, e.v);
+        let mut g_psi = xbar_bar.dot(u_psi);
+        for (cb, f) in col_bar.iter().zip(fx) {
+            g_psi = g_psi + cb.dot(fixed_rotate_dpsi(f, a, e.cs, e.sn));
+        }
+        let mut g_w_direct = L::splat(0.0);
+        let (mut g_ao, mut g_aw) = (L::splat(0.0), L::splat(0.0));
+        if weight_gradient {
+            let dwdp = gr.dwdp();
+            let dudw = V::c_cross(a, e.u).scale_c(-theta);
+            let dudw_psi = V::c_cross(a, u_psi).scale_c(-theta);
+            for (c, (cb, d3)) in col_bar.iter().zip(rows).enumerate() {
+                let s_k = dwdp.dot(*d3);
+                let cb_dudw = cb.dot(dudw);
+                g_psi = g_psi + ww * s_k * cb.dot(dudw_psi);
+                g_w_direct = g_w_direct + cb_dudw * (L::splat(1.0) - e.w * 2.0) * s_k;
+                let g_s = cb_dudw * ww;
+                g_ao = g_ao + g_s * an_d[c];
+                g_aw = g_aw - g_s * as_d[c];
+            }
+        }
+        let g_logit = (g_psi * theta + g_w_direct) * ww;
+        [g_aw - g_logit * e.rho_s, g_logit, g_ao + g_logit * e.rho_n]
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -710,6 +1235,60 @@ mod tests {
             .sum()
     }
 
+    /// The lane modes this host runs (AVX2 + FMA on every x86-64 host this
+    /// project runs on; `fused_kernel`'s tests fail where it lacks them).
+    fn modes() -> Vec<Mode> {
+        let mut m = vec![Mode::Lanes];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            m.push(Mode::LanesAvx2);
+        }
+        m
+    }
+
+    /// The lanes' forward and backward equal the point-by-point code's bit
+    /// for bit, with and without the weight-gradient term, at a point count
+    /// that leaves a partial batch of lanes in every task.
+    #[test]
+    fn lanes_equal_the_point_by_point_code() {
+        let b = 2 * CHUNK_POINTS + 101;
+        for (seed, wg) in [(4, true), (5, false)] {
+            let Case {
+                points,
+                pose,
+                groups,
+                params,
+                upstream: up,
+            } = case_with(seed, b);
+            let plain = forward_with(&points, &pose, &groups, &params, 2, 3, wg, Mode::Points);
+            let grads = backward_with(
+                &points,
+                &pose,
+                &groups,
+                &params,
+                2,
+                3,
+                wg,
+                &up,
+                Mode::Points,
+            );
+            assert!(
+                grads.iter().any(|&v| v != 0.0),
+                "zero gradients prove nothing"
+            );
+            for mode in modes() {
+                let lanes = forward_with(&points, &pose, &groups, &params, 2, 3, wg, mode);
+                assert!(
+                    lanes == plain,
+                    "forward: {mode:?} differs from the point-by-point code"
+                );
+                let lanes = backward_with(&points, &pose, &groups, &params, 2, 3, wg, &up, mode);
+                assert!(lanes == grads, "backward, {mode:?}: {lanes:?} vs {grads:?}");
+            }
+        }
+    }
+
     /// More points than one task takes: the forward equals the op run on
     /// each point alone, and the backward's per-chunk sums added in chunk
     /// order equal one pass over all points (both in f64) to f32 rounding.
@@ -749,7 +1328,7 @@ mod tests {
             let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
             let gs = part_groups(&groups, &params, n, 3);
             let go = &up[n * b * OUT_FLOATS..(n + 1) * b * OUT_FLOATS];
-            let whole = chunk_sums(&pp, &gs, &points, 0, go, true);
+            let whole = chunk_sums(&pp, &gs, &points, 0, go, true, false);
             for ((k, _), sums) in gs.iter().zip(whole) {
                 for (j, s) in sums.into_iter().enumerate() {
                     let got = grads[(n * 3 + k) * 4 + j];
