@@ -25,7 +25,7 @@
 //! - params `[P, G, 4]`: α_w, β_w, α_o, β_o;
 //! - output `[P, B, 12]`: x̄ (3), then for k = 0, 1, 2 the column ∂x̄/∂x_k (3).
 //!
-//! Work goes out in tasks of (part, [`CHUNK_POINTS`] points); a task runs
+//! Work goes out in tasks of (part, 2048 points); a task runs
 //! its points 8 at a time in structure-of-arrays lanes (`mod lanes`,
 //! compiled for AVX2 where the fused kernel's run-time detection chose a
 //! SIMD path), bit for bit the per-point code, which runs the rest and is
