@@ -246,7 +246,7 @@ pub fn forward(
     g: usize,
     weight_gradient: bool,
 ) -> Vec<f32> {
-    forward_with(
+    let inputs = Inputs {
         points,
         pose,
         groups,
@@ -254,22 +254,69 @@ pub fn forward(
         parts,
         g,
         weight_gradient,
-        Mode::best(),
-    )
+    };
+    forward_with(&inputs, Mode::best())
 }
 
-/// [`forward`] in a given [`Mode`].
-fn forward_with(
-    points: &[f32],
-    pose: &[f32],
-    groups: &[f32],
-    params: &[f32],
+/// The op's inputs ([`forward`]'s arguments).
+#[derive(Debug, Clone, Copy)]
+struct Inputs<'a> {
+    points: &'a [f32],
+    pose: &'a [f32],
+    groups: &'a [f32],
+    params: &'a [f32],
     parts: usize,
     g: usize,
     weight_gradient: bool,
-    mode: Mode,
-) -> Vec<f32> {
-    let b = check_lengths(points, pose, groups, params, parts, g);
+}
+
+/// One part's constants for its tasks.
+struct Part {
+    pp: PartPose,
+    /// The rotating groups, with their index in `0..g`.
+    gs: Vec<(usize, Group)>,
+    /// Every rotating group's fixed Jacobian columns.
+    fixed: Vec<[Fixed; 3]>,
+}
+
+impl Inputs<'_> {
+    /// Checks the layouts; the number of points.
+    fn check(&self) -> usize {
+        check_lengths(
+            self.points,
+            self.pose,
+            self.groups,
+            self.params,
+            self.parts,
+            self.g,
+        )
+    }
+    /// Part n's frame, rotating groups and their fixed columns.
+    fn part(&self, n: usize) -> Part {
+        let pp = PartPose::from(&self.pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
+        let gs = part_groups(self.groups, self.params, n, self.g);
+        let fixed = gs
+            .iter()
+            .map(|(_, gr)| pp.rows.map(|d3| Fixed::new(gr.axis, d3)))
+            .collect();
+        Part { pp, gs, fixed }
+    }
+    /// The task of `part`'s points from `start`.
+    fn chunk<'a>(&'a self, part: &'a Part, start: usize) -> Chunk<'a> {
+        Chunk {
+            pp: &part.pp,
+            gs: &part.gs,
+            fixed: &part.fixed,
+            points: self.points,
+            start,
+            weight_gradient: self.weight_gradient,
+        }
+    }
+}
+
+/// [`forward`] in a given [`Mode`].
+fn forward_with(inputs: &Inputs<'_>, mode: Mode) -> Vec<f32> {
+    let (b, parts) = (inputs.check(), inputs.parts);
     let mut out = vec![0.0f32; parts * b * OUT_FLOATS];
     if b == 0 {
         return out;
@@ -289,20 +336,8 @@ fn forward_with(
         .into_par_iter()
         .with_max_len(1)
         .for_each(|(n, start, o)| {
-            let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
-            let gs = part_groups(groups, params, n, g);
-            let fixed: Vec<[Fixed; 3]> = gs
-                .iter()
-                .map(|(_, gr)| pp.rows.map(|d3| Fixed::new(gr.axis, d3)))
-                .collect();
-            let chunk = Chunk {
-                pp: &pp,
-                gs: &gs,
-                fixed: &fixed,
-                points,
-                start,
-                weight_gradient,
-            };
+            let part = inputs.part(n);
+            let chunk = inputs.chunk(&part, start);
             match mode {
                 // SAFETY: `Mode::best` picks this only where the CPU has
                 // AVX2 and FMA (the kernel's run-time detection).
@@ -421,7 +456,7 @@ pub fn backward(
     weight_gradient: bool,
     grad_out: &[f32],
 ) -> Vec<f32> {
-    backward_with(
+    let inputs = Inputs {
         points,
         pose,
         groups,
@@ -429,24 +464,13 @@ pub fn backward(
         parts,
         g,
         weight_gradient,
-        grad_out,
-        Mode::best(),
-    )
+    };
+    backward_with(&inputs, grad_out, Mode::best())
 }
 
 /// [`backward`] in a given [`Mode`].
-fn backward_with(
-    points: &[f32],
-    pose: &[f32],
-    groups: &[f32],
-    params: &[f32],
-    parts: usize,
-    g: usize,
-    weight_gradient: bool,
-    grad_out: &[f32],
-    mode: Mode,
-) -> Vec<f32> {
-    let b = check_lengths(points, pose, groups, params, parts, g);
+fn backward_with(inputs: &Inputs<'_>, grad_out: &[f32], mode: Mode) -> Vec<f32> {
+    let (b, parts, g) = (inputs.check(), inputs.parts, inputs.g);
     assert_eq!(
         grad_out.len(),
         parts * b * OUT_FLOATS,
@@ -460,26 +484,20 @@ fn backward_with(
         .with_max_len(1)
         .map(|task| {
             let (n, c) = (task / chunks, task % chunks);
-            let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
-            let gs = part_groups(groups, params, n, g);
+            let part = inputs.part(n);
             let rows = c * CHUNK_POINTS..b.min((c + 1) * CHUNK_POINTS);
             let go = &grad_out[(n * b + rows.start) * OUT_FLOATS..(n * b + rows.end) * OUT_FLOATS];
             match mode {
                 // SAFETY: as in `forward_with`.
                 #[cfg(target_arch = "x86_64")]
-                Mode::LanesAvx2 => unsafe {
-                    chunk_sums_avx2(&pp, &gs, points, rows.start, go, weight_gradient)
-                },
-                _ => {
-                    let lanes = mode != Mode::Points;
-                    chunk_sums(&pp, &gs, points, rows.start, go, weight_gradient, lanes)
-                }
+                Mode::LanesAvx2 => unsafe { chunk_sums_avx2(&inputs.chunk(&part, rows.start), go) },
+                _ => chunk_sums(&inputs.chunk(&part, rows.start), go, mode != Mode::Points),
             }
         })
         .collect();
     let mut grads = vec![0.0f32; parts * g * 4];
     for (n, gp) in grads.chunks_exact_mut(g * 4).enumerate() {
-        let gs = part_groups(groups, params, n, g);
+        let gs = part_groups(inputs.groups, inputs.params, n, g);
         let mut acc = vec![[0.0f64; 4]; gs.len()];
         for chunk in &sums[n * chunks..(n + 1) * chunks] {
             for (a, s) in acc.iter_mut().zip(chunk) {
@@ -503,30 +521,23 @@ fn backward_with(
 /// The CPU has AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn chunk_sums_avx2(
-    pp: &PartPose,
-    gs: &[(usize, Group)],
-    points: &[f32],
-    start: usize,
-    go: &[f32],
-    weight_gradient: bool,
-) -> Vec<[f64; 4]> {
-    chunk_sums(pp, gs, points, start, go, weight_gradient, true)
+unsafe fn chunk_sums_avx2(c: &Chunk<'_>, go: &[f32]) -> Vec<[f64; 4]> {
+    chunk_sums(c, go, true)
 }
 
 /// The gradients of (α_w, β_w, α_o, β_o), summed in f64, of one part's
 /// rotating groups `gs` over the points from `start` whose output gradients
 /// are `go`: [`LANES`] points at a time (`lanes`), the rest point by point.
 #[inline(always)]
-fn chunk_sums(
-    pp: &PartPose,
-    gs: &[(usize, Group)],
-    points: &[f32],
-    start: usize,
-    go: &[f32],
-    weight_gradient: bool,
-    lanes: bool,
-) -> Vec<[f64; 4]> {
+fn chunk_sums(c: &Chunk<'_>, go: &[f32], lanes: bool) -> Vec<[f64; 4]> {
+    let Chunk {
+        pp,
+        gs,
+        fixed,
+        points,
+        start,
+        weight_gradient,
+    } = *c;
     // a_n·d3_k and a_s·d3_k per group: ∂(dwdp·d3_k)/∂α_o and −∂/∂α_w.
     let dots: Vec<([f32; 3], [f32; 3])> = gs
         .iter()
@@ -537,10 +548,6 @@ fn chunk_sums(
             )
         })
         .collect();
-    let fixed: Vec<[Fixed; 3]> = gs
-        .iter()
-        .map(|(_, gr)| pp.rows.map(|d3| Fixed::new(gr.axis, d3)))
-        .collect();
     let mut acc = vec![[0.0f64; 4]; gs.len()];
     let n_rows = go.len() / OUT_FLOATS;
     let mut done = 0;
@@ -549,7 +556,7 @@ fn chunk_sums(
         let xbar_bar = lanes::V::load(go, done, OUT_FLOATS, 0);
         let col_bar: [lanes::V; 3] =
             std::array::from_fn(|c| lanes::V::load(go, done, OUT_FLOATS, 3 + 3 * c));
-        for ((((_, gr), d), fx), sums) in gs.iter().zip(&dots).zip(&fixed).zip(acc.iter_mut()) {
+        for ((((_, gr), d), fx), sums) in gs.iter().zip(&dots).zip(fixed).zip(acc.iter_mut()) {
             let [t0, t1, t2] =
                 lanes::group_terms(gr, fx, d, &pp.rows, p, xbar_bar, &col_bar, weight_gradient);
             for i in 0..LANES {
@@ -567,7 +574,7 @@ fn chunk_sums(
             std::array::from_fn(|c| Vec3::new(up[3 + 3 * c], up[4 + 3 * c], up[5 + 3 * c]));
         let p = pp.local(point(points, start + r));
         for ((((_, gr), (an_d, as_d)), fx), sums) in
-            gs.iter().zip(&dots).zip(&fixed).zip(acc.iter_mut())
+            gs.iter().zip(&dots).zip(fixed).zip(acc.iter_mut())
         {
             let a = gr.axis;
             let theta = gr.angle;
@@ -901,52 +908,36 @@ mod lanes {
             }
         }
         #[inline(always)]
-        fn add(self, o: V) -> V {
+        fn zip(self, o: V, f: impl Fn(L, L) -> L) -> V {
             V {
-                x: self.x + o.x,
-                y: self.y + o.y,
-                z: self.z + o.z,
+                x: f(self.x, o.x),
+                y: f(self.y, o.y),
+                z: f(self.z, o.z),
             }
+        }
+        #[inline(always)]
+        fn add(self, o: V) -> V {
+            self.zip(o, |a, b| a + b)
         }
         #[inline(always)]
         fn sub(self, o: V) -> V {
-            V {
-                x: self.x - o.x,
-                y: self.y - o.y,
-                z: self.z - o.z,
-            }
+            self.zip(o, |a, b| a - b)
         }
         #[inline(always)]
         fn sub_c(self, c: Vec3) -> V {
-            V {
-                x: self.x - c.x,
-                y: self.y - c.y,
-                z: self.z - c.z,
-            }
+            self.sub(V::splat(c))
         }
         #[inline(always)]
         fn scale(self, s: L) -> V {
-            V {
-                x: self.x * s,
-                y: self.y * s,
-                z: self.z * s,
-            }
+            self.zip(self, |a, _| a * s)
         }
         #[inline(always)]
         fn scale_c(self, s: f32) -> V {
-            V {
-                x: self.x * s,
-                y: self.y * s,
-                z: self.z * s,
-            }
+            self.scale(L::splat(s))
         }
         #[inline(always)]
         fn neg(self) -> V {
-            V {
-                x: -self.x,
-                y: -self.y,
-                z: -self.z,
-            }
+            self.zip(self, |a, _| -a)
         }
         /// glam's `Vec3::dot` order: (x x′ + y y′) + z z′.
         #[inline(always)]
@@ -1261,29 +1252,28 @@ mod tests {
                 params,
                 upstream: up,
             } = case_with(seed, b);
-            let plain = forward_with(&points, &pose, &groups, &params, 2, 3, wg, Mode::Points);
-            let grads = backward_with(
-                &points,
-                &pose,
-                &groups,
-                &params,
-                2,
-                3,
-                wg,
-                &up,
-                Mode::Points,
-            );
+            let inputs = Inputs {
+                points: &points,
+                pose: &pose,
+                groups: &groups,
+                params: &params,
+                parts: 2,
+                g: 3,
+                weight_gradient: wg,
+            };
+            let plain = forward_with(&inputs, Mode::Points);
+            let grads = backward_with(&inputs, &up, Mode::Points);
             assert!(
                 grads.iter().any(|&v| v != 0.0),
                 "zero gradients prove nothing"
             );
             for mode in modes() {
-                let lanes = forward_with(&points, &pose, &groups, &params, 2, 3, wg, mode);
+                let lanes = forward_with(&inputs, mode);
                 assert!(
                     lanes == plain,
                     "forward: {mode:?} differs from the point-by-point code"
                 );
-                let lanes = backward_with(&points, &pose, &groups, &params, 2, 3, wg, &up, mode);
+                let lanes = backward_with(&inputs, &up, mode);
                 assert!(lanes == grads, "backward, {mode:?}: {lanes:?} vs {grads:?}");
             }
         }
@@ -1324,12 +1314,20 @@ mod tests {
         }
         let grads = backward(&points, &pose, &groups, &params, 2, 3, true, &up);
         let scale = grads.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let inputs = Inputs {
+            points: &points,
+            pose: &pose,
+            groups: &groups,
+            params: &params,
+            parts: 2,
+            g: 3,
+            weight_gradient: true,
+        };
         for n in 0..2 {
-            let pp = PartPose::from(&pose[n * POSE_FLOATS..(n + 1) * POSE_FLOATS]);
-            let gs = part_groups(&groups, &params, n, 3);
+            let part = inputs.part(n);
             let go = &up[n * b * OUT_FLOATS..(n + 1) * b * OUT_FLOATS];
-            let whole = chunk_sums(&pp, &gs, &points, 0, go, true, false);
-            for ((k, _), sums) in gs.iter().zip(whole) {
+            let whole = chunk_sums(&inputs.chunk(&part, 0), go, false);
+            for ((k, _), sums) in part.gs.iter().zip(whole) {
                 for (j, s) in sums.into_iter().enumerate() {
                     let got = grads[(n * 3 + k) * 4 + j];
                     assert!(
