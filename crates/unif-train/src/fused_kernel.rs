@@ -1046,7 +1046,7 @@ mod simd {
     }
 }
 
-/// Every buffer a part's blocks need, allocated once per part and call.
+/// Every buffer a task's blocks need; one per thread, kept between tasks and calls.
 struct Workspace {
     /// Per layer: offset of its `[BLOCK_ROWS][in_l]` region in `inputs`/`e`,
     /// and of its `[BLOCK_ROWS][out_l]` region in `sig`/`delta`/`inj`.
