@@ -937,11 +937,19 @@ mod simd {
                 let s8 = L::mul(s4, s4);
                 let ab = madd(b, s4, a);
                 let cd = madd(s4, c(A[6]), cc);
-                let series = L::mul(L::mul(c(2.0), s1), madd(cd, s8, ab));
+                // The scalar's 2s·p·(1/β) as s·p·(2/β): scaling by 2 is
+                // exact, so the product rounds the same (one multiply less).
+                let half_series = L::mul(s1, madd(cd, s8, ab));
                 // relu(y) keeping NaN (maxps returns its second operand then).
                 let relu = L::max(zero, L::load(y.add(v * L::N)));
-                let sp = madd(series, c(1.0 / beta), relu);
-                L::store(h.add(v * L::N), L::mul(sp, c(scale)));
+                let sp = madd(half_series, c(2.0 * (1.0 / beta)), relu);
+                // x · 1 = x: no multiply where there is nothing to scale.
+                let out = if scale == 1.0 {
+                    sp
+                } else {
+                    L::mul(sp, c(scale))
+                };
+                L::store(h.add(v * L::N), out);
             }
         }
     }
