@@ -21,7 +21,8 @@
 //!
 //! A call's work is split into tasks of up to [`CHUNK_ROWS`] rows of one
 //! part (each backward task with its own θ̄, summed per part in chunk order
-//! afterwards, so results do not depend on the thread count), and a task's
+//! afterwards, so results do not depend on the thread count; longer tasks
+//! at large widths, [`backward_chunk_rows`]), and a task's
 //! rows go through in blocks of [`BLOCK_ROWS`]; every buffer a block needs
 //! (all layers' inputs, σ, δ, e, the backward's adjoints and the transposed
 //! weights) lives in one `Workspace` per thread, kept between tasks and
@@ -99,6 +100,20 @@ pub const BLOCK_ROWS: usize = 128;
 /// part's rows split into tasks of about 30 ms each at the paper batch, so
 /// that no thread waits long for the last one.
 pub const CHUNK_ROWS: usize = 64 * BLOCK_ROWS;
+/// Most floats the backward's per-task θ̄ take together (64 MiB): at
+/// large widths a part's rows go out in fewer, longer tasks.
+const PARTIAL_FLOATS: usize = 16 << 20;
+
+/// Rows of one part in one backward task: [`CHUNK_ROWS`], or more where
+/// `parts` × chunks × `k` (θ̄ floats a part) would pass 16 M floats;
+/// a function of the shapes only, so results do not depend on threads.
+pub fn backward_chunk_rows(rows: usize, parts: usize, k: usize) -> usize {
+    let max_chunks = (PARTIAL_FLOATS / (parts * k).max(1)).max(1);
+    rows.div_ceil(max_chunks)
+        .next_multiple_of(BLOCK_ROWS)
+        .max(CHUNK_ROWS)
+}
+
 /// Rows of a row-major lhs that a product takes at a time (a multiple of
 /// the micro-kernels' 6-row tiles).
 const SLAB: usize = 48;
@@ -1838,18 +1853,20 @@ pub fn backward_with(
     }
     // Tasks of (part, chunk of rows), each with its own θ̄, summed per part
     // in chunk order afterwards: the sum does not depend on the threads,
-    // and the last task is short.
-    let chunks = rows.div_ceil(CHUNK_ROWS);
-    let mut partial = vec![0.0f32; parts * chunks * k];
+    // and the last task is short. One chunk a part writes θ̄ directly.
+    let per_task = backward_chunk_rows(rows, parts, k);
+    let chunks = rows.div_ceil(per_task);
+    let mut partial = vec![0.0f32; if chunks > 1 { parts * chunks * k } else { 0 }];
+    let sums = if chunks > 1 { &mut partial } else { &mut tg };
     let tasks: Vec<(usize, usize, &mut [f32], &mut [f32])> = xg
         .chunks_mut(rows * ni)
         .enumerate()
         .flat_map(|(p, xgp)| {
-            xgp.chunks_mut(CHUNK_ROWS * ni)
+            xgp.chunks_mut(per_task * ni)
                 .enumerate()
-                .map(move |(c, xgc)| (p, c * CHUNK_ROWS, xgc))
+                .map(move |(c, xgc)| (p, c * per_task, xgc))
         })
-        .zip(partial.chunks_mut(k))
+        .zip(sums.chunks_mut(k))
         .map(|((p, start, xgc), tgc)| (p, start, xgc, tgc))
         .collect();
     tasks
@@ -1873,6 +1890,10 @@ pub fn backward_with(
                 SKIPPED_ROWS.fetch_add(std::mem::take(&mut ws.skipped_rows), Ordering::Relaxed);
             });
         });
+    if chunks == 1 {
+        BACKWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        return (xg, tg);
+    }
     tg.par_chunks_mut(k).enumerate().for_each(|(p, tgp)| {
         for c in partial[p * chunks * k..(p + 1) * chunks * k].chunks_exact(k) {
             for (t, &v) in tgp.iter_mut().zip(c) {
@@ -2352,6 +2373,48 @@ mod tests {
         );
         let (f3, x3, t3) = run(1);
         assert!(f3 == f2 && x3 == x2 && t3 == t2, "1 and 2 threads disagree");
+    }
+
+    /// Backward tasks: 8192 rows at the paper's width; at width 1024 (θ̄
+    /// of 8.4 M floats a part) one task a part, so the per-task θ̄ stay
+    /// within their budget; always whole blocks.
+    #[test]
+    fn backward_tasks_keep_their_gradient_sums_within_budget() {
+        let arch = paper_arch();
+        let k = arch.packed_len();
+        assert_eq!(backward_chunk_rows(60_016, 20, k), CHUNK_ROWS);
+        let wide = {
+            let core = unif_core::mlp::MlpArchitecture {
+                input_dim: 7,
+                hidden: vec![1024; 8],
+                output_dim: 1,
+                skip_layers: vec![4],
+                softplus_beta: 100.0,
+            };
+            PackedArch {
+                dims: core.layer_dims(),
+                skip: Some(4),
+                input: 7,
+                beta: 100.0,
+            }
+        };
+        let kw = wide.packed_len();
+        for (rows, parts) in [(60_016, 20), (1_000, 20), (300_000, 1)] {
+            let per = backward_chunk_rows(rows, parts, kw);
+            let chunks = rows.div_ceil(per);
+            assert!(
+                per.is_multiple_of(BLOCK_ROWS) && per >= CHUNK_ROWS,
+                "{per} rows a task"
+            );
+            assert!(
+                chunks == 1 || parts * chunks * kw <= PARTIAL_FLOATS,
+                "{rows} rows × {parts} parts: {chunks} chunks of θ̄ ({kw} floats) pass the budget"
+            );
+        }
+        assert_eq!(
+            backward_chunk_rows(60_016, 20, kw),
+            60_016usize.next_multiple_of(BLOCK_ROWS)
+        );
     }
 
     /// Rows whose output gradient is exactly zero are skipped in the
