@@ -61,6 +61,26 @@ pub(crate) fn host_floats(t: &FloatTensor<Flex>) -> Cow<'_, [f32]> {
     }
 }
 
+/// `buf`, laid out `[parts][per_part][width]`, cut into tasks of at most
+/// `per_task` rows of one part: (part, the task's first row, its rows). The
+/// CPU ops hand these to rayon one at a time (`with_max_len(1)`), so that
+/// no thread waits long for the last one.
+pub(crate) fn part_tasks(
+    buf: &mut [f32],
+    per_part: usize,
+    per_task: usize,
+    width: usize,
+) -> Vec<(usize, usize, &mut [f32])> {
+    buf.chunks_mut(per_part * width)
+        .enumerate()
+        .flat_map(|(p, part)| {
+            part.chunks_mut(per_task * width)
+                .enumerate()
+                .map(move |(c, rows)| (p, c * per_task, rows))
+        })
+        .collect()
+}
+
 /// Grouped IGR MLP with input gradients.
 #[backend_extension(Flex, Cube: cfg(any(feature = "wgpu", feature = "cuda")), Autodiff)]
 pub trait FusedMlpBackend: Backend {

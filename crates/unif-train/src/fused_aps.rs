@@ -323,16 +323,7 @@ fn forward_with(inputs: &Inputs<'_>, mode: Mode) -> Vec<f32> {
     }
     // Tasks of (part, chunk of points): parts rotate different numbers of
     // groups, so whole parts would leave a thread idle at the end.
-    let tasks: Vec<(usize, usize, &mut [f32])> = out
-        .chunks_mut(b * OUT_FLOATS)
-        .enumerate()
-        .flat_map(|(n, o)| {
-            o.chunks_mut(CHUNK_POINTS * OUT_FLOATS)
-                .enumerate()
-                .map(move |(c, oc)| (n, c * CHUNK_POINTS, oc))
-        })
-        .collect();
-    tasks
+    crate::fused::part_tasks(&mut out, b, CHUNK_POINTS, OUT_FLOATS)
         .into_par_iter()
         .with_max_len(1)
         .for_each(|(n, start, o)| {
@@ -560,10 +551,7 @@ fn chunk_sums(c: &Chunk<'_>, go: &[f32], lanes: bool) -> Vec<[f64; 4]> {
             let [t0, t1, t2] =
                 lanes::group_terms(gr, fx, d, &pp.rows, p, xbar_bar, &col_bar, weight_gradient);
             for i in 0..LANES {
-                sums[0] += f64::from(t0.0[i]);
-                sums[1] -= f64::from(t1.0[i]);
-                sums[2] += f64::from(t2.0[i]);
-                sums[3] += f64::from(t1.0[i]);
+                add_terms(sums, [t0.0[i], t1.0[i], t2.0[i]]);
             }
         }
         done += LANES;
@@ -573,45 +561,68 @@ fn chunk_sums(c: &Chunk<'_>, go: &[f32], lanes: bool) -> Vec<[f64; 4]> {
         let col_bar: [Vec3; 3] =
             std::array::from_fn(|c| Vec3::new(up[3 + 3 * c], up[4 + 3 * c], up[5 + 3 * c]));
         let p = pp.local(point(points, start + r));
-        for ((((_, gr), (an_d, as_d)), fx), sums) in
-            gs.iter().zip(&dots).zip(fixed).zip(acc.iter_mut())
-        {
-            let a = gr.axis;
-            let theta = gr.angle;
-            let e = gr.eval(p);
-            let ww = e.w * (1.0 - e.w);
-            // ∂L/∂ψ: through x̄ (u) and through each rotated column.
-            let u_psi = rotate_dpsi(a, e.cs, e.sn, e.v);
-            let mut g_psi = xbar_bar.dot(u_psi);
-            for (cb, f) in col_bar.iter().zip(fx) {
-                g_psi += cb.dot(f.rotate_dpsi(a, e.cs, e.sn));
-            }
-            let mut g_w_direct = 0.0f32;
-            let (mut g_ao, mut g_aw) = (0.0f32, 0.0f32);
-            if weight_gradient {
-                // Column term dudw · dw_k, dudw = −θ (a × u), dw_k = w(1−w) s_k.
-                let dwdp = gr.dwdp();
-                let dudw = a.cross(e.u) * -theta;
-                let dudw_psi = a.cross(u_psi) * -theta;
-                for (c, (cb, d3)) in col_bar.iter().zip(pp.rows).enumerate() {
-                    let s_k = dwdp.dot(d3);
-                    let cb_dudw = cb.dot(dudw);
-                    g_psi += ww * s_k * cb.dot(dudw_psi);
-                    g_w_direct += cb_dudw * (1.0 - 2.0 * e.w) * s_k;
-                    let g_s = cb_dudw * ww;
-                    g_ao += g_s * an_d[c];
-                    g_aw -= g_s * as_d[c];
-                }
-            }
-            // logit = α_o ρ_n + β_o − α_w ρ_s − β_w.
-            let g_logit = (theta * g_psi + g_w_direct) * ww;
-            sums[0] += f64::from(g_aw - g_logit * e.rho_s);
-            sums[1] -= f64::from(g_logit);
-            sums[2] += f64::from(g_ao + g_logit * e.rho_n);
-            sums[3] += f64::from(g_logit);
+        for ((((_, gr), d), fx), sums) in gs.iter().zip(&dots).zip(fixed).zip(acc.iter_mut()) {
+            let terms = group_terms(gr, fx, d, &pp.rows, p, xbar_bar, &col_bar, weight_gradient);
+            add_terms(sums, terms);
         }
     }
     acc
+}
+
+/// What one group adds at one point to [`chunk_sums`]' sums, before
+/// [`add_terms`]: (g_aw − g_logit ρ_s, g_logit, g_ao + g_logit ρ_n), from
+/// the point's part-frame position `p` and its output gradients.
+#[inline(always)]
+fn group_terms(
+    gr: &Group,
+    fx: &[Fixed; 3],
+    (an_d, as_d): &([f32; 3], [f32; 3]),
+    rows: &[Vec3; 3],
+    p: Vec3,
+    xbar_bar: Vec3,
+    col_bar: &[Vec3; 3],
+    weight_gradient: bool,
+) -> [f32; 3] {
+    let a = gr.axis;
+    let theta = gr.angle;
+    let e = gr.eval(p);
+    let ww = e.w * (1.0 - e.w);
+    // ∂L/∂ψ: through x̄ (u) and through each rotated column.
+    let u_psi = rotate_dpsi(a, e.cs, e.sn, e.v);
+    let mut g_psi = xbar_bar.dot(u_psi);
+    for (cb, f) in col_bar.iter().zip(fx) {
+        g_psi += cb.dot(f.rotate_dpsi(a, e.cs, e.sn));
+    }
+    let mut g_w_direct = 0.0f32;
+    let (mut g_ao, mut g_aw) = (0.0f32, 0.0f32);
+    if weight_gradient {
+        // Column term dudw · dw_k, dudw = −θ (a × u), dw_k = w(1−w) s_k.
+        let dwdp = gr.dwdp();
+        let dudw = a.cross(e.u) * -theta;
+        let dudw_psi = a.cross(u_psi) * -theta;
+        for (c, (cb, d3)) in col_bar.iter().zip(rows).enumerate() {
+            let s_k = dwdp.dot(*d3);
+            let cb_dudw = cb.dot(dudw);
+            g_psi += ww * s_k * cb.dot(dudw_psi);
+            g_w_direct += cb_dudw * (1.0 - 2.0 * e.w) * s_k;
+            let g_s = cb_dudw * ww;
+            g_ao += g_s * an_d[c];
+            g_aw -= g_s * as_d[c];
+        }
+    }
+    // logit = α_o ρ_n + β_o − α_w ρ_s − β_w.
+    let g_logit = (theta * g_psi + g_w_direct) * ww;
+    [g_aw - g_logit * e.rho_s, g_logit, g_ao + g_logit * e.rho_n]
+}
+
+/// Adds one point's [`group_terms`] to a group's f64 sums of the gradients
+/// of (α_w, β_w, α_o, β_o) (β_w's is −g_logit, β_o's g_logit).
+#[inline(always)]
+fn add_terms(sums: &mut [f64; 4], [aw, logit, ao]: [f32; 3]) {
+    sums[0] += f64::from(aw);
+    sums[1] -= f64::from(logit);
+    sums[2] += f64::from(ao);
+    sums[3] += f64::from(logit);
 }
 
 /// APS canonicalisation with its Jacobian, on the CPU backend only (the
@@ -1086,8 +1097,7 @@ mod lanes {
         }
     }
 
-    /// The per-point terms that [`super::chunk_sums`] adds for one group, at
-    /// `LANES` points: (g_aw − g_logit ρ_s, g_logit, g_ao + g_logit ρ_n).
+    /// [`super::group_terms`] at `LANES` points.
     #[inline(always)]
     pub(super) fn group_terms(
         gr: &Group,

@@ -1784,16 +1784,7 @@ pub fn forward_with(
     }
     // Tasks of (part, chunk of rows): the rows are independent, so the
     // split changes no output, and the last task is short.
-    let tasks: Vec<(usize, usize, &mut [f32])> = out
-        .chunks_mut(rows * 4)
-        .enumerate()
-        .flat_map(|(p, o)| {
-            o.chunks_mut(CHUNK_ROWS * 4)
-                .enumerate()
-                .map(move |(c, oc)| (p, c * CHUNK_ROWS, oc))
-        })
-        .collect();
-    tasks
+    crate::fused::part_tasks(&mut out, rows, CHUNK_ROWS, 4)
         .into_par_iter()
         .with_max_len(1)
         .for_each(|(p, start, o)| {
@@ -1858,17 +1849,12 @@ pub fn backward_with(
     let chunks = rows.div_ceil(per_task);
     let mut partial = vec![0.0f32; if chunks > 1 { parts * chunks * k } else { 0 }];
     let sums = if chunks > 1 { &mut partial } else { &mut tg };
-    let tasks: Vec<(usize, usize, &mut [f32], &mut [f32])> = xg
-        .chunks_mut(rows * ni)
-        .enumerate()
-        .flat_map(|(p, xgp)| {
-            xgp.chunks_mut(per_task * ni)
-                .enumerate()
-                .map(move |(c, xgc)| (p, c * per_task, xgc))
-        })
-        .zip(sums.chunks_mut(k))
-        .map(|((p, start, xgc), tgc)| (p, start, xgc, tgc))
-        .collect();
+    let tasks: Vec<(usize, usize, &mut [f32], &mut [f32])> =
+        crate::fused::part_tasks(&mut xg, rows, per_task, ni)
+            .into_iter()
+            .zip(sums.chunks_mut(k))
+            .map(|((p, start, xgc), tgc)| (p, start, xgc, tgc))
+            .collect();
     tasks
         .into_par_iter()
         .with_max_len(1)
@@ -1890,17 +1876,15 @@ pub fn backward_with(
                 SKIPPED_ROWS.fetch_add(std::mem::take(&mut ws.skipped_rows), Ordering::Relaxed);
             });
         });
-    if chunks == 1 {
-        BACKWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        return (xg, tg);
-    }
-    tg.par_chunks_mut(k).enumerate().for_each(|(p, tgp)| {
-        for c in partial[p * chunks * k..(p + 1) * chunks * k].chunks_exact(k) {
-            for (t, &v) in tgp.iter_mut().zip(c) {
-                *t += v;
+    if chunks > 1 {
+        tg.par_chunks_mut(k).enumerate().for_each(|(p, tgp)| {
+            for c in partial[p * chunks * k..(p + 1) * chunks * k].chunks_exact(k) {
+                for (t, &v) in tgp.iter_mut().zip(c) {
+                    *t += v;
+                }
             }
-        }
-    });
+        });
+    }
     BACKWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
     (xg, tg)
 }
@@ -1995,9 +1979,14 @@ mod tests {
 
     /// The paper's part MLP: 7 inputs, 8 hidden layers of 64, skip at 4, β 100.
     fn paper_arch() -> PackedArch {
+        arch_of_width(64)
+    }
+
+    /// The paper's part MLP with hidden layers of `width`.
+    fn arch_of_width(width: usize) -> PackedArch {
         let core = unif_core::mlp::MlpArchitecture {
             input_dim: 7,
-            hidden: vec![64; 8],
+            hidden: vec![width; 8],
             output_dim: 1,
             skip_layers: vec![4],
             softplus_beta: 100.0,
@@ -2383,22 +2372,7 @@ mod tests {
         let arch = paper_arch();
         let k = arch.packed_len();
         assert_eq!(backward_chunk_rows(60_016, 20, k), CHUNK_ROWS);
-        let wide = {
-            let core = unif_core::mlp::MlpArchitecture {
-                input_dim: 7,
-                hidden: vec![1024; 8],
-                output_dim: 1,
-                skip_layers: vec![4],
-                softplus_beta: 100.0,
-            };
-            PackedArch {
-                dims: core.layer_dims(),
-                skip: Some(4),
-                input: 7,
-                beta: 100.0,
-            }
-        };
-        let kw = wide.packed_len();
+        let kw = arch_of_width(1024).packed_len();
         for (rows, parts) in [(60_016, 20), (1_000, 20), (300_000, 1)] {
             let per = backward_chunk_rows(rows, parts, kw);
             let chunks = rows.div_ceil(per);
