@@ -1067,6 +1067,181 @@ mod simd {
     ) {
         unsafe { gemm::<Zmm>(mnk, dst, drs, accumulate, lhs, ls, rhs, rrs) }
     }
+
+    /// Test only: 16-lane vectors made of two AVX2 vectors, so that the
+    /// code the AVX-512 path instantiates (16 lanes, tiles 4 vectors wide,
+    /// masks of up to 16 lanes, the activation 4 vectors at a time) runs,
+    /// and is compared with the portable path, on hosts without AVX-512.
+    /// Only the one-line intrinsics wrappers of [`Zmm`] are left out.
+    #[cfg(test)]
+    pub(super) struct Ymm2;
+
+    // SAFETY (all methods): as `Ymm`'s (AVX2 + FMA enabled; pointers valid
+    // for the lanes accessed: a masked-off half is neither read nor written,
+    // and its address is formed with wrapping arithmetic).
+    #[cfg(test)]
+    impl Lanes for Ymm2 {
+        type V = [__m256; 2];
+        type M = [__m256i; 2];
+        const N: usize = 16;
+        const NV: usize = 4;
+        #[inline(always)]
+        unsafe fn zero() -> Self::V {
+            unsafe { [Ymm::zero(); 2] }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self::V {
+            unsafe { [Ymm::splat(x); 2] }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self::V {
+            unsafe { [Ymm::load(p), Ymm::load(p.add(8))] }
+        }
+        #[inline(always)]
+        unsafe fn load_m(p: *const f32, m: Self::M) -> Self::V {
+            unsafe { [Ymm::load_m(p, m[0]), Ymm::load_m(p.wrapping_add(8), m[1])] }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: Self::V) {
+            unsafe {
+                Ymm::store(p, v[0]);
+                Ymm::store(p.add(8), v[1]);
+            }
+        }
+        #[inline(always)]
+        unsafe fn store_m(p: *mut f32, m: Self::M, v: Self::V) {
+            unsafe {
+                Ymm::store_m(p, m[0], v[0]);
+                Ymm::store_m(p.wrapping_add(8), m[1], v[1]);
+            }
+        }
+        #[inline(always)]
+        unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+            unsafe { [Ymm::fmadd(a[0], b[0], c[0]), Ymm::fmadd(a[1], b[1], c[1])] }
+        }
+        #[inline(always)]
+        unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
+            unsafe { [Ymm::add(a[0], b[0]), Ymm::add(a[1], b[1])] }
+        }
+        #[inline(always)]
+        unsafe fn mask(n: usize) -> Self::M {
+            unsafe {
+                let hi = if n > 8 {
+                    Ymm::mask(n - 8)
+                } else {
+                    _mm256_setzero_si256()
+                };
+                [Ymm::mask(n.min(8)), hi]
+            }
+        }
+        #[inline(always)]
+        unsafe fn sub(a: Self::V, b: Self::V) -> Self::V {
+            unsafe { [Ymm::sub(a[0], b[0]), Ymm::sub(a[1], b[1])] }
+        }
+        #[inline(always)]
+        unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
+            unsafe { [Ymm::mul(a[0], b[0]), Ymm::mul(a[1], b[1])] }
+        }
+        #[inline(always)]
+        unsafe fn div(a: Self::V, b: Self::V) -> Self::V {
+            unsafe { [Ymm::div(a[0], b[0]), Ymm::div(a[1], b[1])] }
+        }
+        #[inline(always)]
+        unsafe fn or(a: Self::V, b: Self::V) -> Self::V {
+            unsafe { [Ymm::or(a[0], b[0]), Ymm::or(a[1], b[1])] }
+        }
+        #[inline(always)]
+        unsafe fn max(a: Self::V, b: Self::V) -> Self::V {
+            unsafe { [Ymm::max(a[0], b[0]), Ymm::max(a[1], b[1])] }
+        }
+        #[inline(always)]
+        unsafe fn select_negative(sel: Self::V, a: Self::V, b: Self::V) -> Self::V {
+            unsafe {
+                [
+                    Ymm::select_negative(sel[0], a[0], b[0]),
+                    Ymm::select_negative(sel[1], a[1], b[1]),
+                ]
+            }
+        }
+        #[inline(always)]
+        unsafe fn pow2_magic(t: Self::V) -> Self::V {
+            unsafe { [Ymm::pow2_magic(t[0]), Ymm::pow2_magic(t[1])] }
+        }
+    }
+
+    /// [`activate_avx512`]'s code on [`Ymm2`] (test only).
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[cfg(test)]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn activate_avx512_emulated(
+        y: &[f32],
+        beta: f32,
+        scale: f32,
+        h: &mut [f32],
+        sig: &mut [f32],
+    ) {
+        unsafe { activate::<Ymm2, 4>(y, beta, scale, h, sig) }
+    }
+
+    /// [`gemm_avx512`]'s code on [`Ymm2`] (test only).
+    ///
+    /// # Safety
+    /// As [`gemm_avx2`].
+    #[cfg(test)]
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn gemm_avx512_emulated(
+        mnk: (usize, usize, usize),
+        dst: *mut f32,
+        drs: usize,
+        accumulate: bool,
+        lhs: *const f32,
+        ls: (usize, usize),
+        rhs: *const f32,
+        rrs: usize,
+    ) {
+        unsafe { gemm::<Ymm2>(mnk, dst, drs, accumulate, lhs, ls, rhs, rrs) }
+    }
+}
+
+/// Test only: the AVX-512 path's code on two AVX2 vectors a lane group
+/// ([`simd::Ymm2`]), taken by [`run_part`] in place of the `avx512` path
+/// on the threads where [`emulated_avx512::ON`] is set.
+#[cfg(all(test, target_arch = "x86_64"))]
+mod emulated_avx512 {
+    use super::*;
+
+    simd_isa!(
+        Avx512Emulated,
+        simd::gemm_avx512_emulated,
+        simd::activate_avx512_emulated
+    );
+
+    thread_local! {
+        /// Set on the threads of a test's own pool (never the global one).
+        pub(super) static ON: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    }
+
+    /// Parts run through the emulation (the test checks that it ran).
+    pub(super) static CALLS: AtomicU64 = AtomicU64::new(0);
+
+    /// # Safety
+    /// The CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn part_emulated(
+        arch: &PackedArch,
+        offs: &[usize],
+        ws: &mut Workspace,
+        theta: &[f32],
+        x: &[f32],
+        rows: usize,
+        job: PartJob<'_>,
+    ) {
+        CALLS.fetch_add(1, Ordering::Relaxed);
+        part(Avx512Emulated(()), arch, offs, ws, theta, x, rows, job)
+    }
 }
 
 /// Every buffer a task's blocks need; one per thread, kept between tasks and calls.
@@ -1743,6 +1918,11 @@ fn run_part(
     rows: usize,
     job: PartJob<'_>,
 ) {
+    #[cfg(all(test, target_arch = "x86_64"))]
+    if path == SimdPath::Avx512 && emulated_avx512::ON.get() {
+        // SAFETY: set only by a test that checked for AVX2 + FMA.
+        return unsafe { emulated_avx512::part_emulated(arch, offs, ws, theta, x, rows, job) };
+    }
     assert!(
         path.is_supported(),
         "fused kernel: the '{path}' path needs {}",
@@ -2098,7 +2278,18 @@ mod tests {
     /// take every branch (several vectors at once, single vectors, the
     /// scalar tail).
     fn check_activation(path: SimdPath) {
-        if !runs_here(path) {
+        check_activation_of(path, false);
+    }
+
+    /// [`check_activation`]; with `emulated`, the `avx512` path's code on
+    /// two AVX2 vectors a lane group (`simd::Ymm2`), on any AVX2 host.
+    fn check_activation_of(path: SimdPath, emulated: bool) {
+        let runs = if emulated {
+            runs_here(SimdPath::Avx2Fma)
+        } else {
+            runs_here(path)
+        };
+        if !runs {
             return;
         }
         let mut ys: Vec<f32> = (-12_000..=12_000).map(|k| k as f32 * 1e-2).collect();
@@ -2139,6 +2330,9 @@ mod tests {
                     // SAFETY: runs_here said the CPU has the path's features.
                     unsafe {
                         match path {
+                            SimdPath::Avx512 if emulated => {
+                                simd::activate_avx512_emulated(&y, beta, scale, &mut h, &mut sig)
+                            }
                             SimdPath::Avx2Fma => {
                                 simd::activate_avx2(&y, beta, scale, &mut h, &mut sig)
                             }
@@ -2167,7 +2361,10 @@ mod tests {
                 }
             }
         }
-        println!("{path} activation: {checked} elements bit for bit equal to the scalar function");
+        let how = if emulated { " (emulated on AVX2)" } else { "" };
+        println!(
+            "{path}{how} activation: {checked} elements bit for bit equal to the scalar function"
+        );
     }
 
     #[test]
@@ -2184,9 +2381,12 @@ mod tests {
     /// row count; fails if the outputs are bit-identical everywhere (then
     /// the same code would have run twice).
     fn check_against_portable(path: SimdPath) {
-        if !runs_here(path) {
-            return;
+        if runs_here(path) {
+            compare_with_portable(path, "");
         }
+    }
+
+    fn compare_with_portable(path: SimdPath, how: &str) {
         assert_ne!(path, SimdPath::Portable);
         let arch = paper_arch();
         let parts = 3;
@@ -2209,7 +2409,7 @@ mod tests {
             }
         }
         println!(
-            "compared the {path} path with the portable path at {:?} rows (block {BLOCK_ROWS}): \
+            "compared the {path} path{how} with the portable path at {:?} rows (block {BLOCK_ROWS}): \
              worst relative difference forward {:.1e}, x̄ {:.1e}, θ̄ {:.1e}",
             row_counts(),
             worst[0],
@@ -2230,6 +2430,36 @@ mod tests {
     #[test]
     fn avx512_path_matches_the_portable_path() {
         check_against_portable(SimdPath::Avx512);
+    }
+
+    /// The `avx512` path's code (16-lane tiles 4 vectors wide, 16-lane
+    /// masks, the activation 4 vectors at a time) with each 16-lane vector
+    /// made of two AVX2 vectors, against the portable path: what the real
+    /// path runs, but for `Zmm`'s one-line intrinsics wrappers, checked on
+    /// hosts without AVX-512 too. Its own 2-thread pool takes the emulation
+    /// (a thread-local flag), so no other test's `avx512` runs are affected.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx512_code_emulated_on_avx2_matches_the_portable_path() {
+        if !runs_here(SimdPath::Avx2Fma) {
+            return;
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .start_handler(|_| super::emulated_avx512::ON.set(true))
+            .build()
+            .expect("a 2-thread pool");
+        let before = super::emulated_avx512::CALLS.load(Ordering::Relaxed);
+        pool.install(|| compare_with_portable(SimdPath::Avx512, " (emulated on AVX2)"));
+        let calls = super::emulated_avx512::CALLS.load(Ordering::Relaxed) - before;
+        assert!(calls > 0, "the emulated avx512 code never ran");
+        println!("{calls} part tasks ran the avx512 code emulated on AVX2");
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx512_activation_emulated_on_avx2_equals_the_scalar_function() {
+        check_activation_of(SimdPath::Avx512, true);
     }
 
     /// The portable path against a plain f64 evaluation of the network and
