@@ -1076,6 +1076,17 @@ mod simd {
     #[cfg(test)]
     pub(super) struct Ymm2;
 
+    /// Methods of [`Ymm2`] that apply `Ymm`'s to each half.
+    #[cfg(test)]
+    macro_rules! halves {
+        ($($f:ident($($a:ident),+);)+) => {$(
+            #[inline(always)]
+            unsafe fn $f($($a: Self::V),+) -> Self::V {
+                unsafe { [Ymm::$f($($a[0]),+), Ymm::$f($($a[1]),+)] }
+            }
+        )+};
+    }
+
     // SAFETY (all methods): as `Ymm`'s (AVX2 + FMA enabled; pointers valid
     // for the lanes accessed: a masked-off half is neither read nor written,
     // and its address is formed with wrapping arithmetic).
@@ -1085,6 +1096,17 @@ mod simd {
         type M = [__m256i; 2];
         const N: usize = 16;
         const NV: usize = 4;
+        halves! {
+            fmadd(a, b, c);
+            add(a, b);
+            sub(a, b);
+            mul(a, b);
+            div(a, b);
+            or(a, b);
+            max(a, b);
+            select_negative(sel, a, b);
+            pow2_magic(t);
+        }
         #[inline(always)]
         unsafe fn zero() -> Self::V {
             unsafe { [Ymm::zero(); 2] }
@@ -1116,14 +1138,6 @@ mod simd {
             }
         }
         #[inline(always)]
-        unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
-            unsafe { [Ymm::fmadd(a[0], b[0], c[0]), Ymm::fmadd(a[1], b[1], c[1])] }
-        }
-        #[inline(always)]
-        unsafe fn add(a: Self::V, b: Self::V) -> Self::V {
-            unsafe { [Ymm::add(a[0], b[0]), Ymm::add(a[1], b[1])] }
-        }
-        #[inline(always)]
         unsafe fn mask(n: usize) -> Self::M {
             unsafe {
                 let hi = if n > 8 {
@@ -1133,39 +1147,6 @@ mod simd {
                 };
                 [Ymm::mask(n.min(8)), hi]
             }
-        }
-        #[inline(always)]
-        unsafe fn sub(a: Self::V, b: Self::V) -> Self::V {
-            unsafe { [Ymm::sub(a[0], b[0]), Ymm::sub(a[1], b[1])] }
-        }
-        #[inline(always)]
-        unsafe fn mul(a: Self::V, b: Self::V) -> Self::V {
-            unsafe { [Ymm::mul(a[0], b[0]), Ymm::mul(a[1], b[1])] }
-        }
-        #[inline(always)]
-        unsafe fn div(a: Self::V, b: Self::V) -> Self::V {
-            unsafe { [Ymm::div(a[0], b[0]), Ymm::div(a[1], b[1])] }
-        }
-        #[inline(always)]
-        unsafe fn or(a: Self::V, b: Self::V) -> Self::V {
-            unsafe { [Ymm::or(a[0], b[0]), Ymm::or(a[1], b[1])] }
-        }
-        #[inline(always)]
-        unsafe fn max(a: Self::V, b: Self::V) -> Self::V {
-            unsafe { [Ymm::max(a[0], b[0]), Ymm::max(a[1], b[1])] }
-        }
-        #[inline(always)]
-        unsafe fn select_negative(sel: Self::V, a: Self::V, b: Self::V) -> Self::V {
-            unsafe {
-                [
-                    Ymm::select_negative(sel[0], a[0], b[0]),
-                    Ymm::select_negative(sel[1], a[1], b[1]),
-                ]
-            }
-        }
-        #[inline(always)]
-        unsafe fn pow2_magic(t: Self::V) -> Self::V {
-            unsafe { [Ymm::pow2_magic(t[0]), Ymm::pow2_magic(t[1])] }
         }
     }
 
