@@ -2259,20 +2259,23 @@ mod tests {
     /// take every branch (several vectors at once, single vectors, the
     /// scalar tail).
     fn check_activation(path: SimdPath) {
-        check_activation_of(path, false);
-    }
-
-    /// [`check_activation`]; with `emulated`, the `avx512` path's code on
-    /// two AVX2 vectors a lane group (`simd::Ymm2`), on any AVX2 host.
-    fn check_activation_of(path: SimdPath, emulated: bool) {
-        let runs = if emulated {
-            runs_here(SimdPath::Avx2Fma)
-        } else {
-            runs_here(path)
-        };
-        if !runs {
+        if !runs_here(path) {
             return;
         }
+        let act: Activation = match path {
+            SimdPath::Avx2Fma => simd::activate_avx2,
+            SimdPath::Avx512 => simd::activate_avx512,
+            SimdPath::Portable => unreachable!("the reference itself"),
+        };
+        check_activation_fn(&path.to_string(), act);
+    }
+
+    /// A SIMD activation: `(y, β, scale, h, σ)`.
+    type Activation = unsafe fn(&[f32], f32, f32, &mut [f32], &mut [f32]);
+
+    /// [`check_activation`] of `act`, named `name`; the caller checked that
+    /// the CPU has its features.
+    fn check_activation_fn(name: &str, act: Activation) {
         let mut ys: Vec<f32> = (-12_000..=12_000).map(|k| k as f32 * 1e-2).collect();
         ys.extend((-2000..=2000).map(|k| k as f32 * 1e-6));
         ys.extend([
@@ -2308,21 +2311,8 @@ mod tests {
                 ] {
                     let y: Vec<f32> = ys.iter().map(|v| v / beta).cycle().take(len).collect();
                     let (mut h, mut sig) = (vec![0.0f32; len], vec![0.0f32; len]);
-                    // SAFETY: runs_here said the CPU has the path's features.
-                    unsafe {
-                        match path {
-                            SimdPath::Avx512 if emulated => {
-                                simd::activate_avx512_emulated(&y, beta, scale, &mut h, &mut sig)
-                            }
-                            SimdPath::Avx2Fma => {
-                                simd::activate_avx2(&y, beta, scale, &mut h, &mut sig)
-                            }
-                            SimdPath::Avx512 => {
-                                simd::activate_avx512(&y, beta, scale, &mut h, &mut sig)
-                            }
-                            SimdPath::Portable => unreachable!("the reference itself"),
-                        }
-                    }
+                    // SAFETY: the caller checked that the CPU has its features.
+                    unsafe { act(&y, beta, scale, &mut h, &mut sig) };
                     for (k, &v) in y.iter().enumerate() {
                         let (sp, sg) = fast_math::fma::softplus_sigmoid(v, beta);
                         let same = |a: f32, b: f32| {
@@ -2330,7 +2320,7 @@ mod tests {
                         };
                         assert!(
                             same(h[k], sp * scale) && same(sig[k], sg),
-                            "{path} activation at y = {v:e} (β {beta}, scale {scale}, length {len}, \
+                            "{name} activation at y = {v:e} (β {beta}, scale {scale}, length {len}, \
                              element {k}): ({}, {}) against the scalar ({}, {})",
                             h[k],
                             sig[k],
@@ -2342,10 +2332,7 @@ mod tests {
                 }
             }
         }
-        let how = if emulated { " (emulated on AVX2)" } else { "" };
-        println!(
-            "{path}{how} activation: {checked} elements bit for bit equal to the scalar function"
-        );
+        println!("{name} activation: {checked} elements bit for bit equal to the scalar function");
     }
 
     #[test]
@@ -2440,7 +2427,9 @@ mod tests {
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn avx512_activation_emulated_on_avx2_equals_the_scalar_function() {
-        check_activation_of(SimdPath::Avx512, true);
+        if runs_here(SimdPath::Avx2Fma) {
+            check_activation_fn("avx512 (emulated on AVX2)", simd::activate_avx512_emulated);
+        }
     }
 
     /// The portable path against a plain f64 evaluation of the network and
