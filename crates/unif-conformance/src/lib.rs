@@ -165,6 +165,7 @@ pub fn burn_on(
         fused_aps: fused && unif_train::device::is_cpu(&device),
         // Values only here: the losses are not evaluated.
         fused_losses: false,
+        fused_negligible_gradient: unif_train::fused_kernel::NEGLIGIBLE_GRADIENT,
     };
     let normals = unif_core::parts::section_normals(&model.skeleton, &model.parts);
     let c = FrameConstants::new(&model.skeleton, &model.parts, pose, &normals)

@@ -32,6 +32,9 @@ pub struct StepBench {
     /// The soft union and the losses through the fused op
     /// (`model.fused_losses`; CPU only) when the part MLPs are fused.
     pub fused_losses: bool,
+    /// The fused kernel backward's row skip
+    /// (`model.fused_negligible_gradient`).
+    pub negligible: f32,
 }
 
 impl StepBench {
@@ -54,6 +57,7 @@ impl StepBench {
                 fused_mlp: fused,
                 fused_aps: fused && self.fused_aps,
                 fused_losses: fused && self.fused_losses,
+                fused_negligible_gradient: self.negligible,
                 ..Default::default()
             },
             loss: LossConfig::default(),
@@ -75,6 +79,7 @@ impl Default for StepBench {
             steps: 3,
             fused_aps: true,
             fused_losses: true,
+            negligible: crate::fused_kernel::NEGLIGIBLE_GRADIENT,
         }
     }
 }

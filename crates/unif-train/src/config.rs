@@ -96,6 +96,13 @@ pub struct ModelConfig {
     /// with the fused op (default; `crate::fused_losses`) instead of the
     /// composite of burn ops (the reference; always used on `wgpu`/`cuda`).
     pub fused_losses: bool,
+    /// On `cpu` with `fused_mlp`, the fused kernel's backward skips a
+    /// part's row whose output gradient is, in each of its four components,
+    /// at most this fraction of that component's largest magnitude over
+    /// the part's rows: a contribution below f32's rounding of the largest
+    /// row's. 0 skips exactly zero rows only. Default 2⁻²⁴
+    /// (`fused_kernel::NEGLIGIBLE_GRADIENT`); in [0, 1).
+    pub fused_negligible_gradient: f32,
 }
 
 impl Default for ModelConfig {
@@ -111,6 +118,7 @@ impl Default for ModelConfig {
             fused_mlp: true,
             fused_aps: true,
             fused_losses: true,
+            fused_negligible_gradient: crate::fused_kernel::NEGLIGIBLE_GRADIENT,
         }
     }
 }
@@ -469,6 +477,12 @@ impl TrainConfig {
             0.0,
             1000.0,
         )?;
+        let n = m.fused_negligible_gradient;
+        if !(n.is_finite() && (0.0..1.0).contains(&n)) {
+            return Err(format!(
+                "model.fused_negligible_gradient = {n} must be finite and in [0, 1) (a fraction of a part's largest output gradient; 0 skips exactly zero rows only)"
+            ));
+        }
         let p = &self.sampling;
         int("sampling.surface_points", p.surface_points, 1, MAX_POINTS)?;
         int("sampling.near_points", p.near_points, 0, MAX_POINTS)?;
@@ -623,6 +637,21 @@ mod tests {
             ("model", "union_k = -200.0", "model.union_k"),
             ("model", "width = 100000", "model.width"),
             ("model", "latent = 0", "model.latent"),
+            (
+                "model",
+                "fused_negligible_gradient = 1.0",
+                "model.fused_negligible_gradient",
+            ),
+            (
+                "model",
+                "fused_negligible_gradient = -1e-8",
+                "model.fused_negligible_gradient",
+            ),
+            (
+                "model",
+                "fused_negligible_gradient = nan",
+                "model.fused_negligible_gradient",
+            ),
             (
                 "sampling",
                 "surface_points = 1000000000000",

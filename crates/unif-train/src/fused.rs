@@ -85,7 +85,9 @@ pub(crate) fn part_tasks(
 #[backend_extension(Flex, Cube: cfg(any(feature = "wgpu", feature = "cuda")), Autodiff)]
 pub trait FusedMlpBackend: Backend {
     /// `x [P, M, input]`, packed θ `[P, K]` → `[P, M, 4]`: f and ∂f/∂x[0..3].
-    /// `skip ≥ hidden` means no skip layer.
+    /// `skip ≥ hidden` means no skip layer. `negligible`: the backward's
+    /// row skip on the CPU ([`fused_kernel::backward`]; 0: exactly zero
+    /// rows only); the GPU kernels run every row.
     fn fused_mlp(
         x: FloatTensor<Self>,
         theta: FloatTensor<Self>,
@@ -93,6 +95,7 @@ pub trait FusedMlpBackend: Backend {
         hidden: usize,
         skip: usize,
         beta: f32,
+        negligible: f32,
     ) -> FloatTensor<Self>;
 
     /// Gradients of a scalar loss with respect to `x` and θ, given its
@@ -105,6 +108,7 @@ pub trait FusedMlpBackend: Backend {
         hidden: usize,
         skip: usize,
         beta: f32,
+        negligible: f32,
     ) -> (FloatTensor<Self>, FloatTensor<Self>);
 }
 
@@ -116,6 +120,7 @@ impl FusedMlpBackend for Flex {
         hidden: usize,
         skip: usize,
         beta: f32,
+        _negligible: f32,
     ) -> FloatTensor<Self> {
         let device = x.device();
         let [p, m, i]: [usize; 3] = x.shape().dims();
@@ -138,6 +143,7 @@ impl FusedMlpBackend for Flex {
         hidden: usize,
         skip: usize,
         beta: f32,
+        negligible: f32,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         let device = x.device();
         let [p, m, i]: [usize; 3] = x.shape().dims();
@@ -151,6 +157,7 @@ impl FusedMlpBackend for Flex {
             &host_floats(&x),
             &host_floats(&theta),
             &host_floats(&grad_out),
+            negligible,
         );
         tracing::debug!(
             rows = m,
@@ -173,7 +180,10 @@ impl FusedMlpBackend for burn::backend::Cube {
         hidden: usize,
         skip: usize,
         beta: f32,
+        negligible: f32,
     ) -> FloatTensor<Self> {
+        // The GPU kernels run every row (`negligible` is the CPU kernel's).
+        let _ = negligible;
         crate::fused_cube::forward(x, theta, width, hidden, skip, beta)
     }
 
@@ -185,7 +195,9 @@ impl FusedMlpBackend for burn::backend::Cube {
         hidden: usize,
         skip: usize,
         beta: f32,
+        negligible: f32,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        let _ = negligible;
         crate::fused_cube::backward(x, theta, grad_out, width, hidden, skip, beta)
     }
 }
@@ -197,7 +209,7 @@ struct FusedMlpGrad;
 struct FusedState<B: Backend> {
     x: FloatTensor<B>,
     theta: FloatTensor<B>,
-    meta: (usize, usize, usize, f32),
+    meta: (usize, usize, usize, f32, f32),
 }
 
 impl<B: Backend + FusedMlpBackend> Backward<B, 2> for FusedMlpGrad {
@@ -210,8 +222,8 @@ impl<B: Backend + FusedMlpBackend> Backward<B, 2> for FusedMlpGrad {
         _checkpointer: &mut Checkpointer,
     ) {
         let grad_out = grads.consume::<B>(&ops.node);
-        let (w, h, s, b) = ops.state.meta;
-        let (xg, tg) = B::fused_mlp_backward(ops.state.x, ops.state.theta, grad_out, w, h, s, b);
+        let (w, h, s, b, n) = ops.state.meta;
+        let (xg, tg) = B::fused_mlp_backward(ops.state.x, ops.state.theta, grad_out, w, h, s, b, n);
         let [px, pt] = ops.parents;
         if let Some(node) = px {
             grads.register::<B>(node.id, xg);
@@ -230,8 +242,9 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
         hidden: usize,
         skip: usize,
         beta: f32,
+        negligible: f32,
     ) -> FloatTensor<Self> {
-        let meta = (width, hidden, skip, beta);
+        let meta = (width, hidden, skip, beta, negligible);
         match FusedMlpGrad
             .prepare::<C>([x.node(), theta.node()])
             .compute_bound()
@@ -240,7 +253,15 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
             OpsKind::Tracked(prep) => {
                 let xi = x.into_primitive();
                 let ti = theta.into_primitive();
-                let out = B::fused_mlp(xi.clone(), ti.clone(), width, hidden, skip, beta);
+                let out = B::fused_mlp(
+                    xi.clone(),
+                    ti.clone(),
+                    width,
+                    hidden,
+                    skip,
+                    beta,
+                    negligible,
+                );
                 prep.finish(
                     FusedState {
                         x: xi,
@@ -257,6 +278,7 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
                 hidden,
                 skip,
                 beta,
+                negligible,
             )),
         }
     }
@@ -269,6 +291,7 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
         _hidden: usize,
         _skip: usize,
         _beta: f32,
+        _negligible: f32,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
         unreachable!(
             "the fused MLP's backward runs on the inner backend; it is not differentiated again"
@@ -276,7 +299,8 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
     }
 }
 
-/// High-level call on `Tensor`s: `[P, M, I]`, θ `[P, K]` → `[P, M, 4]`.
+/// High-level call on `Tensor`s: `[P, M, I]`, θ `[P, K]` → `[P, M, 4]`;
+/// `negligible` as in [`FusedMlpBackend::fused_mlp`].
 pub fn fused_mlp(
     x: Tensor<3>,
     theta: Tensor<2>,
@@ -284,6 +308,7 @@ pub fn fused_mlp(
     hidden: usize,
     skip: usize,
     beta: f32,
+    negligible: f32,
 ) -> Tensor<3> {
     Tensor::from_dispatch(<Dispatch as FusedMlpBackend>::fused_mlp(
         x.into_dispatch(),
@@ -292,5 +317,6 @@ pub fn fused_mlp(
         hidden,
         skip,
         beta,
+        negligible,
     ))
 }

@@ -34,7 +34,12 @@
 //! output gradient is exactly zero are left out of the backward (they add
 //! exactly zero): at a surface point the union gives zero weight to parts
 //! far from it (`crate::fused_losses`), about half of the surface rows'
-//! parts.
+//! parts. So are rows whose output gradient is negligible: in every
+//! component at most a fraction ([`NEGLIGIBLE_GRADIENT`], 2⁻²⁴, by
+//! default) of that component's largest magnitude over the part's rows,
+//! a contribution below f32's rounding of the largest row's (parts more
+//! than about 8 cm from a surface point in SDF); 0 skips exactly zero
+//! rows alone.
 
 // SIMD dispatch (`#[target_feature]` functions called after run-time
 // detection) and the gemm micro-kernels need unsafe; every block says why it
@@ -1751,8 +1756,11 @@ fn backward_block<I: Isa>(
 enum PartJob<'a> {
     /// → `out [rows][4]`.
     Forward { out: &'a mut [f32] },
-    /// `grad_out [rows][4]` → `theta_grad [K]` (added), `x_grad [rows][I]`.
+    /// `grad_out [rows][4]` → `theta_grad [K]` (added), `x_grad [rows][I]`;
+    /// rows whose `|grad_out|` is at most `floor` in all four components
+    /// are skipped (`x_grad` 0).
     Backward {
+        floor: [f32; 4],
         grad_out: &'a [f32],
         theta_grad: &'a mut [f32],
         x_grad: &'a mut [f32],
@@ -1796,15 +1804,22 @@ fn part<I: Isa>(
             }
         }
         PartJob::Backward {
+            floor,
             grad_out,
             theta_grad,
             x_grad,
         } => {
             // A row whose output gradient is exactly zero adds exactly zero
-            // to θ̄ and has x̄ = 0 (every adjoint is linear in it): only the
-            // other rows go through, gathered into full blocks.
+            // to θ̄ and has x̄ = 0 (every adjoint is linear in it), one at or
+            // below the floor next to nothing: only the other rows go
+            // through, gathered into full blocks. A NaN keeps its row.
             let active: Vec<usize> = (0..rows)
-                .filter(|&r| grad_out[r * 4..r * 4 + 4].iter().any(|&g| g != 0.0))
+                .filter(|&r| {
+                    grad_out[r * 4..r * 4 + 4]
+                        .iter()
+                        .zip(&floor)
+                        .any(|(&g, &t)| g.abs() > t || g.is_nan())
+                })
                 .collect();
             ws.backward_rows += rows as u64;
             ws.skipped_rows += (rows - active.len()) as u64;
@@ -1971,8 +1986,40 @@ pub fn forward_with(
     out
 }
 
+/// The default `negligible` of [`backward`]: 2⁻²⁴, f32's unit roundoff.
+pub const NEGLIGIBLE_GRADIENT: f32 = 1.0 / 16_777_216.0;
+
+/// Per part, the four output components' floors of the backward's row
+/// skip: `negligible` × the component's largest `|grad_out|` over the
+/// part's rows; 0 (exactly zero rows only) where that largest is not
+/// finite.
+fn negligible_floors(
+    parts: usize,
+    rows: usize,
+    grad_out: &[f32],
+    negligible: f32,
+) -> Vec<[f32; 4]> {
+    grad_out
+        .par_chunks(rows * 4)
+        .take(parts)
+        .map(|g| {
+            let mut top = [0.0f32; 4];
+            for r in g.chunks_exact(4) {
+                for (t, &v) in top.iter_mut().zip(r) {
+                    *t = t.max(v.abs());
+                }
+            }
+            top.map(|t| if t.is_finite() { t * negligible } else { 0.0 })
+        })
+        .collect()
+}
+
 /// Backward for all parts: `grad_out [P][M][4]` → (`x_grad [P][M][I]`,
-/// `theta_grad [P][K]`), on [`simd_path`].
+/// `theta_grad [P][K]`), on [`simd_path`]. A part's row whose `|grad_out|`
+/// is, in each of the four components, at most `negligible` (a fraction,
+/// [`NEGLIGIBLE_GRADIENT`] by default; 0: exactly zero) times that
+/// component's largest over the part's rows is skipped: it adds nothing to
+/// θ̄ and gets x̄ = 0.
 pub fn backward(
     arch: &PackedArch,
     parts: usize,
@@ -1980,11 +2027,22 @@ pub fn backward(
     x: &[f32],
     theta: &[f32],
     grad_out: &[f32],
+    negligible: f32,
 ) -> (Vec<f32>, Vec<f32>) {
-    backward_with(simd_path(), arch, parts, rows, x, theta, grad_out)
+    backward_with(
+        simd_path(),
+        arch,
+        parts,
+        rows,
+        x,
+        theta,
+        grad_out,
+        negligible,
+    )
 }
 
 /// [`backward`] on a given (supported) path.
+#[allow(clippy::too_many_arguments)]
 pub fn backward_with(
     path: SimdPath,
     arch: &PackedArch,
@@ -1993,6 +2051,7 @@ pub fn backward_with(
     x: &[f32],
     theta: &[f32],
     grad_out: &[f32],
+    negligible: f32,
 ) -> (Vec<f32>, Vec<f32>) {
     let t0 = Instant::now();
     let ni = arch.input;
@@ -2006,6 +2065,7 @@ pub fn backward_with(
     // Tasks of (part, chunk of rows), each with its own θ̄, summed per part
     // in chunk order afterwards: the sum does not depend on the threads,
     // and the last task is short. One chunk a part writes θ̄ directly.
+    let floors = negligible_floors(parts, rows, grad_out, negligible);
     let per_task = backward_chunk_rows(rows, parts, k);
     let chunks = rows.div_ceil(per_task);
     let mut partial = vec![0.0f32; if chunks > 1 { parts * chunks * k } else { 0 }];
@@ -2026,6 +2086,7 @@ pub fn backward_with(
             let xp = &x[(p * rows + start) * ni..(p * rows + start + n) * ni];
             let go = &grad_out[(p * rows + start) * 4..(p * rows + start + n) * 4];
             let job = PartJob::Backward {
+                floor: floors[p],
                 grad_out: go,
                 theta_grad: tgc,
                 x_grad: xgc,
@@ -2364,8 +2425,10 @@ mod tests {
             let [x, theta, go] = random_case(&arch, parts, rows, 40 + n as u64);
             let a = forward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta);
             let b = forward_with(path, &arch, parts, rows, &x, &theta);
-            let (xa, ta) = backward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta, &go);
-            let (xb, tb) = backward_with(path, &arch, parts, rows, &x, &theta, &go);
+            let n = NEGLIGIBLE_GRADIENT;
+            let (xa, ta) =
+                backward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta, &go, n);
+            let (xb, tb) = backward_with(path, &arch, parts, rows, &x, &theta, &go, n);
             for (k, (u, v)) in [(&b, &a), (&xb, &xa), (&tb, &ta)].into_iter().enumerate() {
                 let (d, differs) = diff(u, v);
                 worst[k] = worst[k].max(d);
@@ -2514,6 +2577,8 @@ mod tests {
         let k = arch.packed_len();
         let ni = arch.input;
         let (mut f1, mut x1, mut t1) = (vec![], vec![], vec![0.0f32; parts * k]);
+        // The floors of the whole part, whatever the chunk.
+        let floors = negligible_floors(parts, rows, &go, NEGLIGIBLE_GRADIENT);
         for p in 0..parts {
             let th = &theta[p * k..(p + 1) * k];
             let xp = &x[p * rows * ni..(p + 1) * rows * ni];
@@ -2532,6 +2597,7 @@ mod tests {
             f1.extend(out);
             let mut xg = vec![0.0f32; rows * ni];
             let job = PartJob::Backward {
+                floor: floors[p],
                 grad_out: &go[p * rows * 4..(p + 1) * rows * 4],
                 theta_grad: &mut t1[p * k..(p + 1) * k],
                 x_grad: &mut xg,
@@ -2546,7 +2612,16 @@ mod tests {
                 .unwrap();
             pool.install(|| {
                 let f = forward_with(path, &arch, parts, rows, &x, &theta);
-                let (xg, tg) = backward_with(path, &arch, parts, rows, &x, &theta, &go);
+                let (xg, tg) = backward_with(
+                    path,
+                    &arch,
+                    parts,
+                    rows,
+                    &x,
+                    &theta,
+                    &go,
+                    NEGLIGIBLE_GRADIENT,
+                );
                 (f, xg, tg)
             })
         };
@@ -2617,6 +2692,7 @@ mod tests {
                 let mut tg = vec![0.0; arch.packed_len()];
                 let mut xg = vec![0.0; rows * arch.input];
                 let job = PartJob::Backward {
+                    floor: [0.0; 4],
                     grad_out: go,
                     theta_grad: &mut tg,
                     x_grad: &mut xg,
@@ -2647,6 +2723,93 @@ mod tests {
         }
     }
 
+    /// A row whose output gradient is negligible in all four components
+    /// (at most [`NEGLIGIBLE_GRADIENT`] × the component's largest over the
+    /// part's rows) is skipped like a zero row: the backward equals, bit
+    /// for bit, the exact backward of the gradient with those rows zeroed,
+    /// and differs from the exact backward of the gradient itself. A row
+    /// with one component above its floor, or a NaN, runs.
+    #[test]
+    fn rows_with_negligible_output_gradient_are_skipped_like_zero_rows() {
+        let arch = paper_arch();
+        let (parts, rows) = (2, 2 * BLOCK_ROWS + 37);
+        let [x, theta, mut go] = random_case(&arch, parts, rows, 12);
+        // Rows 1 mod 3: every component 10⁻⁹ of its value (negligible);
+        // rows 2 mod 9: the same but the last component (runs).
+        let negligible = |r: usize| r % 3 == 1;
+        for (i, g) in go.iter_mut().enumerate() {
+            let (r, c) = ((i / 4) % rows, i % 4);
+            if negligible(r) || (r % 9 == 2 && c < 3) {
+                *g *= 1e-9;
+            }
+        }
+        let zeroed: Vec<f32> = go
+            .iter()
+            .enumerate()
+            .map(|(i, &g)| if negligible((i / 4) % rows) { 0.0 } else { g })
+            .collect();
+        let expected = (0..rows).filter(|&r| negligible(r)).count();
+        let offs = arch.offsets();
+        let floors = negligible_floors(parts, rows, &go, NEGLIGIBLE_GRADIENT);
+        for path in SimdPath::supported() {
+            let skip = backward_with(
+                path,
+                &arch,
+                parts,
+                rows,
+                &x,
+                &theta,
+                &go,
+                NEGLIGIBLE_GRADIENT,
+            );
+            let exact_zeroed = backward_with(path, &arch, parts, rows, &x, &theta, &zeroed, 0.0);
+            let exact = backward_with(path, &arch, parts, rows, &x, &theta, &go, 0.0);
+            assert!(
+                skip == exact_zeroed,
+                "{path}: not the backward of the zeroed gradient"
+            );
+            assert!(skip != exact, "{path}: nothing was skipped");
+            let (d, _) = diff(&skip.1, &exact.1);
+            assert!(d < 1e-6, "{path}: θ̄ moved by {d:e}");
+            for p in 0..parts {
+                let mut ws = Workspace::new(&arch);
+                let (mut tg, mut xg) = (vec![0.0; arch.packed_len()], vec![0.0; rows * arch.input]);
+                let job = PartJob::Backward {
+                    floor: floors[p],
+                    grad_out: &go[p * rows * 4..(p + 1) * rows * 4],
+                    theta_grad: &mut tg,
+                    x_grad: &mut xg,
+                };
+                let xp = &x[p * rows * arch.input..(p + 1) * rows * arch.input];
+                let th = &theta[p * arch.packed_len()..(p + 1) * arch.packed_len()];
+                run_part(path, &arch, &offs, &mut ws, th, xp, rows, job);
+                assert_eq!(ws.skipped_rows, expected as u64, "{path}, part {p}");
+            }
+        }
+        // A NaN keeps its row (and reaches θ̄); a non-finite largest value
+        // leaves that component at exact zeros only.
+        let mut nan = go.clone();
+        nan[4 + 2] = f32::NAN;
+        let (_, tg) = backward_with(
+            SimdPath::Portable,
+            &arch,
+            parts,
+            rows,
+            &x,
+            &theta,
+            &nan,
+            NEGLIGIBLE_GRADIENT,
+        );
+        assert!(
+            tg[..arch.packed_len()].iter().any(|v| v.is_nan()),
+            "the NaN row was skipped"
+        );
+        let g = [1.0, f32::INFINITY, f32::NAN, -2.0, 0.5, 3.0, 1.0, 0.0];
+        let f = negligible_floors(1, 2, &g, 0.5);
+        assert_eq!(f, vec![[0.5, 0.0, 0.5, 1.0]]);
+        assert_eq!(negligible_floors(1, 2, &g, 0.0), vec![[0.0, 0.0, 0.0, 0.0]]);
+    }
+
     #[test]
     fn flop_count_matches_the_products_issued() {
         let arch = paper_arch();
@@ -2669,6 +2832,7 @@ mod tests {
             let mut tg = vec![0.0; arch.packed_len()];
             let mut xg = vec![0.0; rows * 7];
             let job = PartJob::Backward {
+                floor: [0.0; 4],
                 grad_out: &go,
                 theta_grad: &mut tg,
                 x_grad: &mut xg,

@@ -90,6 +90,10 @@ pub struct NetSpec {
     /// ops ([`soft_union`], [`crate::losses::losses`]; the reference), in
     /// [`UnifNet::forward_losses`]. CPU only, like `fused_aps`.
     pub fused_losses: bool,
+    /// With `fused` on the CPU, the kernel backward's row skip (a fraction
+    /// of a part's largest output gradient, [`crate::fused_kernel::backward`];
+    /// 0: exactly zero rows only).
+    pub fused_negligible_gradient: f32,
 }
 
 /// Inputs of one frame: its constants and world points `[B, 3]` (metres).
@@ -461,6 +465,7 @@ impl UnifNet {
             arch.hidden.len(),
             skip,
             arch.softplus_beta,
+            spec.fused_negligible_gradient,
         )
     }
 

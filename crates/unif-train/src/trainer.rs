@@ -230,6 +230,7 @@ fn spec_of(cfg: &TrainConfig, m: &UnifModel, device: &Device) -> NetSpec {
         fused_aps: cfg.model.fused_aps && crate::device::is_cpu(device),
         // So has the fused union-and-losses op.
         fused_losses: cfg.model.fused_losses && crate::device::is_cpu(device),
+        fused_negligible_gradient: cfg.model.fused_negligible_gradient,
     }
 }
 
@@ -543,8 +544,9 @@ impl Trainer {
     /// Like [`Trainer::resume`]; the whole config must match the
     /// checkpoint's except `schedule.epochs` (a run may be extended),
     /// `run.out_dir`, `run.device`, `run.checkpoint_every` and
-    /// `model.fused_mlp`, `model.fused_aps` and `model.fused_losses` (same
-    /// function). With
+    /// `model.fused_mlp`, `model.fused_aps`, `model.fused_losses` (same
+    /// function) and `model.fused_negligible_gradient` (the same gradients
+    /// to f32 rounding). With
     /// `allow_config_change`, other differences (learning rate, losses,
     /// data, ...) are accepted and listed in the report; a different model
     /// or seed never is.
@@ -705,6 +707,7 @@ pub fn config_changes(
         c.model.fused_mlp = true;
         c.model.fused_aps = true;
         c.model.fused_losses = true;
+        c.model.fused_negligible_gradient = 0.0;
         serde_json::to_value(c).expect("config serialises")
     };
     let mut out = Vec::new();

@@ -96,6 +96,12 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         (["--points", "0"], "sampling.surface_points = 0"),
         (["--frames", "0"], "schedule.frames_per_batch = 0"),
         (["--width", "0"], "model.width = 0"),
+        (
+            ["--negligible", "1.5"],
+            "not `default` or a number in [0, 1)",
+        ),
+        (["--negligible", "0,x"], "'x'"),
+        (["--rounds", "0"], "nothing would run"),
     ] {
         let o = Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
             .args(args)

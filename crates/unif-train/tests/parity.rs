@@ -38,6 +38,7 @@ fn spec(m: &UnifModel) -> NetSpec {
         fused: false,
         fused_aps: false,
         fused_losses: false,
+        fused_negligible_gradient: unif_train::fused_kernel::NEGLIGIBLE_GRADIENT,
     }
 }
 
@@ -705,4 +706,37 @@ fn fused_rows_match_the_composite_rows_and_gradients() {
         "fused rows: latent gradient (sums over rows)",
     );
     close(&fm, &rm, 1e-6, "fused rows: limits gradient");
+}
+
+/// The fused kernel's skip of negligible backward rows
+/// (`model.fused_negligible_gradient`, 2⁻²⁴ of a part's largest output
+/// gradient) moves the parameter gradients of the paper's loss through the
+/// fused ops by f32 rounding only, and does move them (it skipped rows that
+/// exact-zero skipping runs).
+#[test]
+fn skipping_negligible_kernel_rows_changes_the_gradients_by_rounding_only() {
+    use unif_train::fused_kernel::NEGLIGIBLE_GRADIENT;
+    use unif_train::losses::LossConfig;
+    let (m, frames, targets) = fused_fixture(150, 70, WeightGradient::Include);
+    let mut sp = spec(&m);
+    sp.fused = true;
+    sp.fused_aps = true;
+    sp.fused_losses = true;
+    let cfg = LossConfig::default();
+    sp.fused_negligible_gradient = 0.0;
+    let exact = losses_run(&m, &frames, &targets, &sp, &cfg);
+    sp.fused_negligible_gradient = NEGLIGIBLE_GRADIENT;
+    let skip = losses_run(&m, &frames, &targets, &sp, &cfg);
+    assert_eq!(skip.0, exact.0, "the loss terms (forward) changed");
+    let mut moved = false;
+    for (k, name) in GRAD_NAMES.iter().enumerate() {
+        close(
+            &skip.1[k],
+            &exact.1[k],
+            1e-5,
+            &format!("negligible rows skipped: {name}"),
+        );
+        moved |= skip.1[k] != exact.1[k];
+    }
+    assert!(moved, "no gradient changed: no negligible row was skipped");
 }

@@ -381,6 +381,7 @@ mod fused_gpu {
                     arch.hidden.len(),
                     skip,
                     arch.softplus_beta,
+                    unif_train::fused_kernel::NEGLIGIBLE_GRADIENT,
                 )
             } else {
                 // Tangent rows: e_k for the three coordinates, direction-major.

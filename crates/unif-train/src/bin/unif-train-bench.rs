@@ -3,7 +3,7 @@
 //! (default: the paper's 4 frames × 15 000 points = 5k surface + 5k near +
 //! 5k uniform, width 64).
 //!
-//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--losses fused|composite|both] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
+//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--losses fused|composite|both] [--negligible default|0,…] [--rounds 1] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
 //!
 //! Each implementation of the part MLPs the device has is measured in one
 //! run: the fused op (its CPU kernel on `cpu`, its CubeCL kernels on
@@ -16,6 +16,11 @@
 //! after the other (the composite run is always composite throughout).
 //! `--losses` does the same for the soft union and the losses
 //! (`crate::fused_losses`); with `both` for both, every combination runs.
+//! `--negligible` lists the fused kernel backward's row-skip fractions to
+//! run (`model.fused_negligible_gradient`; `0` skips exactly zero rows
+//! only), and `--rounds N` runs the whole list N times, alternating, with
+//! each run's minimum and the median of its medians at the end: on a
+//! shared host, variants compare best within one process, round by round.
 //!
 //! Printed with the figures: the CPU model, the load average and the core
 //! clock before and after (other processes on the machine slow the steps;
@@ -76,6 +81,13 @@ struct Args {
     /// Soft union and losses in the fused runs on `cpu`: fused op, composite, or both.
     #[arg(long, value_enum, default_value = "fused")]
     losses: Variant,
+    /// The fused kernel backward's row-skip fraction(s), comma-separated:
+    /// `default` (2⁻²⁴) or numbers in [0, 1) (0: exactly zero rows only).
+    #[arg(long, default_value = "default")]
+    negligible: String,
+    /// Runs of the whole list of variants, alternating.
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
     /// Frames per batch.
     #[arg(long, default_value_t = 4)]
     frames: usize,
@@ -98,6 +110,28 @@ struct Args {
     /// cannot be opened).
     #[arg(long)]
     probe: bool,
+}
+
+/// A row-skip fraction as printed: `0`, or 2⁻²⁴ as `5.9604645e-8`.
+fn fraction(n: f32) -> String {
+    if n == 0.0 {
+        "0".into()
+    } else {
+        format!("{n:e}")
+    }
+}
+
+/// The fractions `--negligible` lists (checked as a config's would be).
+fn negligible_list(arg: &str) -> Result<Vec<f32>> {
+    arg.split(',')
+        .map(|v| match v.trim() {
+            "default" => Ok(fused_kernel::NEGLIGIBLE_GRADIENT),
+            v => match v.parse::<f32>() {
+                Ok(n) if n.is_finite() && (0.0..1.0).contains(&n) => Ok(n),
+                _ => bail!("--negligible {arg}: '{v}' is not `default` or a number in [0, 1)"),
+            },
+        })
+        .collect()
 }
 
 /// The paths `--simd` names, each checked against this CPU.
@@ -142,6 +176,8 @@ struct Run {
     fused_aps: bool,
     /// Union and losses through the fused op.
     fused_losses: bool,
+    negligible: f32,
+    round: usize,
     simd: Option<SimdPath>,
     times: StepTimes,
     peak_rss_mib: f64,
@@ -187,7 +223,12 @@ fn bench(args: Args) -> Result<()> {
         steps: args.steps.max(1),
         fused_aps: true,
         fused_losses: true,
+        negligible: fused_kernel::NEGLIGIBLE_GRADIENT,
     };
+    let negligible = negligible_list(&args.negligible)?;
+    if args.rounds == 0 {
+        bail!("--rounds 0: nothing would run");
+    }
     // Bad sizes are refused here, before the sgemm figures, by the checks
     // a config file gets.
     if let Err(why) = b.config(true).validate() {
@@ -202,10 +243,12 @@ fn bench(args: Args) -> Result<()> {
     // CubeCL kernels (`fused_cube`).
     let fused_here = args.device == DeviceChoice::Cpu;
     let paths = simd_paths(&args.simd)?;
-    // (name, fused, CPU kernel path, fused APS, fused losses)
-    let mut kinds: Vec<(String, bool, Option<SimdPath>, bool, bool)> = Vec::new();
+    // (name, fused, CPU kernel path, fused APS, fused losses, negligible)
+    type Kind = (String, bool, Option<SimdPath>, bool, bool, f32);
+    let default_n = fused_kernel::NEGLIGIBLE_GRADIENT;
+    let mut kinds: Vec<Kind> = Vec::new();
     if !fused_here && args.mlp != Mlp::Composite {
-        kinds.push(("fused[gpu]".into(), true, None, false, false));
+        kinds.push(("fused[gpu]".into(), true, None, false, false, default_n));
     }
     if fused_here && args.mlp != Mlp::Composite {
         println!(
@@ -222,13 +265,27 @@ fn bench(args: Args) -> Result<()> {
                 for fl in args.losses.fused() {
                     let aps = if fa { "" } else { "+composite-aps" };
                     let losses = if fl { "" } else { "+composite-losses" };
-                    kinds.push((format!("fused[{p}]{aps}{losses}"), true, Some(p), fa, fl));
+                    for &n in &negligible {
+                        let skip = if negligible == [default_n] {
+                            String::new()
+                        } else {
+                            format!("+negligible={}", fraction(n))
+                        };
+                        kinds.push((
+                            format!("fused[{p}]{aps}{losses}{skip}"),
+                            true,
+                            Some(p),
+                            fa,
+                            fl,
+                            n,
+                        ));
+                    }
                 }
             }
         }
     }
     if args.mlp != Mlp::Fused {
-        kinds.push(("composite".into(), false, None, false, false));
+        kinds.push(("composite".into(), false, None, false, false, default_n));
     }
     // The machine's sgemm rate on the kernel's shapes, in this run.
     let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
@@ -250,12 +307,19 @@ fn bench(args: Args) -> Result<()> {
         }
     }
     let mut runs: Vec<Run> = Vec::new();
-    for (name, fused, simd, fused_aps, fused_losses) in kinds {
+    let rounds = (1..=args.rounds).flat_map(|r| kinds.iter().map(move |k| (r, k.clone())));
+    for (round, (name, fused, simd, fused_aps, fused_losses, n)) in rounds {
         if let Some(p) = simd {
             fused_kernel::force_simd_path(Some(p))?;
         }
         b.fused_aps = fused_aps;
         b.fused_losses = fused_losses;
+        b.negligible = n;
+        let name = if args.rounds > 1 {
+            format!("{name} (round {round})")
+        } else {
+            name
+        };
         let how = |f: bool| if f { "fused op" } else { "composite" };
         println!(
             "{name}: part MLPs {}, APS {}, union and losses {}",
@@ -300,8 +364,9 @@ fn bench(args: Args) -> Result<()> {
             );
             let (rows, skipped) = times.backward_rows();
             println!(
-                "{name}: the kernel's backward skipped {:.1} % of its part rows (output gradient exactly zero: parts whose union weight at a surface point is below f32's normal range, padding limit points)",
-                100.0 * skipped as f64 / rows.max(1) as f64
+                "{name}: the kernel's backward skipped {:.1} % of its part rows (output gradient zero or at most {} of the part's largest in every component: parts far from a surface point, padding limit points)",
+                100.0 * skipped as f64 / rows.max(1) as f64,
+                fraction(n)
             );
         }
         let load_after = load_average();
@@ -311,6 +376,8 @@ fn bench(args: Args) -> Result<()> {
             fused,
             fused_aps,
             fused_losses,
+            negligible: n,
+            round,
             simd,
             times,
             peak_rss_mib: peak,
@@ -319,6 +386,23 @@ fn bench(args: Args) -> Result<()> {
     }
     let clock_after = core_clock_ghz(0.3);
     println!("core clock after: {}", clock_string(clock_after));
+    if args.rounds > 1 {
+        println!("over {} alternating rounds:", args.rounds);
+        for (k, kind) in kinds.iter().enumerate() {
+            let mine: Vec<&Run> = runs.iter().skip(k).step_by(kinds.len()).collect();
+            let mut medians: Vec<f64> = mine.iter().map(|r| r.times.median()).collect();
+            medians.sort_by(f64::total_cmp);
+            let min = mine
+                .iter()
+                .map(|r| r.times.min())
+                .fold(f64::INFINITY, f64::min);
+            println!(
+                "{}: min step {min:.3} s, median of the rounds' medians {:.3} s",
+                kind.0,
+                medians[medians.len() / 2]
+            );
+        }
+    }
     let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.fused).collect();
     if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| !r.fused)) {
         let software = if opened.software_adapter {
@@ -355,6 +439,8 @@ fn bench(args: Args) -> Result<()> {
                     "fused": r.fused,
                     "fused_aps": r.fused_aps,
                     "fused_losses": r.fused_losses,
+                    "negligible_gradient": r.negligible,
+                    "round": r.round,
                     "simd": r.simd.map(|p| p.name()),
                     "warmup_s": r.times.warmup,
                     "steps_s": r.times.steps,
