@@ -374,6 +374,9 @@ fn main() -> ExitCode {
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
         .init();
+    // The curve trains: freed step buffers stay in malloc's heap
+    // (unif_train::allocator), as in unif-train.
+    unif_train::allocator::keep_freed_memory();
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -7,6 +7,7 @@
 //! - [`assignment`]: nearest-bone parts (the NASA-like baseline's option).
 //! - [`config`], [`trainer`], [`checkpoint`], [`log`]: the run.
 
+pub mod allocator;
 pub mod assignment;
 pub mod bench;
 pub mod checkpoint;

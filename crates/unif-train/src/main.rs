@@ -181,6 +181,9 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let args = Args::parse();
+    // Freed step buffers stay in malloc's heap for the next step instead of
+    // being unmapped and page-faulted in again (unif_train::allocator).
+    unif_train::allocator::keep_freed_memory();
     // FTZ/DAZ for the whole training run (this binary's explicit opt-in;
     // see unif_train::runtime), undone when it ends.
     match unif_train::runtime::with_flushed_subnormals(|| run(args)) {

@@ -3,7 +3,7 @@
 //! (default: the paper's 4 frames × 15 000 points = 5k surface + 5k near +
 //! 5k uniform, width 64).
 //!
-//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--losses fused|composite|both] [--negligible default|0,…] [--rounds 1] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
+//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--losses fused|composite|both] [--negligible default|0,…] [--rounds 1] [--plain-malloc] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
 //!
 //! Each implementation of the part MLPs the device has is measured in one
 //! run: the fused op (its CPU kernel on `cpu`, its CubeCL kernels on
@@ -106,6 +106,10 @@ struct Args {
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
+    /// Leave glibc's malloc as it is (freed memory unmapped or trimmed):
+    /// the comparison for `unif_train::allocator`, run by run.
+    #[arg(long)]
+    plain_malloc: bool,
     /// Only open the device, print what it is and exit (status 1 if it
     /// cannot be opened).
     #[arg(long)]
@@ -186,15 +190,17 @@ struct Run {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    // As unif-train does (and says so below, with the figures).
+    let kept = !args.plain_malloc && unif_train::allocator::keep_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
         .init();
     // FTZ/DAZ as in training (the training binary's opt-in).
-    unif_train::runtime::with_flushed_subnormals(|| bench(args))
+    unif_train::runtime::with_flushed_subnormals(|| bench(args, kept))
 }
 
-fn bench(args: Args) -> Result<()> {
+fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
     let opened = device::open(args.device)?;
     println!("device {}", opened.description);
     if opened.software_adapter {
@@ -210,6 +216,14 @@ fn bench(args: Args) -> Result<()> {
     let threads = rayon::current_num_threads();
     let load_before = load_average();
     println!("cpu {cpu}, {logical} logical CPUs, rayon threads {threads}");
+    println!(
+        "allocator: {}",
+        if kept_freed_memory {
+            "glibc malloc, freed memory kept for reuse (no mmap per block, no trimming; unif_train::allocator, as in training)"
+        } else {
+            "the system's, as it is (--plain-malloc, or not glibc)"
+        }
+    );
     println!(
         "load average before: {} — the machine may be shared; figures include that load",
         load_string()
@@ -460,6 +474,7 @@ fn bench(args: Args) -> Result<()> {
             "software_adapter": opened.software_adapter,
             "cpu": cpu,
             "logical_cpus": logical,
+            "allocator_keeps_freed_memory": kept_freed_memory,
             "threads": threads,
             "load_average_before": load_before,
             "core_clock_ghz_before": clock_before,
