@@ -180,10 +180,9 @@ impl FusedMlpBackend for burn::backend::Cube {
         hidden: usize,
         skip: usize,
         beta: f32,
-        negligible: f32,
+        // The GPU kernels run every row (the row skip is the CPU kernel's).
+        _negligible: f32,
     ) -> FloatTensor<Self> {
-        // The GPU kernels run every row (`negligible` is the CPU kernel's).
-        let _ = negligible;
         crate::fused_cube::forward(x, theta, width, hidden, skip, beta)
     }
 
@@ -195,9 +194,8 @@ impl FusedMlpBackend for burn::backend::Cube {
         hidden: usize,
         skip: usize,
         beta: f32,
-        negligible: f32,
+        _negligible: f32,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        let _ = negligible;
         crate::fused_cube::backward(x, theta, grad_out, width, hidden, skip, beta)
     }
 }

@@ -98,7 +98,7 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         (["--width", "0"], "model.width = 0"),
         (
             ["--negligible", "1.5"],
-            "not `default` or a number in [0, 1)",
+            "model.fused_negligible_gradient = 1.5 must be finite and in [0, 1)",
         ),
         (["--negligible", "0,x"], "'x'"),
         (["--rounds", "0"], "nothing would run"),

@@ -125,15 +125,15 @@ fn fraction(n: f32) -> String {
     }
 }
 
-/// The fractions `--negligible` lists (checked as a config's would be).
+/// The fractions `--negligible` lists (their range is checked with the
+/// rest of the config, `model.fused_negligible_gradient`).
 fn negligible_list(arg: &str) -> Result<Vec<f32>> {
     arg.split(',')
         .map(|v| match v.trim() {
             "default" => Ok(fused_kernel::NEGLIGIBLE_GRADIENT),
-            v => match v.parse::<f32>() {
-                Ok(n) if n.is_finite() && (0.0..1.0).contains(&n) => Ok(n),
-                _ => bail!("--negligible {arg}: '{v}' is not `default` or a number in [0, 1)"),
-            },
+            v => v.parse::<f32>().map_err(|_| {
+                anyhow::anyhow!("--negligible {arg}: '{v}' is not `default` or a number")
+            }),
         })
         .collect()
 }
@@ -172,17 +172,27 @@ fn load_string() -> String {
     }
 }
 
-struct Run {
+/// One variant measured (every round runs all of them).
+#[derive(Clone)]
+struct Setup {
     name: String,
     /// The fused op (else the composite).
     fused: bool,
+    /// The fused kernel's path (CPU only).
+    simd: Option<SimdPath>,
     /// APS through the fused op.
     fused_aps: bool,
     /// Union and losses through the fused op.
     fused_losses: bool,
+    /// The kernel backward's row-skip fraction.
     negligible: f32,
+}
+
+struct Run {
+    /// The setup's name, with the round when there are several.
+    name: String,
+    setup: Setup,
     round: usize,
-    simd: Option<SimdPath>,
     times: StepTimes,
     peak_rss_mib: f64,
     load_after: Option<[f64; 3]>,
@@ -243,8 +253,8 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
     if args.rounds == 0 {
         bail!("--rounds 0: nothing would run");
     }
-    // Bad sizes are refused here, before the sgemm figures, by the checks
-    // a config file gets.
+    // Bad sizes and fractions are refused here, before the sgemm figures,
+    // by the checks a config file gets.
     if let Err(why) = b.config(true).validate() {
         bail!(
             "--frames {} --points {} --width {}: {why}",
@@ -253,16 +263,28 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
             args.width
         );
     }
+    for &n in &negligible {
+        b.negligible = n;
+        if let Err(why) = b.config(true).validate() {
+            bail!("--negligible {}: {why}", args.negligible);
+        }
+    }
     // The fused op's CPU kernel has SIMD paths; on a GPU device it is the
     // CubeCL kernels (`fused_cube`).
     let fused_here = args.device == DeviceChoice::Cpu;
     let paths = simd_paths(&args.simd)?;
-    // (name, fused, CPU kernel path, fused APS, fused losses, negligible)
-    type Kind = (String, bool, Option<SimdPath>, bool, bool, f32);
     let default_n = fused_kernel::NEGLIGIBLE_GRADIENT;
-    let mut kinds: Vec<Kind> = Vec::new();
+    let unfused = |name: &str, fused: bool| Setup {
+        name: name.into(),
+        fused,
+        simd: None,
+        fused_aps: false,
+        fused_losses: false,
+        negligible: default_n,
+    };
+    let mut setups: Vec<Setup> = Vec::new();
     if !fused_here && args.mlp != Mlp::Composite {
-        kinds.push(("fused[gpu]".into(), true, None, false, false, default_n));
+        setups.push(unfused("fused[gpu]", true));
     }
     if fused_here && args.mlp != Mlp::Composite {
         println!(
@@ -285,21 +307,21 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
                         } else {
                             format!("+negligible={}", fraction(n))
                         };
-                        kinds.push((
-                            format!("fused[{p}]{aps}{losses}{skip}"),
-                            true,
-                            Some(p),
-                            fa,
-                            fl,
-                            n,
-                        ));
+                        setups.push(Setup {
+                            name: format!("fused[{p}]{aps}{losses}{skip}"),
+                            fused: true,
+                            simd: Some(p),
+                            fused_aps: fa,
+                            fused_losses: fl,
+                            negligible: n,
+                        });
                     }
                 }
             }
         }
     }
     if args.mlp != Mlp::Fused {
-        kinds.push(("composite".into(), false, None, false, false, default_n));
+        setups.push(unfused("composite", false));
     }
     // The machine's sgemm rate on the kernel's shapes, in this run.
     let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
@@ -321,8 +343,16 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
         }
     }
     let mut runs: Vec<Run> = Vec::new();
-    let rounds = (1..=args.rounds).flat_map(|r| kinds.iter().map(move |k| (r, k.clone())));
-    for (round, (name, fused, simd, fused_aps, fused_losses, n)) in rounds {
+    let rounds = (1..=args.rounds).flat_map(|r| setups.iter().map(move |s| (r, s.clone())));
+    for (round, setup) in rounds {
+        let Setup {
+            fused,
+            simd,
+            fused_aps,
+            fused_losses,
+            negligible: n,
+            ..
+        } = setup;
         if let Some(p) = simd {
             fused_kernel::force_simd_path(Some(p))?;
         }
@@ -330,9 +360,9 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
         b.fused_losses = fused_losses;
         b.negligible = n;
         let name = if args.rounds > 1 {
-            format!("{name} (round {round})")
+            format!("{} (round {round})", setup.name)
         } else {
-            name
+            setup.name.clone()
         };
         let how = |f: bool| if f { "fused op" } else { "composite" };
         println!(
@@ -387,12 +417,8 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
         println!("load average after {name}: {}", load_string());
         runs.push(Run {
             name,
-            fused,
-            fused_aps,
-            fused_losses,
-            negligible: n,
+            setup,
             round,
-            simd,
             times,
             peak_rss_mib: peak,
             load_after,
@@ -402,8 +428,8 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
     println!("core clock after: {}", clock_string(clock_after));
     if args.rounds > 1 {
         println!("over {} alternating rounds:", args.rounds);
-        for (k, kind) in kinds.iter().enumerate() {
-            let mine: Vec<&Run> = runs.iter().skip(k).step_by(kinds.len()).collect();
+        for (k, setup) in setups.iter().enumerate() {
+            let mine: Vec<&Run> = runs.iter().skip(k).step_by(setups.len()).collect();
             let mut medians: Vec<f64> = mine.iter().map(|r| r.times.median()).collect();
             medians.sort_by(f64::total_cmp);
             let min = mine
@@ -412,13 +438,13 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
                 .fold(f64::INFINITY, f64::min);
             println!(
                 "{}: min step {min:.3} s, median of the rounds' medians {:.3} s",
-                kind.0,
+                setup.name,
                 medians[medians.len() / 2]
             );
         }
     }
-    let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.fused).collect();
-    if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| !r.fused)) {
+    let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.setup.fused).collect();
+    if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| !r.setup.fused)) {
         let software = if opened.software_adapter {
             " (software adapter: correctness-grade)"
         } else {
@@ -450,12 +476,12 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
                 let (rows, skipped) = r.times.backward_rows();
                 serde_json::json!({
                     "mlp": r.name,
-                    "fused": r.fused,
-                    "fused_aps": r.fused_aps,
-                    "fused_losses": r.fused_losses,
-                    "negligible_gradient": r.negligible,
+                    "fused": r.setup.fused,
+                    "fused_aps": r.setup.fused_aps,
+                    "fused_losses": r.setup.fused_losses,
+                    "negligible_gradient": r.setup.negligible,
                     "round": r.round,
-                    "simd": r.simd.map(|p| p.name()),
+                    "simd": r.setup.simd.map(|p| p.name()),
                     "warmup_s": r.times.warmup,
                     "steps_s": r.times.steps,
                     "median_s": r.times.median(),
