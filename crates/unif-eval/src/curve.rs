@@ -290,21 +290,10 @@ pub fn preset_name(path: &Path) -> String {
 
 /// The 1-minute load average from `/proc/loadavg` (None where unknown).
 pub fn load_average() -> Option<f64> {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()
+    unif_train::bench::load_average().map(|[one, _, _]| one)
 }
 
-/// Available memory from `/proc/meminfo`, bytes (None where unknown).
-pub fn available_memory() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}
+pub use unif_train::bench::available_memory;
 
 /// Runs (or resumes) the curve: data under `work/data`, runs under
 /// `work/runs`, `curve.json` and `curve.png` in `out`. `fresh` discards a

@@ -120,3 +120,36 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         assert!(!stdout.contains("step 0"), "{args:?}: a step ran: {stdout}");
     }
 }
+
+/// A composite batch far beyond any machine's memory (64 frames × 15 000
+/// points: about 450 GiB by the bench's estimate) is refused with the
+/// estimate and what is available, before a step runs, instead of the
+/// kernel killing the process halfway; a small one runs.
+#[test]
+fn the_bench_refuses_a_composite_batch_larger_than_memory() {
+    let run = |frames: &str, points: &str| {
+        Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
+            .args(["--mlp", "composite", "--frames", frames, "--points", points])
+            .args(["--steps", "1", "--sgemm-seconds", "0"])
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap()
+    };
+    let o = run("64", "5000");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "{stdout}");
+    assert!(
+        stderr.contains("--mlp composite: the composite step at --frames 64 --points 5000")
+            && stderr.contains("GiB available"),
+        "{stderr}"
+    );
+    assert!(!stdout.contains("step 0"), "a step ran: {stdout}");
+    let o = run("1", "100");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success() && stdout.contains("composite step 0"),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

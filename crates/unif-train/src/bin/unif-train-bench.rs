@@ -31,8 +31,8 @@
 use anyhow::{Result, bail};
 use clap::{Parser, ValueEnum};
 use unif_train::bench::{
-    StepBench, StepTimes, core_clock_ghz, cpu_model, load_average, peak_rss_mib, reset_peak_rss,
-    run_step_bench_on,
+    StepBench, StepTimes, available_memory, core_clock_ghz, cpu_model, load_average, peak_rss_mib,
+    reset_peak_rss, run_step_bench_on,
 };
 use unif_train::config::DeviceChoice;
 use unif_train::device;
@@ -322,6 +322,28 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
     }
     if args.mlp != Mlp::Fused {
         setups.push(unfused("composite", false));
+        // burn's autodiff keeps the composite's every part value and
+        // tangent in host memory: refuse a batch that cannot fit rather
+        // than be killed by the kernel halfway.
+        let need = b.composite_peak_mib_estimate() / 1024.0;
+        let have = available_memory().map(|v| v as f64 / (1u64 << 30) as f64);
+        if let (true, Some(have)) = (args.device == DeviceChoice::Cpu, have)
+            && need > 0.9 * have
+        {
+            bail!(
+                "--mlp {}: the composite step at --frames {} --points {} --width {} needs \
+                     about {need:.1} GiB (burn's autodiff keeps every part's values and \
+                     tangents, about 0.48 MiB a point at width 64) and this machine has \
+                     {have:.1} GiB available: measure the composite at fewer frames or points \
+                     (e.g. --frames 1), or --mlp fused",
+                args.mlp
+                    .to_possible_value()
+                    .map_or("?".into(), |v| v.get_name().to_string()),
+                args.frames,
+                args.points,
+                args.width
+            );
+        }
     }
     // The machine's sgemm rate on the kernel's shapes, in this run.
     let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
