@@ -227,17 +227,33 @@ pub fn reset_peak_rss() -> bool {
     std::fs::write("/proc/self/clear_refs", "5").is_ok()
 }
 
-/// The CPU's model name (`/proc/cpuinfo`) and its logical CPU count.
+/// The CPU's model name (`/proc/cpuinfo`) with its family and model
+/// numbers, and its logical CPU count.
 pub fn cpu_model() -> (String, usize) {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let model = info
-        .lines()
-        .find(|l| l.starts_with("model name"))
-        .and_then(|l| l.split_once(':'))
-        .map(|(_, v)| v.trim().to_owned())
-        .unwrap_or_else(|| "unknown (no /proc/cpuinfo model name)".into());
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
-    (model, cpus)
+    (cpu_model_of(&info), cpus)
+}
+
+/// The first processor's model name in `/proc/cpuinfo` text, then `(family
+/// F, model M)` where both are given: virtual machines often name only
+/// the brand ("AMD EPYC"), and the numbers tell a Zen 3 (family 25 model
+/// 1) from a Zen 5 (family 26).
+pub fn cpu_model_of(info: &str) -> String {
+    let first = info.split("\n\n").next().unwrap_or("");
+    let field = |key: &str| {
+        first
+            .lines()
+            .filter_map(|l| l.split_once(':'))
+            .find(|(k, _)| k.trim() == key)
+            .map(|(_, v)| v.trim().to_owned())
+    };
+    let name =
+        field("model name").unwrap_or_else(|| "unknown (no /proc/cpuinfo model name)".into());
+    match (field("cpu family"), field("model")) {
+        (Some(f), Some(m)) => format!("{name} (family {f}, model {m})"),
+        _ => name,
+    }
 }
 
 /// `n` (a multiple of 4, at least 4) integer additions, each depending on

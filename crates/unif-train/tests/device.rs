@@ -153,3 +153,21 @@ fn the_bench_refuses_a_composite_batch_larger_than_memory() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// The bench names the CPU with its family and model numbers (read from
+/// the first processor only), since a virtual machine's model name is
+/// often the brand alone.
+#[test]
+fn the_cpu_model_names_its_family_and_model() {
+    use unif_train::bench::cpu_model_of;
+    let info = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n\
+                model name\t: AMD EPYC\n\nprocessor\t: 1\ncpu family\t: 25\nmodel\t\t: 1\n\
+                model name\t: Other\n";
+    assert_eq!(cpu_model_of(info), "AMD EPYC (family 26, model 2)");
+    assert_eq!(cpu_model_of("model name\t: Some CPU\n"), "Some CPU");
+    assert!(
+        cpu_model_of("").starts_with("unknown"),
+        "{}",
+        cpu_model_of("")
+    );
+}
