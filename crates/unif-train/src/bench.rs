@@ -68,19 +68,11 @@ impl StepBench {
             run: RunConfig::default(),
         }
     }
-}
 
-impl StepBench {
-    /// Estimated peak resident memory of a step through the composite of
-    /// burn ops on the CPU (`config(false)`), MiB: burn's autodiff keeps
-    /// every part's values and tangents, about 0.48 MiB a point (all three
-    /// kinds, every frame) at width 64 and in proportion to the width, plus
-    /// 100 MiB. Fitted to peaks measured 2026-12-24 (2 Zen 5 cores, 838 to
-    /// 7135 MiB over 1–2 frames × 3000–15000 points, widths 32–128, within
-    /// 3 % of it where above 1 GiB); the paper batch would take about 28 GiB.
+    /// [`TrainConfig::composite_peak_mib_estimate`] of the composite
+    /// step this benchmark runs, MiB.
     pub fn composite_peak_mib_estimate(&self) -> f64 {
-        let points = (self.frames * 3 * self.points) as f64;
-        100.0 + points * 0.48 * self.width as f64 / 64.0
+        self.config(false).composite_peak_mib_estimate()
     }
 }
 

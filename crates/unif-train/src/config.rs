@@ -404,6 +404,22 @@ impl TrainConfig {
         abs(&mut self.run.out_dir);
     }
 
+    /// Estimated peak resident memory of a training step through the
+    /// composite of burn ops on the CPU (`model.fused_mlp = false`), MiB:
+    /// burn's autodiff keeps every part's values and tangents, about 0.48
+    /// MiB a point (every kind, every frame of the batch) at width 64 and
+    /// in proportion to the width, plus 100 MiB. Fitted to peaks measured
+    /// 2026-12-24 (2 Zen 5 cores: 838 to 7135 MiB over 1–2 frames ×
+    /// 3000–15 000 points at widths 32–128, within 3 % of it above 1 GiB;
+    /// `docs/benchmark/train-step-composite-memory-2026-12-24-zen5.txt`):
+    /// about 28 GiB at the paper batch.
+    pub fn composite_peak_mib_estimate(&self) -> f64 {
+        let s = &self.sampling;
+        let per_frame = s.surface_points + s.near_points + s.uniform_points;
+        let points = (self.schedule.frames_per_batch * per_frame) as f64;
+        100.0 + points * 0.48 * self.model.width as f64 / 64.0
+    }
+
     /// Checks every option: finite, in range, within the limits of
     /// `docs/limits.md`; the error names the key. Call it again after
     /// changing options (command-line overrides).

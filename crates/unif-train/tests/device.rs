@@ -171,3 +171,40 @@ fn the_cpu_model_names_its_family_and_model() {
         cpu_model_of("")
     );
 }
+
+/// Training through the composite of burn ops (`model.fused_mlp = false`)
+/// on the CPU with a batch far beyond any machine's memory (4 frames × 3
+/// million points: terabytes by the estimate) is refused with the
+/// estimate and what is available, before the run folder is written.
+#[test]
+fn the_cli_refuses_a_composite_batch_larger_than_memory_before_writing_anything() {
+    let dir = std::env::temp_dir().join(format!("unif-train-memory-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("huge.toml");
+    std::fs::write(
+        &config,
+        "[data]\nkind = \"synthetic_demo\"\n\n[sampling]\nsurface_points = 1000000\n\
+         near_points = 1000000\nuniform_points = 1000000\n\n[model]\nwidth = 64\n\
+         fused_mlp = false\n\n[schedule]\nepochs = 1\nframes_per_batch = 4\n",
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let o = Command::new(env!("CARGO_BIN_EXE_unif-train"))
+        .arg(&config)
+        .arg("--out-dir")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("huge.toml")
+            && stderr.contains("model.fused_mlp = false")
+            && stderr.contains("3000000 points a frame")
+            && stderr.contains("GiB available"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out.exists(), "the run folder was created");
+    std::fs::remove_dir_all(&dir).ok();
+}
