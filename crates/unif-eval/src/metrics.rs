@@ -343,11 +343,15 @@ pub fn normal_consistency(a: &SurfaceSamples, b: &SurfaceSamples) -> f64 {
     }
     let one_way = |from: &SurfaceSamples, to: &SurfaceSamples| -> f64 {
         let index = PointIndex::new(&to.points);
+        // Summed in point order (a parallel sum associates as rayon splits
+        // the work, so its last digits would vary from run to run).
         let s: f64 = from
             .points
             .par_iter()
             .zip(&from.normals)
             .map(|(&p, n)| n.dot(to.normals[index.nearest(p).0]).abs() as f64)
+            .collect::<Vec<_>>()
+            .iter()
             .sum();
         s / from.points.len() as f64
     };

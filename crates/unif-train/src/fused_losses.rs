@@ -473,10 +473,16 @@ fn forward_f64(plan: &LossPlan, mlp: &[f32], jac: &[f32]) -> [f64; TERMS] {
     plan.check(mlp, jac);
     let mut out = [0.0f64; TERMS];
     for f in &plan.frames {
+        // Each chunk's sums in parallel, added in chunk order: rayon's
+        // `reduce` associates as its work splits, which depends on the
+        // threads and on what else runs, and moved the f32 terms by an ulp
+        // from one call to the next.
         let sums = chunks(f.surface + f.free)
             .into_par_iter()
             .map(|rows| plan.row_sums(mlp, jac, f, rows))
-            .reduce(Sums::default, Sums::add);
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold(Sums::default(), Sums::add);
         let (limit, section) = plan.limit_sums(mlp, f);
         let sc = plan.scales(f, LossPlan::interior_rows(f));
         let terms = [
@@ -878,12 +884,21 @@ mod tests {
     /// no part dominates every row), part gradients, Jacobians and targets,
     /// with or without every optional term.
     fn case(seed: u64, optional: bool, section_l2: bool) -> (LossPlan, Vec<f32>, Vec<f32>) {
+        case_of(seed, optional, section_l2, &[(4, 5), (3, 6)])
+    }
+
+    /// [`case`] with frames of (surface, free) rows `sizes`.
+    fn case_of(
+        seed: u64,
+        optional: bool,
+        section_l2: bool,
+        sizes: &[(usize, usize)],
+    ) -> (LossPlan, Vec<f32>, Vec<f32>) {
         let (parts, groups) = (3, 2);
         let mut rng = Rng::new(seed);
-        let sizes = [(4, 5), (3, 6)];
         let mut frames = Vec::new();
         let (mut mlp_row, mut jac_row) = (0, 0);
-        for (surface, free) in sizes {
+        for &(surface, free) in sizes {
             let mut owner = None;
             let mut interior = None;
             let mut support = None;
@@ -1001,6 +1016,32 @@ mod tests {
                 err < 2e-4,
                 "seed {seed}: backward differs from central differences by {err}"
             );
+        }
+    }
+
+    /// The terms come out bit for bit the same in pools of 1 to 7 threads
+    /// (frames of several row chunks each): the chunks' sums are added in
+    /// their order, whatever way the work was split.
+    #[test]
+    fn forward_does_not_depend_on_the_threads() {
+        let (plan, mlp, jac) = case_of(5, true, false, &[(700, 900), (300, 1100)]);
+        assert!(
+            plan.frames
+                .iter()
+                .all(|f| chunks(f.surface + f.free).len() >= 5)
+        );
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| forward_f64(&plan, &mlp, &jac).map(f64::to_bits))
+        };
+        let one = run(1);
+        for threads in [2, 3, 4, 7] {
+            for _ in 0..3 {
+                assert_eq!(run(threads), one, "{threads} threads against 1");
+            }
         }
     }
 
