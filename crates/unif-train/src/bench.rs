@@ -68,12 +68,6 @@ impl StepBench {
             run: RunConfig::default(),
         }
     }
-
-    /// [`TrainConfig::composite_peak_mib_estimate`] of the composite
-    /// step this benchmark runs, MiB.
-    pub fn composite_peak_mib_estimate(&self) -> f64 {
-        self.config(false).composite_peak_mib_estimate()
-    }
 }
 
 impl Default for StepBench {

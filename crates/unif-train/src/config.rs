@@ -420,6 +420,16 @@ impl TrainConfig {
         100.0 + points * 0.48 * self.model.width as f64 / 64.0
     }
 
+    /// Where [`Self::composite_peak_mib_estimate`] passes
+    /// [`COMPOSITE_MEMORY_SHARE`] of `available` bytes (the machine's
+    /// available memory): (the estimate, the available memory), GiB; None
+    /// where it fits or `available` is unknown.
+    pub fn composite_exceeds(&self, available: Option<u64>) -> Option<(f64, f64)> {
+        let need = self.composite_peak_mib_estimate() / 1024.0;
+        let have = available? as f64 / (1u64 << 30) as f64;
+        (need > COMPOSITE_MEMORY_SHARE * have).then_some((need, have))
+    }
+
     /// Checks every option: finite, in range, within the limits of
     /// `docs/limits.md`; the error names the key. Call it again after
     /// changing options (command-line overrides).
@@ -534,6 +544,9 @@ pub const MAX_WIDTH: usize = 1024;
 pub const MAX_LATENT: usize = 64;
 /// Most points of each kind per frame.
 pub const MAX_POINTS: usize = 1_000_000;
+/// Share of the available memory a composite CPU step's estimated peak
+/// may take ([`TrainConfig::composite_exceeds`]).
+pub const COMPOSITE_MEMORY_SHARE: f64 = 0.9;
 /// Longest run name, bytes.
 pub const MAX_RUN_NAME: usize = 100;
 
@@ -579,6 +592,24 @@ mod tests {
         assert_eq!(c.schedule.lr_at(0), 1e-3);
         assert!((c.schedule.lr_at(1000) - 3e-4).abs() < 1e-12);
         assert!((c.schedule.lr_at(3500) - 1e-3 * 0.027).abs() < 1e-12);
+    }
+
+    /// The composite's estimate at the paper batch (4 frames × 15 000
+    /// points, width 64: 100 + 60 000 × 0.48 MiB = 28.2 GiB) fits in 32 GiB
+    /// (90 %: 28.8) and not in 31 (27.9); it grows with the width; an
+    /// unknown amount of memory refuses nothing.
+    #[test]
+    fn the_composite_memory_estimate_and_its_share_of_memory() {
+        let mut c = parse("[data]\nkind = \"synthetic_demo\"\n").unwrap();
+        let gib = 1u64 << 30;
+        assert!((c.composite_peak_mib_estimate() - 28_900.0).abs() < 1e-6);
+        assert_eq!(c.composite_exceeds(Some(32 * gib)), None);
+        let (need, have) = c.composite_exceeds(Some(31 * gib)).unwrap();
+        assert!((need - 28_900.0 / 1024.0).abs() < 1e-9 && have == 31.0);
+        assert_eq!(c.composite_exceeds(None), None);
+        c.model.width = 128;
+        assert!((c.composite_peak_mib_estimate() - 57_700.0).abs() < 1e-6);
+        assert!(c.composite_exceeds(Some(32 * gib)).is_some());
     }
 
     #[test]

@@ -2042,7 +2042,6 @@ pub fn backward(
 }
 
 /// [`backward`] on a given (supported) path.
-#[allow(clippy::too_many_arguments)]
 pub fn backward_with(
     path: SimdPath,
     arch: &PackedArch,

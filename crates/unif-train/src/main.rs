@@ -60,25 +60,22 @@ fn run(args: Args) -> Result<()> {
     // The composite of burn ops keeps every part's values and tangents in
     // host memory: a batch that cannot fit is refused before anything is
     // written, not killed by the kernel halfway through an epoch.
-    if unif_train::device::is_cpu(&opened.device) && !cfg.model.fused_mlp {
-        let need = cfg.composite_peak_mib_estimate() / 1024.0;
-        let have = unif_train::bench::available_memory().map(|b| b as f64 / (1u64 << 30) as f64);
-        if let Some(have) = have
-            && need > 0.9 * have
-        {
-            let s = &cfg.sampling;
-            anyhow::bail!(
-                "{}: model.fused_mlp = false trains through the composite of burn ops, which at \
+    if unif_train::device::is_cpu(&opened.device)
+        && !cfg.model.fused_mlp
+        && let Some((need, have)) = cfg.composite_exceeds(unif_train::bench::available_memory())
+    {
+        let s = &cfg.sampling;
+        anyhow::bail!(
+            "{}: model.fused_mlp = false trains through the composite of burn ops, which at \
                  {} frames a batch × {} points a frame (width {}) needs about {need:.1} GiB \
                  (about 0.48 MiB a point at width 64), and this machine has {have:.1} GiB \
                  available: set model.fused_mlp = true (the fused CPU op, about 260 MiB at the \
                  paper batch), or lower schedule.frames_per_batch or the sampling's point counts",
-                args.config.display(),
-                cfg.schedule.frames_per_batch,
-                s.surface_points + s.near_points + s.uniform_points,
-                cfg.model.width
-            );
-        }
+            args.config.display(),
+            cfg.schedule.frames_per_batch,
+            s.surface_points + s.near_points + s.uniform_points,
+            cfg.model.width
+        );
     }
     std::fs::create_dir_all(&cfg.run.out_dir)
         .with_context(|| format!("creating run folder {}", cfg.run.out_dir.display()))?;

@@ -325,11 +325,8 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
         // burn's autodiff keeps the composite's every part value and
         // tangent in host memory: refuse a batch that cannot fit rather
         // than be killed by the kernel halfway.
-        let need = b.composite_peak_mib_estimate() / 1024.0;
-        let have = available_memory().map(|v| v as f64 / (1u64 << 30) as f64);
-        if let (true, Some(have)) = (args.device == DeviceChoice::Cpu, have)
-            && need > 0.9 * have
-        {
+        let excess = b.config(false).composite_exceeds(available_memory());
+        if let (true, Some((need, have))) = (args.device == DeviceChoice::Cpu, excess) {
             bail!(
                 "--mlp {}: the composite step at --frames {} --points {} --width {} needs \
                      about {need:.1} GiB (burn's autodiff keeps every part's values and \
