@@ -135,6 +135,14 @@ impl StepTimes {
             (a + k.backward_rows, b + k.skipped_rows)
         })
     }
+    /// Over the timed steps: (part × row) union rows the kernel's forward
+    /// was given ([`crate::fused_losses::UnionRows`]), and those whose
+    /// reverse sweep it left out.
+    pub fn union_rows(&self) -> (u64, u64) {
+        self.kernel
+            .iter()
+            .fold((0, 0), |(a, b), k| (a + k.union_rows, b + k.union_skipped))
+    }
 }
 
 /// Runs the benchmark on the CPU with the fused op; `on_step(k, seconds)`

@@ -100,7 +100,11 @@ pub struct ModelConfig {
     /// part's row whose output gradient is, in each of its four components,
     /// at most this fraction of that component's largest magnitude over
     /// the part's rows: a contribution below f32's rounding of the largest
-    /// row's. 0 skips exactly zero rows only. Default 2⁻²⁴
+    /// row's. The same fraction ε sets the forward's: at surface rows, whose
+    /// ∂f/∂x̄ only the soft union reads (`recon_parts = union`), a part
+    /// whose share of ∇F is at most ε of the nearest part's gets no reverse
+    /// sweep (`fused_losses::UnionRows::negligible_share`). 0 skips exactly
+    /// zero rows and exactly zero union weights only. Default 2⁻²⁴
     /// (`fused_kernel::NEGLIGIBLE_GRADIENT`); in [0, 1).
     pub fused_negligible_gradient: f32,
 }

@@ -12,6 +12,7 @@
 //! calls the inner backend's forward and backward.
 
 use std::borrow::Cow;
+use std::sync::Arc;
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -23,6 +24,7 @@ use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_e
 use burn::tensor::{Tensor, TensorData, read_sync};
 
 use crate::fused_kernel::{self, PackedArch};
+use crate::fused_losses::UnionRows;
 
 fn arch(input: usize, width: usize, hidden: usize, skip: usize, beta: f32) -> PackedArch {
     let core = unif_core::mlp::MlpArchitecture {
@@ -87,7 +89,11 @@ pub trait FusedMlpBackend: Backend {
     /// `x [P, M, input]`, packed θ `[P, K]` → `[P, M, 4]`: f and ∂f/∂x[0..3].
     /// `skip ≥ hidden` means no skip layer. `negligible`: the backward's
     /// row skip on the CPU ([`fused_kernel::backward`]; 0: exactly zero
-    /// rows only); the GPU kernels run every row.
+    /// rows only); the GPU kernels run every row. `union`: rows whose
+    /// ∂f/∂x̄ only the soft union reads, left out of the CPU forward's
+    /// reverse sweep where a part's share is negligible
+    /// ([`fused_kernel::forward_with`]; no ranges: every row swept); the
+    /// GPU kernels sweep every row.
     fn fused_mlp(
         x: FloatTensor<Self>,
         theta: FloatTensor<Self>,
@@ -96,6 +102,7 @@ pub trait FusedMlpBackend: Backend {
         skip: usize,
         beta: f32,
         negligible: f32,
+        union: Arc<UnionRows>,
     ) -> FloatTensor<Self>;
 
     /// Gradients of a scalar loss with respect to `x` and θ, given its
@@ -121,12 +128,20 @@ impl FusedMlpBackend for Flex {
         skip: usize,
         beta: f32,
         _negligible: f32,
+        union: Arc<UnionRows>,
     ) -> FloatTensor<Self> {
         let device = x.device();
         let [p, m, i]: [usize; 3] = x.shape().dims();
         let a = arch(i, width, hidden, skip, beta);
         let t0 = std::time::Instant::now();
-        let out = fused_kernel::forward(&a, p, m, &host_floats(&x), &host_floats(&theta));
+        let out = fused_kernel::forward(
+            &a,
+            p,
+            m,
+            &host_floats(&x),
+            &host_floats(&theta),
+            Some(&union),
+        );
         tracing::debug!(
             rows = m,
             seconds = t0.elapsed().as_secs_f64(),
@@ -180,8 +195,9 @@ impl FusedMlpBackend for burn::backend::Cube {
         hidden: usize,
         skip: usize,
         beta: f32,
-        // The GPU kernels run every row (the row skip is the CPU kernel's).
+        // The GPU kernels run every row (the row skips are the CPU kernel's).
         _negligible: f32,
+        _union: Arc<UnionRows>,
     ) -> FloatTensor<Self> {
         crate::fused_cube::forward(x, theta, width, hidden, skip, beta)
     }
@@ -241,6 +257,7 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
         skip: usize,
         beta: f32,
         negligible: f32,
+        union: Arc<UnionRows>,
     ) -> FloatTensor<Self> {
         let meta = (width, hidden, skip, beta, negligible);
         match FusedMlpGrad
@@ -259,6 +276,7 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
                     skip,
                     beta,
                     negligible,
+                    union,
                 );
                 prep.finish(
                     FusedState {
@@ -277,6 +295,7 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
                 skip,
                 beta,
                 negligible,
+                union,
             )),
         }
     }
@@ -298,7 +317,7 @@ impl<B: Backend + FusedMlpBackend, C: CheckpointStrategy> FusedMlpBackend for Au
 }
 
 /// High-level call on `Tensor`s: `[P, M, I]`, θ `[P, K]` → `[P, M, 4]`;
-/// `negligible` as in [`FusedMlpBackend::fused_mlp`].
+/// `negligible` and `union` as in [`FusedMlpBackend::fused_mlp`].
 pub fn fused_mlp(
     x: Tensor<3>,
     theta: Tensor<2>,
@@ -307,6 +326,7 @@ pub fn fused_mlp(
     skip: usize,
     beta: f32,
     negligible: f32,
+    union: Arc<UnionRows>,
 ) -> Tensor<3> {
     Tensor::from_dispatch(<Dispatch as FusedMlpBackend>::fused_mlp(
         x.into_dispatch(),
@@ -316,5 +336,6 @@ pub fn fused_mlp(
         skip,
         beta,
         negligible,
+        union,
     ))
 }

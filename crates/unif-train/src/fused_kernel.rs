@@ -52,6 +52,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 use unif_core::fast_math;
 
+use crate::fused_losses::UnionRows;
+
 /// Shape of the packed network.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PackedArch {
@@ -253,6 +255,8 @@ static FORWARD_NS: AtomicU64 = AtomicU64::new(0);
 static BACKWARD_NS: AtomicU64 = AtomicU64::new(0);
 static BACKWARD_ROWS: AtomicU64 = AtomicU64::new(0);
 static SKIPPED_ROWS: AtomicU64 = AtomicU64::new(0);
+static UNION_ROWS: AtomicU64 = AtomicU64::new(0);
+static UNION_SKIPPED: AtomicU64 = AtomicU64::new(0);
 
 /// Totals over every [`forward`] / [`backward`] call since the last
 /// [`reset_kernel_stats`] (all threads).
@@ -268,6 +272,10 @@ pub struct KernelStats {
     pub backward_rows: u64,
     /// Of those, rows skipped because their output gradient is exactly zero.
     pub skipped_rows: u64,
+    /// Part rows the forward was given as union rows ([`UnionRows`]).
+    pub union_rows: u64,
+    /// Of those, rows whose reverse sweep was left out (negligible share).
+    pub union_skipped: u64,
 }
 
 /// The totals since the last [`reset_kernel_stats`].
@@ -278,6 +286,8 @@ pub fn kernel_stats() -> KernelStats {
         backward_seconds: BACKWARD_NS.load(Ordering::Relaxed) as f64 * 1e-9,
         backward_rows: BACKWARD_ROWS.load(Ordering::Relaxed),
         skipped_rows: SKIPPED_ROWS.load(Ordering::Relaxed),
+        union_rows: UNION_ROWS.load(Ordering::Relaxed),
+        union_skipped: UNION_SKIPPED.load(Ordering::Relaxed),
     }
 }
 
@@ -288,6 +298,8 @@ pub fn reset_kernel_stats() {
     BACKWARD_NS.store(0, Ordering::Relaxed);
     BACKWARD_ROWS.store(0, Ordering::Relaxed);
     SKIPPED_ROWS.store(0, Ordering::Relaxed);
+    UNION_ROWS.store(0, Ordering::Relaxed);
+    UNION_SKIPPED.store(0, Ordering::Relaxed);
 }
 
 /// `dst[m×n] (+)= lhs[m×k] · rhs[k×n]` with (row, column) strides, through
@@ -1438,7 +1450,8 @@ fn activate_portable(y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut 
 
 /// Forward of one block of `rows ≤ BLOCK_ROWS` rows: leaves every layer's
 /// input, σ, δ and e in `ws`, f in `ws.y[..rows]` and ∂f/∂x in `ws.gx`.
-/// Needs `ws.theta_t` of θ.
+/// Without `sweep`, the value alone (f; no reverse sweep, δ, e and `ws.gx`
+/// left as they were). Needs `ws.theta_t` of θ.
 #[inline(always)]
 fn forward_block<I: Isa>(
     isa: I,
@@ -1448,6 +1461,7 @@ fn forward_block<I: Isa>(
     theta: &[f32],
     x: &[f32],
     rows: usize,
+    sweep: bool,
 ) {
     let layers = arch.dims.len();
     let ni = arch.input;
@@ -1515,6 +1529,9 @@ fn forward_block<I: Isa>(
                 }
             }
         }
+    }
+    if !sweep {
+        return;
     }
     // Reverse sweep for g = ∂f/∂x, δ_{L−1} = 1.
     let last = layers - 1;
@@ -1585,7 +1602,7 @@ fn backward_block<I: Isa>(
     theta_grad: &mut [f32],
     x_grad: &mut [f32],
 ) {
-    forward_block(isa, arch, offs, ws, theta, x, rows);
+    forward_block(isa, arch, offs, ws, theta, x, rows, true);
     let layers = arch.dims.len();
     let ni = arch.input;
     let beta = arch.beta;
@@ -1752,10 +1769,34 @@ fn backward_block<I: Isa>(
     }
 }
 
+/// Rows `0..rows` cut at the edges of `value_only` (sorted, disjoint,
+/// within `0..rows`): (first, end, whether the rows get the reverse sweep).
+fn segments(rows: usize, value_only: &[std::ops::Range<usize>]) -> Vec<(usize, usize, bool)> {
+    let mut out = Vec::with_capacity(2 * value_only.len() + 1);
+    let mut at = 0;
+    for r in value_only {
+        if r.start > at {
+            out.push((at, r.start, true));
+        }
+        if r.end > r.start {
+            out.push((r.start, r.end, false));
+        }
+        at = r.end;
+    }
+    if rows > at {
+        out.push((at, rows, true));
+    }
+    out
+}
+
 /// One part's forward or backward.
 enum PartJob<'a> {
-    /// → `out [rows][4]`.
-    Forward { out: &'a mut [f32] },
+    /// → `out [rows][4]`; the rows in `value_only` (sorted, disjoint) get f
+    /// alone and ∂f/∂x = 0.
+    Forward {
+        out: &'a mut [f32],
+        value_only: &'a [std::ops::Range<usize>],
+    },
     /// `grad_out [rows][4]` → `theta_grad [K]` (added), `x_grad [rows][I]`;
     /// rows whose `|grad_out|` is at most `floor` in all four components
     /// are skipped (`x_grad` 0).
@@ -1781,25 +1822,35 @@ fn part<I: Isa>(
     ws.transpose_weights(arch, offs, theta);
     let ni = arch.input;
     match job {
-        PartJob::Forward { out } => {
-            for start in (0..rows).step_by(BLOCK_ROWS) {
-                let n = BLOCK_ROWS.min(rows - start);
-                forward_block(
-                    isa,
-                    arch,
-                    offs,
-                    ws,
-                    theta,
-                    &x[start * ni..(start + n) * ni],
-                    n,
-                );
-                for ((o, &f), g) in out[start * 4..(start + n) * 4]
-                    .chunks_exact_mut(4)
-                    .zip(&ws.y[..n])
-                    .zip(ws.gx.chunks_exact(ni))
-                {
-                    o[0] = f;
-                    o[1..4].copy_from_slice(&g[..3]);
+        PartJob::Forward { out, value_only } => {
+            for (lo, hi, sweep) in segments(rows, value_only) {
+                for start in (lo..hi).step_by(BLOCK_ROWS) {
+                    let n = BLOCK_ROWS.min(hi - start);
+                    forward_block(
+                        isa,
+                        arch,
+                        offs,
+                        ws,
+                        theta,
+                        &x[start * ni..(start + n) * ni],
+                        n,
+                        sweep,
+                    );
+                    let o = &mut out[start * 4..(start + n) * 4];
+                    if sweep {
+                        for ((o, &f), g) in o
+                            .chunks_exact_mut(4)
+                            .zip(&ws.y[..n])
+                            .zip(ws.gx.chunks_exact(ni))
+                        {
+                            o[0] = f;
+                            o[1..4].copy_from_slice(&g[..3]);
+                        }
+                    } else {
+                        for (o, &f) in o.chunks_exact_mut(4).zip(&ws.y[..n]) {
+                            o.copy_from_slice(&[f, 0.0, 0.0, 0.0]);
+                        }
+                    }
                 }
             }
         }
@@ -1936,12 +1987,25 @@ fn run_part(
 }
 
 /// Forward for all parts: `x [P][M][I]`, `theta [P][K]` → `[P][M][4]`
-/// (f, ∂f/∂x₀, ∂f/∂x₁, ∂f/∂x₂), on [`simd_path`].
-pub fn forward(arch: &PackedArch, parts: usize, rows: usize, x: &[f32], theta: &[f32]) -> Vec<f32> {
-    forward_with(simd_path(), arch, parts, rows, x, theta)
+/// (f, ∂f/∂x₀, ∂f/∂x₁, ∂f/∂x₂), on [`simd_path`]; `union` as in
+/// [`forward_with`].
+pub fn forward(
+    arch: &PackedArch,
+    parts: usize,
+    rows: usize,
+    x: &[f32],
+    theta: &[f32],
+    union: Option<&UnionRows>,
+) -> Vec<f32> {
+    forward_with(simd_path(), arch, parts, rows, x, theta, union)
 }
 
-/// [`forward`] on a given (supported) path.
+/// [`forward`] on a given (supported) path. With `union`, its rows (whose
+/// ∂f/∂x only the soft union reads) first get every part's f alone; a part
+/// whose share of the union's gradient is negligible there
+/// ([`UnionRows::negligible_share`]) keeps ∂f/∂x = 0, and the others' rows
+/// are gathered and run again with the reverse sweep (f is kept from the
+/// first pass).
 pub fn forward_with(
     path: SimdPath,
     arch: &PackedArch,
@@ -1949,15 +2013,55 @@ pub fn forward_with(
     rows: usize,
     x: &[f32],
     theta: &[f32],
+    union: Option<&UnionRows>,
 ) -> Vec<f32> {
     let t0 = Instant::now();
+    let (out, counts) = forward_counted(path, arch, parts, rows, x, theta, union);
+    MATMUL_FLOPS.fetch_add(counts.flops, Ordering::Relaxed);
+    UNION_ROWS.fetch_add(counts.union_rows, Ordering::Relaxed);
+    UNION_SKIPPED.fetch_add(counts.union_skipped, Ordering::Relaxed);
+    FORWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+    out
+}
+
+/// What one forward call issued: matrix-product flops, union part rows and
+/// those left out of the sweep.
+#[derive(Debug, Default)]
+struct ForwardCounts {
+    flops: u64,
+    union_rows: u64,
+    union_skipped: u64,
+}
+
+/// [`forward_with`], returning its counts instead of adding them to the
+/// process totals.
+fn forward_counted(
+    path: SimdPath,
+    arch: &PackedArch,
+    parts: usize,
+    rows: usize,
+    x: &[f32],
+    theta: &[f32],
+    union: Option<&UnionRows>,
+) -> (Vec<f32>, ForwardCounts) {
+    let flops = AtomicU64::new(0);
     let ni = arch.input;
     let k = arch.packed_len();
     let offs = arch.offsets();
     let mut out = vec![0.0f32; parts * rows * 4];
     if rows == 0 {
-        return out;
+        return (out, ForwardCounts::default());
     }
+    let value_only: &[std::ops::Range<usize>] = union.map_or(&[], |u| &u.ranges);
+    assert!(
+        value_only
+            .windows(2)
+            .all(|w| w[0].end <= w[1].start && w[0].start <= w[0].end)
+            && value_only
+                .last()
+                .is_none_or(|r| r.start <= r.end && r.end <= rows),
+        "fused forward: union rows must be sorted, disjoint ranges within the {rows} rows"
+    );
     // Tasks of (part, chunk of rows): the rows are independent, so the
     // split changes no output, and the last task is short.
     crate::fused::part_tasks(&mut out, rows, CHUNK_ROWS, 4)
@@ -1968,6 +2072,14 @@ pub fn forward_with(
             let n = o.len() / 4;
             let th = &theta[p * k..(p + 1) * k];
             let xp = &x[(p * rows + start) * ni..(p * rows + start + n) * ni];
+            // The task's own rows of `value_only`, from its first row.
+            let local: Vec<std::ops::Range<usize>> = value_only
+                .iter()
+                .map(|r| {
+                    r.start.clamp(start, start + n) - start..r.end.clamp(start, start + n) - start
+                })
+                .filter(|r| !r.is_empty())
+                .collect();
             with_workspace(arch, |ws| {
                 run_part(
                     path,
@@ -1977,13 +2089,112 @@ pub fn forward_with(
                     th,
                     xp,
                     n,
-                    PartJob::Forward { out: o },
+                    PartJob::Forward {
+                        out: o,
+                        value_only: &local,
+                    },
                 );
-                MATMUL_FLOPS.fetch_add(std::mem::take(&mut ws.flops), Ordering::Relaxed);
+                flops.fetch_add(std::mem::take(&mut ws.flops), Ordering::Relaxed);
             });
         });
-    FORWARD_NS.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-    out
+    let mut counts = ForwardCounts::default();
+    if let Some(u) = union.filter(|u| !u.ranges.is_empty()) {
+        counts = sweep_union_rows(path, arch, &offs, parts, rows, x, theta, u, &mut out);
+    }
+    counts.flops += flops.into_inner();
+    (out, counts)
+}
+
+/// The second pass of [`forward_with`] over `union`'s rows, whose f every
+/// part has in `out`: the reverse sweep of the parts whose share of the
+/// union's gradient is not negligible, on their rows gathered into tasks of
+/// [`CHUNK_ROWS`]; ∂f/∂x written into `out`. Returns the pass's counts.
+fn sweep_union_rows(
+    path: SimdPath,
+    arch: &PackedArch,
+    offs: &[usize],
+    parts: usize,
+    rows: usize,
+    x: &[f32],
+    theta: &[f32],
+    union: &UnionRows,
+    out: &mut [f32],
+) -> ForwardCounts {
+    let ni = arch.input;
+    let k = arch.packed_len();
+    let union_rows: Vec<usize> = union.ranges.iter().flat_map(|r| r.clone()).collect();
+    // Per part, its rows that keep the sweep, in row order (chunk lists
+    // concatenated in chunk order).
+    let per_chunk: Vec<Vec<Vec<usize>>> = union_rows
+        .par_chunks(4096)
+        .map(|chunk| {
+            let mut live = vec![Vec::new(); parts];
+            for &r in chunk {
+                let f = |p: usize| out[(p * rows + r) * 4];
+                let f_min = (0..parts).map(f).fold(f32::INFINITY, f32::min);
+                for (p, l) in live.iter_mut().enumerate() {
+                    if !union.negligible_share(f(p), f_min) {
+                        l.push(r);
+                    }
+                }
+            }
+            live
+        })
+        .collect();
+    let mut live = vec![Vec::new(); parts];
+    for chunk in per_chunk {
+        for (l, c) in live.iter_mut().zip(chunk) {
+            l.extend(c);
+        }
+    }
+    let kept: usize = live.iter().map(Vec::len).sum();
+    let flops = AtomicU64::new(0);
+    let tasks: Vec<(usize, &[usize])> = live
+        .iter()
+        .enumerate()
+        .flat_map(|(p, l)| l.chunks(CHUNK_ROWS).map(move |c| (p, c)))
+        .collect();
+    let swept: Vec<Vec<f32>> = tasks
+        .par_iter()
+        .with_max_len(1)
+        .map(|&(p, task_rows)| {
+            let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
+            let xp = &x[p * rows * ni..(p + 1) * rows * ni];
+            let xs: Vec<f32> = task_rows
+                .iter()
+                .flat_map(|&r| &xp[r * ni..(r + 1) * ni])
+                .copied()
+                .collect();
+            let mut o = vec![0.0f32; task_rows.len() * 4];
+            with_workspace(arch, |ws| {
+                run_part(
+                    path,
+                    arch,
+                    offs,
+                    ws,
+                    &theta[p * k..(p + 1) * k],
+                    &xs,
+                    task_rows.len(),
+                    PartJob::Forward {
+                        out: &mut o,
+                        value_only: &[],
+                    },
+                );
+                flops.fetch_add(std::mem::take(&mut ws.flops), Ordering::Relaxed);
+            });
+            o
+        })
+        .collect();
+    for (&(p, task_rows), o) in tasks.iter().zip(&swept) {
+        for (&r, g) in task_rows.iter().zip(o.chunks_exact(4)) {
+            out[(p * rows + r) * 4 + 1..(p * rows + r) * 4 + 4].copy_from_slice(&g[1..4]);
+        }
+    }
+    ForwardCounts {
+        flops: flops.into_inner(),
+        union_rows: (parts * union_rows.len()) as u64,
+        union_skipped: (parts * union_rows.len() - kept) as u64,
+    }
 }
 
 /// The default `negligible` of [`backward`]: 2⁻²⁴, f32's unit roundoff.
@@ -2422,8 +2633,8 @@ mod tests {
         let mut worst = [0.0f32; 3];
         for (n, rows) in row_counts().into_iter().enumerate() {
             let [x, theta, go] = random_case(&arch, parts, rows, 40 + n as u64);
-            let a = forward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta);
-            let b = forward_with(path, &arch, parts, rows, &x, &theta);
+            let a = forward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta, None);
+            let b = forward_with(path, &arch, parts, rows, &x, &theta, None);
             let n = NEGLIGIBLE_GRADIENT;
             let (xa, ta) =
                 backward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta, &go, n);
@@ -2532,7 +2743,7 @@ mod tests {
         };
         for rows in row_counts() {
             let [x, theta, _] = random_case(&arch, 1, rows, 7 + rows as u64);
-            let out = forward_with(SimdPath::Portable, &arch, 1, rows, &x, &theta);
+            let out = forward_with(SimdPath::Portable, &arch, 1, rows, &x, &theta, None);
             for r in (0..rows).step_by(rows.div_ceil(16)) {
                 let xr: Vec<f64> = x[r * 7..r * 7 + 7].iter().map(|&v| v as f64).collect();
                 let f = f64_net(&theta, &xr);
@@ -2591,7 +2802,10 @@ mod tests {
                 th,
                 xp,
                 rows,
-                PartJob::Forward { out: &mut out },
+                PartJob::Forward {
+                    out: &mut out,
+                    value_only: &[],
+                },
             );
             f1.extend(out);
             let mut xg = vec![0.0f32; rows * ni];
@@ -2610,7 +2824,7 @@ mod tests {
                 .build()
                 .unwrap();
             pool.install(|| {
-                let f = forward_with(path, &arch, parts, rows, &x, &theta);
+                let f = forward_with(path, &arch, parts, rows, &x, &theta, None);
                 let (xg, tg) = backward_with(
                     path,
                     &arch,
@@ -2722,6 +2936,100 @@ mod tests {
         }
     }
 
+    /// The forward with union rows: rows outside them are the plain
+    /// forward's bit for bit, and so is f on them; ∂f/∂x is the plain
+    /// forward's (bit for bit, the same per-row arithmetic on gathered
+    /// rows) where the part's share of the union is not negligible and 0
+    /// where it is, by [`UnionRows::negligible_share`] of the plain f;
+    /// both kinds occur, the products issued fall by the sweeps left out,
+    /// and ε = 0 leaves out only parts whose union weight is exactly zero.
+    #[test]
+    fn union_rows_leave_out_the_sweep_of_parts_with_a_negligible_share() {
+        let arch = paper_arch();
+        let (parts, rows) = (6, 3 * BLOCK_ROWS + 41);
+        let [x, theta, _] = random_case(&arch, parts, rows, 21);
+        let ranges = vec![
+            3..BLOCK_ROWS + 9,
+            2 * BLOCK_ROWS..2 * BLOCK_ROWS + 70,
+            rows - 5..rows,
+        ];
+        let in_union = |r: usize| ranges.iter().any(|u| u.contains(&r));
+        let plain = forward_with(SimdPath::Portable, &arch, parts, rows, &x, &theta, None);
+        let f = |o: &[f32], p: usize, r: usize| o[(p * rows + r) * 4];
+        // k such that the parts' median distance above the nearest one is
+        // x = 19.5, where ε = 2⁻²⁴ falls: about half are left out.
+        let plain = &plain;
+        let mut d: Vec<f32> = (0..rows)
+            .filter(|&r| in_union(r))
+            .flat_map(|r| {
+                let f_min = (0..parts)
+                    .map(|p| f(plain, p, r))
+                    .fold(f32::INFINITY, f32::min);
+                (0..parts).map(move |p| f(plain, p, r) - f_min)
+            })
+            .filter(|&v| v > 0.0)
+            .collect();
+        d.sort_by(f32::total_cmp);
+        let k = 19.5 / d[d.len() / 2];
+        for (negligible, k) in [(NEGLIGIBLE_GRADIENT, k), (0.0, 87.0 / d[d.len() / 2])] {
+            let union = UnionRows {
+                ranges: ranges.clone(),
+                union_k: k,
+                negligible,
+            };
+            for path in SimdPath::supported() {
+                let (out, stats) =
+                    forward_counted(path, &arch, parts, rows, &x, &theta, Some(&union));
+                let reference = forward_with(path, &arch, parts, rows, &x, &theta, None);
+                let (mut left_out, mut kept) = (0, 0);
+                for r in 0..rows {
+                    let f_min = (0..parts)
+                        .map(|p| f(&out, p, r))
+                        .fold(f32::INFINITY, f32::min);
+                    for p in 0..parts {
+                        let (o, e) = (
+                            &out[(p * rows + r) * 4..][..4],
+                            &reference[(p * rows + r) * 4..][..4],
+                        );
+                        let skip = in_union(r) && union.negligible_share(o[0], f_min);
+                        if skip {
+                            left_out += 1;
+                            assert_eq!(o, [e[0], 0.0, 0.0, 0.0], "{path}: part {p} row {r}");
+                            if negligible == 0.0 {
+                                let x = k as f64 * (o[0] as f64 - f_min as f64);
+                                assert!(x > 87.33, "{path}: ε = 0 left out x = {x}");
+                            }
+                        } else {
+                            kept += usize::from(in_union(r));
+                            assert_eq!(
+                                o,
+                                e,
+                                "{path}: part {p} row {r} (union row: {})",
+                                in_union(r)
+                            );
+                        }
+                    }
+                }
+                assert!(
+                    left_out > 0 && kept > 0,
+                    "{path} ε {negligible}: {left_out} left out, {kept} kept"
+                );
+                assert_eq!(stats.union_skipped, left_out as u64, "{path}");
+                let union_rows: usize = ranges.iter().map(|r| r.len()).sum();
+                assert_eq!(stats.union_rows, (parts * union_rows) as u64, "{path}");
+                // Left out: one product a layer per part row; run again:
+                // the value's products of every kept union row.
+                let value: u64 = arch.dims.iter().map(|&(i, o)| 2 * (i * o) as u64).sum();
+                let all = arch.matmul_flops(rows).0 * parts as u64;
+                assert_eq!(
+                    stats.flops,
+                    all - value * left_out as u64 + value * kept as u64,
+                    "{path}: products issued"
+                );
+            }
+        }
+    }
+
     /// A row whose output gradient is negligible in all four components
     /// (at most [`NEGLIGIBLE_GRADIENT`] × the component's largest over the
     /// part's rows) is skipped like a zero row: the backward equals, bit
@@ -2825,7 +3133,10 @@ mod tests {
                 &theta,
                 &x,
                 rows,
-                PartJob::Forward { out: &mut out },
+                PartJob::Forward {
+                    out: &mut out,
+                    value_only: &[],
+                },
             );
             let fwd = ws.flops;
             let mut tg = vec![0.0; arch.packed_len()];

@@ -108,6 +108,61 @@ fn host<const D: usize>(t: &Tensor<D>) -> Vec<f32> {
     crate::net::to_vec(t.clone())
 }
 
+/// Rows of the fused MLP's output `[P, M, 4]` whose ∂f_n/∂x̄ only the soft
+/// union reads, with when a part's share is negligible there, so that the
+/// CPU kernel's forward can leave out that part's reverse sweep
+/// ([`crate::fused_kernel::forward_with`]). These are the surface rows of
+/// frames without a nearest-bone owner: their terms read F and
+/// ∇F = Σ c_n g_n alone, and the backward's `f̄_n` reads g_n through
+/// `s_n h_n` and `c_n h_n` alone.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UnionRows {
+    /// Ranges of the M rows, sorted and disjoint.
+    pub ranges: Vec<std::ops::Range<usize>>,
+    /// k of the soft union, per metre.
+    pub union_k: f32,
+    /// ε, a fraction ([`UnionRows::negligible_share`]); 0: exactly zero
+    /// weights only.
+    pub negligible: f32,
+}
+
+impl UnionRows {
+    /// The union-only rows of `plan`'s frames: each frame's surface rows
+    /// unless it has a nearest-bone owner (whose terms read every owned
+    /// part's g). `negligible` as in [`UnionRows::negligible`].
+    pub fn of(plan: &LossPlan, negligible: f32) -> UnionRows {
+        UnionRows {
+            ranges: plan
+                .frames
+                .iter()
+                .filter(|f| f.owner.is_none() && f.surface > 0)
+                .map(|f| f.mlp_row..f.mlp_row + f.surface)
+                .collect(),
+            union_k: plan.union_k,
+            negligible,
+        }
+    }
+
+    /// Whether a part with value `f` at a row whose smallest part value is
+    /// `f_min` has a negligible share of the union's gradient there: with
+    /// x = k (f − f_min), its weight is s = e^(−x)/Z and its coefficient
+    /// |c| = s |1 − k (f − F)| ≤ e^(−x) (1 + x)/Z, while the nearest part's
+    /// is at least 1/Z; negligible when e^(−x) (1 + x) ≤ ε, its
+    /// c · g then below f32's rounding of the nearest part's for ε = 2⁻²⁴
+    /// (x ≥ 19.5: 97 mm above the nearest part at k = 200 per metre).
+    /// With ε = 0, only where the weight is exactly zero
+    /// (x > [`WEIGHT_CUTOFF`], as the union computes it): then c = s = 0
+    /// and g is not read at all. NaN is never negligible.
+    pub fn negligible_share(&self, f: f32, f_min: f32) -> bool {
+        let x = self.union_k as f64 * (f as f64 - f_min as f64);
+        if self.negligible == 0.0 {
+            x > WEIGHT_CUTOFF
+        } else {
+            (-x).exp() * (1.0 + x) <= self.negligible as f64
+        }
+    }
+}
+
 impl LossPlan {
     /// The plan of a batch whose frames have `sizes[i]` points each, laid
     /// out as the fused MLP's rows (points, then `groups` limit rows, per
@@ -1016,6 +1071,71 @@ mod tests {
                 err < 2e-4,
                 "seed {seed}: backward differs from central differences by {err}"
             );
+        }
+    }
+
+    /// ∂f/∂x̄ zeroed where [`UnionRows::negligible_share`] calls a part's
+    /// share of the union negligible (what the MLP kernel's forward leaves
+    /// out on those rows): with ε = 0 (weights exactly zero) the terms and
+    /// the backward are bit for bit the same as with every gradient; with
+    /// ε = 2⁻²⁴ the terms move by at most 10⁻⁷ of their size and the
+    /// gradients by 10⁻⁶ of theirs. Rows of both kinds occur in each.
+    #[test]
+    fn union_rows_need_no_gradient_of_parts_with_a_negligible_share() {
+        let (mut plan, mut mlp, jac) = case_of(6, false, false, &[(400, 50), (300, 60)]);
+        // f over ±0.3 m at k = 200 per metre: x = k (f − f_min) up to 120,
+        // across both 19.5 (ε = 2⁻²⁴) and 87.3 (exactly zero weight).
+        plan.union_k = 200.0;
+        for v in mlp.iter_mut().step_by(MLP_FLOATS) {
+            *v *= 0.3 / 0.08;
+        }
+        let mut rng = Rng::new(60);
+        let up: [f32; TERMS] = std::array::from_fn(|_| rng.next() + 1.5);
+        let exact = forward_f64(&plan, &mlp, &jac);
+        let (mg, jg) = backward(&plan, &mlp, &jac, &up);
+        for negligible in [0.0, crate::fused_kernel::NEGLIGIBLE_GRADIENT] {
+            let union = UnionRows::of(&plan, negligible);
+            assert_eq!(union.ranges, [0..400, 452..752]);
+            let mut zeroed = mlp.clone();
+            let (mut left_out, mut kept) = (0, 0);
+            for r in union.ranges.iter().flat_map(|r| r.clone()) {
+                let f = |n: usize| mlp[(n * plan.mlp_rows + r) * MLP_FLOATS];
+                let f_min = (0..plan.parts).map(f).fold(f32::INFINITY, f32::min);
+                for n in 0..plan.parts {
+                    if union.negligible_share(f(n), f_min) {
+                        left_out += 1;
+                        zeroed[(n * plan.mlp_rows + r) * MLP_FLOATS..][1..MLP_FLOATS].fill(0.0);
+                    } else if f(n) > f_min {
+                        kept += 1;
+                    }
+                }
+            }
+            assert!(
+                left_out > 50 && kept > 50,
+                "ε {negligible}: {left_out} left out, {kept} kept"
+            );
+            let terms = forward_f64(&plan, &zeroed, &jac);
+            let (zg, zj) = backward(&plan, &zeroed, &jac, &up);
+            if negligible == 0.0 {
+                assert_eq!(terms, exact, "ε = 0: the terms changed");
+                assert_eq!((&zg, &zj), (&mg, &jg), "ε = 0: the gradients changed");
+                continue;
+            }
+            for (t, (a, b)) in terms.iter().zip(&exact).enumerate() {
+                assert!((a - b).abs() <= 1e-7 * b.abs(), "term {t}: {a} against {b}");
+            }
+            assert_ne!(terms, exact, "nothing was left out that mattered at all");
+            for (name, a, b) in [("mlp", &zg, &mg), ("jac", &zj, &jg)] {
+                let scale = b.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+                let worst = a
+                    .iter()
+                    .zip(b)
+                    .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+                assert!(
+                    worst <= 1e-6 * scale,
+                    "{name} gradient moved by {worst} of {scale}"
+                );
+            }
         }
     }
 

@@ -17,7 +17,7 @@ use unif_core::{ModelOptions, WeightGradient};
 use std::sync::Arc;
 
 use crate::frame::{FrameTensors, V3};
-use crate::fused_losses::LossPlan;
+use crate::fused_losses::{LossPlan, UnionRows};
 use crate::fused_rows::RowPlan;
 use crate::losses::{FrameTargets, LossConfig, LossTerms};
 
@@ -92,7 +92,9 @@ pub struct NetSpec {
     pub fused_losses: bool,
     /// With `fused` on the CPU, the kernel backward's row skip (a fraction
     /// of a part's largest output gradient, [`crate::fused_kernel::backward`];
-    /// 0: exactly zero rows only).
+    /// 0: exactly zero rows only), and with `fused_losses` its forward's
+    /// sweep skip at surface rows ([`crate::fused_losses::UnionRows`]; 0:
+    /// exactly zero union weights only).
     pub fused_negligible_gradient: f32,
 }
 
@@ -442,8 +444,8 @@ impl UnifNet {
     }
 
     /// The fused MLP op on the batch's rows `[P, M, 3 + L]` → `[P, M, 4]`
-    /// (f, ∂f/∂x̄).
-    fn fused_mlp(&self, spec: &NetSpec, v: Tensor<3>) -> Tensor<3> {
+    /// (f, ∂f/∂x̄); `union` as in [`crate::fused::fused_mlp`].
+    fn fused_mlp(&self, spec: &NetSpec, v: Tensor<3>, union: UnionRows) -> Tensor<3> {
         let arch = &spec.sdf_arch;
         assert!(
             arch.hidden.iter().all(|&w| w == arch.hidden[0]),
@@ -466,6 +468,7 @@ impl UnifNet {
             skip,
             arch.softplus_beta,
             spec.fused_negligible_gradient,
+            Arc::new(union),
         )
     }
 
@@ -509,8 +512,9 @@ impl UnifNet {
             Tensor::cat(limits, 1),
             Arc::new(row_plan),
         );
-        let mlp = self.fused_mlp(spec, rows);
         let plan = LossPlan::new(cfg, spec.options.union_k, spec.parts, spec.groups, targets);
+        let union = UnionRows::of(&plan, spec.fused_negligible_gradient);
+        let mlp = self.fused_mlp(spec, rows, union);
         let terms = crate::fused_losses::fused_losses(mlp, jac, Arc::new(plan));
         crate::losses::from_terms(cfg, terms)
     }
@@ -628,7 +632,8 @@ impl UnifNet {
     ) -> Vec<FrameOutput> {
         let parts = spec.parts;
         let g = spec.groups;
-        let out = self.fused_mlp(spec, v); // [P, M, 4]
+        // Every row swept: the composite losses read every part's ∂f/∂x̄.
+        let out = self.fused_mlp(spec, v, UnionRows::default()); // [P, M, 4]
         let col = |k: usize, a: usize, n: usize| -> Tensor<2> {
             out.clone()
                 .slice([0..parts, a..a + n, k..k + 1])

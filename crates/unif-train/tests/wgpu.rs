@@ -382,6 +382,7 @@ mod fused_gpu {
                     skip,
                     arch.softplus_beta,
                     unif_train::fused_kernel::NEGLIGIBLE_GRADIENT,
+                    std::sync::Arc::default(),
                 )
             } else {
                 // Tangent rows: e_k for the three coordinates, direction-major.

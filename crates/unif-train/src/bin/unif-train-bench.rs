@@ -16,9 +16,10 @@
 //! after the other (the composite run is always composite throughout).
 //! `--losses` does the same for the soft union and the losses
 //! (`crate::fused_losses`); with `both` for both, every combination runs.
-//! `--negligible` lists the fused kernel backward's row-skip fractions to
-//! run (`model.fused_negligible_gradient`; `0` skips exactly zero rows
-//! only), and `--rounds N` runs the whole list N times, alternating, with
+//! `--negligible` lists the fused kernel's row-skip fractions to run
+//! (`model.fused_negligible_gradient`, the backward's rows and the
+//! forward's sweeps at surface rows; `0` skips exactly zero rows and
+//! weights only), and `--rounds N` runs the whole list N times, alternating, with
 //! each run's minimum and the median of its medians at the end: on a
 //! shared host, variants compare best within one process, round by round.
 //!
@@ -431,6 +432,13 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
                 100.0 * skipped as f64 / rows.max(1) as f64,
                 fraction(n)
             );
+            let (union, left_out) = times.union_rows();
+            let all = rows.max(1) as f64;
+            println!(
+                "{name}: the kernel's forward left out the reverse sweep at {:.1} % of its part rows ({:.1} % of the surface rows', whose ∂f/∂x̄ only the union reads: parts whose share of ∇F is negligible)",
+                100.0 * left_out as f64 / all,
+                100.0 * left_out as f64 / union.max(1) as f64,
+            );
         }
         let load_after = load_average();
         println!("load average after {name}: {}", load_string());
@@ -493,6 +501,7 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
             .map(|r| {
                 let (ks, kf) = r.times.kernel_median();
                 let (rows, skipped) = r.times.backward_rows();
+                let (union, left_out) = r.times.union_rows();
                 serde_json::json!({
                     "mlp": r.name,
                     "fused": r.setup.fused,
@@ -509,6 +518,8 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
                     "kernel_median_s": ks,
                     "kernel_matmul_gflop": kf as f64 * 1e-9,
                     "backward_rows_skipped_fraction": skipped as f64 / rows.max(1) as f64,
+                    "forward_sweeps_left_out_fraction": left_out as f64 / rows.max(1) as f64,
+                    "forward_union_rows_fraction": union as f64 / rows.max(1) as f64,
                     "peak_rss_mib": r.peak_rss_mib,
                     "load_average_after": r.load_after,
                 })
