@@ -52,34 +52,39 @@ pub mod consts {
     pub const MAGIC: f32 = 12_582_912.0;
     /// Lower clamp of [`super::exp_neg`]'s argument.
     pub const EXP_MIN_ARG: f32 = -87.0;
-    /// 1/i! for i = 0..=6: e^r's Taylor coefficients.
-    pub const EXP_TAYLOR: [f32; 7] = [
+    /// e^r ≈ Σ cᵢ rⁱ, i = 0..=5, on |r| ≤ ln2/2: minimax for the relative
+    /// error with f32 coefficients (c₀ = 1; Lawson's algorithm, each
+    /// coefficient rounded to f32 in turn and the higher ones refitted):
+    /// 9.2·10⁻⁸ before rounding of the evaluation, against 1.6·10⁻⁷ for the
+    /// degree-6 Taylor polynomial in f32 it replaced (one multiply-add more).
+    pub const EXP_POLY: [f32; 6] = [
         1.0,
-        1.0,
-        0.5,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
+        0.999_999_702,
+        0.499_991_506,
+        0.166_676_491,
+        0.041_897_818_4,
+        0.008_289_588_62,
     ];
-    /// 1/(2i + 1) for i = 0..=6: atanh(s)/s = Σ s²ⁱ/(2i + 1).
-    pub const ATANH_SERIES: [f32; 7] = [
+    /// atanh(s)/s ≈ Σ aᵢ s²ⁱ, i = 0..=4, on s ∈ [0, 1/3]: minimax for the
+    /// relative error, fitted as [`EXP_POLY`]: 4.5·10⁻⁹, against 1.4·10⁻⁸ for
+    /// the series Σ s²ⁱ/(2i + 1) to i = 6 in f32 it replaced (two
+    /// multiply-adds more).
+    pub const ATANH_POLY: [f32; 5] = [
         1.0,
-        1.0 / 3.0,
-        1.0 / 5.0,
-        1.0 / 7.0,
-        1.0 / 9.0,
-        1.0 / 11.0,
-        1.0 / 13.0,
+        0.333_332_092,
+        0.200_107_187,
+        0.140_015_125,
+        0.140_033_931,
     ];
 }
 
-use consts::{ATANH_SERIES as A, EXP_MIN_ARG, EXP_TAYLOR as T, LN2_HI, LN2_LO, LOG2E, MAGIC};
+use consts::{ATANH_POLY as A, EXP_MIN_ARG, EXP_POLY as T, LN2_HI, LN2_LO, LOG2E, MAGIC};
 
 macro_rules! kernels {
     ($madd:path) => {
         /// e^x for x ≤ 0 (clamped at −87): x = n·ln2 + r, |r| ≤ ln2/2, e^r
-        /// by a degree-6 Taylor polynomial, 2ⁿ from the exponent bits.
+        /// by a degree-5 minimax polynomial ([`consts::EXP_POLY`]), 2ⁿ from
+        /// the exponent bits.
         #[inline(always)]
         pub fn exp_neg(x: f32) -> f32 {
             // A select, not `max`, so that NaN stays NaN.
@@ -88,24 +93,24 @@ macro_rules! kernels {
             let n = t - MAGIC;
             let r = $madd(n, -LN2_HI, x);
             let r = $madd(n, -LN2_LO, r);
-            // Σ rⁱ/i! to i = 6 by Estrin's scheme: pairs in r, then in r²
-            // and r⁴, a dependency chain of 4 multiply-adds instead of
-            // Horner's 6 (the loops over it are bound by that latency).
+            // Σ cᵢ rⁱ to i = 5 by Estrin's scheme: pairs in r, then in r²
+            // and r⁴, a dependency chain of 3 multiply-adds instead of
+            // Horner's 5 (the loops over it are bound by that latency).
             let r2 = r * r;
             let a = $madd(r, T[1], T[0]);
             let b = $madd(r, T[3], T[2]);
             let c = $madd(r, T[5], T[4]);
             let r4 = r2 * r2;
             let ab = $madd(b, r2, a);
-            let cd = $madd(r2, T[6], c);
-            let p = $madd(cd, r4, ab);
+            let p = $madd(c, r4, ab);
             // n ∈ [−126, 0] here, so the biased exponent is ≥ 1.
             let k = t.to_bits() as i32 - MAGIC.to_bits() as i32;
             p * f32::from_bits(((k + 127) << 23) as u32)
         }
 
         /// ln(1 + e) for e ∈ [0, 1] without forming 1 + e: 2·atanh(s),
-        /// s = e/(2 + e) ≤ 1/3, series to s¹³.
+        /// s = e/(2 + e) ≤ 1/3, by a degree-4 minimax polynomial in s²
+        /// ([`consts::ATANH_POLY`]).
         #[inline(always)]
         pub fn ln_1p_unit(e: f32) -> f32 {
             atanh_series(e / (2.0 + e))
@@ -113,16 +118,14 @@ macro_rules! kernels {
 
         #[inline(always)]
         fn atanh_series(s: f32) -> f32 {
-            // Σ s²ⁱ/(2i + 1) to i = 6 by Estrin's scheme (as in `exp_neg`).
+            // Σ aᵢ s²ⁱ to i = 4 by Estrin's scheme (as in `exp_neg`).
             let s2 = s * s;
             let s4 = s2 * s2;
             let a = $madd(s2, A[1], A[0]);
             let b = $madd(s2, A[3], A[2]);
-            let c = $madd(s2, A[5], A[4]);
             let s8 = s4 * s4;
             let ab = $madd(b, s4, a);
-            let cd = $madd(s4, A[6], c);
-            let p = $madd(cd, s8, ab);
+            let p = $madd(s8, A[4], ab);
             2.0 * s * p
         }
 

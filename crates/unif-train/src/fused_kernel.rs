@@ -559,7 +559,7 @@ simd_isa!(Avx512, simd::gemm_avx512, simd::activate_avx512);
 mod simd {
     use std::arch::x86_64::*;
     use unif_core::fast_math::consts::{
-        ATANH_SERIES as A, EXP_MIN_ARG, EXP_TAYLOR as T, LN2_HI, LN2_LO, LOG2E, MAGIC,
+        ATANH_POLY as A, EXP_MIN_ARG, EXP_POLY as T, LN2_HI, LN2_LO, LOG2E, MAGIC,
     };
 
     pub(super) trait Lanes {
@@ -945,8 +945,7 @@ mod simd {
                 let cc = madd(r1, c(T[5]), c(T[4]));
                 let r4 = L::mul(r2, r2);
                 let ab = madd(b, r2, a);
-                let cd = madd(r2, c(T[6]), cc);
-                e[v] = L::mul(madd(cd, r4, ab), L::pow2_magic(t[v]));
+                e[v] = L::mul(madd(cc, r4, ab), L::pow2_magic(t[v]));
             }
             let mut s = [zero; V];
             for v in 0..V {
@@ -965,13 +964,11 @@ mod simd {
                 let s4 = L::mul(s2, s2);
                 let a = madd(s2, c(A[1]), c(A[0]));
                 let b = madd(s2, c(A[3]), c(A[2]));
-                let cc = madd(s2, c(A[5]), c(A[4]));
                 let s8 = L::mul(s4, s4);
                 let ab = madd(b, s4, a);
-                let cd = madd(s4, c(A[6]), cc);
                 // The scalar's 2s·p·(1/β) as s·p·(2/β): scaling by 2 is
                 // exact, so the product rounds the same (one multiply less).
-                let half_series = L::mul(s1, madd(cd, s8, ab));
+                let half_series = L::mul(s1, madd(s8, c(A[4]), ab));
                 // relu(y) keeping NaN (maxps returns its second operand then).
                 let relu = L::max(zero, L::load(y.add(v * L::N)));
                 let sp = madd(half_series, c(2.0 * (1.0 / beta)), relu);
