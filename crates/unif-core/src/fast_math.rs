@@ -59,11 +59,11 @@ pub mod consts {
     /// degree-6 Taylor polynomial in f32 it replaced (one multiply-add more).
     pub const EXP_POLY: [f32; 6] = [
         1.0,
-        0.999_999_702,
-        0.499_991_506,
-        0.166_676_491,
-        0.041_897_818_4,
-        0.008_289_588_62,
+        0.999_999_7,
+        0.499_991_5,
+        0.166_676_49,
+        0.041_897_82,
+        0.008_289_589,
     ];
     /// atanh(s)/s ≈ Σ aᵢ s²ⁱ, i = 0..=4, on s ∈ [0, 1/3]: minimax for the
     /// relative error, fitted as [`EXP_POLY`]: 4.5·10⁻⁹, against 1.4·10⁻⁸ for
@@ -71,10 +71,10 @@ pub mod consts {
     /// multiply-adds more).
     pub const ATANH_POLY: [f32; 5] = [
         1.0,
-        0.333_332_092,
-        0.200_107_187,
-        0.140_015_125,
-        0.140_033_931,
+        0.333_332_1,
+        0.200_107_19,
+        0.140_015_13,
+        0.140_033_93,
     ];
 }
 

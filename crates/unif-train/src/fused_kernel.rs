@@ -39,7 +39,11 @@
 //! default) of that component's largest magnitude over the part's rows,
 //! a contribution below f32's rounding of the largest row's (parts more
 //! than about 8 cm from a surface point in SDF); 0 skips exactly zero
-//! rows alone.
+//! rows alone. The forward, given the rows whose ∂f/∂x only the soft union
+//! reads ([`UnionRows`]: surface rows), runs the value alone there for
+//! every part, and the reverse sweep again only for the parts whose share
+//! of the union's gradient is not negligible (about 85 % of those part
+//! rows are left out at the paper batch).
 
 // SIMD dispatch (`#[target_feature]` functions called after run-time
 // detection) and the gemm micro-kernels need unsafe; every block says why it
