@@ -69,13 +69,7 @@ pub mod consts {
     /// relative error, fitted as [`EXP_POLY`]: 4.5·10⁻⁹, against 1.4·10⁻⁸ for
     /// the series Σ s²ⁱ/(2i + 1) to i = 6 in f32 it replaced (two
     /// multiply-adds more).
-    pub const ATANH_POLY: [f32; 5] = [
-        1.0,
-        0.333_332_1,
-        0.200_107_19,
-        0.140_015_13,
-        0.140_033_93,
-    ];
+    pub const ATANH_POLY: [f32; 5] = [1.0, 0.333_332_1, 0.200_107_19, 0.140_015_13, 0.140_033_93];
 }
 
 use consts::{ATANH_POLY as A, EXP_MIN_ARG, EXP_POLY as T, LN2_HI, LN2_LO, LOG2E, MAGIC};
