@@ -510,7 +510,7 @@ impl TrainConfig {
         let n = m.fused_negligible_gradient;
         if !(n.is_finite() && (0.0..1.0).contains(&n)) {
             return Err(format!(
-                "model.fused_negligible_gradient = {n} must be finite and in [0, 1) (a fraction of a part's largest output gradient; 0 skips exactly zero rows only)"
+                "model.fused_negligible_gradient = {n} must be finite and in [0, 1) (a fraction: of a part's largest output gradient in the backward, of the nearest part's union share in the forward; 0 skips exactly zero rows and weights only)"
             ));
         }
         let p = &self.sampling;
