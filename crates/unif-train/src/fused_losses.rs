@@ -150,16 +150,13 @@ impl UnionRows {
     /// is at least 1/Z; negligible when e^(−x) (1 + x) ≤ ε, its
     /// c · g then below f32's rounding of the nearest part's for ε = 2⁻²⁴
     /// (x ≥ 19.5: 97 mm above the nearest part at k = 200 per metre).
-    /// With ε = 0, only where the weight is exactly zero
-    /// (x > [`WEIGHT_CUTOFF`], as the union computes it): then c = s = 0
-    /// and g is not read at all. NaN is never negligible.
+    /// e^(−x) is the union's own unnormalised weight, so with ε = 0 only
+    /// parts whose weight is exactly zero are negligible
+    /// (x > [`WEIGHT_CUTOFF`]): then c = s = 0 and g is not read at all.
+    /// NaN (and an infinite x) is never negligible.
     pub fn negligible_share(&self, f: f32, f_min: f32) -> bool {
         let x = self.union_k as f64 * (f as f64 - f_min as f64);
-        if self.negligible == 0.0 {
-            x > WEIGHT_CUTOFF
-        } else {
-            (-x).exp() * (1.0 + x) <= self.negligible as f64
-        }
+        unnormalised_weight(x) * (1.0 + x) <= self.negligible as f64
     }
 }
 
