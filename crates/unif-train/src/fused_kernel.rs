@@ -1878,12 +1878,8 @@ fn part<I: Isa>(
             if active.len() == rows {
                 backward_blocks(isa, arch, offs, ws, theta, x, grad_out, theta_grad, x_grad);
             } else {
-                let mut xs = Vec::with_capacity(active.len() * ni);
-                let mut gs = Vec::with_capacity(active.len() * 4);
-                for &r in &active {
-                    xs.extend_from_slice(&x[r * ni..(r + 1) * ni]);
-                    gs.extend_from_slice(&grad_out[r * 4..r * 4 + 4]);
-                }
+                let xs = gather_rows(x, ni, &active);
+                let gs = gather_rows(grad_out, 4, &active);
                 let mut xg = vec![0.0f32; active.len() * ni];
                 backward_blocks(isa, arch, offs, ws, theta, &xs, &gs, theta_grad, &mut xg);
                 for (k, &r) in active.iter().enumerate() {
@@ -1892,6 +1888,16 @@ fn part<I: Isa>(
             }
         }
     }
+}
+
+/// Rows `rows` of a row-major `[·][width]` array, in that order, as one
+/// contiguous array (the kernel's gathered blocks).
+fn gather_rows(src: &[f32], width: usize, rows: &[usize]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows.len() * width);
+    for &r in rows {
+        out.extend_from_slice(&src[r * width..(r + 1) * width]);
+    }
+    out
 }
 
 /// The backward of `grad_out.len() / 4` rows in blocks of [`BLOCK_ROWS`].
@@ -2161,11 +2167,7 @@ fn sweep_union_rows(
         .map(|&(p, task_rows)| {
             let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
             let xp = &x[p * rows * ni..(p + 1) * rows * ni];
-            let xs: Vec<f32> = task_rows
-                .iter()
-                .flat_map(|&r| &xp[r * ni..(r + 1) * ni])
-                .copied()
-                .collect();
+            let xs = gather_rows(xp, ni, task_rows);
             let mut o = vec![0.0f32; task_rows.len() * 4];
             with_workspace(arch, |ws| {
                 run_part(

@@ -185,7 +185,8 @@ struct Setup {
     fused_aps: bool,
     /// Union and losses through the fused op.
     fused_losses: bool,
-    /// The kernel backward's row-skip fraction.
+    /// The kernel's row-skip fraction (`model.fused_negligible_gradient`:
+    /// the backward's rows, the forward's union sweeps).
     negligible: f32,
 }
 
