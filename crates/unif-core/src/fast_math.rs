@@ -11,6 +11,13 @@
 //!   where `mul_add` is one instruction. Elsewhere `mul_add` is a libm call:
 //!   do not use [`fma`] there.
 //!
+//! They also evaluate their polynomials differently: the plain flavour by
+//! Estrin's scheme (short dependency chains, for loops bound by one
+//! element's latency), [`fma`] by Horner's rule (four multiplies fewer an
+//! element, for the training kernel's SIMD activation, which keeps several
+//! vectors in flight and is bound by its multiply-add ports); see
+//! `exp_poly!`.
+//!
 //! Error bounds, tested against f64 over the ranges the kernels use
 //! (`tests::error_bounds_against_f64`):
 //! - [`exp_neg`]: e^x for x ≤ 0, relative error ≤ [`EXP_REL_ERR`] for
@@ -74,8 +81,58 @@ pub mod consts {
 
 use consts::{ATANH_POLY as A, EXP_MIN_ARG, EXP_POLY as T, LN2_HI, LN2_LO, LOG2E, MAGIC};
 
+/// e^r ≈ Σ cᵢ rⁱ to i = 5 ([`consts::EXP_POLY`]) by one of two schemes:
+/// - `estrin`: pairs in r, then in r² and r⁴: a dependency chain of 3
+///   multiply-adds, for loops bound by one element's latency (the plain
+///   flavour's auto-vectorised loops), at two multiplies more;
+/// - `horner`: 5 multiply-adds in a chain and no multiplies, for callers
+///   that keep several independent vectors in flight (the training
+///   kernel's SIMD activation), where the multiply-add ports are the bound.
+macro_rules! exp_poly {
+    (estrin, $madd:path, $r:expr) => {{
+        let r = $r;
+        let r2 = r * r;
+        let a = $madd(r, T[1], T[0]);
+        let b = $madd(r, T[3], T[2]);
+        let c = $madd(r, T[5], T[4]);
+        let r4 = r2 * r2;
+        let ab = $madd(b, r2, a);
+        $madd(c, r4, ab)
+    }};
+    (horner, $madd:path, $r:expr) => {{
+        let r = $r;
+        let p = $madd(r, T[5], T[4]);
+        let p = $madd(p, r, T[3]);
+        let p = $madd(p, r, T[2]);
+        let p = $madd(p, r, T[1]);
+        $madd(p, r, T[0])
+    }};
+}
+
+/// atanh(s)/s ≈ Σ aᵢ s²ⁱ to i = 4 ([`consts::ATANH_POLY`]) from s², by the
+/// schemes of [`exp_poly`] (Estrin: a chain of 3, two multiplies more;
+/// Horner: a chain of 4 multiply-adds).
+macro_rules! atanh_poly {
+    (estrin, $madd:path, $s2:expr) => {{
+        let s2 = $s2;
+        let s4 = s2 * s2;
+        let a = $madd(s2, A[1], A[0]);
+        let b = $madd(s2, A[3], A[2]);
+        let s8 = s4 * s4;
+        let ab = $madd(b, s4, a);
+        $madd(s8, A[4], ab)
+    }};
+    (horner, $madd:path, $s2:expr) => {{
+        let s2 = $s2;
+        let p = $madd(s2, A[4], A[3]);
+        let p = $madd(p, s2, A[2]);
+        let p = $madd(p, s2, A[1]);
+        $madd(p, s2, A[0])
+    }};
+}
+
 macro_rules! kernels {
-    ($madd:path) => {
+    ($madd:path, $scheme:ident) => {
         /// e^x for x ≤ 0 (clamped at −87): x = n·ln2 + r, |r| ≤ ln2/2, e^r
         /// by a degree-5 minimax polynomial ([`consts::EXP_POLY`]), 2ⁿ from
         /// the exponent bits.
@@ -87,16 +144,7 @@ macro_rules! kernels {
             let n = t - MAGIC;
             let r = $madd(n, -LN2_HI, x);
             let r = $madd(n, -LN2_LO, r);
-            // Σ cᵢ rⁱ to i = 5 by Estrin's scheme: pairs in r, then in r²
-            // and r⁴, a dependency chain of 3 multiply-adds instead of
-            // Horner's 5 (the loops over it are bound by that latency).
-            let r2 = r * r;
-            let a = $madd(r, T[1], T[0]);
-            let b = $madd(r, T[3], T[2]);
-            let c = $madd(r, T[5], T[4]);
-            let r4 = r2 * r2;
-            let ab = $madd(b, r2, a);
-            let p = $madd(c, r4, ab);
+            let p = exp_poly!($scheme, $madd, r);
             // n ∈ [−126, 0] here, so the biased exponent is ≥ 1.
             let k = t.to_bits() as i32 - MAGIC.to_bits() as i32;
             p * f32::from_bits(((k + 127) << 23) as u32)
@@ -112,14 +160,7 @@ macro_rules! kernels {
 
         #[inline(always)]
         fn atanh_series(s: f32) -> f32 {
-            // Σ aᵢ s²ⁱ to i = 4 by Estrin's scheme (as in `exp_neg`).
-            let s2 = s * s;
-            let s4 = s2 * s2;
-            let a = $madd(s2, A[1], A[0]);
-            let b = $madd(s2, A[3], A[2]);
-            let s8 = s4 * s4;
-            let ab = $madd(b, s4, a);
-            let p = $madd(s8, A[4], ab);
+            let p = atanh_poly!($scheme, $madd, s * s);
             2.0 * s * p
         }
 
@@ -167,7 +208,7 @@ fn madd_plain(a: f32, b: f32, c: f32) -> f32 {
     a * b + c
 }
 
-kernels!(madd_plain);
+kernels!(madd_plain, estrin);
 
 /// The same functions with fused multiply-add; only for code compiled with
 /// FMA (see the module documentation).
@@ -179,7 +220,7 @@ pub mod fma {
         a.mul_add(b, c)
     }
 
-    kernels!(madd_fused);
+    kernels!(madd_fused, horner);
 }
 
 #[cfg(test)]

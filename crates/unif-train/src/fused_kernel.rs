@@ -942,14 +942,13 @@ mod simd {
             }
             let mut e = [zero; V];
             for v in 0..V {
+                // Horner's rule, as the scalar `fma` flavour (`exp_poly!`).
                 let r1 = r[v];
-                let r2 = L::mul(r1, r1);
-                let a = madd(r1, c(T[1]), c(T[0]));
-                let b = madd(r1, c(T[3]), c(T[2]));
-                let cc = madd(r1, c(T[5]), c(T[4]));
-                let r4 = L::mul(r2, r2);
-                let ab = madd(b, r2, a);
-                e[v] = L::mul(madd(cc, r4, ab), L::pow2_magic(t[v]));
+                let p = madd(r1, c(T[5]), c(T[4]));
+                let p = madd(p, r1, c(T[3]));
+                let p = madd(p, r1, c(T[2]));
+                let p = madd(p, r1, c(T[1]));
+                e[v] = L::mul(madd(p, r1, c(T[0])), L::pow2_magic(t[v]));
             }
             let mut s = [zero; V];
             for v in 0..V {
@@ -965,14 +964,12 @@ mod simd {
             for v in 0..V {
                 let s1 = s[v];
                 let s2 = L::mul(s1, s1);
-                let s4 = L::mul(s2, s2);
-                let a = madd(s2, c(A[1]), c(A[0]));
-                let b = madd(s2, c(A[3]), c(A[2]));
-                let s8 = L::mul(s4, s4);
-                let ab = madd(b, s4, a);
+                let p = madd(s2, c(A[4]), c(A[3]));
+                let p = madd(p, s2, c(A[2]));
+                let p = madd(p, s2, c(A[1]));
                 // The scalar's 2s·p·(1/β) as s·p·(2/β): scaling by 2 is
                 // exact, so the product rounds the same (one multiply less).
-                let half_series = L::mul(s1, madd(s8, c(A[4]), ab));
+                let half_series = L::mul(s1, madd(p, s2, c(A[0])));
                 // relu(y) keeping NaN (maxps returns its second operand then).
                 let relu = L::max(zero, L::load(y.add(v * L::N)));
                 let sp = madd(half_series, c(2.0 * (1.0 / beta)), relu);
