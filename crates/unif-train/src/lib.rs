@@ -12,6 +12,7 @@ pub mod assignment;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
+pub mod cores;
 pub mod data;
 pub mod device;
 pub mod frame;

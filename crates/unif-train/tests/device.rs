@@ -102,6 +102,8 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         ),
         (["--negligible", "0,x"], "'x'"),
         (["--rounds", "0"], "nothing would run"),
+        (["--cores", "0"], "at least one CPU is needed"),
+        (["--cores", "100000"], "this process may run on"),
     ] {
         let o = Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
             .args(args)
@@ -118,6 +120,81 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         );
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
         assert!(!stdout.contains("step 0"), "{args:?}: a step ran: {stdout}");
+    }
+}
+
+/// `--cores 1` pins the whole process (rayon's pool, burn's device) to one
+/// CPU before any thread starts, says which, and writes it and every field
+/// `scripts/cpu-step-check.sh` reads to the JSON.
+#[test]
+fn the_bench_pins_itself_to_the_cores_asked_for() {
+    let json = std::env::temp_dir().join(format!("unif-bench-cores-{}.json", std::process::id()));
+    let o = Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
+        .args([
+            "--cores", "1", "--mlp", "fused", "--frames", "1", "--points", "100",
+        ])
+        .args([
+            "--width",
+            "16",
+            "--steps",
+            "1",
+            "--sgemm-seconds",
+            "0.05",
+            "--json",
+        ])
+        .arg(&json)
+        .env("RUST_BACKTRACE", "0")
+        .env_remove("RAYON_NUM_THREADS")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for line in [
+        "device cpu: burn-flex, 1 threads",
+        "1 logical CPUs, rayon threads 1",
+        "pinned (--cores 1) to logical CPUs ",
+    ] {
+        assert!(stdout.contains(line), "no '{line}' in {stdout}");
+    }
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    std::fs::remove_file(&json).ok();
+    assert_eq!(doc["threads"], 1);
+    assert_eq!(
+        doc["pinned_cpus"].as_array().map(Vec::len),
+        Some(1),
+        "{doc}"
+    );
+    assert!(
+        doc["logical_cpus_before_pinning"].as_u64() >= Some(1),
+        "{doc}"
+    );
+    assert!(doc["pinned_spread"].is_string(), "{doc}");
+    for key in [
+        "cpu",
+        "frames",
+        "points_per_frame",
+        "width",
+        "load_average_before",
+    ] {
+        assert!(!doc[key].is_null(), "{key} missing: {doc}");
+    }
+    for key in ["core_clock_ghz_before", "core_clock_ghz_after"] {
+        assert!(doc.get(key).is_some(), "{key} missing: {doc}");
+    }
+    let run = &doc["runs"][0];
+    for key in [
+        "simd",
+        "min_s",
+        "median_s",
+        "peak_rss_mib",
+        "kernel_matmul_gflop",
+    ] {
+        assert!(!run[key].is_null(), "runs[0].{key} missing: {doc}");
     }
 }
 

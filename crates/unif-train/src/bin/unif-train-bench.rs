@@ -3,7 +3,7 @@
 //! (default: the paper's 4 frames × 15 000 points = 5k surface + 5k near +
 //! 5k uniform, width 64).
 //!
-//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--losses fused|composite|both] [--negligible default|0,…] [--rounds 1] [--plain-malloc] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
+//! `cargo run --release -p unif-train --bin unif-train-bench -- [--device cpu|wgpu|cuda] [--mlp all|fused|composite] [--simd auto|all|portable|avx2|avx512] [--aps fused|composite|both] [--losses fused|composite|both] [--negligible default|0,…] [--rounds 1] [--cores N [--smt]] [--plain-malloc] [--frames 4] [--points 5000] [--steps 5] [--json out.json]`
 //!
 //! Each implementation of the part MLPs the device has is measured in one
 //! run: the fused op (its CPU kernel on `cpu`, its CubeCL kernels on
@@ -23,6 +23,11 @@
 //! each run's minimum and the median of its medians at the end: on a
 //! shared host, variants compare best within one process, round by round.
 //!
+//! `--cores N` pins the process to N of the machine's logical CPUs, each
+//! on its own physical core (`--smt`: SMT siblings, as few cores as
+//! possible), before any thread starts: "2 cores" of a large machine
+//! measured the way a 2-core machine runs (`unif_train::cores`).
+//!
 //! Printed with the figures: the CPU model, the load average and the core
 //! clock before and after (other processes on the machine slow the steps;
 //! a shared host's clock changes), rayon threads,
@@ -36,6 +41,7 @@ use unif_train::bench::{
     reset_peak_rss, run_step_bench_on,
 };
 use unif_train::config::DeviceChoice;
+use unif_train::cores;
 use unif_train::device;
 use unif_train::fused_kernel::{self, BLOCK_ROWS, SimdPath};
 
@@ -107,6 +113,14 @@ struct Args {
     /// Also write the figures as JSON to this file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
+    /// Run on this many logical CPUs only (pinned before any thread
+    /// starts), each on its own physical core.
+    #[arg(long)]
+    cores: Option<usize>,
+    /// With `--cores`: SMT siblings sharing as few physical cores as
+    /// possible instead (a VM whose vCPUs are one core's hyperthreads).
+    #[arg(long, requires = "cores")]
+    smt: bool,
     /// Leave glibc's malloc as it is (freed memory unmapped or trimmed):
     /// the comparison for `unif_train::allocator`, run by run.
     #[arg(long)]
@@ -200,8 +214,35 @@ struct Run {
     load_after: Option<[f64; 3]>,
 }
 
+/// The CPUs `--cores` pinned the process to, and how many it had.
+struct Pinned {
+    cpus: Vec<cores::LogicalCpu>,
+    spread: cores::Spread,
+    of: usize,
+    topology_known: bool,
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
+    // First, while this is the only thread: every thread started later
+    // (rayon's pool, burn's) inherits the affinity.
+    let pinned = match args.cores {
+        Some(n) => {
+            let allowed = cores::allowed()?;
+            let spread = if args.smt {
+                cores::Spread::SharedCores
+            } else {
+                cores::Spread::DistinctCores
+            };
+            Some(Pinned {
+                cpus: cores::pin(&allowed, n, spread)?,
+                spread,
+                of: allowed.cpus.len(),
+                topology_known: allowed.topology_known,
+            })
+        }
+        None => None,
+    };
     // As unif-train does (and says so below, with the figures).
     let kept = !args.plain_malloc && unif_train::allocator::keep_freed_memory();
     tracing_subscriber::fmt()
@@ -209,10 +250,10 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     // FTZ/DAZ as in training (the training binary's opt-in).
-    unif_train::runtime::with_flushed_subnormals(|| bench(args, kept))
+    unif_train::runtime::with_flushed_subnormals(|| bench(args, kept, pinned))
 }
 
-fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
+fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<()> {
     let opened = device::open(args.device)?;
     println!("device {}", opened.description);
     if opened.software_adapter {
@@ -228,6 +269,30 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
     let threads = rayon::current_num_threads();
     let load_before = load_average();
     println!("cpu {cpu}, {logical} logical CPUs, rayon threads {threads}");
+    if let Some(p) = &pinned {
+        let list = |v: Vec<String>| v.join(", ");
+        let ids = list(p.cpus.iter().map(|c| c.id.to_string()).collect());
+        if p.topology_known {
+            println!(
+                "pinned (--cores {}) to logical CPUs {ids} of the {} this process had, {}: physical cores {}",
+                p.cpus.len(),
+                p.of,
+                p.spread.describe(),
+                list(
+                    cores::physical_cores(&p.cpus)
+                        .iter()
+                        .map(|(pkg, core)| format!("{core} (package {pkg})"))
+                        .collect()
+                )
+            );
+        } else {
+            println!(
+                "pinned (--cores {}) to logical CPUs {ids} of the {} this process had; this system gives no CPU topology, so whether they share physical cores (SMT siblings) is unknown",
+                p.cpus.len(),
+                p.of
+            );
+        }
+    }
     println!(
         "allocator: {}",
         if kept_freed_memory {
@@ -533,6 +598,9 @@ fn bench(args: Args, kept_freed_memory: bool) -> Result<()> {
             "logical_cpus": logical,
             "allocator_keeps_freed_memory": kept_freed_memory,
             "threads": threads,
+            "pinned_cpus": pinned.as_ref().map(|p| p.cpus.iter().map(|c| serde_json::json!({"cpu": c.id, "package": c.package, "core": c.core})).collect::<Vec<_>>()),
+            "pinned_spread": pinned.as_ref().map(|p| if p.topology_known { p.spread.describe() } else { "unknown (no CPU topology)" }),
+            "logical_cpus_before_pinning": pinned.as_ref().map(|p| p.of),
             "load_average_before": load_before,
             "core_clock_ghz_before": clock_before,
             "core_clock_ghz_after": clock_after,
