@@ -19,6 +19,9 @@
 # compared with the CPU run's. --smoke: the same steps at toy sizes, on
 # lavapipe, in CI-size minutes. Writes $OUT/device-check.json and
 # $OUT/device-check.md (OUT defaults to ./device-check-out).
+# The CPU step on 2 pinned cores of the machine (issue 14's targets) is a
+# separate call, scripts/cpu-step-check.sh (3-5 minutes), so that each
+# call stays well inside the device tool's 10-minute limit.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
