@@ -202,40 +202,37 @@ pub fn allowed() -> Result<Allowed, CoresError> {
     let ids: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
         .filter(|&id| unsafe { libc::CPU_ISSET(id, &set) })
         .collect();
-    let topology_known = ids.first().is_none_or(|id| {
-        std::path::Path::new(&format!("/sys/devices/system/cpu/cpu{id}/topology")).exists()
-    });
-    let mut cpus = Vec::new();
-    for id in ids {
-        if !topology_known {
-            cpus.push(LogicalCpu {
-                id,
-                package: 0,
-                core: id,
-            });
-            continue;
-        }
-        {
-            let read = |name: &str| -> Result<usize, CoresError> {
-                let path =
-                    PathBuf::from(format!("/sys/devices/system/cpu/cpu{id}/topology/{name}"));
-                let text =
-                    std::fs::read_to_string(&path).map_err(|error| CoresError::Topology {
-                        path: path.clone(),
-                        error,
-                    })?;
-                text.trim().parse().map_err(|_| CoresError::BadTopology {
-                    path,
-                    text: text.trim().to_owned(),
-                })
-            };
-            cpus.push(LogicalCpu {
-                id,
-                package: read("physical_package_id")?,
-                core: read("core_id")?,
-            });
-        }
-    }
+    let dir = |id: usize| PathBuf::from(format!("/sys/devices/system/cpu/cpu{id}/topology"));
+    let topology_known = ids.first().is_none_or(|&id| dir(id).exists());
+    let read = |id: usize, name: &str| -> Result<usize, CoresError> {
+        let path = dir(id).join(name);
+        let text = std::fs::read_to_string(&path).map_err(|error| CoresError::Topology {
+            path: path.clone(),
+            error,
+        })?;
+        text.trim().parse().map_err(|_| CoresError::BadTopology {
+            path,
+            text: text.trim().to_owned(),
+        })
+    };
+    let cpus = ids
+        .into_iter()
+        .map(|id| {
+            Ok(if topology_known {
+                LogicalCpu {
+                    id,
+                    package: read(id, "physical_package_id")?,
+                    core: read(id, "core_id")?,
+                }
+            } else {
+                LogicalCpu {
+                    id,
+                    package: 0,
+                    core: id,
+                }
+            })
+        })
+        .collect::<Result<Vec<_>, CoresError>>()?;
     Ok(Allowed {
         cpus,
         topology_known,
