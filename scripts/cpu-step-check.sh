@@ -92,7 +92,7 @@ rm -f "$out/smt-probe.txt"
 
 end=$(date +%s)
 python3 - "$out" "$quick" "$((end - start))" "$status" <<'EOF'
-import json, os, statistics, sys
+import json, os, sys
 out, quick, seconds, status = sys.argv[1], sys.argv[2] == "1", int(sys.argv[3]), int(sys.argv[4])
 def load(name):
     p = os.path.join(out, name + ".json")
@@ -116,19 +116,10 @@ for name in ("distinct-all", "distinct-best", "smt-best"):
     if not b:
         continue
     first = first or b
-    runs = b["runs"]
-    paths = {}
-    for r in runs:
-        paths.setdefault(r["simd"], []).append(r)
-    summary = {}
-    for p, rs in paths.items():
-        summary[p] = {
-            "rounds": len(rs),
-            "min_s": min(r["min_s"] for r in rs),
-            "median_of_medians_s": statistics.median(r["median_s"] for r in rs),
-            "peak_rss_mib": max(r["peak_rss_mib"] for r in rs),
-            "kernel_matmul_gflop": rs[0]["kernel_matmul_gflop"],
-        }
+    # The bench's own summary of each setup over its rounds (one
+    # definition of the median of medians).
+    summary = {x["simd"]: {k: x[k] for k in ("rounds", "min_s", "median_of_medians_s", "peak_rss_mib")}
+               for x in b["setups"]}
     doc["benchmarks"][name] = {"pinned": b.get("pinned_cpus"), "spread": b.get("pinned_spread"),
                                "clock_ghz": [b.get("core_clock_ghz_before"), b.get("core_clock_ghz_after")],
                                "load_average_before": b.get("load_average_before"), "paths": summary}

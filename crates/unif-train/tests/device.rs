@@ -196,6 +196,21 @@ fn the_bench_pins_itself_to_the_cores_asked_for() {
     ] {
         assert!(!run[key].is_null(), "runs[0].{key} missing: {doc}");
     }
+    // The setup's summary over its rounds, which the script reports: one
+    // round here, so the run's own figures.
+    let setup = &doc["setups"][0];
+    for key in [
+        "simd",
+        "rounds",
+        "min_s",
+        "median_of_medians_s",
+        "peak_rss_mib",
+    ] {
+        assert!(!setup[key].is_null(), "setups[0].{key} missing: {doc}");
+    }
+    assert_eq!(setup["rounds"], 1);
+    assert_eq!(setup["median_of_medians_s"], run["median_s"]);
+    assert_eq!(setup["min_s"], run["min_s"]);
 }
 
 /// A composite batch far beyond any machine's memory (64 frames × 15 000

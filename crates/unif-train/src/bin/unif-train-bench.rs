@@ -214,12 +214,36 @@ struct Run {
     load_after: Option<[f64; 3]>,
 }
 
+/// One setup over all its rounds.
+struct Summary<'a> {
+    setup: &'a Setup,
+    rounds: usize,
+    /// The fastest step of any round.
+    min_s: f64,
+    /// The median of the rounds' median steps (the upper one of an even
+    /// count).
+    median_of_medians_s: f64,
+    /// The largest of the rounds' peak RSS.
+    peak_rss_mib: f64,
+}
+
 /// The CPUs `--cores` pinned the process to, and how many it had.
 struct Pinned {
     cpus: Vec<cores::LogicalCpu>,
     spread: cores::Spread,
     of: usize,
     topology_known: bool,
+}
+
+impl Pinned {
+    /// How the CPUs sit on physical cores, as printed and in the JSON.
+    fn spread(&self) -> &'static str {
+        if self.topology_known {
+            self.spread.describe()
+        } else {
+            "unknown (this system gives no CPU topology)"
+        }
+    }
 }
 
 fn main() -> Result<()> {
@@ -272,26 +296,25 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
     if let Some(p) = &pinned {
         let list = |v: Vec<String>| v.join(", ");
         let ids = list(p.cpus.iter().map(|c| c.id.to_string()).collect());
-        if p.topology_known {
-            println!(
-                "pinned (--cores {}) to logical CPUs {ids} of the {} this process had, {}: physical cores {}",
-                p.cpus.len(),
-                p.of,
-                p.spread.describe(),
+        let where_ = if p.topology_known {
+            format!(
+                ": physical cores {}",
                 list(
                     cores::physical_cores(&p.cpus)
                         .iter()
                         .map(|(pkg, core)| format!("{core} (package {pkg})"))
                         .collect()
                 )
-            );
+            )
         } else {
-            println!(
-                "pinned (--cores {}) to logical CPUs {ids} of the {} this process had; this system gives no CPU topology, so whether they share physical cores (SMT siblings) is unknown",
-                p.cpus.len(),
-                p.of
-            );
-        }
+            ", so whether they share physical cores (SMT siblings) is unknown".into()
+        };
+        println!(
+            "pinned (--cores {}) to logical CPUs {ids} of the {} this process had, {}{where_}",
+            p.cpus.len(),
+            p.of,
+            p.spread(),
+        );
     }
     println!(
         "allocator: {}",
@@ -519,9 +542,13 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
     }
     let clock_after = core_clock_ghz(0.3);
     println!("core clock after: {}", clock_string(clock_after));
-    if args.rounds > 1 {
-        println!("over {} alternating rounds:", args.rounds);
-        for (k, setup) in setups.iter().enumerate() {
+    // Each setup over its rounds (printed when there are several; always
+    // in the JSON): the fastest step, and the median of the rounds'
+    // medians (the upper one of an even count).
+    let summaries: Vec<Summary> = setups
+        .iter()
+        .enumerate()
+        .map(|(k, setup)| {
             let mine: Vec<&Run> = runs.iter().skip(k).step_by(setups.len()).collect();
             let mut medians: Vec<f64> = mine.iter().map(|r| r.times.median()).collect();
             medians.sort_by(f64::total_cmp);
@@ -529,10 +556,21 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
                 .iter()
                 .map(|r| r.times.min())
                 .fold(f64::INFINITY, f64::min);
+            Summary {
+                setup,
+                rounds: mine.len(),
+                min_s: min,
+                median_of_medians_s: medians[medians.len() / 2],
+                peak_rss_mib: mine.iter().map(|r| r.peak_rss_mib).fold(0.0, f64::max),
+            }
+        })
+        .collect();
+    if args.rounds > 1 {
+        println!("over {} alternating rounds:", args.rounds);
+        for s in &summaries {
             println!(
-                "{}: min step {min:.3} s, median of the rounds' medians {:.3} s",
-                setup.name,
-                medians[medians.len() / 2]
+                "{}: min step {:.3} s, median of the rounds' medians {:.3} s",
+                s.setup.name, s.min_s, s.median_of_medians_s
             );
         }
     }
@@ -599,7 +637,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             "allocator_keeps_freed_memory": kept_freed_memory,
             "threads": threads,
             "pinned_cpus": pinned.as_ref().map(|p| p.cpus.iter().map(|c| serde_json::json!({"cpu": c.id, "package": c.package, "core": c.core})).collect::<Vec<_>>()),
-            "pinned_spread": pinned.as_ref().map(|p| if p.topology_known { p.spread.describe() } else { "unknown (no CPU topology)" }),
+            "pinned_spread": pinned.as_ref().map(Pinned::spread),
             "logical_cpus_before_pinning": pinned.as_ref().map(|p| p.of),
             "load_average_before": load_before,
             "core_clock_ghz_before": clock_before,
@@ -609,6 +647,14 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             "width": b.width,
             "sgemm_gflops": sgemm.iter().map(|(p, r)| serde_json::json!({"path": p.name(), "gflops": r})).collect::<Vec<_>>(),
             "runs": out,
+            "setups": summaries.iter().map(|s| serde_json::json!({
+                "mlp": s.setup.name,
+                "simd": s.setup.simd.map(|p| p.name()),
+                "rounds": s.rounds,
+                "min_s": s.min_s,
+                "median_of_medians_s": s.median_of_medians_s,
+                "peak_rss_mib": s.peak_rss_mib,
+            })).collect::<Vec<_>>(),
         });
         std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
