@@ -120,18 +120,28 @@ for name in ("distinct-all", "distinct-best", "smt-best"):
     # definition of the median of medians).
     summary = {x["simd"]: {k: x[k] for k in ("rounds", "min_s", "median_of_medians_s", "peak_rss_mib")}
                for x in b["setups"]}
+    # The same run's rates per path: sgemm on the kernel's shapes, and the
+    # activation (ns an element on one thread).
+    for x in b.get("sgemm_gflops", []):
+        if x["path"] in summary:
+            summary[x["path"]]["sgemm_gflops"] = x["gflops"]
+    for x in b.get("activation_gelements_per_s", []):
+        if x["path"] in summary:
+            summary[x["path"]]["activation_ns"] = b["threads"] / x["gelements_per_s"]
     doc["benchmarks"][name] = {"pinned": b.get("pinned_cpus"), "spread": b.get("pinned_spread"),
                                "clock_ghz": [b.get("core_clock_ghz_before"), b.get("core_clock_ghz_after")],
                                "load_average_before": b.get("load_average_before"), "paths": summary}
 if first:
     md += [f"CPU: {first['cpu']}; {first['frames']} frames × {first['points_per_frame']} points, width {first['width']}.", ""]
-md += ["| benchmark | pinned CPUs | path | rounds | fastest step | median of medians | peak RSS | clock before / after |",
-       "|---|---|---|---|---|---|---|---|"]
+md += ["| benchmark | pinned CPUs | path | rounds | fastest step | median of medians | peak RSS | sgemm (2 threads) | activation | clock before / after |",
+       "|---|---|---|---|---|---|---|---|---|---|"]
 for name, b in doc["benchmarks"].items():
     cpus = ", ".join(str(c["cpu"]) for c in (b["pinned"] or []))
     clock = " / ".join(f"{g:.2f} GHz" if g else "—" for g in b["clock_ghz"])
     for p, s in b["paths"].items():
-        md.append(f"| {name} ({b['spread']}) | {cpus} | {p} | {s['rounds']} | {s['min_s']:.3f} s | {s['median_of_medians_s']:.3f} s | {s['peak_rss_mib']:.0f} MiB | {clock} |")
+        sg = f"{s['sgemm_gflops']:.0f} GFLOP/s" if "sgemm_gflops" in s else "—"
+        act = f"{s['activation_ns']:.3f} ns an element" if "activation_ns" in s else "—"
+        md.append(f"| {name} ({b['spread']}) | {cpus} | {p} | {s['rounds']} | {s['min_s']:.3f} s | {s['median_of_medians_s']:.3f} s | {s['peak_rss_mib']:.0f} MiB | {sg} | {act} | {clock} |")
 md.append("")
 best = doc["benchmarks"].get("distinct-best")
 if quick:

@@ -15,9 +15,10 @@
 //!   [`unif_core::fast_math`] (any CPU; the reference of the other two);
 //! - `avx2` (AVX2 + FMA) and `avx512` (AVX-512F): this file's
 //!   register-tiled matmul micro-kernels (6 rows × 16 / 64 columns), the
-//!   activation over 8 / 4 vectors at once (`simd::act_vectors`, bit for
-//!   bit `fast_math::fma::softplus_sigmoid`) and the other loops compiled
-//!   for that instruction set, with fused multiply-add.
+//!   activation phase by phase over chunks of 32 / 16 vectors
+//!   (`simd::activate`, bit for bit `fast_math::fma::softplus_sigmoid`)
+//!   and the other loops compiled for that instruction set, with fused
+//!   multiply-add.
 //!
 //! A call's work is split into tasks of up to [`CHUNK_ROWS`] rows of one
 //! part (each backward task with its own θ̄, summed per part in chunk order
@@ -492,7 +493,7 @@ fn dot_rows(
 macro_rules! simd_isa {
     ($name:ident, $gemm:path, $activate:path) => {
         /// Exists only once [`SimdPath::is_supported`] said yes (built in
-        /// [`run_part`] alone).
+        /// [`run_part`] and the rate measurements, after that check).
         #[cfg(target_arch = "x86_64")]
         #[derive(Clone, Copy)]
         struct $name(());
@@ -562,6 +563,7 @@ simd_isa!(Avx512, simd::gemm_avx512, simd::activate_avx512);
 #[allow(clippy::undocumented_unsafe_blocks)]
 mod simd {
     use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
     use unif_core::fast_math::consts::{
         ATANH_POLY as A, EXP_MIN_ARG, EXP_POLY as T, LN2_HI, LN2_LO, LOG2E, MAGIC,
     };
@@ -910,84 +912,25 @@ mod simd {
         }
     }
 
-    /// `V` vectors of the activation ([`super::Isa::activate`]): the arithmetic of
-    /// `fast_math::fma::softplus_sigmoid` (then `· scale`) step by step over
-    /// all of them, so that `V` independent dependency chains are in flight
-    /// (the loop is bound by one chain's latency otherwise). Bit for bit the
-    /// scalar function's results: the same operations in the same order,
-    /// `max` and a sign-bit select standing in for its selects (equal on
-    /// every input, NaN and −0 included).
+    /// The activation ([`super::Isa::activate`]) over `y.len()` elements:
+    /// the arithmetic of `fast_math::fma::softplus_sigmoid` (then
+    /// `· scale`), bit for bit the scalar function's results (the same
+    /// operations in the same order, `max` and a sign-bit select standing
+    /// in for its selects: equal on every input, NaN and −0 included).
+    ///
+    /// Whole vectors go through in chunks of up to `C`, phase by phase
+    /// (range reduction, e^r, the division and σ, ln(1 + e) and the
+    /// output), each phase a loop over the chunk's vectors with its results
+    /// in stack arrays: many short independent chains in flight, which the
+    /// out-of-order core overlaps up to the FMA pipes' throughput. Each
+    /// vector's whole chain (about 90 cycles of latency) written out for a
+    /// fixed few vectors at once had too few chains in flight (4 AVX-512
+    /// vectors) or more live values than AVX2's 16 registers (8 vectors,
+    /// spilled where the compiler chose): 25 % (AVX2) and 15 % (AVX-512)
+    /// slower on a Zen 5 (docs/training.md). The elements after the last
+    /// whole vector take the scalar function.
     #[inline(always)]
-    unsafe fn act_vectors<L: Lanes, const V: usize>(
-        y: *const f32,
-        beta: f32,
-        scale: f32,
-        h: *mut f32,
-        sig: *mut f32,
-    ) {
-        unsafe {
-            let c = L::splat;
-            let madd = L::fmadd;
-            let zero = L::zero();
-            let mut by = [zero; V];
-            let mut t = [zero; V];
-            let mut r = [zero; V];
-            for v in 0..V {
-                by[v] = L::mul(c(beta), L::load(y.add(v * L::N)));
-                // −|βy| clamped at −87 (maxps keeps the argument's NaN).
-                let x = L::max(c(EXP_MIN_ARG), L::or(by[v], c(-0.0)));
-                t[v] = madd(x, c(LOG2E), c(MAGIC));
-                let n = L::sub(t[v], c(MAGIC));
-                r[v] = madd(n, c(-LN2_LO), madd(n, c(-LN2_HI), x));
-            }
-            let mut e = [zero; V];
-            for v in 0..V {
-                // Horner's rule, as the scalar `fma` flavour (`exp_poly!`).
-                let r1 = r[v];
-                let p = madd(r1, c(T[5]), c(T[4]));
-                let p = madd(p, r1, c(T[3]));
-                let p = madd(p, r1, c(T[2]));
-                let p = madd(p, r1, c(T[1]));
-                e[v] = L::mul(madd(p, r1, c(T[0])), L::pow2_magic(t[v]));
-            }
-            let mut s = [zero; V];
-            for v in 0..V {
-                let one_e = L::add(c(1.0), e[v]);
-                let two_e = L::add(c(2.0), e[v]);
-                let d = L::div(c(1.0), L::mul(one_e, two_e));
-                let inv = L::mul(two_e, d);
-                s[v] = L::mul(L::mul(e[v], one_e), d);
-                // σ(βy): 1/(1+e) for βy ≥ 0 (−0 included: e = 1 there), e/(1+e) below.
-                let g = L::select_negative(by[v], inv, L::mul(e[v], inv));
-                L::store(sig.add(v * L::N), g);
-            }
-            for v in 0..V {
-                let s1 = s[v];
-                let s2 = L::mul(s1, s1);
-                let p = madd(s2, c(A[4]), c(A[3]));
-                let p = madd(p, s2, c(A[2]));
-                let p = madd(p, s2, c(A[1]));
-                // The scalar's 2s·p·(1/β) as s·p·(2/β): scaling by 2 is
-                // exact, so the product rounds the same (one multiply less).
-                let half_series = L::mul(s1, madd(p, s2, c(A[0])));
-                // relu(y) keeping NaN (maxps returns its second operand then).
-                let relu = L::max(zero, L::load(y.add(v * L::N)));
-                let sp = madd(half_series, c(2.0 * (1.0 / beta)), relu);
-                // x · 1 = x: no multiply where there is nothing to scale.
-                let out = if scale == 1.0 {
-                    sp
-                } else {
-                    L::mul(sp, c(scale))
-                };
-                L::store(h.add(v * L::N), out);
-            }
-        }
-    }
-
-    /// The activation over `y.len()` elements: `V` vectors at a time, then
-    /// single vectors, the tail by the scalar function.
-    #[inline(always)]
-    unsafe fn activate<L: Lanes, const V: usize>(
+    unsafe fn activate<L: Lanes, const C: usize>(
         y: &[f32],
         beta: f32,
         scale: f32,
@@ -997,17 +940,79 @@ mod simd {
         let n = y.len();
         assert!(h.len() == n && sig.len() == n, "activate: lengths differ");
         let (yp, hp, sp) = (y.as_ptr(), h.as_mut_ptr(), sig.as_mut_ptr());
-        let mut i = 0;
+        let whole = n / L::N;
         unsafe {
-            while i + V * L::N <= n {
-                act_vectors::<L, V>(yp.add(i), beta, scale, hp.add(i), sp.add(i));
-                i += V * L::N;
-            }
-            while i + L::N <= n {
-                act_vectors::<L, 1>(yp.add(i), beta, scale, hp.add(i), sp.add(i));
-                i += L::N;
+            let c = L::splat;
+            let madd = L::fmadd;
+            let zero = L::zero();
+            // Left uninitialised: zeroing them took longer than a 64-element
+            // call's arithmetic. Each phase writes element v of its outputs
+            // before any later phase reads it, for every v < cnt.
+            let mut by = [const { MaybeUninit::<L::V>::uninit() }; C];
+            let mut t = [const { MaybeUninit::<L::V>::uninit() }; C];
+            // r (the reduced argument), then s = e/(2 + e).
+            let mut rs = [const { MaybeUninit::<L::V>::uninit() }; C];
+            let mut e = [const { MaybeUninit::<L::V>::uninit() }; C];
+            let mut v0 = 0;
+            while v0 < whole {
+                // A run-time count: the phases stay loops (not unrolled).
+                let cnt = (whole - v0).min(C);
+                let (yb, hb, sb) = (yp.add(v0 * L::N), hp.add(v0 * L::N), sp.add(v0 * L::N));
+                for v in 0..cnt {
+                    let byv = by[v].write(L::mul(c(beta), L::load(yb.add(v * L::N))));
+                    // −|βy| clamped at −87 (maxps keeps the argument's NaN).
+                    let x = L::max(c(EXP_MIN_ARG), L::or(*byv, c(-0.0)));
+                    let tv = t[v].write(madd(x, c(LOG2E), c(MAGIC)));
+                    let k = L::sub(*tv, c(MAGIC));
+                    rs[v].write(madd(k, c(-LN2_LO), madd(k, c(-LN2_HI), x)));
+                }
+                for v in 0..cnt {
+                    // Horner's rule, as the scalar `fma` flavour (`exp_poly!`).
+                    let r1 = rs[v].assume_init();
+                    let p = madd(r1, c(T[5]), c(T[4]));
+                    let p = madd(p, r1, c(T[3]));
+                    let p = madd(p, r1, c(T[2]));
+                    let p = madd(p, r1, c(T[1]));
+                    e[v].write(L::mul(
+                        madd(p, r1, c(T[0])),
+                        L::pow2_magic(t[v].assume_init()),
+                    ));
+                }
+                for v in 0..cnt {
+                    let ev = e[v].assume_init();
+                    let one_e = L::add(c(1.0), ev);
+                    let two_e = L::add(c(2.0), ev);
+                    let d = L::div(c(1.0), L::mul(one_e, two_e));
+                    let inv = L::mul(two_e, d);
+                    rs[v].write(L::mul(L::mul(ev, one_e), d));
+                    // σ(βy): 1/(1+e) for βy ≥ 0 (−0 included: e = 1 there), e/(1+e) below.
+                    let g = L::select_negative(by[v].assume_init(), inv, L::mul(ev, inv));
+                    L::store(sb.add(v * L::N), g);
+                }
+                for v in 0..cnt {
+                    let s1 = rs[v].assume_init();
+                    let s2 = L::mul(s1, s1);
+                    let p = madd(s2, c(A[4]), c(A[3]));
+                    let p = madd(p, s2, c(A[2]));
+                    let p = madd(p, s2, c(A[1]));
+                    // The scalar's 2s·p·(1/β) as s·p·(2/β): scaling by 2 is
+                    // exact, so the product rounds the same (one multiply less).
+                    let half_series = L::mul(s1, madd(p, s2, c(A[0])));
+                    // relu(y) keeping NaN (maxps returns its second operand then).
+                    let relu = L::max(zero, L::load(yb.add(v * L::N)));
+                    let sp = madd(half_series, c(2.0 * (1.0 / beta)), relu);
+                    // x · 1 = x: no multiply where there is nothing to scale.
+                    let out = if scale == 1.0 {
+                        sp
+                    } else {
+                        L::mul(sp, c(scale))
+                    };
+                    L::store(hb.add(v * L::N), out);
+                }
+                v0 += cnt;
             }
         }
+        let i = whole * L::N;
         for ((&v, hv), sv) in y[i..].iter().zip(&mut h[i..]).zip(&mut sig[i..]) {
             let (a, b) = unif_core::fast_math::fma::softplus_sigmoid(v, beta);
             *hv = a * scale;
@@ -1015,7 +1020,7 @@ mod simd {
         }
     }
 
-    /// [`activate`] with 8-lane vectors, 8 at a time (64 elements).
+    /// [`activate`] with 8-lane vectors, in chunks of 32 (256 elements).
     ///
     /// # Safety
     /// The CPU has AVX2 and FMA.
@@ -1027,10 +1032,10 @@ mod simd {
         h: &mut [f32],
         sig: &mut [f32],
     ) {
-        unsafe { activate::<Ymm, 8>(y, beta, scale, h, sig) }
+        unsafe { activate::<Ymm, 32>(y, beta, scale, h, sig) }
     }
 
-    /// [`activate`] with 16-lane vectors, 4 at a time (64 elements).
+    /// [`activate`] with 16-lane vectors, in chunks of 16 (256 elements).
     ///
     /// # Safety
     /// The CPU has AVX-512F.
@@ -1042,7 +1047,7 @@ mod simd {
         h: &mut [f32],
         sig: &mut [f32],
     ) {
-        unsafe { activate::<Zmm, 4>(y, beta, scale, h, sig) }
+        unsafe { activate::<Zmm, 16>(y, beta, scale, h, sig) }
     }
 
     /// [`gemm`] with 8-lane vectors, 6 × 16 tiles.
@@ -1085,7 +1090,7 @@ mod simd {
 
     /// Test only: 16-lane vectors made of two AVX2 vectors, so that the
     /// code the AVX-512 path instantiates (16 lanes, tiles 4 vectors wide,
-    /// masks of up to 16 lanes, the activation 4 vectors at a time) runs,
+    /// masks of up to 16 lanes, the activation in chunks of 16 vectors) runs,
     /// and is compared with the portable path, on hosts without AVX-512.
     /// Only the one-line intrinsics wrappers of [`Zmm`] are left out.
     #[cfg(test)]
@@ -1178,7 +1183,7 @@ mod simd {
         h: &mut [f32],
         sig: &mut [f32],
     ) {
-        unsafe { activate::<Ymm2, 4>(y, beta, scale, h, sig) }
+        unsafe { activate::<Ymm2, 16>(y, beta, scale, h, sig) }
     }
 
     /// [`gemm_avx512`]'s code on [`Ymm2`] (test only).
@@ -1265,6 +1270,8 @@ struct Workspace {
     /// Ping-pong adjoints (ē, then ȳ) and a scratch product (δ̄, in̄).
     bar_a: Vec<f32>,
     bar_b: Vec<f32>,
+    /// Scratch of one layer: δ̄ and in̄ in the backward, a skip layer's
+    /// activation block in the forward.
     tmp: Vec<f32>,
     /// W_lᵀ (out × in) at the offsets of W_l in θ.
     theta_t: Vec<f32>,
@@ -1412,7 +1419,7 @@ fn outer_acc<I: Isa>(
 /// The portable path's activation: `h = scale · softplus_β(y)`,
 /// `sig = σ(βy)` with [`fast_math`]'s plain functions, 16 elements at a time
 /// (two or more vectors' dependency chains side by side; the SIMD paths
-/// write this out explicitly, `simd::act_vectors`).
+/// write out their phases over chunks of vectors, `simd::activate`).
 #[inline(always)]
 fn activate_portable(y: &[f32], beta: f32, scale: f32, h: &mut [f32], sig: &mut [f32]) {
     const LANES: usize = 16;
@@ -1473,6 +1480,7 @@ fn forward_block<I: Isa>(
         delta,
         y,
         gx,
+        tmp,
         theta_t,
         flops,
         ..
@@ -1512,15 +1520,20 @@ fn forward_block<I: Isa>(
             isa.activate(y, beta, scale, &mut next[..rows * i1], s);
             continue;
         }
-        // Row slices zipped (no index arithmetic) so the loops vectorise.
-        for (((nr, sr), yr), xr) in next[..rows * i1]
+        // The next layer's rows are [activation | x/√2]: the activation of
+        // the whole block in one call into `tmp`, then copied into the rows
+        // (a call per row, 64 elements, ran the SIMD activation's chunks
+        // too short: slower than the copy). Row slices zipped (no index
+        // arithmetic) so the loops vectorise.
+        let h = &mut tmp[..rows * o_dim];
+        isa.activate(y, beta, scale, h, s);
+        for ((nr, hr), xr) in next[..rows * i1]
             .chunks_exact_mut(i1)
-            .zip(s.chunks_exact_mut(o_dim))
-            .zip(y.chunks_exact(o_dim))
+            .zip(h.chunks_exact(o_dim))
             .zip(x.chunks_exact(ni))
         {
             let (head, tail) = nr.split_at_mut(o_dim);
-            isa.activate(yr, beta, scale, head, sr);
+            head.copy_from_slice(hr);
             if skip {
                 for (t, &v) in tail.iter_mut().zip(xr) {
                     *t = v * INV_SQRT2;
@@ -2405,6 +2418,48 @@ pub fn matmul_rate(path: SimdPath, width: usize, seconds: f64) -> f64 {
     flops as f64 / t0.elapsed().as_secs_f64() * 1e-9
 }
 
+/// The activation's rate on this machine for `path`, in 10⁹ elements a
+/// second over all of rayon's threads: each thread activates a block of
+/// [`BLOCK_ROWS`] × `width` pre-activations (standard normal / β, β = 100:
+/// the kernel's shapes and the Softplus arguments' scale) for about
+/// `seconds`. Shown beside the step, it says what the activation costs
+/// per element on each machine.
+pub fn activation_rate(path: SimdPath, width: usize, seconds: f64) -> f64 {
+    assert!(
+        path.is_supported(),
+        "activation_rate: '{path}' not supported"
+    );
+    const BETA: f32 = 100.0;
+    let threads = rayon::current_num_threads();
+    let t0 = Instant::now();
+    let elements: u64 = (0..threads)
+        .into_par_iter()
+        .map(|t| {
+            let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
+            let mut r = unif_core::init::SplitMix64::new(t as u64 + 1);
+            let n = BLOCK_ROWS * width;
+            let y: Vec<f32> = (0..n).map(|_| r.normal() as f32 / BETA).collect();
+            let (mut h, mut sig) = (vec![0.0f32; n], vec![0.0f32; n]);
+            let mut done = 0u64;
+            while t0.elapsed().as_secs_f64() < seconds {
+                for _ in 0..50 {
+                    match path {
+                        #[cfg(target_arch = "x86_64")]
+                        SimdPath::Avx2Fma => Avx2(()).activate(&y, BETA, 1.0, &mut h, &mut sig),
+                        #[cfg(target_arch = "x86_64")]
+                        SimdPath::Avx512 => Avx512(()).activate(&y, BETA, 1.0, &mut h, &mut sig),
+                        _ => Portable.activate(&y, BETA, 1.0, &mut h, &mut sig),
+                    }
+                    done += n as u64;
+                }
+            }
+            std::hint::black_box((&h, &sig));
+            done
+        })
+        .sum();
+    elements as f64 / t0.elapsed().as_secs_f64() * 1e-9
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -2527,7 +2582,7 @@ mod tests {
     /// The SIMD activation against `fast_math::fma::softplus_sigmoid` (then
     /// `· scale`), its scalar reference: bit for bit, over βy from −120 to
     /// 120, around 0, and at ±0, ±∞, NaN and subnormals, for lengths that
-    /// take every branch (several vectors at once, single vectors, the
+    /// take every branch (whole chunks of vectors, a partial chunk, the
     /// scalar tail).
     fn check_activation(path: SimdPath) {
         if !runs_here(path) {
@@ -2578,6 +2633,11 @@ mod tests {
                     127,
                     128,
                     200,
+                    255,
+                    256,
+                    257,
+                    264,
+                    519,
                     ys.len(),
                 ] {
                     let y: Vec<f32> = ys.iter().map(|v| v / beta).cycle().take(len).collect();
@@ -2674,7 +2734,7 @@ mod tests {
     }
 
     /// The `avx512` path's code (16-lane tiles 4 vectors wide, 16-lane
-    /// masks, the activation 4 vectors at a time) with each 16-lane vector
+    /// masks, the activation in chunks of 16 vectors) with each 16-lane vector
     /// made of two AVX2 vectors, against the portable path: what the real
     /// path runs, but for `Zmm`'s one-line intrinsics wrappers, checked on
     /// hosts without AVX-512 too. Its own 2-thread pool takes the emulation

@@ -157,6 +157,7 @@ fn the_bench_pins_itself_to_the_cores_asked_for() {
         "device cpu: burn-flex, 1 threads",
         "1 logical CPUs, rayon threads 1",
         "pinned (--cores 1) to logical CPUs ",
+        " G elements/s on 128×16 blocks, 1 threads (",
     ] {
         assert!(stdout.contains(line), "no '{line}' in {stdout}");
     }
@@ -174,6 +175,19 @@ fn the_bench_pins_itself_to_the_cores_asked_for() {
         "{doc}"
     );
     assert!(doc["pinned_spread"].is_string(), "{doc}");
+    // The rates of the path it ran, measured in the same run: sgemm and
+    // the activation, both positive.
+    for (key, rate) in [
+        ("sgemm_gflops", "gflops"),
+        ("activation_gelements_per_s", "gelements_per_s"),
+    ] {
+        let simd = doc["runs"][0]["simd"].as_str().unwrap_or("?");
+        let of_run = doc[key]
+            .as_array()
+            .and_then(|a| a.iter().find(|x| x["path"] == simd))
+            .and_then(|x| x[rate].as_f64());
+        assert!(of_run > Some(0.0), "{key} of '{simd}': {doc}");
+    }
     for key in [
         "cpu",
         "frames",

@@ -32,7 +32,8 @@
 //! clock before and after (other processes on the machine slow the steps;
 //! a shared host's clock changes), rayon threads,
 //! and the machine's sgemm rate on the kernel's matrix shapes, measured in
-//! this run with the `gemm` crate and with each path's micro-kernel.
+//! this run with the `gemm` crate and with each path's micro-kernel, and
+//! each path's activation rate on the kernel's blocks.
 
 use anyhow::{Result, bail};
 use clap::{Parser, ValueEnum};
@@ -107,7 +108,7 @@ struct Args {
     /// Hidden width of the part MLPs.
     #[arg(long, default_value_t = 64)]
     width: usize,
-    /// Seconds spent measuring each sgemm rate (0: skip).
+    /// Seconds spent measuring each sgemm rate and each activation rate (0: skip both).
     #[arg(long, default_value_t = 1.0)]
     sgemm_seconds: f64,
     /// Also write the figures as JSON to this file.
@@ -451,6 +452,20 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             sgemm.push((p, rate));
         }
     }
+    // The activation's rate per path, in this run (the step's other large
+    // cost after the products).
+    let mut activation: Vec<(SimdPath, f64)> = Vec::new();
+    if fused_here && args.mlp != Mlp::Composite && args.sgemm_seconds > 0.0 {
+        for &p in &paths {
+            let rate = fused_kernel::activation_rate(p, args.width, args.sgemm_seconds);
+            println!(
+                "activation {p}: {rate:.2} G elements/s on {BLOCK_ROWS}×{w} blocks, {threads} threads ({:.3} ns an element on one thread)",
+                threads as f64 / rate,
+                w = args.width
+            );
+            activation.push((p, rate));
+        }
+    }
     let mut runs: Vec<Run> = Vec::new();
     let rounds = (1..=args.rounds).flat_map(|r| setups.iter().map(move |s| (r, s.clone())));
     for (round, setup) in rounds {
@@ -646,6 +661,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             "points_per_frame": 3 * b.points,
             "width": b.width,
             "sgemm_gflops": sgemm.iter().map(|(p, r)| serde_json::json!({"path": p.name(), "gflops": r})).collect::<Vec<_>>(),
+            "activation_gelements_per_s": activation.iter().map(|(p, r)| serde_json::json!({"path": p.name(), "gelements_per_s": r})).collect::<Vec<_>>(),
             "runs": out,
             "setups": summaries.iter().map(|s| serde_json::json!({
                 "mlp": s.setup.name,
