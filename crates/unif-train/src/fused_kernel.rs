@@ -2334,6 +2334,61 @@ pub fn backward_with(
     (xg, tg)
 }
 
+/// Units of work a second over all of rayon's threads, one stream of
+/// `step` a thread for about `seconds`, as the kernel runs (FTZ/DAZ on):
+/// `setup` makes a thread's step from the thread's own seeded generator
+/// (its operands), and a step returns the units it did.
+fn rate_per_thread<S: FnMut() -> u64>(
+    seconds: f64,
+    setup: impl Fn(&mut unif_core::init::SplitMix64) -> S + Sync,
+) -> f64 {
+    let threads = rayon::current_num_threads();
+    let t0 = Instant::now();
+    let units: u64 = (0..threads)
+        .into_par_iter()
+        .map(|t| {
+            let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
+            let mut r = unif_core::init::SplitMix64::new(t as u64 + 1);
+            let mut step = setup(&mut r);
+            let mut done = 0u64;
+            while t0.elapsed().as_secs_f64() < seconds {
+                for _ in 0..50 {
+                    done += step();
+                }
+            }
+            done
+        })
+        .sum();
+    units as f64 / t0.elapsed().as_secs_f64()
+}
+
+/// One block's value product `y = a·w` and weight-gradient product
+/// `acc += aᵀ·y` ([`matmul_rate`]'s step); adds their flops to `flops`.
+#[allow(clippy::too_many_arguments)]
+fn product_pair<I: Isa>(
+    isa: I,
+    flops: &mut u64,
+    a: &[f32],
+    w: &[f32],
+    y: &mut [f32],
+    acc: &mut [f32],
+    width: usize,
+) {
+    mm(
+        isa,
+        flops,
+        (BLOCK_ROWS, width, width),
+        y,
+        width,
+        false,
+        a,
+        (width, 1),
+        w,
+        width,
+    );
+    outer_acc(isa, flops, a, y, acc, BLOCK_ROWS, width, width);
+}
+
 /// Measured rate of the matmul implementation a path uses, on the shapes of
 /// the kernel's products (a block of [`BLOCK_ROWS`] rows × width × width,
 /// and the weight-gradient product width × width over the block), one
@@ -2341,81 +2396,27 @@ pub fn backward_with(
 /// together, over about `seconds`.
 pub fn matmul_rate(path: SimdPath, width: usize, seconds: f64) -> f64 {
     assert!(path.is_supported(), "matmul_rate: '{path}' not supported");
-    let threads = rayon::current_num_threads();
-    let t0 = Instant::now();
-    let flops: u64 = (0..threads)
-        .into_par_iter()
-        .map(|t| {
-            let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
-            let mut r = unif_core::init::SplitMix64::new(t as u64 + 1);
-            let mut v = |n: usize| -> Vec<f32> { (0..n).map(|_| r.normal() as f32).collect() };
-            let a = v(BLOCK_ROWS * width);
-            let w = v(width * width);
-            let mut y = vec![0.0f32; BLOCK_ROWS * width];
-            let mut acc = vec![0.0f32; width * width];
+    let flops_per_second = rate_per_thread(seconds, |r| {
+        let mut v = |n: usize| -> Vec<f32> { (0..n).map(|_| r.normal() as f32).collect() };
+        let a = v(BLOCK_ROWS * width);
+        let w = v(width * width);
+        let mut y = vec![0.0f32; BLOCK_ROWS * width];
+        let mut acc = vec![0.0f32; width * width];
+        move || {
             let mut flops = 0u64;
-            let run = |flops: &mut u64, y: &mut [f32], acc: &mut [f32]| match path {
+            let (a, w, y, acc, f) = (&a, &w, &mut y, &mut acc, &mut flops);
+            match path {
                 #[cfg(target_arch = "x86_64")]
-                SimdPath::Avx2Fma => {
-                    let isa = Avx2(());
-                    mm(
-                        isa,
-                        flops,
-                        (BLOCK_ROWS, width, width),
-                        y,
-                        width,
-                        false,
-                        &a,
-                        (width, 1),
-                        &w,
-                        width,
-                    );
-                    outer_acc(isa, flops, &a, y, acc, BLOCK_ROWS, width, width);
-                }
+                SimdPath::Avx2Fma => product_pair(Avx2(()), f, a, w, y, acc, width),
                 #[cfg(target_arch = "x86_64")]
-                SimdPath::Avx512 => {
-                    let isa = Avx512(());
-                    mm(
-                        isa,
-                        flops,
-                        (BLOCK_ROWS, width, width),
-                        y,
-                        width,
-                        false,
-                        &a,
-                        (width, 1),
-                        &w,
-                        width,
-                    );
-                    outer_acc(isa, flops, &a, y, acc, BLOCK_ROWS, width, width);
-                }
-                _ => {
-                    let isa = Portable;
-                    mm(
-                        isa,
-                        flops,
-                        (BLOCK_ROWS, width, width),
-                        y,
-                        width,
-                        false,
-                        &a,
-                        (width, 1),
-                        &w,
-                        width,
-                    );
-                    outer_acc(isa, flops, &a, y, acc, BLOCK_ROWS, width, width);
-                }
-            };
-            while t0.elapsed().as_secs_f64() < seconds {
-                for _ in 0..50 {
-                    run(&mut flops, &mut y, &mut acc);
-                }
+                SimdPath::Avx512 => product_pair(Avx512(()), f, a, w, y, acc, width),
+                _ => product_pair(Portable, f, a, w, y, acc, width),
             }
             std::hint::black_box((&y, &acc));
             flops
-        })
-        .sum();
-    flops as f64 / t0.elapsed().as_secs_f64() * 1e-9
+        }
+    });
+    flops_per_second * 1e-9
 }
 
 /// The activation's rate on this machine for `path`, in 10⁹ elements a
@@ -2430,34 +2431,24 @@ pub fn activation_rate(path: SimdPath, width: usize, seconds: f64) -> f64 {
         "activation_rate: '{path}' not supported"
     );
     const BETA: f32 = 100.0;
-    let threads = rayon::current_num_threads();
-    let t0 = Instant::now();
-    let elements: u64 = (0..threads)
-        .into_par_iter()
-        .map(|t| {
-            let _ftz = crate::runtime::FlushSubnormals::on_this_thread();
-            let mut r = unif_core::init::SplitMix64::new(t as u64 + 1);
-            let n = BLOCK_ROWS * width;
-            let y: Vec<f32> = (0..n).map(|_| r.normal() as f32 / BETA).collect();
-            let (mut h, mut sig) = (vec![0.0f32; n], vec![0.0f32; n]);
-            let mut done = 0u64;
-            while t0.elapsed().as_secs_f64() < seconds {
-                for _ in 0..50 {
-                    match path {
-                        #[cfg(target_arch = "x86_64")]
-                        SimdPath::Avx2Fma => Avx2(()).activate(&y, BETA, 1.0, &mut h, &mut sig),
-                        #[cfg(target_arch = "x86_64")]
-                        SimdPath::Avx512 => Avx512(()).activate(&y, BETA, 1.0, &mut h, &mut sig),
-                        _ => Portable.activate(&y, BETA, 1.0, &mut h, &mut sig),
-                    }
-                    done += n as u64;
-                }
+    let elements_per_second = rate_per_thread(seconds, |r| {
+        let n = BLOCK_ROWS * width;
+        let y: Vec<f32> = (0..n).map(|_| r.normal() as f32 / BETA).collect();
+        let (mut h, mut sig) = (vec![0.0f32; n], vec![0.0f32; n]);
+        move || {
+            let (y, h, sig) = (&y, &mut h, &mut sig);
+            match path {
+                #[cfg(target_arch = "x86_64")]
+                SimdPath::Avx2Fma => Avx2(()).activate(y, BETA, 1.0, h, sig),
+                #[cfg(target_arch = "x86_64")]
+                SimdPath::Avx512 => Avx512(()).activate(y, BETA, 1.0, h, sig),
+                _ => Portable.activate(y, BETA, 1.0, h, sig),
             }
             std::hint::black_box((&h, &sig));
-            done
-        })
-        .sum();
-    elements as f64 / t0.elapsed().as_secs_f64() * 1e-9
+            n as u64
+        }
+    });
+    elements_per_second * 1e-9
 }
 
 #[cfg(test)]

@@ -435,6 +435,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
     }
     // The machine's sgemm rate on the kernel's shapes, in this run.
     let mut sgemm: Vec<(SimdPath, f64)> = Vec::new();
+    let mut activation: Vec<(SimdPath, f64)> = Vec::new();
     if fused_here && args.mlp != Mlp::Composite && args.sgemm_seconds > 0.0 {
         let mut measure: Vec<SimdPath> = vec![SimdPath::Portable];
         measure.extend(paths.iter().copied().filter(|&p| p != SimdPath::Portable));
@@ -451,11 +452,8 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             );
             sgemm.push((p, rate));
         }
-    }
-    // The activation's rate per path, in this run (the step's other large
-    // cost after the products).
-    let mut activation: Vec<(SimdPath, f64)> = Vec::new();
-    if fused_here && args.mlp != Mlp::Composite && args.sgemm_seconds > 0.0 {
+        // And each path's activation rate (the step's other large cost
+        // after the products).
         for &p in &paths {
             let rate = fused_kernel::activation_rate(p, args.width, args.sgemm_seconds);
             println!(
