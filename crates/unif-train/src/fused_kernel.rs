@@ -591,11 +591,15 @@ mod simd {
         unsafe fn or(a: Self::V, b: Self::V) -> Self::V;
         /// `b` where it is NaN, else max(a, b) (`maxps` semantics).
         unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
-        /// `b` in the lanes where `sel`'s sign bit is set, `a` elsewhere.
-        unsafe fn select_negative(sel: Self::V, a: Self::V, b: Self::V) -> Self::V;
-        /// 2ⁿ from `t = n + MAGIC` (n an integer in [−126, 127]): the
-        /// biased exponent `(t.bits − MAGIC.bits + 127) << 23`.
-        unsafe fn pow2_magic(t: Self::V) -> Self::V;
+        /// `a·b` in the lanes where `sel`'s sign bit is set, `a` elsewhere.
+        unsafe fn mul_where_negative(sel: Self::V, a: Self::V, b: Self::V) -> Self::V;
+        /// What [`Lanes::mul_pow2`] takes of `t = n + MAGIC` and `n = t − MAGIC`
+        /// (n an integer in [−126, 127]): `t` for a biased exponent, `n`
+        /// for `vscalefps`.
+        unsafe fn pow2_key(t: Self::V, n: Self::V) -> Self::V;
+        /// `p·2ⁿ` from [`Lanes::pow2_key`]'s key (exact while the result is a
+        /// normal number, as it always is for e^x, x ≥ −87).
+        unsafe fn mul_pow2(p: Self::V, key: Self::V) -> Self::V;
     }
 
     pub(super) struct Ymm;
@@ -667,15 +671,21 @@ mod simd {
             unsafe { _mm256_max_ps(a, b) }
         }
         #[inline(always)]
-        unsafe fn select_negative(sel: __m256, a: __m256, b: __m256) -> __m256 {
-            unsafe { _mm256_blendv_ps(a, b, sel) }
+        unsafe fn mul_where_negative(sel: __m256, a: __m256, b: __m256) -> __m256 {
+            unsafe { _mm256_blendv_ps(a, _mm256_mul_ps(a, b), sel) }
         }
         #[inline(always)]
-        unsafe fn pow2_magic(t: __m256) -> __m256 {
+        unsafe fn pow2_key(t: __m256, _n: __m256) -> __m256 {
+            t
+        }
+        /// 2ⁿ as the biased exponent `(t.bits − MAGIC.bits + 127) << 23`,
+        /// then a multiply.
+        #[inline(always)]
+        unsafe fn mul_pow2(p: __m256, t: __m256) -> __m256 {
             unsafe {
                 let bias = _mm256_set1_epi32(127 - MAGIC.to_bits() as i32);
                 let e = _mm256_add_epi32(_mm256_castps_si256(t), bias);
-                _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e))
+                _mm256_mul_ps(p, _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e)))
             }
         }
     }
@@ -748,20 +758,25 @@ mod simd {
         unsafe fn max(a: __m512, b: __m512) -> __m512 {
             unsafe { _mm512_max_ps(a, b) }
         }
+        /// One masked multiply (the product only in the negative lanes)
+        /// instead of a multiply and a blend.
         #[inline(always)]
-        unsafe fn select_negative(sel: __m512, a: __m512, b: __m512) -> __m512 {
+        unsafe fn mul_where_negative(sel: __m512, a: __m512, b: __m512) -> __m512 {
             unsafe {
                 let neg = _mm512_cmplt_epi32_mask(_mm512_castps_si512(sel), _mm512_setzero_si512());
-                _mm512_mask_blend_ps(neg, a, b)
+                _mm512_mask_mul_ps(a, neg, a, b)
             }
         }
         #[inline(always)]
-        unsafe fn pow2_magic(t: __m512) -> __m512 {
-            unsafe {
-                let bias = _mm512_set1_epi32(127 - MAGIC.to_bits() as i32);
-                let e = _mm512_add_epi32(_mm512_castps_si512(t), bias);
-                _mm512_castsi512_ps(_mm512_slli_epi32::<23>(e))
-            }
+        unsafe fn pow2_key(_t: __m512, n: __m512) -> __m512 {
+            n
+        }
+        /// `vscalefps`: p·2^⌊n⌋ in one instruction, in place of the
+        /// exponent's integer add, shift and multiply (the same product:
+        /// scaling a normal result by a power of two is exact either way).
+        #[inline(always)]
+        unsafe fn mul_pow2(p: __m512, n: __m512) -> __m512 {
+            unsafe { _mm512_scalef_ps(p, n) }
         }
     }
 
@@ -949,6 +964,7 @@ mod simd {
             // call's arithmetic. Each phase writes element v of its outputs
             // before any later phase reads it, for every v < cnt.
             let mut by = [const { MaybeUninit::<L::V>::uninit() }; C];
+            // The exponent's key, t = n + MAGIC or n (`Lanes::pow2_key`).
             let mut t = [const { MaybeUninit::<L::V>::uninit() }; C];
             // r (the reduced argument), then s = e/(2 + e).
             let mut rs = [const { MaybeUninit::<L::V>::uninit() }; C];
@@ -962,8 +978,9 @@ mod simd {
                     let byv = by[v].write(L::mul(c(beta), L::load(yb.add(v * L::N))));
                     // −|βy| clamped at −87 (maxps keeps the argument's NaN).
                     let x = L::max(c(EXP_MIN_ARG), L::or(*byv, c(-0.0)));
-                    let tv = t[v].write(madd(x, c(LOG2E), c(MAGIC)));
-                    let k = L::sub(*tv, c(MAGIC));
+                    let tv = madd(x, c(LOG2E), c(MAGIC));
+                    let k = L::sub(tv, c(MAGIC));
+                    t[v].write(L::pow2_key(tv, k));
                     rs[v].write(madd(k, c(-LN2_LO), madd(k, c(-LN2_HI), x)));
                 }
                 for v in 0..cnt {
@@ -973,10 +990,7 @@ mod simd {
                     let p = madd(p, r1, c(T[3]));
                     let p = madd(p, r1, c(T[2]));
                     let p = madd(p, r1, c(T[1]));
-                    e[v].write(L::mul(
-                        madd(p, r1, c(T[0])),
-                        L::pow2_magic(t[v].assume_init()),
-                    ));
+                    e[v].write(L::mul_pow2(madd(p, r1, c(T[0])), t[v].assume_init()));
                 }
                 for v in 0..cnt {
                     let ev = e[v].assume_init();
@@ -986,7 +1000,7 @@ mod simd {
                     let inv = L::mul(two_e, d);
                     rs[v].write(L::mul(L::mul(ev, one_e), d));
                     // σ(βy): 1/(1+e) for βy ≥ 0 (−0 included: e = 1 there), e/(1+e) below.
-                    let g = L::select_negative(by[v].assume_init(), inv, L::mul(ev, inv));
+                    let g = L::mul_where_negative(by[v].assume_init(), inv, ev);
                     L::store(sb.add(v * L::N), g);
                 }
                 for v in 0..cnt {
@@ -1124,8 +1138,9 @@ mod simd {
             div(a, b);
             or(a, b);
             max(a, b);
-            select_negative(sel, a, b);
-            pow2_magic(t);
+            mul_where_negative(sel, a, b);
+            pow2_key(t, n);
+            mul_pow2(p, key);
         }
         #[inline(always)]
         unsafe fn zero() -> Self::V {
@@ -2572,7 +2587,7 @@ mod tests {
 
     /// The SIMD activation against `fast_math::fma::softplus_sigmoid` (then
     /// `· scale`), its scalar reference: bit for bit, over βy from −120 to
-    /// 120, around 0, and at ±0, ±∞, NaN and subnormals, for lengths that
+    /// 120, around 0, and at ±0, ±∞, NaN (with payloads too) and subnormals, for lengths that
     /// take every branch (whole chunks of vectors, a partial chunk, the
     /// scalar tail).
     fn check_activation(path: SimdPath) {
@@ -2602,6 +2617,9 @@ mod tests {
             f32::NEG_INFINITY,
             f32::NAN,
             -f32::NAN,
+            // NaNs with payloads (low mantissa bits set) stay NaN too.
+            f32::from_bits(0x7fc0_0123),
+            f32::from_bits(0xffc0_01ff),
             f32::MIN_POSITIVE / 8.0,
             -f32::MIN_POSITIVE / 8.0,
             f32::MAX,
