@@ -675,17 +675,16 @@ mod simd {
             unsafe { _mm256_blendv_ps(a, _mm256_mul_ps(a, b), sel) }
         }
         #[inline(always)]
-        unsafe fn pow2_key(t: __m256, _n: __m256) -> __m256 {
-            t
+        unsafe fn pow2_key(_t: __m256, n: __m256) -> __m256 {
+            n
         }
-        /// 2ⁿ as the biased exponent `(t.bits − MAGIC.bits + 127) << 23`,
-        /// then a multiply.
+        /// n added to p's exponent bits: no multiply (NaN's n converts to
+        /// 0x80000000, which the shift makes 0, so p's NaN stays).
         #[inline(always)]
-        unsafe fn mul_pow2(p: __m256, t: __m256) -> __m256 {
+        unsafe fn mul_pow2(p: __m256, n: __m256) -> __m256 {
             unsafe {
-                let bias = _mm256_set1_epi32(127 - MAGIC.to_bits() as i32);
-                let e = _mm256_add_epi32(_mm256_castps_si256(t), bias);
-                _mm256_mul_ps(p, _mm256_castsi256_ps(_mm256_slli_epi32::<23>(e)))
+                let k = _mm256_slli_epi32::<23>(_mm256_cvtps_epi32(n));
+                _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), k))
             }
         }
     }
