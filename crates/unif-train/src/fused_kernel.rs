@@ -942,9 +942,29 @@ mod simd {
     /// vectors) or more live values than AVX2's 16 registers (8 vectors,
     /// spilled where the compiler chose): 25 % (AVX2) and 15 % (AVX-512)
     /// slower on a Zen 5 (docs/training.md). The elements after the last
-    /// whole vector take the scalar function.
+    /// whole vector take the scalar function. A scale of 1 and any other
+    /// take two copies of the loops (the test once a vector inside the
+    /// last phase's loop was not hoisted by the compiler).
     #[inline(always)]
     unsafe fn activate<L: Lanes, const C: usize>(
+        y: &[f32],
+        beta: f32,
+        scale: f32,
+        h: &mut [f32],
+        sig: &mut [f32],
+    ) {
+        unsafe {
+            if scale == 1.0 {
+                activate_scaled::<L, C, false>(y, beta, scale, h, sig)
+            } else {
+                activate_scaled::<L, C, true>(y, beta, scale, h, sig)
+            }
+        }
+    }
+
+    /// [`activate`] with `SCALED` = whether `scale` is not 1.
+    #[inline(always)]
+    unsafe fn activate_scaled<L: Lanes, const C: usize, const SCALED: bool>(
         y: &[f32],
         beta: f32,
         scale: f32,
@@ -1015,11 +1035,7 @@ mod simd {
                     let relu = L::max(zero, L::load(yb.add(v * L::N)));
                     let sp = madd(half_series, c(2.0 * (1.0 / beta)), relu);
                     // x · 1 = x: no multiply where there is nothing to scale.
-                    let out = if scale == 1.0 {
-                        sp
-                    } else {
-                        L::mul(sp, c(scale))
-                    };
+                    let out = if SCALED { L::mul(sp, c(scale)) } else { sp };
                     L::store(hb.add(v * L::N), out);
                 }
                 v0 += cnt;
