@@ -973,6 +973,9 @@ mod simd {
     ) {
         let n = y.len();
         assert!(h.len() == n && sig.len() == n, "activate: lengths differ");
+        // β > 0 (the model refuses any other): βy has y's sign bit, which
+        // σ's select reads from y itself rather than from a stored βy.
+        assert!(beta > 0.0, "activate: β = {beta} is not positive");
         let (yp, hp, sp) = (y.as_ptr(), h.as_mut_ptr(), sig.as_mut_ptr());
         let whole = n / L::N;
         unsafe {
@@ -982,7 +985,6 @@ mod simd {
             // Left uninitialised: zeroing them took longer than a 64-element
             // call's arithmetic. Each phase writes element v of its outputs
             // before any later phase reads it, for every v < cnt.
-            let mut by = [const { MaybeUninit::<L::V>::uninit() }; C];
             // The exponent's key, t = n + MAGIC or n (`Lanes::pow2_key`).
             let mut t = [const { MaybeUninit::<L::V>::uninit() }; C];
             // r (the reduced argument), then s = e/(2 + e).
@@ -994,9 +996,9 @@ mod simd {
                 let cnt = (whole - v0).min(C);
                 let (yb, hb, sb) = (yp.add(v0 * L::N), hp.add(v0 * L::N), sp.add(v0 * L::N));
                 for v in 0..cnt {
-                    let byv = by[v].write(L::mul(c(beta), L::load(yb.add(v * L::N))));
+                    let byv = L::mul(c(beta), L::load(yb.add(v * L::N)));
                     // −|βy| clamped at −87 (maxps keeps the argument's NaN).
-                    let x = L::max(c(EXP_MIN_ARG), L::or(*byv, c(-0.0)));
+                    let x = L::max(c(EXP_MIN_ARG), L::or(byv, c(-0.0)));
                     let tv = madd(x, c(LOG2E), c(MAGIC));
                     let k = L::sub(tv, c(MAGIC));
                     t[v].write(L::pow2_key(tv, k));
@@ -1018,8 +1020,10 @@ mod simd {
                     let d = L::div(c(1.0), L::mul(one_e, two_e));
                     let inv = L::mul(two_e, d);
                     rs[v].write(L::mul(L::mul(ev, one_e), d));
-                    // σ(βy): 1/(1+e) for βy ≥ 0 (−0 included: e = 1 there), e/(1+e) below.
-                    let g = L::mul_where_negative(by[v].assume_init(), inv, ev);
+                    // σ(βy): 1/(1+e) for βy ≥ 0 (−0 included: e = 1 there), e/(1+e)
+                    // below; βy's sign bit is y's (β > 0), so y is read again
+                    // (a load in place of a store and a load of βy).
+                    let g = L::mul_where_negative(L::load(yb.add(v * L::N)), inv, ev);
                     L::store(sb.add(v * L::N), g);
                 }
                 for v in 0..cnt {
