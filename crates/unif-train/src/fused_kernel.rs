@@ -106,12 +106,14 @@ impl PackedArch {
 }
 
 /// Rows processed together: a block's buffers (about 3000 floats a row at
-/// width 64) stay in a core's L2.
-pub const BLOCK_ROWS: usize = 128;
-/// Rows of one part given to one task (a multiple of [`BLOCK_ROWS`]): a
-/// part's rows split into tasks of about 30 ms each at the paper batch, so
-/// that no thread waits long for the last one.
-pub const CHUNK_ROWS: usize = 64 * BLOCK_ROWS;
+/// width 64, 0.75 MB) stay in a core's L2 (1 MB on Zen 5, 1.25–2 MB on
+/// recent Xeons; 128 rows' 1.5 MB did not, and measured 1–2 % slower on a
+/// Zen 5; docs/training.md).
+pub const BLOCK_ROWS: usize = 64;
+/// Rows of one part given to one task (8192, a multiple of
+/// [`BLOCK_ROWS`]): a part's rows split into tasks of about 30 ms each at
+/// the paper batch, so that no thread waits long for the last one.
+pub const CHUNK_ROWS: usize = 128 * BLOCK_ROWS;
 /// Most floats the backward's per-task θ̄ take together (64 MiB): at
 /// large widths a part's rows go out in fewer, longer tasks.
 const PARTIAL_FLOATS: usize = 16 << 20;
@@ -854,8 +856,8 @@ mod simd {
         const MR: usize = 6;
         let cols = L::N * L::NV;
         // Slabs of SLAB rows when lhs rows are contiguous: a slab's lhs rows
-        // (48 × 64 floats, 12 KiB) stay in L1 across the column panels,
-        // where a whole 128-row block's (32 KiB) would not.
+        // (48 × 64 floats, 12 KiB) stay in L1 across the column panels
+        // beside the rhs panel and the dst tile rows.
         let slab = if lcs == 1 { super::SLAB } else { m.max(1) };
         let mut s0 = 0;
         while s0 < m {
@@ -1318,7 +1320,7 @@ struct Workspace {
 
 thread_local! {
     /// This thread's workspace, kept between tasks and calls: allocating
-    /// and zeroing 1.5 MB for each task of a call would fault its pages in
+    /// and zeroing 0.75 MB for each task of a call would fault its pages in
     /// again every time.
     static WORKSPACE: std::cell::RefCell<Option<(PackedArch, Workspace)>> =
         const { std::cell::RefCell::new(None) };

@@ -10,6 +10,7 @@ use std::process::Command;
 
 use unif_train::config::DeviceChoice;
 use unif_train::device::{DeviceError, is_built, is_cpu, open};
+use unif_train::fused_kernel::BLOCK_ROWS;
 
 #[test]
 fn a_device_not_built_is_a_clear_error() {
@@ -157,7 +158,7 @@ fn the_bench_pins_itself_to_the_cores_asked_for() {
         "device cpu: burn-flex, 1 threads",
         "1 logical CPUs, rayon threads 1",
         "pinned (--cores 1) to logical CPUs ",
-        " G elements/s on 128×16 blocks, 1 threads (",
+        &format!(" G elements/s on {BLOCK_ROWS}×16 blocks, 1 threads ("),
     ] {
         assert!(stdout.contains(line), "no '{line}' in {stdout}");
     }
