@@ -595,13 +595,9 @@ mod simd {
         unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
         /// `a·b` in the lanes where `sel`'s sign bit is set, `a` elsewhere.
         unsafe fn mul_where_negative(sel: Self::V, a: Self::V, b: Self::V) -> Self::V;
-        /// What [`Lanes::mul_pow2`] takes of `t = n + MAGIC` and `n = t − MAGIC`
-        /// (n an integer in [−126, 127]): `t` for a biased exponent, `n`
-        /// for `vscalefps`.
-        unsafe fn pow2_key(t: Self::V, n: Self::V) -> Self::V;
-        /// `p·2ⁿ` from [`Lanes::pow2_key`]'s key (exact while the result is a
-        /// normal number, as it always is for e^x, x ≥ −87).
-        unsafe fn mul_pow2(p: Self::V, key: Self::V) -> Self::V;
+        /// `p·2ⁿ`, n an integer in [−126, 127] held as a float (exact while
+        /// the result is a normal number, as it always is for e^x, x ≥ −87).
+        unsafe fn mul_pow2(p: Self::V, n: Self::V) -> Self::V;
     }
 
     pub(super) struct Ymm;
@@ -675,10 +671,6 @@ mod simd {
         #[inline(always)]
         unsafe fn mul_where_negative(sel: __m256, a: __m256, b: __m256) -> __m256 {
             unsafe { _mm256_blendv_ps(a, _mm256_mul_ps(a, b), sel) }
-        }
-        #[inline(always)]
-        unsafe fn pow2_key(_t: __m256, n: __m256) -> __m256 {
-            n
         }
         /// n added to p's exponent bits: no multiply (NaN's n converts to
         /// 0x80000000, which the shift makes 0, so p's NaN stays).
@@ -767,10 +759,6 @@ mod simd {
                 let neg = _mm512_cmplt_epi32_mask(_mm512_castps_si512(sel), _mm512_setzero_si512());
                 _mm512_mask_mul_ps(a, neg, a, b)
             }
-        }
-        #[inline(always)]
-        unsafe fn pow2_key(_t: __m512, n: __m512) -> __m512 {
-            n
         }
         /// `vscalefps`: p·2^⌊n⌋ in one instruction, in place of the
         /// exponent's integer add, shift and multiply (the same product:
@@ -955,6 +943,13 @@ mod simd {
         h: &mut [f32],
         sig: &mut [f32],
     ) {
+        assert!(
+            h.len() == y.len() && sig.len() == y.len(),
+            "activate: lengths differ"
+        );
+        // β > 0 (the model refuses any other): βy has y's sign bit, which
+        // σ's select reads from y itself rather than from a stored βy.
+        assert!(beta > 0.0, "activate: β = {beta} is not positive");
         unsafe {
             if scale == 1.0 {
                 activate_scaled::<L, C, false>(y, beta, scale, h, sig)
@@ -964,7 +959,8 @@ mod simd {
         }
     }
 
-    /// [`activate`] with `SCALED` = whether `scale` is not 1.
+    /// [`activate`] with `SCALED` = whether `scale` is not 1; [`activate`]
+    /// checked the lengths and β.
     #[inline(always)]
     unsafe fn activate_scaled<L: Lanes, const C: usize, const SCALED: bool>(
         y: &[f32],
@@ -973,13 +969,8 @@ mod simd {
         h: &mut [f32],
         sig: &mut [f32],
     ) {
-        let n = y.len();
-        assert!(h.len() == n && sig.len() == n, "activate: lengths differ");
-        // β > 0 (the model refuses any other): βy has y's sign bit, which
-        // σ's select reads from y itself rather than from a stored βy.
-        assert!(beta > 0.0, "activate: β = {beta} is not positive");
         let (yp, hp, sp) = (y.as_ptr(), h.as_mut_ptr(), sig.as_mut_ptr());
-        let whole = n / L::N;
+        let whole = y.len() / L::N;
         unsafe {
             let c = L::splat;
             let madd = L::fmadd;
@@ -987,8 +978,8 @@ mod simd {
             // Left uninitialised: zeroing them took longer than a 64-element
             // call's arithmetic. Each phase writes element v of its outputs
             // before any later phase reads it, for every v < cnt.
-            // The exponent's key, t = n + MAGIC or n (`Lanes::pow2_key`).
-            let mut t = [const { MaybeUninit::<L::V>::uninit() }; C];
+            // The exponent n = round(x·log₂e), an integer held as a float.
+            let mut nk = [const { MaybeUninit::<L::V>::uninit() }; C];
             // r (the reduced argument), then s = e/(2 + e).
             let mut rs = [const { MaybeUninit::<L::V>::uninit() }; C];
             let mut e = [const { MaybeUninit::<L::V>::uninit() }; C];
@@ -1002,9 +993,8 @@ mod simd {
                     // −|βy| clamped at −87 (maxps keeps the argument's NaN).
                     let x = L::max(c(EXP_MIN_ARG), L::or(byv, c(-0.0)));
                     let tv = madd(x, c(LOG2E), c(MAGIC));
-                    let k = L::sub(tv, c(MAGIC));
-                    t[v].write(L::pow2_key(tv, k));
-                    rs[v].write(madd(k, c(-LN2_LO), madd(k, c(-LN2_HI), x)));
+                    let k = nk[v].write(L::sub(tv, c(MAGIC)));
+                    rs[v].write(madd(*k, c(-LN2_LO), madd(*k, c(-LN2_HI), x)));
                 }
                 for v in 0..cnt {
                     // Horner's rule, as the scalar `fma` flavour (`exp_poly!`).
@@ -1013,7 +1003,7 @@ mod simd {
                     let p = madd(p, r1, c(T[3]));
                     let p = madd(p, r1, c(T[2]));
                     let p = madd(p, r1, c(T[1]));
-                    e[v].write(L::mul_pow2(madd(p, r1, c(T[0])), t[v].assume_init()));
+                    e[v].write(L::mul_pow2(madd(p, r1, c(T[0])), nk[v].assume_init()));
                 }
                 for v in 0..cnt {
                     let ev = e[v].assume_init();
@@ -1160,8 +1150,7 @@ mod simd {
             or(a, b);
             max(a, b);
             mul_where_negative(sel, a, b);
-            pow2_key(t, n);
-            mul_pow2(p, key);
+            mul_pow2(p, n);
         }
         #[inline(always)]
         unsafe fn zero() -> Self::V {
