@@ -381,12 +381,16 @@ fn check_gemm(
     (m, n, k): (usize, usize, usize),
     dst: &[f32],
     drs: usize,
+    add: Addend<'_>,
     lhs: &[f32],
     (lrs, lcs): (usize, usize),
     rhs: &[f32],
     rrs: usize,
 ) {
     assert!(extent(m, n, drs, 1) <= dst.len(), "gemm dst out of bounds");
+    if let Addend::Row(b) = add {
+        assert!(n <= b.len(), "gemm addend row shorter than n");
+    }
     if k > 0 {
         assert!(
             extent(m, k, lrs, lcs) <= lhs.len(),
@@ -399,15 +403,15 @@ fn check_gemm(
 /// What differs between the paths: the matmul and the activation's
 /// arithmetic (plain or fused multiply-add).
 trait Isa: Copy {
-    /// `dst[m×n] (+)= lhs[m×k] · rhs[k×n]` (`accumulate`: add to dst);
-    /// dst and rhs rows are contiguous with row strides `drs`, `rrs`; lhs
-    /// element (i, p) is `lhs[i·lrs + p·lcs]`.
+    /// `dst[m×n] = lhs[m×k] · rhs[k×n] + add` (the product summed first,
+    /// then the addend added once); dst and rhs rows are contiguous with
+    /// row strides `drs`, `rrs`; lhs element (i, p) is `lhs[i·lrs + p·lcs]`.
     fn gemm(
         self,
         mnk: (usize, usize, usize),
         dst: &mut [f32],
         drs: usize,
-        accumulate: bool,
+        add: Addend<'_>,
         lhs: &[f32],
         lstrides: (usize, usize),
         rhs: &[f32],
@@ -420,6 +424,19 @@ trait Isa: Copy {
     fn madd(self, a: f32, b: f32, c: f32) -> f32;
 }
 
+/// What a product's result is added to ([`Isa::gemm`]).
+#[derive(Clone, Copy)]
+enum Addend<'a> {
+    /// Nothing: dst is overwritten.
+    Zero,
+    /// dst's own values (accumulate).
+    Dst,
+    /// One row of at least n values, the same for every row of dst (a
+    /// layer's bias): the same sums as dst filled with it and accumulated,
+    /// without writing dst first.
+    Row(&'a [f32]),
+}
+
 #[derive(Clone, Copy)]
 struct Portable;
 
@@ -430,7 +447,7 @@ impl Isa for Portable {
         (m, n, k): (usize, usize, usize),
         dst: &mut [f32],
         drs: usize,
-        accumulate: bool,
+        add: Addend<'_>,
         lhs: &[f32],
         lstrides: (usize, usize),
         rhs: &[f32],
@@ -439,6 +456,17 @@ impl Isa for Portable {
         if m == 0 || n == 0 {
             return;
         }
+        let accumulate = match add {
+            Addend::Zero => false,
+            Addend::Dst => true,
+            Addend::Row(b) => {
+                // The gemm crate adds dst only: the row copied into it first.
+                for i in 0..m {
+                    dst[i * drs..i * drs + n].copy_from_slice(&b[..n]);
+                }
+                true
+            }
+        };
         gemm_f32(
             (m, n, k),
             dst,
@@ -468,7 +496,7 @@ fn dot_rows(
     k: usize,
     dst: &mut [f32],
     drs: usize,
-    accumulate: bool,
+    add: Addend<'_>,
     lhs: &[f32],
     lrs: usize,
     rhs: &[f32],
@@ -488,7 +516,11 @@ fn dot_rows(
             s = a.mul_add(w, s);
         }
         let d = &mut dst[i * drs];
-        *d = if accumulate { *d + s } else { s };
+        *d = match add {
+            Addend::Zero => s,
+            Addend::Dst => *d + s,
+            Addend::Row(b) => b[0] + s,
+        };
     }
 }
 
@@ -508,7 +540,7 @@ macro_rules! simd_isa {
                 (m, n, k): (usize, usize, usize),
                 dst: &mut [f32],
                 drs: usize,
-                accumulate: bool,
+                add: Addend<'_>,
                 lhs: &[f32],
                 (lrs, lcs): (usize, usize),
                 rhs: &[f32],
@@ -517,10 +549,16 @@ macro_rules! simd_isa {
                 if m == 0 || n == 0 {
                     return;
                 }
-                check_gemm((m, n, k), dst, drs, lhs, (lrs, lcs), rhs, rrs);
+                check_gemm((m, n, k), dst, drs, add, lhs, (lrs, lcs), rhs, rrs);
                 if n == 1 && lcs == 1 && rrs == 1 {
-                    return dot_rows(m, k, dst, drs, accumulate, lhs, lrs, rhs);
+                    return dot_rows(m, k, dst, drs, add, lhs, lrs, rhs);
                 }
+                // The addend as a pointer and row stride (null: none).
+                let (ap, ars) = match add {
+                    Addend::Zero => (std::ptr::null(), 0),
+                    Addend::Dst => (dst.as_ptr(), drs),
+                    Addend::Row(b) => (b.as_ptr(), 0),
+                };
                 // SAFETY: the CPU has the path's features (a value of this
                 // type exists only then) and every element the micro-kernels
                 // touch is inside the bounds just checked (masked lanes
@@ -530,7 +568,7 @@ macro_rules! simd_isa {
                         (m, n, k),
                         dst.as_mut_ptr(),
                         drs,
-                        accumulate,
+                        (ap, ars),
                         lhs.as_ptr(),
                         (lrs, lcs),
                         rhs.as_ptr(),
@@ -769,13 +807,15 @@ mod simd {
         }
     }
 
-    /// One MR × NV tile: `dst (+)= lhs[MR × k] · rhs[k × cols]`.
+    /// One MR × NV tile: `dst = lhs[MR × k] · rhs[k × cols] + add`, the
+    /// addend `(pointer, row stride)` read after the sum (null: none; it
+    /// may be dst itself).
     #[inline(always)]
     unsafe fn tile<L: Lanes, const MR: usize, const NV: usize, const MASKED: bool>(
         k: usize,
         dst: *mut f32,
         drs: usize,
-        accumulate: bool,
+        (add, ars): (*const f32, usize),
         lhs: *const f32,
         (lrs, lcs): (usize, usize),
         rhs: *const f32,
@@ -805,18 +845,20 @@ mod simd {
             }
             for (r, cr) in c.iter().enumerate() {
                 let d = dst.add(r * drs);
+                let q = add.wrapping_add(r * ars);
                 for (v, &cv) in cr.iter().enumerate() {
                     let p = d.add(v * L::N);
+                    let a = q.wrapping_add(v * L::N);
                     if MASKED && v + 1 == NV {
-                        let x = if accumulate {
-                            L::add(cv, L::load_m(p, mask))
+                        let x = if !add.is_null() {
+                            L::add(cv, L::load_m(a, mask))
                         } else {
                             cv
                         };
                         L::store_m(p, mask, x);
                     } else {
-                        let x = if accumulate {
-                            L::add(cv, L::load(p))
+                        let x = if !add.is_null() {
+                            L::add(cv, L::load(a))
                         } else {
                             cv
                         };
@@ -835,7 +877,7 @@ mod simd {
         (m, n, k): (usize, usize, usize),
         dst: *mut f32,
         drs: usize,
-        accumulate: bool,
+        (add, ars): (*const f32, usize),
         lhs: *const f32,
         (lrs, lcs): (usize, usize),
         rhs: *const f32,
@@ -867,6 +909,12 @@ mod simd {
                             MR.min(left)
                         };
                         let d = dst.add(r0 * drs + c0);
+                        // Null stays null (no addend).
+                        let ad = if add.is_null() {
+                            add
+                        } else {
+                            add.add(r0 * ars + c0)
+                        };
                         let a = lhs.add(r0 * lrs);
                         let b = rhs.add(c0);
                         let s = (lrs, lcs);
@@ -874,22 +922,70 @@ mod simd {
                             ($nv:literal, $m:literal) => {
                                 match mr {
                                     1 => tile::<L, 1, $nv, $m>(
-                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                        k,
+                                        d,
+                                        drs,
+                                        (ad, ars),
+                                        a,
+                                        s,
+                                        b,
+                                        rrs,
+                                        mask,
                                     ),
                                     2 => tile::<L, 2, $nv, $m>(
-                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                        k,
+                                        d,
+                                        drs,
+                                        (ad, ars),
+                                        a,
+                                        s,
+                                        b,
+                                        rrs,
+                                        mask,
                                     ),
                                     3 => tile::<L, 3, $nv, $m>(
-                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                        k,
+                                        d,
+                                        drs,
+                                        (ad, ars),
+                                        a,
+                                        s,
+                                        b,
+                                        rrs,
+                                        mask,
                                     ),
                                     4 => tile::<L, 4, $nv, $m>(
-                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                        k,
+                                        d,
+                                        drs,
+                                        (ad, ars),
+                                        a,
+                                        s,
+                                        b,
+                                        rrs,
+                                        mask,
                                     ),
                                     5 => tile::<L, 5, $nv, $m>(
-                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                        k,
+                                        d,
+                                        drs,
+                                        (ad, ars),
+                                        a,
+                                        s,
+                                        b,
+                                        rrs,
+                                        mask,
                                     ),
                                     _ => tile::<L, 6, $nv, $m>(
-                                        k, d, drs, accumulate, a, s, b, rrs, mask,
+                                        k,
+                                        d,
+                                        drs,
+                                        (ad, ars),
+                                        a,
+                                        s,
+                                        b,
+                                        rrs,
+                                        mask,
                                     ),
                                 }
                             };
@@ -1085,13 +1181,13 @@ mod simd {
         mnk: (usize, usize, usize),
         dst: *mut f32,
         drs: usize,
-        accumulate: bool,
+        add: (*const f32, usize),
         lhs: *const f32,
         ls: (usize, usize),
         rhs: *const f32,
         rrs: usize,
     ) {
-        unsafe { gemm::<Ymm>(mnk, dst, drs, accumulate, lhs, ls, rhs, rrs) }
+        unsafe { gemm::<Ymm>(mnk, dst, drs, add, lhs, ls, rhs, rrs) }
     }
 
     /// [`gemm`] with 16-lane vectors, 6 × 64 tiles.
@@ -1104,13 +1200,13 @@ mod simd {
         mnk: (usize, usize, usize),
         dst: *mut f32,
         drs: usize,
-        accumulate: bool,
+        add: (*const f32, usize),
         lhs: *const f32,
         ls: (usize, usize),
         rhs: *const f32,
         rrs: usize,
     ) {
-        unsafe { gemm::<Zmm>(mnk, dst, drs, accumulate, lhs, ls, rhs, rrs) }
+        unsafe { gemm::<Zmm>(mnk, dst, drs, add, lhs, ls, rhs, rrs) }
     }
 
     /// Test only: 16-lane vectors made of two AVX2 vectors, so that the
@@ -1221,13 +1317,13 @@ mod simd {
         mnk: (usize, usize, usize),
         dst: *mut f32,
         drs: usize,
-        accumulate: bool,
+        add: (*const f32, usize),
         lhs: *const f32,
         ls: (usize, usize),
         rhs: *const f32,
         rrs: usize,
     ) {
-        unsafe { gemm::<Ymm2>(mnk, dst, drs, accumulate, lhs, ls, rhs, rrs) }
+        unsafe { gemm::<Ymm2>(mnk, dst, drs, add, lhs, ls, rhs, rrs) }
     }
 }
 
@@ -1389,14 +1485,14 @@ fn mm<I: Isa>(
     (m, n, k): (usize, usize, usize),
     dst: &mut [f32],
     drs: usize,
-    accumulate: bool,
+    add: Addend<'_>,
     lhs: &[f32],
     ls: (usize, usize),
     rhs: &[f32],
     rrs: usize,
 ) {
     *flops += 2 * (m * n * k) as u64;
-    isa.gemm((m, n, k), dst, drs, accumulate, lhs, ls, rhs, rrs);
+    isa.gemm((m, n, k), dst, drs, add, lhs, ls, rhs, rrs);
 }
 
 /// `acc[i][o] += Σ_r a[r][i] b[r][o]` (a: rows × i_dim, b: rows × o_dim).
@@ -1419,7 +1515,7 @@ fn outer_acc<I: Isa>(
             (1, i_dim, rows),
             acc,
             i_dim,
-            true,
+            Addend::Dst,
             b,
             (0, 1),
             a,
@@ -1432,7 +1528,7 @@ fn outer_acc<I: Isa>(
             (i_dim, o_dim, rows),
             acc,
             o_dim,
-            true,
+            Addend::Dst,
             a,
             (1, i_dim),
             b,
@@ -1515,18 +1611,16 @@ fn forward_block<I: Isa>(
         let w = &theta[offs[l]..offs[l] + i_dim * o_dim];
         let b = &theta[offs[l] + i_dim * o_dim..offs[l] + i_dim * o_dim + o_dim];
         let y = &mut y[..rows * o_dim];
-        for yr in y.chunks_exact_mut(o_dim) {
-            yr.copy_from_slice(b);
-        }
         let (cur, next) = inputs.split_at_mut(in_off[l] + BLOCK_ROWS * i_dim);
         let input = &cur[in_off[l]..in_off[l] + rows * i_dim];
+        // y = in W + b: the bias added to each row's product.
         mm(
             isa,
             flops,
             (rows, o_dim, i_dim),
             y,
             o_dim,
-            true,
+            Addend::Row(b),
             input,
             (i_dim, 1),
             w,
@@ -1585,7 +1679,7 @@ fn forward_block<I: Isa>(
             (rows, i_dim, o_dim),
             el,
             i_dim,
-            false,
+            Addend::Zero,
             &dhi[..rows * o_dim],
             (o_dim, 1),
             wt,
@@ -1695,7 +1789,7 @@ fn backward_block<I: Isa>(
             (rows, o_dim, i_dim),
             d_bar,
             o_dim,
-            false,
+            Addend::Zero,
             e_bar,
             (i_dim, 1),
             w,
@@ -1765,7 +1859,7 @@ fn backward_block<I: Isa>(
             (rows, i_dim, o_dim),
             in_bar,
             i_dim,
-            false,
+            Addend::Zero,
             y_bar,
             (o_dim, 1),
             wt,
@@ -2405,7 +2499,7 @@ fn product_pair<I: Isa>(
         (BLOCK_ROWS, width, width),
         y,
         width,
-        false,
+        Addend::Zero,
         a,
         (width, 1),
         w,
