@@ -1695,16 +1695,25 @@ fn forward_block<I: Isa>(
             }
         }
         if l > 0 {
-            let scale = if skip { INV_SQRT2 } else { 1.0 };
             let s = &sig[out_off[l - 1]..out_off[l - 1] + rows * prev];
             let d = &mut dlo[out_off[l - 1]..out_off[l - 1] + rows * prev];
-            for ((dr, er), sr) in d
+            // δ_{l−1} = e_l^a (/√2 at the skip) ⊙ σ_{l−1}; two copies of
+            // the loop so that the others multiply by no scale of 1.
+            let rows_of = d
                 .chunks_exact_mut(prev)
                 .zip(el.chunks_exact(i_dim))
-                .zip(s.chunks_exact(prev))
-            {
-                for ((dv, &ev), &sv) in dr.iter_mut().zip(er).zip(sr) {
-                    *dv = ev * scale * sv;
+                .zip(s.chunks_exact(prev));
+            if skip {
+                for ((dr, er), sr) in rows_of {
+                    for ((dv, &ev), &sv) in dr.iter_mut().zip(er).zip(sr) {
+                        *dv = ev * INV_SQRT2 * sv;
+                    }
+                }
+            } else {
+                for ((dr, er), sr) in rows_of {
+                    for ((dv, &ev), &sv) in dr.iter_mut().zip(er).zip(sr) {
+                        *dv = ev * sv;
+                    }
                 }
             }
         } else {
@@ -1740,7 +1749,6 @@ fn backward_block<I: Isa>(
         in_off,
         out_off,
         inputs,
-        e,
         sig,
         delta,
         inj,
@@ -1795,31 +1803,45 @@ fn backward_block<I: Isa>(
             w,
             o_dim,
         );
-        // δ_l = e_{l+1}^a ⊙ σ_l  (e^a = head of e_{l+1}, /√2 at the skip)
+        // δ_l = e_{l+1}^a ⊙ σ_l (e^a = head of e_{l+1}, /√2 at the skip),
+        // so ē_{l+1} = [δ̄ ⊙ σ_l (/√2), ḡ/√2 at the skip] and the injected
+        // ȳ_l = σ̄ β σ (1 − σ) with σ̄ = δ̄ ⊙ e^a (/√2): t − t σ with
+        // t = β δ̄ ⊙ δ_l, δ_l the forward's. A copy of the loop for the
+        // skip's scale, so that the others multiply by no scale of 1.
         let i1 = arch.dims[l + 1].0;
         let skip = arch.skip == Some(l + 1);
-        let scale = if skip { INV_SQRT2 } else { 1.0 };
-        let e_next = &e[in_off[l + 1]..in_off[l + 1] + rows * i1];
         let s = &sig[out_off[l]..out_off[l] + rows * o_dim];
         let ij = &mut inj[out_off[l]..out_off[l] + rows * o_dim];
-        for ((((nx, ir), db), sv), (ea, gp)) in next[..rows * i1]
+        let injected = |d: f32, dv: f32, sg: f32| {
+            let t = d * dv * beta;
+            isa.madd(-t, sg, t)
+        };
+        let rows_of = next[..rows * i1]
             .chunks_exact_mut(i1)
             .zip(ij.chunks_exact_mut(o_dim))
             .zip(d_bar.chunks_exact(o_dim))
             .zip(s.chunks_exact(o_dim))
-            .zip(e_next.chunks_exact(i1).zip(gpad.chunks_exact(ni)))
-        {
-            let (head, tail) = nx.split_at_mut(o_dim);
-            for ((((h, i), &d), &sg), &e) in
-                head.iter_mut().zip(ir.iter_mut()).zip(db).zip(sv).zip(ea)
-            {
-                *h = d * sg * scale;
-                // σ̄ = δ̄ ⊙ e^a; ȳ += σ̄ β σ (1 − σ)
-                *i = d * (e * scale) * beta * sg * (1.0 - sg);
-            }
-            if skip {
+            .zip(dl.chunks_exact(o_dim).zip(gpad.chunks_exact(ni)));
+        if skip {
+            for ((((nx, ir), db), sv), (dr, gp)) in rows_of {
+                let (head, tail) = nx.split_at_mut(o_dim);
+                for ((((h, i), &d), &sg), &dv) in
+                    head.iter_mut().zip(ir.iter_mut()).zip(db).zip(sv).zip(dr)
+                {
+                    *h = d * sg * INV_SQRT2;
+                    *i = injected(d, dv, sg);
+                }
                 for (t, &g) in tail.iter_mut().zip(gp) {
                     *t = g * INV_SQRT2;
+                }
+            }
+        } else {
+            for ((((nx, ir), db), sv), (dr, _)) in rows_of {
+                for ((((h, i), &d), &sg), &dv) in
+                    nx.iter_mut().zip(ir.iter_mut()).zip(db).zip(sv).zip(dr)
+                {
+                    *h = d * sg;
+                    *i = injected(d, dv, sg);
                 }
             }
         }
@@ -1867,7 +1889,6 @@ fn backward_block<I: Isa>(
         );
         let skip = arch.skip == Some(l);
         let prev = if skip { i_dim - ni } else { i_dim };
-        let scale = if skip { INV_SQRT2 } else { 1.0 };
         if skip {
             for (gr, ir) in xg.chunks_exact_mut(ni).zip(in_bar.chunks_exact(i_dim)) {
                 for (g, &v) in gr.iter_mut().zip(&ir[prev..]) {
@@ -1885,14 +1906,23 @@ fn backward_block<I: Isa>(
         }
         let s = &sig[out_off[l - 1]..out_off[l - 1] + rows * prev];
         let ij = &inj[out_off[l - 1]..out_off[l - 1] + rows * prev];
-        for (((nx, ib), sv), jr) in next[..rows * prev]
+        // ȳ_{l−1} = in̄^a (/√2 at the skip) ⊙ σ + the injected ȳ.
+        let rows_of = next[..rows * prev]
             .chunks_exact_mut(prev)
             .zip(in_bar.chunks_exact(i_dim))
             .zip(s.chunks_exact(prev))
-            .zip(ij.chunks_exact(prev))
-        {
-            for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(jr) {
-                *n = isa.madd(b * scale, sg, j);
+            .zip(ij.chunks_exact(prev));
+        if skip {
+            for (((nx, ib), sv), jr) in rows_of {
+                for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(jr) {
+                    *n = isa.madd(b * INV_SQRT2, sg, j);
+                }
+            }
+        } else {
+            for (((nx, ib), sv), jr) in rows_of {
+                for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(jr) {
+                    *n = isa.madd(b, sg, j);
+                }
             }
         }
         std::mem::swap(&mut cur, &mut next);
