@@ -1868,11 +1868,7 @@ fn backward_block<I: Isa>(
             i_dim,
             o_dim,
         );
-        for yr in y_bar.chunks_exact(o_dim) {
-            for (b, &y) in bg.iter_mut().zip(yr) {
-                *b += y;
-            }
-        }
+        add_column_sums(bg, y_bar);
         let wt = &theta_t[offs[l]..offs[l] + i_dim * o_dim];
         let in_bar = &mut tmp[..rows * i_dim];
         mm(
@@ -1928,6 +1924,51 @@ fn backward_block<I: Isa>(
         std::mem::swap(&mut cur, &mut next);
     }
 }
+
+/// `sum[c] += Σ_r rows[r][c]` over the rows of a row-major `[·][sum.len()]`
+/// array, row after row (the same additions in the same order as adding
+/// one row at a time), each group of up to [`COLUMN_GROUP`] running sums
+/// held in registers across the rows: added into `sum` in place, each
+/// row's sums went through a store and a reload (a layer's bias gradient).
+#[inline(always)]
+fn add_column_sums(sum: &mut [f32], rows: &[f32]) {
+    let width = sum.len();
+    if width == 0 {
+        return;
+    }
+    for c0 in (0..width).step_by(COLUMN_GROUP) {
+        let group = &mut sum[c0..width.min(c0 + COLUMN_GROUP)];
+        if group.len() == COLUMN_GROUP {
+            // A whole group: fixed-size arrays of 8 (the loops unrolled
+            // before the compiler's scalar replacement, which then keeps
+            // them in registers: 8 AVX2 or 4 AVX-512 vectors).
+            let mut a = [[0.0f32; 8]; COLUMN_GROUP / 8];
+            for (av, g) in a.iter_mut().zip(group.chunks_exact(8)) {
+                av.copy_from_slice(g);
+            }
+            for r in rows.chunks_exact(width) {
+                let r = &r[c0..c0 + COLUMN_GROUP];
+                for (av, rv) in a.iter_mut().zip(r.chunks_exact(8)) {
+                    for k in 0..8 {
+                        av[k] += rv[k];
+                    }
+                }
+            }
+            for (av, g) in a.iter().zip(group.chunks_exact_mut(8)) {
+                g.copy_from_slice(av);
+            }
+        } else {
+            for r in rows.chunks_exact(width) {
+                for (v, &y) in group.iter_mut().zip(&r[c0..]) {
+                    *v += y;
+                }
+            }
+        }
+    }
+}
+
+/// Columns [`add_column_sums`] keeps in registers at a time.
+const COLUMN_GROUP: usize = 64;
 
 /// Rows `0..rows` cut at the edges of `value_only` (sorted, disjoint,
 /// within `0..rows`): (first, end, whether the rows get the reverse sweep).
@@ -3356,6 +3397,34 @@ mod tests {
                 arch.matmul_flops(rows),
                 "{rows} rows"
             );
+        }
+    }
+
+    #[test]
+    fn column_sums_are_row_by_row_sums_bit_for_bit() {
+        let mut r = unif_core::init::SplitMix64::new(11);
+        // Whole groups of 64, a remainder, and widths below one group.
+        for width in [1, 7, 64, 100, 128, 130] {
+            for rows in [0, 1, 5, 64] {
+                let y: Vec<f32> = (0..rows * width).map(|_| r.normal() as f32).collect();
+                let start: Vec<f32> = (0..width).map(|_| r.normal() as f32).collect();
+                let mut want = start.clone();
+                for yr in y.chunks_exact(width) {
+                    for (w, &v) in want.iter_mut().zip(yr) {
+                        *w += v;
+                    }
+                }
+                let mut got = start.clone();
+                add_column_sums(&mut got, &y);
+                let same = got
+                    .iter()
+                    .zip(&want)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "width {width}, rows {rows}: {got:?} vs {want:?}");
+                if rows > 0 {
+                    assert_ne!(got, start, "width {width}, rows {rows}: nothing added");
+                }
+            }
         }
     }
 
