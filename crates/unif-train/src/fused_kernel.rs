@@ -553,20 +553,24 @@ macro_rules! simd_isa {
                 if n == 1 && lcs == 1 && rrs == 1 {
                     return dot_rows(m, k, dst, drs, add, lhs, lrs, rhs);
                 }
-                // The addend as a pointer and row stride (null: none).
+                // The addend as a pointer and row stride (null: none); dst's
+                // from the same pointer the kernel writes through.
+                let dp = dst.as_mut_ptr();
                 let (ap, ars) = match add {
                     Addend::Zero => (std::ptr::null(), 0),
-                    Addend::Dst => (dst.as_ptr(), drs),
+                    Addend::Dst => (dp.cast_const(), drs),
                     Addend::Row(b) => (b.as_ptr(), 0),
                 };
                 // SAFETY: the CPU has the path's features (a value of this
                 // type exists only then) and every element the micro-kernels
                 // touch is inside the bounds just checked (masked lanes
-                // beyond a row's n columns are neither read nor written).
+                // beyond a row's n columns are neither read nor written; an
+                // addend row holds at least n values, and dst as its own
+                // addend is read at each element before that is written).
                 unsafe {
                     $gemm(
                         (m, n, k),
-                        dst.as_mut_ptr(),
+                        dp,
                         drs,
                         (ap, ars),
                         lhs.as_ptr(),
