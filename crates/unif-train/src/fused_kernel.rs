@@ -913,11 +913,11 @@ mod simd {
                             MR.min(left)
                         };
                         let d = dst.add(r0 * drs + c0);
-                        // Null stays null (no addend).
+                        // The tile's addend; null stays null (no addend).
                         let ad = if add.is_null() {
-                            add
+                            (add, ars)
                         } else {
-                            add.add(r0 * ars + c0)
+                            (add.add(r0 * ars + c0), ars)
                         };
                         let a = lhs.add(r0 * lrs);
                         let b = rhs.add(c0);
@@ -925,72 +925,12 @@ mod simd {
                         macro_rules! rows {
                             ($nv:literal, $m:literal) => {
                                 match mr {
-                                    1 => tile::<L, 1, $nv, $m>(
-                                        k,
-                                        d,
-                                        drs,
-                                        (ad, ars),
-                                        a,
-                                        s,
-                                        b,
-                                        rrs,
-                                        mask,
-                                    ),
-                                    2 => tile::<L, 2, $nv, $m>(
-                                        k,
-                                        d,
-                                        drs,
-                                        (ad, ars),
-                                        a,
-                                        s,
-                                        b,
-                                        rrs,
-                                        mask,
-                                    ),
-                                    3 => tile::<L, 3, $nv, $m>(
-                                        k,
-                                        d,
-                                        drs,
-                                        (ad, ars),
-                                        a,
-                                        s,
-                                        b,
-                                        rrs,
-                                        mask,
-                                    ),
-                                    4 => tile::<L, 4, $nv, $m>(
-                                        k,
-                                        d,
-                                        drs,
-                                        (ad, ars),
-                                        a,
-                                        s,
-                                        b,
-                                        rrs,
-                                        mask,
-                                    ),
-                                    5 => tile::<L, 5, $nv, $m>(
-                                        k,
-                                        d,
-                                        drs,
-                                        (ad, ars),
-                                        a,
-                                        s,
-                                        b,
-                                        rrs,
-                                        mask,
-                                    ),
-                                    _ => tile::<L, 6, $nv, $m>(
-                                        k,
-                                        d,
-                                        drs,
-                                        (ad, ars),
-                                        a,
-                                        s,
-                                        b,
-                                        rrs,
-                                        mask,
-                                    ),
+                                    1 => tile::<L, 1, $nv, $m>(k, d, drs, ad, a, s, b, rrs, mask),
+                                    2 => tile::<L, 2, $nv, $m>(k, d, drs, ad, a, s, b, rrs, mask),
+                                    3 => tile::<L, 3, $nv, $m>(k, d, drs, ad, a, s, b, rrs, mask),
+                                    4 => tile::<L, 4, $nv, $m>(k, d, drs, ad, a, s, b, rrs, mask),
+                                    5 => tile::<L, 5, $nv, $m>(k, d, drs, ad, a, s, b, rrs, mask),
+                                    _ => tile::<L, 6, $nv, $m>(k, d, drs, ad, a, s, b, rrs, mask),
                                 }
                             };
                         }
