@@ -25,7 +25,7 @@
 //! afterwards, so results do not depend on the thread count; longer tasks
 //! at large widths, [`backward_chunk_rows`]), and a task's
 //! rows go through in blocks of [`BLOCK_ROWS`]; every buffer a block needs
-//! (all layers' inputs, σ, δ, e, the backward's adjoints and the transposed
+//! (all layers' inputs, σ and δ, one layer's e, the backward's adjoints and the transposed
 //! weights) lives in one `Workspace` per thread, kept between tasks and
 //! calls: the block and layer loops allocate nothing. The backward recomputes the
 //! block's forward: keeping a whole batch's activations would take about
@@ -105,10 +105,11 @@ impl PackedArch {
     }
 }
 
-/// Rows processed together: a block's buffers (about 3000 floats a row at
-/// width 64, 0.75 MB) stay in a core's L2 (1 MB on Zen 5, 1.25–2 MB on
-/// recent Xeons; 128 rows' 1.5 MB did not, and measured 1–2 % slower on a
-/// Zen 5; docs/training.md).
+/// Rows processed together: a block's buffers (about 2400 floats a row at
+/// width 64, 0.61 MB, beside 0.12 MB of transposed weights) stay in a
+/// core's L2 (1 MB on Zen 5, 1.25–2 MB on recent Xeons; 128 rows' 1.45 MB,
+/// with e then kept for every layer, did not, and measured 1–2 % slower on
+/// a Zen 5; docs/training.md).
 pub const BLOCK_ROWS: usize = 64;
 /// Rows of one part given to one task (8192, a multiple of
 /// [`BLOCK_ROWS`]): a part's rows split into tasks of about 30 ms each at
@@ -1312,13 +1313,15 @@ mod emulated_avx512 {
 
 /// Every buffer a task's blocks need; one per thread, kept between tasks and calls.
 struct Workspace {
-    /// Per layer: offset of its `[BLOCK_ROWS][in_l]` region in `inputs`/`e`,
+    /// Per layer: offset of its `[BLOCK_ROWS][in_l]` region in `inputs`,
     /// and of its `[BLOCK_ROWS][out_l]` region in `sig`/`delta`/`inj`.
     in_off: Vec<usize>,
     out_off: Vec<usize>,
     /// Input of every layer.
     inputs: Vec<f32>,
-    /// e_l = δ_l W_lᵀ of the reverse sweep.
+    /// e_l = δ_l W_lᵀ of the reverse sweep, one layer's at a time
+    /// (`[BLOCK_ROWS][in_l]`): only δ_{l−1} and ∂f/∂x are formed from it,
+    /// and the backward reads δ, not e.
     e: Vec<f32>,
     /// σ(β y_l) of the hidden layers.
     sig: Vec<f32>,
@@ -1349,7 +1352,7 @@ struct Workspace {
 
 thread_local! {
     /// This thread's workspace, kept between tasks and calls: allocating
-    /// and zeroing 0.75 MB for each task of a call would fault its pages in
+    /// and zeroing 0.73 MB for each task of a call would fault its pages in
     /// again every time.
     static WORKSPACE: std::cell::RefCell<Option<(PackedArch, Workspace)>> =
         const { std::cell::RefCell::new(None) };
@@ -1390,7 +1393,7 @@ impl Workspace {
             in_off,
             out_off,
             inputs: z(ia),
-            e: z(ia),
+            e: z(BLOCK_ROWS * wide),
             sig: z(oa),
             delta: z(oa),
             inj: z(oa),
@@ -1615,7 +1618,7 @@ fn forward_block<I: Isa>(
     for l in (0..layers).rev() {
         let (i_dim, o_dim) = arch.dims[l];
         let wt = &theta_t[offs[l]..offs[l] + i_dim * o_dim];
-        let el = &mut e[in_off[l]..in_off[l] + rows * i_dim];
+        let el = &mut e[..rows * i_dim];
         let (dlo, dhi) = delta.split_at_mut(out_off[l]);
         mm(
             isa,
