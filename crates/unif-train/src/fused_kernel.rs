@@ -134,6 +134,21 @@ pub fn backward_chunk_rows(rows: usize, parts: usize, k: usize) -> usize {
 const SLAB: usize = 48;
 const INV_SQRT2: f32 = std::f32::consts::FRAC_1_SQRT_2;
 
+/// `$body` in two copies, `$scale` bound to the skip layer's 1/√2 in one
+/// and to 1 in the other, whose multiplies by 1 the compiler drops (x · 1
+/// = x exactly): a layer without the skip pays no multiply for it.
+macro_rules! skip_scaled {
+    ($skip:expr, |$scale:ident| $body:block) => {
+        if $skip {
+            let $scale = INV_SQRT2;
+            $body
+        } else {
+            let $scale = 1.0f32;
+            $body
+        }
+    };
+}
+
 /// The kernel's instruction-set paths.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum SimdPath {
@@ -1644,25 +1659,18 @@ fn forward_block<I: Isa>(
         if l > 0 {
             let s = &sig[out_off[l - 1]..out_off[l - 1] + rows * prev];
             let d = &mut dlo[out_off[l - 1]..out_off[l - 1] + rows * prev];
-            // δ_{l−1} = e_l^a (/√2 at the skip) ⊙ σ_{l−1}; two copies of
-            // the loop so that the others multiply by no scale of 1.
+            // δ_{l−1} = e_l^a (/√2 at the skip) ⊙ σ_{l−1}.
             let rows_of = d
                 .chunks_exact_mut(prev)
                 .zip(el.chunks_exact(i_dim))
                 .zip(s.chunks_exact(prev));
-            if skip {
+            skip_scaled!(skip, |scale| {
                 for ((dr, er), sr) in rows_of {
                     for ((dv, &ev), &sv) in dr.iter_mut().zip(er).zip(sr) {
-                        *dv = ev * INV_SQRT2 * sv;
+                        *dv = ev * scale * sv;
                     }
                 }
-            } else {
-                for ((dr, er), sr) in rows_of {
-                    for ((dv, &ev), &sv) in dr.iter_mut().zip(er).zip(sr) {
-                        *dv = ev * sv;
-                    }
-                }
-            }
+            });
         } else {
             for (gr, er) in gx.chunks_exact_mut(ni).zip(el.chunks_exact(i_dim)) {
                 for (g, &v) in gr.iter_mut().zip(er) {
@@ -1855,19 +1863,13 @@ fn backward_block<I: Isa>(
             .zip(in_bar.chunks_exact(i_dim))
             .zip(s.chunks_exact(prev))
             .zip(ij.chunks_exact(prev));
-        if skip {
+        skip_scaled!(skip, |scale| {
             for (((nx, ib), sv), jr) in rows_of {
                 for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(jr) {
-                    *n = isa.madd(b * INV_SQRT2, sg, j);
+                    *n = isa.madd(b * scale, sg, j);
                 }
             }
-        } else {
-            for (((nx, ib), sv), jr) in rows_of {
-                for (((n, &b), &sg), &j) in nx.iter_mut().zip(ib).zip(sv).zip(jr) {
-                    *n = isa.madd(b, sg, j);
-                }
-            }
-        }
+        });
         std::mem::swap(&mut cur, &mut next);
     }
 }
