@@ -1762,7 +1762,10 @@ fn backward_block<I: Isa>(
         // so ē_{l+1} = [δ̄ ⊙ σ_l (/√2), ḡ/√2 at the skip] and the injected
         // ȳ_l = σ̄ β σ (1 − σ) with σ̄ = δ̄ ⊙ e^a (/√2): t − t σ with
         // t = β δ̄ ⊙ δ_l, δ_l the forward's. A copy of the loop for the
-        // skip's scale, so that the others multiply by no scale of 1.
+        // skip's scale, so that the others multiply by no scale of 1
+        // (written out, not in `skip_scaled!`: the skip's copy also fills
+        // the tail, and one body with an empty tail loop off the skip
+        // measured 0.6 % slower on avx512; docs/training.md).
         let i1 = arch.dims[l + 1].0;
         let skip = arch.skip == Some(l + 1);
         let s = &sig[out_off[l]..out_off[l] + rows * o_dim];
