@@ -1885,9 +1885,6 @@ fn backward_block<I: Isa>(
 #[inline(always)]
 fn add_column_sums(sum: &mut [f32], rows: &[f32]) {
     let width = sum.len();
-    if width == 0 {
-        return;
-    }
     for c0 in (0..width).step_by(COLUMN_GROUP) {
         let group = &mut sum[c0..width.min(c0 + COLUMN_GROUP)];
         if group.len() == COLUMN_GROUP {
