@@ -6,6 +6,7 @@
 //! dependencies of a library crate: they sit behind its `cli` feature,
 //! which its binaries require, so the wasm page and other library users do
 //! not compile them. `deny.toml` states the same rules for cargo-deny.
+//! Also: every link and file the Markdown docs name is in the tree.
 
 // Test, benchmark and example code may unwrap (the workspace lint is for
 // library and binary code).
@@ -218,4 +219,162 @@ fn one_version_of_wgpu_burn_and_egui() {
             .unwrap_or_else(|| panic!("{name} is not in the lock"));
         assert_eq!(v.len(), 1, "{name} in several versions: {v:?}");
     }
+}
+
+/// The project's Markdown files: the top-level ones, docs/ (all depths),
+/// assets/, tests/ and each crate's README.
+fn markdown_files() -> Vec<std::path::PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+        let mut entries: Vec<_> = std::fs::read_dir(dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+            .map(|e| e.unwrap().path())
+            .collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                walk(&p, out);
+            } else if p.extension().is_some_and(|x| x == "md") {
+                out.push(p);
+            }
+        }
+    }
+    let root = root();
+    let mut out = Vec::new();
+    for f in ["README.md", "ARCHITECTURE.md"] {
+        out.push(root.join(f));
+    }
+    walk(&root.join("docs"), &mut out);
+    for dir in ["assets", "tests"] {
+        for e in std::fs::read_dir(root.join(dir)).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "md") {
+                out.push(p);
+            }
+        }
+    }
+    for e in std::fs::read_dir(root.join("crates")).unwrap() {
+        let p = e.unwrap().path().join("README.md");
+        if p.is_file() {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// The Markdown links `](target)` of `text` outside code fences that point
+/// into the tree (no URL, no bare `#anchor`), anchors cut off.
+fn relative_links(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for line in prose_lines(text) {
+        let mut rest = line;
+        while let Some(at) = rest.find("](") {
+            rest = &rest[at + 2..];
+            let Some(end) = rest.find(')') else { break };
+            let target = &rest[..end];
+            let is_url = ["http://", "https://", "mailto:", "#"]
+                .iter()
+                .any(|p| target.starts_with(p));
+            if !is_url && !target.contains(char::is_whitespace) {
+                out.push(target.split('#').next().unwrap().to_string());
+            }
+        }
+    }
+    out
+}
+
+/// The lines of `text` outside ``` fences.
+fn prose_lines(text: &str) -> Vec<&str> {
+    let mut fenced = false;
+    let mut out = Vec::new();
+    for line in text.lines() {
+        if line.trim_start().starts_with("```") {
+            fenced = !fenced;
+        } else if !fenced {
+            out.push(line);
+        }
+    }
+    out
+}
+
+/// Inline-code spans of `text` outside fences that name a file of the tree
+/// by a relative path (`dir/name.ext`, one of the project's file kinds;
+/// no glob, placeholder or home-relative path, nothing under `runs/`, which
+/// is where runs write their outputs).
+fn file_references(text: &str) -> Vec<String> {
+    const KINDS: [&str; 15] = [
+        "rs", "md", "txt", "json", "png", "gif", "toml", "sh", "wgsl", "py", "bvh", "unif", "csv",
+        "glb", "npz",
+    ];
+    let prose = prose_lines(text).join("\n");
+    prose
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .filter(|s| {
+            !s.is_empty()
+                && s.contains('/')
+                && !s.contains(|c: char| c.is_whitespace() || "*<>{}$…~:".contains(c))
+                && !s.starts_with('/')
+                && !s.starts_with("runs/")
+                && s.rsplit_once('.')
+                    .is_some_and(|(_, ext)| KINDS.contains(&ext))
+        })
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn the_docs_links_and_file_references_resolve() {
+    let root = root();
+    let crates: Vec<std::path::PathBuf> = std::fs::read_dir(root.join("crates"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    let (mut links, mut refs, mut missing) = (0, 0, Vec::new());
+    for file in markdown_files() {
+        let text = std::fs::read_to_string(&file).unwrap();
+        let dir = file.parent().unwrap().to_path_buf();
+        let name = file
+            .strip_prefix(&root)
+            .unwrap_or(&file)
+            .display()
+            .to_string();
+        for target in relative_links(&text) {
+            links += 1;
+            if !dir.join(&target).exists() {
+                missing.push(format!("{name}: link ({target})"));
+            }
+        }
+        // A file named in code resolves from the document's folder, the
+        // root, docs/ or one crate (a crate's doc says `tests/parity.rs`).
+        let mut bases = vec![dir.clone(), root.clone(), root.join("docs")];
+        bases.extend(crates.iter().cloned());
+        for r in file_references(&text) {
+            refs += 1;
+            if !bases.iter().any(|b| b.join(&r).exists()) {
+                missing.push(format!("{name}: `{r}`"));
+            }
+        }
+    }
+    // The docs cite well over a hundred files: a parser that finds none
+    // would pass vacuously.
+    assert!(
+        links >= 10 && refs >= 100,
+        "only {links} links and {refs} file references found"
+    );
+    assert!(
+        missing.is_empty(),
+        "{} of {links} links and {refs} file references name nothing in the tree:\n{}",
+        missing.len(),
+        missing.join("\n")
+    );
+}
+
+#[test]
+fn doc_references_are_found_outside_fences_only() {
+    let text = "See [the plot](pictures/a.png#top), [site](https://x.y) and `docs/b.txt`,\n\
+                not `a b/c.rs`, `runs/demo/demo.unif` or `crates/*/x.rs`.\n\
+                ```sh\ncat `docs/c.txt` [x](d.md)\n```\n`e/f.json` [y](g.md)";
+    assert_eq!(relative_links(text), ["pictures/a.png", "g.md"]);
+    assert_eq!(file_references(text), ["docs/b.txt", "e/f.json"]);
 }
