@@ -221,43 +221,37 @@ fn one_version_of_wgpu_burn_and_egui() {
     }
 }
 
-/// The project's Markdown files: the top-level ones, docs/ (all depths),
-/// assets/, tests/ and each crate's README.
+/// The project's Markdown files: every `.md` below the root, leaving out
+/// hidden folders and the top-level folders `.gitignore` names (`/target`,
+/// `/runs`, …: build and run outputs).
 fn markdown_files() -> Vec<std::path::PathBuf> {
-    fn walk(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    fn walk(dir: &Path, skip: &BTreeSet<String>, out: &mut Vec<std::path::PathBuf>) {
         let mut entries: Vec<_> = std::fs::read_dir(dir)
             .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
             .map(|e| e.unwrap().path())
             .collect();
         entries.sort();
         for p in entries {
+            let name = p.file_name().unwrap().to_string_lossy();
+            if name.starts_with('.') || skip.contains(name.as_ref()) {
+                continue;
+            }
             if p.is_dir() {
-                walk(&p, out);
+                walk(&p, &BTreeSet::new(), out);
             } else if p.extension().is_some_and(|x| x == "md") {
                 out.push(p);
             }
         }
     }
     let root = root();
+    let gitignore = std::fs::read_to_string(root.join(".gitignore")).expect(".gitignore");
+    let ignored: BTreeSet<String> = gitignore
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix('/'))
+        .map(|l| l.trim_end_matches('/').to_string())
+        .collect();
     let mut out = Vec::new();
-    for f in ["README.md", "ARCHITECTURE.md"] {
-        out.push(root.join(f));
-    }
-    walk(&root.join("docs"), &mut out);
-    for dir in ["assets", "tests"] {
-        for e in std::fs::read_dir(root.join(dir)).unwrap() {
-            let p = e.unwrap().path();
-            if p.extension().is_some_and(|x| x == "md") {
-                out.push(p);
-            }
-        }
-    }
-    for e in std::fs::read_dir(root.join("crates")).unwrap() {
-        let p = e.unwrap().path().join("README.md");
-        if p.is_file() {
-            out.push(p);
-        }
-    }
+    walk(&root, &ignored, &mut out);
     out
 }
 
@@ -299,7 +293,8 @@ fn prose_lines(text: &str) -> Vec<&str> {
 /// Inline-code spans of `text` outside fences that name a file of the tree
 /// by a relative path (`dir/name.ext`, one of the project's file kinds;
 /// no glob, placeholder or home-relative path, nothing under `runs/`, which
-/// is where runs write their outputs).
+/// is where runs write their outputs); a test named after its file
+/// (`tests/parity.rs::name`) counts as its file.
 fn file_references(text: &str) -> Vec<String> {
     const KINDS: [&str; 15] = [
         "rs", "md", "txt", "json", "png", "gif", "toml", "sh", "wgsl", "py", "bvh", "unif", "csv",
@@ -310,6 +305,7 @@ fn file_references(text: &str) -> Vec<String> {
         .split('`')
         .skip(1)
         .step_by(2)
+        .map(|s| s.split_once("::").map_or(s, |(file, _)| file))
         .filter(|s| {
             !s.is_empty()
                 && s.contains('/')
@@ -330,10 +326,14 @@ fn the_docs_links_and_file_references_resolve() {
         .unwrap()
         .map(|e| e.unwrap().path())
         .collect();
+    // Besides the document's own folder, a file named in code resolves
+    // from the root, docs/ or one crate (a crate's doc says `tests/parity.rs`).
+    let mut bases = vec![root.clone(), root.join("docs")];
+    bases.extend(crates);
     let (mut links, mut refs, mut missing) = (0, 0, Vec::new());
     for file in markdown_files() {
         let text = std::fs::read_to_string(&file).unwrap();
-        let dir = file.parent().unwrap().to_path_buf();
+        let dir = file.parent().unwrap();
         let name = file
             .strip_prefix(&root)
             .unwrap_or(&file)
@@ -345,13 +345,9 @@ fn the_docs_links_and_file_references_resolve() {
                 missing.push(format!("{name}: link ({target})"));
             }
         }
-        // A file named in code resolves from the document's folder, the
-        // root, docs/ or one crate (a crate's doc says `tests/parity.rs`).
-        let mut bases = vec![dir.clone(), root.clone(), root.join("docs")];
-        bases.extend(crates.iter().cloned());
         for r in file_references(&text) {
             refs += 1;
-            if !bases.iter().any(|b| b.join(&r).exists()) {
+            if !dir.join(&r).exists() && !bases.iter().any(|b| b.join(&r).exists()) {
                 missing.push(format!("{name}: `{r}`"));
             }
         }
@@ -373,8 +369,8 @@ fn the_docs_links_and_file_references_resolve() {
 #[test]
 fn doc_references_are_found_outside_fences_only() {
     let text = "See [the plot](pictures/a.png#top), [site](https://x.y) and `docs/b.txt`,\n\
-                not `a b/c.rs`, `runs/demo/demo.unif` or `crates/*/x.rs`.\n\
+                not `a b/c.rs`, `runs/demo/demo.unif` or `crates/*/x.rs`; `t/p.rs::case`.\n\
                 ```sh\ncat `docs/c.txt` [x](d.md)\n```\n`e/f.json` [y](g.md)";
     assert_eq!(relative_links(text), ["pictures/a.png", "g.md"]);
-    assert_eq!(file_references(text), ["docs/b.txt", "e/f.json"]);
+    assert_eq!(file_references(text), ["docs/b.txt", "t/p.rs", "e/f.json"]);
 }
