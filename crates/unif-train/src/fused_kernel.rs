@@ -1779,9 +1779,9 @@ fn backward_block<I: Isa>(
             .zip(ij.chunks_exact_mut(o_dim))
             .zip(d_bar.chunks_exact(o_dim))
             .zip(s.chunks_exact(o_dim))
-            .zip(dl.chunks_exact(o_dim).zip(gpad.chunks_exact(ni)));
+            .zip(dl.chunks_exact(o_dim));
         if skip {
-            for ((((nx, ir), db), sv), (dr, gp)) in rows_of {
+            for (((((nx, ir), db), sv), dr), gp) in rows_of.zip(gpad.chunks_exact(ni)) {
                 let (head, tail) = nx.split_at_mut(o_dim);
                 for ((((h, i), &d), &sg), &dv) in
                     head.iter_mut().zip(ir.iter_mut()).zip(db).zip(sv).zip(dr)
@@ -1794,7 +1794,7 @@ fn backward_block<I: Isa>(
                 }
             }
         } else {
-            for ((((nx, ir), db), sv), (dr, _)) in rows_of {
+            for ((((nx, ir), db), sv), dr) in rows_of {
                 for ((((h, i), &d), &sg), &dv) in
                     nx.iter_mut().zip(ir.iter_mut()).zip(db).zip(sv).zip(dr)
                 {
