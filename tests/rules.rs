@@ -6,7 +6,9 @@
 //! dependencies of a library crate: they sit behind its `cli` feature,
 //! which its binaries require, so the wasm page and other library users do
 //! not compile them. `deny.toml` states the same rules for cargo-deny.
-//! Also: every link and file the Markdown docs name is in the tree.
+//! Also: every link and file the Markdown docs name is in the tree (a path
+//! from the document, the root, docs/ or a crate; a bare source name such as
+//! `fused_kernel.rs` somewhere in it).
 
 // Test, benchmark and example code may unwrap (the workspace lint is for
 // library and binary code).
@@ -221,10 +223,10 @@ fn one_version_of_wgpu_burn_and_egui() {
     }
 }
 
-/// The project's Markdown files: every `.md` below the root, leaving out
-/// hidden folders and the top-level folders `.gitignore` names (`/target`,
-/// `/runs`, …: build and run outputs).
-fn markdown_files() -> Vec<std::path::PathBuf> {
+/// The project's files: every file below the root, leaving out hidden
+/// folders and the top-level folders `.gitignore` names (`/target`,
+/// `/runs`, …: build and run outputs), sorted.
+fn tree_files() -> Vec<std::path::PathBuf> {
     fn walk(dir: &Path, skip: &BTreeSet<String>, out: &mut Vec<std::path::PathBuf>) {
         let mut entries: Vec<_> = std::fs::read_dir(dir)
             .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
@@ -238,7 +240,7 @@ fn markdown_files() -> Vec<std::path::PathBuf> {
             }
             if p.is_dir() {
                 walk(&p, &BTreeSet::new(), out);
-            } else if p.extension().is_some_and(|x| x == "md") {
+            } else {
                 out.push(p);
             }
         }
@@ -253,6 +255,14 @@ fn markdown_files() -> Vec<std::path::PathBuf> {
     let mut out = Vec::new();
     walk(&root, &ignored, &mut out);
     out
+}
+
+/// The project's Markdown files: the `.md` files of [`tree_files`].
+fn markdown_files() -> Vec<std::path::PathBuf> {
+    tree_files()
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|x| x == "md"))
+        .collect()
 }
 
 /// The Markdown links `](target)` of `text` outside code fences that point
@@ -319,6 +329,29 @@ fn file_references(text: &str) -> Vec<String> {
         .collect()
 }
 
+/// Inline-code spans of `text` outside fences that name a source file or
+/// document by its bare name (`fused_kernel.rs`, `data-format.md`: no
+/// folder; Rust, WGSL, shell, Python or Markdown). Other kinds are left
+/// out: a bare `log.csv`, `config.toml` or `.unif` names what a run writes
+/// or a format, not a file of the tree.
+fn bare_source_names(text: &str) -> Vec<String> {
+    const KINDS: [&str; 5] = ["rs", "wgsl", "sh", "py", "md"];
+    let prose = prose_lines(text).join("\n");
+    prose
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(|s| s.split_once("::").map_or(s, |(file, _)| file))
+        .filter(|s| {
+            !s.contains('/')
+                && !s.contains(|c: char| c.is_whitespace() || "*<>{}$…~:".contains(c))
+                && s.rsplit_once('.')
+                    .is_some_and(|(stem, ext)| !stem.is_empty() && KINDS.contains(&ext))
+        })
+        .map(str::to_string)
+        .collect()
+}
+
 #[test]
 fn the_docs_links_and_file_references_resolve() {
     let root = root();
@@ -330,7 +363,13 @@ fn the_docs_links_and_file_references_resolve() {
     // from the root, docs/ or one crate (a crate's doc says `tests/parity.rs`).
     let mut bases = vec![root.clone(), root.join("docs")];
     bases.extend(crates);
-    let (mut links, mut refs, mut missing) = (0, 0, Vec::new());
+    // A bare source name (`fused_kernel.rs`) names a file somewhere in the
+    // tree: a renamed or removed file leaves the docs' bare names behind too.
+    let names: BTreeSet<String> = tree_files()
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    let (mut links, mut refs, mut bare, mut missing) = (0, 0, 0, Vec::new());
     for file in markdown_files() {
         let text = std::fs::read_to_string(&file).unwrap();
         let dir = file.parent().unwrap();
@@ -351,16 +390,22 @@ fn the_docs_links_and_file_references_resolve() {
                 missing.push(format!("{name}: `{r}`"));
             }
         }
+        for r in bare_source_names(&text) {
+            bare += 1;
+            if !names.contains(&r) {
+                missing.push(format!("{name}: `{r}` (no file of that name)"));
+            }
+        }
     }
     // The docs cite well over a hundred files: a parser that finds none
     // would pass vacuously.
     assert!(
-        links >= 10 && refs >= 100,
-        "only {links} links and {refs} file references found"
+        links >= 10 && refs >= 100 && bare >= 20,
+        "only {links} links, {refs} file references and {bare} bare source names found"
     );
     assert!(
         missing.is_empty(),
-        "{} of {links} links and {refs} file references name nothing in the tree:\n{}",
+        "{} of {links} links, {refs} file references and {bare} bare source names name nothing in the tree:\n{}",
         missing.len(),
         missing.join("\n")
     );
@@ -373,4 +418,10 @@ fn doc_references_are_found_outside_fences_only() {
                 ```sh\ncat `docs/c.txt` [x](d.md)\n```\n`e/f.json` [y](g.md)";
     assert_eq!(relative_links(text), ["pictures/a.png", "g.md"]);
     assert_eq!(file_references(text), ["docs/b.txt", "t/p.rs", "e/f.json"]);
+    let bare = "`fused.rs::case`, `data-format.md` and `a.wgsl`, not `log.csv`, `.md`,\n\
+                `docs/b.md`, `*.rs` or `a b.rs`.\n```\n`c.rs`\n```";
+    assert_eq!(
+        bare_source_names(bare),
+        ["fused.rs", "data-format.md", "a.wgsl"]
+    );
 }
