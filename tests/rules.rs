@@ -300,55 +300,53 @@ fn prose_lines(text: &str) -> Vec<&str> {
     out
 }
 
-/// Inline-code spans of `text` outside fences that name a file of the tree
-/// by a relative path (`dir/name.ext`, one of the project's file kinds;
-/// no glob, placeholder or home-relative path, nothing under `runs/`, which
-/// is where runs write their outputs); a test named after its file
-/// (`tests/parity.rs::name`) counts as its file.
+/// Inline-code spans of `text` outside fences that could name a file: a
+/// test named after its file (`tests/parity.rs::name`) cut to its file, and
+/// no span with a space, glob, placeholder or home-relative path in it.
+fn path_spans(text: &str) -> Vec<String> {
+    let prose = prose_lines(text).join("\n");
+    prose
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(|s| s.split_once("::").map_or(s, |(file, _)| file))
+        .filter(|s| !s.contains(|c: char| c.is_whitespace() || "*<>{}$…~:".contains(c)))
+        .map(str::to_string)
+        .collect()
+}
+
+/// Whether `name` ends in `.ext` after a non-empty stem, `ext` one of `kinds`.
+fn has_kind(name: &str, kinds: &[&str]) -> bool {
+    name.rsplit_once('.')
+        .is_some_and(|(stem, ext)| !stem.is_empty() && kinds.contains(&ext))
+}
+
+/// The [`path_spans`] of `text` that name a file of the tree by a relative
+/// path (`dir/name.ext`, one of the project's file kinds; nothing under
+/// `runs/`, which is where runs write their outputs).
 fn file_references(text: &str) -> Vec<String> {
     const KINDS: [&str; 15] = [
         "rs", "md", "txt", "json", "png", "gif", "toml", "sh", "wgsl", "py", "bvh", "unif", "csv",
         "glb", "npz",
     ];
-    let prose = prose_lines(text).join("\n");
-    prose
-        .split('`')
-        .skip(1)
-        .step_by(2)
-        .map(|s| s.split_once("::").map_or(s, |(file, _)| file))
+    path_spans(text)
+        .into_iter()
         .filter(|s| {
-            !s.is_empty()
-                && s.contains('/')
-                && !s.contains(|c: char| c.is_whitespace() || "*<>{}$…~:".contains(c))
-                && !s.starts_with('/')
-                && !s.starts_with("runs/")
-                && s.rsplit_once('.')
-                    .is_some_and(|(_, ext)| KINDS.contains(&ext))
+            s.contains('/') && !s.starts_with('/') && !s.starts_with("runs/") && has_kind(s, &KINDS)
         })
-        .map(str::to_string)
         .collect()
 }
 
-/// Inline-code spans of `text` outside fences that name a source file or
-/// document by its bare name (`fused_kernel.rs`, `data-format.md`: no
-/// folder; Rust, WGSL, shell, Python or Markdown). Other kinds are left
-/// out: a bare `log.csv`, `config.toml` or `.unif` names what a run writes
-/// or a format, not a file of the tree.
+/// The [`path_spans`] of `text` that name a source file or document by its
+/// bare name (`fused_kernel.rs`, `data-format.md`: no folder; Rust, WGSL,
+/// shell, Python or Markdown). Other kinds are left out: a bare `log.csv`,
+/// `config.toml` or `.unif` names what a run writes or a format, not a file
+/// of the tree.
 fn bare_source_names(text: &str) -> Vec<String> {
     const KINDS: [&str; 5] = ["rs", "wgsl", "sh", "py", "md"];
-    let prose = prose_lines(text).join("\n");
-    prose
-        .split('`')
-        .skip(1)
-        .step_by(2)
-        .map(|s| s.split_once("::").map_or(s, |(file, _)| file))
-        .filter(|s| {
-            !s.contains('/')
-                && !s.contains(|c: char| c.is_whitespace() || "*<>{}$…~:".contains(c))
-                && s.rsplit_once('.')
-                    .is_some_and(|(stem, ext)| !stem.is_empty() && KINDS.contains(&ext))
-        })
-        .map(str::to_string)
+    path_spans(text)
+        .into_iter()
+        .filter(|s| !s.contains('/') && has_kind(s, &KINDS))
         .collect()
 }
 
