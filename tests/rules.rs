@@ -257,14 +257,6 @@ fn tree_files() -> Vec<std::path::PathBuf> {
     out
 }
 
-/// The project's Markdown files: the `.md` files of [`tree_files`].
-fn markdown_files() -> Vec<std::path::PathBuf> {
-    tree_files()
-        .into_iter()
-        .filter(|p| p.extension().is_some_and(|x| x == "md"))
-        .collect()
-}
-
 /// The Markdown links `](target)` of `text` outside code fences that point
 /// into the tree (no URL, no bare `#anchor`), anchors cut off.
 fn relative_links(text: &str) -> Vec<String> {
@@ -361,19 +353,24 @@ fn the_docs_links_and_file_references_resolve() {
     // from the root, docs/ or one crate (a crate's doc says `tests/parity.rs`).
     let mut bases = vec![root.clone(), root.join("docs")];
     bases.extend(crates);
-    // A bare source name (`fused_kernel.rs`) names a file somewhere in the
-    // tree: a renamed or removed file leaves the docs' bare names behind too.
-    let names: BTreeSet<String> = tree_files()
+    // One walk of the tree gives the Markdown files to read and the names a
+    // bare source name (`fused_kernel.rs`) must be among: a renamed or
+    // removed file leaves the docs' bare names behind too.
+    let files = tree_files();
+    let names: BTreeSet<String> = files
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
+    let markdown = files
+        .iter()
+        .filter(|p| p.extension().is_some_and(|x| x == "md"));
     let (mut links, mut refs, mut bare, mut missing) = (0, 0, 0, Vec::new());
-    for file in markdown_files() {
-        let text = std::fs::read_to_string(&file).unwrap();
+    for file in markdown {
+        let text = std::fs::read_to_string(file).unwrap();
         let dir = file.parent().unwrap();
         let name = file
             .strip_prefix(&root)
-            .unwrap_or(&file)
+            .unwrap_or(file)
             .display()
             .to_string();
         for target in relative_links(&text) {
