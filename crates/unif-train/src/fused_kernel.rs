@@ -930,11 +930,12 @@ mod simd {
                         };
                         let d = dst.add(r0 * drs + c0);
                         // The tile's addend; null stays null (no addend).
-                        let ad = if add.is_null() {
-                            (add, ars)
+                        let ap = if add.is_null() {
+                            add
                         } else {
-                            (add.add(r0 * ars + c0), ars)
+                            add.add(r0 * ars + c0)
                         };
+                        let ad = (ap, ars);
                         let a = lhs.add(r0 * lrs);
                         let b = rhs.add(c0);
                         let s = (lrs, lcs);
