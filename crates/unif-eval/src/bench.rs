@@ -80,10 +80,10 @@ impl Variant {
     pub fn apply(self, model: &mut ModelConfig, loss: &mut LossConfig) {
         match self {
             Variant::NasaLike => {
-                model.options.aps = false;
+                model.aps = false;
                 loss.recon_parts = ReconParts::NearestBone;
             }
-            Variant::NoAps => model.options.aps = false,
+            Variant::NoAps => model.aps = false,
             Variant::NoLimit => loss.limit = 0.0,
             Variant::NoSection => loss.section = 0.0,
             Variant::NoPerimeter => loss.perimeter = 0.0,
@@ -777,12 +777,12 @@ mod tests {
             let d = (ModelConfig::default(), LossConfig::default());
             match v {
                 Variant::Full => assert_eq!((m, l), d),
-                Variant::NoAps => assert!(!m.options.aps && l == d.1),
-                Variant::NoLimit => assert!(m.options.aps && l.limit == 0.0 && l.section > 0.0),
+                Variant::NoAps => assert!(!m.aps && l == d.1),
+                Variant::NoLimit => assert!(m.aps && l.limit == 0.0 && l.section > 0.0),
                 Variant::NoSection => assert!(l.section == 0.0 && l.limit > 0.0),
                 Variant::NoPerimeter => assert!(l.perimeter == 0.0 && l.limit > 0.0),
                 Variant::NasaLike => {
-                    assert!(!m.options.aps && l.recon_parts == ReconParts::NearestBone)
+                    assert!(!m.aps && l.recon_parts == ReconParts::NearestBone)
                 }
             }
         }

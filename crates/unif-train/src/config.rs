@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use unif_core::ModelOptions;
+use unif_core::aps::WeightGradient;
 use unif_core::init::SphereInit;
 use unif_data::{SamplingConfig, SplitConfig};
 
@@ -68,11 +69,17 @@ pub struct ModelConfig {
     pub width: usize,
     /// Length of the pose code z (4).
     pub latent: usize,
-    /// `aps`, `pose_condition`, `union_k` (per metre) and
-    /// `aps_weight_gradient` (`exclude` = the authors' code): the model's own
-    /// options, written into the exported `.unif`; keys of `[model]`.
-    #[serde(flatten)]
-    pub options: ModelOptions,
+    /// Apply Adjacent Part Seaming (false: rigid parts). This and the next
+    /// three keys are the model's own options ([`ModelOptions`], written
+    /// into the exported `.unif`; [`ModelConfig::options`]), plain keys of
+    /// `[model]` so that a bad value's error points at its line.
+    pub aps: bool,
+    /// Feed the pose condition z to the part networks.
+    pub pose_condition: bool,
+    /// Soft-union sharpness k, per metre.
+    pub union_k: f32,
+    /// Whether ∇ₓF includes ∂w/∂x inside APS (`exclude` = the authors' code).
+    pub aps_weight_gradient: WeightGradient,
     /// One weight-normalisation gain per part per layer (authors' code).
     pub weight_norm: bool,
     /// `exact_radius` (default) or `authors` (bias −r, no surface at init).
@@ -109,12 +116,29 @@ pub struct ModelConfig {
     pub fused_negligible_gradient: f32,
 }
 
+impl ModelConfig {
+    /// The model's own options (`aps`, `pose_condition`, `union_k`,
+    /// `aps_weight_gradient`), as the `.unif` file stores them.
+    pub fn options(&self) -> ModelOptions {
+        ModelOptions {
+            aps: self.aps,
+            pose_condition: self.pose_condition,
+            union_k: self.union_k,
+            aps_weight_gradient: self.aps_weight_gradient,
+        }
+    }
+}
+
 impl Default for ModelConfig {
     fn default() -> Self {
+        let options = ModelOptions::default();
         Self {
             width: 64,
             latent: 4,
-            options: ModelOptions::default(),
+            aps: options.aps,
+            pose_condition: options.pose_condition,
+            union_k: options.union_k,
+            aps_weight_gradient: options.aps_weight_gradient,
             weight_norm: true,
             init: SphereInit::ExactRadius,
             init_radius: 0.01,
@@ -344,8 +368,24 @@ pub enum ConfigError {
     },
 }
 
+/// The absolute folder of the config file `path` (symlinks resolved where
+/// it exists), so that one config named by different paths (`a.toml`,
+/// `./a.toml`, `../x/a.toml`) gives the same data paths, and a checkpoint
+/// resumes whichever way the command names it.
+fn config_folder(path: &Path) -> PathBuf {
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    parent
+        .canonicalize()
+        .or_else(|_| std::path::absolute(parent))
+        .unwrap_or_else(|_| parent.to_path_buf())
+}
+
 impl TrainConfig {
-    /// Reads, parses and validates a config; paths become absolute.
+    /// Reads, parses and validates a config; relative paths become absolute
+    /// (from the config file's folder).
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = unif_data::input::read_text(
             path,
@@ -363,8 +403,7 @@ impl TrainConfig {
             path: path.to_path_buf(),
             source,
         })?;
-        let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        cfg.resolve_paths(&base);
+        cfg.resolve_paths(&config_folder(path));
         cfg.validate().map_err(|message| ConfigError::Invalid {
             path: path.to_path_buf(),
             message,
@@ -372,6 +411,7 @@ impl TrainConfig {
         Ok(cfg)
     }
 
+    /// Makes every relative path relative to `base` (absolute).
     fn resolve_paths(&mut self, base: &Path) {
         let abs = |p: &mut PathBuf| {
             if p.is_relative() {
@@ -496,7 +536,7 @@ impl TrainConfig {
         int("model.latent", m.latent, 1, MAX_LATENT)?;
         real(
             "model.union_k",
-            m.options.union_k as f64,
+            m.union_k as f64,
             0.0,
             unif_core::model::MAX_UNION_K as f64,
         )?;
@@ -728,6 +768,60 @@ mod tests {
         parse(&format!("{base}[run]\nname = \"my-run_2.b\"\n")).unwrap();
     }
 
+    /// A model option with a bad value is named by its line, like any other
+    /// key of `[model]` (they were flattened in, and the error pointed at
+    /// the table's header).
+    #[test]
+    fn a_bad_model_option_is_named_by_its_line() {
+        for (line, key) in [
+            ("union_k = \"abc\"", "union_k"),
+            ("aps = 3", "aps"),
+            ("pose_condition = \"yes\"", "pose_condition"),
+            ("aps_weight_gradient = \"sometimes\"", "aps_weight_gradient"),
+        ] {
+            let e = parse(&format!(
+                "[data]\nkind = \"synthetic_demo\"\n[model]\nwidth = 64\n{line}\n"
+            ))
+            .unwrap_err();
+            assert!(e.contains("line 5") && e.contains(key), "{line}: {e}");
+        }
+        let c = parse("[data]\nkind = \"synthetic_demo\"\n[model]\nunion_k = 150.0\naps = false\n")
+            .unwrap();
+        let o = c.model.options();
+        assert!(o.union_k == 150.0 && !o.aps && o.pose_condition);
+    }
+
+    /// One config named by different paths resolves its data to the same
+    /// absolute paths, so a checkpoint resumes whichever way it is named.
+    #[test]
+    fn one_config_by_different_paths_gives_the_same_data_paths() {
+        let dir = std::env::temp_dir().join(format!("unif-config-paths-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        std::fs::write(
+            dir.join("a.toml"),
+            "[data]\nkind = \"sequence\"\nmanifest = \"data/sequence.json\"\n",
+        )
+        .unwrap();
+        let names = [
+            dir.join("a.toml"),
+            dir.join(".").join("a.toml"),
+            dir.join("sub").join("..").join("a.toml"),
+        ];
+        let loaded: Vec<TrainConfig> = names
+            .iter()
+            .map(|n| TrainConfig::load(n).unwrap())
+            .collect();
+        let DataConfig::Sequence { manifest } = &loaded[0].data else {
+            panic!("a sequence config")
+        };
+        assert!(manifest.is_absolute(), "{}", manifest.display());
+        assert!(manifest.ends_with("data/sequence.json"));
+        for (n, c) in names.iter().zip(&loaded) {
+            assert_eq!(c.data, loaded[0].data, "{}", n.display());
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
     #[test]
     fn special_files_are_refused() {
         let e = TrainConfig::load(Path::new("/dev/zero"))
@@ -757,7 +851,7 @@ mod tests {
         let fast = TrainConfig::load(&dir.join("accelerated.toml")).unwrap();
         assert_eq!(fast.loss, paper.loss);
         assert_eq!(fast.sampling, paper.sampling);
-        assert_eq!(fast.model.options, paper.model.options);
+        assert_eq!(fast.model.options(), paper.model.options());
         assert_eq!(fast.model.width, paper.model.width);
         // The avatar preset is the accelerated one plus the interior and
         // support terms (off in the paper's).

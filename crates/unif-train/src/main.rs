@@ -84,13 +84,17 @@ fn run(args: Args) -> Result<()> {
     // Absolute and without `..`, so the paths printed at the end are clean.
     cfg.run.out_dir = cfg.run.out_dir.canonicalize()?;
     let out = cfg.run.out_dir.clone();
-    for p in unif_train::run_dir::remove_stale_temp_files(&out)? {
+    let config_path = out.join("config.toml");
+    let csv = out.join("log.csv");
+    let ckpt = Trainer::checkpoint_path(&out);
+    let model_path = out.join(format!("{}.unif", cfg.run.name));
+    // Only this run's own temporaries: a user's `*.tmp` in the folder stays.
+    for p in unif_train::run_dir::remove_stale_temp_files(
+        &out,
+        &[&config_path, &csv, &ckpt, &model_path],
+    )? {
         eprintln!("removed {} (left by an earlier run)", p.display());
     }
-    let config_text = toml::to_string(&cfg)?;
-    let config_path = out.join("config.toml");
-    unif_train::run_dir::atomic_write(&config_path, |w| w.write_all(config_text.as_bytes()))
-        .with_context(|| format!("saving {}", config_path.display()))?;
 
     let loaded = unif_train::data::load(&cfg)?;
     let data = loaded.train_data()?;
@@ -103,7 +107,6 @@ fn run(args: Args) -> Result<()> {
     );
     let mut trainer = Trainer::new(cfg.clone(), data, opened.device.autodiff());
     trainer.device_description = opened.description.clone();
-    let ckpt = Trainer::checkpoint_path(&out);
     if ckpt.exists() && !args.fresh {
         let report = trainer
             .resume_with(&ckpt, args.allow_config_change)
@@ -117,6 +120,25 @@ fn run(args: Args) -> Result<()> {
         eprintln!("resumed from {} at epoch {}", ckpt.display(), trainer.epoch);
     }
     let epochs = cfg.schedule.epochs;
+    if trainer.epoch > epochs {
+        anyhow::bail!(
+            "{} is at epoch {}, past schedule.epochs = {epochs}{}: there is nothing to train and \
+             the model would not be the one asked for; raise the epochs to continue, or use \
+             --fresh to train {epochs} epochs from the start",
+            ckpt.display(),
+            trainer.epoch,
+            if args.epochs.is_some() {
+                " (--epochs)"
+            } else {
+                ""
+            },
+        );
+    }
+    // Written once the run is sure to go ahead: a refused resume leaves
+    // the folder's config.toml describing its checkpoint.
+    let config_text = toml::to_string(&cfg)?;
+    unif_train::run_dir::atomic_write(&config_path, |w| w.write_all(config_text.as_bytes()))
+        .with_context(|| format!("saving {}", config_path.display()))?;
     let steps = trainer.steps_per_epoch();
     let bar = ProgressBar::new((epochs * steps) as u64);
     bar.set_style(
@@ -126,7 +148,6 @@ fn run(args: Args) -> Result<()> {
         .progress_chars("=> "),
     );
     bar.set_position((trainer.epoch * steps) as u64);
-    let csv = out.join("log.csv");
     while trainer.epoch < epochs {
         let e = trainer.epoch;
         bar.set_prefix(format!("{}/{}", e + 1, epochs));
@@ -157,7 +178,6 @@ fn run(args: Args) -> Result<()> {
         tracing::debug!(epoch = row.epoch, total = row.terms[0]);
     }
     bar.finish();
-    let model_path = out.join(format!("{}.unif", cfg.run.name));
     trainer
         .write_model(&model_path)
         .with_context(|| format!("writing {}", model_path.display()))?;
@@ -191,7 +211,11 @@ fn run(args: Args) -> Result<()> {
         100.0 * mean
     );
     println!("model: {}", model_path.display());
-    println!("log:   {}", csv.display());
+    if trainer.log.is_empty() {
+        println!("log:   none (no epoch trained: the model is the initialisation)");
+    } else {
+        println!("log:   {}", csv.display());
+    }
     Ok(())
 }
 

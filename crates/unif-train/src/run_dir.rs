@@ -91,21 +91,26 @@ impl RunLock {
     }
 }
 
-/// Removes the temporary files (`*.tmp`) a killed or failed run left in
-/// `dir`; returns their names. Call it while holding the [`RunLock`].
-pub fn remove_stale_temp_files(dir: &Path) -> Result<Vec<PathBuf>, RunDirError> {
+/// Removes the temporaries ([`temp_path`]) of `outputs`, the files a run
+/// writes atomically into `dir`, that a killed or failed run left; returns
+/// their paths. Other files, a user's own `*.tmp` among them, stay. Call it
+/// while holding the [`RunLock`].
+pub fn remove_stale_temp_files(dir: &Path, outputs: &[&Path]) -> Result<Vec<PathBuf>, RunDirError> {
     let io = |source| RunDirError::Io {
         dir: dir.to_path_buf(),
         source,
     };
     let mut removed = Vec::new();
-    for entry in std::fs::read_dir(dir).map_err(io)? {
-        let entry = entry.map_err(io)?;
-        let name = entry.file_name();
-        let is_tmp = name.to_str().is_some_and(|n| n.ends_with(TMP_SUFFIX));
-        if is_tmp && entry.file_type().map_err(io)?.is_file() {
-            std::fs::remove_file(entry.path()).map_err(io)?;
-            removed.push(entry.path());
+    for out in outputs {
+        let tmp = temp_path(out);
+        match std::fs::symlink_metadata(&tmp) {
+            Ok(m) if m.is_file() => {
+                std::fs::remove_file(&tmp).map_err(io)?;
+                removed.push(tmp);
+            }
+            Ok(_) => {}
+            Err(e) if e.kind() == io::ErrorKind::NotFound => {}
+            Err(e) => return Err(io(e)),
         }
     }
     removed.sort();
@@ -254,12 +259,24 @@ pub(crate) mod tests {
     #[test]
     fn stale_temporaries_are_removed() {
         let dir = scratch("stale");
-        for n in ["checkpoint.ckpt.tmp", "log.csv.tmp", "keep.csv"] {
+        for n in [
+            "checkpoint.ckpt.tmp",
+            "log.csv.tmp",
+            "keep.csv",
+            "thesis.tmp",
+        ] {
             std::fs::write(dir.join(n), b"x").unwrap();
         }
-        let removed = remove_stale_temp_files(&dir).unwrap();
-        assert_eq!(removed.len(), 2);
+        let (ckpt, log, model) = (
+            dir.join("checkpoint.ckpt"),
+            dir.join("log.csv"),
+            dir.join("a.unif"),
+        );
+        let removed = remove_stale_temp_files(&dir, &[&ckpt, &log, &model]).unwrap();
+        assert_eq!(removed, vec![temp_path(&ckpt), temp_path(&log)]);
         assert!(dir.join("keep.csv").exists());
+        // A user's own temporary is not the run's to remove.
+        assert!(dir.join("thesis.tmp").exists());
         assert!(!dir.join("log.csv.tmp").exists());
     }
 }

@@ -223,7 +223,7 @@ fn spec_of(cfg: &TrainConfig, m: &UnifModel, device: &Device) -> NetSpec {
         groups: crate::frame::padded_groups(&m.parts),
         sdf_arch: m.sdf.arch.clone(),
         projector_arch: m.projector.arch.clone(),
-        options: cfg.model.options.clone(),
+        options: cfg.model.options(),
         weight_norm: cfg.model.weight_norm,
         fused: cfg.model.fused_mlp,
         // The fused APS op has a CPU kernel only.
@@ -247,7 +247,7 @@ impl Trainer {
             ..Default::default()
         };
         let mut template = init_model(data.skeleton.clone(), data.table.clone(), &init);
-        template.options = cfg.model.options.clone();
+        template.options = cfg.model.options();
         let net = UnifNet::from_core(&template, cfg.model.weight_norm, &device);
         let optim = AdamConfig::new()
             .with_epsilon(cfg.schedule.adam_epsilon)
@@ -542,7 +542,9 @@ impl Trainer {
     }
 
     /// Like [`Trainer::resume`]; the whole config must match the
-    /// checkpoint's except `schedule.epochs` (a run may be extended),
+    /// checkpoint's except `schedule.epochs` under the step schedule (a run
+    /// may be extended; under `cosine` the epochs set every learning rate,
+    /// so another count is a changed option),
     /// `run.out_dir`, `run.device`, `run.checkpoint_every` and
     /// `model.fused_mlp`, `model.fused_aps`, `model.fused_losses` (same
     /// function) and `model.fused_negligible_gradient` (the same gradients
@@ -700,7 +702,11 @@ pub fn config_changes(
 ) -> Vec<String> {
     let norm = |c: &crate::config::TrainConfig| {
         let mut c = c.clone();
-        c.schedule.epochs = 0;
+        // A step schedule's learning rates do not depend on the epoch count;
+        // a cosine's are spread over it, so extending one changes them.
+        if c.schedule.lr_schedule != crate::config::LrSchedule::Cosine {
+            c.schedule.epochs = 0;
+        }
         c.run.out_dir = PathBuf::new();
         c.run.device = crate::config::DeviceChoice::Cpu;
         c.run.checkpoint_every = 1;

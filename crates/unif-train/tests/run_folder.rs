@@ -1,0 +1,144 @@
+//! What `unif-train` does to its run folder across runs: a refused resume
+//! changes nothing, only the run's own temporaries are cleaned up, a
+//! checkpoint past the asked-for epochs is refused, a cosine schedule is
+//! not silently stretched, and a 0-epoch run names no log it did not write.
+//! Each run is a tiny model (width 16, 500 points a frame, ~1 s).
+
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("unif-run-folder-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A tiny config in `dir` (`extra` lines go to `[schedule]`).
+fn config(dir: &Path, file: &str, width: usize, schedule: &str) -> PathBuf {
+    let p = dir.join(file);
+    std::fs::write(
+        &p,
+        format!(
+            "[data]\nkind = \"synthetic_demo\"\n[sampling]\nsurface_points = 200\n\
+             near_points = 200\nuniform_points = 100\n[model]\nwidth = {width}\n\
+             [schedule]\nepochs = 4\nframes_per_batch = 4\nlr = 2e-3\n{schedule}\n\
+             [run]\nname = \"tiny\"\nout_dir = \"run\"\nseed = 0\ncheckpoint_every = 2\n"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+/// Runs unif-train; (success, stdout, stderr).
+fn train(config: &Path, args: &[&str]) -> (bool, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_unif-train"))
+        .arg(config)
+        .args(args)
+        .output()
+        .unwrap();
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    (o.status.success(), out, err)
+}
+
+#[test]
+fn a_refused_resume_leaves_the_folder_as_it_was() {
+    let dir = scratch("refused");
+    let run = dir.join("run");
+    let (ok, _, err) = train(&config(&dir, "a.toml", 16, "lr_milestones = [3]"), &[]);
+    assert!(ok, "{err}");
+    let before = std::fs::read(run.join("config.toml")).unwrap();
+    // Another model: refused, and config.toml still describes the checkpoint.
+    let (ok, _, err) = train(&config(&dir, "wide.toml", 32, "lr_milestones = [3]"), &[]);
+    assert!(!ok && err.contains("model.width: 16 → 32"), "{err}");
+    assert_eq!(std::fs::read(run.join("config.toml")).unwrap(), before);
+    // Another learning rate without --allow-config-change: the same.
+    let (ok, _, err) = train(&config(&dir, "lr.toml", 16, "lr_milestones = [2]"), &[]);
+    assert!(!ok && err.contains("schedule.lr_milestones"), "{err}");
+    assert_eq!(std::fs::read(run.join("config.toml")).unwrap(), before);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn only_the_runs_own_temporaries_are_removed() {
+    let dir = scratch("temporaries");
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("thesis.tmp"), b"a user's draft").unwrap();
+    std::fs::write(run.join("checkpoint.ckpt.tmp"), b"half a checkpoint").unwrap();
+    std::fs::write(run.join("tiny.unif.tmp"), b"half a model").unwrap();
+    let (ok, _, err) = train(&config(&dir, "a.toml", 16, "lr_milestones = [3]"), &[]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("checkpoint.ckpt.tmp (left by an earlier run)")
+            && err.contains("tiny.unif.tmp (left by an earlier run)"),
+        "{err}"
+    );
+    assert!(!err.contains("thesis.tmp"), "{err}");
+    assert_eq!(
+        std::fs::read(run.join("thesis.tmp")).unwrap(),
+        b"a user's draft"
+    );
+    assert!(!run.join("checkpoint.ckpt.tmp").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn fewer_epochs_than_the_checkpoint_is_refused_and_a_cosine_is_not_stretched() {
+    let dir = scratch("epochs");
+    let step = config(&dir, "a.toml", 16, "lr_milestones = [3]");
+    let (ok, _, err) = train(&step, &[]);
+    assert!(ok, "{err}");
+    let model = std::fs::read(dir.join("run/tiny.unif")).unwrap();
+    let (ok, _, err) = train(&step, &["--epochs", "2"]);
+    assert!(
+        !ok && err.contains("at epoch 4, past schedule.epochs = 2 (--epochs)"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(dir.join("run/tiny.unif")).unwrap(), model);
+    // The step schedule's rates do not depend on the count: extended freely.
+    let (ok, out, err) = train(&step, &["--epochs", "5"]);
+    assert!(ok && out.contains("trained 5 epochs"), "{out}{err}");
+
+    let cos = config(
+        &dir,
+        "cos.toml",
+        16,
+        "lr_schedule = \"cosine\"\nlr_min = 1e-5",
+    );
+    let (ok, _, err) = train(&cos, &["--out-dir", dir.join("cos").to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let (ok, _, err) = train(
+        &cos,
+        &[
+            "--out-dir",
+            dir.join("cos").to_str().unwrap(),
+            "--epochs",
+            "8",
+        ],
+    );
+    assert!(!ok && err.contains("schedule.epochs: 4 → 8"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_zero_epoch_run_exports_the_initialisation_and_names_no_log() {
+    let dir = scratch("zero");
+    let (ok, out, err) = train(
+        &config(&dir, "a.toml", 16, "lr_milestones = [3]"),
+        &["--epochs", "0"],
+    );
+    assert!(ok, "{err}");
+    assert!(dir.join("run/tiny.unif").exists());
+    assert!(!dir.join("run/log.csv").exists());
+    assert!(out.contains("log:   none"), "{out}");
+    std::fs::remove_dir_all(&dir).ok();
+}
