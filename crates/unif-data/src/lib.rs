@@ -16,6 +16,8 @@
 //!   point sampling.
 //! - [`synthetic`]: a deterministic synthetic clothed human (body, clothing,
 //!   motions, scan simulation) and the embedded demo sequence.
+//! - [`input`], [`output`]: every file read goes through `input`'s size and
+//!   file-type checks; `output` checks output paths before heavy work.
 //!
 //! Units: metres inside, world frame (y up, +x the body's left).
 
@@ -30,6 +32,7 @@ pub mod manifest;
 pub mod normals;
 pub mod npz;
 pub mod obj;
+pub mod output;
 pub mod ply;
 pub mod pose_file;
 pub mod pose_npz;

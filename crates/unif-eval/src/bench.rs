@@ -798,7 +798,7 @@ mod tests {
             for &long in &b.subjects {
                 b.generator(long).validate().unwrap();
             }
-            assert!(b.eval.mesh_config().refinements().is_ok(), "{}", b.name);
+            assert!(b.eval.validate().is_ok(), "{}", b.name);
         }
         assert_eq!(evenly(&[1, 2, 3, 4], 2), vec![1, 3]);
         assert_eq!(evenly(&[1, 2], 0), vec![1, 2]);

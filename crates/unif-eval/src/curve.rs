@@ -164,6 +164,7 @@ impl CurveConfig {
             return Err("no training preset given (--preset configs/X.toml)".into());
         }
         self.scan.validate().map_err(|e| format!("scan.{e}"))?;
+        self.eval.validate()?;
         if let Some(available) = available_bytes {
             let need = self.estimated_bytes();
             if need > available / 2 {

@@ -51,7 +51,82 @@ impl Default for EvalConfig {
     }
 }
 
+/// What a model's metadata says it was trained on (unif-train writes its
+/// config and the names of its training frames into the `.unif`), so that an
+/// evaluation uses the same split and can tell held-out frames from seen ones.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrainedOn {
+    /// The training config's `[split]` (`None`: it had none, or the
+    /// metadata does not say; the manifest's split applies).
+    pub split: Option<unif_data::SplitConfig>,
+    /// Names of the frames it trained on (empty where the metadata does not
+    /// list them).
+    pub frames: Vec<String>,
+    /// Why part of the metadata could not be read, for the user.
+    pub warning: Option<String>,
+}
+
+impl TrainedOn {
+    /// Reads `config.split` and `frames` of a `.unif`'s metadata; a model
+    /// from another producer (no such keys) gives the empty default.
+    pub fn from_metadata(meta: &serde_json::Value) -> Self {
+        let mut out = Self::default();
+        match meta.pointer("/config/split") {
+            None | Some(serde_json::Value::Null) => {}
+            Some(v) => match serde_json::from_value(v.clone()) {
+                Ok(s) => out.split = Some(s),
+                Err(e) => {
+                    out.warning = Some(format!(
+                        "its training split (metadata config.split) does not parse ({e}); \
+                         the manifest's split is used"
+                    ))
+                }
+            },
+        }
+        if let Some(names) = meta.get("frames").and_then(|f| f.as_array()) {
+            out.frames = names
+                .iter()
+                .filter_map(|n| n.as_str().map(str::to_string))
+                .collect();
+        }
+        out
+    }
+}
+
+/// Most points `EvalConfig::points` and `iou_points` may ask for (each
+/// costs tens of bytes on each side of the metrics; 10 million is 100× the
+/// default).
+pub const MAX_EVAL_POINTS: usize = 10_000_000;
+
 impl EvalConfig {
+    /// Checks every setting before anything is meshed; the error names the
+    /// command-line flag (`--tau-mm`, `--points`, `--iou-points`,
+    /// `--resolution`).
+    pub fn validate(&self) -> Result<(), String> {
+        let tau = self.tau_mm;
+        if !(tau.is_finite() && tau > 0.0) {
+            return Err(format!(
+                "--tau-mm {tau}: the threshold must be a finite number of millimetres > 0"
+            ));
+        }
+        if !(1..=MAX_EVAL_POINTS).contains(&self.points) {
+            return Err(format!(
+                "--points {}: sample 1 to {MAX_EVAL_POINTS} points",
+                self.points
+            ));
+        }
+        if self.iou_points > MAX_EVAL_POINTS {
+            return Err(format!(
+                "--iou-points {}: at most {MAX_EVAL_POINTS} (0: no IoU)",
+                self.iou_points
+            ));
+        }
+        self.mesh_config()
+            .refinements()
+            .map_err(|e| format!("--resolution {}: {e}", self.resolution))?;
+        Ok(())
+    }
+
     /// The extraction settings: `resolution` cells, refined from a coarse grid of at most 32 per axis.
     pub fn mesh_config(&self) -> MeshConfig {
         MeshConfig {
@@ -226,8 +301,11 @@ pub fn sparse_scan_caveat(r: &SplitReport) -> Option<String> {
     })
 }
 
-/// Mean figures over the frames of a split (NaN-free means of the finite
-/// values; `frames` counts all).
+/// Mean figures over the frames of a split: plain means over every frame,
+/// so a frame without surface (infinite distances) makes the split's
+/// distance infinite instead of being hidden; IoU, normal consistency and
+/// the ground-truth figures over the frames that have them. `frames` counts
+/// all.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SplitSummary {
     /// Frames evaluated.
@@ -597,6 +675,81 @@ pub fn format_split_table(r: &SplitReport) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The split and frames unif-train writes are read back; a model from
+    /// elsewhere gives the default (the manifest's split), and a split that
+    /// does not parse is said, not silently replaced.
+    #[test]
+    fn a_models_training_split_and_frames_are_read_from_its_metadata() {
+        let meta = serde_json::json!({
+            "config": {"split": {"stride": 1, "seed": 7}},
+            "frames": ["walk_0000", "walk_0001"],
+        });
+        let t = TrainedOn::from_metadata(&meta);
+        let split = t.split.expect("a split");
+        assert_eq!(split.stride, 1);
+        assert_eq!(t.frames, ["walk_0000", "walk_0001"]);
+        assert_eq!(t.warning, None);
+        let none = TrainedOn::from_metadata(&serde_json::json!({"config": {"split": null}}));
+        assert_eq!(none, TrainedOn::default());
+        assert_eq!(
+            TrainedOn::from_metadata(&serde_json::json!({})),
+            TrainedOn::default()
+        );
+        let bad = TrainedOn::from_metadata(&serde_json::json!({"config": {"split": 3}}));
+        assert!(bad.split.is_none() && bad.warning.is_some_and(|w| w.contains("config.split")));
+    }
+
+    #[test]
+    fn eval_settings_are_checked_naming_the_flag() {
+        for (cfg, flag) in [
+            (
+                EvalConfig {
+                    tau_mm: f64::NAN,
+                    ..Default::default()
+                },
+                "--tau-mm",
+            ),
+            (
+                EvalConfig {
+                    points: 0,
+                    ..Default::default()
+                },
+                "--points",
+            ),
+            (
+                EvalConfig {
+                    points: MAX_EVAL_POINTS + 1,
+                    ..Default::default()
+                },
+                "--points",
+            ),
+            (
+                EvalConfig {
+                    iou_points: usize::MAX,
+                    ..Default::default()
+                },
+                "--iou-points",
+            ),
+            (
+                EvalConfig {
+                    resolution: 48,
+                    ..Default::default()
+                },
+                "--resolution 48",
+            ),
+        ] {
+            let e = cfg.validate().unwrap_err();
+            assert!(e.starts_with(flag), "{e}");
+        }
+        EvalConfig::default().validate().unwrap();
+        EvalConfig {
+            resolution: 16,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap();
+    }
     use glam::Vec3;
     use unif_mesh::{AnalyticField, extract_mesh};
 

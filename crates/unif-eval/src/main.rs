@@ -10,7 +10,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 use unif_eval::bench::{BenchBudget, SpeedConfig, run_benchmark, run_speed};
 use unif_eval::curve::{CurveConfig, run_curve};
 use unif_eval::evaluate::{
-    EvalConfig, evaluate_split, format_part_table, format_split_table, sparse_scan_caveat,
+    EvalConfig, TrainedOn, evaluate_split, format_part_table, format_split_table,
+    sparse_scan_caveat,
 };
 use unif_mesh::FieldChoice;
 
@@ -109,7 +110,7 @@ enum Command {
         /// with each --preset for --minutes of training wall time, GT-CD and
         /// GT-F1 (10 and 5 mm) every --every minutes; curve.json and
         /// curve.png in --out (resumes from its last point).
-        #[arg(long, conflicts_with_all = ["speed", "epochs", "model"])]
+        #[arg(long, conflicts_with_all = ["speed", "epochs", "model", "budget", "steps"])]
         curve: bool,
         /// Curve: training presets (unif-train configs; repeatable).
         #[arg(long, default_values = ["configs/synthetic.toml", "configs/accelerated.toml", "configs/avatar.toml"])]
@@ -141,11 +142,17 @@ fn run(args: Args) -> Result<()> {
             seed,
             out,
         } => {
-            anyhow::ensure!(
-                tau_mm.is_finite() && tau_mm > 0.0,
-                "--tau-mm {tau_mm}: the threshold must be a finite number of millimetres > 0"
-            );
-            anyhow::ensure!(points > 0, "--points 0: sample at least one point");
+            let cfg = EvalConfig {
+                tau_mm,
+                resolution,
+                points,
+                iou_points,
+                seed,
+                field,
+            };
+            cfg.validate().map_err(anyhow::Error::msg)?;
+            // The report's folder must exist before minutes of meshing.
+            unif_data::output::check_output_file(&out, "--out", &["json"])?;
             let bytes = unif_data::input::read_bytes(
                 &model,
                 unif_data::input::limits::MAX_MODEL_FILE_BYTES,
@@ -157,6 +164,10 @@ fn run(args: Args) -> Result<()> {
                 eprintln!("warning: {}: {w}", model.display());
             }
             let model_data = decoded.model;
+            let trained = TrainedOn::from_metadata(&decoded.metadata);
+            if let Some(w) = &trained.warning {
+                eprintln!("warning: {}: {w}", model.display());
+            }
             // The manifest alone first (no scans) to find the split's frames.
             let index = unif_data::sequence::load_sequence_filtered(&manifest, |_| false)
                 .with_context(|| format!("loading sequence {}", manifest.display()))?;
@@ -168,7 +179,9 @@ fn run(args: Args) -> Result<()> {
                 manifest.display(),
                 index.skeleton.len()
             );
-            let s = index.split(None);
+            // The split the model was trained with (its config's `[split]`),
+            // else the manifest's: frames it trained on are not held out.
+            let s = index.split(trained.split.as_ref());
             let (name, frames) = match split {
                 SplitChoice::Interpolation => ("interpolation", s.interpolation),
                 SplitChoice::Extrapolation => ("extrapolation", s.extrapolation),
@@ -176,24 +189,39 @@ fn run(args: Args) -> Result<()> {
             };
             anyhow::ensure!(
                 !frames.is_empty(),
-                "the {name} split of {} is empty",
-                manifest.display()
+                "the {name} split of {} is empty{}",
+                manifest.display(),
+                if trained.split.is_some() {
+                    format!(" under the split {} was trained with", model.display())
+                } else {
+                    String::new()
+                }
             );
             let frames = unif_eval::bench::evenly(&frames, max_frames);
+            if !matches!(split, SplitChoice::Train) {
+                let seen: Vec<&str> = frames
+                    .iter()
+                    .map(|&g| index.frames[g].name.as_str())
+                    .filter(|n| trained.frames.iter().any(|t| t == n))
+                    .collect();
+                if !seen.is_empty() {
+                    eprintln!(
+                        "warning: {} of the {} {name} frames have the names of frames {} was \
+                         trained on ({}{}): if it trained on this sequence, their figures are \
+                         not held out",
+                        seen.len(),
+                        frames.len(),
+                        model.display(),
+                        seen[..seen.len().min(3)].join(", "),
+                        if seen.len() > 3 { ", ..." } else { "" }
+                    );
+                }
+            }
             // Only the scans of the evaluated frames are read.
             let wanted: std::collections::HashSet<usize> = frames.iter().copied().collect();
             let seq =
                 unif_data::sequence::load_sequence_filtered(&manifest, |g| wanted.contains(&g))
                     .with_context(|| format!("loading sequence {}", manifest.display()))?;
-            let cfg = EvalConfig {
-                tau_mm,
-                resolution,
-                points,
-                iou_points,
-                seed,
-                field,
-            };
-            cfg.mesh_config().refinements()?;
             let mut mesher = unif_eval::evaluate::open_mesher(&model_data, &cfg)?;
             let total = frames.len();
             let mut done = 0;

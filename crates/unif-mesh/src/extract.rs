@@ -144,7 +144,10 @@ impl MeshConfig {
         }
         if c < 2 || r < c || r % c != 0 || !(r / c).is_power_of_two() {
             return Err(MeshError::Config(format!(
-                "resolution {r} must be coarse_resolution {c} (≥ 2) times a power of two"
+                "resolution {r} must be the coarse grid's {c} cells (≥ 2) times a power of \
+                 two ({c}, {}, {}, ...; refined by halving)",
+                c.saturating_mul(2),
+                c.saturating_mul(4)
             )));
         }
         for (name, v) in [

@@ -1,5 +1,7 @@
-//! Checks on output paths made before any heavy work, and the process
-//! environment the GPU stack expects.
+//! Checks on output paths made before any heavy work: a report, mesh or
+//! picture whose folder is missing or takes no file is refused at start,
+//! naming the flag, not after minutes of meshing. The counterpart of
+//! [`crate::input`]; used by the `unif` and `unif-eval` binaries.
 
 use std::path::{Path, PathBuf};
 
@@ -156,7 +158,7 @@ mod tests {
     use super::*;
 
     fn temp(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("unif-cli-out-{name}-{}", std::process::id()));
+        let d = std::env::temp_dir().join(format!("unif-data-out-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
     }

@@ -1,0 +1,134 @@
+//! `unif-eval eval` from the command line: settings and the report's folder
+//! are checked before any meshing, and the split is the one the model was
+//! trained with (from its metadata), so frames it trained on are never
+//! reported as held out. Uses the shipped avatar re-encoded with chosen
+//! metadata, on the embedded demo sequence, at 16³ and one frame.
+
+// Test, benchmark and example code may unwrap (the workspace lint is for
+// library and binary code).
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("unif-eval-cli-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The shipped avatar with `metadata` instead of its own, written to `path`.
+fn model_with_metadata(path: &Path, metadata: serde_json::Value) {
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/demo.unif");
+    let decoded = unif_core::model_file::decode_file(&std::fs::read(shipped).unwrap()).unwrap();
+    std::fs::write(
+        path,
+        unif_core::model_file::encode(&decoded.model, metadata),
+    )
+    .unwrap();
+}
+
+/// Runs `unif-eval eval`; (success, stdout + stderr).
+fn eval(model: &Path, manifest: &Path, out: &Path, extra: &[&str]) -> (bool, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_unif-eval"))
+        .arg("eval")
+        .arg(model)
+        .arg("--manifest")
+        .arg(manifest)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        // Small settings, where `extra` does not set them.
+        .args(
+            [
+                ("--resolution", "16"),
+                ("--points", "1000"),
+                ("--iou-points", "0"),
+            ]
+            .iter()
+            .filter(|(flag, _)| !extra.contains(flag))
+            .flat_map(|(flag, v)| [*flag, *v]),
+        )
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(!text.contains("panicked"), "{text}");
+    (o.status.success(), text)
+}
+
+#[test]
+fn settings_and_the_report_folder_are_checked_before_meshing() {
+    let dir = scratch("checks");
+    let manifest = unif_data::synthetic::demo_manifest().unwrap();
+    let model = dir.join("m.unif");
+    model_with_metadata(&model, serde_json::json!({}));
+    let out = dir.join("r.json");
+    for (args, says) in [
+        (
+            vec!["--points", "10000000000000"],
+            "--points 10000000000000",
+        ),
+        (vec!["--iou-points", "10000000000000"], "--iou-points"),
+        (vec!["--resolution", "48"], "--resolution 48"),
+        (vec!["--tau-mm=-1"], "--tau-mm -1"),
+    ] {
+        let (ok, text) = eval(&model, &manifest, &out, &args);
+        assert!(!ok && text.contains(says), "{args:?}: {text}");
+        assert!(!text.contains("CD "), "{args:?} meshed first: {text}");
+    }
+    let missing = dir.join("no/such/folder/r.json");
+    let (ok, text) = eval(&model, &manifest, &missing, &[]);
+    assert!(!ok && text.contains("does not exist"), "{text}");
+    assert!(!text.contains("CD "), "meshed before refusing: {text}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_split_is_the_one_the_model_trained_with() {
+    let dir = scratch("split");
+    let manifest = unif_data::synthetic::demo_manifest().unwrap();
+    let out = dir.join("r.json");
+    // Trained with every frame of the training clips (stride 1): nothing is
+    // left to interpolate, and eval says so instead of using the
+    // manifest's split, whose interpolation frames this model saw.
+    let all = dir.join("all.unif");
+    model_with_metadata(
+        &all,
+        serde_json::json!({"config": {"split": {"stride": 1}}}),
+    );
+    let (ok, text) = eval(&all, &manifest, &out, &["--split", "interpolation"]);
+    assert!(
+        !ok && text.contains("interpolation split") && text.contains("was trained with"),
+        "{text}"
+    );
+    // No split in the metadata: the manifest's. A frame named among the
+    // model's training frames is pointed out.
+    let index = unif_data::sequence::load_sequence_filtered(&manifest, |_| false).unwrap();
+    let names: Vec<String> = index
+        .split(None)
+        .interpolation
+        .iter()
+        .map(|&g| index.frames[g].name.clone())
+        .collect();
+    let named = dir.join("named.unif");
+    model_with_metadata(&named, serde_json::json!({"frames": names}));
+    let (ok, text) = eval(
+        &named,
+        &manifest,
+        &out,
+        &["--split", "interpolation", "--max-frames", "1"],
+    );
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("1 of the 1 interpolation frames have the names of frames")
+            && text.contains("not held out"),
+        "{text}"
+    );
+    assert!(out.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
