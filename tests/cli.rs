@@ -359,6 +359,28 @@ fn bad_inputs_fail_with_the_file_and_the_problem() {
     let (success, err) = unif(&["mesh", s(&dir.join("missing.unif")), "--out", "x.ply"]);
     assert!(!success);
     assert!(err.contains("missing.unif"), "{err}");
+
+    // A `.json` pose source goes through the same input checks as every
+    // other file (it was read whole before them: /dev/zero filled the
+    // memory, a FIFO hung): a folder or a device is refused by kind.
+    let folder = dir.join("poses.json");
+    std::fs::create_dir_all(&folder).unwrap();
+    let zero = dir.join("zero.json");
+    #[cfg(unix)]
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    for (source, kind) in [(&folder, "is a directory"), (&zero, "character device")] {
+        if !source.exists() {
+            continue;
+        }
+        let (success, err) = unif(&["joints", s(&model), "--pose", s(source)]);
+        assert!(!success);
+        assert!(
+            err.contains(source.file_name().unwrap().to_str().unwrap())
+                && err.contains(kind)
+                && err.contains("not a regular file"),
+            "{err}"
+        );
+    }
 }
 
 fn repo_root() -> PathBuf {

@@ -224,7 +224,8 @@ struct CheckArgs {
     model: PathBuf,
     /// Finest grid cells along the body box's longest axis (32·2ᵏ, at
     /// most 1024). Gaps and pockets narrower than a cell (~2 cm at 128)
-    /// can hide: 256 finds the shipped avatar's detached hand, 128 does not.
+    /// can hide: 256 finds gaps 128 does not (the demo avatar shipped
+    /// before 2026-12-18 showed its detached right hand only at 256).
     #[arg(long, default_value_t = 128)]
     resolution: u32,
     /// Which evaluator meshes (as for `unif mesh`).

@@ -182,12 +182,15 @@ impl PoseSet {
     }
 }
 
-/// The `format` field of a JSON file, if it has one.
+/// The `format` field of a JSON file, if it has one. Read through
+/// `unif_data::input` like every other input (a regular file, at most the
+/// larger of the JSON limits; the reader it picks applies its own).
 fn json_format(path: &Path) -> Result<Option<String>, DataError> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::Io {
-        path: path.into(),
-        source: e,
-    })?;
+    let text = unif_data::input::read_text(
+        path,
+        unif_data::input::limits::MAX_MOTION_FILE_BYTES,
+        "pose source (JSON)",
+    )?;
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::Parse {
         path: path.into(),
         format: "json",

@@ -94,11 +94,12 @@ impl Builder {
         (json!({"POSITION": p, "NORMAL": n, "COLOR_0": c}), ix)
     }
 
-    /// Keyframe times `i · frame_seconds` (with the bounds glTF requires).
-    fn times(&mut self, frames: usize, frame_seconds: f32) -> usize {
-        let times: Vec<f32> = (0..frames).map(|i| i as f32 * frame_seconds).collect();
+    /// The accessor of keyframe times (from [`keyframe_times`]; with the
+    /// bounds glTF requires).
+    fn times(&mut self, times: &[f32]) -> usize {
+        let frames = times.len();
         self.push(
-            bytemuck::cast_slice(&times),
+            bytemuck::cast_slice(times),
             None,
             json!({
                 "componentType": FLOAT, "count": frames, "type": "SCALAR",
@@ -155,14 +156,25 @@ fn part_colour_material() -> Value {
     })
 }
 
-fn check_frame_seconds(frame_seconds: f32) -> Result<(), MeshError> {
-    if frame_seconds.is_finite() && frame_seconds > 0.0 {
-        Ok(())
-    } else {
-        Err(MeshError::Config(format!(
+/// Keyframe times `i · frame_seconds`, seconds, for `frames` frames: each
+/// finite and later than the one before in f32, as glTF requires of an
+/// animation's input (3·10³⁸ s a frame overflows to ∞ at the third frame).
+fn keyframe_times(frames: usize, frame_seconds: f32) -> Result<Vec<f32>, MeshError> {
+    if !(frame_seconds.is_finite() && frame_seconds > 0.0) {
+        return Err(MeshError::Config(format!(
             "frame duration must be > 0 s, got {frame_seconds}"
-        )))
+        )));
     }
+    let times: Vec<f32> = (0..frames).map(|i| i as f32 * frame_seconds).collect();
+    if let Some(i) = (1..frames).find(|&i| !(times[i].is_finite() && times[i] > times[i - 1])) {
+        return Err(MeshError::Config(format!(
+            "a frame duration of {frame_seconds} s over {frames} frames gives keyframe {i} the \
+             time {} s after {} s: the times must be finite and increasing",
+            times[i],
+            times[i - 1]
+        )));
+    }
+    Ok(times)
 }
 
 /// A GLB of one mesh (`meshes.len() == 1`) or of an animation whose frames
@@ -174,7 +186,7 @@ pub fn glb_bytes(meshes: &[Mesh], frame_seconds: f32) -> Result<Vec<u8>, MeshErr
     if let Some(i) = meshes.iter().position(|m| m.triangles.is_empty()) {
         return Err(MeshError::Config(format!("frame {i} has an empty mesh")));
     }
-    check_frame_seconds(frame_seconds)?;
+    let times = keyframe_times(meshes.len(), frame_seconds)?;
     let mut b = new_builder();
     let mut gl_meshes = Vec::new();
     let mut nodes = Vec::new();
@@ -202,7 +214,7 @@ pub fn glb_bytes(meshes: &[Mesh], frame_seconds: f32) -> Result<Vec<u8>, MeshErr
     });
     if animated {
         let frames = meshes.len();
-        let t = b.times(frames, frame_seconds);
+        let t = b.times(&times);
         let mut samplers = Vec::new();
         let mut channels = Vec::new();
         for node in 0..frames {
@@ -316,15 +328,15 @@ pub fn rig_glb_bytes(rig: &Rig, motion: Option<RigMotion<'_>>) -> Result<Vec<u8>
         "materials": [part_colour_material()],
     });
     if let Some(m) = motion {
-        check_frame_seconds(m.frame_seconds)?;
         if m.poses.is_empty() {
             return Err(MeshError::Config("the motion has no frames".into()));
         }
+        let times = keyframe_times(m.poses.len(), m.frame_seconds)?;
         for (f, p) in m.poses.iter().enumerate() {
             p.validate(joint_count)
                 .map_err(|e| MeshError::Config(format!("motion frame {f}: {e}")))?;
         }
-        let t = b.times(m.poses.len(), m.frame_seconds);
+        let t = b.times(&times);
         let mut samplers = Vec::new();
         let mut channels = Vec::new();
         for j in 0..joint_count {

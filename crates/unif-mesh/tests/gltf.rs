@@ -101,4 +101,13 @@ fn sequence_glb_is_a_flip_book() {
     assert!(glb_bytes(&[], 1.0).is_err());
     assert!(glb_bytes(&frames, 0.0).is_err());
     assert!(glb_bytes(&[unif_mesh::Mesh::default()], 1.0).is_err());
+    // Keyframe times must be finite and increasing (glTF): a duration whose
+    // third frame overflows f32 is an error instead of a file with ∞ times
+    // (and a `max` serialised as null).
+    let e = match glb_bytes(&frames, 3e38) {
+        Ok(_) => panic!("3e38 s a frame was written"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("finite and increasing"), "{e}");
+    glb_bytes(&frames, 1e38).unwrap();
 }
