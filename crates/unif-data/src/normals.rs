@@ -55,6 +55,9 @@ pub fn scan_normals(mesh: &Mesh, bones: &[(Vec3, Vec3)]) -> (Vec<Vec3>, NormalSo
 
 /// PCA normals from the `k` nearest neighbours of each point, oriented away
 /// from the nearest of `bones` (segments) or, without bones, the centroid.
+/// Degenerate sets still get unit normals, quickly: across the line for
+/// collinear points, the plane's normal for coplanar ones, +Y where the
+/// neighbours coincide (a single point, duplicates).
 pub fn estimate_normals(points: &[Vec3], k: usize, bones: &[(Vec3, Vec3)]) -> Vec<Vec3> {
     use rayon::prelude::*;
     if points.is_empty() {
@@ -139,7 +142,13 @@ impl Grid {
         // About k/2 points per cell on a surface-like set.
         let target_cells = (points.len() as f32 / (k as f32 * 0.5).max(1.0)).max(1.0);
         let area_like = ext.x * ext.y + ext.y * ext.z + ext.x * ext.z;
-        let mut cell = (area_like / target_cells).sqrt().max(1e-6);
+        // A thin set (collinear or nearly so) has almost no area: bound the
+        // cell below by extent / points, so a line of n points gets about n
+        // cells along it, not millions of empty ones.
+        let mut cell = (area_like / target_cells)
+            .sqrt()
+            .max(ext.max_element() / points.len() as f32)
+            .max(1e-6);
         let max_cells = 1u64 << 24;
         loop {
             let d = ((ext / cell).ceil().as_uvec3() + 1).as_u64vec3();
@@ -192,28 +201,35 @@ impl Grid {
         let c = [c.x as i64, c.y as i64, c.z as i64];
         let mut best: Vec<(f32, usize)> = Vec::with_capacity(k + 1);
         let max_r = self.dims.iter().copied().max().expect("three dims") as i64;
+        let dims = self.dims.map(|d| d as i64);
+        let visit = |best: &mut Vec<(f32, usize)>, x: i64, y: i64, z: i64| {
+            let (x, y, z) = (x as usize, y as usize, z as usize);
+            let cell = (z * self.dims[1] + y) * self.dims[0] + x;
+            for &i in &self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize] {
+                let d = (points[i as usize] - p).length_squared();
+                if best.len() < k || d < best[k - 1].0 {
+                    let at = best.partition_point(|b| b.0 <= d);
+                    best.insert(at, (d, i as usize));
+                    best.truncate(k);
+                }
+            }
+        };
         for r in 0..=max_r {
-            for z in c[2] - r..=c[2] + r {
-                for y in c[1] - r..=c[1] + r {
-                    for x in c[0] - r..=c[0] + r {
-                        let on_shell =
-                            (x - c[0]).abs() == r || (y - c[1]).abs() == r || (z - c[2]).abs() == r;
-                        if !on_shell || x < 0 || y < 0 || z < 0 {
-                            continue;
+            // Only the shell of cells at Chebyshev distance r from c, clipped
+            // to the grid, in z, y, x order (the order of a full cube scan,
+            // so ties between equal distances resolve the same way).
+            let range = |a: usize| (c[a] - r).max(0)..=(c[a] + r).min(dims[a] - 1);
+            for z in range(2) {
+                for y in range(1) {
+                    if (z - c[2]).abs() == r || (y - c[1]).abs() == r {
+                        for x in range(0) {
+                            visit(&mut best, x, y, z);
                         }
-                        let (x, y, z) = (x as usize, y as usize, z as usize);
-                        if x >= self.dims[0] || y >= self.dims[1] || z >= self.dims[2] {
-                            continue;
-                        }
-                        let cell = (z * self.dims[1] + y) * self.dims[0] + x;
-                        for &i in
-                            &self.items[self.starts[cell] as usize..self.starts[cell + 1] as usize]
-                        {
-                            let d = (points[i as usize] - p).length_squared();
-                            if best.len() < k || d < best[k - 1].0 {
-                                let at = best.partition_point(|b| b.0 <= d);
-                                best.insert(at, (d, i as usize));
-                                best.truncate(k);
+                    } else {
+                        // Inside the z and y faces only the two x ends are on it.
+                        for x in [c[0] - r, c[0] + r] {
+                            if range(0).contains(&x) {
+                                visit(&mut best, x, y, z);
                             }
                         }
                     }
@@ -221,6 +237,10 @@ impl Grid {
             }
             // Every point outside the searched cube is farther than r·cell.
             if best.len() == k && best[k - 1].0.sqrt() <= r as f32 * self.cell {
+                break;
+            }
+            // The cube covers the whole grid: every point has been seen.
+            if (0..3).all(|a| c[a] - r <= 0 && c[a] + r >= dims[a] - 1) {
                 break;
             }
         }
@@ -264,6 +284,87 @@ mod tests {
             let got_d: Vec<f32> = got.iter().map(|&i| (pts[i] - p).length_squared()).collect();
             assert_eq!(got_d, want);
         }
+    }
+
+    fn brute_force_distances(pts: &[Vec3], p: Vec3, k: usize) -> Vec<f32> {
+        let mut all: Vec<f32> = pts.iter().map(|x| (*x - p).length_squared()).collect();
+        all.sort_by(f32::total_cmp);
+        all.truncate(k);
+        all
+    }
+
+    #[test]
+    fn knn_on_thin_sets_matches_brute_force_with_a_grid_the_size_of_the_set() {
+        // Collinear points (two, and 300 unevenly spaced with one far
+        // outlier) and a flat sheet: the cell from the set's "area" would be
+        // microscopic and the grid millions of cells long.
+        let mut rng = Rng::new(9);
+        let mut line: Vec<Vec3> = (0..300)
+            .map(|_| Vec3::new(rng.range(0.0, 1.0).powi(3), 0.0, 0.0))
+            .collect();
+        line.push(Vec3::new(40.0, 0.0, 0.0));
+        let sheet: Vec<Vec3> = (0..400)
+            .map(|_| Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), 0.0))
+            .collect();
+        let two = vec![Vec3::ZERO, Vec3::X];
+        for pts in [two, line, sheet] {
+            let grid = Grid::new(&pts, DEFAULT_NORMAL_K);
+            let cells = grid.dims.iter().product::<usize>();
+            assert!(
+                cells <= 4 * (pts.len() + 2),
+                "{:?} cells for {}",
+                grid.dims,
+                pts.len()
+            );
+            for &p in &pts {
+                let got: Vec<f32> = grid
+                    .knn(&pts, p, DEFAULT_NORMAL_K)
+                    .iter()
+                    .map(|&i| (pts[i] - p).length_squared())
+                    .collect();
+                assert_eq!(got, brute_force_distances(&pts, p, DEFAULT_NORMAL_K));
+            }
+        }
+    }
+
+    #[test]
+    fn degenerate_sets_get_unit_normals_across_their_span() {
+        let line = |n: usize| -> Vec<Vec3> {
+            (0..n)
+                .map(|i| Vec3::new(i as f32 * 0.01, 0.0, 0.0))
+                .collect()
+        };
+        let flat: Vec<Vec3> = (0..100)
+            .map(|i| Vec3::new((i % 10) as f32 * 0.1, (i / 10) as f32 * 0.1, 0.5))
+            .collect();
+        // (points, the direction the normals must be perpendicular to, if any)
+        let cases: Vec<(Vec<Vec3>, Option<Vec3>)> = vec![
+            (vec![Vec3::ONE], None),
+            (vec![Vec3::ZERO, Vec3::X], Some(Vec3::X)),
+            (line(3), Some(Vec3::X)),
+            (line(100), Some(Vec3::X)),
+            (vec![Vec3::splat(0.25); 40], None),
+            (flat.clone(), Some(Vec3::X)),
+            (flat, Some(Vec3::Y)),
+        ];
+        for (pts, across) in cases {
+            let n = estimate_normals(&pts, DEFAULT_NORMAL_K, &[]);
+            assert_eq!(n.len(), pts.len());
+            for n in &n {
+                assert!(n.is_finite() && (n.length() - 1.0).abs() < 1e-4, "{n}");
+                if let Some(d) = across {
+                    assert!(
+                        n.dot(d).abs() < 1e-3,
+                        "{n} not across {d} ({} points)",
+                        pts.len()
+                    );
+                }
+            }
+        }
+        // Through the scan policy: a two-point scan without faces or normals.
+        let m = Mesh::new(vec![Vec3::ZERO, Vec3::X], vec![]);
+        let (n, s) = scan_normals(&m, &[]);
+        assert_eq!((n.len(), s), (2, NormalSource::Estimated));
     }
 
     #[test]
