@@ -16,7 +16,9 @@ use unif_mesh::Mesh;
 pub struct ScanConfig {
     /// Number of cameras on a ring around the subject.
     pub views: usize,
-    /// Camera heights (metres above the pelvis), cycled over the ring.
+    /// Camera heights, cycled over the ring: metres relative to the posed
+    /// mesh's bounding-box centre, offset by −0.3 m (an eye at
+    /// `centre.y + h − 0.3`; the cameras look at the centre).
     pub view_heights_m: Vec<f32>,
     /// Camera distance from the subject, metres.
     pub distance_m: f32,
