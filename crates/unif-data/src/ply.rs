@@ -1,7 +1,10 @@
 //! PLY reading and writing: ASCII, binary little-endian (and, for reading,
 //! big-endian); vertices with optional normals (`nx ny nz`) and RGB colours
 //! (`red green blue`, uchar), optional faces (polygons are fan-triangulated).
-//! Other elements and properties are read and ignored.
+//! Other elements and properties are read and ignored. Data after the declared
+//! elements is an error (the counts or the columns are wrong); only
+//! whitespace may follow in ASCII, and at most one newline (`\n` or
+//! `\r\n`) in binary.
 
 use std::io::Write;
 use std::path::Path;
@@ -330,12 +333,26 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     if !saw_vertex {
         return Err(bad("no vertex element".into()));
     }
+    if let Some(left) = reader.leftover() {
+        let counts: Vec<String> = elements
+            .iter()
+            .map(|e| format!("{} {}", e.name, e.count))
+            .collect();
+        return Err(bad(format!(
+            "{left} after the declared elements ({}): the header's counts or \
+             properties do not match the data",
+            counts.join(", ")
+        )));
+    }
     mesh.validate().map_err(|m| bad(m.0))?;
     Ok(mesh)
 }
 
 trait ValueReader {
     fn value(&mut self, t: Scalar) -> Result<f64, String>;
+    /// What is left after the last value read, in words; `None` when only
+    /// what the format allows at the end (see the module docs) is left.
+    fn leftover(&mut self) -> Option<String>;
     fn count(&mut self, t: Scalar) -> Result<usize, String> {
         let n = self.value(t)?;
         if n < 0.0 || n.fract() != 0.0 {
@@ -387,6 +404,21 @@ impl ValueReader for AsciiReader<'_> {
         }
         Ok(v)
     }
+
+    fn leftover(&mut self) -> Option<String> {
+        if !self.ok {
+            return Some("a body that is not UTF-8 text".into());
+        }
+        let first = self.tokens.next()?;
+        let more = self.tokens.by_ref().count();
+        Some(format!(
+            "{} more value{} ('{}'{})",
+            more + 1,
+            if more == 0 { "" } else { "s" },
+            first.chars().take(40).collect::<String>(),
+            if more == 0 { "" } else { ", ..." }
+        ))
+    }
 }
 
 struct BinaryReader<'a> {
@@ -418,6 +450,14 @@ impl ValueReader for BinaryReader<'_> {
             Scalar::F32 => f32::from_le_bytes([a[0], a[1], a[2], a[3]]) as f64,
             Scalar::F64 => f64::from_le_bytes(a),
         })
+    }
+
+    fn leftover(&mut self) -> Option<String> {
+        let rest = self.data.get(self.pos..).unwrap_or_default();
+        if matches!(rest, b"" | b"\n" | b"\r\n") {
+            return None;
+        }
+        Some(format!("{} more bytes", rest.len()))
     }
 }
 
@@ -624,6 +664,53 @@ mod tests {
                 err.contains("scan_7.ply") && err.contains(want),
                 "{err} (wanted '{want}')"
             );
+        }
+    }
+
+    #[test]
+    fn data_after_the_declared_elements_is_an_error() {
+        let head = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+        let rows = "0 0 0\n1 0 0\n0 1 0\n";
+        // Trailing whitespace is fine.
+        let m = parse_ply(format!("{head}{rows} \n\n\t").as_bytes(), p()).unwrap();
+        assert_eq!(m.positions.len(), 3);
+        for (body, want) in [
+            (format!("{rows}0 0 1\n1 1 1\n"), "6 more values ('0', ...)"),
+            // An extra column: rows read misaligned, three values left over.
+            ("0 0 0 9\n1 0 0 9\n0 1 0 9\n".to_string(), "3 more values"),
+            (format!("{rows}x"), "1 more value ('x')"),
+        ] {
+            let err = parse_ply(format!("{head}{body}").as_bytes(), Path::new("scan_7.ply"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("scan_7.ply") && err.contains(want) && err.contains("vertex 3"),
+                "{err} (wanted '{want}')"
+            );
+        }
+        let mut bad_utf8 = format!("{head}{rows}").into_bytes();
+        bad_utf8.extend_from_slice(&[0xff, 0xfe]);
+        let err = parse_ply(&bad_utf8, p()).unwrap_err().to_string();
+        assert!(err.contains("not UTF-8"), "{err}");
+        for format in [PlyFormat::BinaryLittleEndian, PlyFormat::BinaryBigEndian] {
+            let good = encode_ply(&full_cube(), format).unwrap();
+            for tail in [&b"\n"[..], b"\r\n"] {
+                let bytes = [&good[..], tail].concat();
+                assert_eq!(parse_ply(&bytes, p()).unwrap(), full_cube(), "{format:?}");
+            }
+            for (tail, want) in [
+                (&b"\n\n"[..], "2 more bytes"),
+                (&[0u8; 15][..], "15 more bytes"),
+            ] {
+                let bytes = [&good[..], tail].concat();
+                let err = parse_ply(&bytes, Path::new("scan_7.ply"))
+                    .unwrap_err()
+                    .to_string();
+                assert!(
+                    err.contains("scan_7.ply") && err.contains(want) && err.contains("face 12"),
+                    "{err} (wanted '{want}')"
+                );
+            }
         }
     }
 
