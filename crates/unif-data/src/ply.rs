@@ -1,7 +1,8 @@
 //! PLY reading and writing: ASCII, binary little-endian (and, for reading,
 //! big-endian); vertices with optional normals (`nx ny nz`) and RGB colours
-//! (`red green blue`, uchar), optional faces (polygons are fan-triangulated).
-//! Other elements and properties are read and ignored. Data after the declared
+//! (`red green blue`: integer types as 0–255, `float`/`double` as 0–1,
+//! scaled by 255), optional faces (polygons are fan-triangulated). Other
+//! elements and properties are read and ignored. Data after the declared
 //! elements is an error (the counts or the columns are wrong); only
 //! whitespace may follow in ASCII, and at most one newline (`\n` or
 //! `\r\n`) in binary.
@@ -229,6 +230,11 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 let rgb = ["red", "green", "blue"].map(prop_index);
                 let has_n = nrm.iter().all(Option::is_some);
                 let has_c = rgb.iter().all(Option::is_some);
+                // PLY convention: float colours are in [0, 1].
+                let colour_scale = rgb.map(|i| match i.map(|i| &el.properties[i]) {
+                    Some(Property::Scalar(_, t)) if !t.is_integer() => 255.0,
+                    _ => 1.0,
+                });
                 let mut normals = Vec::with_capacity(if has_n { cap } else { 0 });
                 let mut colors = Vec::with_capacity(if has_c { cap } else { 0 });
                 mesh.positions.reserve(cap);
@@ -252,9 +258,12 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                         normals.push(Vec3::new(a, b, c));
                     }
                     if has_c {
-                        colors.push(rgb.map(|i| {
-                            row[i.expect("all three colour columns exist")].clamp(0.0, 255.0) as u8
-                        }));
+                        let mut c = [0u8; 3];
+                        for (k, i) in rgb.iter().enumerate() {
+                            let v = row[i.expect("all three colour columns exist")];
+                            c[k] = (v * colour_scale[k]).round().clamp(0.0, 255.0) as u8;
+                        }
+                        colors.push(c);
                     }
                 }
                 if has_n {
@@ -712,6 +721,13 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn float_colours_are_scaled_from_0_1_and_integer_colours_kept() {
+        let text = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty float red\nproperty double green\nproperty uchar blue\nend_header\n0 0 0 0.5 0.9 200\n1 1 1 1.0 0.0 7\n";
+        let m = parse_ply(text.as_bytes(), p()).unwrap();
+        assert_eq!(m.colors, Some(vec![[128, 230, 200], [255, 0, 7]]));
     }
 
     #[test]
