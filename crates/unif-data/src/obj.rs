@@ -12,9 +12,14 @@ use unif_mesh::mesh::InvalidMesh;
 
 /// Reads an OBJ file; normals and vertex colours are kept when every
 /// object has them. A file with `v` lines and no faces is a point cloud
-/// (vertices and colours, no normals). Material libraries (`mtllib`) are
-/// never opened: colours come from the `v` lines, so a `mtllib` naming a
-/// device or a huge file costs nothing.
+/// (vertices and colours, no normals). A file whose faces leave some `v`
+/// lines unused (a partial mesh plus loose points) keeps every point: the
+/// unused vertices follow the face vertices, in file order, and the mesh
+/// has no normals (the `vn` cover the face vertices only; a scan's normals
+/// are then estimated, see [`crate::normals`]); colours are kept when every
+/// `v` line has them. Material libraries (`mtllib`) are never opened:
+/// colours come from the `v` lines, so a `mtllib` naming a device or a huge
+/// file costs nothing.
 pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
     let bytes =
         crate::input::read_bytes(path, crate::input::limits::MAX_MESH_FILE_BYTES, "OBJ file")?;
@@ -83,6 +88,21 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
         all_n = false;
         all_c = mesh.colors.is_some();
         colors = mesh.colors.take().unwrap_or_default();
+    } else {
+        let used = vertices_in_faces(bytes);
+        if used.contains(&false) {
+            let cloud = point_cloud(bytes, path)?;
+            let loose: Vec<usize> = (0..cloud.positions.len())
+                .filter(|&i| used.get(i) == Some(&false))
+                .collect();
+            mesh.positions
+                .extend(loose.iter().map(|&i| cloud.positions[i]));
+            match &cloud.colors {
+                Some(c) if all_c => colors.extend(loose.iter().map(|&i| c[i])),
+                _ => all_c = false,
+            }
+            all_n = false;
+        }
     }
     if mesh.positions.is_empty() {
         return Err(DataError::malformed(path, "OBJ", "no vertices"));
@@ -98,7 +118,41 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     Ok(mesh)
 }
 
-/// The `v x y z [r g b]` lines of a face-less OBJ.
+/// For each `v` line, whether a face uses it: the `f` (and `l`) lines of
+/// three or more vertices, the ones tobj keeps. Indices are 1-based or,
+/// when negative, relative to the `v` lines above; tobj has checked them.
+fn vertices_in_faces(bytes: &[u8]) -> Vec<bool> {
+    let mut used = Vec::new();
+    for line in bytes.split(|&b| b == b'\n') {
+        let line = String::from_utf8_lossy(line);
+        let mut tok = line.split_whitespace();
+        match tok.next() {
+            Some("v") => used.push(false),
+            Some("f" | "l") => {
+                let corners: Vec<&str> = tok.collect();
+                if corners.len() < 3 {
+                    continue;
+                }
+                for c in corners {
+                    let v = c.split('/').next().and_then(|v| v.parse::<i64>().ok());
+                    let i = match v {
+                        Some(v) if v < 0 => used.len() as i64 + v,
+                        Some(v) => v - 1,
+                        None => continue,
+                    };
+                    if let Some(u) = usize::try_from(i).ok().and_then(|i| used.get_mut(i)) {
+                        *u = true;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    used
+}
+
+/// The `v x y z [w] [r g b]` lines of an OBJ, all of them (a `w` divides
+/// `x y z`, as tobj does).
 fn point_cloud(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
     let text = std::str::from_utf8(bytes)
         .map_err(|e| DataError::malformed(path, "OBJ", format!("not UTF-8 text: {e}")))?;
@@ -110,12 +164,18 @@ fn point_cloud(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
         if tok.next() != Some("v") {
             continue;
         }
-        let vals = tok
+        let mut vals = tok
             .map(|t| t.parse::<f32>())
             .collect::<Result<Vec<f32>, _>>()
             .map_err(|e| DataError::malformed(path, "OBJ", format!("line {}: {e}", i + 1)))?;
         match vals.len() {
-            3 | 4 => all_c = false,
+            3 => all_c = false,
+            4 => {
+                // tobj refuses w = 0.
+                let w = vals[3];
+                vals[..3].iter_mut().for_each(|x| *x /= w);
+                all_c = false;
+            }
             6 | 7 => {
                 let c = if vals.len() == 7 {
                     &vals[4..7]
@@ -222,6 +282,48 @@ mod tests {
                 assert_eq!(m.positions[fa[k] as usize], back.positions[fb[k] as usize]);
             }
         }
+    }
+
+    #[test]
+    fn vertices_no_face_uses_are_kept_as_points() {
+        // A triangle (with normals, one corner by a negative index) and two
+        // loose points, one between the face's vertices in the file.
+        let text = "v 0 0 0 1 0 0\nv 9 9 9 0 1 0\nv 1 0 0 0 0 1\nv 0 1 0 1 1 1\n\
+                    vn 0 0 1\nf 1//1 3//1 -1//1\nv 2 4 6 0.5 0.5 0.5\n";
+        let m = parse_obj(text.as_bytes(), Path::new("partial.obj")).unwrap();
+        assert_eq!(m.triangles.len(), 1);
+        assert_eq!(m.positions.len(), 5);
+        assert_eq!(
+            &m.positions[3..],
+            &[Vec3::new(9.0, 9.0, 9.0), Vec3::new(2.0, 4.0, 6.0)],
+            "the loose points follow the face vertices, in file order"
+        );
+        let face: Vec<Vec3> = m.triangles[0].map(|i| m.positions[i as usize]).to_vec();
+        assert_eq!(face, [Vec3::ZERO, Vec3::X, Vec3::Y]);
+        let colors = m.colors.as_ref().unwrap();
+        assert_eq!((colors[3], colors[4]), ([0, 255, 0], [128, 128, 128]));
+        assert!(m.normals.is_none(), "vn cover the face vertices only");
+        // The scan's normals are then estimated for every point.
+        let (n, source) = crate::normals::scan_normals(&m, &[]);
+        assert_eq!(
+            (n.len(), source),
+            (5, crate::normals::NormalSource::Estimated)
+        );
+        // A point and a line statement are not faces: their vertices stay points.
+        let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 5 5\nv 6 6 6\nf 1 2 3\nl 4 5\n";
+        let m = parse_obj(text.as_bytes(), Path::new("lines.obj")).unwrap();
+        assert_eq!(m.positions.len(), 5);
+        assert!(m.colors.is_none());
+        // A `w` divides a loose point as tobj divides a face vertex.
+        let text = "v 0 0 0 2\nv 2 0 0 2\nv 0 2 0 2\nv 2 4 6 2\nf 1 2 3\n";
+        let m = parse_obj(text.as_bytes(), Path::new("w.obj")).unwrap();
+        assert_eq!(
+            m.positions[1..],
+            [Vec3::X, Vec3::Y, Vec3::new(1.0, 2.0, 3.0)]
+        );
+        // A file whose faces use every vertex is read as before.
+        let m = parse_obj(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", Path::new("t.obj")).unwrap();
+        assert_eq!(m.positions.len(), 3);
     }
 
     #[test]
