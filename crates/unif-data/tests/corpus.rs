@@ -729,6 +729,27 @@ fn synth_config_corpus() {
                 "clips[1].amplitude",
             ),
             bad("cell.toml", with("mesh_cell_m", Float(0.0)), "mesh_cell_m"),
+            bad(
+                "shirt_nan.toml",
+                with("outfit.shirt_looseness_m", Float(f64::NAN)),
+                "outfit.shirt_looseness_m = NaN",
+            ),
+            bad(
+                "shirt_neg.toml",
+                with("outfit.shirt_looseness_m", Float(-0.5)),
+                "outfit.shirt_looseness_m = -0.5",
+            ),
+            bad(
+                "shirt_big.toml",
+                with("outfit.shirt_looseness_m", Float(50.0)),
+                "outfit.shirt_looseness_m = 50",
+            ),
+            bad(
+                "trousers_big.toml",
+                with("outfit.trouser_looseness_m", Float(0.2)),
+                "outfit.trouser_looseness_m = 0.2",
+            ),
+            ok("loose.toml", with("outfit.trouser_looseness_m", Float(0.1))),
             bad("key.toml", with("sead", Integer(1)), "sead"),
         ],
     );

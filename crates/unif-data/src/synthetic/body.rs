@@ -43,11 +43,17 @@ pub struct Outfit {
     pub top: Top,
     /// Trousers, shorts or skirt.
     pub bottom: Bottom,
-    /// Extra looseness of the shirt over the body, metres.
+    /// Extra looseness of the shirt over the body, metres, in
+    /// [0, [`MAX_LOOSENESS_M`]].
     pub shirt_looseness_m: f32,
-    /// Extra looseness of trousers/shorts, metres.
+    /// Extra looseness of trousers/shorts, metres, in [0, [`MAX_LOOSENESS_M`]].
     pub trouser_looseness_m: f32,
 }
+
+/// Largest `*_looseness_m`, metres. The cloth stands off the body by up to
+/// 1.2 × the looseness; at 0.2 m it reaches the meshing box and the shirt
+/// tears open, at 0.1 m it is very baggy but whole.
+pub const MAX_LOOSENESS_M: f32 = 0.1;
 
 impl Default for Outfit {
     fn default() -> Self {

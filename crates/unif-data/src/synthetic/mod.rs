@@ -122,6 +122,17 @@ impl GeneratorConfig {
                 "the clips have {total} frames in all, more than the limit of {MAX_SYNTH_FRAMES}"
             ));
         }
+        let max = body::MAX_LOOSENESS_M;
+        for (key, v) in [
+            ("shirt_looseness_m", self.outfit.shirt_looseness_m),
+            ("trouser_looseness_m", self.outfit.trouser_looseness_m),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return bad(format!(
+                    "outfit.{key} = {v} must be finite and between 0 and {max} metres"
+                ));
+            }
+        }
         if !(self.mesh_cell_m >= 0.003 && self.mesh_cell_m <= 0.05) {
             return bad(format!(
                 "mesh_cell_m = {} must be between 0.003 and 0.05 metres",
