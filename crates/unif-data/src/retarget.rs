@@ -31,7 +31,7 @@
 //! proportions.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::{Mat3, Quat, Vec3};
 use serde::{Deserialize, Serialize};
@@ -151,7 +151,12 @@ pub struct JointMapFile {
     #[serde(default)]
     pub replace_defaults: bool,
     /// BVH joint name → skeleton joint name (`None`: ignore that BVH joint).
+    /// Every key must name a joint of the BVH it is used with.
     pub joints: BTreeMap<String, Option<String>>,
+    /// The file it was read from (set by [`JointMapFile::read`]; named in
+    /// errors).
+    #[serde(skip)]
+    pub path: Option<PathBuf>,
 }
 
 impl JointMapFile {
@@ -159,8 +164,9 @@ impl JointMapFile {
     pub fn read(path: &Path) -> Result<Self, DataError> {
         let text =
             crate::input::read_text(path, crate::input::limits::MAX_DOCUMENT_BYTES, "joint map")?;
-        let m: Self =
+        let mut m: Self =
             serde_json::from_str(&text).map_err(|e| DataError::parse(path, "joint map", e))?;
+        m.path = Some(path.to_path_buf());
         for (b, s) in &m.joints {
             if let Some(s) = s
                 && !SMPL_JOINT_NAMES.contains(&s.as_str())
@@ -201,6 +207,39 @@ pub fn map_joints(
     overrides: Option<&JointMapFile>,
     path: &Path,
 ) -> Result<[Option<usize>; SMPL_JOINT_COUNT], DataError> {
+    if let Some(o) = overrides {
+        let unknown: Vec<&str> = o
+            .joints
+            .keys()
+            .filter(|k| !bvh.joints.iter().any(|j| &j.name == *k))
+            .map(String::as_str)
+            .collect();
+        if !unknown.is_empty() {
+            const SHOWN: usize = 8;
+            let some: Vec<&str> = bvh
+                .joints
+                .iter()
+                .take(SHOWN)
+                .map(|j| j.name.as_str())
+                .collect();
+            let more = bvh.joints.len().saturating_sub(SHOWN);
+            return Err(DataError::invalid(
+                path,
+                format!(
+                    "the joint map{} names joints this BVH does not have: {unknown:?} \
+                     (keys are BVH joint names, matched exactly; its joints: {some:?}{})",
+                    o.path
+                        .as_ref()
+                        .map_or(String::new(), |p| format!(" {}", p.display())),
+                    if more > 0 {
+                        format!(" and {more} more")
+                    } else {
+                        String::new()
+                    }
+                ),
+            ));
+        }
+    }
     let mut map: [Option<usize>; SMPL_JOINT_COUNT] = [None; SMPL_JOINT_COUNT];
     let use_defaults = overrides.is_none_or(|o| !o.replace_defaults);
     for (k, j) in bvh.joints.iter().enumerate() {
@@ -722,6 +761,7 @@ mod tests {
                 ("Thing".to_string(), Some("spine1".to_string())),
             ]
             .into(),
+            path: None,
         };
         let cfg = RetargetConfig {
             metres_per_unit: None,
@@ -737,6 +777,27 @@ mod tests {
         };
         let err = retarget_bvh(&b, &skel, &cfg, p).unwrap_err().to_string();
         assert!(err.contains("both map to SMPL 'pelvis'"), "{err}");
+        // Keys that name no joint of the BVH (a typo, another rig's names).
+        let dir = crate::test_dir("joint_map_typo");
+        let map_path = dir.join("map.json");
+        std::fs::write(
+            &map_path,
+            r#"{"joints": {"Body": "pelvis", "Thingg": "spine1", "NoSuchJoint": null}}"#,
+        )
+        .unwrap();
+        let cfg = RetargetConfig {
+            metres_per_unit: None,
+            overrides: Some(JointMapFile::read(&map_path).unwrap()),
+        };
+        let err = retarget_bvh(&b, &skel, &cfg, p).unwrap_err().to_string();
+        for want in [
+            "odd.bvh",
+            "map.json",
+            r#"["NoSuchJoint", "Thingg"]"#,
+            r#"its joints: ["Body", "Thing"]"#,
+        ] {
+            assert!(err.contains(want), "{err} (wanted {want})");
+        }
         assert_eq!(normalise_joint_name("mixamorig:Left_Up-Leg"), "leftupleg");
     }
 }
