@@ -16,7 +16,10 @@ use std::path::Path;
 use glam::{Mat3, Vec3};
 
 use crate::error::DataError;
-use crate::input::limits::{MAX_BVH_DEPTH, MAX_BVH_FRAMES, MAX_BVH_JOINTS, MAX_BVH_VALUES};
+use crate::input::limits::{
+    MAX_BVH_DEPTH, MAX_BVH_FRAMES, MAX_BVH_JOINTS, MAX_BVH_VALUES, MAX_FRAME_SECONDS,
+    MIN_FRAME_SECONDS, frame_seconds_ok,
+};
 
 /// One channel of a joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -71,7 +74,8 @@ pub struct BvhJoint {
 pub struct Bvh {
     /// The hierarchy in file order (parents first).
     pub joints: Vec<BvhJoint>,
-    /// Seconds per frame (`Frame Time`).
+    /// Seconds per frame (`Frame Time`), in [`MIN_FRAME_SECONDS`,
+    /// `MAX_FRAME_SECONDS`].
     pub frame_seconds: f32,
     /// One row of channel values per frame (file units, degrees).
     pub frames: Vec<Vec<f32>>,
@@ -360,8 +364,11 @@ fn parse_motion(
     let dt: f32 = dt
         .parse()
         .map_err(|_| err(tline, format!("frame time '{dt}' is not a number")))?;
-    if !(dt.is_finite() && dt > 0.0) {
-        return Err(err(tline, format!("frame time must be > 0 s, got {dt}")));
+    if !frame_seconds_ok(dt) {
+        return Err(err(
+            tline,
+            format!("frame time {dt} s must be in [{MIN_FRAME_SECONDS}, {MAX_FRAME_SECONDS}] s"),
+        ));
     }
     // Never trust the count for preallocation beyond the lines present.
     let mut frames = Vec::with_capacity(count.min(text.len() / 2 + 1));
@@ -557,7 +564,12 @@ Frame Time: 0.04
         let cut = TINY.rfind("1 2 3").unwrap();
         check(TINY[..cut].to_string(), "only 1 frame lines (truncated?)");
         check(TINY[..60].to_string(), "truncated?");
-        check(TINY.replace("0.04", "0"), "frame time must be > 0");
+        check(
+            TINY.replace("0.04", "0"),
+            "frame time 0 s must be in [0.0001, 3600] s",
+        );
+        check(TINY.replace("0.04", "1e-45"), "must be in [0.0001, 3600] s");
+        check(TINY.replace("0.04", "1e38"), "must be in [0.0001, 3600] s");
         // Wrong channel counts: the declaration, and a frame row.
         check(
             TINY.replace("CHANNELS 3 Xrotation", "CHANNELS 2 Xrotation"),

@@ -15,6 +15,7 @@ use unif_core::rotation::rodrigues;
 use unif_core::{Pose, Skeleton};
 
 use crate::error::DataError;
+use crate::input::limits::{MAX_FRAME_SECONDS, MIN_FRAME_SECONDS, frame_seconds_ok};
 
 /// A joint added under `parent` that never rotates (its name is what a
 /// retargeter sees), offset in metres.
@@ -35,7 +36,8 @@ pub struct BvhWriteConfig {
     pub names: Vec<String>,
     /// File units per metre (100 for centimetres).
     pub units_per_metre: f32,
-    /// Seconds per frame (`Frame Time`).
+    /// Seconds per frame (`Frame Time`), in [`MIN_FRAME_SECONDS`,
+    /// `MAX_FRAME_SECONDS`].
     pub frame_seconds: f32,
     /// Joints added under skeleton joints (their rotation channels stay zero).
     pub extra: Vec<ExtraJoint>,
@@ -76,9 +78,9 @@ pub fn bvh_text(
             cfg.units_per_metre
         )));
     }
-    if !(cfg.frame_seconds.is_finite() && cfg.frame_seconds > 0.0) {
+    if !frame_seconds_ok(cfg.frame_seconds) {
         return Err(DataError::Config(format!(
-            "BVH export: frame time must be > 0 s, got {}",
+            "BVH export: frame time {} s must be in [{MIN_FRAME_SECONDS}, {MAX_FRAME_SECONDS}] s",
             cfg.frame_seconds
         )));
     }
@@ -334,6 +336,16 @@ mod tests {
             ..cfg
         };
         assert!(bvh_text(&skeleton, &[], &cfg).is_err());
+        // A frame time the reader would refuse (1e-7 is written "0.000000").
+        for frame_seconds in [1e-7, 4000.0, f32::NAN] {
+            let cfg = BvhWriteConfig {
+                units_per_metre: 100.0,
+                frame_seconds,
+                ..cfg.clone()
+            };
+            let err = bvh_text(&skeleton, &[], &cfg).unwrap_err().to_string();
+            assert!(err.contains("must be in [0.0001, 3600] s"), "{err}");
+        }
     }
 
     /// The shipped `assets/walk.bvh` is exactly what the project writes.

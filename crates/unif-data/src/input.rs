@@ -45,6 +45,16 @@ pub mod limits {
     pub const MAX_TRANSLATION_M: f32 = 1.0e4;
     /// Manifests: frames of one sequence.
     pub const MAX_SEQUENCE_FRAMES: usize = 1_000_000;
+    /// Shortest frame duration, seconds (pose files, npz frame rates, BVH
+    /// `Frame Time`, read and written): 10 000 frames a second.
+    pub const MIN_FRAME_SECONDS: f32 = 1.0e-4;
+    /// Longest frame duration, seconds: one hour.
+    pub const MAX_FRAME_SECONDS: f32 = 3600.0;
+    /// Whether `s` seconds is a usable frame duration: finite and in
+    /// [`MIN_FRAME_SECONDS`, `MAX_FRAME_SECONDS`].
+    pub fn frame_seconds_ok(s: f32) -> bool {
+        (MIN_FRAME_SECONDS..=MAX_FRAME_SECONDS).contains(&s)
+    }
 }
 
 /// What a path points to, in words, for errors.

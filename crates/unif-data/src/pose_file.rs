@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use unif_core::Pose;
 
 use crate::error::DataError;
+use crate::input::limits::{MAX_FRAME_SECONDS, MIN_FRAME_SECONDS, frame_seconds_ok};
 
 /// The `format` field of a pose file.
 pub const POSE_FORMAT: &str = "unif-poses";
@@ -36,7 +37,8 @@ pub struct PoseFileEntry {
     pub version: u32,
     /// Joint names, in the order of every frame's rotations.
     pub joint_names: Vec<String>,
-    /// Duration of one frame, seconds (> 0).
+    /// Duration of one frame, seconds, in [`MIN_FRAME_SECONDS`,
+    /// `MAX_FRAME_SECONDS`] (`input::limits`).
     pub frame_seconds: f32,
     /// The frames in time order.
     pub frames: Vec<PoseFrameEntry>,
@@ -55,15 +57,15 @@ pub struct PoseSequence {
 
 impl PoseSequence {
     /// Checks that every pose has one rotation per joint and is finite, and
-    /// that the frame duration is positive; `path` names the source.
+    /// that the frame duration is within the limits; `path` names the source.
     pub fn validate(&self, path: &Path) -> Result<(), DataError> {
         let bad = |m: String| DataError::malformed(path, "pose file", m);
         if self.joint_names.is_empty() {
             return Err(bad("no joint names".into()));
         }
-        if !(self.frame_seconds.is_finite() && self.frame_seconds > 0.0) {
+        if !frame_seconds_ok(self.frame_seconds) {
             return Err(bad(format!(
-                "frame_seconds must be > 0, got {}",
+                "frame_seconds = {} s must be in [{MIN_FRAME_SECONDS}, {MAX_FRAME_SECONDS}] s",
                 self.frame_seconds
             )));
         }
@@ -302,5 +304,27 @@ mod tests {
             .unwrap_err()
             .report();
         assert!(err.contains("bad.poses.json"), "{err}");
+    }
+
+    #[test]
+    fn frame_seconds_must_be_a_usable_duration() {
+        let p = Path::new("dt.poses.json");
+        let text = encode_pose_file(&sample(), p).unwrap();
+        let with = |dt: &str| {
+            let mut e: serde_json::Value = serde_json::from_str(&text).unwrap();
+            e["frame_seconds"] = serde_json::from_str(dt).unwrap();
+            serde_json::to_string(&e).unwrap()
+        };
+        for dt in ["0", "-0.1", "1e-45", "0.00009", "3601", "1e38"] {
+            let err = parse_pose_file(&with(dt), p).unwrap_err().report();
+            assert!(
+                err.contains("dt.poses.json") && err.contains("must be in [0.0001, 3600] s"),
+                "{dt}: {err}"
+            );
+        }
+        for dt in ["0.0001", "3600", "0.04"] {
+            let seq = parse_pose_file(&with(dt), p).unwrap();
+            assert_eq!(seq.frame_seconds, dt.parse::<f32>().unwrap());
+        }
     }
 }

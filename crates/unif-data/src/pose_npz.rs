@@ -13,6 +13,7 @@ use unif_core::Pose;
 use unif_core::skeleton::{SMPL_JOINT_COUNT, SMPL_JOINT_NAMES};
 
 use crate::error::DataError;
+use crate::input::limits::{MAX_FRAME_SECONDS, MIN_FRAME_SECONDS, frame_seconds_ok};
 use crate::npz::{Array, open_npz};
 use crate::pose_file::PoseSequence;
 
@@ -89,12 +90,16 @@ pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
     let frame_seconds = if names.iter().any(|n| n == "mocap_framerate") {
         let fps = get("mocap_framerate")?;
         match fps.data.as_slice() {
-            [f] if f.is_finite() && *f > 0.0 => (1.0 / f) as f32,
+            [f] if *f > 0.0 && frame_seconds_ok((1.0 / f) as f32) => (1.0 / f) as f32,
             other => {
                 return Err(DataError::malformed(
                     path,
                     "npz",
-                    format!("'mocap_framerate' must be one positive number, got {other:?}"),
+                    format!(
+                        "'mocap_framerate' must be one number of frames per second, one \
+                         over a frame time in [{MIN_FRAME_SECONDS}, {MAX_FRAME_SECONDS}] s; \
+                         got {other:?}"
+                    ),
                 ));
             }
         }
@@ -164,6 +169,38 @@ mod tests {
 
     fn write_npz(path: &std::path::Path, arrays: &[crate::npz::NpzArray<'_>]) {
         crate::npz::write_npz(path, arrays).unwrap();
+    }
+
+    #[test]
+    fn frame_rates_outside_the_frame_time_limits_are_errors() {
+        let dir = crate::test_dir("pose-npz-fps");
+        let path = dir.join("fps.npz");
+        for (fps, ok) in [
+            (1e9, false),
+            (1e-9, false),
+            (0.0, false),
+            (1e4, true),
+            (120.0, true),
+        ] {
+            write_npz(
+                &path,
+                &[
+                    ("poses", vec![1, 72], vec![0.0; 72]),
+                    ("trans", vec![1, 3], vec![0.0; 3]),
+                    ("mocap_framerate", vec![], vec![fps]),
+                ],
+            );
+            match read_npz_poses(&path) {
+                Ok(s) => assert!(ok && s.frame_seconds == (1.0 / fps) as f32, "{fps}"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(
+                        !ok && e.contains("fps.npz") && e.contains("'mocap_framerate'"),
+                        "{e}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -232,7 +232,21 @@ fn bvh_corpus() {
             bad(
                 "dt.bvh",
                 r("Frame Time: 0.033333", "Frame Time: 0"),
-                "frame time must be > 0",
+                "frame time 0 s must be in [0.0001, 3600] s",
+            ),
+            bad(
+                "dt_tiny.bvh",
+                r("Frame Time: 0.033333", "Frame Time: 1e-45"),
+                "must be in [0.0001, 3600] s",
+            ),
+            bad(
+                "dt_huge.bvh",
+                r("Frame Time: 0.033333", "Frame Time: 1e38"),
+                "must be in [0.0001, 3600] s",
+            ),
+            ok(
+                "dt_min.bvh",
+                r("Frame Time: 0.033333", "Frame Time: 0.0001"),
             ),
             bad(
                 "channels.bvh",
