@@ -57,9 +57,16 @@ pub struct PoseSequence {
 
 impl PoseSequence {
     /// Checks that every pose has one rotation per joint and is finite, and
-    /// that the frame duration is within the limits; `path` names the source.
+    /// that the frame duration is within the limits; `path` names the source
+    /// (a pose file, or the BVH or npz the poses were read from, which the
+    /// error names as such).
     pub fn validate(&self, path: &Path) -> Result<(), DataError> {
-        let bad = |m: String| DataError::malformed(path, "pose file", m);
+        let format = match crate::output::extension(path).as_deref() {
+            Some("bvh") => "BVH motion (as retargeted to SMPL)",
+            Some("npz") => "npz poses",
+            _ => "pose file",
+        };
+        let bad = |m: String| DataError::malformed(path, format, m);
         if self.joint_names.is_empty() {
             return Err(bad("no joint names".into()));
         }

@@ -628,6 +628,15 @@ mod tests {
         // The inferred scale of a centimetre skeleton is 0.01.
         let auto = retarget_bvh(&b, &skel, &RetargetConfig::default(), Path::new("t.bvh")).unwrap();
         assert!((auto.poses[1].root_translation.z - 0.1).abs() < 1e-5);
+        // A root 10²⁸ m away is refused, and the error calls the file a BVH.
+        b.frames[1][0] = 1e30;
+        let e = retarget_bvh(&b, &skel, &cfg, Path::new("t.bvh"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("t.bvh: malformed BVH motion") && e.contains("root translation"),
+            "{e}"
+        );
     }
 
     #[test]
