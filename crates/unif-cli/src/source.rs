@@ -182,23 +182,6 @@ impl PoseSet {
     }
 }
 
-/// The `format` field of a JSON file, if it has one. Read through
-/// `unif_data::input` like every other input (a regular file, at most the
-/// larger of the JSON limits; the reader it picks applies its own).
-fn json_format(path: &Path) -> Result<Option<String>, DataError> {
-    let text = unif_data::input::read_text(
-        path,
-        unif_data::input::limits::MAX_MOTION_FILE_BYTES,
-        "pose source (JSON)",
-    )?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::Parse {
-        path: path.into(),
-        format: "json",
-        source: Box::new(e),
-    })?;
-    Ok(v.get("format").and_then(|f| f.as_str()).map(str::to_string))
-}
-
 /// Loads every frame of a pose source for `skeleton` (the model's).
 pub fn load_poses(
     path: &Path,
@@ -250,7 +233,7 @@ pub fn load_poses(
                 retarget: None,
             }
         }
-        Some("json") => match json_format(path)?.as_deref() {
+        Some("json") => match unif_data::input::json_format(path)?.as_deref() {
             Some(f) if f == MANIFEST_FORMAT => {
                 let seq = unif_data::sequence::load_sequence_filtered(path, |_| false)?;
                 if seq.skeleton.len() != skeleton.len() {

@@ -146,6 +146,20 @@ pub fn read_bytes(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>, DataEr
     Ok(out)
 }
 
+/// The `format` field of a JSON document (a sequence manifest, a pose
+/// file, ...), read through these checks: at most the larger of the JSON
+/// limits (`MAX_MOTION_FILE_BYTES`), since the reader the format picks
+/// applies its own. `None` where the document has no string `format`.
+pub fn json_format(path: &Path) -> Result<Option<String>, DataError> {
+    let text = read_text(path, limits::MAX_MOTION_FILE_BYTES, "JSON document")?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| DataError::Parse {
+        path: path.into(),
+        format: "json",
+        source: Box::new(e),
+    })?;
+    Ok(v.get("format").and_then(|f| f.as_str()).map(str::to_string))
+}
+
 /// Reads a whole regular UTF-8 text file of at most `limit` bytes.
 pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String, DataError> {
     let bytes = read_bytes(path, limit, what)?;

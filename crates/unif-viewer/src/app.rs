@@ -281,7 +281,9 @@ impl ViewerApp {
                 self.pending_view = Some(ViewAction::Reset);
                 self.log.push(format!("opened {}", path.display()));
             }
-            Err(e) => self.log.push(format!("error: {e}")),
+            Err(e) => self
+                .log
+                .push(format!("error: {}", unif_core::report::error_report(&e))),
         }
     }
 
@@ -305,7 +307,9 @@ impl ViewerApp {
                 self.editor.set_pose(m.poses[0].clone());
                 self.motion = Some(m);
             }
-            Err(e) => self.log.push(format!("error: {e}")),
+            Err(e) => self
+                .log
+                .push(format!("error: {}", unif_core::report::error_report(&e))),
         }
     }
 
@@ -676,7 +680,9 @@ impl ViewerApp {
                         s.resolution,
                         s.mesh.triangles.len()
                     )),
-                    Err(e) => self.log.push(format!("error: {e}")),
+                    Err(e) => self
+                        .log
+                        .push(format!("error: {}", unif_core::report::error_report(&e))),
                 }
             }
         });

@@ -45,10 +45,13 @@ pub struct LoadedModel {
 
 /// Reads and validates a `.unif` model file.
 pub fn load_model_file(path: &Path) -> Result<(UnifModel, serde_json::Value), ViewerError> {
-    let bytes = std::fs::read(path).map_err(|source| ViewerError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    // Through unif-data's checks like every input: a FIFO or a device is
+    // refused by kind, not read until it ends or fills the memory.
+    let bytes = unif_data::input::read_bytes(
+        path,
+        unif_data::input::limits::MAX_MODEL_FILE_BYTES,
+        "model",
+    )?;
     unif_core::model_file::decode(&bytes).map_err(|source| ViewerError::ModelFile {
         path: path.to_path_buf(),
         source,
@@ -133,6 +136,36 @@ pub fn choose_model(path: Option<&Path>) -> Result<(LoadedModel, Vec<String>), V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Devices and FIFOs are refused by kind before a read (a FIFO hung
+    /// the viewer, /dev/zero filled the memory); so is a `.json` motion
+    /// that is one.
+    #[cfg(unix)]
+    #[test]
+    fn special_files_are_refused_before_reading() {
+        let e = load_model_file(Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("/dev/zero") && e.contains("not a regular file"),
+            "{e}"
+        );
+        let dir = std::env::temp_dir().join(format!("unif-viewer-special-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let zero = dir.join("zero.json");
+        let _ = std::fs::remove_file(&zero);
+        std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+        let skeleton = unif_core::Skeleton::smpl_mean();
+        let e = match crate::motion::load_motion(&zero, &skeleton) {
+            Ok(_) => panic!("/dev/zero read as a motion"),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            e.contains("zero.json") && e.contains("not a regular file"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn missing_file_names_the_path() {

@@ -78,7 +78,7 @@ pub fn load_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerErr
             m.retarget = Some(summary);
             m
         }
-        Some("json") => match json_format(path)?.as_deref() {
+        Some("json") => match unif_data::input::json_format(path)?.as_deref() {
             Some(f) if f == MANIFEST_FORMAT => load_manifest_motion(path)?,
             Some(f) if f == POSE_FORMAT => from_seq(read_pose_file(path)?)?,
             other => {
@@ -100,17 +100,6 @@ pub fn load_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerErr
     };
     check_motion(&motion, skeleton.len())?;
     Ok(motion)
-}
-
-/// The `format` field of a JSON file, if it has one.
-fn json_format(path: &Path) -> Result<Option<String>, ViewerError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ViewerError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| ViewerError::motion(path, format!("not JSON: {e}")))?;
-    Ok(v.get("format").and_then(|f| f.as_str()).map(str::to_string))
 }
 
 fn check_motion(m: &Motion, joints: usize) -> Result<(), ViewerError> {
