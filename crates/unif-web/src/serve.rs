@@ -42,7 +42,8 @@ pub struct ServeLimits {
     pub idle_timeout: Duration,
     /// Longest time from accepting a connection to the end of its headers.
     pub head_timeout: Duration,
-    /// Longest wait for the client to take response bytes.
+    /// Longest wait for the client to take each 64 KiB of a response
+    /// (`SEND_CHUNK`); a client slower than that is cut off.
     pub write_timeout: Duration,
     /// Longest request line (method, target, version), bytes.
     pub max_request_line: usize,
@@ -83,6 +84,11 @@ pub fn percent_decode(s: &str) -> Result<String, PathError> {
     while i < b.len() {
         if b[i] == b'%' {
             let hex = b.get(i + 1..i + 3).ok_or(PathError::BadEncoding)?;
+            // Two hex digits exactly: from_str_radix alone takes a sign
+            // (`%+4` would be byte 4).
+            if !hex.iter().all(u8::is_ascii_hexdigit) {
+                return Err(PathError::BadEncoding);
+            }
             let hex = std::str::from_utf8(hex).map_err(|_| PathError::BadEncoding)?;
             out.push(u8::from_str_radix(hex, 16).map_err(|_| PathError::BadEncoding)?);
             i += 3;
@@ -303,9 +309,45 @@ fn respond(
         "HTTP/1.1 {code}\r\nContent-Type: {ctype}\r\nContent-Length: {len}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n",
     )?;
     if let Some(body) = body {
-        io::copy(&mut body.take(len), stream)?;
+        send_body(&mut body.take(len), stream)?;
     }
     stream.flush()
+}
+
+/// Bytes the client must take within the write timeout, each time.
+const SEND_CHUNK: usize = 64 << 10;
+
+/// Copies `body` to `stream` in chunks of [`SEND_CHUNK`], each of which the
+/// client must take within the stream's write timeout; a client that does
+/// not is cut off (`TimedOut`). The socket's own timeout bounds one `write`
+/// call only, and a call that times out having sent a few bytes returns
+/// them as progress: a client that never reads would hold its connection
+/// (and the thread) for ever, a few kilobytes every timeout.
+fn send_body(body: &mut dyn Read, stream: &mut TcpStream) -> io::Result<()> {
+    let timeout = stream.write_timeout()?.unwrap_or(Duration::from_secs(30));
+    let mut buf = vec![0u8; SEND_CHUNK];
+    loop {
+        let n = body.read(&mut buf)?;
+        if n == 0 {
+            return Ok(());
+        }
+        let started = Instant::now();
+        let mut sent = 0;
+        while sent < n {
+            match stream.write(&buf[sent..n]) {
+                Ok(0) => return Err(io::ErrorKind::WriteZero.into()),
+                Ok(k) => sent += k,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
+            }
+            if sent < n && started.elapsed() >= timeout {
+                return Err(io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    format!("the client took {sent} of {n} bytes in {timeout:?}"),
+                ));
+            }
+        }
+    }
 }
 
 fn text(stream: &mut TcpStream, code: &str, msg: &str, head: bool) -> io::Result<()> {
@@ -363,12 +405,21 @@ fn handle(root: &Path, limits: &ServeLimits, mut stream: TcpStream) -> io::Resul
     };
     let (mut header_bytes, mut headers) = (0usize, 0usize);
     loop {
-        let left = limits.max_header_bytes.saturating_sub(header_bytes);
+        // The blank line that ends the block is not a header: it may follow
+        // a block of exactly the limit.
+        let left = limits.max_header_bytes.saturating_sub(header_bytes) + 2;
         match read_line_limited(&mut reader, left, deadline, limits.idle_timeout) {
             Ok(line) if line == b"\r\n" || line == b"\n" => break,
             Ok(line) => {
                 header_bytes += line.len();
                 headers += 1;
+                if header_bytes > limits.max_header_bytes {
+                    return refuse(
+                        &mut stream,
+                        "431 Request Header Fields Too Large",
+                        "headers too large\n",
+                    );
+                }
                 if headers > limits.max_headers {
                     return refuse(
                         &mut stream,
@@ -487,6 +538,10 @@ mod tests {
         assert_eq!(percent_decode("/%2"), Err(PathError::BadEncoding));
         assert_eq!(percent_decode("/a%00"), Err(PathError::BadEncoding));
         assert_eq!(percent_decode("/%ff"), Err(PathError::BadEncoding));
+        // A sign is not a hex digit (`from_str_radix` alone takes one).
+        for bad in ["/%+41.txt", "/%-1", "/% 4"] {
+            assert_eq!(percent_decode(bad), Err(PathError::BadEncoding), "{bad}");
+        }
         let root = Path::new("/srv/web");
         assert_eq!(resolve(root, "/%2e%2e/etc/passwd"), Err(PathError::Outside));
         assert_eq!(resolve(root, "/a%2f..%2f..%2fx"), Err(PathError::Outside));

@@ -146,6 +146,18 @@ fn over_long_lines_and_header_floods_are_refused() {
     big.extend(std::iter::repeat_n(b'b', 100_000));
     big.extend(b"\r\n\r\n");
     assert!(exchange(server.addr, &big).0.starts_with("HTTP/1.1 431"));
+    // A header block of exactly the limit (4096 bytes with its line
+    // ends) is served: the blank line after it is not a header.
+    let exactly = |bytes: usize| {
+        let mut r = b"GET / HTTP/1.1\r\nX: ".to_vec();
+        r.extend(std::iter::repeat_n(b'c', bytes - 5));
+        r.extend(b"\r\n\r\n");
+        r
+    };
+    let (status, _) = exchange(server.addr, &exactly(4096));
+    assert!(status.starts_with("HTTP/1.1 200"), "{status}");
+    let (status, _) = exchange(server.addr, &exactly(4097));
+    assert!(status.starts_with("HTTP/1.1 431"), "{status}");
     assert!(
         exchange(server.addr, b"BREW / HTTP/1.1\r\n\r\n")
             .0
@@ -206,6 +218,53 @@ fn many_connections_at_once_are_served_or_told_busy() {
     assert_eq!(ok, 100);
 }
 
+/// A client with a 4 KiB receive buffer that reads a large file slowly
+/// (about 20 KB/s: each socket write of the server makes a little progress,
+/// so the socket's own write timeout never fires) is cut off once it has not
+/// taken 64 KiB within the write timeout (1 s here), instead of holding its
+/// connection and thread for ever: with one connection allowed, a second
+/// client is served (200), not told 503, 3 s later.
+#[test]
+fn a_client_that_barely_reads_is_cut_off() {
+    use rustix::net::{AddressFamily, SocketType, connect, socket, sockopt};
+    let dir = site("stall");
+    let size = 64usize << 20;
+    std::fs::write(dir.join("big.bin"), vec![7u8; size]).unwrap();
+    let one = ServeLimits {
+        max_connections: 1,
+        write_timeout: Duration::from_secs(1),
+        ..limits()
+    };
+    let server = serve_with(&dir, "127.0.0.1:0".parse().unwrap(), one).unwrap();
+    let fd = socket(AddressFamily::INET, SocketType::STREAM, None).unwrap();
+    sockopt::set_socket_recv_buffer_size(&fd, 4096).unwrap();
+    connect(&fd, &server.addr).unwrap();
+    let mut slow = TcpStream::from(fd);
+    slow.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    slow.write_all(b"GET /big.bin HTTP/1.1\r\nHost: x\r\n\r\n")
+        .unwrap();
+    let reader = std::thread::spawn(move || {
+        let (mut got, mut buf, t) = (0usize, [0u8; 2048], Instant::now());
+        while t.elapsed() < Duration::from_secs(6) {
+            match slow.read(&mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => got += n,
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        got
+    });
+    std::thread::sleep(Duration::from_secs(3));
+    let (status, body) = get(server.addr, "/index.html");
+    let got = reader.join().unwrap();
+    println!("the slow client had read {got} of {size} bytes; the next GET: {status}");
+    assert!(
+        status.starts_with("HTTP/1.1 200"),
+        "the slow client still held the only connection: {status}"
+    );
+    assert_eq!(body, b"<p>hi</p>");
+}
+
 #[test]
 fn symlinks_percent_names_and_folders() {
     let dir = site("links");
@@ -228,6 +287,7 @@ fn symlinks_percent_names_and_folders() {
             .starts_with("HTTP/1.1 403")
     );
     assert!(get(a, "/%zz").0.starts_with("HTTP/1.1 400"));
+    assert!(get(a, "/%+41.txt").0.starts_with("HTTP/1.1 400"));
     assert_eq!(get(a, "/sub/").1, b"sub");
     assert_eq!(get(a, "/sub").1, b"sub");
     let (status, body) = exchange(a, b"HEAD / HTTP/1.1\r\n\r\n");
