@@ -49,8 +49,8 @@ pub struct FrameConstants {
     pub reverse_pair: Vec<i64>,
     /// Pose condition c_n `[P][12P]`.
     pub condition: Vec<f32>,
-    /// Limit points in the part frame `[P][G][3]` and section normals, with a
-    /// 0/1 mask `[P][G]` (part n's k-th adjacent joint).
+    /// Limit points in the part frame `[P][G][3]` (part n's k-th adjacent
+    /// joint; padding where the mask is 0).
     pub limit_points: Vec<f32>,
     /// Section normals at the limit points `[P][G][3]`, part frame.
     pub section_normals: Vec<f32>,
@@ -249,7 +249,7 @@ pub struct FrameTensors {
     pub reverse_pair: Tensor<1, Int>,
     /// `[P, 1, 12P]`
     pub condition: Tensor<3>,
-    /// Limit points `[P, G, 3]` (part frame), normals `[P, G, 3]`, mask `[P, G]`.
+    /// Limit points `[P, G, 3]` (part frame).
     pub limit_points: Tensor<3>,
     /// Section normals `[P, G, 3]`, part frame.
     pub section_normals: Tensor<3>,

@@ -61,8 +61,8 @@ pub struct LossConfig {
     /// What the reconstruction term supervises (`union` or `nearest_bone`).
     pub recon_parts: ReconParts,
     /// λ_interior: mean max(F + μ, 0) at the near and uniform points that
-    /// lie clearly inside the scan, μ = half their depth below
-    /// `interior_min_depth_m` ([`crate::interior`]); removes closed
+    /// lie clearly inside the scan, μ = (d − `interior_min_depth_m`)/2 at a
+    /// depth d ([`crate::interior`]); removes closed
     /// cavities between parts. Not in the paper: 0 (off) by default.
     pub interior: f32,
     /// Points closer to the scan than this (metres) get no interior hint.

@@ -110,7 +110,7 @@ pub struct FrameInput {
 /// Outputs of one frame.
 #[derive(Debug, Clone)]
 pub struct FrameOutput {
-    /// f_n at the points `[P, B]` and ∇ₓ f_n (world) per component `[P, B]`.
+    /// f_n at the points `[P, B]`.
     pub part_sdf: Tensor<2>,
     /// ∇ₓ f_n (world) per component `[P, B]`.
     pub part_grad: V3<2>,
