@@ -398,6 +398,9 @@ fn long_sleeves(subject: &str) -> Result<bool> {
 }
 
 fn main() -> ExitCode {
+    // Before any thread: the curve's resumed optimizer state is loaded on
+    // the CPU it trains on (unif_train::device).
+    unif_train::device::cpu_as_burn_default_device();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)

@@ -12,6 +12,26 @@ use burn::tensor::Device;
 
 use crate::config::DeviceChoice;
 
+/// Makes burn's default device the CPU (`BURN_DEVICE=flex`) unless the
+/// user set `BURN_DEVICE`. burn loads a checkpoint's optimizer state onto
+/// its default device (and moves it to each parameter's device at the next
+/// step), which in a build with `wgpu` is the GPU: every CPU run's resume
+/// opened a Vulkan device for it (on a headless machine with errors on
+/// stderr). Nothing else uses the default device: runs name theirs. The
+/// training binaries call it first thing in `main`, before any thread
+/// exists; returns whether it set the variable.
+#[allow(unsafe_code)]
+pub fn cpu_as_burn_default_device() -> bool {
+    if std::env::var_os("BURN_DEVICE").is_some() {
+        return false;
+    }
+    // SAFETY: `set_var` races with other threads reading the environment;
+    // the callers run this at the start of `main`, before any thread is
+    // spawned (no rayon pool, no tracing worker, no device yet).
+    unsafe { std::env::set_var("BURN_DEVICE", "flex") };
+    true
+}
+
 /// Why the device a run asked for cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DeviceError {

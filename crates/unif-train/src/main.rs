@@ -220,6 +220,9 @@ fn run(args: Args) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    // Before any thread: a resume's optimizer state is loaded on the CPU,
+    // not on a GPU the run does not use (unif_train::device).
+    unif_train::device::cpu_as_burn_default_device();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)

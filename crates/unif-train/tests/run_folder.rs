@@ -36,9 +36,13 @@ fn config(dir: &Path, file: &str, width: usize, schedule: &str) -> PathBuf {
 
 /// Runs unif-train; (success, stdout, stderr).
 fn train(config: &Path, args: &[&str]) -> (bool, String, String) {
+    // Without XDG_RUNTIME_DIR, a Vulkan device opened by mistake says so on
+    // stderr (Mesa's device-select layer): a CPU run must open none.
     let o = Command::new(env!("CARGO_BIN_EXE_unif-train"))
         .arg(config)
         .args(args)
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("BURN_DEVICE")
         .output()
         .unwrap();
     let (out, err) = (
@@ -46,6 +50,7 @@ fn train(config: &Path, args: &[&str]) -> (bool, String, String) {
         String::from_utf8_lossy(&o.stderr).into_owned(),
     );
     assert!(!err.contains("panicked"), "{err}");
+    assert!(!err.contains("XDG_RUNTIME_DIR"), "a GPU was opened: {err}");
     (o.status.success(), out, err)
 }
 
