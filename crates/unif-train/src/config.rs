@@ -843,6 +843,7 @@ mod tests {
             "avatar.toml",
             "cape.toml",
             "clothseq.toml",
+            "sequence.toml",
         ] {
             TrainConfig::load(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
         }
