@@ -43,14 +43,46 @@ pub fn scan_normals(mesh: &Mesh, bones: &[(Vec3, Vec3)]) -> (Vec<Vec3>, NormalSo
             }
             u
         };
-        if used.iter().all(|&u| u) {
-            return (mesh.vertex_normals(), NormalSource::Faces);
-        }
+        // Vertices no face uses (loose points beside a mesh) take the
+        // normal of the nearest face vertex.
+        let mut n = mesh.vertex_normals();
+        fill_from_nearest(&mesh.positions, &used, &mut n);
+        return (n, NormalSource::Faces);
     }
     (
         estimate_normals(&mesh.positions, DEFAULT_NORMAL_K, bones),
         NormalSource::Estimated,
     )
+}
+
+/// Gives each point with `known[i] == false` the normal of the nearest
+/// point whose normal is known (nothing changes where none is, or all are).
+pub(crate) fn fill_from_nearest(points: &[Vec3], known: &[bool], normals: &mut [Vec3]) {
+    let with: Vec<usize> = (0..points.len()).filter(|&i| known[i]).collect();
+    if with.is_empty() || with.len() == points.len() {
+        return;
+    }
+    let anchors: Vec<Vec3> = with.iter().map(|&i| points[i]).collect();
+    let unknown: Vec<usize> = (0..points.len()).filter(|&i| !known[i]).collect();
+    // A few stray vertices (often far from the mesh, where the grid's shell
+    // search is slow) by brute force; many loose points through the grid.
+    let brute = unknown.len() * anchors.len() <= 50_000_000;
+    let grid = (!brute).then(|| Grid::new(&anchors, DEFAULT_NORMAL_K));
+    for i in unknown {
+        let nearest = match &grid {
+            Some(g) => g.knn(&anchors, points[i], 1)[0],
+            None => (0..anchors.len())
+                .min_by(|&a, &b| {
+                    let (da, db) = (
+                        anchors[a].distance_squared(points[i]),
+                        anchors[b].distance_squared(points[i]),
+                    );
+                    da.total_cmp(&db)
+                })
+                .expect("at least one anchor"),
+        };
+        normals[i] = normals[with[nearest]];
+    }
 }
 
 /// PCA normals from the `k` nearest neighbours of each point, oriented away
@@ -200,7 +232,12 @@ impl Grid {
         let c = ((p - self.origin) / self.cell).floor();
         let c = [c.x as i64, c.y as i64, c.z as i64];
         let mut best: Vec<(f32, usize)> = Vec::with_capacity(k + 1);
-        let max_r = self.dims.iter().copied().max().expect("three dims") as i64;
+        // Far enough for the cube about c to cover the whole grid, from a
+        // query inside it or outside (`fill_from_nearest`'s loose points).
+        let max_r = (0..3)
+            .map(|a| c[a].abs().max((self.dims[a] as i64 - 1 - c[a]).abs()))
+            .max()
+            .expect("three dims");
         let dims = self.dims.map(|d| d as i64);
         let visit = |best: &mut Vec<(f32, usize)>, x: i64, y: i64, z: i64| {
             let (x, y, z) = (x as usize, y as usize, z as usize);
@@ -283,6 +320,66 @@ mod tests {
             let want: Vec<f32> = all[..8].iter().map(|a| a.0).collect();
             let got_d: Vec<f32> = got.iter().map(|&i| (pts[i] - p).length_squared()).collect();
             assert_eq!(got_d, want);
+        }
+    }
+
+    /// Both paths of `fill_from_nearest` (brute force and the grid) give
+    /// the nearest known point's normal, for points inside and far outside
+    /// the known ones' box.
+    #[test]
+    fn unknown_normals_come_from_the_nearest_known_point() {
+        let mut rng = Rng::new(4);
+        let known_pts: Vec<Vec3> = (0..400)
+            .map(|_| {
+                Vec3::new(
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                )
+            })
+            .collect();
+        let loose: Vec<Vec3> = (0..300)
+            .map(|i| {
+                let p = Vec3::new(
+                    rng.range(-1.2, 1.2),
+                    rng.range(-1.2, 1.2),
+                    rng.range(-1.2, 1.2),
+                );
+                if i % 50 == 0 { p * 40.0 } else { p }
+            })
+            .collect();
+        let points: Vec<Vec3> = known_pts.iter().chain(&loose).copied().collect();
+        let known: Vec<bool> = (0..points.len()).map(|i| i < known_pts.len()).collect();
+        let normals: Vec<Vec3> = (0..points.len())
+            .map(|i| {
+                if i < known_pts.len() {
+                    Vec3::new(i as f32, 0.0, 1.0)
+                } else {
+                    Vec3::ZERO
+                }
+            })
+            .collect();
+        let want: Vec<Vec3> = loose
+            .iter()
+            .map(|q| {
+                let j = (0..known_pts.len())
+                    .min_by(|&a, &b| {
+                        known_pts[a]
+                            .distance_squared(*q)
+                            .total_cmp(&known_pts[b].distance_squared(*q))
+                    })
+                    .unwrap();
+                normals[j]
+            })
+            .collect();
+        let mut brute = normals.clone();
+        fill_from_nearest(&points, &known, &mut brute);
+        assert_eq!(&brute[known_pts.len()..], &want[..]);
+        // The grid path, on the same points (forced by building it here).
+        let grid = Grid::new(&known_pts, DEFAULT_NORMAL_K);
+        for (q, w) in loose.iter().zip(&want) {
+            let j = grid.knn(&known_pts, *q, 1)[0];
+            assert_eq!(normals[j], *w, "query {q}");
         }
     }
 

@@ -13,11 +13,13 @@ use unif_mesh::mesh::InvalidMesh;
 /// Reads an OBJ file; normals and vertex colours are kept when every
 /// object has them. A file with `v` lines and no faces is a point cloud
 /// (vertices and colours, no normals). A file whose faces leave some `v`
-/// lines unused (a partial mesh plus loose points) keeps every point: the
-/// unused vertices follow the face vertices, in file order, and the mesh
-/// has no normals (the `vn` cover the face vertices only; a scan's normals
-/// are then estimated, see [`crate::normals`]); colours are kept when every
-/// `v` line has them. Material libraries (`mtllib`) are never opened:
+/// lines unused (a partial mesh plus loose points, or a mesh's stray
+/// unreferenced vertices) keeps every point: the unused vertices follow the
+/// face vertices, in file order, and take the file normal of the nearest
+/// face vertex where the faces have file normals (else a scan's normals
+/// come from the faces, the loose points again taking the nearest face
+/// vertex's, see [`crate::normals`]); colours are kept when every `v` line
+/// has them. Material libraries (`mtllib`) are never opened:
 /// colours come from the `v` lines, so a `mtllib` naming a device or a huge
 /// file costs nothing.
 pub fn read_obj(path: &Path) -> Result<Mesh, DataError> {
@@ -95,13 +97,18 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
             let loose: Vec<usize> = (0..cloud.positions.len())
                 .filter(|&i| used.get(i) == Some(&false))
                 .collect();
+            let faces_end = mesh.positions.len();
             mesh.positions
                 .extend(loose.iter().map(|&i| cloud.positions[i]));
             match &cloud.colors {
                 Some(c) if all_c => colors.extend(loose.iter().map(|&i| c[i])),
                 _ => all_c = false,
             }
-            all_n = false;
+            if all_n {
+                let known: Vec<bool> = (0..mesh.positions.len()).map(|i| i < faces_end).collect();
+                normals.resize(mesh.positions.len(), Vec3::ZERO);
+                crate::normals::fill_from_nearest(&mesh.positions, &known, &mut normals);
+            }
         }
     }
     if mesh.positions.is_empty() {
@@ -302,13 +309,21 @@ mod tests {
         assert_eq!(face, [Vec3::ZERO, Vec3::X, Vec3::Y]);
         let colors = m.colors.as_ref().unwrap();
         assert_eq!((colors[3], colors[4]), ([0, 255, 0], [128, 128, 128]));
-        assert!(m.normals.is_none(), "vn cover the face vertices only");
-        // The scan's normals are then estimated for every point.
+        // The face vertices keep their file normals; the loose points take
+        // the nearest face vertex's (here every one is +z).
+        assert_eq!(m.normals.as_deref(), Some(&[Vec3::Z; 5][..]));
+        let (_, source) = crate::normals::scan_normals(&m, &[]);
+        assert_eq!(source, crate::normals::NormalSource::File);
+        // Without vn the faces give the normals, the loose points again the
+        // nearest face vertex's: a stray vertex does not send the whole
+        // mesh to the plane fit.
+        let text =
+            "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 5\nv 1 1 0\nv 3 0 0\nf 1 2 3\nf 2 5 3\nf 5 2 6\n";
+        let m = parse_obj(text.as_bytes(), Path::new("stray.obj")).unwrap();
+        assert!(m.normals.is_none() && m.positions.len() == 6);
         let (n, source) = crate::normals::scan_normals(&m, &[]);
-        assert_eq!(
-            (n.len(), source),
-            (5, crate::normals::NormalSource::Estimated)
-        );
+        assert_eq!(source, crate::normals::NormalSource::Faces);
+        assert!(n.iter().all(|v| (*v - Vec3::Z).length() < 1e-6), "{n:?}");
         // A point and a line statement are not faces: their vertices stay points.
         let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 5 5 5\nv 6 6 6\nf 1 2 3\nl 4 5\n";
         let m = parse_obj(text.as_bytes(), Path::new("lines.obj")).unwrap();
