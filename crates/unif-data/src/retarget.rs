@@ -214,7 +214,11 @@ pub fn map_joints(
             .filter(|k| !bvh.joints.iter().any(|j| &j.name == *k))
             .map(String::as_str)
             .collect();
-        if !unknown.is_empty() {
+        // A map shared by several rigs (finger keys a rig without fingers
+        // lacks, two name prefixes) is fine: its unmatched keys are listed
+        // in the retarget summary. One that matches no joint at all is for
+        // another rig, or all typos.
+        if !o.joints.is_empty() && unknown.len() == o.joints.len() {
             const SHOWN: usize = 8;
             let some: Vec<&str> = bvh
                 .joints
@@ -226,8 +230,8 @@ pub fn map_joints(
             return Err(DataError::invalid(
                 path,
                 format!(
-                    "the joint map{} names joints this BVH does not have: {unknown:?} \
-                     (keys are BVH joint names, matched exactly; its joints: {some:?}{})",
+                    "the joint map{} names no joint this BVH has: {unknown:?} (keys are \
+                     BVH joint names, matched exactly; its joints: {some:?}{})",
                     o.path
                         .as_ref()
                         .map_or(String::new(), |p| format!(" {}", p.display())),
@@ -416,6 +420,9 @@ pub struct RetargetSummary {
     /// SMPL joints no BVH joint maps to (they follow their parent), in
     /// SMPL order.
     pub unmapped_smpl: Vec<String>,
+    /// Joint-map keys that name no joint of this BVH (ignored: a typo, or
+    /// a key for another rig the map also serves), sorted.
+    pub unused_map_keys: Vec<String>,
 }
 
 impl RetargetSummary {
@@ -439,7 +446,7 @@ impl RetargetSummary {
                 v.join(", ")
             }
         };
-        vec![
+        let mut lines = vec![
             format!("BVH scale: {} m per unit ({how})", {
                 let s = format!("{:.6}", self.metres_per_unit);
                 s.trim_end_matches('0').trim_end_matches('.').to_string()
@@ -455,7 +462,16 @@ impl RetargetSummary {
                 self.unmapped_smpl.len(),
                 list(&self.unmapped_smpl)
             ),
-        ]
+        ];
+        if !self.unused_map_keys.is_empty() {
+            lines.push(format!(
+                "joint-map keys this BVH does not have ({}, ignored; keys are BVH joint names, \
+                 matched exactly): {}",
+                self.unused_map_keys.len(),
+                self.unused_map_keys.join(", ")
+            ));
+        }
+        lines
     }
 }
 
@@ -506,6 +522,16 @@ fn summary_of(
             .filter(|&j| map[j].is_none())
             .map(|j| SMPL_JOINT_NAMES[j].to_string())
             .collect(),
+        unused_map_keys: cfg.overrides.as_ref().map_or_else(Vec::new, |o| {
+            let mut keys: Vec<String> = o
+                .joints
+                .keys()
+                .filter(|k| !bvh.joints.iter().any(|j| &j.name == *k))
+                .cloned()
+                .collect();
+            keys.sort();
+            keys
+        }),
     }
 }
 
@@ -786,12 +812,31 @@ mod tests {
         };
         let err = retarget_bvh(&b, &skel, &cfg, p).unwrap_err().to_string();
         assert!(err.contains("both map to SMPL 'pelvis'"), "{err}");
-        // Keys that name no joint of the BVH (a typo, another rig's names).
+        // Keys that name no joint of the BVH (a typo, another rig's names)
+        // are listed in the summary; a map that matches no joint at all is
+        // an error naming it, its keys and some of the BVH's joints.
         let dir = crate::test_dir("joint_map_typo");
         let map_path = dir.join("map.json");
         std::fs::write(
             &map_path,
             r#"{"joints": {"Body": "pelvis", "Thingg": "spine1", "NoSuchJoint": null}}"#,
+        )
+        .unwrap();
+        let cfg = RetargetConfig {
+            metres_per_unit: Some(0.01),
+            overrides: Some(JointMapFile::read(&map_path).unwrap()),
+        };
+        let (_, summary) = retarget_bvh_with_report(&b, &skel, &cfg, p).unwrap();
+        assert_eq!(summary.unused_map_keys, ["NoSuchJoint", "Thingg"]);
+        let last = summary.lines().pop().unwrap();
+        assert!(
+            last.contains("joint-map keys this BVH does not have (2")
+                && last.contains("NoSuchJoint, Thingg"),
+            "{last}"
+        );
+        std::fs::write(
+            &map_path,
+            r#"{"joints": {"Bodyy": "pelvis", "NoSuchJoint": null}}"#,
         )
         .unwrap();
         let cfg = RetargetConfig {
@@ -802,7 +847,7 @@ mod tests {
         for want in [
             "odd.bvh",
             "map.json",
-            r#"["NoSuchJoint", "Thingg"]"#,
+            r#"["Bodyy", "NoSuchJoint"]"#,
             r#"its joints: ["Body", "Thing"]"#,
         ] {
             assert!(err.contains(want), "{err} (wanted {want})");
