@@ -1,7 +1,7 @@
 //! PLY reading and writing: ASCII, binary little-endian (and, for reading,
 //! big-endian); vertices with optional normals (`nx ny nz`) and RGB colours
 //! (`red green blue`: integer types as 0–255, `float`/`double` as 0–1,
-//! scaled by 255), optional faces (polygons are fan-triangulated). Other
+//! scaled by 255, unless some value passes 1: then as 0–255), optional faces (polygons are fan-triangulated). Other
 //! elements and properties are read and ignored. Data after the declared
 //! elements is an error (the counts or the columns are wrong); only
 //! whitespace may follow in ASCII, and at most one newline (`\n` or
@@ -230,11 +230,14 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 let rgb = ["red", "green", "blue"].map(prop_index);
                 let has_n = nrm.iter().all(Option::is_some);
                 let has_c = rgb.iter().all(Option::is_some);
-                // PLY convention: float colours are in [0, 1].
-                let colour_scale = rgb.map(|i| match i.map(|i| &el.properties[i]) {
-                    Some(Property::Scalar(_, t)) if !t.is_integer() => 255.0,
-                    _ => 1.0,
+                // PLY convention: float colours are in [0, 1]; some writers
+                // put 0–255 in floats, so they are scaled only when every
+                // float colour value is at most 1 (decided after the rows).
+                let float_colour = rgb.map(|i| {
+                    matches!(i.map(|i| &el.properties[i]), Some(Property::Scalar(_, t)) if !t.is_integer())
                 });
+                let mut raw_colours: Vec<[f64; 3]> =
+                    Vec::with_capacity(if has_c { cap } else { 0 });
                 let mut normals = Vec::with_capacity(if has_n { cap } else { 0 });
                 let mut colors = Vec::with_capacity(if has_c { cap } else { 0 });
                 mesh.positions.reserve(cap);
@@ -258,13 +261,19 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                         normals.push(Vec3::new(a, b, c));
                     }
                     if has_c {
-                        let mut c = [0u8; 3];
-                        for (k, i) in rgb.iter().enumerate() {
-                            let v = row[i.expect("all three colour columns exist")];
-                            c[k] = (v * colour_scale[k]).round().clamp(0.0, 255.0) as u8;
-                        }
-                        colors.push(c);
+                        raw_colours
+                            .push(rgb.map(|i| row[i.expect("all three colour columns exist")]));
                     }
+                }
+                if has_c {
+                    let unit = raw_colours
+                        .iter()
+                        .flat_map(|c| (0..3).filter(|&k| float_colour[k]).map(move |k| c[k]))
+                        .all(|v| v <= 1.0);
+                    let scale = float_colour.map(|f| if f && unit { 255.0 } else { 1.0 });
+                    colors.extend(raw_colours.iter().map(|c| {
+                        [0, 1, 2].map(|k| (c[k] * scale[k]).round().clamp(0.0, 255.0) as u8)
+                    }));
                 }
                 if has_n {
                     mesh.normals = Some(normals);
@@ -728,6 +737,10 @@ mod tests {
         let text = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty float red\nproperty double green\nproperty uchar blue\nend_header\n0 0 0 0.5 0.9 200\n1 1 1 1.0 0.0 7\n";
         let m = parse_ply(text.as_bytes(), p()).unwrap();
         assert_eq!(m.colors, Some(vec![[128, 230, 200], [255, 0, 7]]));
+        // Float colours that pass 1 were written as 0–255: kept as they are.
+        let text = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty float red\nproperty float green\nproperty float blue\nend_header\n0 0 0 128 0.5 255\n1 1 1 1 30 7\n";
+        let m = parse_ply(text.as_bytes(), p()).unwrap();
+        assert_eq!(m.colors, Some(vec![[128, 1, 255], [1, 30, 7]]));
     }
 
     #[test]
