@@ -182,37 +182,6 @@ impl PoseSet {
     }
 }
 
-/// Why a sequence's skeleton cannot drive the model's: another joint count,
-/// joint names or hierarchy (`None` when they agree; the rest joints may
-/// differ, as another subject's do, since poses are local rotations).
-fn other_skeleton(seq: &Skeleton, model: &Skeleton) -> Option<String> {
-    if seq.len() != model.len() {
-        return Some(format!(
-            "{} joints, the model has {}",
-            seq.len(),
-            model.len()
-        ));
-    }
-    if let Some(j) = (0..seq.len()).find(|&j| seq.names()[j] != model.names()[j]) {
-        return Some(format!(
-            "joint {j} is '{}', the model's '{}'",
-            seq.names()[j],
-            model.names()[j]
-        ));
-    }
-    let name = |k: Option<usize>| k.map_or("none".to_string(), |k| model.names()[k].clone());
-    (0..seq.len())
-        .find(|&j| seq.parent(j) != model.parent(j))
-        .map(|j| {
-            format!(
-                "the parent of '{}' is '{}', the model's '{}'",
-                model.names()[j],
-                name(seq.parent(j)),
-                name(model.parent(j))
-            )
-        })
-}
-
 /// Loads every frame of a pose source for `skeleton` (the model's).
 pub fn load_poses(
     path: &Path,
@@ -267,7 +236,7 @@ pub fn load_poses(
         Some("json") => match unif_data::input::json_format(path)?.as_deref() {
             Some(f) if f == MANIFEST_FORMAT => {
                 let seq = unif_data::sequence::load_sequence_filtered(path, |_| false)?;
-                if let Some(why) = other_skeleton(&seq.skeleton, skeleton) {
+                if let Some(why) = seq.skeleton.pose_mismatch(skeleton) {
                     return Err(DataError::Invalid {
                         path: path.into(),
                         message: format!(
@@ -335,39 +304,6 @@ mod tests {
     use super::*;
     use glam::{Mat3, Vec3};
     use unif_data::pose_file::{PoseSequence, write_pose_file};
-
-    /// A sequence drives the model only on the model's skeleton: the same
-    /// joints, names and hierarchy; other rest joints (another subject)
-    /// are fine.
-    #[test]
-    fn a_sequence_on_another_skeleton_is_named_as_such() {
-        let model = Skeleton::smpl_mean();
-        let parts = || {
-            (
-                model.names().to_vec(),
-                model.parents().to_vec(),
-                model.rest_joints().to_vec(),
-            )
-        };
-        assert_eq!(other_skeleton(&model, &model), None);
-        let (n, p, r) = parts();
-        let taller = Skeleton::new(n, p, r.iter().map(|j| *j * 1.1).collect()).unwrap();
-        assert_eq!(other_skeleton(&taller, &model), None);
-        let (mut n, p, r) = parts();
-        n[15] = "skull".into();
-        let why = other_skeleton(&Skeleton::new(n, p, r).unwrap(), &model).unwrap();
-        assert!(why.contains("joint 15 is 'skull'"), "{why}");
-        let (n, mut p, r) = parts();
-        p[16] = Some(9);
-        let why = other_skeleton(&Skeleton::new(n, p, r).unwrap(), &model).unwrap();
-        assert!(why.contains("the parent of"), "{why}");
-        let (mut n, mut p, mut r) = parts();
-        n.pop();
-        p.pop();
-        r.pop();
-        let why = other_skeleton(&Skeleton::new(n, p, r).unwrap(), &model).unwrap();
-        assert!(why.contains("23 joints"), "{why}");
-    }
 
     fn set_with_clips() -> PoseSet {
         PoseSet {

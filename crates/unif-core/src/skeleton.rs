@@ -300,6 +300,37 @@ impl Skeleton {
         self.parents[joint]
     }
 
+    /// Why poses on this skeleton cannot drive `model`'s: another joint
+    /// count, joint names or hierarchy (`None` when they agree). The rest
+    /// joints may differ, as another subject's do: a pose is local
+    /// rotations of the joints and a root translation.
+    pub fn pose_mismatch(&self, model: &Skeleton) -> Option<String> {
+        if self.len() != model.len() {
+            return Some(format!(
+                "{} joints, the model has {}",
+                self.len(),
+                model.len()
+            ));
+        }
+        if let Some(j) = (0..self.len()).find(|&j| self.names[j] != model.names[j]) {
+            return Some(format!(
+                "joint {j} is '{}', the model's '{}'",
+                self.names[j], model.names[j]
+            ));
+        }
+        let name = |k: Option<usize>| k.map_or("none".to_string(), |k| model.names[k].clone());
+        (0..self.len())
+            .find(|&j| self.parents[j] != model.parents[j])
+            .map(|j| {
+                format!(
+                    "the parent of '{}' is '{}', the model's '{}'",
+                    model.names[j],
+                    name(self.parents[j]),
+                    name(model.parents[j])
+                )
+            })
+    }
+
     /// Rest-pose joint positions, metres, world frame.
     pub fn rest_joints(&self) -> &[Vec3] {
         &self.rest_joints
@@ -460,6 +491,48 @@ pub fn forward_kinematics(
 pub(crate) mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng, rngs::StdRng};
+
+    /// Poses drive a model only on the model's skeleton: the same
+    /// joints, names and hierarchy; other rest joints (another subject)
+    /// are fine.
+    #[test]
+    fn a_pose_source_on_another_skeleton_is_named_as_such() {
+        let model = Skeleton::smpl_mean();
+        let parts = || {
+            (
+                model.names().to_vec(),
+                model.parents().to_vec(),
+                model.rest_joints().to_vec(),
+            )
+        };
+        assert_eq!(model.pose_mismatch(&model), None);
+        let (n, p, r) = parts();
+        let taller = Skeleton::new(n, p, r.iter().map(|j| *j * 1.1).collect()).unwrap();
+        assert_eq!(taller.pose_mismatch(&model), None);
+        let (mut n, p, r) = parts();
+        n[15] = "skull".into();
+        let why = Skeleton::new(n, p, r)
+            .unwrap()
+            .pose_mismatch(&model)
+            .unwrap();
+        assert!(why.contains("joint 15 is 'skull'"), "{why}");
+        let (n, mut p, r) = parts();
+        p[16] = Some(9);
+        let why = Skeleton::new(n, p, r)
+            .unwrap()
+            .pose_mismatch(&model)
+            .unwrap();
+        assert!(why.contains("the parent of"), "{why}");
+        let (mut n, mut p, mut r) = parts();
+        n.pop();
+        p.pop();
+        r.pop();
+        let why = Skeleton::new(n, p, r)
+            .unwrap()
+            .pose_mismatch(&model)
+            .unwrap();
+        assert!(why.contains("23 joints"), "{why}");
+    }
 
     pub(crate) fn random_pose(rng: &mut StdRng, joints: usize, max_angle: f32) -> Pose {
         Pose {

@@ -171,14 +171,13 @@ fn run(args: Args) -> Result<()> {
             // The manifest alone first (no scans) to find the split's frames.
             let index = unif_data::sequence::load_sequence_filtered(&manifest, |_| false)
                 .with_context(|| format!("loading sequence {}", manifest.display()))?;
-            anyhow::ensure!(
-                index.skeleton.len() == model_data.skeleton.len(),
-                "model {} has {} joints but sequence {} has {}",
-                model.display(),
-                model_data.skeleton.len(),
-                manifest.display(),
-                index.skeleton.len()
-            );
+            if let Some(why) = index.skeleton.pose_mismatch(&model_data.skeleton) {
+                anyhow::bail!(
+                    "sequence {} is not on the skeleton of model {}: {why}",
+                    manifest.display(),
+                    model.display()
+                );
+            }
             // The split the model was trained with (its config's `[split]`),
             // else the manifest's: frames it trained on are not held out.
             let s = index.split(trained.split.as_ref());

@@ -79,7 +79,7 @@ pub fn load_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerErr
             m
         }
         Some("json") => match unif_data::input::json_format(path)?.as_deref() {
-            Some(f) if f == MANIFEST_FORMAT => load_manifest_motion(path)?,
+            Some(f) if f == MANIFEST_FORMAT => load_manifest_motion(path, skeleton)?,
             Some(f) if f == POSE_FORMAT => from_seq(read_pose_file(path)?)?,
             other => {
                 return Err(ViewerError::motion(
@@ -119,9 +119,16 @@ fn check_motion(m: &Motion, joints: usize) -> Result<(), ViewerError> {
     Ok(())
 }
 
-/// The poses of every frame of a sequence manifest, in clip order.
-fn load_manifest_motion(path: &Path) -> Result<Motion, ViewerError> {
+/// The poses of every frame of a sequence manifest, in clip order; its
+/// skeleton must be the model's (joint count, names, parents).
+fn load_manifest_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerError> {
     let seq = unif_data::sequence::load_sequence_filtered(path, |_| false)?;
+    if let Some(why) = seq.skeleton.pose_mismatch(skeleton) {
+        return Err(ViewerError::motion(
+            path,
+            format!("the sequence's skeleton is not the model's: {why}"),
+        ));
+    }
     Ok(Motion {
         poses: seq.frames.into_iter().map(|f| f.pose).collect(),
         fps: DEFAULT_FPS,
@@ -247,7 +254,17 @@ mod tests {
         )
         .unwrap();
         let e = load_motion(&path, &fewer).unwrap_err().to_string();
-        assert!(e.contains("sequence.json") && e.contains("frame 0"), "{e}");
+        assert!(
+            e.contains("sequence.json") && e.contains("24 joints, the model has 22"),
+            "{e}"
+        );
+        // Same count, another hierarchy: refused too.
+        let mut parents = smpl.parents().to_vec();
+        parents[16] = Some(9);
+        let other =
+            Skeleton::new(smpl.names().to_vec(), parents, smpl.rest_joints().to_vec()).unwrap();
+        let e = load_motion(&path, &other).unwrap_err().to_string();
+        assert!(e.contains("the parent of"), "{e}");
     }
 
     #[test]
