@@ -318,8 +318,9 @@ fn respond(
 const SEND_CHUNK: usize = 64 << 10;
 
 /// Copies `body` to `stream` in chunks of [`SEND_CHUNK`], each of which the
-/// client must take within the stream's write timeout; a client that does
-/// not is cut off (`TimedOut`). The socket's own timeout bounds one `write`
+/// client must take within the stream's write timeout (each write call
+/// bounded by what is left of it); a client that does not is cut off
+/// (`TimedOut`, or the socket's `WouldBlock`). The socket's own timeout bounds one `write`
 /// call only, and a call that times out having sent a few bytes returns
 /// them as progress: a client that never reads would hold its connection
 /// (and the thread) for ever, a few kilobytes every timeout.
@@ -334,17 +335,20 @@ fn send_body(body: &mut dyn Read, stream: &mut TcpStream) -> io::Result<()> {
         let started = Instant::now();
         let mut sent = 0;
         while sent < n {
+            // Each write may block only for what is left of the chunk's time.
+            let left = timeout.saturating_sub(started.elapsed());
+            if left.is_zero() {
+                return Err(io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    format!("the client took {sent} of {n} bytes in {timeout:?}"),
+                ));
+            }
+            stream.set_write_timeout(Some(left.max(Duration::from_millis(1))))?;
             match stream.write(&buf[sent..n]) {
                 Ok(0) => return Err(io::ErrorKind::WriteZero.into()),
                 Ok(k) => sent += k,
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
                 Err(e) => return Err(e),
-            }
-            if sent < n && started.elapsed() >= timeout {
-                return Err(io::Error::new(
-                    io::ErrorKind::TimedOut,
-                    format!("the client took {sent} of {n} bytes in {timeout:?}"),
-                ));
             }
         }
     }
