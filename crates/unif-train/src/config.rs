@@ -61,6 +61,27 @@ fn one() -> usize {
     1
 }
 
+impl DataConfig {
+    /// Every path of the data source (files and folders it reads).
+    fn paths_mut(&mut self) -> Vec<&mut PathBuf> {
+        match self {
+            DataConfig::SyntheticDemo { dir } => dir.iter_mut().collect(),
+            DataConfig::Sequence { manifest } => vec![manifest],
+            DataConfig::Cape {
+                root,
+                smpl_model,
+                betas,
+                ..
+            } => vec![root, smpl_model, betas],
+            DataConfig::Clothseq {
+                registration,
+                scans,
+                smpl_model,
+            } => vec![registration, scans, smpl_model],
+        }
+    }
+}
+
 /// Model shape and the options that change the function.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -413,39 +434,27 @@ impl TrainConfig {
 
     /// Makes every relative path relative to `base` (absolute).
     fn resolve_paths(&mut self, base: &Path) {
-        let abs = |p: &mut PathBuf| {
+        for p in self.data.paths_mut() {
             if p.is_relative() {
                 *p = base.join(&*p);
             }
-        };
-        match &mut self.data {
-            DataConfig::SyntheticDemo { dir } => {
-                if let Some(d) = dir {
-                    abs(d)
-                }
-            }
-            DataConfig::Sequence { manifest } => abs(manifest),
-            DataConfig::Cape {
-                root,
-                smpl_model,
-                betas,
-                ..
-            } => {
-                abs(root);
-                abs(smpl_model);
-                abs(betas);
-            }
-            DataConfig::Clothseq {
-                registration,
-                scans,
-                smpl_model,
-            } => {
-                abs(registration);
-                abs(scans);
-                abs(smpl_model);
+        }
+        if self.run.out_dir.is_relative() {
+            self.run.out_dir = base.join(&self.run.out_dir);
+        }
+    }
+
+    /// The data paths with symlinks, `.` and `..` resolved where they exist
+    /// (relative ones from the working folder), so that two configs naming
+    /// one file differently compare equal: a checkpoint written by an older
+    /// version, which stored the paths as given, resumes under this one.
+    pub fn with_canonical_data_paths(mut self) -> Self {
+        for p in self.data.paths_mut() {
+            if let Ok(c) = p.canonicalize() {
+                *p = c;
             }
         }
-        abs(&mut self.run.out_dir);
+        self
     }
 
     /// Estimated peak resident memory of a training step through the

@@ -695,13 +695,14 @@ pub struct ResumeReport {
 }
 
 /// Keys (`section.key: old → new`) whose values differ between two configs,
-/// ignoring those that may change between a run and its resume.
+/// ignoring those that may change between a run and its resume; data paths
+/// are compared as the files they name.
 pub fn config_changes(
     saved: &crate::config::TrainConfig,
     now: &crate::config::TrainConfig,
 ) -> Vec<String> {
     let norm = |c: &crate::config::TrainConfig| {
-        let mut c = c.clone();
+        let mut c = c.clone().with_canonical_data_paths();
         // A step schedule's learning rates do not depend on the epoch count;
         // a cosine's are spread over it, so extending one changes them.
         if c.schedule.lr_schedule != crate::config::LrSchedule::Cosine {

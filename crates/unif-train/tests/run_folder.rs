@@ -36,9 +36,15 @@ fn config(dir: &Path, file: &str, width: usize, schedule: &str) -> PathBuf {
 
 /// Runs unif-train; (success, stdout, stderr).
 fn train(config: &Path, args: &[&str]) -> (bool, String, String) {
+    train_in(Path::new("."), config, args)
+}
+
+/// Runs unif-train in the folder `cwd`; (success, stdout, stderr).
+fn train_in(cwd: &Path, config: &Path, args: &[&str]) -> (bool, String, String) {
     // Without XDG_RUNTIME_DIR, a Vulkan device opened by mistake says so on
     // stderr (Mesa's device-select layer): a CPU run must open none.
     let o = Command::new(env!("CARGO_BIN_EXE_unif-train"))
+        .current_dir(cwd)
         .arg(config)
         .args(args)
         .env_remove("XDG_RUNTIME_DIR")
@@ -145,5 +151,32 @@ fn a_zero_epoch_run_exports_the_initialisation_and_names_no_log() {
     assert!(dir.join("run/tiny.unif").exists());
     assert!(!dir.join("run/log.csv").exists());
     assert!(out.contains("log:   none"), "{out}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// One config named from its own folder as `a.toml` and as `./a.toml` (and
+/// from the folder above) resumes one checkpoint: its relative data path is
+/// resolved to the same file each time (it was `demo/…` against `./demo/…`,
+/// refused as a changed data source).
+#[test]
+fn one_config_named_by_different_paths_resumes_one_checkpoint() {
+    let dir = scratch("paths");
+    let demo = unif_data::synthetic::demo_sequence_dir().unwrap();
+    std::os::unix::fs::symlink(&demo, dir.join("demo")).unwrap();
+    let text = std::fs::read_to_string(config(&dir, "a.toml", 16, "lr_milestones = [3]"))
+        .unwrap()
+        .replace(
+            "kind = \"synthetic_demo\"",
+            "kind = \"sequence\"\nmanifest = \"demo/sequence.json\"",
+        );
+    std::fs::write(dir.join("a.toml"), text).unwrap();
+    let (ok, _, err) = train_in(&dir, Path::new("a.toml"), &[]);
+    assert!(ok, "{err}");
+    let (ok, out, err) = train_in(&dir, Path::new("./a.toml"), &["--epochs", "5"]);
+    assert!(ok && err.contains("resumed from"), "{out}{err}");
+    let name = dir.file_name().unwrap().to_str().unwrap().to_string();
+    let above = dir.parent().unwrap();
+    let (ok, out, err) = train_in(above, &Path::new(&name).join("a.toml"), &["--epochs", "6"]);
+    assert!(ok && out.contains("trained 6 epochs"), "{out}{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
