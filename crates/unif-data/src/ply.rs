@@ -205,6 +205,16 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
             )));
         }
     }
+    // A second vertex (or face) element would be read as more of the first:
+    // face indices could not tell which block they name.
+    for name in ["vertex", "face"] {
+        let n = elements.iter().filter(|e| e.name == name).count();
+        if n > 1 {
+            return Err(bad(format!(
+                "{n} 'element {name}' blocks in the header (one is read; merge them)"
+            )));
+        }
+    }
     let mut mesh = Mesh::default();
     let mut saw_vertex = false;
     for el in &elements {
@@ -741,6 +751,28 @@ mod tests {
         let text = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty float red\nproperty float green\nproperty float blue\nend_header\n0 0 0 128 0.5 255\n1 1 1 1 30 7\n";
         let m = parse_ply(text.as_bytes(), p()).unwrap();
         assert_eq!(m.colors, Some(vec![[128, 1, 255], [1, 30, 7]]));
+    }
+
+    #[test]
+    fn a_second_vertex_or_face_element_is_refused() {
+        for (el, body) in [
+            (
+                "element vertex 1\nproperty float x\nproperty float y\nproperty float z\n",
+                "1 1 1\n",
+            ),
+            (
+                "element face 0\nproperty list uchar int vertex_indices\n",
+                "",
+            ),
+        ] {
+            let text = format!(
+                "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+                 property float z\nelement face 0\nproperty list uchar int vertex_indices\n{el}\
+                 end_header\n0 0 0\n{body}"
+            );
+            let e = parse_ply(text.as_bytes(), p()).unwrap_err().to_string();
+            assert!(e.contains("2 'element"), "{e}");
+        }
     }
 
     #[test]
