@@ -323,9 +323,9 @@ mod tests {
         }
     }
 
-    /// Both paths of `fill_from_nearest` (brute force and the grid) give
-    /// the nearest known point's normal, for points inside and far outside
-    /// the known ones' box.
+    /// `fill_from_nearest` (its brute force, at these sizes) and the grid's
+    /// `knn` it uses for many loose points both find the nearest known
+    /// point, for points inside and far outside the known ones' box.
     #[test]
     fn unknown_normals_come_from_the_nearest_known_point() {
         let mut rng = Rng::new(4);
