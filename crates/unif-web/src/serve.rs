@@ -83,14 +83,13 @@ pub fn percent_decode(s: &str) -> Result<String, PathError> {
     let mut i = 0;
     while i < b.len() {
         if b[i] == b'%' {
-            let hex = b.get(i + 1..i + 3).ok_or(PathError::BadEncoding)?;
-            // Two hex digits exactly: from_str_radix alone takes a sign
-            // (`%+4` would be byte 4).
-            if !hex.iter().all(u8::is_ascii_hexdigit) {
-                return Err(PathError::BadEncoding);
-            }
-            let hex = std::str::from_utf8(hex).map_err(|_| PathError::BadEncoding)?;
-            out.push(u8::from_str_radix(hex, 16).map_err(|_| PathError::BadEncoding)?);
+            // Two hex digits exactly (no sign: `%+4` is not byte 4).
+            let digit = |k: usize| {
+                b.get(i + k)
+                    .and_then(|&c| (c as char).to_digit(16))
+                    .ok_or(PathError::BadEncoding)
+            };
+            out.push((digit(1)? * 16 + digit(2)?) as u8);
             i += 3;
         } else {
             out.push(b[i]);
@@ -320,10 +319,10 @@ const SEND_CHUNK: usize = 64 << 10;
 /// Copies `body` to `stream` in chunks of [`SEND_CHUNK`], each of which the
 /// client must take within the stream's write timeout (each write call
 /// bounded by what is left of it); a client that does not is cut off
-/// (`TimedOut`, or the socket's `WouldBlock`). The socket's own timeout bounds one `write`
-/// call only, and a call that times out having sent a few bytes returns
-/// them as progress: a client that never reads would hold its connection
-/// (and the thread) for ever, a few kilobytes every timeout.
+/// (`TimedOut`, or the socket's `WouldBlock`). The socket's own timeout
+/// bounds one `write` call only, and a call that times out having sent a
+/// few bytes returns them as progress: a client that never reads would hold
+/// its connection (and the thread) for ever, a few kilobytes every timeout.
 fn send_body(body: &mut dyn Read, stream: &mut TcpStream) -> io::Result<()> {
     let timeout = stream.write_timeout()?.unwrap_or(Duration::from_secs(30));
     let mut buf = vec![0u8; SEND_CHUNK];
