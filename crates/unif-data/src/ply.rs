@@ -1,11 +1,11 @@
 //! PLY reading and writing: ASCII, binary little-endian (and, for reading,
 //! big-endian); vertices with optional normals (`nx ny nz`) and RGB colours
 //! (`red green blue`: integer types as 0–255, `float`/`double` as 0–1,
-//! scaled by 255, unless some value passes 1: then as 0–255), optional faces (polygons are fan-triangulated). Other
-//! elements and properties are read and ignored. Data after the declared
-//! elements is an error (the counts or the columns are wrong); only
-//! whitespace may follow in ASCII, and at most one newline (`\n` or
-//! `\r\n`) in binary.
+//! scaled by 255, unless some value passes 1: then as 0–255), optional
+//! faces (polygons are fan-triangulated). Other elements and properties are
+//! read and ignored. Data after the declared elements is an error (the
+//! counts or the columns are wrong); only whitespace may follow in ASCII,
+//! and at most one newline (`\n` or `\r\n`) in binary.
 
 use std::io::Write;
 use std::path::Path;
@@ -249,7 +249,6 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 let mut raw_colours: Vec<[f64; 3]> =
                     Vec::with_capacity(if has_c { cap } else { 0 });
                 let mut normals = Vec::with_capacity(if has_n { cap } else { 0 });
-                let mut colors = Vec::with_capacity(if has_c { cap } else { 0 });
                 mesh.positions.reserve(cap);
                 let mut row = vec![0f64; el.properties.len()];
                 for v in 0..el.count {
@@ -281,15 +280,17 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                         .flat_map(|c| (0..3).filter(|&k| float_colour[k]).map(move |k| c[k]))
                         .all(|v| v <= 1.0);
                     let scale = float_colour.map(|f| if f && unit { 255.0 } else { 1.0 });
-                    colors.extend(raw_colours.iter().map(|c| {
-                        [0, 1, 2].map(|k| (c[k] * scale[k]).round().clamp(0.0, 255.0) as u8)
-                    }));
+                    mesh.colors = Some(
+                        raw_colours
+                            .iter()
+                            .map(|c| {
+                                [0, 1, 2].map(|k| (c[k] * scale[k]).round().clamp(0.0, 255.0) as u8)
+                            })
+                            .collect(),
+                    );
                 }
                 if has_n {
                     mesh.normals = Some(normals);
-                }
-                if has_c {
-                    mesh.colors = Some(colors);
                 }
             }
             "face" => {

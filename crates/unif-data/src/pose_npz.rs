@@ -90,7 +90,8 @@ pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
     let frame_seconds = if names.iter().any(|n| n == "mocap_framerate") {
         let fps = get("mocap_framerate")?;
         match fps.data.as_slice() {
-            [f] if *f > 0.0 && frame_seconds_ok((1.0 / f) as f32) => (1.0 / f) as f32,
+            // 1/f is NaN, infinite or negative for f ≤ 0 or NaN: refused too.
+            [f] if frame_seconds_ok((1.0 / f) as f32) => (1.0 / f) as f32,
             other => {
                 return Err(DataError::malformed(
                     path,
