@@ -19,17 +19,16 @@ use crate::config::DeviceChoice;
 /// opened a Vulkan device for it (on a headless machine with errors on
 /// stderr). Nothing else uses the default device: runs name theirs. The
 /// training binaries call it first thing in `main`, before any thread
-/// exists; returns whether it set the variable.
+/// exists.
 #[allow(unsafe_code)]
-pub fn cpu_as_burn_default_device() -> bool {
-    if std::env::var_os("BURN_DEVICE").is_some() {
-        return false;
+pub fn cpu_as_burn_default_device() {
+    if std::env::var_os("BURN_DEVICE").is_none() {
+        // SAFETY: `set_var` races with other threads reading the
+        // environment; the callers run this at the start of `main`, before
+        // any thread is spawned (no rayon pool, no tracing worker, no
+        // device yet).
+        unsafe { std::env::set_var("BURN_DEVICE", "flex") };
     }
-    // SAFETY: `set_var` races with other threads reading the environment;
-    // the callers run this at the start of `main`, before any thread is
-    // spawned (no rayon pool, no tracing worker, no device yet).
-    unsafe { std::env::set_var("BURN_DEVICE", "flex") };
-    true
 }
 
 /// Why the device a run asked for cannot be used.
