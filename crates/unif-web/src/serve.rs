@@ -7,8 +7,10 @@
 //! thread, at most [`ServeLimits::max_connections`] at once (more are told
 //! `503` and closed); the request head (request line and headers) must
 //! arrive within [`ServeLimits::head_timeout`] and each read within
-//! [`ServeLimits::idle_timeout`]; the request line and the headers have size
-//! limits (`414`, `431`); paths are percent-decoded, resolved through
+//! [`ServeLimits::idle_timeout`]; a response must be taken at a floor rate
+//! ([`ServeLimits::write_timeout`] for each 64 KiB) and whole within
+//! [`ServeLimits::response_timeout`]; the request line and the headers have
+//! size limits (`414`, `431`); paths are percent-decoded, resolved through
 //! symlinks and refused (`403`) when they end outside the served folder.
 
 use std::io::{self, BufRead, BufReader, Read, Write};
@@ -45,6 +47,10 @@ pub struct ServeLimits {
     /// Longest wait for the client to take each 64 KiB of a response
     /// (`SEND_CHUNK`); a client slower than that is cut off.
     pub write_timeout: Duration,
+    /// Longest time from accepting a connection to the last byte of its
+    /// response; a client still reading then is cut off, so that clients
+    /// just above the write floor cannot hold every thread for a large file.
+    pub response_timeout: Duration,
     /// Longest request line (method, target, version), bytes.
     pub max_request_line: usize,
     /// Longest header block (all header lines), bytes.
@@ -60,6 +66,9 @@ impl Default for ServeLimits {
             idle_timeout: Duration::from_secs(10),
             head_timeout: Duration::from_secs(20),
             write_timeout: Duration::from_secs(30),
+            // The page's largest file (the wasm module, ~10 MB) takes well
+            // under a second on loopback.
+            response_timeout: Duration::from_secs(120),
             max_request_line: 8 << 10,
             max_header_bytes: 32 << 10,
             max_headers: 100,
@@ -308,7 +317,7 @@ fn respond(
         "HTTP/1.1 {code}\r\nContent-Type: {ctype}\r\nContent-Length: {len}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n",
     )?;
     if let Some(body) = body {
-        send_body(&mut body.take(len), stream)?;
+        send_body(&mut body.take(len), stream, None)?;
     }
     stream.flush()
 }
@@ -318,12 +327,16 @@ const SEND_CHUNK: usize = 64 << 10;
 
 /// Copies `body` to `stream` in chunks of [`SEND_CHUNK`], each of which the
 /// client must take within the stream's write timeout (each write call
-/// bounded by what is left of it); a client that does not is cut off
-/// (`TimedOut`, or the socket's `WouldBlock`). The socket's own timeout
+/// bounded by what is left of it), and all of it by `deadline`; a client
+/// that does not is cut off (`TimedOut`, or the socket's `WouldBlock`). The socket's own timeout
 /// bounds one `write` call only, and a call that times out having sent a
 /// few bytes returns them as progress: a client that never reads would hold
 /// its connection (and the thread) for ever, a few kilobytes every timeout.
-fn send_body(body: &mut dyn Read, stream: &mut TcpStream) -> io::Result<()> {
+fn send_body(
+    body: &mut dyn Read,
+    stream: &mut TcpStream,
+    deadline: Option<Instant>,
+) -> io::Result<()> {
     let timeout = stream.write_timeout()?.unwrap_or(Duration::from_secs(30));
     let mut buf = vec![0u8; SEND_CHUNK];
     loop {
@@ -334,7 +347,8 @@ fn send_body(body: &mut dyn Read, stream: &mut TcpStream) -> io::Result<()> {
         let started = Instant::now();
         let mut sent = 0;
         while sent < n {
-            // Each write may block only for what is left of the chunk's time.
+            // Each write may block only for what is left of the chunk's
+            // time and of the response's.
             let left = timeout.saturating_sub(started.elapsed());
             if left.is_zero() {
                 return Err(io::Error::new(
@@ -342,6 +356,19 @@ fn send_body(body: &mut dyn Read, stream: &mut TcpStream) -> io::Result<()> {
                     format!("the client took {sent} of {n} bytes in {timeout:?}"),
                 ));
             }
+            let left = match deadline {
+                Some(d) => {
+                    let whole = d.saturating_duration_since(Instant::now());
+                    if whole.is_zero() {
+                        return Err(io::Error::new(
+                            io::ErrorKind::TimedOut,
+                            "the client did not take the response within the response timeout",
+                        ));
+                    }
+                    left.min(whole)
+                }
+                None => left,
+            };
             stream.set_write_timeout(Some(left.max(Duration::from_millis(1))))?;
             match stream.write(&buf[sent..n]) {
                 Ok(0) => return Err(io::ErrorKind::WriteZero.into()),
@@ -467,10 +494,14 @@ fn handle(root: &Path, limits: &ServeLimits, mut stream: TcpStream) -> io::Resul
     let head = method == "HEAD";
     match resolve_file(root, target) {
         Ok(Some(p)) => match std::fs::File::open(&p) {
-            Ok(mut f) => {
+            Ok(f) => {
                 let len = f.metadata()?.len();
-                let body = (!head).then_some(&mut f as &mut dyn Read);
-                respond(&mut stream, "200 OK", mime_type(&p), len, body)
+                respond(&mut stream, "200 OK", mime_type(&p), len, None)?;
+                if !head {
+                    let deadline = start + limits.response_timeout;
+                    send_body(&mut f.take(len), &mut stream, Some(deadline))?;
+                }
+                stream.flush()
             }
             Err(_) => text(&mut stream, "404 Not Found", "not found\n", head),
         },

@@ -34,6 +34,7 @@ fn limits() -> ServeLimits {
         idle_timeout: Duration::from_millis(400),
         head_timeout: Duration::from_millis(1500),
         write_timeout: Duration::from_secs(5),
+        response_timeout: Duration::from_secs(60),
         max_request_line: 1024,
         max_header_bytes: 4096,
         max_headers: 20,
@@ -261,6 +262,65 @@ fn a_client_that_barely_reads_is_cut_off() {
     assert!(
         status.starts_with("HTTP/1.1 200"),
         "the slow client still held the only connection: {status}"
+    );
+    assert_eq!(body, b"<p>hi</p>");
+}
+
+/// A client that reads steadily, well above the per-chunk floor but far
+/// too slowly to finish a large file, is cut off at the response
+/// timeout: with one connection allowed, a second client is served (200),
+/// not told 503, 3 s after the first asked. Without the whole-response cap the first one
+/// would hold the thread for the ~200 s the file takes at its rate.
+#[test]
+fn a_steady_slow_reader_is_cut_off_at_the_response_timeout() {
+    let dir = site("steady");
+    let size = 64usize << 20;
+    std::fs::write(dir.join("big.bin"), vec![7u8; size]).unwrap();
+    let one = ServeLimits {
+        max_connections: 1,
+        // A floor of 64 KiB in 30 s: this client is far above it.
+        write_timeout: Duration::from_secs(30),
+        response_timeout: Duration::from_secs(2),
+        ..limits()
+    };
+    let server = serve_with(&dir, "127.0.0.1:0".parse().unwrap(), one).unwrap();
+    let mut slow = connect(server.addr);
+    slow.write_all(b"GET /big.bin HTTP/1.1\r\nHost: x\r\n\r\n")
+        .unwrap();
+    let reader = std::thread::spawn(move || {
+        // 64 KiB every 0.2 s: 320 KiB/s.
+        let (mut got, mut buf, t) = (0usize, vec![0u8; 64 << 10], Instant::now());
+        let ended = loop {
+            if t.elapsed() > Duration::from_secs(5) {
+                break None;
+            }
+            let mut chunk = 0;
+            while chunk < buf.len() {
+                match slow.read(&mut buf[chunk..]) {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => chunk += n,
+                }
+            }
+            got += chunk;
+            if chunk < buf.len() {
+                break Some(t.elapsed());
+            }
+            std::thread::sleep(Duration::from_millis(200));
+        };
+        (got, ended)
+    });
+    std::thread::sleep(Duration::from_secs(3));
+    let (status, body) = get(server.addr, "/index.html");
+    let (got, ended) = reader.join().unwrap();
+    println!(
+        "the steady client read {got} of {size} bytes, cut off after {ended:?}; the next GET: {status}"
+    );
+    // What the socket buffers held still arrives after the cut, so when the
+    // reader sees the end says little; the thread being free says it all.
+    assert!(got < size, "the whole file arrived at 320 KiB/s?");
+    assert!(
+        status.starts_with("HTTP/1.1 200"),
+        "the steady client still held the only connection: {status}"
     );
     assert_eq!(body, b"<p>hi</p>");
 }
