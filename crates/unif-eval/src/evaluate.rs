@@ -64,6 +64,22 @@ pub struct TrainedOn {
     pub frames: Vec<String>,
     /// Why part of the metadata could not be read, for the user.
     pub warning: Option<String>,
+    /// The protocol that split its training data (its config's
+    /// `data.kind`: ClothSeq splits frames, everything else splits clips).
+    pub protocol: SplitProtocol,
+}
+
+/// How a training run split its sequence into train / test frames
+/// (`unif_data::splits`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum SplitProtocol {
+    /// CAPE protocol over clips, or the clips' roles (sequence manifests,
+    /// CAPE, the synthetic data).
+    #[default]
+    Clips,
+    /// ClothSeq protocol over frames: the first `train_fraction` of them
+    /// train (every `stride`-th), the rest are extrapolation.
+    ClothSeq,
 }
 
 impl TrainedOn {
@@ -83,6 +99,9 @@ impl TrainedOn {
                 }
             },
         }
+        if meta.pointer("/config/data/kind").and_then(|k| k.as_str()) == Some("clothseq") {
+            out.protocol = SplitProtocol::ClothSeq;
+        }
         if let Some(names) = meta.get("frames").and_then(|f| f.as_array()) {
             out.frames = names
                 .iter()
@@ -90,6 +109,21 @@ impl TrainedOn {
                 .collect();
         }
         out
+    }
+
+    /// The split of `seq`'s frames that the training run used: its
+    /// `[split]` (else the manifest's, else the paper's) under its protocol.
+    /// A ClothSeq-trained model measured through a manifest of its scans
+    /// gets the ClothSeq protocol over the manifest's frames in order (and
+    /// its `[split]` or the paper's), as its training split them.
+    pub fn split_of(&self, seq: &Sequence) -> unif_data::Split {
+        match self.protocol {
+            SplitProtocol::Clips => seq.split(self.split.as_ref()),
+            SplitProtocol::ClothSeq => {
+                let cfg = self.split.clone().unwrap_or_default();
+                unif_data::splits::clothseq_split(seq.frames.len(), &cfg)
+            }
+        }
     }
 }
 
@@ -698,6 +732,15 @@ mod tests {
         );
         let bad = TrainedOn::from_metadata(&serde_json::json!({"config": {"split": 3}}));
         assert!(bad.split.is_none() && bad.warning.is_some_and(|w| w.contains("config.split")));
+        assert_eq!(t.protocol, SplitProtocol::Clips);
+        for (kind, protocol) in [
+            ("clothseq", SplitProtocol::ClothSeq),
+            ("sequence", SplitProtocol::Clips),
+            ("cape", SplitProtocol::Clips),
+        ] {
+            let meta = serde_json::json!({"config": {"data": {"kind": kind}}});
+            assert_eq!(TrainedOn::from_metadata(&meta).protocol, protocol, "{kind}");
+        }
     }
 
     #[test]

@@ -178,9 +178,46 @@ fn run(args: Args) -> Result<()> {
                     model.display()
                 );
             }
-            // The split the model was trained with (its config's `[split]`),
-            // else the manifest's: frames it trained on are not held out.
-            let s = index.split(trained.split.as_ref());
+            // The split the model was trained with (its config's `[split]`
+            // under its data's protocol), else the manifest's: frames it
+            // trained on are not held out.
+            let s = trained.split_of(&index);
+            if trained.protocol == unif_eval::evaluate::SplitProtocol::ClothSeq {
+                let cfg = trained.split.clone().unwrap_or_default();
+                eprintln!(
+                    "note: {} was trained on a ClothSeq sequence: the {} frames of {} are split \
+                     as its training split them (ClothSeq protocol: the first {:.0} % of the \
+                     frames, stride {}, train; the rest are extrapolation), which assumes the \
+                     manifest lists that sequence's frames in order",
+                    model.display(),
+                    index.frames.len(),
+                    manifest.display(),
+                    cfg.train_fraction * 100.0,
+                    cfg.stride,
+                );
+                let named: Vec<&str> = s
+                    .train
+                    .iter()
+                    .map(|&g| index.frames[g].name.as_str())
+                    .collect();
+                let missing = named
+                    .iter()
+                    .filter(|n| !trained.frames.iter().any(|t| t == *n))
+                    .count();
+                if !trained.frames.is_empty()
+                    && (missing > 0 || named.len() != trained.frames.len())
+                {
+                    eprintln!(
+                        "warning: under that protocol {} of the manifest's {} training frames do \
+                         not carry the names of the {} frames {} trained on: if the manifest is \
+                         not that sequence in its order, the test frames may not be held out",
+                        missing,
+                        named.len(),
+                        trained.frames.len(),
+                        model.display()
+                    );
+                }
+            }
             let (name, frames) = match split {
                 SplitChoice::Interpolation => ("interpolation", s.interpolation),
                 SplitChoice::Extrapolation => ("extrapolation", s.extrapolation),

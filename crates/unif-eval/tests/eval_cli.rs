@@ -132,3 +132,52 @@ fn the_split_is_the_one_the_model_trained_with() {
     assert!(out.exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A model trained on a ClothSeq sequence and measured through a manifest
+/// of it is split by the ClothSeq protocol (the first 80 % of the frames,
+/// stride 10, train), as its training was, not by the manifest's clips; a
+/// manifest whose frames under that protocol are not the ones the model
+/// trained on is pointed out.
+#[test]
+fn a_clothseq_model_is_split_by_the_clothseq_protocol() {
+    let dir = scratch("clothseq");
+    let manifest = unif_data::synthetic::demo_manifest().unwrap();
+    let out = dir.join("r.json");
+    let index = unif_data::sequence::load_sequence_filtered(&manifest, |_| false).unwrap();
+    let cfg = unif_data::SplitConfig::default();
+    let protocol = unif_data::splits::clothseq_split(index.frames.len(), &cfg);
+    let name = |g: usize| index.frames[g].name.clone();
+    let expected = name(unif_eval::bench::evenly(&protocol.interpolation, 1)[0]);
+    let by_clips = name(unif_eval::bench::evenly(&index.split(None).interpolation, 1)[0]);
+    assert_ne!(
+        expected, by_clips,
+        "the demo cannot tell the protocols apart"
+    );
+    let trained: Vec<String> = protocol.train.iter().map(|&g| name(g)).collect();
+    let model = dir.join("clothseq.unif");
+    model_with_metadata(
+        &model,
+        serde_json::json!({"config": {"data": {"kind": "clothseq"}}, "frames": trained}),
+    );
+    let args = ["--split", "interpolation", "--max-frames", "1"];
+    let (ok, text) = eval(&model, &manifest, &out, &args);
+    assert!(ok, "{text}");
+    assert!(text.contains("ClothSeq protocol"), "{text}");
+    assert!(
+        text.contains(&format!("] {expected}: CD")),
+        "not {expected}: {text}"
+    );
+    assert!(!text.contains("warning"), "{text}");
+    // Trained on other frames than the protocol's: said.
+    model_with_metadata(
+        &model,
+        serde_json::json!({"config": {"data": {"kind": "clothseq"}}, "frames": ["elsewhere"]}),
+    );
+    let (ok, text) = eval(&model, &manifest, &out, &args);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("do not carry the names of the 1 frames"),
+        "{text}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
