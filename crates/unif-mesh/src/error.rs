@@ -15,6 +15,20 @@ pub enum MeshError {
     /// The model cannot be evaluated by this field (names the limit).
     #[error("model does not fit the field: {0}")]
     Model(String),
+    /// The field gave a value that is not finite: F or a part's f_n is NaN
+    /// or infinite at a world point (metres). Meshing it would give
+    /// non-finite vertices or, since NaN wins no comparison, an empty mesh.
+    #[error(
+        "the model's field is not finite at ({:.3}, {:.3}, {:.3}) m (world): {what} (a model \
+         whose weights overflow f32, or a degenerate skeleton such as a zero-length bone)",
+        at[0], at[1], at[2]
+    )]
+    NotFinite {
+        /// The point, world frame, metres.
+        at: [f32; 3],
+        /// Which values are not finite (`part 14 is NaN`, `F is inf`).
+        what: String,
+    },
     /// Points and part masks of different lengths were given to a field.
     #[error("{points} points but {masks} part masks")]
     Lengths {

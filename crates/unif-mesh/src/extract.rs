@@ -288,6 +288,40 @@ pub fn extract_mesh(
     extraction.finish()
 }
 
+/// Refuses values with a non-finite F or masked f_n, naming the first
+/// point and its non-finite parts.
+fn check_finite(
+    points: &[Vec3],
+    masks: &[u32],
+    values: &FieldValues,
+    parts: usize,
+) -> Result<(), MeshError> {
+    let row = |i: usize| &values.parts[i * parts..(i + 1) * parts];
+    let bad = (0..points.len()).find(|&i| {
+        !values.sdf[i].is_finite()
+            || row(i)
+                .iter()
+                .enumerate()
+                .any(|(n, f)| masks[i] & (1 << n) != 0 && !f.is_finite())
+    });
+    let Some(i) = bad else {
+        return Ok(());
+    };
+    let mut what: Vec<String> = row(i)
+        .iter()
+        .enumerate()
+        .filter(|&(n, f)| masks[i] & (1 << n) != 0 && !f.is_finite())
+        .map(|(n, f)| format!("part {n} is {f}"))
+        .collect();
+    if what.is_empty() {
+        what.push(format!("F is {} with finite parts", values.sdf[i]));
+    }
+    Err(MeshError::NotFinite {
+        at: points[i].to_array(),
+        what: what.join(", "),
+    })
+}
+
 /// The nodes one level asks for: sorted grid ids, world positions
 /// (metres) and part masks.
 #[derive(Default)]
@@ -425,6 +459,7 @@ impl Extraction {
                 values.parts.len()
             )));
         }
+        check_finite(&self.request.points, &self.request.masks, &values, parts)?;
         let seconds = self.asked.elapsed().as_secs_f64();
         self.stats.seconds_evaluating += seconds;
         self.advance(values, seconds);
@@ -691,6 +726,27 @@ mod tests {
                 .unwrap();
             let d = |i: usize| (*p - centres[i].0).length() - centres[i].1;
             assert!(l as usize == nearest || (d(l as usize) - d(nearest)).abs() < 0.02);
+        }
+    }
+
+    /// A field that is NaN or infinite somewhere is an error naming the
+    /// point and the part, not an empty mesh (NaN wins no comparison, so
+    /// one NaN part made F NaN everywhere and the surface vanished) or a
+    /// mesh with NaN vertices.
+    #[test]
+    fn a_non_finite_field_is_an_error_naming_the_part() {
+        for (bad, says) in [
+            (f32::NAN, "part 1 is NaN"),
+            (f32::INFINITY, "part 1 is inf"),
+        ] {
+            let mut field = spheres(vec![(Vec3::ZERO, 0.1), (Vec3::X * 0.05, 0.1)]);
+            field.parts[1] =
+                Box::new(move |x: Vec3| if x.x > 0.05 { bad } else { x.length() - 0.1 });
+            let b = Aabb::around(&[Vec3::ZERO], 0.2);
+            let e = extract_mesh(&mut field, b, &cfg(32, 16, true)).unwrap_err();
+            assert!(matches!(e, MeshError::NotFinite { .. }), "{e}");
+            let text = e.to_string();
+            assert!(text.contains(says) && text.contains("m (world)"), "{text}");
         }
     }
 

@@ -186,6 +186,12 @@ pub fn glb_bytes(meshes: &[Mesh], frame_seconds: f32) -> Result<Vec<u8>, MeshErr
     if let Some(i) = meshes.iter().position(|m| m.triangles.is_empty()) {
         return Err(MeshError::Config(format!("frame {i} has an empty mesh")));
     }
+    // Non-finite positions or normals are invalid glTF (the writers of PLY
+    // and OBJ refuse them too).
+    for (i, m) in meshes.iter().enumerate() {
+        m.validate()
+            .map_err(|e| crate::mesh::InvalidMesh(format!("frame {i}: {}", e.0)))?;
+    }
     let times = keyframe_times(meshes.len(), frame_seconds)?;
     let mut b = new_builder();
     let mut gl_meshes = Vec::new();
@@ -268,6 +274,7 @@ pub fn rig_glb_bytes(rig: &Rig, motion: Option<RigMotion<'_>>) -> Result<Vec<u8>
     if mesh.triangles.is_empty() {
         return Err(MeshError::Config("the rig's mesh is empty".into()));
     }
+    mesh.validate()?;
     let skeleton = &rig.skeleton;
     let joint_count = skeleton.len();
     let rest = skeleton.rest_joints();

@@ -105,11 +105,30 @@ impl Rig {
                 skeleton.len()
             )));
         }
-        let (joints, weights) = values
+        if let Some(k) = values.parts.iter().position(|f| !f.is_finite()) {
+            return Err(MeshError::Config(format!(
+                "skin weights: part {} is {} at vertex {} (a model whose weights overflow f32, \
+                 or a degenerate skeleton)",
+                k % n_parts,
+                values.parts[k],
+                k / n_parts
+            )));
+        }
+        let (joints, weights): (Vec<_>, Vec<[f32; MAX_INFLUENCES]>) = values
             .parts
             .chunks(n_parts)
             .map(|v| vertex_skin(v, &parts.part_joint, sharpness_per_m))
             .unzip();
+        // A vertex whose part values are all skipped has no weights that sum
+        // to 1 (glTF requires it).
+        if let Some(i) = weights.iter().position(|w| {
+            let sum: f32 = w.iter().sum();
+            (sum - 1.0).abs() > 1e-3
+        }) {
+            return Err(MeshError::Config(format!(
+                "skin weights: vertex {i} has no evaluated part to weight its joints by"
+            )));
+        }
         Ok(Self {
             mesh,
             skeleton,
@@ -295,8 +314,20 @@ mod tests {
             parts: vec![0.0; 20],
             ..fv
         };
-        let e = Rig::new(mesh, skeleton, &parts, &fv, f32::NAN).unwrap_err();
+        let e = Rig::new(mesh.clone(), skeleton.clone(), &parts, &fv, f32::NAN).unwrap_err();
         assert!(e.to_string().contains("sharpness"), "{e}");
+        // A non-finite part value would give NaN or all-zero weights (glTF
+        // wants them to sum to 1); a vertex with no part evaluated, zeros.
+        let mut nan = fv.clone();
+        nan.parts[3] = f32::NAN;
+        let e = Rig::new(mesh.clone(), skeleton.clone(), &parts, &nan, 200.0).unwrap_err();
+        assert!(e.to_string().contains("part 3 is NaN at vertex 0"), "{e}");
+        let skipped = FieldValues {
+            parts: vec![SKIPPED; 20],
+            ..fv
+        };
+        let e = Rig::new(mesh, skeleton, &parts, &skipped, 200.0).unwrap_err();
+        assert!(e.to_string().contains("no evaluated part"), "{e}");
     }
 
     #[test]

@@ -101,6 +101,16 @@ fn sequence_glb_is_a_flip_book() {
     assert!(glb_bytes(&[], 1.0).is_err());
     assert!(glb_bytes(&frames, 0.0).is_err());
     assert!(glb_bytes(&[unif_mesh::Mesh::default()], 1.0).is_err());
+    // A NaN vertex is invalid glTF (PLY and OBJ refuse it too).
+    let mut nan = frames.clone();
+    nan[1].positions[7].y = f32::NAN;
+    let e = glb_bytes(&nan, 0.5).unwrap_err();
+    let why = std::error::Error::source(&e).map(|s| s.to_string());
+    assert_eq!(
+        why.as_deref(),
+        Some("frame 1: vertex 7 is not finite"),
+        "{e}"
+    );
     // Keyframe times must be finite and increasing (glTF): a duration whose
     // third frame overflows f32 is an error instead of a file with ∞ times
     // (and a `max` serialised as null).
