@@ -942,6 +942,39 @@ fn clay_pictures_and_a_gif_that_frames_the_whole_motion() {
     assert!(centres[5] - centres[0] > 40.0, "body centres {centres:?}");
 }
 
+/// A model whose surface does not cross the body box fails `unif check`
+/// (its shell, cavity and reach checks would pass over an empty mesh).
+#[test]
+fn check_refuses_a_model_with_no_surface() {
+    let dir = scratch("check-empty");
+    let s0 = Skeleton::smpl_mean();
+    let t = PartTable::smpl(&s0).unwrap();
+    let mut m = init_model(
+        s0,
+        t,
+        &InitConfig {
+            width: 16,
+            ..Default::default()
+        },
+    );
+    // Every part's SDF raised by 10 m: positive everywhere in the box.
+    for b in &mut m.sdf.layers.last_mut().unwrap().bias {
+        *b += 10.0;
+    }
+    let model = dir.join("nothing.unif");
+    std::fs::write(
+        &model,
+        unif_core::model_file::encode(&m, serde_json::json!({})),
+    )
+    .unwrap();
+    let json = dir.join("check.json");
+    let args = ["check", s(&model), "--resolution", "32", "--field", "cpu"];
+    let (success, _, err) = unif_out(&[&args[..], &["--json", s(&json)]].concat());
+    assert!(!success, "an empty avatar passed the check: {err}");
+    assert!(err.contains("rest: empty mesh"), "{err}");
+    assert!(!json.exists());
+}
+
 /// `unif check` meshes the model in the rest pose and the walk, squat and
 /// arms-overhead frames, prints a line per frame and writes the report:
 /// its shell count agrees with the rest-pose mesh `unif mesh` writes,

@@ -24,6 +24,13 @@ pub enum CheckError {
         "the check's motions pose SMPL's 24 joints; the model's skeleton has {0} (retarget it or check with `unif mesh`)"
     )]
     Skeleton(usize),
+    /// A frame meshed to nothing: the surface does not cross the body box
+    /// (the shell, cavity and reach checks would pass vacuously).
+    #[error("{frame}: empty mesh (the model's surface does not cross the body box)")]
+    Empty {
+        /// The frame.
+        frame: String,
+    },
     /// Meshing a frame failed.
     #[error("meshing {frame}")]
     Mesh {
@@ -470,6 +477,9 @@ pub fn check_model<E: From<CheckError>>(
             frame: name.clone(),
             source,
         })?;
+        if mesh.triangles.is_empty() {
+            return Err(CheckError::Empty { frame: name }.into());
+        }
         let mut c = check_mesh(model, &mesh, &pose, &name, rest_reach.as_deref())?;
         c.motion = f.motion.map(|m| m.name().to_string());
         c.phase = f.phase;
