@@ -408,6 +408,39 @@ pub(crate) mod tests {
         assert!((a - b).abs() < 1e-5);
     }
 
+    /// A pose and the same pose with a joint turned once more are one
+    /// rotation and one surface: APS reads the canonical axis-angle, not
+    /// the pose's numbers (a bent elbow plus 2π moved the surface by 7 cm).
+    #[test]
+    fn whole_turns_in_a_pose_do_not_change_the_surface() {
+        // The shipped avatar: trained seams (a random model's APS weights
+        // barely move anything).
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/demo.unif");
+        let m = crate::model_file::decode(&std::fs::read(path).unwrap())
+            .unwrap()
+            .0;
+        assert!(m.options.aps);
+        let mut a = Pose::rest(24);
+        a.local_axis_angles[18] = Vec3::new(0.0, 0.0, 1.0);
+        a.local_axis_angles[4] = Vec3::new(2.0, 0.5, 0.0);
+        let mut b = a.clone();
+        b.local_axis_angles[18].z += std::f32::consts::TAU;
+        // Past π: the same rotation written the long way round.
+        let l = a.local_axis_angles[4].length();
+        b.local_axis_angles[4] *= (l - std::f32::consts::TAU) / l;
+        let (pa, pb) = (m.pose(&a).unwrap(), m.pose(&b).unwrap());
+        let mut worst = 0.0f32;
+        for joint in [4, 18] {
+            for i in 0..200 {
+                let t = i as f32 * 0.618;
+                let d = Vec3::new(t.sin(), (1.7 * t).cos(), (2.3 * t).sin()) * 0.08;
+                let x = pa.joints[joint] + d;
+                worst = worst.max((pa.sdf(x).0 - pb.sdf(x).0).abs());
+            }
+        }
+        assert!(worst < 1e-4, "one rotation, two surfaces: {worst} m apart");
+    }
+
     #[test]
     fn validate_catches_mismatches() {
         let mut m = random_model(66, 100.0);

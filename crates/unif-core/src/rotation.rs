@@ -48,6 +48,26 @@ pub fn axis_angle_from_matrix(m: Mat3) -> Vec3 {
     v * (angle / s)
 }
 
+/// The axis-angle of the same rotation as `aa` with its angle in [0, π]:
+/// whole turns dropped, and past π the other way round the flipped axis.
+/// `aa` itself, bit for bit, where |aa| ≤ π. Whatever reads an axis-angle
+/// as such (APS blends φ and scales it by the seam weights) needs this: a
+/// pose and the same pose plus a turn are one rotation.
+pub fn canonical_axis_angle(aa: Vec3) -> Vec3 {
+    use std::f64::consts::{PI, TAU};
+    let angle = aa.length();
+    if angle as f64 <= PI {
+        return aa;
+    }
+    let axis = aa / angle;
+    let a = (angle as f64).rem_euclid(TAU);
+    if a <= PI {
+        axis * a as f32
+    } else {
+        -axis * (TAU - a) as f32
+    }
+}
+
 /// Rotation of `v` by the scaled axis-angle `s·aa`, and its derivative with
 /// respect to the scale `s`: `d/ds Rot(s·aa) v = aa × (Rot(s·aa) v)`.
 pub fn rotate_scaled(aa: Vec3, s: f32, v: Vec3) -> (Vec3, Vec3) {
@@ -58,6 +78,34 @@ pub fn rotate_scaled(aa: Vec3, s: f32, v: Vec3) -> (Vec3, Vec3) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The canonical axis-angle is the same rotation with an angle in
+    /// [0, π], and the identity up to π.
+    #[test]
+    fn canonical_axis_angles_are_the_same_rotation_within_pi() {
+        let axis = Vec3::new(0.3, -0.5, 0.8).normalize();
+        for angle in [0.0f32, 0.4, 3.0, std::f32::consts::PI] {
+            assert_eq!(canonical_axis_angle(axis * angle), axis * angle);
+        }
+        for angle in [
+            3.2f32,
+            4.0,
+            6.0,
+            6.3,
+            7.3,
+            1.0 + 160.0 * std::f32::consts::PI,
+            999.0,
+        ] {
+            let c = canonical_axis_angle(axis * angle);
+            assert!(c.length() <= std::f32::consts::PI + 1e-6, "{angle}: {c}");
+            let (a, b) = (rodrigues(axis * angle), rodrigues(c));
+            // f32's angle at 1000 rad is good to ~6e-5.
+            let tol = 1e-5 + angle * 1e-7;
+            assert!(a.abs_diff_eq(b, tol), "{angle}: {a} vs {b}");
+        }
+        let c = canonical_axis_angle(axis * (1.0 + std::f32::consts::TAU));
+        assert!(c.abs_diff_eq(axis, 1e-6), "{c}");
+    }
     use rand::{RngExt, SeedableRng, rngs::StdRng};
 
     fn random_unit(rng: &mut StdRng) -> Vec3 {

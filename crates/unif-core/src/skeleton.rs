@@ -15,6 +15,15 @@ pub const SMPL_JOINT_COUNT: usize = 24;
 /// Most joints of a skeleton (the part table is quadratic in them).
 pub const MAX_JOINTS: usize = 1024;
 
+/// Shortest bone (a joint's distance from its parent in the rest pose,
+/// metres): a zero-length bone has no direction, and the part frames and
+/// APS seams divide by its length.
+pub const MIN_BONE_M: f32 = 1e-3;
+
+/// Largest rest-joint coordinate, metres (squares of larger ones lose the
+/// precision, then the finiteness, the part frames need).
+pub const MAX_REST_COORD_M: f32 = 1e4;
+
 /// SMPL joint names, in index order.
 pub const SMPL_JOINT_NAMES: [&str; SMPL_JOINT_COUNT] = [
     "pelvis",
@@ -151,6 +160,45 @@ pub enum SkeletonError {
         /// The position given, metres.
         value: [f32; 3],
     },
+    /// A joint name that is empty or used by an earlier joint (poses and
+    /// joint maps find joints by name).
+    #[error("joint {joint} has the name '{name}', {why}")]
+    BadName {
+        /// The joint.
+        joint: usize,
+        /// Its name.
+        name: String,
+        /// `empty` or which joint has it already.
+        why: String,
+    },
+    /// A rest joint coordinate beyond [`MAX_REST_COORD_M`].
+    #[error(
+        "rest joint {joint} ('{name}') is at {value:?} m, beyond ±{MAX_REST_COORD_M} m on an axis"
+    )]
+    TooFar {
+        /// The joint.
+        joint: usize,
+        /// Its name.
+        name: String,
+        /// The position given, metres.
+        value: [f32; 3],
+    },
+    /// A joint closer to its parent than [`MIN_BONE_M`] in the rest pose.
+    #[error(
+        "rest joint {joint} ('{name}') is {length_mm:.4} mm from its parent '{parent}': bones must \
+         be at least {} mm long",
+        MIN_BONE_M * 1000.0
+    )]
+    ShortBone {
+        /// The joint.
+        joint: usize,
+        /// Its name.
+        name: String,
+        /// Its parent's name.
+        parent: String,
+        /// The bone's length, millimetres.
+        length_mm: f32,
+    },
     /// A pose whose joint count differs from the skeleton's.
     #[error("pose has {got} joint rotations, the skeleton has {expected} joints")]
     PoseJointCount {
@@ -159,14 +207,17 @@ pub enum SkeletonError {
         /// Rotations in the pose.
         got: usize,
     },
-    /// A pose rotation or translation is NaN or infinite.
+    /// A pose rotation is NaN or infinite.
     #[error("pose value is not finite at joint {joint}: {value:?}")]
     PoseNonFinite {
-        /// The joint (`usize::MAX`: the root translation).
+        /// The joint.
         joint: usize,
         /// The value given.
         value: [f32; 3],
     },
+    /// A pose's root translation is NaN or infinite.
+    #[error("pose root translation is not finite: {0:?}")]
+    PoseTranslationNonFinite([f32; 3]),
 }
 
 /// A kinematic tree: joint names, parents (each before its children) and
@@ -239,6 +290,22 @@ impl Skeleton {
                 _ => {}
             }
         }
+        let mut seen = std::collections::HashMap::with_capacity(names.len());
+        for (j, name) in names.iter().enumerate() {
+            let why = if name.is_empty() {
+                Some("empty".to_string())
+            } else {
+                seen.insert(name.as_str(), j)
+                    .map(|first| format!("which joint {first} has already"))
+            };
+            if let Some(why) = why {
+                return Err(SkeletonError::BadName {
+                    joint: j,
+                    name: name.clone(),
+                    why,
+                });
+            }
+        }
         for (j, r) in rest_joints.iter().enumerate() {
             if !r.is_finite() {
                 return Err(SkeletonError::NonFinite {
@@ -246,6 +313,26 @@ impl Skeleton {
                     name: names[j].clone(),
                     value: r.to_array(),
                 });
+            }
+            if r.abs().max_element() > MAX_REST_COORD_M {
+                return Err(SkeletonError::TooFar {
+                    joint: j,
+                    name: names[j].clone(),
+                    value: r.to_array(),
+                });
+            }
+        }
+        for (j, p) in parents.iter().enumerate() {
+            if let &Some(p) = p {
+                let length = (rest_joints[j] - rest_joints[p]).length();
+                if length < MIN_BONE_M {
+                    return Err(SkeletonError::ShortBone {
+                        joint: j,
+                        name: names[j].clone(),
+                        parent: names[p].clone(),
+                        length_mm: length * 1000.0,
+                    });
+                }
             }
         }
         Ok(Self {
@@ -401,10 +488,9 @@ impl Pose {
             }
         }
         if !self.root_translation.is_finite() {
-            return Err(SkeletonError::PoseNonFinite {
-                joint: usize::MAX,
-                value: self.root_translation.to_array(),
-            });
+            return Err(SkeletonError::PoseTranslationNonFinite(
+                self.root_translation.to_array(),
+            ));
         }
         Ok(())
     }
@@ -450,7 +536,10 @@ pub struct PosedSkeleton {
     pub global_rotations: Vec<Mat3>,
     /// J_j: posed joint positions, metres.
     pub joints: Vec<Vec3>,
-    /// θ_j: the local axis-angles the pose was made from (radians).
+    /// θ_j: the local axis-angles the pose was made from (radians), as
+    /// [`crate::rotation::canonical_axis_angle`]s: the same rotations with
+    /// angles in [0, π], so that APS, which blends them, sees a rotation
+    /// and not how the pose wrote it.
     pub local_axis_angles: Vec<Vec3>,
 }
 
@@ -483,7 +572,10 @@ pub fn forward_kinematics(
     PosedSkeleton {
         global_rotations: g,
         joints,
-        local_axis_angles: local_axis_angles.to_vec(),
+        local_axis_angles: local_axis_angles
+            .iter()
+            .map(|&a| crate::rotation::canonical_axis_angle(a))
+            .collect(),
     }
 }
 
@@ -593,6 +685,43 @@ pub(crate) mod tests {
             ),
             Err(SkeletonError::NonFinite { joint: 1, .. })
         ));
+        // Joints are found by name: no empty or repeated names.
+        let smpl = Skeleton::smpl_mean();
+        let (mut n, p, mut r) = (
+            smpl.names().to_vec(),
+            smpl.parents().to_vec(),
+            smpl.rest_joints().to_vec(),
+        );
+        n[18] = "left_shoulder".into();
+        let e = Skeleton::new(n.clone(), p.clone(), r.clone()).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "joint 18 has the name 'left_shoulder', which joint 16 has already"
+        );
+        n[18] = String::new();
+        assert!(matches!(
+            Skeleton::new(n, p.clone(), r.clone()),
+            Err(SkeletonError::BadName { joint: 18, .. })
+        ));
+        // A zero-length bone has no direction (its parts' frames and seams
+        // were NaN everywhere); a far joint's squares overflow.
+        let n = smpl.names().to_vec();
+        r[15] = r[12];
+        let e = Skeleton::new(n.clone(), p.clone(), r.clone()).unwrap_err();
+        assert!(
+            matches!(e, SkeletonError::ShortBone { joint: 15, .. })
+                && e.to_string().contains("from its parent 'neck'"),
+            "{e}"
+        );
+        r[15] = Vec3::new(0.0, 1e37, 0.0);
+        assert!(matches!(
+            Skeleton::new(n, p, r),
+            Err(SkeletonError::TooFar { joint: 15, .. })
+        ));
+        let mut pose = Pose::rest(24);
+        pose.root_translation.x = f32::NAN;
+        let e = smpl.forward_kinematics(&pose).unwrap_err().to_string();
+        assert_eq!(e, "pose root translation is not finite: [NaN, 0.0, 0.0]");
         let s = Skeleton::smpl_mean();
         let err = s.forward_kinematics(&Pose::rest(23)).unwrap_err();
         assert_eq!(
