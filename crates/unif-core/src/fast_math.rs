@@ -29,7 +29,8 @@
 //! - [`sigmoid`]: `1/(1 + e^(−x))`, relative error ≤ [`SIGMOID_REL_ERR`] for
 //!   |x| ≤ 87 (absolute < 2·10⁻³⁸ below);
 //! - [`softplus_sigmoid`]: both of the above, `σ(βy)` being softplus' slope,
-//!   from one exponential and one division.
+//!   from one exponential and one division; its softplus' relative error is
+//!   ≤ [`SOFTPLUS_SIGMOID_REL_ERR`] (the division's rounding adds to it).
 //!
 //! NaN in gives NaN out (a diverging run is not hidden).
 
@@ -37,9 +38,11 @@
 pub const EXP_REL_ERR: f32 = 3.0e-7;
 /// Relative error bound of [`ln_1p_unit`] on [0, 1].
 pub const LN1P_REL_ERR: f32 = 3.2e-7;
-/// Relative error bound of [`softplus`] (and of the first value of
-/// [`softplus_sigmoid`]).
+/// Relative error bound of [`softplus`].
 pub const SOFTPLUS_REL_ERR: f32 = 5.0e-7;
+/// Relative error bound of the first value of [`softplus_sigmoid`] (a
+/// per-float scan found 5.3·10⁻⁷ at β = 100, y = −5.724489·10⁻³).
+pub const SOFTPLUS_SIGMOID_REL_ERR: f32 = 6.0e-7;
 /// Relative error bound of [`sigmoid`] (and of the second value of
 /// [`softplus_sigmoid`]).
 pub const SIGMOID_REL_ERR: f32 = 4.0e-7;
@@ -270,12 +273,23 @@ mod tests {
             let v = k as f32 / n as f32;
             (ln1p(v), (v as f64).ln_1p())
         }));
-        // Softplus(β) for the β the models use (1, 10, 100) over βy ∈ [−86.9, 86.9],
-        // and σ(x) over the same range.
+        // Softplus(β) for the β the models use (1, 10, 100, 1000) over
+        // βy ∈ [−86.9, 86.9], on a grid and at 10⁶ random floats (the
+        // worst cases sit between grid points), and σ(x) over the same
+        // range.
         let (mut s, mut g, mut s2, mut g2) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        for beta in [1.0f32, 10.0, 100.0] {
-            for k in -86_900..=86_900 {
-                let y = k as f32 * 1e-3 / beta;
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        for beta in [1.0f32, 10.0, 100.0, 1000.0] {
+            let grid = (-86_900..=86_900).map(|k| k as f32 * 1e-3 / beta);
+            let random: Vec<f32> = (0..1_000_000).map(|_| uniform() * 86.9 / beta).collect();
+            // The worst float a per-float scan found.
+            for y in grid.chain(random).chain([-5.724489e-3]) {
                 let want = softplus64(y, beta);
                 let want_s = sigmoid64((beta * y) as f64);
                 let rel = |a: f32, w: f64| (a as f64 - w).abs() / w.max(1e-37);
@@ -291,9 +305,10 @@ mod tests {
         );
         assert!(e <= EXP_REL_ERR as f64, "{name} exp_neg: {e:e}");
         assert!(l <= LN1P_REL_ERR as f64, "{name} ln_1p_unit: {l:e}");
+        assert!(s <= SOFTPLUS_REL_ERR as f64, "{name} softplus: {s:e}");
         assert!(
-            s.max(s2) <= SOFTPLUS_REL_ERR as f64,
-            "{name} softplus: {s:e} {s2:e}"
+            s2 <= SOFTPLUS_SIGMOID_REL_ERR as f64,
+            "{name} softplus_sigmoid: {s2:e}"
         );
         assert!(
             g.max(g2) <= SIGMOID_REL_ERR as f64,
