@@ -51,8 +51,11 @@ pub enum SphereInit {
     /// Bias −r, as in SAL/IGR and the authors' code. With Softplus(100) the
     /// accumulated softplus(0) offsets leave f_n(t_n) ≈ +0.14: no surface yet.
     Authors,
-    /// Bias chosen so that f_n(t_n) = −r exactly at z = 0: every part really
-    /// starts as a sphere of radius ≈ r at its bone centre (default).
+    /// Bias chosen so that f_n(t_n) = −r exactly at z = 0: every part's
+    /// zero set really exists around its bone centre (default). It is a
+    /// sphere of radius ≈ r only with `input_scale` ≈ 10; at the paper's
+    /// scale 1 it is an irregular blob whose radius spreads over 0.2 m
+    /// ([`geometric_init`]).
     #[default]
     ExactRadius,
 }
