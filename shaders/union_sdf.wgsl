@@ -127,16 +127,17 @@ fn sigmoid(x: f32) -> f32 {
     return e / (1.0 + e);
 }
 
-// Softplus(β) = (max(βx, 0) + ln(1 + e^(−|βx|)))/β, branch-free (the same
-// function as `unif_core::mlp::softplus`, whose branches for |βx| > 20
-// differ from this by < 1e-9 relative).
+// Softplus(β) = (max(βx, 0) + ln(1 + e^(−|βx|)))/β, and x itself where
+// βx > 20, as `unif_core::mlp::softplus` (whose other branch, βx < −20,
+// differs from this by < 1e-9 relative). Without that branch βx overflows
+// to ∞ for |x| > 3.4e38/β, and the next layer's products make NaN.
 fn softplus4(x: vec4<f32>, beta: f32) -> vec4<f32> {
     let bx = beta * x;
     let e = exp(-abs(bx));
     // ln(1 + e), accurate for small e (Goldberg's trick; WGSL has no log1p).
     let u = vec4<f32>(1.0) + e;
     let l = select(log(u) * e / (u - vec4<f32>(1.0)), e, u == vec4<f32>(1.0));
-    return (max(bx, vec4<f32>(0.0)) + l) / beta;
+    return select((max(bx, vec4<f32>(0.0)) + l) / beta, x, bx > vec4<f32>(20.0));
 }
 
 // Rot(aa)·v by Rodrigues' formula (radians).

@@ -306,6 +306,26 @@ impl SdfPipeline {
     ) -> Result<Self, GpuError> {
         model.validate().map_err(GpuError::InvalidModel)?;
         let (table, flat) = pack_weights(model)?;
+        // The largest buffers one binding holds: the packed weights and,
+        // at the largest chunk, the part values of every job.
+        let limits = ctx.device.limits();
+        let max_binding = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        let parts = model.part_count();
+        let jobs_bytes = ((MAX_CHUNK_POINTS * parts + parts * BLOCK) * 4) as u64;
+        for (what, bytes) in [
+            ("the packed weights", (flat.len() * 4) as u64),
+            ("a chunk's part values", jobs_bytes),
+        ] {
+            if bytes > max_binding {
+                return Err(GpuError::Model(format!(
+                    "{what} take {bytes} bytes; {} binds at most {max_binding} bytes in one \
+                     storage buffer (mesh on the CPU field)",
+                    ctx.info.name
+                )));
+            }
+        }
         if 3 + model.latent_dim() > MAX_WIDTH {
             return Err(GpuError::Model(format!(
                 "latent of {} does not fit",
@@ -338,7 +358,6 @@ impl SdfPipeline {
         };
         let part_pipeline = make("part_sdf", &from_texture);
         let union_pipeline = make("soft_union", &[]);
-        let parts = model.part_count();
         let poses = vec![bytemuck::Zeroable::zeroed(); parts];
         let poses: Vec<GpuPartPose> = poses;
         Ok(Self {
@@ -392,6 +411,13 @@ impl SdfPipeline {
                 "posed model has {} parts, the pipeline {}",
                 posed.frames.len(),
                 self.parts
+            )));
+        }
+        let latent = self.params.latent_dim as usize;
+        if let Some(part) = posed.latents.iter().position(|z| z.len() != latent) {
+            return Err(GpuError::Model(format!(
+                "posed model's part {part} has a latent of {}, the pipeline's model {latent}",
+                posed.latents[part].len()
             )));
         }
         let poses = part_poses(posed).map_err(|part| {
@@ -757,6 +783,9 @@ pub fn open_field<'m>(
     }
     match GpuModelField::new(&ctx, model) {
         Ok(f) => Ok((Box::new(f), Some(ctx))),
+        // A model this adapter cannot hold (e.g. weights beyond its
+        // binding limit): `Auto` falls back like it does without one.
+        Err(_) if choice == FieldChoice::Auto => Ok((cpu(), None)),
         Err(e) => Err(MeshError::Unavailable {
             choice: "gpu",
             source: Box::new(e),

@@ -259,6 +259,86 @@ fn bad_inputs_are_errors() {
     let mut wide = random_model(4, 16, 100.0);
     wide.sdf = unif_core::mlp::GroupedMlp::zeros(unif_core::mlp::MlpArchitecture::igr(7, 200), 20);
     assert!(SdfPipeline::new(&ctx, &wide).is_err());
+    // Another model's pose (same parts, latent 8 for 4) is an error, not
+    // a write past the latent buffer (a panic) or stale latents.
+    let s = Skeleton::smpl_mean();
+    let other = unif_core::model::zero_model(s.clone(), PartTable::smpl(&s).unwrap(), 16, 8);
+    let mut pipeline = SdfPipeline::new(&ctx, &model).unwrap();
+    let e = pipeline
+        .set_pose(&other.pose(&Pose::rest(24)).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("latent of 8") && e.contains("model 4"), "{e}");
+}
+
+/// A model whose packed weights exceed the adapter's storage binding is an
+/// error when the pipeline is made, not a panic in wgpu at the first
+/// evaluation (lavapipe and WebGPU bind at most 128 MiB).
+#[test]
+fn weights_beyond_the_binding_limit_are_an_error() {
+    let ctx = gpu_or_skip!();
+    let limit = ctx
+        .device
+        .limits()
+        .max_storage_buffer_binding_size
+        .min(ctx.device.limits().max_buffer_size);
+    // The largest network the shader takes: 32 parts of 64 hidden layers of
+    // width 128, the input appended every fourth layer: 135.5 MB packed.
+    let largest = 135_546_880u64;
+    if largest <= limit {
+        unif_core::fixtures::unavailable(
+            module_path!(),
+            &format!("this adapter binds {limit} bytes, more than the largest model takes"),
+        );
+        return;
+    }
+    let n = 32usize;
+    let names: Vec<String> = (0..n).map(|i| format!("j{i}")).collect();
+    let parents: Vec<Option<usize>> = (0..n).map(|i| i.checked_sub(1)).collect();
+    let rest: Vec<Vec3> = (0..n).map(|i| Vec3::Y * 0.05 * i as f32).collect();
+    let s = Skeleton::new(names, parents, rest).unwrap();
+    let t = PartTable::new(&s, &[]).unwrap();
+    let mut m = unif_core::model::zero_model(s, t, 128, 4);
+    let mut arch = m.sdf.arch.clone();
+    arch.hidden = vec![128; 64];
+    arch.skip_layers = (1..=16).map(|i| 4 * i).collect();
+    m.sdf = unif_core::mlp::GroupedMlp::zeros(arch, m.part_count());
+    m.validate().unwrap();
+    let e = match SdfPipeline::new(&ctx, &m) {
+        Ok(_) => panic!("a pipeline over {limit} bytes of weights was made"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("the packed weights take") && e.contains("at most"),
+        "{e}"
+    );
+}
+
+/// Far from the body (|x| ~ 1e36 m) the shader's softplus returns x where
+/// βx > 20, as the reference does, instead of overflowing βx to ∞ and then
+/// NaN through the next layer.
+#[test]
+fn far_points_are_finite_as_on_the_reference() {
+    let ctx = gpu_or_skip!();
+    // The shipped avatar (β = 100): its trained weights carry such points
+    // past 3.4e38/β in the first layers.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/demo.unif");
+    let model = unif_core::model_file::decode(&std::fs::read(path).unwrap())
+        .unwrap()
+        .0;
+    let posed = model.pose(&Pose::rest(24)).unwrap();
+    let points = [Vec3::new(1e36, 0.0, 0.0), Vec3::new(0.0, -1e36, 3e35)];
+    for source in WeightSource::ALL {
+        let mut pipeline = SdfPipeline::with_weight_source(&ctx, &model, source).unwrap();
+        pipeline.set_pose(&posed).unwrap();
+        let got = pipeline.evaluate(&points, &[all_parts(20); 2]).unwrap();
+        for (i, &x) in points.iter().enumerate() {
+            let want = posed.evaluate(x).sdf;
+            assert!(want.is_finite(), "the reference at {x}: {want}");
+            let rel = (got.sdf[i] - want).abs() / want.abs();
+            assert!(rel < 1e-5, "{source:?} at {x}: {} vs {want}", got.sdf[i]);
+        }
+    }
 }
 
 fn mesh_cfg(prune: bool) -> MeshConfig {
