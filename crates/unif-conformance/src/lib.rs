@@ -3,7 +3,7 @@
 //! points and returns F, the part values f_n and, where the port computes
 //! them, ∇ₓF and ∇ₓf_n (world frame, metres). The suite runs one table of
 //! cases against all of them and compares each with the unif-core
-//! reference.
+//! reference ([`reference`], the ground truth, not itself a port).
 
 use burn::tensor::{Device, Tensor, TensorData};
 use glam::Vec3;
@@ -28,8 +28,6 @@ pub struct PortValues {
 /// The ports, in the order the suite reports them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Port {
-    /// `unif_core::PosedModel::evaluate`, point by point (the ground truth).
-    Reference,
     /// unif-train's part MLPs as a composite of burn ops (Flex, CPU).
     BurnComposite,
     /// unif-train's fused CPU op (hand-written forward and tangents).
@@ -39,30 +37,34 @@ pub enum Port {
     FusedGpu,
     /// `unif_mesh::CpuField` (batched, blocked; values only).
     CpuField,
-    /// `shaders/union_sdf.wgsl` through wgpu (lavapipe in CI; values only).
-    Wgsl,
+    /// `shaders/union_sdf.wgsl` through wgpu with the weights staged in
+    /// workgroup memory, the GPU way (lavapipe in CI; values only).
+    WgslWorkgroup,
+    /// The same shader with the weights fetched from a texture, the way it
+    /// runs on CPU rasterisers such as lavapipe (values only).
+    WgslTexture,
 }
 
 impl Port {
-    /// Every port, the reference first.
+    /// Every port.
     pub const ALL: [Port; 6] = [
-        Port::Reference,
         Port::BurnComposite,
         Port::FusedCpu,
         Port::FusedGpu,
         Port::CpuField,
-        Port::Wgsl,
+        Port::WgslWorkgroup,
+        Port::WgslTexture,
     ];
 
     /// The port's name in test output and summaries.
     pub fn name(self) -> &'static str {
         match self {
-            Port::Reference => "unif-core reference",
             Port::BurnComposite => "burn composite",
             Port::FusedCpu => "fused CPU op",
             Port::FusedGpu => "fused GPU op (wgpu)",
             Port::CpuField => "unif-mesh CpuField",
-            Port::Wgsl => "WGSL field",
+            Port::WgslWorkgroup => "WGSL field, workgroup",
+            Port::WgslTexture => "WGSL field, texture",
         }
     }
 }

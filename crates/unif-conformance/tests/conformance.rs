@@ -15,9 +15,10 @@
 //! Vulkan adapter for the WGSL field or burn's wgpu backend) is a failure.
 //!
 //! Tolerances (absolute; metres for values, dimensionless for gradients):
-//! - CPU field and WGSL, F and f_n: 1e-5 m — the same sums in the same
-//!   order as the reference with a polynomial softplus (relative error
-//!   < 3·10⁻⁷) through nine layers;
+//! - CPU field and WGSL (both of its weight sources), F and f_n: 1e-5 m —
+//!   the same sums in the same order as the reference, with `fast_math`'s
+//!   polynomial softplus (relative error < 5·10⁻⁷) on the CPU field and
+//!   the shader's exp/log one, through nine layers;
 //! - burn composite and fused op (CPU and GPU), F and f_n: 2e-5 m, ∇ₓF and
 //!   ∇ₓf_n: 2e-4
 //!   — burn's matmuls sum in another order and the tangents pass through
@@ -104,7 +105,9 @@ fn main() {
             Some(ctx)
         }
         Err(e) => {
-            tallies[slot(Port::Wgsl)].skipped = Some(format!("no Vulkan adapter ({e})"));
+            for port in [Port::WgslWorkgroup, Port::WgslTexture] {
+                tallies[slot(port)].skipped = Some(format!("no Vulkan adapter ({e})"));
+            }
             None
         }
     };
@@ -142,9 +145,24 @@ fn main() {
         let m = model(case);
         let p = pose(case.seed + 100, 0.6);
         let all = points_near_joints(&m, &p, *ROWS.iter().max().unwrap(), case.seed + 200, 0.08);
-        let mut pipeline = gpu
+        // Both weight sources on whatever adapter opened: lavapipe's own
+        // choice is the texture, every hardware GPU's the workgroup one.
+        let mut pipelines: Vec<(Port, unif_gpu::SdfPipeline)> = gpu
             .as_ref()
-            .map(|ctx| unif_gpu::SdfPipeline::new(ctx, &m).expect("the model fits the shader"));
+            .map(|ctx| {
+                [
+                    (Port::WgslWorkgroup, unif_gpu::WeightSource::Workgroup),
+                    (Port::WgslTexture, unif_gpu::WeightSource::Texture),
+                ]
+                .map(|(port, source)| {
+                    let pl = unif_gpu::SdfPipeline::with_weight_source(ctx, &m, source)
+                        .expect("the model fits the shader");
+                    assert_eq!(pl.weight_source(), source);
+                    (port, pl)
+                })
+                .into()
+            })
+            .unwrap_or_default();
         for rows in ROWS {
             let pts = &all[..rows];
             let what = format!("[{} · {rows} rows]", case.name());
@@ -154,13 +172,6 @@ fn main() {
                     failures.push(e);
                 }
             };
-            run(
-                Port::Reference,
-                want.clone(),
-                0.0,
-                0.0,
-                &mut tallies[slot(Port::Reference)],
-            );
             run(
                 Port::BurnComposite,
                 burn(&m, &p, pts, false),
@@ -191,13 +202,13 @@ fn main() {
                 0.0,
                 &mut tallies[slot(Port::CpuField)],
             );
-            if let Some(pl) = pipeline.as_mut() {
+            for (port, pl) in &mut pipelines {
                 run(
-                    Port::Wgsl,
+                    *port,
                     wgsl(pl, &m, &p, pts),
                     1e-5,
                     0.0,
-                    &mut tallies[slot(Port::Wgsl)],
+                    &mut tallies[slot(*port)],
                 );
             }
         }
@@ -210,9 +221,9 @@ fn main() {
     );
     for (port, t) in Port::ALL.iter().zip(&tallies) {
         let line = match &t.skipped {
-            Some(why) => format!("  {:<20} SKIPPED: {why}", port.name()),
+            Some(why) => format!("  {:<22} SKIPPED: {why}", port.name()),
             None => format!(
-                "  {:<20} {} cases, worst |ΔF|,|Δf_n| {:.1e} m{}",
+                "  {:<22} {} cases, worst |ΔF|,|Δf_n| {:.1e} m{}",
                 port.name(),
                 t.cases,
                 t.worst_value,
