@@ -577,7 +577,7 @@ fn run_export_rig(a: RigArgs) -> Result<()> {
         Origin::Floor => floor_of(&model, &rest, std::slice::from_ref(&rig.mesh))?,
         Origin::Model => Vec3::ZERO,
     };
-    let rig = rig.shifted(shift);
+    let rig = rig.shifted(shift)?;
     let influences = rig
         .weights
         .iter()

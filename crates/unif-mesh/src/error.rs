@@ -12,6 +12,10 @@ pub enum MeshError {
     /// A meshing setting out of range (names the setting and the range).
     #[error("bad mesh config: {0}")]
     Config(String),
+    /// A rig's skeleton that `unif_core::Skeleton::new` no longer accepts
+    /// after moving it (f32 rounding at its limits).
+    #[error("{0}")]
+    RigSkeleton(String),
     /// The model cannot be evaluated by this field (names the limit).
     #[error("model does not fit the field: {0}")]
     Model(String),

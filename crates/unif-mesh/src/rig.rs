@@ -139,8 +139,11 @@ impl Rig {
 
     /// The same rig with its origin moved: every vertex and rest joint is
     /// translated by `offset` (metres). Poses are unchanged (their root
-    /// translation is relative to the rest root).
-    pub fn shifted(mut self, offset: Vec3) -> Self {
+    /// translation is relative to the rest root). An error where f32
+    /// rounding of the moved joints takes the skeleton past
+    /// `Skeleton::new`'s limits (a bone at the 1 mm minimum, joints near
+    /// ±10 km).
+    pub fn shifted(mut self, offset: Vec3) -> Result<Self, MeshError> {
         self.mesh.translate(offset);
         let rest: Vec<Vec3> = self
             .skeleton
@@ -153,8 +156,12 @@ impl Rig {
             self.skeleton.parents().to_vec(),
             rest,
         )
-        .expect("a translated valid skeleton stays valid");
-        self
+        .map_err(|e| {
+            MeshError::RigSkeleton(format!(
+                "the rig's skeleton moved by {offset} m (its origin) is no longer valid: {e}"
+            ))
+        })?;
+        Ok(self)
     }
 
     /// The mesh's vertices in `pose` by LBS (metres, the rig's frame).
@@ -288,10 +295,14 @@ mod tests {
         assert!((skinned[2] - (positions[2] + pose.root_translation)).length() < 1e-5);
         // Shifting the origin shifts rest and posed vertices alike.
         let o = Vec3::new(0.3, 1.1, -0.2);
-        let moved = rig.clone().shifted(o).skin(&pose).unwrap();
+        let moved = rig.clone().shifted(o).unwrap().skin(&pose).unwrap();
         for (a, b) in moved.iter().zip(&skinned) {
             assert!((*a - (*b + o)).length() < 1e-5);
         }
+        // A shift that takes joints past the skeleton's ±10 km is an error
+        // (it was an `expect`, a panic in `unif export-rig`).
+        let e = rig.clone().shifted(Vec3::X * 9_999.9).unwrap_err();
+        assert!(e.to_string().contains("no longer valid"), "{e}");
     }
 
     #[test]
