@@ -50,13 +50,15 @@ pub fn axis_angle_from_matrix(m: Mat3) -> Vec3 {
 
 /// The axis-angle of the same rotation as `aa` with its angle in [0, π]:
 /// whole turns dropped, and past π the other way round the flipped axis.
-/// `aa` itself, bit for bit, where |aa| ≤ π. Whatever reads an axis-angle
+/// `aa` itself, bit for bit, where |aa| ≤ π (f32's π, a hair above π). Whatever reads an axis-angle
 /// as such (APS blends φ and scales it by the seam weights) needs this: a
 /// pose and the same pose plus a turn are one rotation.
 pub fn canonical_axis_angle(aa: Vec3) -> Vec3 {
     use std::f64::consts::{PI, TAU};
     let angle = aa.length();
-    if angle as f64 <= PI {
+    // In f32: f32's π (3.14159274) is above the real one, and a pose of
+    // exactly it stays as written.
+    if angle <= std::f32::consts::PI {
         return aa;
     }
     let axis = aa / angle;
@@ -87,6 +89,9 @@ mod tests {
         for angle in [0.0f32, 0.4, 3.0, std::f32::consts::PI] {
             assert_eq!(canonical_axis_angle(axis * angle), axis * angle);
         }
+        // Exactly f32's π about an axis (above the real π) stays as written.
+        let half_turn = Vec3::new(0.0, std::f32::consts::PI, 0.0);
+        assert_eq!(canonical_axis_angle(half_turn), half_turn);
         for angle in [
             3.2f32,
             4.0,
