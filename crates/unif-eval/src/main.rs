@@ -200,21 +200,21 @@ fn run(args: Args) -> Result<()> {
                     .iter()
                     .map(|&g| index.frames[g].name.as_str())
                     .collect();
-                let missing = named
+                // It trained on these frames or on a subset of them
+                // (`run.max_train_frames` thins them evenly).
+                let outside = trained
+                    .frames
                     .iter()
-                    .filter(|n| !trained.frames.iter().any(|t| t == *n))
+                    .filter(|t| !named.contains(&t.as_str()))
                     .count();
-                if !trained.frames.is_empty()
-                    && (missing > 0 || named.len() != trained.frames.len())
-                {
+                if outside > 0 {
                     eprintln!(
-                        "warning: under that protocol {} of the manifest's {} training frames do \
-                         not carry the names of the {} frames {} trained on: if the manifest is \
+                        "warning: {outside} of the {} frames {} trained on are not among the \
+                         manifest's {} training frames under that protocol: if the manifest is \
                          not that sequence in its order, the test frames may not be held out",
-                        missing,
-                        named.len(),
                         trained.frames.len(),
-                        model.display()
+                        model.display(),
+                        named.len(),
                     );
                 }
             }

@@ -168,6 +168,13 @@ fn a_clothseq_model_is_split_by_the_clothseq_protocol() {
         "not {expected}: {text}"
     );
     assert!(!text.contains("warning"), "{text}");
+    // Trained on a subset of them (`run.max_train_frames`): nothing to say.
+    model_with_metadata(
+        &model,
+        serde_json::json!({"config": {"data": {"kind": "clothseq"}}, "frames": trained[..2]}),
+    );
+    let (ok, text) = eval(&model, &manifest, &out, &args);
+    assert!(ok && !text.contains("warning"), "{text}");
     // Trained on other frames than the protocol's: said.
     model_with_metadata(
         &model,
@@ -176,7 +183,7 @@ fn a_clothseq_model_is_split_by_the_clothseq_protocol() {
     let (ok, text) = eval(&model, &manifest, &out, &args);
     assert!(ok, "{text}");
     assert!(
-        text.contains("do not carry the names of the 1 frames"),
+        text.contains("1 of the 1 frames") && text.contains("are not among the manifest's"),
         "{text}"
     );
     std::fs::remove_dir_all(&dir).ok();
