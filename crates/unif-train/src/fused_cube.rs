@@ -212,7 +212,9 @@ fn sigm(y: f32, beta: f32) -> f32 {
     s
 }
 
-/// Softplus_β(y) = ln(1 + e^{βy})/β, without overflow.
+/// Softplus_β(y) = ln(1 + e^{βy})/β, without overflow: y itself where
+/// βy > 20, as `unif_core::mlp::softplus` (βy overflows to ∞ for
+/// |y| > 3.4e38/β, and ∞/β would carry on as ∞ or NaN).
 #[cube]
 fn softplus(y: f32, beta: f32) -> f32 {
     let t = y * beta;
@@ -221,7 +223,11 @@ fn softplus(y: f32, beta: f32) -> f32 {
     if t > 0.0 {
         m = t;
     }
-    (m + (1.0 + e).ln()) / beta
+    let mut v = (m + (1.0 + e).ln()) / beta;
+    if t > 20.0 {
+        v = y;
+    }
+    v
 }
 
 /// `k` clamped to `n − 1` (the lanes of a register tile past an edge
