@@ -261,7 +261,10 @@ impl ViewerApp {
     }
 
     /// Replaces the model (from the path field); keeps the pose when the
-    /// joint counts agree.
+    /// joint counts agree, and the motion when the skeleton is the same
+    /// (otherwise the motion is loaded again for the new skeleton: a
+    /// manifest or pose file on another hierarchy is refused, a BVH is
+    /// retargeted to the new rest skeleton).
     pub fn open_model(&mut self, path: &Path) {
         match choose_model(Some(path)) {
             Ok((loaded, warnings)) => {
@@ -269,6 +272,12 @@ impl ViewerApp {
                 let model = Arc::new(loaded.model);
                 if model.skeleton.len() != self.editor.joint_count() {
                     self.editor = PoseEditor::new(model.skeleton.len());
+                }
+                let reload = match &self.motion {
+                    Some(m) if model.skeleton != self.model.skeleton => Some(m.path.clone()),
+                    _ => None,
+                };
+                if reload.is_some() {
                     self.motion = None;
                 }
                 self.mesher = spawn_mesher(&model, self.backend, &self.repaint);
@@ -280,6 +289,9 @@ impl ViewerApp {
                 self.follower.forget();
                 self.pending_view = Some(ViewAction::Reset);
                 self.log.push(format!("opened {}", path.display()));
+                if let Some(motion_path) = reload {
+                    self.open_motion(&motion_path);
+                }
             }
             Err(e) => self
                 .log
@@ -342,6 +354,14 @@ impl ViewerApp {
                 MesherEvent::Ready(name) => self.backend_name = name,
                 MesherEvent::Failed(message) => {
                     self.backend_name = format!("no field: {message}");
+                    self.log.push(format!("error: meshing: {message}"));
+                    // A scripted run cannot get its mesh: end it with the reason.
+                    if self.automation.is_some() {
+                        let mut outcome = self.outcome.lock().expect("outcome lock");
+                        if outcome.is_none() {
+                            *outcome = Some(Err(format!("meshing: {message}")));
+                        }
+                    }
                 }
                 MesherEvent::Mesh(r) => {
                     n += 1;
@@ -594,12 +614,15 @@ impl ViewerApp {
                     "Play"
                 };
                 if ui.button(label).clicked() {
-                    self.playback.playing = !self.playback.playing;
+                    self.playback.toggle(m);
                 }
                 ui.checkbox(&mut self.playback.looping, "Loop");
+                // The readers take 1e-4 to 3600 s a frame: a file's rate
+                // outside the field's range stays as read until edited.
                 ui.add(
                     egui::DragValue::new(&mut m.fps)
                         .range(1.0..=240.0)
+                        .clamp_existing_to_range(false)
                         .suffix(" fps"),
                 );
             });

@@ -164,9 +164,19 @@ impl Playback {
         ((self.time_s * motion.fps).floor().max(0.0) as usize).min(motion.len() - 1)
     }
 
-    /// Jumps to `frame`.
+    /// Jumps to `frame` (the middle of its interval, so that f32 rounding
+    /// of `frame / fps · fps` cannot land on the frame before).
     pub fn seek(&mut self, motion: &Motion, frame: usize) {
-        self.time_s = frame.min(motion.len() - 1) as f32 / motion.fps;
+        self.time_s = (frame.min(motion.len() - 1) as f32 + 0.5) / motion.fps;
+    }
+
+    /// Starts or pauses; starting on the last frame of a motion that does
+    /// not loop starts it over.
+    pub fn toggle(&mut self, motion: &Motion) {
+        if !self.playing && !self.looping && self.frame(motion) + 1 >= motion.len() {
+            self.time_s = 0.0;
+        }
+        self.playing = !self.playing;
     }
 
     /// Advances by `dt_s` seconds while playing; loops or stops at the end.
@@ -180,7 +190,7 @@ impl Playback {
             if self.looping && d > 0.0 {
                 self.time_s %= d;
             } else {
-                self.time_s = (motion.len() - 1) as f32 / motion.fps;
+                self.seek(motion, motion.len() - 1);
                 self.playing = false;
             }
         }
@@ -222,6 +232,43 @@ mod tests {
         pb.advance(&m, 1.0);
         assert_eq!(pb.frame(&m), 3);
         assert!(!pb.playing, "a non-looping playback stops at the end");
+    }
+
+    /// A seek shows the frame sought (f32's `f / fps · fps` is just below
+    /// f for some f: at 30 fps seek(63) showed 62), a playback that does
+    /// not loop ends on the last frame (a 64-frame one stopped on 62), and
+    /// Play at the end starts over.
+    #[test]
+    fn seeks_land_on_their_frame_and_playback_ends_on_the_last() {
+        for fps in [24.0, 25.0, 30.0, 60.0, 0.5, 250.0] {
+            let m = motion(200, fps);
+            let mut pb = Playback::default();
+            for f in 0..200 {
+                pb.seek(&m, f);
+                assert_eq!(pb.frame(&m), f, "{fps} fps");
+            }
+        }
+        let m = motion(64, 30.0);
+        let mut pb = Playback {
+            playing: true,
+            looping: false,
+            time_s: 0.0,
+        };
+        for _ in 0..200 {
+            pb.advance(&m, 1.0 / 60.0);
+        }
+        assert!(!pb.playing);
+        assert_eq!(pb.frame(&m), 63);
+        pb.toggle(&m);
+        assert!(
+            pb.playing && pb.frame(&m) == 0,
+            "Play at the end starts over"
+        );
+        pb.advance(&m, 0.5);
+        assert_eq!(pb.frame(&m), 15);
+        pb.toggle(&m);
+        pb.toggle(&m);
+        assert_eq!(pb.frame(&m), 15, "Play mid-motion resumes where it paused");
     }
 
     #[test]

@@ -197,6 +197,91 @@ fn the_timeline_plays_and_seeks_a_motion() {
     assert!((app.editor.pose.local_axis_angles[18].z - 0.5).abs() < 1e-6);
 }
 
+/// A motion's frame rate stays as the file gives it, outside the fps
+/// field's 1–240 range too (the field used to clamp 250 fps to 240 and
+/// 0.5 fps to 1 on the first frame); opening a model on another skeleton
+/// loads the motion again for it, and a manifest on the old hierarchy is
+/// then refused instead of playing on the new one.
+#[test]
+fn a_motion_keeps_its_rate_and_follows_the_model_it_plays_on() {
+    use unif_core::{PartTable, Pose, Skeleton};
+    let dir = scratch("rate");
+    let smpl = Skeleton::smpl_mean();
+    for (name, dt) in [("fast.json", 1.0f32 / 250.0), ("slow.json", 2.0)] {
+        let seq = unif_data::pose_file::PoseSequence {
+            joint_names: smpl.names().to_vec(),
+            frame_seconds: dt,
+            poses: vec![Pose::rest(24); 4],
+        };
+        let path = dir.join(name);
+        unif_data::pose_file::write_pose_file(&path, &seq).unwrap();
+        let mut h = harness(app(&dir));
+        h.run_steps(1);
+        h.state_mut().motion_path_text = path.display().to_string();
+        h.run_steps(1);
+        h.get_by_label("Load motion").click();
+        h.run_steps(2);
+        let fps = h.state().motion.as_ref().unwrap().fps;
+        assert!((fps - 1.0 / dt).abs() < 1e-2 * fps, "{name}: {fps} fps");
+    }
+    // A manifest on SMPL, then a model on another hierarchy.
+    let mut w = unif_data::SequenceWriter::new(&dir.join("seq"), "t", &smpl).unwrap();
+    let scan = unif_mesh::Mesh::new(vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]);
+    w.begin_clip("a", None);
+    for i in 0..3 {
+        w.add_frame(&format!("f{i}"), &scan, &Pose::rest(24), None)
+            .unwrap();
+    }
+    let manifest = w.finish().unwrap();
+    let mut parents = smpl.parents().to_vec();
+    parents[16] = Some(9);
+    let other = Skeleton::new(smpl.names().to_vec(), parents, smpl.rest_joints().to_vec()).unwrap();
+    let table = PartTable::smpl(&other).unwrap();
+    let init = unif_core::init::InitConfig {
+        radius: 0.07,
+        ..Default::default()
+    };
+    let b = unif_core::init::init_model(other, table, &init);
+    let b_path = dir.join("b.unif");
+    std::fs::write(
+        &b_path,
+        unif_core::model_file::encode(&b, serde_json::Value::Null),
+    )
+    .unwrap();
+    let mut h = harness(app(&dir));
+    h.run_steps(1);
+    h.state_mut().motion_path_text = manifest.display().to_string();
+    h.run_steps(1);
+    h.get_by_label("Load motion").click();
+    h.run_steps(1);
+    assert!(h.state().motion.is_some());
+    // The same model again keeps the motion.
+    h.state_mut().model_path_text = dir.join("init.unif").display().to_string();
+    h.run_steps(1);
+    h.get_by_label("Open model").click();
+    h.run_steps(1);
+    assert!(
+        h.state().motion.is_some(),
+        "the same skeleton dropped the motion"
+    );
+    h.state_mut().model_path_text = b_path.display().to_string();
+    h.run_steps(1);
+    h.get_by_label("Open model").click();
+    h.run_steps(1);
+    let app = h.state();
+    assert!(
+        app.motion.is_none(),
+        "a motion on another hierarchy still plays"
+    );
+    assert!(
+        app.log
+            .iter()
+            .any(|l| l.contains("error") && l.contains("the parent of")),
+        "{:?}",
+        app.log
+    );
+}
+
 #[test]
 fn bad_files_are_reported_and_change_nothing() {
     let dir = scratch("badmotion");
