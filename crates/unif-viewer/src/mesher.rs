@@ -74,6 +74,9 @@ struct Slot {
     pending: Option<MeshRequest>,
     busy: bool,
     shutdown: bool,
+    /// The field could not be opened and the worker has stopped: nothing
+    /// queued will be meshed.
+    failed: bool,
     /// Requests replaced before the worker took them.
     dropped: u64,
 }
@@ -127,10 +130,11 @@ impl Mesher {
         id
     }
 
-    /// Whether a request is queued or being meshed.
+    /// Whether a request is queued or being meshed (never after the
+    /// worker has stopped on [`MesherEvent::Failed`]).
     pub fn is_busy(&self) -> bool {
         let slot = self.shared.0.lock().expect("mesher lock");
-        slot.busy || slot.pending.is_some()
+        !slot.failed && (slot.busy || slot.pending.is_some())
     }
 
     /// Requests replaced by newer ones before being meshed.
@@ -180,6 +184,10 @@ fn worker(
         Err(e) => {
             let message = unif_core::report::error_report(&e);
             tracing::error!("{message}");
+            if let Ok(mut slot) = shared.0.lock() {
+                slot.failed = true;
+                slot.pending = None;
+            }
             let _ = tx.send(MesherEvent::Failed(message));
             notify();
             return;
@@ -267,5 +275,25 @@ mod tests {
         assert!(got.len() < 5, "meshed {got:?}: nothing was coalesced");
         assert_eq!(got.len() as u64 + m.dropped(), 5);
         assert!(!m.is_busy());
+    }
+
+    /// A field that cannot be opened (here: a network wider than the
+    /// shader takes, on the GPU field asked for explicitly, or no adapter)
+    /// ends the worker: the mesher says so and is not busy for ever with
+    /// requests nobody will mesh.
+    #[test]
+    fn a_field_that_cannot_open_leaves_the_mesher_idle() {
+        let mut model = crate::model_source::initialised_model();
+        model.sdf = unif_core::mlp::GroupedMlp::zeros(
+            unif_core::mlp::MlpArchitecture::igr(7, 200),
+            model.part_count(),
+        );
+        let mut m = Mesher::spawn(Arc::new(model), FieldChoice::Gpu, || {});
+        match m.wait(Duration::from_secs(60)) {
+            Some(MesherEvent::Failed(why)) => assert!(!why.is_empty()),
+            other => panic!("expected Failed, got {other:?}"),
+        }
+        m.request(Pose::rest(24), 16);
+        assert!(!m.is_busy(), "busy after the worker stopped");
     }
 }

@@ -26,8 +26,9 @@ Options:
                   motion.bvh (a BVH prints its inferred scale and the mapped
                   and unmapped joints)
   --z-up          the motion is z-up (AMASS): turn it to unif's y-up world
-  --cpu | --gpu   mesh on the CPU field or on wgpu (default: wgpu when an
-                  adapter opens, else the CPU)
+  --cpu | --gpu   mesh on the CPU field or on wgpu (default: wgpu on a
+                  hardware GPU, else the CPU field; --gpu takes any
+                  adapter, lavapipe too)
   --res N         cells along the body box while posing (power of two,
                   8 to 512; default 32)
   --refine N      cells once the pose is still (power of two, 8 to 512;
