@@ -93,6 +93,11 @@ pub struct WebMesher {
     packed: Option<CpuModel>,
     job: Option<Job>,
     queued: Option<Pose>,
+    /// The pose of the newest request taken (queued, meshing or meshed at
+    /// the current resolution): asking for it again is a no-op, since the
+    /// page asks every frame while a motion plays and a 30 fps motion on a
+    /// 60 Hz display repeats each pose.
+    latest: Option<Pose>,
     /// CPU time spent per [`WebMesher::step`] on the CPU path.
     pub slice_budget: Duration,
     /// Points per CPU field call within a slice.
@@ -121,6 +126,7 @@ impl WebMesher {
             packed,
             job: None,
             queued: None,
+            latest: None,
             slice_budget: Duration::from_millis(25),
             slice_points: 1024,
         }
@@ -139,10 +145,17 @@ impl WebMesher {
     /// Meshes later jobs at `resolution` (a power of two, 8 to 512).
     pub fn set_resolution(&mut self, resolution: u32) {
         self.cfg = unif_viewer::mesher::mesh_config(resolution);
+        self.latest = None;
     }
 
-    /// Asks for a mesh of `pose`; replaces any pose not yet started.
+    /// Asks for a mesh of `pose`; replaces any pose not yet started. The
+    /// pose of the newest request (queued, meshing or meshed) is not meshed
+    /// again.
     pub fn request(&mut self, pose: Pose) {
+        if self.latest.as_ref() == Some(&pose) {
+            return;
+        }
+        self.latest = Some(pose.clone());
         self.queued = Some(pose);
     }
 
@@ -175,6 +188,8 @@ impl WebMesher {
         if self.job.is_none() {
             let pose = self.queued.take()?;
             if let Err(e) = self.start(pose) {
+                // Asking again may retry it.
+                self.latest = None;
                 return Some(Err(e));
             }
         }
@@ -187,6 +202,9 @@ impl WebMesher {
             Ok(true) => Some(self.finish()),
             Err(e) => {
                 self.job = None;
+                if self.queued.is_none() {
+                    self.latest = None;
+                }
                 Some(Err(e.to_string()))
             }
         }
@@ -399,6 +417,26 @@ mod tests {
         assert_eq!(next.pose, b);
         assert!(mesher.step(|| {}).is_none(), "nothing else was queued");
         assert!(!mesher.wants_frames());
+        // The page asks for the shown pose every frame while a motion
+        // plays: the pose just meshed, or being meshed, is not meshed again.
+        mesher.request(b.clone());
+        assert!(!mesher.is_busy(), "the pose just meshed was queued again");
+        let c = Pose::rest(model.skeleton.len());
+        mesher.request(c.clone());
+        // One step starts the job (and may finish it); the pose asked for
+        // again while it runs is not queued behind it.
+        let first = mesher.step(|| {});
+        mesher.request(c.clone());
+        let meshed = match first {
+            Some(r) => r.expect("meshing succeeds"),
+            None => run(&mut mesher),
+        };
+        assert_eq!(meshed.pose, c);
+        assert!(!mesher.is_busy(), "the pose being meshed was queued again");
+        // At another resolution the same pose is meshed again.
+        mesher.set_resolution(16);
+        mesher.request(c);
+        assert!(mesher.is_busy());
     }
 
     /// The GPU path (lavapipe here) goes through the same job flow and
