@@ -4,9 +4,26 @@
 use glam::{DVec3, Vec3};
 
 /// Distance (metres) from `p` to the closest point of triangle `abc`
-/// (Ericson, *Real-Time Collision Detection*, §5.1.5), in f64.
+/// (Ericson, *Real-Time Collision Detection*, §5.1.5), in f64. A
+/// degenerate triangle (collinear corners, two or three of them equal) is
+/// the segments between its corners, whose distance is used instead (the
+/// region tests divide by zero on it: two equal corners gave NaN).
 pub fn point_triangle_distance(p: Vec3, [a, b, c]: [Vec3; 3]) -> f32 {
     let (p, a, b, c) = (p.as_dvec3(), a.as_dvec3(), b.as_dvec3(), c.as_dvec3());
+    let (ab, ac) = (b - a, c - a);
+    let scale = ab.length_squared().max(ac.length_squared());
+    if ab.cross(ac).length_squared() <= 1e-24 * scale * scale {
+        let segment = |s: DVec3, e: DVec3| {
+            let d = e - s;
+            let t = if d.length_squared() > 0.0 {
+                ((p - s).dot(d) / d.length_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (s + d * t).distance(p)
+        };
+        return segment(a, b).min(segment(b, c)).min(segment(a, c)) as f32;
+    }
     let closest = || -> DVec3 {
         let (ab, ac, ap) = (b - a, c - a, p - a);
         let (d1, d2) = (ab.dot(ap), ac.dot(ap));
@@ -36,13 +53,6 @@ pub fn point_triangle_distance(p: Vec3, [a, b, c]: [Vec3; 3]) -> f32 {
             return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
         }
         let denom = 1.0 / (va + vb + vc);
-        if !denom.is_finite() {
-            // Degenerate triangle: nearest of its vertices.
-            return [a, b, c]
-                .into_iter()
-                .min_by(|x, y| x.distance(p).total_cmp(&y.distance(p)))
-                .expect("three vertices");
-        }
         a + ab * (vb * denom) + ac * (vc * denom)
     };
     closest().distance(p) as f32
@@ -62,8 +72,16 @@ mod tests {
         assert!((point_triangle_distance(Vec3::new(0.5, -2.0, 0.0), t) - 2.0).abs() < 1e-6);
         let d = point_triangle_distance(Vec3::new(1.0, 1.0, 0.0), t);
         assert!((d - 0.5f32.sqrt()).abs() < 1e-6, "{d}");
-        // Degenerate triangle.
+        // Degenerate triangles are their segments: collinear corners, and
+        // two equal corners in every order (the first order gave NaN).
         let line = [Vec3::ZERO, Vec3::X, Vec3::X * 2.0];
-        assert!(point_triangle_distance(Vec3::new(3.0, 0.0, 0.0), line).is_finite());
+        assert!((point_triangle_distance(Vec3::new(3.0, 0.0, 0.0), line) - 1.0).abs() < 1e-6);
+        assert!((point_triangle_distance(Vec3::new(1.5, 0.3, 0.0), line) - 0.3).abs() < 1e-6);
+        let (a, c, q) = (Vec3::ZERO, Vec3::X, Vec3::new(0.5, 0.1, 0.0));
+        for t in [[a, a, c], [a, c, c], [a, c, a], [c, a, a], [a, a, a]] {
+            let want = if t == [a, a, a] { q.length() } else { 0.1 };
+            let d = point_triangle_distance(q, t);
+            assert!((d - want).abs() < 1e-6, "{t:?}: {d}");
+        }
     }
 }
