@@ -60,31 +60,38 @@ pub fn sample_mesh(surface: &Mesh, count: usize, seed: u64) -> SurfaceSamples {
     out
 }
 
-/// `count` points drawn from a point cloud with replacement (seeded); all
-/// points in order when `count` equals the cloud's size.
+/// At most `count` distinct points of a point cloud: all of them, in order,
+/// when `count` is at least the cloud's size, else `count` drawn without
+/// replacement (seeded). Drawing with replacement kept only ~63 % of the
+/// points when `count` was near the cloud's size, which thinned the
+/// reference that mesh-to-scan distances are measured against.
 pub fn resample_cloud(
     points: &[Vec3],
     normals: &[Vec3],
     count: usize,
     seed: u64,
 ) -> SurfaceSamples {
-    let mut out = SurfaceSamples::default();
-    if points.is_empty() {
-        return out;
+    let normal = |i: usize| normals.get(i).copied().unwrap_or(Vec3::ZERO);
+    if count >= points.len() {
+        return SurfaceSamples {
+            points: points.to_vec(),
+            normals: (0..points.len()).map(normal).collect(),
+            triangles: None,
+        };
     }
-    if count == points.len() {
-        out.points = points.to_vec();
-        out.normals = normals.to_vec();
-        return out;
-    }
+    // A partial Fisher–Yates shuffle of the indices; the first `count`.
+    let mut order: Vec<u32> = (0..points.len() as u32).collect();
     let mut rng = SplitMix64::new(seed);
-    for _ in 0..count {
-        let i = (rng.next_u64() % points.len() as u64) as usize;
-        out.points.push(points[i]);
-        out.normals
-            .push(normals.get(i).copied().unwrap_or(Vec3::ZERO));
+    for k in 0..count {
+        let j = k + (rng.next_u64() % (points.len() - k) as u64) as usize;
+        order.swap(k, j);
     }
-    out
+    let picked = &order[..count];
+    SurfaceSamples {
+        points: picked.iter().map(|&i| points[i as usize]).collect(),
+        normals: picked.iter().map(|&i| normal(i as usize)).collect(),
+        triangles: None,
+    }
 }
 
 /// Samples a raw scan: its surface when it has faces, else its points.
@@ -141,13 +148,25 @@ mod tests {
         assert!(sample_mesh(&flat, 10, 1).points.is_empty());
     }
 
+    /// Fewer points than the cloud holds are distinct points of it, seeded;
+    /// as many or more are the whole cloud in order (one point more than
+    /// the cloud used to draw 200 with replacement, ~63 % of them distinct).
     #[test]
-    fn cloud_resampling_is_seeded_and_draws_from_the_cloud() {
+    fn cloud_resampling_is_seeded_and_draws_distinct_points_of_the_cloud() {
         let pts: Vec<Vec3> = (0..50).map(|i| Vec3::splat(i as f32)).collect();
-        let a = resample_cloud(&pts, &[], 200, 1);
-        assert_eq!(a.points.len(), 200);
-        assert_eq!(a, resample_cloud(&pts, &[], 200, 1));
+        let a = resample_cloud(&pts, &[], 20, 1);
+        assert_eq!(a.points.len(), 20);
+        assert_eq!(a, resample_cloud(&pts, &[], 20, 1));
+        assert_ne!(a, resample_cloud(&pts, &[], 20, 2));
         assert!(a.points.iter().all(|p| pts.contains(p)));
-        assert_eq!(resample_cloud(&pts, &[], 50, 9).points, pts);
+        let mut bits: Vec<u32> = a.points.iter().map(|p| p.x.to_bits()).collect();
+        bits.sort_unstable();
+        bits.dedup();
+        assert_eq!(bits.len(), 20, "drawn with replacement");
+        for count in [50, 51, 200] {
+            let all = resample_cloud(&pts, &[], count, 9);
+            assert_eq!(all.points, pts, "{count}");
+            assert_eq!(all.normals.len(), 50);
+        }
     }
 }
