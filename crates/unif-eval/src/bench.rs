@@ -388,7 +388,8 @@ pub struct BenchEntry {
     pub train_steps: u64,
     /// Training wall time, seconds.
     pub train_seconds: f64,
-    /// Total loss of the last epoch (NaN without epochs).
+    /// Total loss of the last epoch (NaN without epochs; `null` in JSON).
+    #[serde(deserialize_with = "crate::metrics::null_as_nan")]
     pub final_loss: f64,
     /// Metrics on the extrapolation test frames.
     pub extrapolation: SplitReport,

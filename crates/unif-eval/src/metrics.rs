@@ -72,7 +72,7 @@ impl<'a> TriangleIndex<'a> {
         let mut best = (distance(first), first as u32);
         for t in self.centroids.within(q, best.0 + self.reach) {
             let d = distance(t);
-            if d < best.0 {
+            if d < best.0 || best.0.is_nan() {
                 best = (d, t as u32);
             }
         }
@@ -276,9 +276,14 @@ fn compare(
     tau_mm: f64,
 ) -> Comparison {
     if mesh_samples.points.is_empty() || reference.points.is_empty() {
-        let inf = vec![f32::INFINITY; reference.points.len().max(1)];
+        // Nothing to compare with: every distance is infinite, and the
+        // counts say how many samples each side had (0 for the empty one).
+        let inf = [f32::INFINITY];
+        let mut metrics = summarise(&inf, &inf, tau_mm);
+        metrics.scan_points = reference.points.len();
+        metrics.mesh_points = mesh_samples.points.len();
         return Comparison {
-            metrics: summarise(&inf, &inf, tau_mm),
+            metrics,
             parts: Vec::new(),
         };
     }
@@ -334,9 +339,11 @@ fn compare(
     Comparison { metrics, parts }
 }
 
-/// Normal consistency of two oriented sample sets: the mean over both
-/// directions of |n · n'| with n' the normal of the nearest sample of the
-/// other set (1 = identical orientation everywhere).
+/// Normal consistency of two sample sets: the mean over both directions of
+/// |n · n'| with n' the normal of the nearest sample of the other set (the
+/// Occupancy Networks convention: orientation-agnostic, so 1 means the
+/// normals are parallel everywhere, and an inside-out sheet scores as its
+/// right-side-out twin).
 pub fn normal_consistency(a: &SurfaceSamples, b: &SurfaceSamples) -> f64 {
     if a.points.is_empty() || b.points.is_empty() {
         return f64::NAN;
@@ -400,6 +407,36 @@ mod tests {
     use unif_mesh::Mesh;
     use unif_mesh::sample::sample_mesh;
     use unif_mesh::sample::test_surfaces::square;
+
+    /// Concentric UV spheres, whose pole triangles have two equal corners:
+    /// CD is the 7 mm gap (their NaN distances made it NaN), and an empty
+    /// side reports its own count, 0.
+    #[test]
+    fn concentric_uv_spheres_and_empty_sides() {
+        let (a, b) = (sphere(0.5, 300), sphere(0.507, 300));
+        let degenerate = (0..a.triangles.len())
+            .filter(|&t| {
+                let [x, y, z] = a.triangle(t);
+                x == y || y == z || x == z
+            })
+            .count();
+        assert!(degenerate > 0, "no pole triangles: the case tests nothing");
+        let (sa, sb) = (sample_mesh(&a, 30_000, 1), sample_mesh(&b, 30_000, 2));
+        let m = compare_mesh_to_mesh(&a, &sa, &b, &sb, 10.0).metrics;
+        assert!((m.chamfer_mm - 7.0).abs() < 0.05, "{m:?}");
+        assert!(m.precision_pct == 100.0 && m.recall_pct == 100.0, "{m:?}");
+        let empty = compare_scan_to_mesh(&sa, &Mesh::default(), &SurfaceSamples::default(), 10.0);
+        assert_eq!(
+            (empty.metrics.scan_points, empty.metrics.mesh_points),
+            (30_000, 0)
+        );
+        assert!(empty.metrics.chamfer_mm.is_infinite());
+        let none = compare_scan_to_mesh(&SurfaceSamples::default(), &b, &sb, 10.0);
+        assert_eq!(
+            (none.metrics.scan_points, none.metrics.mesh_points),
+            (0, 30_000)
+        );
+    }
 
     #[test]
     fn identical_surfaces_give_zero_and_full_f1() {
