@@ -84,20 +84,31 @@ impl AxisGrid {
         for &t in &self.cells[i * self.dims[1] + j] {
             let tri = triangles[t as usize].map(|k| positions[k as usize]);
             let w = tri.map(|c| DVec2::new(c[self.u] as f64, c[self.v] as f64) - q);
-            // Signed areas of the sub-triangles (q, edge): all of one sign
-            // when q is inside the projected triangle. Ties (q exactly on an
-            // edge) count on one side only by the half-open rule.
+            // Signed areas of the sub-triangles (q, edge i = w[i+1] → w[i+2]):
+            // all positive when q is inside the projected triangle, once
+            // its winding is made counter-clockwise. q exactly on an edge
+            // counts for the triangle that owns the edge by the top-left
+            // rule of rasterisers (edge direction pointing up, or left when
+            // level): of two triangles sharing an edge side by side, which
+            // run it in opposite directions, exactly one; of two folded
+            // over it (a silhouette), both or neither. The old half-open
+            // test took such a point for both sides: the centre of a cube,
+            // on the diagonal of its far faces, read as outside.
             let e = |a: DVec2, b: DVec2| a.x * b.y - a.y * b.x;
             let (e0, e1, e2) = (e(w[1], w[2]), e(w[2], w[0]), e(w[0], w[1]));
             let total = e0 + e1 + e2;
             if total == 0.0 {
                 continue;
             }
-            let inside = if total > 0.0 {
-                e0 >= 0.0 && e1 >= 0.0 && e2 > 0.0 || e0 > 0.0 && e1 > 0.0 && e2 >= 0.0
-            } else {
-                e0 <= 0.0 && e1 <= 0.0 && e2 < 0.0 || e0 < 0.0 && e1 < 0.0 && e2 <= 0.0
+            let s = total.signum();
+            let owns = |i: usize| {
+                let d = (w[(i + 2) % 3] - w[(i + 1) % 3]) * s;
+                d.y > 0.0 || (d.y == 0.0 && d.x < 0.0)
             };
+            let inside = [e0, e1, e2]
+                .iter()
+                .enumerate()
+                .all(|(i, &ei)| ei * s > 0.0 || (ei == 0.0 && owns(i)));
             if !inside {
                 continue;
             }
@@ -224,5 +235,43 @@ mod tests {
         assert!(index.inside(Vec3::new(0.3, -0.2, 0.1)));
         assert!(!index.inside(Vec3::new(0.6, 0.013, 0.007)));
         assert!(!index.inside(Vec3::new(0.4, 0.4, 0.4)));
+    }
+
+    /// Rays along an edge two triangles share, through a shared vertex, or
+    /// along a face's plane: the points of a cube on its faces' diagonals
+    /// (every axis ray from the centre hits the far face on its diagonal)
+    /// and on grid lines through its vertices are classified right.
+    #[test]
+    fn parity_ties_on_shared_edges_and_vertices() {
+        let cube = cuboid(Vec3::ZERO, Vec3::ONE);
+        let index = ParityIndex::new(&cube);
+        for p in [
+            Vec3::splat(0.5),
+            Vec3::splat(0.25),
+            Vec3::new(0.3, 0.3, 0.9),
+            Vec3::new(0.5, 0.31, 0.72),
+        ] {
+            assert!(index.inside(p), "{p} inside");
+            let mut grids = index.grids.iter();
+            let odd = |g: &AxisGrid| g.crossings(&cube.positions, &cube.triangles, p) % 2 == 1;
+            assert!(
+                grids.all(odd),
+                "{p}: an axis ray counted a tie twice or not at all"
+            );
+        }
+        for p in [
+            Vec3::splat(1.5),
+            Vec3::new(0.5, 0.5, -0.5),
+            Vec3::new(-0.2, 0.5, 0.5),
+        ] {
+            assert!(!index.inside(p), "{p} outside");
+        }
+        // A vertex tie: rays through the corners of a fan (the sphere's pole).
+        let s = crate::metrics::tests_support::sphere(0.5, 40);
+        let index = ParityIndex::new(&s);
+        assert!(
+            index.inside(Vec3::ZERO),
+            "the centre, its y ray through the pole"
+        );
     }
 }
