@@ -27,7 +27,8 @@ pub struct EvalConfig {
     pub tau_mm: f64,
     /// Finest marching-cubes cells along the body box's longest axis.
     pub resolution: u32,
-    /// Points sampled on the scan and on the mesh.
+    /// Points sampled on the mesh and on a scan with faces (a point-cloud
+    /// scan gives at most its own points).
     pub points: usize,
     /// Points in the body box for IoU (0: no IoU).
     pub iou_points: usize,

@@ -57,7 +57,8 @@ enum Command {
         /// Marching-cubes cells along the body box's longest axis.
         #[arg(long, default_value_t = 128)]
         resolution: u32,
-        /// Points sampled on the scan and on the mesh.
+        /// Points sampled on the mesh and on a scan with faces (a point-cloud
+        /// scan gives at most its own points)
         #[arg(long, default_value_t = 100_000)]
         points: usize,
         /// Points in the box for IoU (needs ground-truth meshes; 0: off).

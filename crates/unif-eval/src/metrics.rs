@@ -70,7 +70,13 @@ impl<'a> TriangleIndex<'a> {
         let distance = |t: usize| point_triangle_distance(q, self.mesh.triangle(t));
         let first = self.centroids.nearest(q).0;
         let mut best = (distance(first), first as u32);
-        for t in self.centroids.within(q, best.0 + self.reach) {
+        // A NaN first distance (a non-finite vertex) searches everything.
+        let radius = if best.0.is_nan() {
+            f32::INFINITY
+        } else {
+            best.0 + self.reach
+        };
+        for t in self.centroids.within(q, radius) {
             let d = distance(t);
             if d < best.0 || best.0.is_nan() {
                 best = (d, t as u32);
