@@ -168,6 +168,9 @@ pub struct ViewerApp {
     pub motion_path_text: String,
     /// Motions opened from now on are z-up (AMASS) and are turned to y-up.
     pub z_up: bool,
+    /// Whether the loaded motion was turned from z-up (kept for reloading
+    /// it on another model).
+    motion_z_up: bool,
     /// Text of the export path box (`.ply` or `.glb`).
     pub export_path_text: String,
     /// GLB exports stand on the floor (origin under the pelvis).
@@ -229,6 +232,7 @@ impl ViewerApp {
                 .map(|p| p.display().to_string())
                 .unwrap_or_default(),
             z_up: opts.z_up,
+            motion_z_up: opts.z_up,
             export_path_text: "unif-mesh.ply".into(),
             export_on_floor: true,
             screenshot_path_text: "unif-screenshot.png".into(),
@@ -261,10 +265,12 @@ impl ViewerApp {
     }
 
     /// Replaces the model (from the path field); keeps the pose when the
-    /// joint counts agree, and the motion when the skeleton is the same
-    /// (otherwise the motion is loaded again for the new skeleton: a
-    /// manifest or pose file on another hierarchy is refused, a BVH is
-    /// retargeted to the new rest skeleton).
+    /// joint counts agree, and the motion with its playback when it fits
+    /// the new skeleton. A motion is read again, keeping its frame, loop,
+    /// rate and z-up turn, when the hierarchy differs (a manifest on
+    /// another hierarchy is then refused; pose files and npz are matched by
+    /// joint name) or when a BVH meets other rest joints (it is retargeted
+    /// to them).
     pub fn open_model(&mut self, path: &Path) {
         match choose_model(Some(path)) {
             Ok((loaded, warnings)) => {
@@ -273,13 +279,11 @@ impl ViewerApp {
                 if model.skeleton.len() != self.editor.joint_count() {
                     self.editor = PoseEditor::new(model.skeleton.len());
                 }
-                let reload = match &self.motion {
-                    Some(m) if model.skeleton != self.model.skeleton => Some(m.path.clone()),
-                    _ => None,
-                };
-                if reload.is_some() {
-                    self.motion = None;
-                }
+                let (old, new) = (&self.model.skeleton, &model.skeleton);
+                let reload = self.motion.take_if(|m| {
+                    new.pose_mismatch(old).is_some()
+                        || (m.retarget.is_some() && new.rest_joints() != old.rest_joints())
+                });
                 self.mesher = spawn_mesher(&model, self.backend, &self.repaint);
                 self.backend_name = "starting…".into();
                 self.model = model;
@@ -289,8 +293,8 @@ impl ViewerApp {
                 self.follower.forget();
                 self.pending_view = Some(ViewAction::Reset);
                 self.log.push(format!("opened {}", path.display()));
-                if let Some(motion_path) = reload {
-                    self.open_motion(&motion_path);
+                if let Some(old) = reload {
+                    self.reload_motion(&old);
                 }
             }
             Err(e) => self
@@ -299,13 +303,45 @@ impl ViewerApp {
         }
     }
 
+    /// `old` read again for the current model, as it was loaded (z-up
+    /// turn) and played (rate, loop, frame); errors go to the log.
+    fn reload_motion(&mut self, old: &Motion) {
+        match self.read_motion(&old.path, self.motion_z_up) {
+            Ok(mut m) => {
+                m.fps = old.fps;
+                let frame = self.playback.frame(old).min(m.len() - 1);
+                self.playback.seek(&m, frame);
+                self.editor.set_pose(m.poses[frame].clone());
+                self.log.push(format!(
+                    "motion {} read again for the new skeleton",
+                    old.path.display()
+                ));
+                if let Some(r) = &m.retarget {
+                    self.log.extend(r.lines());
+                }
+                self.motion = Some(m);
+            }
+            Err(e) => self.log.push(format!(
+                "error: the motion no longer fits: {}",
+                unif_core::report::error_report(&e)
+            )),
+        }
+    }
+
+    /// A motion for the current model, turned from z-up when `z_up`.
+    fn read_motion(&self, path: &Path, z_up: bool) -> Result<Motion, crate::ViewerError> {
+        let mut m = load_motion(path, &self.model.skeleton)?;
+        if z_up {
+            unif_core::poses_z_up_to_y_up(&self.model.skeleton, &mut m.poses);
+        }
+        Ok(m)
+    }
+
     /// Loads a motion for the timeline (errors go to the log).
     pub fn open_motion(&mut self, path: &Path) {
-        match load_motion(path, &self.model.skeleton) {
-            Ok(mut m) => {
-                if self.z_up {
-                    unif_core::poses_z_up_to_y_up(&self.model.skeleton, &mut m.poses);
-                }
+        match self.read_motion(path, self.z_up) {
+            Ok(m) => {
+                self.motion_z_up = self.z_up;
                 self.log.push(format!(
                     "motion {}: {} frames at {} fps",
                     path.display(),

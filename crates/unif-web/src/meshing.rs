@@ -199,7 +199,13 @@ impl WebMesher {
         };
         match result {
             Ok(false) => None,
-            Ok(true) => Some(self.finish()),
+            Ok(true) => {
+                let done = self.finish();
+                if done.is_err() && self.queued.is_none() {
+                    self.latest = None;
+                }
+                Some(done)
+            }
             Err(e) => {
                 self.job = None;
                 if self.queued.is_none() {
