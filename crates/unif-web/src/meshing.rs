@@ -185,11 +185,20 @@ impl WebMesher {
     /// when an asynchronous readback lands (to ask for a repaint). Returns
     /// a mesh when a job finishes, or the error that ended it.
     pub fn step(&mut self, wake: impl Fn() + 'static) -> Option<Result<MeshedPose, String>> {
+        let out = self.advance(wake)?;
+        // A pose that failed may be asked for again (unless a newer one is
+        // already queued, which `latest` then names).
+        if out.is_err() && self.queued.is_none() {
+            self.latest = None;
+        }
+        Some(out)
+    }
+
+    /// [`WebMesher::step`] before its bookkeeping of failed poses.
+    fn advance(&mut self, wake: impl Fn() + 'static) -> Option<Result<MeshedPose, String>> {
         if self.job.is_none() {
             let pose = self.queued.take()?;
             if let Err(e) = self.start(pose) {
-                // Asking again may retry it.
-                self.latest = None;
                 return Some(Err(e));
             }
         }
@@ -199,18 +208,9 @@ impl WebMesher {
         };
         match result {
             Ok(false) => None,
-            Ok(true) => {
-                let done = self.finish();
-                if done.is_err() && self.queued.is_none() {
-                    self.latest = None;
-                }
-                Some(done)
-            }
+            Ok(true) => Some(self.finish()),
             Err(e) => {
                 self.job = None;
-                if self.queued.is_none() {
-                    self.latest = None;
-                }
                 Some(Err(e.to_string()))
             }
         }
