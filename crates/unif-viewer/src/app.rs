@@ -311,21 +311,27 @@ impl ViewerApp {
                 m.fps = old.fps;
                 let frame = self.playback.frame(old).min(m.len() - 1);
                 self.playback.seek(&m, frame);
-                self.editor.set_pose(m.poses[frame].clone());
                 self.log.push(format!(
                     "motion {} read again for the new skeleton",
                     old.path.display()
                 ));
-                if let Some(r) = &m.retarget {
-                    self.log.extend(r.lines());
-                }
-                self.motion = Some(m);
+                self.show_motion(m, frame);
             }
             Err(e) => self.log.push(format!(
                 "error: the motion no longer fits: {}",
                 unif_core::report::error_report(&e)
             )),
         }
+    }
+
+    /// Puts `m` on the timeline with the pose of `frame`, logging its
+    /// retargeting.
+    fn show_motion(&mut self, m: Motion, frame: usize) {
+        if let Some(r) = &m.retarget {
+            self.log.extend(r.lines());
+        }
+        self.editor.set_pose(m.poses[frame].clone());
+        self.motion = Some(m);
     }
 
     /// A motion for the current model, turned from z-up when `z_up`.
@@ -348,12 +354,8 @@ impl ViewerApp {
                     m.len(),
                     m.fps
                 ));
-                if let Some(r) = &m.retarget {
-                    self.log.extend(r.lines());
-                }
                 self.playback = Playback::default();
-                self.editor.set_pose(m.poses[0].clone());
-                self.motion = Some(m);
+                self.show_motion(m, 0);
             }
             Err(e) => self
                 .log
