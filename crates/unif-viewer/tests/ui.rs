@@ -142,6 +142,22 @@ fn clicking_near_a_joint_in_the_view_selects_it() {
     assert_eq!(h.state().editor.selected, Some(knee));
 }
 
+/// Types `path` in the motion box and clicks "Load motion", a frame each.
+fn load_motion(h: &mut Harness<'_, ViewerApp>, path: &std::path::Path) {
+    h.state_mut().motion_path_text = path.display().to_string();
+    h.run_steps(1);
+    h.get_by_label("Load motion").click();
+    h.run_steps(1);
+}
+
+/// Types `path` in the model box and clicks "Open model", a frame each.
+fn open_model(h: &mut Harness<'_, ViewerApp>, path: &std::path::Path) {
+    h.state_mut().model_path_text = path.display().to_string();
+    h.run_steps(1);
+    h.get_by_label("Open model").click();
+    h.run_steps(1);
+}
+
 fn write_npz(path: &std::path::Path, arrays: &[unif_data::npz::NpzArray<'_>]) {
     unif_data::npz::write_npz(path, arrays).unwrap();
 }
@@ -166,10 +182,7 @@ fn the_timeline_plays_and_seeks_a_motion() {
     );
     let mut h = harness(app(&dir));
     h.run_steps(1);
-    h.state_mut().motion_path_text = npz.display().to_string();
-    h.run_steps(1);
-    h.get_by_label("Load motion").click();
-    h.run_steps(1);
+    load_motion(&mut h, &npz);
     assert_eq!(h.state().motion.as_ref().map(|m| m.len()), Some(6));
     assert_eq!(
         h.state().playback.frame(h.state().motion.as_ref().unwrap()),
@@ -217,10 +230,8 @@ fn a_motion_keeps_its_rate_and_follows_the_model_it_plays_on() {
         unif_data::pose_file::write_pose_file(&path, &seq).unwrap();
         let mut h = harness(app(&dir));
         h.run_steps(1);
-        h.state_mut().motion_path_text = path.display().to_string();
+        load_motion(&mut h, &path);
         h.run_steps(1);
-        h.get_by_label("Load motion").click();
-        h.run_steps(2);
         let fps = h.state().motion.as_ref().unwrap().fps;
         assert!((fps - 1.0 / dt).abs() < 1e-2 * fps, "{name}: {fps} fps");
     }
@@ -250,24 +261,15 @@ fn a_motion_keeps_its_rate_and_follows_the_model_it_plays_on() {
     .unwrap();
     let mut h = harness(app(&dir));
     h.run_steps(1);
-    h.state_mut().motion_path_text = manifest.display().to_string();
-    h.run_steps(1);
-    h.get_by_label("Load motion").click();
-    h.run_steps(1);
+    load_motion(&mut h, &manifest);
     assert!(h.state().motion.is_some());
     // The same model again keeps the motion.
-    h.state_mut().model_path_text = dir.join("init.unif").display().to_string();
-    h.run_steps(1);
-    h.get_by_label("Open model").click();
-    h.run_steps(1);
+    open_model(&mut h, &dir.join("init.unif"));
     assert!(
         h.state().motion.is_some(),
         "the same skeleton dropped the motion"
     );
-    h.state_mut().model_path_text = b_path.display().to_string();
-    h.run_steps(1);
-    h.get_by_label("Open model").click();
-    h.run_steps(1);
+    open_model(&mut h, &b_path);
     let app = h.state();
     assert!(
         app.motion.is_none(),
@@ -288,10 +290,7 @@ fn bad_files_are_reported_and_change_nothing() {
     let mut h = harness(app(&dir));
     h.run_steps(1);
     let missing = dir.join("nope.npz");
-    h.state_mut().motion_path_text = missing.display().to_string();
-    h.run_steps(1);
-    h.get_by_label("Load motion").click();
-    h.run_steps(1);
+    load_motion(&mut h, &missing);
     assert!(h.state().motion.is_none());
     let last = h.state().log.last().unwrap();
     assert!(
@@ -307,10 +306,7 @@ fn bad_files_are_reported_and_change_nothing() {
         serde_json::Value::Null,
     );
     std::fs::write(&bad, &bytes[..100]).unwrap();
-    h.state_mut().model_path_text = bad.display().to_string();
-    h.run_steps(1);
-    h.get_by_label("Open model").click();
-    h.run_steps(1);
+    open_model(&mut h, &bad);
     let last = h.state().log.last().unwrap();
     assert!(
         last.starts_with("error") && last.contains("cut.unif"),
@@ -598,10 +594,7 @@ fn follow_root_keeps_a_walker_in_view() {
         let mut h = harness_1280(app(&dir));
         h.state_mut().follow_root = follow;
         h.run_steps(1);
-        h.state_mut().motion_path_text = npz.display().to_string();
-        h.run_steps(1);
-        h.get_by_label("Load motion").click();
-        h.run_steps(1);
+        load_motion(&mut h, &npz);
         let pelvis = |app: &ViewerApp| {
             app.model.skeleton.rest_joints()[0] + app.editor.pose.root_translation
         };

@@ -256,21 +256,29 @@ fn a_client_that_barely_reads_is_cut_off() {
         got
     });
     std::thread::sleep(Duration::from_secs(3));
-    let (status, body) = get(server.addr, "/index.html");
+    let status = assert_the_connection_was_freed(server.addr);
     let got = reader.join().unwrap();
     println!("the slow client had read {got} of {size} bytes; the next GET: {status}");
+}
+
+/// A GET of the index on a server allowing one connection is served (200),
+/// so the client before it no longer holds that connection; the status.
+fn assert_the_connection_was_freed(addr: SocketAddr) -> String {
+    let (status, body) = get(addr, "/index.html");
     assert!(
         status.starts_with("HTTP/1.1 200"),
         "the slow client still held the only connection: {status}"
     );
     assert_eq!(body, b"<p>hi</p>");
+    status
 }
 
 /// A client that reads steadily, well above the per-chunk floor but far
 /// too slowly to finish a large file, is cut off at the response
 /// timeout: with one connection allowed, a second client is served (200),
-/// not told 503, 3 s after the first asked. Without the whole-response cap the first one
-/// would hold the thread for the ~200 s the file takes at its rate.
+/// not told 503, 3 s after the first asked. Without the whole-response cap
+/// the first one would hold the thread for the ~200 s the file takes at its
+/// rate.
 #[test]
 fn a_steady_slow_reader_is_cut_off_at_the_response_timeout() {
     let dir = site("steady");
@@ -288,12 +296,9 @@ fn a_steady_slow_reader_is_cut_off_at_the_response_timeout() {
     slow.write_all(b"GET /big.bin HTTP/1.1\r\nHost: x\r\n\r\n")
         .unwrap();
     let reader = std::thread::spawn(move || {
-        // 64 KiB every 0.2 s: 320 KiB/s.
+        // 64 KiB every 0.2 s: 320 KiB/s, for at most 5 s or until the end.
         let (mut got, mut buf, t) = (0usize, vec![0u8; 64 << 10], Instant::now());
-        let ended = loop {
-            if t.elapsed() > Duration::from_secs(5) {
-                break None;
-            }
+        while t.elapsed() < Duration::from_secs(5) {
             let mut chunk = 0;
             while chunk < buf.len() {
                 match slow.read(&mut buf[chunk..]) {
@@ -303,26 +308,19 @@ fn a_steady_slow_reader_is_cut_off_at_the_response_timeout() {
             }
             got += chunk;
             if chunk < buf.len() {
-                break Some(t.elapsed());
+                break;
             }
             std::thread::sleep(Duration::from_millis(200));
-        };
-        (got, ended)
+        }
+        got
     });
     std::thread::sleep(Duration::from_secs(3));
-    let (status, body) = get(server.addr, "/index.html");
-    let (got, ended) = reader.join().unwrap();
-    println!(
-        "the steady client read {got} of {size} bytes, cut off after {ended:?}; the next GET: {status}"
-    );
     // What the socket buffers held still arrives after the cut, so when the
     // reader sees the end says little; the thread being free says it all.
+    let status = assert_the_connection_was_freed(server.addr);
+    let got = reader.join().unwrap();
+    println!("the steady client read {got} of {size} bytes; the next GET: {status}");
     assert!(got < size, "the whole file arrived at 320 KiB/s?");
-    assert!(
-        status.starts_with("HTTP/1.1 200"),
-        "the steady client still held the only connection: {status}"
-    );
-    assert_eq!(body, b"<p>hi</p>");
 }
 
 #[test]
