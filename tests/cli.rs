@@ -13,7 +13,7 @@ use std::process::Command;
 
 use glam::Vec3;
 use unif_core::init::{InitConfig, init_model};
-use unif_core::skeleton::{SMPL_JOINT_NAMES, SMPL_MEAN_REST_JOINTS};
+use unif_core::skeleton::{SMPL_JOINT_NAMES, SMPL_MEAN_REST_JOINTS, SMPL_PARENTS};
 use unif_core::{PartTable, Pose, Skeleton};
 use unif_data::pose_file::{PoseSequence, write_pose_file};
 
@@ -102,6 +102,7 @@ fn write_poses(dir: &Path) -> PathBuf {
     bent.local_axis_angles[4] = Vec3::new(1.2, 0.0, 0.0); // left knee
     let seq = PoseSequence {
         joint_names: SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        joint_parents: Some(SMPL_PARENTS.to_vec()),
         frame_seconds: 0.2,
         poses: vec![Pose::rest(24), bent],
     };
@@ -117,6 +118,7 @@ fn write_short_poses(dir: &Path) -> PathBuf {
             .iter()
             .map(|s| s.to_string())
             .collect(),
+        joint_parents: None,
         frame_seconds: 0.1,
         poses: vec![Pose::rest(23)],
     };
@@ -827,6 +829,7 @@ fn write_far_walk(dir: &Path) -> PathBuf {
         .collect();
     let seq = PoseSequence {
         joint_names: SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        joint_parents: Some(SMPL_PARENTS.to_vec()),
         frame_seconds: 0.1,
         poses,
     };

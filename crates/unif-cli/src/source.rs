@@ -192,7 +192,6 @@ pub fn load_poses(
         .extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
-    let names: Vec<String> = skeleton.names().to_vec();
     let numbered = |n: usize, stem: &str| -> Vec<String> {
         (0..n).map(|i| format!("{stem}_{i:04}")).collect()
     };
@@ -217,7 +216,7 @@ pub fn load_poses(
             let (seq, report) = retarget_bvh_with_report(&bvh, skeleton, &cfg, path)?;
             PoseSet {
                 names: numbered(seq.poses.len(), &stem),
-                poses: seq.poses_for(&names, path)?,
+                poses: seq.poses_for(skeleton, path)?,
                 frame_seconds: seq.frame_seconds,
                 clips: Vec::new(),
                 retarget: Some(report),
@@ -227,7 +226,7 @@ pub fn load_poses(
             let seq = read_npz_poses(path)?;
             PoseSet {
                 names: numbered(seq.poses.len(), &stem),
-                poses: seq.poses_for(&names, path)?,
+                poses: seq.poses_for(skeleton, path)?,
                 frame_seconds: seq.frame_seconds,
                 clips: Vec::new(),
                 retarget: None,
@@ -257,7 +256,7 @@ pub fn load_poses(
                 let seq = read_pose_file(path)?;
                 PoseSet {
                     names: numbered(seq.poses.len(), &stem),
-                    poses: seq.poses_for(&names, path)?,
+                    poses: seq.poses_for(skeleton, path)?,
                     frame_seconds: seq.frame_seconds,
                     clips: Vec::new(),
                     retarget: None,
@@ -378,6 +377,7 @@ mod tests {
         let path = dir.join("amass.poses.json");
         let seq = PoseSequence {
             joint_names: skeleton.names().to_vec(),
+            joint_parents: Some(skeleton.parents().to_vec()),
             frame_seconds: 1.0 / 60.0,
             poses: vec![pose.clone(), Pose::rest(skeleton.len())],
         };

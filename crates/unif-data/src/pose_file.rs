@@ -7,7 +7,7 @@ use std::path::Path;
 
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
-use unif_core::Pose;
+use unif_core::{Pose, Skeleton};
 
 use crate::error::DataError;
 use crate::input::limits::{MAX_FRAME_SECONDS, MIN_FRAME_SECONDS, frame_seconds_ok};
@@ -37,6 +37,12 @@ pub struct PoseFileEntry {
     pub version: u32,
     /// Joint names, in the order of every frame's rotations.
     pub joint_names: Vec<String>,
+    /// Each joint's parent, an index into `joint_names` (`null` for the
+    /// root), when the file says: rotations are relative to their parents,
+    /// so a model whose tree differs is refused. Files without it are
+    /// matched by name alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_parents: Option<Vec<Option<usize>>>,
     /// Duration of one frame, seconds, in [`MIN_FRAME_SECONDS`,
     /// `MAX_FRAME_SECONDS`] (`input::limits`).
     pub frame_seconds: f32,
@@ -49,6 +55,10 @@ pub struct PoseFileEntry {
 pub struct PoseSequence {
     /// Joint names, in the order of every pose's rotations.
     pub joint_names: Vec<String>,
+    /// Each joint's parent (an index into `joint_names`, `None` for the
+    /// root) when the source says (npz and BVH: SMPL's; a pose file: its
+    /// `joint_parents`, if any); `None` when only the names are known.
+    pub joint_parents: Option<Vec<Option<usize>>>,
     /// Seconds per frame.
     pub frame_seconds: f32,
     /// One pose per frame, in time order.
@@ -61,14 +71,28 @@ impl PoseSequence {
     /// (a pose file, or the BVH or npz the poses were read from, which the
     /// error names as such).
     pub fn validate(&self, path: &Path) -> Result<(), DataError> {
-        let format = match crate::output::extension(path).as_deref() {
-            Some("bvh") => "BVH motion (as retargeted to SMPL)",
-            Some("npz") => "npz poses",
-            _ => "pose file",
-        };
-        let bad = |m: String| DataError::malformed(path, format, m);
+        let bad = |m: String| DataError::malformed(path, source_format(path), m);
         if self.joint_names.is_empty() {
             return Err(bad("no joint names".into()));
+        }
+        if let Some(parents) = &self.joint_parents {
+            if parents.len() != self.joint_names.len() {
+                return Err(bad(format!(
+                    "{} joint parents for {} joint names",
+                    parents.len(),
+                    self.joint_names.len()
+                )));
+            }
+            if let Some(j) = (0..parents.len())
+                .find(|&j| parents[j].is_some_and(|p| p >= parents.len() || p == j))
+            {
+                return Err(bad(format!(
+                    "the parent of joint {j} ({}) is {}, not another joint's index (0 to {})",
+                    self.joint_names[j],
+                    parents[j].unwrap_or_default(),
+                    parents.len() - 1
+                )));
+            }
         }
         if !frame_seconds_ok(self.frame_seconds) {
             return Err(bad(format!(
@@ -120,11 +144,15 @@ impl PoseSequence {
         Ok(())
     }
 
-    /// The poses reordered for a skeleton with joint names `names`: every
-    /// skeleton joint must appear in the file (extra file joints are an
-    /// error too, so that no data is dropped silently).
-    pub fn poses_for(&self, names: &[String], path: &Path) -> Result<Vec<Pose>, DataError> {
-        let bad = |m: String| DataError::malformed(path, "pose file", m);
+    /// The poses reordered for `skeleton`'s joints, matched by name: every
+    /// skeleton joint must appear in the source (extra source joints are an
+    /// error too, so that no data is dropped silently), and where the
+    /// source knows its parents, each joint's parent must be the skeleton's
+    /// (a local rotation means nothing under another parent).
+    pub fn poses_for(&self, skeleton: &Skeleton, path: &Path) -> Result<Vec<Pose>, DataError> {
+        let format = source_format(path);
+        let bad = |m: String| DataError::malformed(path, format, m);
+        let names = skeleton.names();
         if self.joint_names.len() != names.len() {
             return Err(bad(format!(
                 "{} joints in the file, the model's skeleton has {}",
@@ -141,6 +169,21 @@ impl PoseSequence {
                     .ok_or_else(|| bad(format!("the model's joint '{n}' is not in the file")))
             })
             .collect::<Result<_, _>>()?;
+        if let Some(parents) = &self.joint_parents {
+            let file_name = |p: Option<usize>| p.map_or("none", |p| self.joint_names[p].as_str());
+            let model_name = |p: Option<usize>| p.map_or("none", |p| names[p].as_str());
+            if let Some(j) = (0..names.len())
+                .find(|&j| file_name(parents[order[j]]) != model_name(skeleton.parent(j)))
+            {
+                return Err(bad(format!(
+                    "the parent of '{}' is '{}' in the file, the model's is '{}' (its rotations \
+                     are relative to other joints)",
+                    names[j],
+                    file_name(parents[order[j]]),
+                    model_name(skeleton.parent(j))
+                )));
+            }
+        }
         Ok(self
             .poses
             .iter()
@@ -149,6 +192,15 @@ impl PoseSequence {
                 root_translation: p.root_translation,
             })
             .collect())
+    }
+}
+
+/// What a pose source is called in errors, from its file name's extension.
+fn source_format(path: &Path) -> &'static str {
+    match crate::output::extension(path).as_deref() {
+        Some("bvh") => "BVH motion (as retargeted to SMPL)",
+        Some("npz") => "npz poses",
+        _ => "pose file",
     }
 }
 
@@ -175,6 +227,7 @@ pub fn parse_pose_file(text: &str, path: &Path) -> Result<PoseSequence, DataErro
     }
     let seq = PoseSequence {
         joint_names: e.joint_names,
+        joint_parents: e.joint_parents,
         frame_seconds: e.frame_seconds,
         poses: e
             .frames
@@ -206,6 +259,7 @@ pub fn encode_pose_file(seq: &PoseSequence, path: &Path) -> Result<String, DataE
         format: POSE_FORMAT.into(),
         version: POSE_FORMAT_VERSION,
         joint_names: seq.joint_names.clone(),
+        joint_parents: seq.joint_parents.clone(),
         frame_seconds: seq.frame_seconds,
         frames: seq
             .poses
@@ -234,7 +288,7 @@ pub fn write_pose_file(path: &Path, seq: &PoseSequence) -> Result<(), DataError>
 mod tests {
     use super::*;
     use unif_core::report::ErrorReport;
-    use unif_core::skeleton::SMPL_JOINT_NAMES;
+    use unif_core::skeleton::{SMPL_JOINT_NAMES, SMPL_PARENTS};
 
     fn sample() -> PoseSequence {
         let names: Vec<String> = SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect();
@@ -248,9 +302,32 @@ mod tests {
             .collect();
         PoseSequence {
             joint_names: names,
+            joint_parents: Some(SMPL_PARENTS.to_vec()),
             frame_seconds: 1.0 / 30.0,
             poses,
         }
+    }
+
+    /// `seq` with joints `a` and `b` swapped in the file's order (names,
+    /// parents and every frame's rotations): the same motion.
+    fn swapped(mut seq: PoseSequence, a: usize, b: usize) -> PoseSequence {
+        seq.joint_names.swap(a, b);
+        if let Some(parents) = &mut seq.joint_parents {
+            parents.swap(a, b);
+            for p in parents.iter_mut().flatten() {
+                *p = if *p == a {
+                    b
+                } else if *p == b {
+                    a
+                } else {
+                    *p
+                };
+            }
+        }
+        for p in &mut seq.poses {
+            p.local_axis_angles.swap(a, b);
+        }
+        seq
     }
 
     #[test]
@@ -261,24 +338,106 @@ mod tests {
         write_pose_file(&path, &seq).unwrap();
         let back = read_pose_file(&path).unwrap();
         assert_eq!(back, seq);
+        // A file without parents (as written before they were stored).
+        let names_only = PoseSequence {
+            joint_parents: None,
+            ..sample()
+        };
+        write_pose_file(&path, &names_only).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(!text.contains("joint_parents"), "{text}");
+        assert_eq!(read_pose_file(&path).unwrap(), names_only);
     }
 
     #[test]
     fn reorders_by_name_and_checks_counts() {
-        let mut seq = sample();
-        seq.joint_names.swap(0, 1);
-        for p in &mut seq.poses {
-            p.local_axis_angles.swap(0, 1);
-        }
-        let names: Vec<String> = SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect();
+        let smpl = Skeleton::smpl_mean();
         let p = Path::new("x.poses.json");
-        let poses = seq.poses_for(&names, p).unwrap();
-        assert_eq!(poses, sample().poses);
-        let err = seq.poses_for(&names[..23], p).unwrap_err().report();
+        for parents in [Some(SMPL_PARENTS.to_vec()), None] {
+            let seq = PoseSequence {
+                joint_parents: parents,
+                ..sample()
+            };
+            let moved = swapped(swapped(seq, 0, 1), 4, 20);
+            assert_ne!(moved.joint_names, sample().joint_names);
+            assert_eq!(moved.poses_for(&smpl, p).unwrap(), sample().poses);
+        }
+        let fewer = Skeleton::new(
+            smpl.names()[..23].to_vec(),
+            smpl.parents()[..23].to_vec(),
+            smpl.rest_joints()[..23].to_vec(),
+        )
+        .unwrap();
+        let err = sample().poses_for(&fewer, p).unwrap_err().report();
         assert!(
             err.contains("x.poses.json") && err.contains("24 joints"),
             "{err}"
         );
+    }
+
+    /// A file that says its parents is refused for a model whose tree
+    /// differs under the same names; one that does not is matched by name.
+    #[test]
+    fn a_file_on_another_tree_is_refused() {
+        let smpl = Skeleton::smpl_mean();
+        let mut parents = smpl.parents().to_vec();
+        parents[18] = Some(9); // left_elbow under spine3 instead of left_shoulder
+        let other =
+            Skeleton::new(smpl.names().to_vec(), parents, smpl.rest_joints().to_vec()).unwrap();
+        let p = Path::new("tree.poses.json");
+        let err = swapped(sample(), 3, 18)
+            .poses_for(&other, p)
+            .unwrap_err()
+            .report();
+        assert!(
+            err.contains("tree.poses.json")
+                && err.contains(
+                    "the parent of 'left_elbow' is 'left_shoulder' in the file, the model's is \
+                     'spine3'"
+                ),
+            "{err}"
+        );
+        let names_only = PoseSequence {
+            joint_parents: None,
+            ..sample()
+        };
+        assert_eq!(names_only.poses_for(&other, p).unwrap(), sample().poses);
+    }
+
+    #[test]
+    fn bad_parents_name_the_joint() {
+        let p = Path::new("parents.poses.json");
+        let text = encode_pose_file(&sample(), p).unwrap();
+        let with = |parents: &str| {
+            let mut e: serde_json::Value = serde_json::from_str(&text).unwrap();
+            e["joint_parents"] = serde_json::from_str(parents).unwrap();
+            parse_pose_file(&serde_json::to_string(&e).unwrap(), p)
+        };
+        let mut short = SMPL_PARENTS.to_vec();
+        short.pop();
+        let err = with(&serde_json::to_string(&short).unwrap())
+            .unwrap_err()
+            .report();
+        assert!(
+            err.contains("parents.poses.json") && err.contains("23 joint parents for 24"),
+            "{err}"
+        );
+        for (j, bad) in [(5usize, 24usize), (7, 7)] {
+            let mut parents = SMPL_PARENTS.to_vec();
+            parents[j] = Some(bad);
+            let err = with(&serde_json::to_string(&parents).unwrap())
+                .unwrap_err()
+                .report();
+            assert!(
+                err.contains(&format!(
+                    "the parent of joint {j} ({}) is {bad}, not another joint's index (0 to 23)",
+                    SMPL_JOINT_NAMES[j]
+                )),
+                "{err}"
+            );
+        }
+        assert!(with("[-1]").is_err());
+        assert_eq!(with("null").unwrap().joint_parents, None);
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use glam::Vec3;
 use unif_core::Pose;
-use unif_core::skeleton::{SMPL_JOINT_COUNT, SMPL_JOINT_NAMES};
+use unif_core::skeleton::{SMPL_JOINT_COUNT, SMPL_JOINT_NAMES, SMPL_PARENTS};
 
 use crate::error::DataError;
 use crate::input::limits::{MAX_FRAME_SECONDS, MIN_FRAME_SECONDS, frame_seconds_ok};
@@ -127,6 +127,7 @@ pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
         .collect();
     let seq = PoseSequence {
         joint_names: SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        joint_parents: Some(SMPL_PARENTS.to_vec()),
         frame_seconds,
         poses,
     };
@@ -202,6 +203,38 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// npz poses are rotations of SMPL's joints under SMPL's parents: a
+    /// model whose joints have SMPL's names on another tree is refused.
+    #[test]
+    fn poses_are_refused_for_a_model_on_another_tree() {
+        use unif_core::Skeleton;
+        let dir = crate::test_dir("pose-npz-tree");
+        let path = dir.join("walk.npz");
+        write_npz(
+            &path,
+            &[
+                ("poses", vec![1, 72], vec![0.1; 72]),
+                ("trans", vec![1, 3], vec![0.0; 3]),
+            ],
+        );
+        let s = read_npz_poses(&path).unwrap();
+        let smpl = Skeleton::smpl_mean();
+        assert_eq!(s.poses_for(&smpl, &path).unwrap(), s.poses);
+        let mut parents = smpl.parents().to_vec();
+        parents[15] = Some(9); // head under spine3 instead of neck
+        let other =
+            Skeleton::new(smpl.names().to_vec(), parents, smpl.rest_joints().to_vec()).unwrap();
+        let e = s.poses_for(&other, &path).unwrap_err().to_string();
+        assert!(
+            e.contains("walk.npz")
+                && e.contains("npz poses")
+                && e.contains(
+                    "the parent of 'head' is 'neck' in the file, the model's is 'spine3'"
+                ),
+            "{e}"
+        );
     }
 
     #[test]

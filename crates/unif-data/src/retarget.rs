@@ -360,6 +360,7 @@ pub fn retarget_bvh_with_report(
         .collect();
     let seq = PoseSequence {
         joint_names: SMPL_JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        joint_parents: Some(SMPL_PARENTS.to_vec()),
         frame_seconds: bvh.frame_seconds,
         poses,
     };

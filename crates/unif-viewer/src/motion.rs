@@ -56,10 +56,9 @@ pub fn load_motion(path: &Path, skeleton: &Skeleton) -> Result<Motion, ViewerErr
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    let names = skeleton.names();
     let from_seq = |seq: PoseSequence| -> Result<Motion, ViewerError> {
         Ok(Motion {
-            poses: seq.poses_for(names, path)?,
+            poses: seq.poses_for(skeleton, path)?,
             fps: 1.0 / seq.frame_seconds,
             path: path.to_path_buf(),
             retarget: None,
@@ -323,6 +322,7 @@ mod tests {
         p.local_axis_angles[16] = Vec3::new(0.0, 0.0, -1.0);
         let seq = PoseSequence {
             joint_names: smpl.names().to_vec(),
+            joint_parents: Some(smpl.parents().to_vec()),
             frame_seconds: 0.1,
             poses: vec![Pose::rest(24), p.clone()],
         };

@@ -223,6 +223,7 @@ fn a_motion_keeps_its_rate_and_follows_the_model_it_plays_on() {
     for (name, dt) in [("fast.json", 1.0f32 / 250.0), ("slow.json", 2.0)] {
         let seq = unif_data::pose_file::PoseSequence {
             joint_names: smpl.names().to_vec(),
+            joint_parents: Some(smpl.parents().to_vec()),
             frame_seconds: dt,
             poses: vec![Pose::rest(24); 4],
         };
