@@ -3,11 +3,13 @@ it (JSON on stdout): armature bones, the mesh's vertex groups, the action's
 frame range, and the evaluated (skinned) mesh's bounding box at a few frames.
 
     pip install bpy==5.0.1        # Python 3.11
-    python3 scripts/blender-check.py avatar.glb [frame ...]
+    python3 scripts/blender-check.py [--static] avatar.glb [frame ...]
 
 Frames are Blender scene frames (the glTF importer keys at the scene's fps,
 24 by default, from frame 1). Exits non-zero when the file does not import
-as one skinned mesh on an armature.
+as one skinned mesh on an armature, or has no action (the animation of
+`unif export-rig --motion`); `--static` accepts a rig without one (an
+export without `--motion`).
 """
 
 import json
@@ -17,8 +19,14 @@ import bpy
 
 
 def main() -> int:
-    path = sys.argv[1]
-    frames = [int(f) for f in sys.argv[2:]] or [1]
+    args = sys.argv[1:]
+    static = "--static" in args
+    args = [a for a in args if a != "--static"]
+    if not args:
+        print(__doc__, file=sys.stderr)
+        return 2
+    path = args[0]
+    frames = [int(f) for f in args[1:]] or [1]
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=path)
     arms = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
@@ -67,7 +75,7 @@ def main() -> int:
         ev.to_mesh_clear()
     out["evaluated_bounds"] = boxes
     print(json.dumps(out, indent=1))
-    return 0 if out["armature_modifier"] and action else 1
+    return 0 if out["armature_modifier"] and (action or static) else 1
 
 
 if __name__ == "__main__":

@@ -1,17 +1,34 @@
 #!/usr/bin/env bash
 # Builds the web demo (crates/unif-web) into a static folder:
-#   scripts/build-web.sh [OUT_DIR]        (default: target/web)
+#   scripts/build-web.sh [OUT_DIR]        (default: the repository's target/web;
+#                                          a relative OUT_DIR is the caller's)
 # Then serve it: cargo run --release -p unif-web --bin unif-web-serve
 #
 # Needs the wasm32-unknown-unknown target (added here through rustup) and
 # wasm-bindgen-cli at exactly the version in Cargo.lock (built from
 # crates.io here when missing; no prebuilt binaries are downloaded).
 set -euo pipefail
-cd "$(dirname "$0")/.."
-out="${1:-target/web}"
+root=$(cd "$(dirname "$0")/.." && pwd)
+if [ $# -ge 1 ]; then out=$(realpath -m -- "$1"); else out="$root/target/web"; fi
+# The page's files; OUT_DIR must hold nothing else (it is never emptied
+# wholesale: only these are replaced).
+page_files=(index.html unif_web.js unif_web_bg.wasm snippets)
+if [ -e "$out" ]; then
+  [ -d "$out" ] || { echo "error: $out is not a folder" >&2; exit 2; }
+  shopt -s nullglob dotglob
+  for entry in "$out"/*; do
+    name=$(basename "$entry")
+    case " ${page_files[*]} " in
+      *" $name "*) ;;
+      *) echo "error: $out holds $name, which this script does not make; give the web page an empty or new folder" >&2; exit 2 ;;
+    esac
+  done
+  shopt -u nullglob dotglob
+fi
+cd "$root"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/unif-target}"
 
-if ! rustup target list --installed 2>/dev/null | grep -qx wasm32-unknown-unknown; then
+if ! rustup target list --installed 2>/dev/null | grep -x wasm32-unknown-unknown >/dev/null; then
   echo "== rustup target add wasm32-unknown-unknown"
   rustup target add wasm32-unknown-unknown
 fi
@@ -33,7 +50,7 @@ echo "== cargo build --profile web --target wasm32-unknown-unknown -p unif-web (
 cargo build --profile web --target wasm32-unknown-unknown -p unif-web --lib
 
 echo "== wasm-bindgen --target web → $out"
-rm -rf "$out"
+for f in "${page_files[@]}"; do rm -rf "${out:?}/$f"; done
 mkdir -p "$out"
 # Without the name and producers sections the .wasm is ~1 MB smaller;
 # panics still print their message (console_error_panic_hook).

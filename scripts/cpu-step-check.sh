@@ -16,25 +16,33 @@
 # siblings); about 3-5 minutes on 2 cores of a current server.
 # --quick: the same at toy sizes (a few seconds; checks the script).
 # Writes $OUT/cpu-step-check.{json,md} and each benchmark's JSON and log
-# (OUT defaults to ./cpu-step-check-out).
+# (OUT defaults to ./cpu-step-check-out). Relative paths are the caller's.
+# Exits non-zero when a benchmark or the summary failed.
 set -uo pipefail
-cd "$(dirname "$0")/.."
 
 bin="${CARGO_TARGET_DIR:-$HOME/.cache/unif-target}/release"
 out="${OUT:-$PWD/cpu-step-check-out}"
 quick=0
 while [ $# -gt 0 ]; do
   case "$1" in
-    --bin) bin="$2"; shift ;;
-    --out) out="$2"; shift ;;
+    --bin|--out)
+      [ $# -ge 2 ] || { echo "$1 needs a folder" >&2; exit 2; }
+      if [ "$1" = --bin ]; then bin="$2"; else out="$2"; fi
+      shift ;;
     --quick) quick=1 ;;
     *) echo "unknown argument $1" >&2; exit 2 ;;
   esac
   shift
 done
+# Absolute before leaving the caller's folder.
+bin=$(realpath -m -- "$bin")
+out=$(realpath -m -- "$out")
+cd "$(dirname "$0")/.." || exit 1
 bench="$bin/unif-train-bench"
 [ -x "$bench" ] || { echo "missing $bench (cargo build --release -p unif-train --bins, or --bin DIR)" >&2; exit 1; }
 mkdir -p "$out"
+# A file left from an earlier run must not be read as this run's.
+rm -f "$out"/{distinct-all,distinct-best,smt-best}.json "$out"/cpu-step-check.{json,md} "$out/smt-probe.txt"
 log="$out/cpu-step-check.log"
 : >"$log"
 say() { echo "$*" | tee -a "$log"; }
@@ -91,7 +99,7 @@ fi
 rm -f "$out/smt-probe.txt"
 
 end=$(date +%s)
-python3 - "$out" "$quick" "$((end - start))" "$status" <<'EOF'
+python3 - "$out" "$quick" "$((end - start))" "$status" <<'EOF' || { say "the summary failed (python3)"; status=1; }
 import json, os, sys
 out, quick, seconds, status = sys.argv[1], sys.argv[2] == "1", int(sys.argv[3]), int(sys.argv[4])
 def load(name):
@@ -164,5 +172,8 @@ json.dump(doc, open(os.path.join(out, "cpu-step-check.json"), "w"), indent=2)
 open(os.path.join(out, "cpu-step-check.md"), "w").write("\n".join(md) + "\n")
 print("\n".join(md))
 EOF
+for f in cpu-step-check.json cpu-step-check.md; do
+  [ -s "$out/$f" ] || { say "no $out/$f"; status=1; }
+done
 say "cpu step check done in $((end - start)) s, status $status; $out/cpu-step-check.{json,md}"
 exit $status
