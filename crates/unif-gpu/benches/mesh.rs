@@ -264,8 +264,15 @@ fn rayon_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// (min, median) of a non-empty list.
+/// (min, median) of a non-empty list (of an even count, the median is the
+/// mean of the middle two).
 fn min_median(v: &mut [f64]) -> (f64, f64) {
     v.sort_by(f64::total_cmp);
-    (v[0], v[v.len() / 2])
+    let n = v.len();
+    let median = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    };
+    (v[0], median)
 }

@@ -99,34 +99,49 @@ pub struct StepTimes {
     pub cpu: Vec<f64>,
 }
 
+/// The median of `values` (the mean of the two middle ones of an even
+/// count; NaN when empty).
+pub fn median(values: &[f64]) -> f64 {
+    let mut s = values.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
 impl StepTimes {
     /// Median seconds of a timed step (NaN without steps).
     pub fn median(&self) -> f64 {
-        let mut s = self.steps.clone();
-        s.sort_by(f64::total_cmp);
-        s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+        median(&self.steps)
     }
     /// Median CPU seconds of a timed step.
     pub fn cpu_median(&self) -> f64 {
-        let mut s = self.cpu.clone();
-        s.sort_by(f64::total_cmp);
-        s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+        median(&self.cpu)
     }
     /// Fastest timed step, seconds (NaN without steps).
     pub fn min(&self) -> f64 {
         self.steps.iter().copied().fold(f64::NAN, f64::min)
     }
-    /// Median over the timed steps of the fused kernel's seconds
-    /// (forward + backward) and its matrix-product flops per step.
-    pub fn kernel_median(&self) -> (f64, u64) {
-        let mut s: Vec<f64> = self
+    /// Medians over the timed steps of the fused kernel's seconds
+    /// (forward + backward) and of its matrix-product flops (which vary
+    /// from step to step with the rows the kernel leaves out).
+    pub fn kernel_median(&self) -> (f64, f64) {
+        let s: Vec<f64> = self
             .kernel
             .iter()
             .map(|k| k.forward_seconds + k.backward_seconds)
             .collect();
-        s.sort_by(f64::total_cmp);
-        let flops = self.kernel.first().map_or(0, |k| k.matmul_flops);
-        (s.get(s.len() / 2).copied().unwrap_or(f64::NAN), flops)
+        let flops: Vec<f64> = self.kernel.iter().map(|k| k.matmul_flops as f64).collect();
+        (
+            median(&s),
+            if flops.is_empty() {
+                0.0
+            } else {
+                median(&flops)
+            },
+        )
     }
     /// Over the timed steps: (part × row) rows the kernel's backward was
     /// given, and those it skipped for a zero output gradient.
@@ -201,10 +216,22 @@ pub fn run_step_bench_on(
 /// Peak resident set size of this process in MiB (`VmHWM`; NaN where
 /// `/proc` is unavailable).
 pub fn peak_rss_mib() -> f64 {
+    status_mib("VmHWM:")
+}
+
+/// Resident set size of this process now, MiB (`VmRSS`; NaN where `/proc`
+/// is unavailable): what a later [`peak_rss_mib`] after
+/// [`reset_peak_rss`] starts from.
+pub fn rss_mib() -> f64 {
+    status_mib("VmRSS:")
+}
+
+/// A `kB` field of `/proc/self/status`, in MiB.
+fn status_mib(field: &str) -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+            s.lines().find(|l| l.starts_with(field)).and_then(|l| {
                 l.split_whitespace()
                     .nth(1)
                     .and_then(|v| v.parse::<f64>().ok())
@@ -340,4 +367,18 @@ pub fn process_cpu_seconds() -> f64 {
             Some(ticks / 100.0)
         })
         .unwrap_or(f64::NAN)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert!(median(&[]).is_nan());
+        assert_eq!(median(&[3.0]), 3.0);
+        assert_eq!(median(&[2.0, 1.0]), 1.5);
+        assert_eq!(median(&[4.0, 1.0, 3.0]), 3.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
+    }
 }

@@ -2703,8 +2703,7 @@ mod tests {
             path.needs()
         );
         eprintln!("{msg}");
-        let ci = std::env::var("CI").is_ok_and(|v| v == "true");
-        if let (true, Some(why)) = (ci, host_should_have(path)) {
+        if let (true, Some(why)) = (unif_core::fixtures::in_ci(), host_should_have(path)) {
             panic!("{msg}, but this host should have it: {why}");
         }
         false

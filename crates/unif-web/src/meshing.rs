@@ -452,7 +452,10 @@ mod tests {
         let ctx = match GpuContext::new() {
             Ok(c) => c,
             Err(e) => {
-                eprintln!("SKIPPED: no wgpu adapter ({e})");
+                unif_core::fixtures::unavailable(
+                    "gpu_path_matches_cpu_path",
+                    &format!("no wgpu adapter ({e})"),
+                );
                 return;
             }
         };

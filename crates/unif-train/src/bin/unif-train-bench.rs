@@ -39,7 +39,7 @@ use anyhow::{Result, bail};
 use clap::{Parser, ValueEnum};
 use unif_train::bench::{
     StepBench, StepTimes, available_memory, core_clock_ghz, cpu_model, load_average, peak_rss_mib,
-    reset_peak_rss, run_step_bench_on,
+    reset_peak_rss, rss_mib, run_step_bench_on,
 };
 use unif_train::config::DeviceChoice;
 use unif_train::cores;
@@ -211,7 +211,12 @@ struct Run {
     setup: Setup,
     round: usize,
     times: StepTimes,
+    /// Peak RSS over the run, MiB: in one process it includes what the
+    /// runs before left resident (the heap keeps freed memory), which
+    /// `rss_start_mib` shows; the first run's is the clean figure.
     peak_rss_mib: f64,
+    /// RSS when the run started, MiB.
+    rss_start_mib: f64,
     load_after: Option<[f64; 3]>,
 }
 
@@ -221,8 +226,8 @@ struct Summary<'a> {
     rounds: usize,
     /// The fastest step of any round.
     min_s: f64,
-    /// The median of the rounds' median steps (the upper one of an even
-    /// count).
+    /// The median of the rounds' median steps (of an even count, the mean
+    /// of the middle two).
     median_of_medians_s: f64,
     /// The largest of the rounds' peak RSS.
     peak_rss_mib: f64,
@@ -335,12 +340,15 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
         frames: args.frames,
         points: args.points,
         width: args.width,
-        steps: args.steps.max(1),
+        steps: args.steps,
         fused_aps: true,
         fused_losses: true,
         negligible: fused_kernel::NEGLIGIBLE_GRADIENT,
     };
     let negligible = negligible_list(&args.negligible)?;
+    if args.steps == 0 {
+        bail!("--steps 0: no step would be timed");
+    }
     if args.rounds == 0 {
         bail!("--rounds 0: nothing would run");
     }
@@ -493,13 +501,14 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             how(fused_aps),
             how(fused_losses)
         );
+        let rss_start = rss_mib();
         reset_peak_rss();
         let times = run_step_bench_on(&b, &opened.device, fused, |k, s| {
             println!("{name} step {k}: {s:.3} s")
         })?;
         let peak = peak_rss_mib();
         println!(
-            "{name}: batch {} frames × {} points (width {}): warm-up {:.3} s, min step {:.3} s, median {:.3} s over {} steps; peak RSS {peak:.0} MiB",
+            "{name}: batch {} frames × {} points (width {}): warm-up {:.3} s, min step {:.3} s, median {:.3} s over {} steps; peak RSS {peak:.0} MiB ({rss_start:.0} MiB resident at the run's start{})",
             b.frames,
             3 * b.points,
             b.width,
@@ -507,6 +516,11 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             times.min(),
             times.median(),
             times.steps.len(),
+            if runs.is_empty() {
+                ""
+            } else {
+                ", some of it kept from the runs before"
+            },
         );
         println!(
             "{name}: CPU time per step (median, all threads) {:.3} s = {:.3} s on {threads} idle cores",
@@ -515,7 +529,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
         );
         if simd.is_some() {
             let (secs, flops) = times.kernel_median();
-            let rate = flops as f64 / secs * 1e-9;
+            let rate = flops / secs * 1e-9;
             let gemm = sgemm
                 .iter()
                 .find(|(p, _)| *p == SimdPath::Portable)
@@ -525,8 +539,13 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
                 .find(|(p, _)| Some(*p) == simd)
                 .map_or("—".to_owned(), |(_, r)| format!("{r:.1}"));
             println!(
-                "{name}: fused kernel {secs:.3} s of the median step (forward + backward), {:.1} GFLOP of matrix products: {rate:.1} GFLOP/s achieved (sgemm on its shapes: {own} this path's micro-kernel, {gemm} gemm crate)",
-                flops as f64 * 1e-9
+                "{name}: fused kernel {secs:.3} s a step (median; forward + backward), {:.1} GFLOP of matrix products (median): {rate:.1} GFLOP/s achieved (sgemm on its shapes: {})",
+                flops * 1e-9,
+                if simd == Some(SimdPath::Portable) {
+                    format!("{gemm} gemm crate, which this path uses")
+                } else {
+                    format!("{own} this path's micro-kernel, {gemm} gemm crate")
+                }
             );
             let (rows, skipped) = times.backward_rows();
             println!(
@@ -550,6 +569,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             round,
             times,
             peak_rss_mib: peak,
+            rss_start_mib: rss_start,
             load_after,
         });
     }
@@ -557,14 +577,13 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
     println!("core clock after: {}", clock_string(clock_after));
     // Each setup over its rounds (printed when there are several; always
     // in the JSON): the fastest step, and the median of the rounds'
-    // medians (the upper one of an even count).
+    // medians.
     let summaries: Vec<Summary> = setups
         .iter()
         .enumerate()
         .map(|(k, setup)| {
             let mine: Vec<&Run> = runs.iter().skip(k).step_by(setups.len()).collect();
-            let mut medians: Vec<f64> = mine.iter().map(|r| r.times.median()).collect();
-            medians.sort_by(f64::total_cmp);
+            let medians: Vec<f64> = mine.iter().map(|r| r.times.median()).collect();
             let min = mine
                 .iter()
                 .map(|r| r.times.min())
@@ -573,7 +592,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
                 setup,
                 rounds: mine.len(),
                 min_s: min,
-                median_of_medians_s: medians[medians.len() / 2],
+                median_of_medians_s: unif_train::bench::median(&medians),
                 peak_rss_mib: mine.iter().map(|r| r.peak_rss_mib).fold(0.0, f64::max),
             }
         })
@@ -587,28 +606,37 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             );
         }
     }
-    let fused_runs: Vec<&Run> = runs.iter().filter(|r| r.setup.fused).collect();
-    if let (Some(f), Some(c)) = (fused_runs.last(), runs.iter().find(|r| !r.setup.fused)) {
+    // Ratios between setups, each over all its rounds (the median of the
+    // rounds' medians; with one round, the median step).
+    let what = if args.rounds > 1 {
+        "median of the rounds' medians"
+    } else {
+        "median step"
+    };
+    let fused_setups: Vec<&Summary> = summaries.iter().filter(|s| s.setup.fused).collect();
+    if let Some(c) = summaries.iter().find(|s| !s.setup.fused) {
         let software = if opened.software_adapter {
             " (software adapter: correctness-grade)"
         } else {
             ""
         };
-        println!(
-            "composite / {} (median step) on {}: {:.2}×{software}",
-            f.name,
-            device::device_name(args.device),
-            c.times.median() / f.times.median()
-        );
-    }
-    if fused_runs.len() > 1 {
-        let first = fused_runs[0];
-        for r in &fused_runs[1..] {
+        for f in &fused_setups {
             println!(
-                "{} / {} (median step): {:.2}×",
-                first.name,
-                r.name,
-                first.times.median() / r.times.median()
+                "{} / {} ({what}) on {}: {:.2}×{software}",
+                c.setup.name,
+                f.setup.name,
+                device::device_name(args.device),
+                c.median_of_medians_s / f.median_of_medians_s
+            );
+        }
+    }
+    if let [first, rest @ ..] = fused_setups.as_slice() {
+        for s in rest {
+            println!(
+                "{} / {} ({what}): {:.2}×",
+                first.setup.name,
+                s.setup.name,
+                first.median_of_medians_s / s.median_of_medians_s
             );
         }
     }
@@ -633,11 +661,12 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
                     "min_s": r.times.min(),
                     "cpu_s": r.times.cpu,
                     "kernel_median_s": ks,
-                    "kernel_matmul_gflop": kf as f64 * 1e-9,
+                    "kernel_matmul_gflop": kf * 1e-9,
                     "backward_rows_skipped_fraction": skipped as f64 / rows.max(1) as f64,
                     "forward_sweeps_left_out_fraction": left_out as f64 / rows.max(1) as f64,
                     "forward_union_rows_fraction": union as f64 / rows.max(1) as f64,
                     "peak_rss_mib": r.peak_rss_mib,
+                    "rss_start_mib": r.rss_start_mib,
                     "load_average_after": r.load_after,
                 })
             })
