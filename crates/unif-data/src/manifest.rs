@@ -134,11 +134,15 @@ impl Manifest {
     }
 
     /// Writes the manifest as pretty JSON.
+    /// The file is replaced whole (a temporary file renamed over it), so a
+    /// failed write leaves an old manifest as it was.
     pub fn write(&self, path: &Path) -> Result<(), DataError> {
         self.check(path)?;
         let text = serde_json::to_string_pretty(self)
             .map_err(|e| DataError::invalid(path, e.to_string()))?;
-        std::fs::write(path, text + "\n").map_err(|e| DataError::io(path, e))
+        crate::output::write_replacing(path, |tmp: &Path| {
+            std::fs::write(tmp, text + "\n").map_err(|e| DataError::io(tmp, e))
+        })
     }
 
     fn check(&self, path: &Path) -> Result<(), DataError> {

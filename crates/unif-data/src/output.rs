@@ -153,6 +153,25 @@ fn check_writable_folder(dir: &Path, path: &Path, flag: &'static str) -> Result<
     }
 }
 
+/// Writes `path` through `write` into a temporary file beside it, then
+/// renames that over `path`: a reader sees the old file or the whole new
+/// one, never a part, and a failed write leaves the old file as it was
+/// (and no temporary file).
+pub fn write_replacing<E: From<crate::error::DataError>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), E> {
+    let file = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let tmp = path.with_file_name(format!(".{file}.tmp-{}", std::process::id()));
+    let written = write(&tmp).and_then(|()| {
+        std::fs::rename(&tmp, path).map_err(|e| E::from(crate::error::DataError::io(path, e)))
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -371,7 +371,8 @@ impl SequenceWriter {
         Ok(())
     }
 
-    /// Writes `sequence.json` and returns its path.
+    /// Writes `sequence.json` (whole or not at all: a temporary file
+    /// renamed over it) and returns its path.
     pub fn finish(self) -> Result<PathBuf, DataError> {
         let path = self.dir.join("sequence.json");
         self.manifest.write(&path)?;

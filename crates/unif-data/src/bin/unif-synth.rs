@@ -49,8 +49,10 @@ enum Command {
         /// Draw the scans' points instead of the ground-truth meshes.
         #[arg(long)]
         scans: bool,
+        /// Side of each frame's picture, pixels (16..=4096).
         #[arg(long, default_value_t = 360)]
         size: usize,
+        /// The picture (.png).
         #[arg(long)]
         out: PathBuf,
     },
@@ -88,6 +90,8 @@ fn run(cli: Cli) -> Result<()> {
                 (None, Some(p)) => preset(&p)?,
                 (None, None) => bail!("give --config or --preset"),
             };
+            // Before the avatar is built (seconds to a minute).
+            unif_data::output::prepare_output_folder(&out, "--out")?;
             let t = std::time::Instant::now();
             let manifest = generate_sequence(&cfg, &out)
                 .with_context(|| format!("generating into {}", out.display()))?;
@@ -109,6 +113,10 @@ fn run(cli: Cli) -> Result<()> {
             size,
             out,
         } => {
+            // Before anything is loaded or rendered.
+            preview::check_row(size, frames.len())
+                .map_err(|m| anyhow::anyhow!("--size {size}: {m}"))?;
+            unif_data::output::check_output_file(&out, "--out", &["png"])?;
             let seq = unif_data::load_sequence(&manifest)
                 .with_context(|| format!("loading {}", manifest.display()))?;
             let mut meshes = Vec::new();
@@ -154,5 +162,72 @@ fn main() -> ExitCode {
             eprintln!("error: {}", unif_core::report::error_report(e.as_ref()));
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_args(args: &[&str]) -> Result<()> {
+        run(Cli::try_parse_from(
+            std::iter::once("unif-synth").chain(args.iter().copied()),
+        )?)
+    }
+
+    /// `--out` used to be checked only after the avatar was built (41 s
+    /// and 2 GB for a benchmark preset), and a file there gave only "File
+    /// exists".
+    #[test]
+    fn generate_checks_the_output_folder_first() {
+        let d = unif_data::test_dir("synth-cli-generate");
+        let file = d.join("afile");
+        std::fs::write(&file, "x").unwrap();
+        let t = std::time::Instant::now();
+        let f = file.to_str().unwrap();
+        let e = run_args(&["generate", "--preset", "bench-long", "--out", f]).unwrap_err();
+        assert_eq!(e.to_string(), format!("--out {f}: {f} is not a folder"));
+        #[cfg(target_os = "linux")]
+        {
+            let e = run_args(&["generate", "--preset", "bench-long", "--out", "/proc/nope"])
+                .unwrap_err();
+            assert!(
+                e.to_string()
+                    .starts_with("--out /proc/nope: cannot write in"),
+                "{e}"
+            );
+        }
+        assert!(t.elapsed().as_secs_f32() < 5.0, "{:?}", t.elapsed());
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
+    }
+
+    /// `preview --size` was unchecked (100000 aborted on allocation,
+    /// 4294967296 wrapped and panicked) and `--out` was checked only by the
+    /// PNG writer, after loading and rendering.
+    #[test]
+    fn preview_checks_size_and_out_before_loading() {
+        let d = unif_data::test_dir("synth-cli-preview");
+        let manifest = d.join("none/sequence.json");
+        let m = manifest.to_str().unwrap();
+        let png = d.join("a.png");
+        let p = png.to_str().unwrap();
+        for size in ["100000", "4294967296", "0"] {
+            let e = run_args(&["preview", "--manifest", m, "--size", size, "--out", p])
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(&format!("--size {size}: ")), "{e}");
+            assert!(e.contains("16..=4096"), "{e}");
+        }
+        let jpg = d.join("z.jpg");
+        let j = jpg.to_str().unwrap();
+        let e = run_args(&["preview", "--manifest", m, "--out", j]).unwrap_err();
+        assert!(
+            e.to_string().contains("unknown extension (use .png)"),
+            "{e}"
+        );
+        assert!(!jpg.exists() && !png.exists());
+        // With good flags the missing manifest is what fails.
+        let e = run_args(&["preview", "--manifest", m, "--out", p]).unwrap_err();
+        assert!(e.to_string().starts_with("loading"), "{e}");
     }
 }

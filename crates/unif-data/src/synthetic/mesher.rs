@@ -130,12 +130,16 @@ pub fn surface_nets(f: &(dyn Fn(Vec3) -> f32 + Sync), lo: Vec3, hi: Vec3, cell: 
                     if !ok {
                         continue;
                     }
-                    // Outward = from inside (negative) to outside along the edge.
-                    let mut dir = Vec3::ZERO;
-                    dir[axis] = if a < 0.0 { 1.0 } else { -1.0 };
-                    let [p0, p1, p2, p3] = quad.map(|q| vertices[q as usize]);
-                    let n = (p2 - p0).cross(p3 - p1);
-                    if n.dot(dir) < 0.0 {
+                    // The cells go anticlockwise around +axis (u × w = axis),
+                    // so the quad faces +axis. Outward is from inside
+                    // (negative) to outside along the edge: +axis when the
+                    // edge's low end is inside, else reverse. Decided from
+                    // the sign change alone, never from the projected
+                    // vertices (a distorted quad's geometric normal can
+                    // point the other way, which flips it against its
+                    // neighbours).
+                    let low_end_inside = a < 0.0; // as in the sign test above
+                    if !low_end_inside {
                         quad.reverse();
                     }
                     // Split along the shorter diagonal.
@@ -192,6 +196,59 @@ mod tests {
         // Outward normals.
         for (v, n) in m.positions.iter().zip(m.vertex_normals()) {
             assert!(n.dot(v.normalize()) > 0.9);
+        }
+    }
+
+    /// Directed edges used other than once, or whose reverse is unused
+    /// (zero for a closed, consistently oriented, edge-manifold mesh).
+    fn misoriented_edges(m: &Mesh) -> usize {
+        let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
+        for f in &m.triangles {
+            for e in 0..3 {
+                *directed.entry((f[e], f[(e + 1) % 3])).or_default() += 1;
+            }
+        }
+        directed
+            .iter()
+            .filter(|&(&(a, b), &n)| n != 1 || !directed.contains_key(&(b, a)))
+            .count()
+    }
+
+    /// The posed clothed body (folds, sleeves, skirt: distorted quads after
+    /// the projection step) is consistently oriented: every edge is used
+    /// once in each direction, and it encloses a positive volume. Deciding
+    /// a quad's winding from its projected vertices flipped some quads (60
+    /// edges used twice in one direction in the demo's first walk frame).
+    #[test]
+    fn posed_body_meshes_are_consistently_oriented_outward() {
+        use crate::synthetic::body::{Bottom, Outfit, Top, build_rest_avatar};
+        use crate::synthetic::{animate::pose_avatar, motion};
+        let skeleton = unif_core::Skeleton::smpl_mean();
+        let short_skirt = Outfit {
+            top: Top::ShortSleeves,
+            bottom: Bottom::Skirt,
+            ..Outfit::default()
+        };
+        for (outfit, cell, m, t) in [
+            (Outfit::default(), 0.011, motion::Motion::Walk, 0.0),
+            (short_skirt, 0.009, motion::Motion::Squat, 0.3),
+        ] {
+            let avatar = build_rest_avatar(&skeleton, outfit, cell);
+            let posed = pose_avatar(&skeleton, &avatar, &motion::pose_at(m, t, 1.0));
+            for (what, mesh) in [("rest", &avatar.mesh), ("posed", &posed)] {
+                assert!(mesh.validate().is_ok());
+                assert!(mesh.triangles.len() > 10_000);
+                assert_eq!(
+                    misoriented_edges(mesh),
+                    0,
+                    "{what} mesh at cell {cell}: edges not used once in each direction"
+                );
+                let v = mesh.volume();
+                assert!(
+                    v > 0.05 && v < 0.2,
+                    "{what} mesh at cell {cell}: volume {v} m³"
+                );
+            }
         }
     }
 }

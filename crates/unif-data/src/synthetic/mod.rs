@@ -15,13 +15,16 @@ pub mod raster;
 pub mod scan;
 pub mod sdf;
 
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use unif_core::Skeleton;
 
 use crate::error::DataError;
+use crate::input::limits::MAX_DOCUMENT_BYTES;
 use crate::manifest::{ClipRole, Manifest};
+use crate::output::write_replacing;
 use crate::rng::mix_seed;
 use crate::sequence::{MANIFEST_FILE, SequenceWriter};
 use crate::splits::SplitConfig;
@@ -31,11 +34,23 @@ pub use scan::ScanConfig;
 
 /// Most frames of one synthetic clip.
 pub const MAX_CLIP_FRAMES: usize = 100_000;
-/// Most frames of a whole synthetic sequence.
-pub const MAX_SYNTH_FRAMES: usize = 1_000_000;
+/// Bytes one frame may take in the manifest (pretty JSON: its name, file
+/// names, 24 joint rotations and the root translation, at the widest
+/// floats and names the generator writes, in a clip of its own), with
+/// margin: the widest comes to about 3.4 KB, a typical one 2.4 KB (checked
+/// by a test).
+pub const MANIFEST_BYTES_PER_FRAME: u64 = 4096;
+/// Most frames of a whole synthetic sequence: as many as its manifest can
+/// list within the readers' document limit
+/// ([`MAX_DOCUMENT_BYTES`] / [`MANIFEST_BYTES_PER_FRAME`] = 16 384), so
+/// every sequence that validates can be loaded.
+pub const MAX_SYNTH_FRAMES: usize = (MAX_DOCUMENT_BYTES / MANIFEST_BYTES_PER_FRAME) as usize;
 
 /// Bump when the generator's output changes, so cached demos are rebuilt.
-pub const GENERATOR_VERSION: u32 = 1;
+/// 2: quads wound from the sign change (consistently oriented meshes, so
+/// other normals, folds and scans); repeated motions get their own clip
+/// and file names.
+pub const GENERATOR_VERSION: u32 = 2;
 
 /// One clip: a motion sampled at `frames` frames over `cycles` cycles.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -119,7 +134,9 @@ impl GeneratorConfig {
         }
         if total > MAX_SYNTH_FRAMES {
             return bad(format!(
-                "the clips have {total} frames in all, more than the limit of {MAX_SYNTH_FRAMES}"
+                "the clips have {total} frames in all, more than the limit of {MAX_SYNTH_FRAMES} \
+                 (the manifest of more would exceed the {} MiB document limit; see docs/limits.md)",
+                MAX_DOCUMENT_BYTES >> 20
             ));
         }
         let max = body::MAX_LOOSENESS_M;
@@ -148,7 +165,8 @@ impl GeneratorConfig {
     }
 
     /// The small embedded default: long sleeves and trousers, two training
-    /// clips (walk, arm raise + squat) and one extrapolation clip, 32 frames.
+    /// clips (walk, squat) and one extrapolation clip (arms overhead), 32
+    /// frames.
     pub fn demo() -> Self {
         Self {
             name: "synthetic-demo".into(),
@@ -247,41 +265,98 @@ impl GeneratorConfig {
     }
 }
 
+/// The clips' names in the manifest, which are also their frames' file
+/// names (`<clip>_<frame:04>`): the motion's name; a motion's second and
+/// later clips add `_2`, `_3`, … (skipping names already taken), so every
+/// clip and every frame file has its own name, and configs whose clips
+/// play distinct motions keep the plain motion names.
+pub fn clip_names(clips: &[ClipSpec]) -> Vec<String> {
+    let mut taken: HashSet<String> = clips.iter().map(|c| c.motion.name().to_string()).collect();
+    let mut seen: HashSet<&str> = HashSet::new();
+    clips
+        .iter()
+        .map(|c| {
+            let base = c.motion.name();
+            if seen.insert(base) {
+                return base.to_string();
+            }
+            (2usize..)
+                .map(|k| format!("{base}_{k}"))
+                .find(|n| taken.insert(n.clone()))
+                .expect("some suffix is free")
+        })
+        .collect()
+}
+
 /// Generates the sequence into `dir` and returns the manifest path.
+///
+/// `dir` is created if missing (a non-folder there is refused before any
+/// work). An old `sequence.json` and `generator.json` in it are removed
+/// before the first frame is written, and the new ones are written at the
+/// end (each to a temporary file, then renamed; the stamp last), so an
+/// interrupted run leaves no manifest or stamp describing its frames.
 pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, DataError> {
     cfg.validate()?;
+    if dir.exists() && !dir.is_dir() {
+        return Err(DataError::invalid(dir, "is not a folder"));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
+    let manifest_path = dir.join(MANIFEST_FILE);
+    let stamp_path = dir.join(STAMP_FILE);
+    for old in [&stamp_path, &manifest_path] {
+        match std::fs::remove_file(old) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(DataError::io(old, e));
+            }
+            _ => {}
+        }
+    }
     let skeleton = Skeleton::smpl_mean();
     let avatar = body::build_rest_avatar(&skeleton, cfg.outfit.clone(), cfg.mesh_cell_m);
     let mut writer = SequenceWriter::new(dir, &cfg.name, &skeleton)?;
     writer.set_split(cfg.split.clone());
     let mut frame_index = 0u64;
-    for clip in &cfg.clips {
+    for (clip, clip_name) in cfg.clips.iter().zip(clip_names(&cfg.clips)) {
         let role = clip.role.unwrap_or(if clip.motion.is_extreme() {
             ClipRole::Extrapolation
         } else {
             ClipRole::Train
         });
-        writer.begin_clip(clip.motion.name(), Some(role));
+        writer.begin_clip(&clip_name, Some(role));
         for f in 0..clip.frames {
             let t = clip.cycles * f as f32 / clip.frames as f32;
             let pose = motion::pose_at(clip.motion, t, clip.amplitude);
             let gt = animate::pose_avatar(&skeleton, &avatar, &pose);
             let scan = scan::simulate_scan(&gt, &cfg.scan, mix_seed(cfg.seed, frame_index));
-            let name = format!("{}_{f:04}", clip.motion.name());
+            let name = format!("{clip_name}_{f:04}");
+            if scan.positions.is_empty() {
+                return Err(DataError::invalid(
+                    dir,
+                    format!(
+                        "frame '{name}' (frame {f} of clip '{clip_name}'): the simulated scan \
+                         has no points (every surface seen more obliquely than \
+                         scan.min_view_cosine = {}, or removed by the holes); lower \
+                         scan.min_view_cosine, scan.holes or scan.hole_radius_m",
+                        cfg.scan.min_view_cosine
+                    ),
+                ));
+            }
             writer.add_frame(&name, &scan, &pose, cfg.ground_truth_meshes.then_some(&gt))?;
             frame_index += 1;
         }
     }
-    let manifest = writer.finish()?;
+    // The manifest (written whole or not at all), then the stamp.
+    writer.finish()?;
     let stamp = Stamp {
         generator_version: GENERATOR_VERSION,
         config: cfg.clone(),
     };
-    let stamp_path = dir.join(STAMP_FILE);
     let text = serde_json::to_string_pretty(&stamp)
         .map_err(|e| DataError::invalid(&stamp_path, e.to_string()))?;
-    std::fs::write(&stamp_path, text).map_err(|e| DataError::io(&stamp_path, e))?;
-    Ok(manifest)
+    write_replacing(&stamp_path, |tmp| {
+        std::fs::write(tmp, &text).map_err(|e| DataError::io(tmp, e))
+    })?;
+    Ok(manifest_path)
 }
 
 const STAMP_FILE: &str = "generator.json";
@@ -316,13 +391,46 @@ pub fn is_valid_generated(dir: &Path, cfg: &GeneratorConfig) -> bool {
     })
 }
 
+/// Refuses to let [`ensure_generated`] replace `dir` unless it is missing,
+/// an empty folder, or a folder this generator made (it holds a
+/// `generator.json` stamp): anything else may be a user's data.
+fn check_replaceable(dir: &Path) -> Result<(), DataError> {
+    if std::fs::symlink_metadata(dir).is_err() {
+        return Ok(()); // nothing there (a dangling link is not a folder, below)
+    }
+    if !dir.is_dir() {
+        return Err(DataError::invalid(
+            dir,
+            "is not a folder, so no generated sequence can be written there (left as it is)",
+        ));
+    }
+    let mut entries = std::fs::read_dir(dir).map_err(|e| DataError::io(dir, e))?;
+    if entries.next().is_none() || dir.join(STAMP_FILE).is_file() {
+        return Ok(());
+    }
+    Err(DataError::invalid(
+        dir,
+        format!(
+            "the folder is not empty and was not made by the synthetic generator (it has no \
+             {STAMP_FILE}), so it is left as it is instead of being replaced by a generated \
+             sequence; give an empty or new folder (e.g. another UNIF_DEMO_DIR)"
+        ),
+    ))
+}
+
 /// Writes the sequence of `cfg` into `dir` unless a valid one is already
 /// there; returns the manifest path. Safe against concurrent callers: the
 /// sequence is generated in a temporary sibling folder and renamed.
+///
+/// An existing `dir` that does not hold a valid sequence of `cfg` is
+/// replaced only when it is empty or this generator made it (it holds a
+/// `generator.json`); anything else is an error naming the folder, found
+/// before anything is generated.
 pub fn ensure_generated(dir: &Path, cfg: &GeneratorConfig) -> Result<PathBuf, DataError> {
     if is_valid_generated(dir, cfg) {
         return Ok(dir.join(MANIFEST_FILE));
     }
+    check_replaceable(dir)?;
     let parent = dir.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent).map_err(|e| DataError::io(parent, e))?;
     let tmp = parent.join(format!(
@@ -338,6 +446,10 @@ pub fn ensure_generated(dir: &Path, cfg: &GeneratorConfig) -> Result<PathBuf, Da
             // Another process finished first.
             let _ = std::fs::remove_dir_all(&tmp);
             return Ok(dir.join(MANIFEST_FILE));
+        }
+        if let Err(e) = check_replaceable(dir) {
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e);
         }
         std::fs::remove_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }
@@ -381,4 +493,323 @@ pub fn demo_sequence_dir() -> Result<PathBuf, DataError> {
 /// The demo sequence's manifest path (see [`demo_sequence_dir`]).
 pub fn demo_manifest() -> Result<PathBuf, DataError> {
     Ok(demo_sequence_dir()?.join(MANIFEST_FILE))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::manifest::{
+        ClipEntry, FrameEntry, MANIFEST_FORMAT, MANIFEST_VERSION, SkeletonEntry, Units,
+    };
+    use crate::test_dir;
+    use unif_core::Pose;
+
+    /// A few coarse frames: fast to generate.
+    fn tiny(name: &str, clips: Vec<ClipSpec>) -> GeneratorConfig {
+        GeneratorConfig {
+            name: name.into(),
+            seed: 3,
+            outfit: Outfit::default(),
+            mesh_cell_m: 0.03,
+            scan: ScanConfig {
+                resolution: 64,
+                points: 400,
+                holes: 0,
+                ..ScanConfig::default()
+            },
+            clips,
+            split: SplitConfig::default(),
+            ground_truth_meshes: true,
+        }
+    }
+
+    fn clip(motion: Motion, frames: usize, amplitude: f32, role: Option<ClipRole>) -> ClipSpec {
+        ClipSpec {
+            motion,
+            frames,
+            cycles: 1.0,
+            amplitude,
+            role,
+        }
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn clip_names_are_the_motions_and_unique() {
+        for cfg in [
+            GeneratorConfig::demo(),
+            GeneratorConfig::benchmark(true),
+            GeneratorConfig::benchmark(false),
+        ] {
+            let plain: Vec<&str> = cfg.clips.iter().map(|c| c.motion.name()).collect();
+            assert_eq!(clip_names(&cfg.clips), plain);
+        }
+        let clips = [
+            clip(Motion::Walk, 1, 1.0, None),
+            clip(Motion::Squat, 1, 1.0, None),
+            clip(Motion::Walk, 1, 0.5, None),
+            clip(Motion::Walk, 1, 1.5, None),
+            clip(Motion::Squat, 1, 0.5, None),
+        ];
+        assert_eq!(
+            clip_names(&clips),
+            ["walk", "squat", "walk_2", "walk_3", "squat_2"]
+        );
+    }
+
+    /// Two clips of the same motion (a training walk and an extrapolation
+    /// walk of another amplitude) used to write the same `walk_<f>` files:
+    /// the second clip's scans and meshes replaced the first's, and the
+    /// manifest pointed both clips at them.
+    #[test]
+    fn repeated_motions_get_their_own_files_and_meshes_match_their_poses() {
+        let dir = test_dir("synth-repeat").join("seq");
+        let cfg = tiny(
+            "repeat",
+            vec![
+                clip(Motion::Walk, 3, 1.0, None),
+                clip(Motion::Walk, 3, 0.4, Some(ClipRole::Extrapolation)),
+            ],
+        );
+        let manifest = generate_sequence(&cfg, &dir).unwrap();
+        let m = Manifest::read(&manifest).unwrap();
+        let frames: Vec<&FrameEntry> = m.clips.iter().flat_map(|c| &c.frames).collect();
+        assert_eq!(frames.len(), 6);
+        // Each frame's ground truth is its own pose's mesh.
+        let skeleton = Skeleton::smpl_mean();
+        let avatar = body::build_rest_avatar(&skeleton, cfg.outfit.clone(), cfg.mesh_cell_m);
+        for f in &frames {
+            let pose = Pose {
+                local_axis_angles: f.pose.iter().map(|a| glam::Vec3::from_array(*a)).collect(),
+                root_translation: glam::Vec3::from_array(f.root_translation_m),
+            };
+            let want = animate::pose_avatar(&skeleton, &avatar, &pose);
+            let got = crate::ply::read_ply(&dir.join(f.mesh.as_ref().unwrap())).unwrap();
+            assert_eq!(got.positions.len(), want.positions.len(), "{}", f.name);
+            let worst = got
+                .positions
+                .iter()
+                .zip(&want.positions)
+                .map(|(a, b)| (*a - *b).length())
+                .fold(0.0f32, f32::max);
+            assert!(
+                worst < 1e-6,
+                "{}: the mesh is {worst} m off its pose",
+                f.name
+            );
+        }
+        let clip_names: Vec<&str> = m.clips.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(clip_names, ["walk", "walk_2"]);
+        for key in [
+            |f: &FrameEntry| f.name.clone(),
+            |f: &FrameEntry| f.scan.clone(),
+            |f: &FrameEntry| f.mesh.clone().unwrap(),
+        ] {
+            let distinct: HashSet<String> = frames.iter().map(|f| key(f)).collect();
+            assert_eq!(distinct.len(), frames.len());
+        }
+        assert_eq!(names(&dir.join("scans")).len(), 6);
+        assert_eq!(names(&dir.join("meshes")).len(), 6);
+        // The two walks really differ (else the test shows nothing).
+        let mut differ = 0;
+        for (a, b) in m.clips[0].frames.iter().zip(&m.clips[1].frames) {
+            differ += usize::from(a.pose != b.pose);
+        }
+        assert!(differ >= 2, "{differ}");
+        crate::load_sequence(&manifest).unwrap();
+    }
+
+    /// A generate run into an existing sequence that fails (or is
+    /// interrupted) part-way used to leave the old manifest and stamp in
+    /// place, describing partly-new scans, and `is_valid_generated` said
+    /// it was valid.
+    #[test]
+    fn a_failed_regeneration_leaves_no_manifest_or_stamp() {
+        let dir = test_dir("synth-rerun").join("seq");
+        let old = tiny("rerun", vec![clip(Motion::Walk, 2, 1.0, None)]);
+        generate_sequence(&old, &dir).unwrap();
+        assert!(is_valid_generated(&dir, &old));
+        // Written through temporary files: none is left.
+        assert_eq!(
+            names(&dir),
+            ["generator.json", "meshes", "scans", "sequence.json"]
+        );
+        // The new run rewrites walk_0000 and walk_0001, then cannot write
+        // its fourth scan.
+        let mut new = old.clone();
+        new.seed = 4;
+        new.clips.push(clip(Motion::Squat, 2, 1.0, None));
+        std::fs::create_dir_all(dir.join("scans/squat_0001.ply")).unwrap();
+        let e = generate_sequence(&new, &dir).unwrap_err();
+        assert!(e.to_string().contains("squat_0001.ply"), "{e}");
+        assert!(!is_valid_generated(&dir, &old));
+        assert!(!is_valid_generated(&dir, &new));
+        assert!(!dir.join(MANIFEST_FILE).exists());
+        assert!(!dir.join(STAMP_FILE).exists());
+        // A complete run makes it valid again.
+        std::fs::remove_dir(dir.join("scans/squat_0001.ply")).unwrap();
+        generate_sequence(&new, &dir).unwrap();
+        assert!(is_valid_generated(&dir, &new));
+    }
+
+    /// `ensure_generated` used to `remove_dir_all` any folder that was not
+    /// a valid demo, such as a user's folder given as UNIF_DEMO_DIR.
+    #[test]
+    fn ensure_generated_replaces_only_its_own_folders() {
+        let root = test_dir("synth-ensure");
+        let cfg = tiny("ensure", vec![clip(Motion::Walk, 1, 1.0, None)]);
+        // Someone's data.
+        let theirs = root.join("theirs");
+        std::fs::create_dir_all(theirs.join("scans")).unwrap();
+        std::fs::write(theirs.join("notes.txt"), "keep me").unwrap();
+        let e = ensure_generated(&theirs, &cfg).unwrap_err().to_string();
+        assert!(e.starts_with(&theirs.display().to_string()), "{e}");
+        assert!(e.contains("not made by the synthetic generator"), "{e}");
+        assert!(e.contains("generator.json"), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(theirs.join("notes.txt")).unwrap(),
+            "keep me"
+        );
+        assert!(theirs.join("scans").is_dir());
+        // A file where the folder should be.
+        let file = root.join("file");
+        std::fs::write(&file, "x").unwrap();
+        let e = ensure_generated(&file, &cfg).unwrap_err().to_string();
+        assert!(e.contains("is not a folder"), "{e}");
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), "x");
+        // An empty folder is filled, a missing one made.
+        let empty = root.join("empty");
+        std::fs::create_dir_all(&empty).unwrap();
+        for d in [&empty, &root.join("missing")] {
+            ensure_generated(d, &cfg).unwrap();
+            assert!(is_valid_generated(d, &cfg));
+        }
+        // One this generator made for another config is replaced.
+        let other = tiny("ensure-other", vec![clip(Motion::Squat, 1, 1.0, None)]);
+        let ours = root.join("empty");
+        ensure_generated(&ours, &other).unwrap();
+        assert!(is_valid_generated(&ours, &other));
+        assert!(!ours.join("scans/walk_0000.ply").exists());
+        // So is a damaged one (stamp kept, a scan lost).
+        std::fs::remove_file(ours.join("scans/squat_0000.ply")).unwrap();
+        ensure_generated(&ours, &other).unwrap();
+        assert!(is_valid_generated(&ours, &other));
+    }
+
+    /// Validation allowed a million frames, but the loader refuses a
+    /// manifest over the 64 MiB document limit (~2.4 KB a frame: over
+    /// ~28 000 frames).
+    #[test]
+    fn frame_totals_whose_manifest_cannot_load_are_refused() {
+        let mut cfg = GeneratorConfig::demo();
+        cfg.clips = vec![clip(Motion::Walk, 10_000, 1.0, None); 3];
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains("30000 frames in all"), "{e}");
+        assert!(e.contains("64 MiB"), "{e}");
+        let n = MAX_SYNTH_FRAMES;
+        cfg.clips = vec![
+            clip(Motion::Walk, MAX_CLIP_FRAMES.min(n / 2), 1.0, None),
+            clip(Motion::Squat, n - MAX_CLIP_FRAMES.min(n / 2), 1.0, None),
+        ];
+        cfg.validate().unwrap();
+        cfg.clips[1].frames += 1;
+        assert!(cfg.validate().is_err());
+    }
+
+    /// The worst case of MAX_SYNTH_FRAMES: every frame in a clip of its
+    /// own, the longest names, floats at their widest: the manifest still
+    /// fits the readers' document limit, and one frame takes at most 85 %
+    /// of MANIFEST_BYTES_PER_FRAME (about 3.4 KB).
+    #[test]
+    fn the_largest_manifest_fits_the_document_limit() {
+        let skeleton = Skeleton::smpl_mean();
+        // The widest f32 in JSON: negative, nine significant digits, a
+        // two-digit negative exponent (15 characters).
+        let width = |v: &f32| serde_json::to_string(v).unwrap().len();
+        let wide = (0..20_000u32)
+            .map(|i| f32::from_bits(0x8100_0000 + i * 7919))
+            .max_by_key(width)
+            .unwrap();
+        assert_eq!(width(&wide), 15, "{wide}");
+        let clip_name = format!("{}_{MAX_SYNTH_FRAMES}", Motion::ArmsOverheadExtreme.name());
+        let frame_name = format!("{clip_name}_{}", MAX_CLIP_FRAMES - 1);
+        let entry = ClipEntry {
+            name: clip_name,
+            role: Some(ClipRole::Extrapolation),
+            frames: vec![FrameEntry {
+                name: frame_name.clone(),
+                scan: format!("scans/{frame_name}.ply"),
+                mesh: Some(format!("meshes/{frame_name}.ply")),
+                pose: vec![[wide; 3]; skeleton.len()],
+                root_translation_m: [wide; 3],
+            }],
+        };
+        let manifest = |clips: usize| Manifest {
+            format: MANIFEST_FORMAT.into(),
+            version: MANIFEST_VERSION,
+            name: "x".repeat(256),
+            units: Units::Metres,
+            frame_count: clips,
+            skeleton: SkeletonEntry {
+                joint_names: skeleton.names().to_vec(),
+                parents: skeleton.parents().to_vec(),
+                rest_joints_m: vec![[wide; 3]; skeleton.len()],
+            },
+            split: Some(SplitConfig::default()),
+            clips: vec![entry.clone(); clips],
+        };
+        let len = |n| serde_json::to_string_pretty(&manifest(n)).unwrap().len() as u64 + 1;
+        let per_frame = len(2) - len(1);
+        let rest = len(1) - per_frame;
+        eprintln!("worst case: {per_frame} bytes a frame, {rest} bytes besides");
+        assert!(
+            per_frame * 20 <= MANIFEST_BYTES_PER_FRAME * 17,
+            "{per_frame}"
+        );
+        assert!(rest + per_frame * MAX_SYNTH_FRAMES as u64 <= MAX_DOCUMENT_BYTES);
+        // What the generator writes is well under it.
+        let dir = test_dir("synth-manifest-size").join("seq");
+        let cfg = tiny("size", vec![clip(Motion::Walk, 4, 1.0, None)]);
+        let m = generate_sequence(&cfg, &dir).unwrap();
+        let bytes = std::fs::metadata(m).unwrap().len();
+        assert!(bytes < rest + 4 * per_frame, "{bytes}");
+    }
+
+    /// A scan that came out empty (every surface too oblique, or holes
+    /// everywhere) was written, and the loader later failed with "the scan
+    /// has no points".
+    #[test]
+    fn an_empty_scan_fails_generation_naming_the_frame() {
+        let dir = test_dir("synth-empty").join("seq");
+        let mut cfg = tiny("empty", vec![clip(Motion::Walk, 2, 1.0, None)]);
+        cfg.scan.min_view_cosine = 1.0;
+        cfg.validate().unwrap();
+        let e = generate_sequence(&cfg, &dir).unwrap_err().to_string();
+        assert!(e.contains("frame 'walk_0000'"), "{e}");
+        assert!(e.contains("no points"), "{e}");
+        assert!(e.contains("min_view_cosine"), "{e}");
+        assert!(!dir.join(MANIFEST_FILE).exists());
+    }
+
+    /// Writing into something that is not a folder fails before the
+    /// avatar is built.
+    #[test]
+    fn a_file_in_place_of_the_folder_is_refused_first() {
+        let file = test_dir("synth-notdir").join("afile");
+        std::fs::write(&file, "x").unwrap();
+        let t = std::time::Instant::now();
+        let e = generate_sequence(&GeneratorConfig::benchmark(true), &file)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is not a folder"), "{e}");
+        assert!(t.elapsed().as_secs_f32() < 2.0);
+    }
 }

@@ -24,7 +24,8 @@ pub struct ScanConfig {
     pub distance_m: f32,
     /// Depth image size (square), pixels.
     pub resolution: usize,
-    /// Points kept per frame after merging views (0: keep all).
+    /// Points kept per frame after merging views (0: keep all, allowed
+    /// only while `views` × `resolution`² is at most [`MAX_SCAN_POINTS`]).
     pub points: usize,
     /// σ of the depth noise along the view ray, millimetres.
     pub noise_mm: f32,
@@ -84,6 +85,18 @@ impl ScanConfig {
             return Err(format!(
                 "points = {} must be at most {MAX_SCAN_POINTS}",
                 self.points
+            ));
+        }
+        // One point at most per pixel of each view.
+        let raster = self
+            .views
+            .saturating_mul(self.resolution.saturating_mul(self.resolution));
+        if self.points == 0 && raster > MAX_SCAN_POINTS {
+            return Err(format!(
+                "points = 0 (keep all) could keep up to {raster} points a frame ({} views × \
+                 {}² pixels), more than the limit of {MAX_SCAN_POINTS}: give a number of \
+                 points, or fewer views or a lower resolution",
+                self.views, self.resolution
             ));
         }
         if self.holes > MAX_SCAN_HOLES {
@@ -192,16 +205,22 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
         let mut k = keep.iter();
         nrm.retain(|_| *k.next().expect("one flag per normal"));
     }
-    // Subsample to the target count (uniformly, seeded).
-    if cfg.points > 0 && pts.len() > cfg.points {
+    // Subsample to the target count (uniformly, seeded); never more than
+    // MAX_SCAN_POINTS, even for "keep all" (which validation allows only
+    // where the views cannot give more).
+    let keep = match cfg.points {
+        0 => MAX_SCAN_POINTS,
+        n => n.min(MAX_SCAN_POINTS),
+    };
+    if pts.len() > keep {
         let n = pts.len();
-        for i in 0..cfg.points {
+        for i in 0..keep {
             let j = i + rng.below(n - i);
             pts.swap(i, j);
             nrm.swap(i, j);
         }
-        pts.truncate(cfg.points);
-        nrm.truncate(cfg.points);
+        pts.truncate(keep);
+        nrm.truncate(keep);
     }
     let outliers = (cfg.outlier_fraction * pts.len() as f32).round() as usize;
     let half = (hi - lo) * 0.55;
@@ -222,5 +241,41 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
         normals: Some(nrm),
         colors: None,
         labels: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `points = 0` ("keep all") let a frame keep up to views ×
+    /// resolution² points (64 × 4096² ≈ 1.1 billion), past MAX_SCAN_POINTS.
+    #[test]
+    fn keep_all_is_refused_where_the_views_could_give_too_many_points() {
+        let keep_all = |views, resolution| ScanConfig {
+            views,
+            resolution,
+            points: 0,
+            ..ScanConfig::default()
+        };
+        keep_all(6, 320).validate().unwrap();
+        // 6 × 1290² = 9 984 600 points at most.
+        keep_all(6, 1290).validate().unwrap();
+        let e = keep_all(6, 1291).validate().unwrap_err();
+        assert!(
+            e.starts_with("points = 0 (keep all) could keep up to 10000086 points"),
+            "{e}"
+        );
+        let e = keep_all(MAX_SCAN_VIEWS, MAX_SCAN_RESOLUTION)
+            .validate()
+            .unwrap_err();
+        assert!(e.contains("more than the limit of 10000000"), "{e}");
+        // A number of points is fine at any raster size.
+        ScanConfig {
+            points: 5000,
+            ..keep_all(MAX_SCAN_VIEWS, MAX_SCAN_RESOLUTION)
+        }
+        .validate()
+        .unwrap();
     }
 }
