@@ -138,7 +138,7 @@ pub struct BenchBudget {
 
 impl BenchBudget {
     /// Sized for 2 CPU cores in under an hour (see `docs/benchmark.md`):
-    /// 3 training clips × 12 frames, 2 extrapolation clips × 6 frames, 2k
+    /// 3 training clips × 12 frames, 2 extrapolation clips × 6 frames, 4k
     /// scan points, width 32, 80 epochs (≈ 2.5 s each here), meshing at 64³,
     /// 20k metric points, 3 frames per split: ≈ 4 min per (subject, variant).
     pub fn quick() -> Self {
@@ -270,6 +270,36 @@ impl BenchBudget {
             variants: vec![Variant::NasaLike, Variant::Full],
             seed: 0,
         }
+    }
+
+    /// Checks the budget before anything is generated or trained: at least
+    /// one epoch (0 would tabulate untrained models), a subject and a
+    /// variant, the scanner, the evaluation, and every variant's training
+    /// config as `unif-train` validates a config file
+    /// ([`TrainConfig::validate`], e.g. `schedule.epochs` ≤
+    /// [`unif_train::config::MAX_EPOCHS`]).
+    pub fn validate(&self) -> Result<(), String> {
+        if self.epochs == 0 {
+            return Err(
+                "epochs = 0 trains nothing: the table would be of untrained models (at least 1)"
+                    .into(),
+            );
+        }
+        if self.subjects.is_empty() {
+            return Err("no subject to train (long, short)".into());
+        }
+        if self.variants.is_empty() {
+            return Err("no variant to train".into());
+        }
+        self.scan.validate().map_err(|e| format!("scan.{e}"))?;
+        self.eval.validate()?;
+        for &v in &self.variants {
+            // The data paths are not checked: the manifest is generated later.
+            let c = self.train_config(v, Path::new("sequence.json"), Path::new("run"));
+            c.validate()
+                .map_err(|e| format!("the training config of {}: {e}", v.key()))?;
+        }
+        Ok(())
     }
 
     /// The synthetic subject of this budget.
@@ -424,7 +454,8 @@ pub fn evenly(v: &[usize], count: usize) -> Vec<usize> {
 
 /// Runs the benchmark; `work` receives the generated `data/` and the
 /// trained `runs/`, `out` the `table.md` and `benchmark.json`. `log` gets one
-/// line per stage.
+/// line per stage. The budget is checked first ([`BenchBudget::validate`]):
+/// a refused one writes nothing.
 pub fn run_benchmark(
     budget: &BenchBudget,
     work: &Path,
@@ -432,6 +463,10 @@ pub fn run_benchmark(
     mut log: impl FnMut(&str),
 ) -> Result<BenchReport> {
     let start = Instant::now();
+    budget.validate().map_err(|message| EvalError::Invalid {
+        what: format!("the {} budget", budget.name),
+        message,
+    })?;
     std::fs::create_dir_all(out).map_err(|e| EvalError::io(out, e))?;
     let mut entries = Vec::new();
     let mut subjects = Vec::new();
@@ -701,9 +736,7 @@ pub fn run_speed(cfg: &SpeedConfig, mut log: impl FnMut(&str) + Send) -> Result<
         times = t.steps;
     }
     let peak = peak_rss_mib();
-    let mut sorted = times.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+    let median = unif_train::bench::median(&times);
     let model = match &cfg.model {
         Some(path) => {
             let bytes = std::fs::read(path).map_err(|e| EvalError::io(path, e))?;
@@ -803,5 +836,44 @@ mod tests {
         }
         assert_eq!(evenly(&[1, 2, 3, 4], 2), vec![1, 3]);
         assert_eq!(evenly(&[1, 2], 0), vec![1, 2]);
+    }
+
+    #[test]
+    fn a_budget_that_would_not_train_is_refused_before_anything_is_written() {
+        for b in [
+            BenchBudget::tiny(),
+            BenchBudget::quick(),
+            BenchBudget::paper(),
+        ] {
+            b.validate().unwrap();
+        }
+        let mut b = BenchBudget::tiny();
+        // What unif-train refuses in a config file (`--epochs 999999999`).
+        b.epochs = 999_999_999;
+        let e = b.validate().unwrap_err();
+        assert!(
+            e.contains("of nasa_like: schedule.epochs = 999999999 must be in 0..=10000000"),
+            "{e}"
+        );
+        // A table of untrained models (`--epochs 0`).
+        b.epochs = 0;
+        assert!(
+            b.validate()
+                .unwrap_err()
+                .contains("epochs = 0 trains nothing")
+        );
+        let dir = std::env::temp_dir().join(format!("unif-bench-refused-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        for epochs in [0, 999_999_999] {
+            b.epochs = epochs;
+            // The first log line comes after the data is generated.
+            let e = run_benchmark(&b, &dir.join("work"), &dir.join("out"), |l| {
+                panic!("got as far as: {l}")
+            })
+            .unwrap_err()
+            .to_string();
+            assert!(e.starts_with("the tiny budget: "), "{e}");
+            assert!(!dir.exists(), "{epochs} epochs: wrote {}", dir.display());
+        }
     }
 }

@@ -126,8 +126,9 @@ impl CurveConfig {
     }
 
     /// Checks the budget and the request before anything is generated or
-    /// trained: at least one evaluation fits, the thresholds are positive,
-    /// the dense scans fit in `available_bytes` of memory.
+    /// trained: positive minutes, not more than [`MAX_POINTS`] points, the
+    /// thresholds are positive, the dense scans fit in `available_bytes` of
+    /// memory.
     pub fn validate(&self, available_bytes: Option<u64>) -> Result<(), String> {
         if !(self.minutes.is_finite() && self.minutes > 0.0) {
             return Err(format!("minutes = {} must be positive", self.minutes));
@@ -138,13 +139,9 @@ impl CurveConfig {
                 self.every_minutes
             ));
         }
-        if self.every_minutes > self.minutes {
-            return Err(format!(
-                "a point every {} min does not fit in a budget of {} min: no evaluation would \
-                 happen after training starts",
-                self.every_minutes, self.minutes
-            ));
-        }
+        // `every_minutes` > `minutes` is allowed: a point is always taken at
+        // 0 minutes and at the end of the budget (or of the preset's
+        // epochs), so such a curve has those two points.
         if self.minutes / self.every_minutes > MAX_POINTS as f64 {
             return Err(format!(
                 "{} min every {} min is more than {MAX_POINTS} points",
@@ -162,6 +159,22 @@ impl CurveConfig {
         }
         if self.presets.is_empty() {
             return Err("no training preset given (--preset configs/X.toml)".into());
+        }
+        // A preset is known by its file stem (its run folder, checkpoint and
+        // line in the plot): two with one stem would share them.
+        for (i, p) in self.presets.iter().enumerate() {
+            if let Some(q) = self.presets[..i]
+                .iter()
+                .find(|q| preset_name(q) == preset_name(p))
+            {
+                return Err(format!(
+                    "presets {} and {} have the same name '{}' (their file stem), which names a \
+                     preset's run folder, checkpoint and line in the plot; rename one",
+                    q.display(),
+                    p.display(),
+                    preset_name(p)
+                ));
+            }
         }
         self.scan.validate().map_err(|e| format!("scan.{e}"))?;
         self.eval.validate()?;
@@ -206,6 +219,8 @@ impl CurveConfig {
 }
 
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+/// A preset's checkpoint in its run folder, written with every point.
+const CHECKPOINT: &str = "curve.ckpt";
 /// Most points of one preset's curve.
 pub const MAX_POINTS: usize = 10_000;
 
@@ -296,9 +311,60 @@ pub fn load_average() -> Option<f64> {
 
 pub use unif_train::bench::available_memory;
 
+/// Checks one training preset as the curve runs it, before anything is
+/// generated or trained: it trains something (`schedule.epochs` ≥ 1) and,
+/// where it trains through the composite of burn ops (`model.fused_mlp =
+/// false`; the curve always trains on the CPU), its estimated step fits in
+/// `available_bytes` of memory (`unif-train`'s own refusal,
+/// [`TrainConfig::composite_exceeds`]). `path` names the preset in the
+/// error.
+pub fn check_preset(path: &Path, train: &TrainConfig, available_bytes: Option<u64>) -> Result<()> {
+    let invalid = |message: String| EvalError::Invalid {
+        what: format!("training preset {}", path.display()),
+        message,
+    };
+    if train.schedule.epochs == 0 {
+        return Err(invalid(
+            "schedule.epochs = 0 trains nothing: the curve would be one point of the untrained \
+             model"
+                .into(),
+        ));
+    }
+    if !train.model.fused_mlp
+        && let Some((need, have)) = train.composite_exceeds(available_bytes)
+    {
+        let s = &train.sampling;
+        return Err(invalid(format!(
+            "model.fused_mlp = false trains through the composite of burn ops, which at {} frames \
+             a batch × {} points a frame (width {}) needs about {need:.1} GiB, and this machine \
+             has {have:.1} GiB available: set model.fused_mlp = true (the fused CPU op), or lower \
+             schedule.frames_per_batch or the sampling's point counts",
+            train.schedule.frames_per_batch,
+            s.surface_points + s.near_points + s.uniform_points,
+            train.model.width
+        )));
+    }
+    Ok(())
+}
+
+/// The run folder of one preset: `work/runs/<subject>/<preset name>`.
+fn preset_run_dir(work: &Path, subject: &str, name: &str) -> PathBuf {
+    work.join("runs").join(subject).join(name)
+}
+
+/// Removes `path` if it exists.
+fn remove_if_present(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(EvalError::io(path, e)),
+        _ => Ok(()),
+    }
+}
+
 /// Runs (or resumes) the curve: data under `work/data`, runs under
 /// `work/runs`, `curve.json` and `curve.png` in `out`. `fresh` discards a
-/// stored curve and its checkpoints. `log` gets one line per stage.
+/// stored curve and its checkpoints (removed from disk before anything is
+/// generated, so a fresh run killed early cannot bring the old curve
+/// back). `log` gets one line per stage.
 pub fn run_curve(
     cfg: &CurveConfig,
     work: &Path,
@@ -306,7 +372,8 @@ pub fn run_curve(
     fresh: bool,
     mut log: impl FnMut(&str),
 ) -> Result<CurveReport> {
-    cfg.validate(available_memory())
+    let available = available_memory();
+    cfg.validate(available)
         .map_err(|message| EvalError::Invalid {
             what: "the curve".into(),
             message,
@@ -318,11 +385,23 @@ pub fn run_curve(
             path: path.clone(),
             source: Box::new(source),
         })?;
+        check_preset(path, &c, available)?;
         presets.push((path.clone(), c));
     }
+    let gen_cfg = cfg.generator();
     std::fs::create_dir_all(out).map_err(|e| EvalError::io(out, e))?;
     let json_path = out.join("curve.json");
-    let stored: Option<CurveReport> = if fresh || !json_path.exists() {
+    let stored: Option<CurveReport> = if fresh {
+        // The curve first, then the checkpoints: killed in between, what is
+        // left is checkpoints without a curve, which no run resumes from.
+        remove_if_present(&json_path)?;
+        remove_if_present(&out.join("curve.png"))?;
+        for (path, _) in &presets {
+            let run_dir = preset_run_dir(work, &gen_cfg.name, &preset_name(path));
+            remove_if_present(&run_dir.join(CHECKPOINT))?;
+        }
+        None
+    } else if !json_path.exists() {
         None
     } else {
         let text = std::fs::read_to_string(&json_path).map_err(|e| EvalError::io(&json_path, e))?;
@@ -337,7 +416,6 @@ pub fn run_curve(
         }
         Some(r)
     };
-    let gen_cfg = cfg.generator();
     let data_dir = work.join("data").join(&gen_cfg.name);
     let t = Instant::now();
     let manifest = ensure_generated(&data_dir, &gen_cfg).map_err(|source| EvalError::Data {
@@ -365,7 +443,7 @@ pub fn run_curve(
     };
     for (path, mut train) in presets {
         let name = preset_name(&path);
-        let run_dir = work.join("runs").join(&gen_cfg.name).join(&name);
+        let run_dir = preset_run_dir(work, &gen_cfg.name, &name);
         train.data = DataConfig::Sequence {
             manifest: manifest.clone(),
         };
@@ -374,7 +452,18 @@ pub fn run_curve(
         let stored_preset = stored
             .as_ref()
             .and_then(|r| r.presets.iter().find(|p| p.path == path))
-            .filter(|p| p.config == train)
+            .filter(|p| {
+                let same = p.config == train;
+                if !same {
+                    log(&format!(
+                        "preset {name}: the stored curve's {} points were trained with another \
+                         config (has {} or --work changed?); they are dropped, starting over",
+                        p.points.len(),
+                        path.display()
+                    ));
+                }
+                same
+            })
             .cloned();
         let curve = run_preset(
             cfg,
@@ -426,7 +515,7 @@ fn run_preset(
     let data = loaded.train_data()?;
     let train_frames = data.frames.len();
     let mut trainer = Trainer::new(train.clone(), data, Device::flex().autodiff());
-    let ckpt = run_dir.join("curve.ckpt");
+    let ckpt = run_dir.join(CHECKPOINT);
     let mut curve = PresetCurve {
         name: name.to_string(),
         path: path.to_path_buf(),
@@ -435,22 +524,31 @@ fn run_preset(
         finished: false,
     };
     if let Some(s) = stored {
-        match s.points.last().map(|p| p.epoch) {
-            Some(e) if e > 0 && ckpt.exists() => {
+        let n = s.points.len();
+        match s.points.last().map(|p| (p.epoch, p.train_minutes)) {
+            None => {}
+            // Only the point before training: the fresh trainer (initialised
+            // from the run seed) is that model, nothing to resume.
+            Some((0, _)) => {
+                log(&format!(
+                    "preset {name}: kept the stored 0-minute point, training starts"
+                ));
+                curve.points = s.points;
+            }
+            Some((e, minutes)) if ckpt.exists() => {
                 trainer.resume(&ckpt).map_err(|source| EvalError::Train {
                     what: format!("resuming {name} from {}", ckpt.display()),
                     source,
                 })?;
                 if trainer.epoch == e {
                     log(&format!(
-                        "preset {name}: resumed at epoch {e} ({:.1} training minutes)",
-                        s.points.last().map(|p| p.train_minutes).unwrap_or(0.0)
+                        "preset {name}: resumed at epoch {e} ({minutes:.1} training minutes)"
                     ));
                     curve.points = s.points;
                 } else {
                     log(&format!(
                         "preset {name}: checkpoint at epoch {} but the curve's last point at {e}; \
-                         starting over",
+                         the {n} stored points are dropped, starting over",
                         trainer.epoch
                     ));
                     trainer = Trainer::new(
@@ -460,7 +558,12 @@ fn run_preset(
                     );
                 }
             }
-            _ => {}
+            Some((e, minutes)) => log(&format!(
+                "preset {name}: the curve's {n} stored points reach epoch {e} ({minutes:.1} \
+                 training minutes) but the checkpoint {} is missing; they are dropped, starting \
+                 over",
+                ckpt.display()
+            )),
         }
     }
     let seq = &loaded.sequence;
@@ -497,6 +600,11 @@ fn run_preset(
         let p = evaluate_point(cfg, &trainer, seq, &chosen, 0.0)?;
         log(&point_line(name, &p));
         curve.points.push(p);
+        // Written like every other point (no checkpoint: a resume starts
+        // from the run seed's initialisation, which this point measured).
+        let mut partial = report.clone();
+        partial.presets.push(curve.clone());
+        write_json(json_path, &partial)?;
     }
     let mut next = every_s * ((train_s / every_s).floor() + 1.0);
     while train_s < budget_s && trainer.epoch < train.schedule.epochs {
@@ -743,12 +851,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_budget_without_room_for_one_point_is_refused() {
+    fn a_budget_is_checked_before_anything_runs() {
         let mut c = CurveConfig::standard(vec!["configs/demo.toml".into()]);
         c.validate(None).unwrap();
+        // A point every 90 minutes of a 60-minute budget is a curve of two
+        // points, at 0 minutes and at the end (always taken): allowed.
         c.every_minutes = 90.0;
-        let e = c.validate(None).unwrap_err();
-        assert!(e.contains("does not fit"), "{e}");
+        c.validate(None).unwrap();
+        c.every_minutes = 0.0;
+        assert!(c.validate(None).unwrap_err().contains("every_minutes"));
         c.every_minutes = 5.0;
         c.minutes = 0.0;
         assert!(c.validate(None).unwrap_err().contains("minutes"));
@@ -756,8 +867,222 @@ mod tests {
         c.taus_mm = vec![10.0, -1.0];
         assert!(c.validate(None).unwrap_err().contains("taus_mm"));
         c.taus_mm = vec![10.0];
+        c.presets = vec![
+            "a/x.toml".into(),
+            "configs/demo.toml".into(),
+            "b/x.toml".into(),
+        ];
+        let e = c.validate(None).unwrap_err();
+        assert!(
+            e.contains("presets a/x.toml and b/x.toml have the same name 'x'"),
+            "{e}"
+        );
         c.presets.clear();
         assert!(c.validate(None).unwrap_err().contains("preset"));
+    }
+
+    /// A fresh folder for one test.
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("unif-curve-{name}-{}", std::process::id()));
+        std::fs::remove_dir_all(&d).ok();
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A seconds-long curve in `dir`: the tiny benchmark's subject, one
+    /// width-8 preset (`tiny.toml`) of `epochs` epochs, meshed at 32³.
+    fn tiny_curve(dir: &Path, epochs: usize, minutes: f64, every_minutes: f64) -> CurveConfig {
+        let preset = dir.join("tiny.toml");
+        std::fs::write(
+            &preset,
+            format!(
+                "[data]\nkind = \"synthetic_demo\"\n\
+                 [sampling]\nsurface_points = 64\nnear_points = 64\nuniform_points = 32\n\
+                 [model]\nwidth = 8\n\
+                 [schedule]\nepochs = {epochs}\nframes_per_batch = 2\nlr_milestones = []\n\
+                 [run]\nname = \"tiny\"\n"
+            ),
+        )
+        .unwrap();
+        let b = crate::bench::BenchBudget::tiny();
+        CurveConfig {
+            long_sleeves: true,
+            train_motions: b.train_motions,
+            train_clip_frames: b.train_clip_frames,
+            extrapolation_motions: b.extrapolation_motions,
+            extrapolation_clip_frames: b.extrapolation_clip_frames,
+            mesh_cell_m: b.mesh_cell_m,
+            scan: b.scan,
+            split: b.split,
+            eval: EvalConfig {
+                iou_points: 0,
+                ..b.eval
+            },
+            taus_mm: vec![10.0],
+            eval_frames: 1,
+            minutes,
+            every_minutes,
+            presets: vec![preset],
+        }
+    }
+
+    fn is_point_line(l: &str) -> bool {
+        l.contains(" min, epoch ")
+    }
+
+    /// `v` as JSON (compares NaN losses, which are `null` there).
+    fn json<T: Serialize>(v: &T) -> String {
+        serde_json::to_string(v).unwrap()
+    }
+
+    fn read_curve(out: &Path) -> CurveReport {
+        serde_json::from_str(&std::fs::read_to_string(out.join("curve.json")).unwrap()).unwrap()
+    }
+
+    /// Runs the curve with a log that panics at the `kill_at`-th point
+    /// (1: the 0-minute one), before that point is stored: a killed run.
+    fn killed_run(cfg: &CurveConfig, work: &Path, out: &Path, fresh: bool, kill_at: usize) {
+        let mut points = 0;
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            run_curve(cfg, work, out, fresh, |l| {
+                if is_point_line(l) {
+                    points += 1;
+                    assert!(points < kill_at, "killed at point {points}");
+                }
+            })
+        }));
+        assert!(r.is_err(), "the run was not killed: {r:?}");
+    }
+
+    #[test]
+    fn a_fresh_run_killed_early_does_not_bring_the_old_curve_back() {
+        let dir = scratch("fresh");
+        let (work, out) = (dir.join("work"), dir.join("out"));
+        // A point every minute of a half-minute budget: the 0-minute point
+        // and the one at the end (here the preset's 2 epochs).
+        let cfg = tiny_curve(&dir, 2, 0.5, 1.0);
+        let old = run_curve(&cfg, &work, &out, false, |l| eprintln!("{l}")).unwrap();
+        let epochs: Vec<usize> = old.presets[0].points.iter().map(|p| p.epoch).collect();
+        assert_eq!(epochs, vec![0, 2]);
+        assert!(old.presets[0].finished);
+        let run_dir = preset_run_dir(&work, &old.subject, "tiny");
+        assert!(run_dir.join(CHECKPOINT).exists());
+        // --fresh, killed at its first point after training starts: the old
+        // curve and checkpoint are gone, the 0-minute point is stored.
+        killed_run(&cfg, &work, &out, true, 2);
+        assert!(!run_dir.join(CHECKPOINT).exists());
+        let stored = read_curve(&out);
+        assert_eq!(stored.presets.len(), 1);
+        assert!(!stored.presets[0].finished);
+        let epochs: Vec<usize> = stored.presets[0].points.iter().map(|p| p.epoch).collect();
+        assert_eq!(epochs, vec![0]);
+        // The next run without --fresh goes on from there, not from the old
+        // finished curve.
+        let mut lines = Vec::new();
+        let new = run_curve(&cfg, &work, &out, false, |l| lines.push(l.to_string())).unwrap();
+        assert!(
+            !lines.iter().any(|l| l.contains("finished earlier")),
+            "{lines:#?}"
+        );
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.contains("kept the stored 0-minute point")),
+            "{lines:#?}"
+        );
+        assert_eq!(lines.iter().filter(|l| is_point_line(l)).count(), 1);
+        let p = &new.presets[0];
+        assert!(p.finished);
+        // (As JSON: the 0-minute loss is NaN.)
+        assert_eq!(json(&p.points[0]), json(&stored.presets[0].points[0]));
+        assert_eq!(p.points.last().unwrap().epoch, 2);
+        let back = read_curve(&out);
+        assert!(back.presets[0].finished);
+        assert_eq!(back.presets[0].points.len(), p.points.len());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn stored_points_without_their_checkpoint_are_dropped_out_loud() {
+        let dir = scratch("lost-ckpt");
+        let (work, out) = (dir.join("work"), dir.join("out"));
+        // A point at every epoch end.
+        let cfg = tiny_curve(&dir, 3, 0.4, 0.00005);
+        // Killed at the epoch-2 point: points at epochs 0 and 1 stored.
+        killed_run(&cfg, &work, &out, false, 3);
+        let stored = read_curve(&out);
+        let epochs: Vec<usize> = stored.presets[0].points.iter().map(|p| p.epoch).collect();
+        assert_eq!(epochs, vec![0, 1]);
+        let ckpt = preset_run_dir(&work, &stored.subject, "tiny").join(CHECKPOINT);
+        std::fs::remove_file(&ckpt).unwrap();
+        let mut lines = Vec::new();
+        let r = run_curve(&cfg, &work, &out, false, |l| lines.push(l.to_string())).unwrap();
+        assert!(
+            lines.iter().any(|l| l.contains(
+                "preset tiny: the curve's 2 stored points reach \
+                 epoch 1"
+            ) && l.contains("is missing; they are dropped, starting over")),
+            "{lines:#?}"
+        );
+        let epochs: Vec<usize> = r.presets[0].points.iter().map(|p| p.epoch).collect();
+        assert_eq!(epochs, vec![0, 1, 2, 3]);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_composite_preset_larger_than_memory_is_refused_before_anything_is_generated() {
+        let path = Path::new("presets/composite.toml");
+        // The paper batch through the composite of burn ops: about 28 GiB.
+        let mut train: TrainConfig =
+            serde_json::from_str(r#"{"data": {"kind": "synthetic_demo"}}"#).unwrap();
+        train.model.fused_mlp = false;
+        train.model.width = 64;
+        train.schedule.frames_per_batch = 4;
+        train.sampling.surface_points = 5000;
+        train.sampling.near_points = 5000;
+        train.sampling.uniform_points = 5000;
+        let e = check_preset(path, &train, Some(8 << 30))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("training preset presets/composite.toml")
+                && e.contains("model.fused_mlp = false")
+                && e.contains("needs about 28.")
+                && e.contains("8.0 GiB available"),
+            "{e}"
+        );
+        check_preset(path, &train, Some(64 << 30)).unwrap();
+        check_preset(path, &train, None).unwrap();
+        train.model.fused_mlp = true;
+        check_preset(path, &train, Some(8 << 30)).unwrap();
+        train.schedule.epochs = 0;
+        let e = check_preset(path, &train, None).unwrap_err().to_string();
+        assert!(e.contains("schedule.epochs = 0"), "{e}");
+        // Through run_curve, on this machine's memory: a preset no machine
+        // holds is refused before the subject is generated.
+        let dir = scratch("composite");
+        let mut cfg = tiny_curve(&dir, 2, 0.5, 0.1);
+        let huge = dir.join("huge.toml");
+        std::fs::write(
+            &huge,
+            "[data]\nkind = \"synthetic_demo\"\n\
+             [sampling]\nsurface_points = 1000000\nnear_points = 1000000\n\
+             uniform_points = 1000000\n\
+             [model]\nwidth = 1024\nfused_mlp = false\n\
+             [schedule]\nframes_per_batch = 256\n",
+        )
+        .unwrap();
+        cfg.presets.push(huge.clone());
+        let (work, out) = (dir.join("work"), dir.join("out"));
+        let e = run_curve(&cfg, &work, &out, false, |l| panic!("got as far as: {l}"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("training preset {}", huge.display())) && e.contains("GiB"),
+            "{e}"
+        );
+        assert!(!work.exists() && !out.exists());
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

@@ -39,6 +39,30 @@ enum BudgetChoice {
     Tiny,
 }
 
+/// `bench` has three modes: the Table-1 benchmark (`--budget`, `--epochs`;
+/// the default), the speed benchmark (`--speed`: `--steps`, `--model`) and
+/// the curve (`--curve`: `--preset`, `--minutes`, `--every`, `--fresh`);
+/// `--max-eval-frames`, `--subject` and `--work` are the Table-1
+/// benchmark's and the curve's, `--field` and `--out` every mode's. An
+/// option of another mode is an error, not ignored. A mode's own options
+/// `requires` its flag; they also conflict with the other modes' options,
+/// since clap does not ask for a required flag that conflicts with an option
+/// given (`--budget tiny --steps 9` would pass).
+const NOT_WITH_SPEED: [&str; 10] = [
+    "budget",
+    "epochs",
+    "max_eval_frames",
+    "subject",
+    "work",
+    "curve",
+    "preset",
+    "minutes",
+    "every",
+    "fresh",
+];
+/// The options `--curve` and its own options refuse (see [`NOT_WITH_SPEED`]).
+const NOT_WITH_CURVE: [&str; 5] = ["budget", "epochs", "speed", "steps", "model"];
+
 #[derive(Subcommand)]
 enum Command {
     /// Mesh every frame of a split and compare it with the raw scans.
@@ -86,8 +110,9 @@ enum Command {
         /// Folder for the generated subjects and the trained runs.
         #[arg(long, default_value = "runs/benchmark")]
         work: PathBuf,
-        /// Time training steps and meshing instead.
-        #[arg(long)]
+        /// Time training steps and meshing instead (takes --steps, --model,
+        /// --field and --out only).
+        #[arg(long, conflicts_with_all = NOT_WITH_SPEED)]
         speed: bool,
         /// Override the budget's epochs.
         #[arg(long)]
@@ -99,10 +124,10 @@ enum Command {
         #[arg(long)]
         subject: Vec<String>,
         /// Speed: timed training steps (0: meshing only).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, requires = "speed", conflicts_with_all = NOT_WITH_SPEED)]
         steps: usize,
         /// Speed: mesh this trained model instead of an initialised one.
-        #[arg(long)]
+        #[arg(long, requires = "speed", conflicts_with_all = NOT_WITH_SPEED)]
         model: Option<PathBuf>,
         /// Which field meshes: cpu, gpu or auto (a hardware GPU, else the CPU).
         #[arg(long, default_value = "cpu")]
@@ -111,19 +136,21 @@ enum Command {
         /// with each --preset for --minutes of training wall time, GT-CD and
         /// GT-F1 (10 and 5 mm) every --every minutes; curve.json and
         /// curve.png in --out (resumes from its last point).
-        #[arg(long, conflicts_with_all = ["speed", "epochs", "model", "budget", "steps"])]
+        #[arg(long, conflicts_with_all = NOT_WITH_CURVE)]
         curve: bool,
         /// Curve: training presets (unif-train configs; repeatable).
-        #[arg(long, default_values = ["configs/synthetic.toml", "configs/accelerated.toml", "configs/avatar.toml"])]
+        #[arg(long, requires = "curve", conflicts_with_all = NOT_WITH_CURVE, default_values = ["configs/synthetic.toml", "configs/accelerated.toml", "configs/avatar.toml"])]
         preset: Vec<PathBuf>,
         /// Curve: training minutes per preset.
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = 60.0, requires = "curve", conflicts_with_all = NOT_WITH_CURVE)]
         minutes: f64,
-        /// Curve: a point every this many training minutes.
-        #[arg(long, default_value_t = 5.0)]
+        /// Curve: a point every this many training minutes (a point is also
+        /// taken at 0 minutes and at the end).
+        #[arg(long, default_value_t = 5.0, requires = "curve", conflicts_with_all = NOT_WITH_CURVE)]
         every: f64,
-        /// Curve: discard a stored curve and its checkpoints.
-        #[arg(long)]
+        /// Curve: discard a stored curve and its checkpoints (removed before
+        /// anything else is done).
+        #[arg(long, requires = "curve", conflicts_with_all = NOT_WITH_CURVE)]
         fresh: bool,
     },
 }
@@ -319,7 +346,8 @@ fn run(args: Args) -> Result<()> {
             every,
             fresh,
         } => {
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            // The curve and the Table-1 benchmark check their request and
+            // create --out themselves: a refused one writes nothing.
             if curve {
                 let mut cfg = CurveConfig::standard(preset);
                 cfg.minutes = minutes;
@@ -371,6 +399,9 @@ fn run(args: Args) -> Result<()> {
                     model,
                     ..SpeedConfig::default()
                 };
+                // speed.json is written after minutes of timing.
+                std::fs::create_dir_all(&out)
+                    .with_context(|| format!("creating {}", out.display()))?;
                 let r = run_speed(&cfg, |l| eprintln!("{l}"))?;
                 println!(
                     "training step at {} frames × {} points (width {}): median {:.2} s; peak RSS {:.0} MiB; {} threads",
@@ -450,6 +481,92 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("error: {}", unif_core::report::error_report(e.as_ref()));
             ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+    use clap::error::ErrorKind;
+
+    use super::*;
+
+    fn parse(line: &str) -> Result<Args, clap::Error> {
+        Args::try_parse_from(std::iter::once("unif-eval").chain(line.split_whitespace()))
+    }
+
+    #[test]
+    fn bench_refuses_the_options_of_another_mode() {
+        Args::command().debug_assert();
+        // Every `bench` command of README.md and docs/benchmark.md.
+        for ok in [
+            "bench --budget quick",
+            "bench --budget paper",
+            "bench --speed",
+            "bench --curve",
+            "bench --budget quick --subject long --epochs 60 --max-eval-frames 3",
+            "bench --budget quick --subject short --epochs 60 --max-eval-frames 3",
+            "bench --curve --preset configs/synthetic.toml --preset configs/accelerated.toml \
+             --preset configs/avatar.toml --minutes 60 --every 5 --max-eval-frames 3 \
+             --subject long --out docs/benchmark --work runs/benchmark --fresh",
+            "bench --curve --preset P --minutes 60 --every 10 --max-eval-frames 2 --out D",
+            "bench --curve --minutes 60 --every 10 --max-eval-frames 2",
+            "bench --speed --steps 0 --model runs/demo/demo.unif",
+            "bench --speed --steps 5 --field gpu --out D",
+            "bench --budget tiny --field cpu --out D --work W",
+        ] {
+            parse(ok).unwrap_or_else(|e| panic!("{ok}: {e}"));
+        }
+        for (bad, says) in [
+            // The reviewer's two commands.
+            (
+                "bench --speed --steps 0 --subject bogus --epochs 7 --budget paper \
+                 --minutes=-5 --max-eval-frames 9",
+                "--speed",
+            ),
+            (
+                "bench --budget tiny --minutes=-5 --every 0 --preset x.toml --fresh --steps 9",
+                "cannot be used with",
+            ),
+            ("bench --budget tiny --steps 9", "--steps"),
+            ("bench --budget tiny --minutes 5", "--minutes"),
+            ("bench --epochs 3 --fresh", "--fresh"),
+            ("bench --subject long --model m.unif", "--model"),
+            // Table-1 options with --speed.
+            ("bench --speed --subject long", "--subject"),
+            ("bench --speed --epochs 7", "--epochs"),
+            ("bench --speed --budget paper", "--budget"),
+            ("bench --speed --max-eval-frames 9", "--max-eval-frames"),
+            ("bench --speed --work W", "--work"),
+            // Curve options without --curve.
+            ("bench --speed --minutes 5", "--minutes"),
+            ("bench --every 2", "--curve"),
+            ("bench --preset x.toml", "--curve"),
+            ("bench --fresh", "--curve"),
+            // Speed options without --speed.
+            ("bench --steps 9", "--speed"),
+            ("bench --model m.unif", "--speed"),
+            ("bench --curve --steps 9", "--steps"),
+            ("bench --curve --model m.unif", "--model"),
+            // Table-1 options with --curve.
+            ("bench --curve --epochs 3", "--epochs"),
+            ("bench --curve --budget tiny", "--budget"),
+            ("bench --curve --speed", "--speed"),
+        ] {
+            let e = match parse(bad) {
+                Ok(_) => panic!("accepted: {bad}"),
+                Err(e) => e,
+            };
+            assert!(
+                matches!(
+                    e.kind(),
+                    ErrorKind::ArgumentConflict | ErrorKind::MissingRequiredArgument
+                ),
+                "{bad}: {:?} {e}",
+                e.kind()
+            );
+            assert!(e.to_string().contains(says), "{bad}: {e}");
         }
     }
 }

@@ -188,3 +188,34 @@ fn a_clothseq_model_is_split_by_the_clothseq_protocol() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `unif-eval bench`'s training config is checked as `unif-train` checks a
+/// config file, and a table of untrained models (`--epochs 0`) is refused,
+/// both before anything is generated or written.
+#[test]
+fn bench_refuses_a_training_config_unif_train_would_refuse() {
+    let dir = scratch("bench-epochs");
+    let (out, work) = (dir.join("out"), dir.join("work"));
+    for (epochs, says) in [
+        ("0", "epochs = 0 trains nothing"),
+        (
+            "999999999",
+            "schedule.epochs = 999999999 must be in 0..=10000000",
+        ),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_unif-eval"))
+            .args(["bench", "--budget", "tiny", "--epochs", epochs, "--out"])
+            .arg(&out)
+            .arg("--work")
+            .arg(&work)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && text.contains(says),
+            "{epochs}: {text}"
+        );
+        assert!(!out.exists() && !work.exists(), "{epochs}: wrote files");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
