@@ -35,7 +35,8 @@ pub struct ScanConfig {
     pub holes: usize,
     /// Hole radius, metres.
     pub hole_radius_m: f32,
-    /// Share of outlier points (uniform in the enlarged box).
+    /// Outlier points per kept surface point (uniform in the enlarged box):
+    /// they make up `outlier_fraction / (1 + outlier_fraction)` of the scan.
     pub outlier_fraction: f32,
 }
 

@@ -25,7 +25,10 @@ pub struct Capsule {
 }
 
 impl Capsule {
-    /// Signed distance from `p`, metres (exact).
+    /// Signed distance from `p`, metres: exact sign, and the exact distance
+    /// where `ra = rb`; tapered, the radius is interpolated at the nearest
+    /// axis point, which overstates the distance's slope by up to
+    /// √(1 + ((rb − ra)/|b − a|)²) (a fraction of a percent for the limbs).
     pub fn sdf(&self, p: Vec3) -> f32 {
         let ab = self.b - self.a;
         let t = ((p - self.a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
