@@ -13,7 +13,7 @@ use crate::condition::{condition_len, pose_conditions};
 use crate::mlp::{GroupedMlp, MlpArchitecture};
 use crate::parts::{LocalGroup, PartFrame, PartTable, local_groups, part_frames};
 use crate::skeleton::{Pose, Skeleton, SkeletonError};
-use crate::union::soft_union;
+use crate::union::{soft_union, union_partial};
 
 /// Model options that change the function (not just training): stored in
 /// the `.unif` file (`options`), embedded in the training config's `[model]`
@@ -274,7 +274,7 @@ impl PosedModel<'_> {
         let gradient = parts
             .iter()
             .zip(&s)
-            .map(|(p, &si)| p.gradient * (si * (1.0 - k * (p.sdf - value))))
+            .map(|(p, &si)| p.gradient * union_partial(si, p.sdf, value, k))
             .sum();
         PointEval {
             sdf: value,

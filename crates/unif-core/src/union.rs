@@ -3,7 +3,9 @@
 //!
 //! `∂F/∂f_i = s_i (1 − k (f_i − F))` with `s = softmax(−k f)`.
 
-/// The value F, the softmax weights s_n and the argmin label.
+/// The value F, the softmax weights s_n and the argmin label. A part at +∞
+/// (nothing there) has weight 0 and adds nothing; all parts at +∞ give +∞
+/// with the weight on the first.
 pub fn soft_union(f: &[f32], k: f32) -> (f32, Vec<f32>, usize) {
     let (label, min) =
         f.iter()
@@ -13,10 +15,23 @@ pub fn soft_union(f: &[f32], k: f32) -> (f32, Vec<f32>, usize) {
                 (0, f32::INFINITY),
                 |(bi, bv), (i, v)| if v < bv { (i, v) } else { (bi, bv) },
             );
+    if min == f32::INFINITY {
+        let mut s = vec![0.0; f.len()];
+        if let Some(first) = s.first_mut() {
+            *first = 1.0;
+        }
+        return (f32::INFINITY, s, label);
+    }
     let mut s: Vec<f32> = f.iter().map(|&v| (-k * (v - min)).exp()).collect();
     let total: f32 = s.iter().sum();
     s.iter_mut().for_each(|v| *v /= total);
-    let value = s.iter().zip(f).map(|(a, b)| a * b).sum();
+    // 0 · ∞ would be NaN: a part with no weight adds nothing.
+    let value = s
+        .iter()
+        .zip(f)
+        .filter(|(a, _)| **a > 0.0)
+        .map(|(a, b)| a * b)
+        .sum();
     (value, s, label)
 }
 
@@ -25,8 +40,20 @@ pub fn soft_union_partials(f: &[f32], k: f32) -> Vec<f32> {
     let (value, s, _) = soft_union(f, k);
     s.iter()
         .zip(f)
-        .map(|(&si, &fi)| si * (1.0 - k * (fi - value)))
+        .map(|(&si, &fi)| union_partial(si, fi, value, k))
         .collect()
+}
+
+/// `∂F/∂f_i = s_i (1 − k (f_i − F))` from one part's weight and value; 0
+/// for a part without weight (also at f_i = +∞, where the product is 0 · ∞).
+pub fn union_partial(s_i: f32, f_i: f32, value: f32, k: f32) -> f32 {
+    if f_i == value {
+        s_i // also both +∞
+    } else if s_i > 0.0 {
+        s_i * (1.0 - k * (f_i - value))
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
@@ -72,6 +99,20 @@ mod tests {
             // The partials sum to one (shifting all f by c shifts F by c).
             assert!((d.iter().sum::<f32>() - 1.0).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn parts_at_infinity_add_nothing() {
+        let (v, s, label) = soft_union(&[0.01, f32::INFINITY, 0.02], 200.0);
+        let (w, _, _) = soft_union(&[0.01, 0.02], 200.0);
+        assert!((v - w).abs() < 1e-7, "{v} vs {w}");
+        assert_eq!((s[1], label), (0.0, 0));
+        let d = soft_union_partials(&[0.01, f32::INFINITY, 0.02], 200.0);
+        assert!(d.iter().all(|x| x.is_finite()), "{d:?}");
+        assert_eq!(d[1], 0.0);
+        let (v, s, _) = soft_union(&[f32::INFINITY; 3], 200.0);
+        assert_eq!(v, f32::INFINITY);
+        assert_eq!(s, [1.0, 0.0, 0.0]);
     }
 
     #[test]
