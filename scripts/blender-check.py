@@ -13,20 +13,45 @@ export without `--motion`).
 """
 
 import json
+import os
 import sys
 
 import bpy
 
 
 def main() -> int:
-    args = sys.argv[1:]
+    # Blender and its glTF importer log to stdout; keep stdout for the JSON
+    # alone by pointing file descriptor 1 at stderr until the report.
+    sys.stdout.flush()
+    report_fd = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        out, code = check(sys.argv[1:])
+    finally:
+        sys.stdout.flush()
+        os.dup2(report_fd, 1)
+        os.close(report_fd)
+    if out is not None:
+        print(json.dumps(out, indent=1))
+    return code
+
+
+def check(args: list) -> tuple:
+    """The report (None for a usage error) and the exit code."""
     static = "--static" in args
     args = [a for a in args if a != "--static"]
     if not args:
         print(__doc__, file=sys.stderr)
-        return 2
+        return None, 2
     path = args[0]
-    frames = [int(f) for f in args[1:]] or [1]
+    if not os.path.isfile(path):
+        print(f"error: {path}: no such file", file=sys.stderr)
+        return None, 2
+    try:
+        frames = [int(f) for f in args[1:]] or [1]
+    except ValueError:
+        print(f"error: frames must be integers, got {args[1:]}", file=sys.stderr)
+        return None, 2
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=path)
     arms = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
@@ -43,8 +68,7 @@ def main() -> int:
         "skinned_meshes": len(meshes),
     }
     if len(arms) != 1 or len(meshes) != 1:
-        print(json.dumps(out, indent=1))
-        return 1
+        return out, 1
     arm, mesh = arms[0], meshes[0]
     out["bones"] = len(arm.data.bones)
     out["bone_names"] = [b.name for b in arm.data.bones]
@@ -74,8 +98,7 @@ def main() -> int:
         }
         ev.to_mesh_clear()
     out["evaluated_bounds"] = boxes
-    print(json.dumps(out, indent=1))
-    return 0 if out["armature_modifier"] and (action or static) else 1
+    return out, 0 if out["armature_modifier"] and (action or static) else 1
 
 
 if __name__ == "__main__":
