@@ -15,7 +15,7 @@ pub fn soft_union(f: &[f32], k: f32) -> (f32, Vec<f32>, usize) {
                 (0, f32::INFINITY),
                 |(bi, bv), (i, v)| if v < bv { (i, v) } else { (bi, bv) },
             );
-    if min == f32::INFINITY {
+    if f.iter().all(|&v| v == f32::INFINITY) {
         let mut s = vec![0.0; f.len()];
         if let Some(first) = s.first_mut() {
             *first = 1.0;
@@ -25,11 +25,12 @@ pub fn soft_union(f: &[f32], k: f32) -> (f32, Vec<f32>, usize) {
     let mut s: Vec<f32> = f.iter().map(|&v| (-k * (v - min)).exp()).collect();
     let total: f32 = s.iter().sum();
     s.iter_mut().for_each(|v| *v /= total);
-    // 0 · ∞ would be NaN: a part with no weight adds nothing.
+    // 0 · ∞ would be NaN: a part with no weight adds nothing (a NaN
+    // weight, from a NaN or −∞ part, still makes F NaN).
     let value = s
         .iter()
         .zip(f)
-        .filter(|(a, _)| **a > 0.0)
+        .filter(|(a, _)| **a != 0.0)
         .map(|(a, b)| a * b)
         .sum();
     (value, s, label)
@@ -45,14 +46,15 @@ pub fn soft_union_partials(f: &[f32], k: f32) -> Vec<f32> {
 }
 
 /// `∂F/∂f_i = s_i (1 − k (f_i − F))` from one part's weight and value; 0
-/// for a part without weight (also at f_i = +∞, where the product is 0 · ∞).
+/// for a part without weight (also at f_i = +∞, where the product is 0 · ∞);
+/// NaN stays NaN.
 pub fn union_partial(s_i: f32, f_i: f32, value: f32, k: f32) -> f32 {
-    if f_i == value {
-        s_i // also both +∞
-    } else if s_i > 0.0 {
-        s_i * (1.0 - k * (f_i - value))
-    } else {
+    if s_i == 0.0 {
         0.0
+    } else if f_i == value {
+        s_i // also both +∞
+    } else {
+        s_i * (1.0 - k * (f_i - value))
     }
 }
 
@@ -113,6 +115,20 @@ mod tests {
         let (v, s, _) = soft_union(&[f32::INFINITY; 3], 200.0);
         assert_eq!(v, f32::INFINITY);
         assert_eq!(s, [1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn nan_and_minus_infinity_stay_visible() {
+        for bad in [f32::NAN, f32::NEG_INFINITY] {
+            let (v, _, _) = soft_union(&[0.01, bad, 0.02], 200.0);
+            assert!(v.is_nan(), "{bad}: {v}");
+            let d = soft_union_partials(&[0.01, bad, 0.02], 200.0);
+            assert!(d.iter().all(|x| x.is_nan()), "{bad}: {d:?}");
+        }
+        let (v, _, _) = soft_union(&[f32::NAN, f32::INFINITY], 200.0);
+        assert!(v.is_nan(), "{v}");
+        let (v, _, _) = soft_union(&[f32::NAN; 3], 200.0);
+        assert!(v.is_nan(), "{v}");
     }
 
     #[test]
