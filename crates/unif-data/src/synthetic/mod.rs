@@ -291,10 +291,12 @@ pub fn clip_names(clips: &[ClipSpec]) -> Vec<String> {
 /// Generates the sequence into `dir` and returns the manifest path.
 ///
 /// `dir` is created if missing (a non-folder there is refused before any
-/// work). An old `sequence.json` and `generator.json` in it are removed
-/// before the first frame is written, and the new ones are written at the
-/// end (each to a temporary file, then renamed; the stamp last), so an
-/// interrupted run leaves no manifest or stamp describing its frames.
+/// work). Before the first frame is written an old `sequence.json` is
+/// removed and `generator.json` is replaced by a stamp marked incomplete
+/// (the folder stays the generator's, so [`ensure_generated`] may replace
+/// it, but no run reads it as valid); the manifest and the complete stamp
+/// are written at the end (each to a temporary file, then renamed; the
+/// stamp last), so an interrupted run leaves nothing describing its frames.
 pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, DataError> {
     cfg.validate()?;
     if dir.exists() && !dir.is_dir() {
@@ -303,13 +305,24 @@ pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, D
     std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     let manifest_path = dir.join(MANIFEST_FILE);
     let stamp_path = dir.join(STAMP_FILE);
-    for old in [&stamp_path, &manifest_path] {
-        match std::fs::remove_file(old) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(DataError::io(old, e));
-            }
-            _ => {}
+    let write_stamp = |complete: bool| {
+        let stamp = Stamp {
+            generator_version: GENERATOR_VERSION,
+            complete,
+            config: cfg.clone(),
+        };
+        let text = serde_json::to_string_pretty(&stamp)
+            .map_err(|e| DataError::invalid(&stamp_path, e.to_string()))?;
+        write_replacing(&stamp_path, |tmp| {
+            std::fs::write(tmp, &text).map_err(|e| DataError::io(tmp, e))
+        })
+    };
+    write_stamp(false)?;
+    match std::fs::remove_file(&manifest_path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(DataError::io(&manifest_path, e));
         }
+        _ => {}
     }
     let skeleton = Skeleton::smpl_mean();
     let avatar = body::build_rest_avatar(&skeleton, cfg.outfit.clone(), cfg.mesh_cell_m);
@@ -347,15 +360,7 @@ pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, D
     }
     // The manifest (written whole or not at all), then the stamp.
     writer.finish()?;
-    let stamp = Stamp {
-        generator_version: GENERATOR_VERSION,
-        config: cfg.clone(),
-    };
-    let text = serde_json::to_string_pretty(&stamp)
-        .map_err(|e| DataError::invalid(&stamp_path, e.to_string()))?;
-    write_replacing(&stamp_path, |tmp| {
-        std::fs::write(tmp, &text).map_err(|e| DataError::io(tmp, e))
-    })?;
+    write_stamp(true)?;
     Ok(manifest_path)
 }
 
@@ -364,6 +369,8 @@ const STAMP_FILE: &str = "generator.json";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Stamp {
     generator_version: u32,
+    /// False while a run is writing the folder (or after one failed).
+    complete: bool,
     config: GeneratorConfig,
 }
 
@@ -380,7 +387,7 @@ pub fn is_valid_generated(dir: &Path, cfg: &GeneratorConfig) -> bool {
     let Ok(stamp) = serde_json::from_str::<Stamp>(&text) else {
         return false;
     };
-    if stamp.generator_version != GENERATOR_VERSION || &stamp.config != cfg {
+    if stamp.generator_version != GENERATOR_VERSION || !stamp.complete || &stamp.config != cfg {
         return false;
     }
     let Ok(m) = Manifest::read(&dir.join(MANIFEST_FILE)) else {
@@ -440,7 +447,10 @@ pub fn ensure_generated(dir: &Path, cfg: &GeneratorConfig) -> Result<PathBuf, Da
         std::thread::current().id()
     ));
     let _ = std::fs::remove_dir_all(&tmp);
-    generate_sequence(cfg, &tmp)?;
+    if let Err(e) = generate_sequence(cfg, &tmp) {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
     if dir.exists() {
         if is_valid_generated(dir, cfg) {
             // Another process finished first.
@@ -630,9 +640,10 @@ mod tests {
     /// A generate run into an existing sequence that fails (or is
     /// interrupted) part-way used to leave the old manifest and stamp in
     /// place, describing partly-new scans, and `is_valid_generated` said
-    /// it was valid.
+    /// it was valid. The stamp stays, marked incomplete, so that the
+    /// folder is still the generator's to replace.
     #[test]
-    fn a_failed_regeneration_leaves_no_manifest_or_stamp() {
+    fn a_failed_regeneration_leaves_no_manifest_or_complete_stamp() {
         let dir = test_dir("synth-rerun").join("seq");
         let old = tiny("rerun", vec![clip(Motion::Walk, 2, 1.0, None)]);
         generate_sequence(&old, &dir).unwrap();
@@ -653,7 +664,11 @@ mod tests {
         assert!(!is_valid_generated(&dir, &old));
         assert!(!is_valid_generated(&dir, &new));
         assert!(!dir.join(MANIFEST_FILE).exists());
-        assert!(!dir.join(STAMP_FILE).exists());
+        let stamp: Stamp =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(STAMP_FILE)).unwrap()).unwrap();
+        assert!(!stamp.complete);
+        // ensure_generated may still replace the half-written folder.
+        assert!(check_replaceable(&dir).is_ok());
         // A complete run makes it valid again.
         std::fs::remove_dir(dir.join("scans/squat_0001.ply")).unwrap();
         generate_sequence(&new, &dir).unwrap();

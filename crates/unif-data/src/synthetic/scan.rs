@@ -206,12 +206,13 @@ pub fn simulate_scan(mesh: &Mesh, cfg: &ScanConfig, seed: u64) -> Mesh {
         let mut k = keep.iter();
         nrm.retain(|_| *k.next().expect("one flag per normal"));
     }
-    // Subsample to the target count (uniformly, seeded); never more than
-    // MAX_SCAN_POINTS, even for "keep all" (which validation allows only
-    // where the views cannot give more).
+    // Subsample to the target count (uniformly, seeded); with the outliers
+    // added below never more than MAX_SCAN_POINTS in all, even for "keep
+    // all" (which validation allows only where the views cannot give more).
+    let room = (MAX_SCAN_POINTS as f64 / (1.0 + f64::from(cfg.outlier_fraction))).floor() as usize;
     let keep = match cfg.points {
-        0 => MAX_SCAN_POINTS,
-        n => n.min(MAX_SCAN_POINTS),
+        0 => room,
+        n => n.min(room),
     };
     if pts.len() > keep {
         let n = pts.len();
