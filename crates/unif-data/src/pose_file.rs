@@ -150,6 +150,9 @@ impl PoseSequence {
     /// source knows its parents, each joint's parent must be the skeleton's
     /// (a local rotation means nothing under another parent).
     pub fn poses_for(&self, skeleton: &Skeleton, path: &Path) -> Result<Vec<Pose>, DataError> {
+        // The fields are public: a sequence built in code is checked too
+        // (the indexing below relies on it).
+        self.validate(path)?;
         let format = source_format(path);
         let bad = |m: String| DataError::malformed(path, format, m);
         let names = skeleton.names();
