@@ -620,7 +620,9 @@ fn run_preset(
             let p = evaluate_point(cfg, &trainer, seq, &chosen, train_s / 60.0)?;
             log(&point_line(name, &p));
             curve.points.push(p);
-            curve.finished = done;
+            // `finished` only once the model is written (below): a run
+            // killed between the two resumes from this point's checkpoint
+            // and writes it, instead of keeping a curve without its model.
             std::fs::create_dir_all(run_dir).map_err(|e| EvalError::io(run_dir, e))?;
             trainer
                 .save_checkpoint(&ckpt)
