@@ -143,6 +143,18 @@ impl StepTimes {
             },
         )
     }
+    /// The fused kernel's achieved rate over the timed steps, flop/s: all
+    /// their matrix-product flops over all their kernel seconds (a ratio of
+    /// the two medians would mix different steps); 0 without steps.
+    pub fn kernel_rate(&self) -> f64 {
+        let (secs, flops) = self.kernel.iter().fold((0.0, 0.0), |(s, f), k| {
+            (
+                s + k.forward_seconds + k.backward_seconds,
+                f + k.matmul_flops as f64,
+            )
+        });
+        if secs > 0.0 { flops / secs } else { 0.0 }
+    }
     /// Over the timed steps: (part × row) rows the kernel's backward was
     /// given, and those it skipped for a zero output gradient.
     pub fn backward_rows(&self) -> (u64, u64) {

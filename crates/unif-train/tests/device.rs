@@ -122,6 +122,24 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
         assert!(!stdout.contains("step 0"), "{args:?}: a step ran: {stdout}");
     }
+    // --steps 0 (the loop above times one step) is refused before the
+    // device is opened.
+    let o = Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
+        .args(["--steps", "0", "--sgemm-seconds", "0"])
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "--steps 0: {stdout}");
+    assert!(
+        stderr.contains("--steps 0: no step would be timed"),
+        "{stderr}"
+    );
+    assert!(
+        !stdout.contains("device "),
+        "--steps 0 opened the device: {stdout}"
+    );
 }
 
 /// `--cores 1` pins the whole process (rayon's pool, burn's device) to one

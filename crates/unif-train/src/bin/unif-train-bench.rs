@@ -284,6 +284,13 @@ fn main() -> Result<()> {
 }
 
 fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<()> {
+    // Before opening a device, which can take seconds on a GPU.
+    if args.steps == 0 {
+        bail!("--steps 0: no step would be timed");
+    }
+    if args.rounds == 0 {
+        bail!("--rounds 0: nothing would run");
+    }
     let opened = device::open(args.device)?;
     println!("device {}", opened.description);
     if opened.software_adapter {
@@ -346,12 +353,6 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
         negligible: fused_kernel::NEGLIGIBLE_GRADIENT,
     };
     let negligible = negligible_list(&args.negligible)?;
-    if args.steps == 0 {
-        bail!("--steps 0: no step would be timed");
-    }
-    if args.rounds == 0 {
-        bail!("--rounds 0: nothing would run");
-    }
     // Bad sizes and fractions are refused here, before the sgemm figures,
     // by the checks a config file gets.
     if let Err(why) = b.config(true).validate() {
@@ -529,7 +530,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
         );
         if simd.is_some() {
             let (secs, flops) = times.kernel_median();
-            let rate = flops / secs * 1e-9;
+            let rate = times.kernel_rate() * 1e-9;
             let gemm = sgemm
                 .iter()
                 .find(|(p, _)| *p == SimdPath::Portable)
@@ -539,7 +540,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
                 .find(|(p, _)| Some(*p) == simd)
                 .map_or("—".to_owned(), |(_, r)| format!("{r:.1}"));
             println!(
-                "{name}: fused kernel {secs:.3} s a step (median; forward + backward), {:.1} GFLOP of matrix products (median): {rate:.1} GFLOP/s achieved (sgemm on its shapes: {})",
+                "{name}: fused kernel {secs:.3} s a step (median; forward + backward), {:.1} GFLOP of matrix products (median): {rate:.1} GFLOP/s achieved over the timed steps (sgemm on its shapes: {})",
                 flops * 1e-9,
                 if simd == Some(SimdPath::Portable) {
                     format!("{gemm} gemm crate, which this path uses")
@@ -662,6 +663,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
                     "cpu_s": r.times.cpu,
                     "kernel_median_s": ks,
                     "kernel_matmul_gflop": kf * 1e-9,
+                    "kernel_gflop_per_s": r.times.kernel_rate() * 1e-9,
                     "backward_rows_skipped_fraction": skipped as f64 / rows.max(1) as f64,
                     "forward_sweeps_left_out_fraction": left_out as f64 / rows.max(1) as f64,
                     "forward_union_rows_fraction": union as f64 / rows.max(1) as f64,
