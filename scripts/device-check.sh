@@ -8,7 +8,7 @@
 # workspace's test build turns on, and `cuda` where that builds:
 # UNIF_DEVICE_CHECK_CUDA=1) and unif-gpu-mesh-bench
 # (the `mesh` bench of unif-gpu); `scripts/device-check.sh --build DIR` makes
-# them here, xz-compressed (about 10 MB each instead of 60: the tree and
+# them here, xz-compressed (about 22 MB for the three instead of 60 MB each: the tree and
 # what a lent machine is sent must fit 64 MiB), and this script unpacks
 # `DIR/NAME.xz` into a scratch folder when DIR has no plain NAME. --loaders DIR holds .deb files of the Vulkan/EGL loaders
 # (libvulkan1, libegl1, libglvnd0, ...) unpacked into / when the machine has
@@ -80,7 +80,7 @@ for l in sys.stdin:
     if m.get("reason")=="compiler-artifact" and m["target"]["name"]=="mesh" and m.get("executable"): print(m["executable"])')
   [ -x "$mesh" ] || { echo "no mesh bench executable from cargo" >&2; exit 1; }
   mkdir -p "$build"
-  rm -f "$build"/unif-train "$build"/unif-train-bench "$build"/unif-gpu-mesh-bench "$build"/*.xz
+    for b in unif-train unif-train-bench unif-gpu-mesh-bench; do rm -f "$build/$b" "$build/$b.xz"; done
   cp "$CARGO_TARGET_DIR/release/unif-train" "$CARGO_TARGET_DIR/release/unif-train-bench" "$build/"
   cp "$mesh" "$build/unif-gpu-mesh-bench"
   for b in unif-train unif-train-bench unif-gpu-mesh-bench; do
@@ -93,7 +93,9 @@ fi
 
 mkdir -p "$out"
 # Scratch: the demo data, the runs, each step's output (not sent back).
-work=$(mktemp -d /tmp/unif-device-check.XXXXXX)
+# Under $TMPDIR where set (a /tmp mounted noexec cannot run the unpacked
+# binaries); removed at the end when everything passed.
+work=$(mktemp -d "${TMPDIR:-/tmp}/unif-device-check.XXXXXX")
 # A file left from an earlier run must not be read as this run's.
 rm -f "$out"/device-check.{json,md,log} "$out"/bench-{wgpu,cuda,cpu}.json
 log="$out/device-check.log"
@@ -148,6 +150,8 @@ if [ ! -x "$bin/unif-train" ] && [ -f "$bin/unif-train.xz" ]; then
   done
   say "unpacked $(ls "$work/bin" | tr '\n' ' ')from $bin into $work/bin"
   bin="$work/bin"
+  "$bin/unif-train-bench" --help >/dev/null 2>&1 ||
+    { say "cannot run $bin/unif-train-bench (a noexec ${TMPDIR:-/tmp}? set TMPDIR to a folder that can run programs)"; exit 1; }
 fi
 for b in unif-train unif-train-bench; do
   [ -x "$bin/$b" ] || { say "missing $bin/$b (make it with --build DIR)"; exit 1; }
@@ -258,16 +262,24 @@ if "wgpu" in curves and "cpu" in curves and curves["wgpu"] and curves["cpu"]:
     if len(a) != len(b):
         problems.append(f"the wgpu run logged {len(a)} epochs, the CPU run {len(b)}")
     rel = [abs(x["total"] - y["total"]) / max(abs(y["total"]), 1e-6) for x, y in zip(a, b)]
-    worst = max(rel) if all(math.isfinite(r) for r in rel) else float("nan")
+    worst = max(rel) if rel and all(math.isfinite(r) for r in rel) else None
+    # None (JSON null) when a loss was not finite: NaN is not JSON.
     doc["training_total_max_rel_diff"] = worst
     doc["training_total_rel_tolerance"] = LOSS_REL_TOL
-    if not worst <= LOSS_REL_TOL:
+    if worst is None:
+        problems.append("a wgpu or CPU total loss is not finite")
+    elif worst > LOSS_REL_TOL:
         problems.append(f"wgpu and CPU total losses differ by {worst:.2e} relative (tolerance {LOSS_REL_TOL:g})")
 else:
     problems.append("no loss curve to compare (a training run failed)")
 doc["problems"] = problems
 doc["ok"] = status == 0 and not problems
-json.dump(doc, open(os.path.join(out, "device-check.json"), "w"), indent=2)
+def finite(v):  # NaN and ±inf are not JSON: null
+    if isinstance(v, float): return v if math.isfinite(v) else None
+    if isinstance(v, dict): return {k: finite(x) for k, x in v.items()}
+    if isinstance(v, list): return [finite(x) for x in v]
+    return v
+json.dump(finite(doc), open(os.path.join(out, "device-check.json"), "w"), indent=2, allow_nan=False)
 md = [f"# Device check ({doc['mode']}, {seconds} s, {'ok' if doc['ok'] else 'FAILED'})", ""]
 md += [f"- problem: {p}" for p in problems] + ([""] if problems else [])
 if any(b and "(Vulkan, Cpu)" in b["device"] or b and "(Gl, Cpu)" in b["device"] for b in doc["bench"].values()):
@@ -286,7 +298,7 @@ if curves:
     n = min(len(c) for c in curves.values())
     for e in range(n):
         md.append(f"| {e} | " + " | ".join(f"{c[e]['total']:.5f}" for c in curves.values()) + " |")
-    if "training_total_max_rel_diff" in doc:
+    if doc.get("training_total_max_rel_diff") is not None:
         md.append(f"\nwgpu vs cpu total loss per epoch: max relative difference {doc['training_total_max_rel_diff']:.2e}")
 open(os.path.join(out, "device-check.md"), "w").write("\n".join(md) + "\n")
 print("\n".join(md))
@@ -298,5 +310,10 @@ rc=$?
 for f in device-check.json device-check.md; do
   [ -s "$out/$f" ] || { say "no $out/$f"; status=1; }
 done
-say "device check done in $((end - start)) s, status $status; $out/device-check.{json,md}; scratch $work"
+if [ "$status" = 0 ]; then
+  rm -rf "$work"
+  say "device check done in $((end - start)) s, status 0; $out/device-check.{json,md}"
+else
+  say "device check done in $((end - start)) s, status $status; $out/device-check.{json,md}; scratch kept in $work"
+fi
 exit $status
