@@ -153,18 +153,25 @@ fn check_writable_folder(dir: &Path, path: &Path, flag: &'static str) -> Result<
     }
 }
 
-/// Writes `path` through `write` into a temporary file beside it, then
-/// renames that over `path`: a reader sees the old file or the whole new
-/// one, never a part, and a failed write leaves the old file as it was
-/// (and no temporary file).
+/// Writes `path` through `write` into a temporary file beside it, flushes
+/// that to disk, then renames it over `path`: a reader sees the old file or
+/// the whole new one, never a part, and a failed write leaves the old file
+/// as it was (and no temporary file). The temporary name is unique to the
+/// call, so threads writing the same path do not share one.
 pub fn write_replacing<E: From<crate::error::DataError>>(
     path: &Path,
     write: impl FnOnce(&Path) -> Result<(), E>,
 ) -> Result<(), E> {
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let file = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-    let tmp = path.with_file_name(format!(".{file}.tmp-{}", std::process::id()));
+    let tmp = path.with_file_name(format!(".{file}.tmp-{}-{call}", std::process::id()));
+    let io = |p: &Path, e| E::from(crate::error::DataError::io(p, e));
     let written = write(&tmp).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|e| E::from(crate::error::DataError::io(path, e)))
+        std::fs::File::open(&tmp)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| io(&tmp, e))?;
+        std::fs::rename(&tmp, path).map_err(|e| io(path, e))
     });
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -180,6 +187,34 @@ mod tests {
         let d = std::env::temp_dir().join(format!("unif-data-out-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
+    }
+
+    #[test]
+    fn write_replacing_replaces_whole_or_not_at_all() {
+        use crate::error::DataError;
+        let d = temp("replacing");
+        let path = d.join("a.json");
+        let put = |text: &'static str| {
+            move |tmp: &Path| std::fs::write(tmp, text).map_err(|e| DataError::io(tmp, e))
+        };
+        write_replacing(&path, put("old")).unwrap();
+        write_replacing(&path, put("new")).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
+        // A write that fails half-way leaves the file as it was.
+        let e = write_replacing(&path, |tmp: &Path| {
+            std::fs::write(tmp, "partial").map_err(|e| DataError::io(tmp, e))?;
+            Err(DataError::invalid(tmp, "failed on purpose"))
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("failed on purpose"), "{e}");
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
+        // No temporary file is left, whatever happened.
+        let names: Vec<String> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["a.json"]);
+        std::fs::remove_dir_all(&d).ok();
     }
 
     #[test]
