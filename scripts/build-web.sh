@@ -8,7 +8,8 @@
 # wasm-bindgen-cli at exactly the version in Cargo.lock (built from
 # crates.io here when missing; no prebuilt binaries are downloaded).
 set -euo pipefail
-root=$(cd "$(dirname "$0")/.." && pwd)
+# CDPATH unset: with it, cd prints the folder and root would hold two lines.
+root=$(CDPATH='' cd -- "$(dirname -- "$0")/.." && pwd)
 if [ $# -ge 1 ]; then out=$(realpath -m -- "$1"); else out="$root/target/web"; fi
 # The page's files; OUT_DIR must hold nothing else (it is never emptied
 # wholesale: only these are replaced).
@@ -17,11 +18,11 @@ if [ -e "$out" ]; then
   [ -d "$out" ] || { echo "error: $out is not a folder" >&2; exit 2; }
   shopt -s nullglob dotglob
   for entry in "$out"/*; do
-    name=$(basename "$entry")
-    case " ${page_files[*]} " in
-      *" $name "*) ;;
-      *) echo "error: $out holds $name, which this script does not make; give the web page an empty or new folder" >&2; exit 2 ;;
-    esac
+    name=$(basename -- "$entry")
+    ours=0
+    for f in "${page_files[@]}"; do [ "$name" = "$f" ] && ours=1; done
+    [ "$ours" = 1 ] ||
+      { echo "error: $out holds '$name', which this script does not make; give the web page an empty or new folder" >&2; exit 2; }
   done
   shopt -u nullglob dotglob
 fi
