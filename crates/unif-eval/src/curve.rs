@@ -221,7 +221,8 @@ impl CurveConfig {
 const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
 /// A preset's checkpoint in its run folder, written with every point.
 const CHECKPOINT: &str = "curve.ckpt";
-/// Most points of one preset's curve.
+/// Most points of one preset's curve at its `every_minutes` spacing
+/// (besides the 0-minute and final points, which every curve has).
 pub const MAX_POINTS: usize = 10_000;
 
 /// One split's figures at one point (means over the split's frames).
