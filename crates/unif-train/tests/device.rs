@@ -12,6 +12,15 @@ use unif_train::config::DeviceChoice;
 use unif_train::device::{DeviceError, is_built, is_cpu, open};
 use unif_train::fused_kernel::BLOCK_ROWS;
 
+/// `unif-train-bench` run with `args`, without backtraces.
+fn run_bench(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
+        .args(args)
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn a_device_not_built_is_a_clear_error() {
     for (choice, name) in [(DeviceChoice::Wgpu, "wgpu"), (DeviceChoice::Cuda, "cuda")] {
@@ -106,12 +115,7 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         (["--cores", "0"], "at least one CPU is needed"),
         (["--cores", "100000"], "this process may run on"),
     ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
-            .args(args)
-            .args(["--steps", "1", "--sgemm-seconds", "0"])
-            .env("RUST_BACKTRACE", "0")
-            .output()
-            .unwrap();
+        let o = run_bench(&[&args[..], &["--steps", "1", "--sgemm-seconds", "0"]].concat());
         let stderr = String::from_utf8_lossy(&o.stderr);
         let stdout = String::from_utf8_lossy(&o.stdout);
         assert!(!o.status.success(), "{args:?}: {stdout}");
@@ -124,11 +128,7 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
     }
     // --steps 0 (the loop above times one step) is refused before the
     // device is opened.
-    let o = Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
-        .args(["--steps", "0", "--sgemm-seconds", "0"])
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .unwrap();
+    let o = run_bench(&["--steps", "0", "--sgemm-seconds", "0"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(!o.status.success(), "--steps 0: {stdout}");
@@ -253,12 +253,18 @@ fn the_bench_pins_itself_to_the_cores_asked_for() {
 #[test]
 fn the_bench_refuses_a_composite_batch_larger_than_memory() {
     let run = |frames: &str, points: &str| {
-        Command::new(env!("CARGO_BIN_EXE_unif-train-bench"))
-            .args(["--mlp", "composite", "--frames", frames, "--points", points])
-            .args(["--steps", "1", "--sgemm-seconds", "0"])
-            .env("RUST_BACKTRACE", "0")
-            .output()
-            .unwrap()
+        run_bench(&[
+            "--mlp",
+            "composite",
+            "--frames",
+            frames,
+            "--points",
+            points,
+            "--steps",
+            "1",
+            "--sgemm-seconds",
+            "0",
+        ])
     };
     let o = run("64", "5000");
     let stderr = String::from_utf8_lossy(&o.stderr);
