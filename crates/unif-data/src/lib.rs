@@ -49,6 +49,22 @@ pub use sampling::{SamplingConfig, TrainingSamples, sample_training_points};
 pub use sequence::{Clip, FrameInfo, ScanFrame, Sequence, SequenceWriter, load_sequence};
 pub use splits::{Split, SplitConfig};
 
+/// The names in folder `dir`, sorted (for tests).
+#[doc(hidden)]
+pub fn test_entries(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .expect("read test dir")
+        .map(|e| {
+            e.expect("read test dir entry")
+                .file_name()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    v.sort();
+    v
+}
+
 /// A fresh, empty scratch folder for a test (under the system temp dir).
 #[doc(hidden)]
 pub fn test_dir(name: &str) -> std::path::PathBuf {

@@ -140,9 +140,11 @@ impl Manifest {
         self.check(path)?;
         let text = serde_json::to_string_pretty(self)
             .map_err(|e| DataError::invalid(path, e.to_string()))?;
-        crate::output::write_replacing(path, |tmp: &Path| {
-            std::fs::write(tmp, text + "\n").map_err(|e| DataError::io(tmp, e))
+        crate::output::atomic_write(path, |w| {
+            w.write_all(text.as_bytes())?;
+            w.write_all(b"\n")
         })
+        .map_err(|e| DataError::io(path, e))
     }
 
     fn check(&self, path: &Path) -> Result<(), DataError> {

@@ -1,8 +1,12 @@
 //! Checks on output paths made before any heavy work: a report, mesh or
 //! picture whose folder is missing or takes no file is refused at start,
 //! naming the flag, not after minutes of meshing. The counterpart of
-//! [`crate::input`]; used by the `unif` and `unif-eval` binaries.
+//! [`crate::input`]; used by the `unif` and `unif-eval` binaries. And
+//! [`atomic_write`], the one way files that replace others are written
+//! (manifests, previews, and every file of a training run's folder).
 
+use std::fs::File;
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
 /// A problem with an output path, found before anything is computed.
@@ -153,30 +157,64 @@ fn check_writable_folder(dir: &Path, path: &Path, flag: &'static str) -> Result<
     }
 }
 
-/// Writes `path` through `write` into a temporary file beside it, flushes
-/// that to disk, then renames it over `path`: a reader sees the old file or
-/// the whole new one, never a part, and a failed write leaves the old file
-/// as it was (and no temporary file). The temporary name is unique to the
-/// call, so threads writing the same path do not share one.
-pub fn write_replacing<E: From<crate::error::DataError>>(
+/// Suffix of the temporary files of [`atomic_write`].
+pub const TMP_SUFFIX: &str = ".tmp";
+
+/// The temporary name of `path`: `<path>.tmp`.
+pub fn temp_path(path: &Path) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(TMP_SUFFIX);
+    PathBuf::from(s)
+}
+
+/// Writes `path` atomically from `body`: to [`temp_path`], flushed,
+/// `fsync`ed, then renamed over the old file, so a reader sees the old file
+/// or the whole new one. If any step fails (a full disk, a quota) the
+/// temporary file is removed, the old file is untouched and the error is
+/// returned.
+pub fn atomic_write(
     path: &Path,
-    write: impl FnOnce(&Path) -> Result<(), E>,
-) -> Result<(), E> {
-    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let file = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-    let tmp = path.with_file_name(format!(".{file}.tmp-{}-{call}", std::process::id()));
-    let io = |p: &Path, e| E::from(crate::error::DataError::io(p, e));
-    let written = write(&tmp).and_then(|()| {
-        std::fs::File::open(&tmp)
-            .and_then(|f| f.sync_all())
-            .map_err(|e| io(&tmp, e))?;
-        std::fs::rename(&tmp, path).map_err(|e| io(path, e))
-    });
-    if written.is_err() {
+    body: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> io::Result<()> {
+    atomic_write_via(path, |p| File::create(p), body)
+}
+
+/// What [`atomic_write_via`] writes into: a file that can be synced.
+pub trait SyncWrite: Write {
+    /// Flushes the file's data to disk (`fsync`).
+    fn sync(&mut self) -> io::Result<()>;
+}
+
+impl SyncWrite for File {
+    fn sync(&mut self) -> io::Result<()> {
+        self.sync_all()
+    }
+}
+
+/// [`atomic_write`] with the temporary file opened by `create` (tests pass
+/// a writer that fails like a full disk).
+pub fn atomic_write_via<W: SyncWrite>(
+    path: &Path,
+    create: impl FnOnce(&Path) -> io::Result<W>,
+    body: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> io::Result<()> {
+    let tmp = temp_path(path);
+    let result = (|| {
+        let mut w = io::BufWriter::new(create(&tmp)?);
+        body(&mut w)?;
+        // Flush explicitly: BufWriter's drop ignores the error.
+        w.flush()?;
+        let mut f = w.into_inner().map_err(|e| e.into_error())?;
+        f.sync()?;
+        drop(f);
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        // Best effort (a training run removes its folder's temporaries on
+        // its next start); the write error is what the caller must see.
         let _ = std::fs::remove_file(&tmp);
     }
-    written
+    result
 }
 
 #[cfg(test)]
@@ -190,30 +228,22 @@ mod tests {
     }
 
     #[test]
-    fn write_replacing_replaces_whole_or_not_at_all() {
-        use crate::error::DataError;
+    fn atomic_write_replaces_whole_or_not_at_all() {
         let d = temp("replacing");
         let path = d.join("a.json");
-        let put = |text: &'static str| {
-            move |tmp: &Path| std::fs::write(tmp, text).map_err(|e| DataError::io(tmp, e))
-        };
-        write_replacing(&path, put("old")).unwrap();
-        write_replacing(&path, put("new")).unwrap();
+        atomic_write(&path, |w| w.write_all(b"old")).unwrap();
+        atomic_write(&path, |w| w.write_all(b"new")).unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
         // A write that fails half-way leaves the file as it was.
-        let e = write_replacing(&path, |tmp: &Path| {
-            std::fs::write(tmp, "partial").map_err(|e| DataError::io(tmp, e))?;
-            Err(DataError::invalid(tmp, "failed on purpose"))
+        let e = atomic_write(&path, |w| {
+            w.write_all(b"partial")?;
+            Err(io::Error::other("failed on purpose"))
         })
         .unwrap_err();
         assert!(e.to_string().contains("failed on purpose"), "{e}");
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
         // No temporary file is left, whatever happened.
-        let names: Vec<String> = std::fs::read_dir(&d)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        assert_eq!(names, ["a.json"]);
+        assert_eq!(crate::test_entries(&d), ["a.json"]);
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -13,8 +13,9 @@ use std::path::{Path, PathBuf};
 
 /// Name of the lock file inside the run folder.
 pub const LOCK_FILE: &str = "run.lock";
-/// Suffix of temporary files (removed on start).
-pub const TMP_SUFFIX: &str = ".tmp";
+// The atomic write is unif-data's (the data crates write their manifests
+// and previews the same way); the run folder removes its temporaries.
+pub use unif_data::output::{SyncWrite, TMP_SUFFIX, atomic_write, atomic_write_via, temp_path};
 
 /// Why a run folder could not be prepared or locked.
 #[derive(Debug, thiserror::Error)]
@@ -115,59 +116,6 @@ pub fn remove_stale_temp_files(dir: &Path, outputs: &[&Path]) -> Result<Vec<Path
     }
     removed.sort();
     Ok(removed)
-}
-
-/// The temporary name of `path`: `<path>.tmp`.
-pub fn temp_path(path: &Path) -> PathBuf {
-    let mut s = path.as_os_str().to_owned();
-    s.push(TMP_SUFFIX);
-    PathBuf::from(s)
-}
-
-/// Writes `path` atomically from `body` (see the module docs).
-pub fn atomic_write(
-    path: &Path,
-    body: impl FnOnce(&mut dyn Write) -> io::Result<()>,
-) -> io::Result<()> {
-    atomic_write_via(path, |p| File::create(p), body)
-}
-
-/// What [`atomic_write_via`] writes into: a file that can be synced.
-pub trait SyncWrite: Write {
-    /// Flushes the file's data to disk (`fsync`).
-    fn sync(&mut self) -> io::Result<()>;
-}
-
-impl SyncWrite for File {
-    fn sync(&mut self) -> io::Result<()> {
-        self.sync_all()
-    }
-}
-
-/// [`atomic_write`] with the temporary file opened by `create` (tests pass
-/// a writer that fails like a full disk).
-pub fn atomic_write_via<W: SyncWrite>(
-    path: &Path,
-    create: impl FnOnce(&Path) -> io::Result<W>,
-    body: impl FnOnce(&mut dyn Write) -> io::Result<()>,
-) -> io::Result<()> {
-    let tmp = temp_path(path);
-    let result = (|| {
-        let mut w = io::BufWriter::new(create(&tmp)?);
-        body(&mut w)?;
-        // Flush explicitly: BufWriter's drop ignores the error.
-        w.flush()?;
-        let mut f = w.into_inner().map_err(|e| e.into_error())?;
-        f.sync()?;
-        drop(f);
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        // Best effort: a temporary that cannot be removed is removed on the
-        // next start; the write error is what the caller must see.
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
 }
 
 #[cfg(test)]

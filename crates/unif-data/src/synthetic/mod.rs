@@ -24,7 +24,7 @@ use unif_core::Skeleton;
 use crate::error::DataError;
 use crate::input::limits::MAX_DOCUMENT_BYTES;
 use crate::manifest::{ClipRole, Manifest};
-use crate::output::write_replacing;
+use crate::output::atomic_write;
 use crate::rng::mix_seed;
 use crate::sequence::{MANIFEST_FILE, SequenceWriter};
 use crate::splits::SplitConfig;
@@ -313,9 +313,8 @@ pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, D
         };
         let text = serde_json::to_string_pretty(&stamp)
             .map_err(|e| DataError::invalid(&stamp_path, e.to_string()))?;
-        write_replacing(&stamp_path, |tmp| {
-            std::fs::write(tmp, &text).map_err(|e| DataError::io(tmp, e))
-        })
+        atomic_write(&stamp_path, |w| w.write_all(text.as_bytes()))
+            .map_err(|e| DataError::io(&stamp_path, e))
     };
     write_stamp(false)?;
     match std::fs::remove_file(&manifest_path) {
@@ -511,7 +510,7 @@ mod tests {
     use crate::manifest::{
         ClipEntry, FrameEntry, MANIFEST_FORMAT, MANIFEST_VERSION, SkeletonEntry, Units,
     };
-    use crate::test_dir;
+    use crate::{test_dir, test_entries};
     use unif_core::Pose;
 
     /// A few coarse frames: fast to generate.
@@ -541,15 +540,6 @@ mod tests {
             amplitude,
             role,
         }
-    }
-
-    fn names(dir: &Path) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        v.sort();
-        v
     }
 
     #[test]
@@ -626,8 +616,8 @@ mod tests {
             let distinct: HashSet<String> = frames.iter().map(|f| key(f)).collect();
             assert_eq!(distinct.len(), frames.len());
         }
-        assert_eq!(names(&dir.join("scans")).len(), 6);
-        assert_eq!(names(&dir.join("meshes")).len(), 6);
+        assert_eq!(test_entries(&dir.join("scans")).len(), 6);
+        assert_eq!(test_entries(&dir.join("meshes")).len(), 6);
         // The two walks really differ (else the test shows nothing).
         let mut differ = 0;
         for (a, b) in m.clips[0].frames.iter().zip(&m.clips[1].frames) {
@@ -650,7 +640,7 @@ mod tests {
         assert!(is_valid_generated(&dir, &old));
         // Written through temporary files: none is left.
         assert_eq!(
-            names(&dir),
+            test_entries(&dir),
             ["generator.json", "meshes", "scans", "sequence.json"]
         );
         // The new run rewrites walk_0000 and walk_0001, then cannot write

@@ -72,10 +72,10 @@ pub fn render_row(meshes: &[Mesh], size: usize, path: &Path) -> Result<(), DataE
             );
         }
     }
-    crate::output::write_replacing(path, |tmp: &Path| {
-        img.save_with_format(tmp, image::ImageFormat::Png)
-            .map_err(|e| DataError::invalid(path, format!("cannot write PNG: {e}")))
-    })
+    let mut png = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| DataError::invalid(path, format!("cannot write PNG: {e}")))?;
+    crate::output::atomic_write(path, |w| w.write_all(&png)).map_err(|e| DataError::io(path, e))
 }
 
 /// One shaded picture of a mesh (a point cloud is drawn as small splats),
@@ -136,15 +136,6 @@ mod tests {
         crate::test_dir(&format!("preview-{name}"))
     }
 
-    fn entries(d: &Path) -> Vec<String> {
-        let mut v: Vec<String> = std::fs::read_dir(d)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-            .collect();
-        v.sort();
-        v
-    }
-
     /// `--size 100000` aborted on allocation and `--size 4294967296`
     /// wrapped size × size and panicked.
     #[test]
@@ -172,7 +163,7 @@ mod tests {
             let e = render_row(&[triangle()], size, &d.join("a.png")).unwrap_err();
             assert!(e.to_string().contains("is not in 16..=4096"), "{e}");
         }
-        assert!(entries(&d).is_empty());
+        assert!(crate::test_entries(&d).is_empty());
     }
 
     /// A failing preview left a broken file at the output path: size 0
@@ -192,11 +183,11 @@ mod tests {
         // A folder in the way.
         std::fs::create_dir_all(d.join("sub.png")).unwrap();
         assert!(render_row(&[triangle()], 32, &d.join("sub.png")).is_err());
-        assert_eq!(entries(&d), ["row.png", "sub.png"]);
+        assert_eq!(crate::test_entries(&d), ["row.png", "sub.png"]);
         // A good one replaces the old file, leaving no temporary file.
         render_row(&[triangle(), triangle()], 32, &out).unwrap();
         let img = image::open(&out).unwrap();
         assert_eq!((img.width(), img.height()), (64, 32));
-        assert_eq!(entries(&d), ["row.png", "sub.png"]);
+        assert_eq!(crate::test_entries(&d), ["row.png", "sub.png"]);
     }
 }
