@@ -157,6 +157,14 @@ fn check_writable_folder(dir: &Path, path: &Path, flag: &'static str) -> Result<
     }
 }
 
+/// Removes the file `path`; one that is not there is not an error.
+pub fn remove_file_if_present(path: &Path) -> io::Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    }
+}
+
 /// Suffix of the temporary files of [`atomic_write`].
 pub const TMP_SUFFIX: &str = ".tmp";
 

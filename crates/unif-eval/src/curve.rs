@@ -353,14 +353,6 @@ fn preset_run_dir(work: &Path, subject: &str, name: &str) -> PathBuf {
     work.join("runs").join(subject).join(name)
 }
 
-/// Removes `path` if it exists.
-fn remove_if_present(path: &Path) -> Result<()> {
-    match std::fs::remove_file(path) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(EvalError::io(path, e)),
-        _ => Ok(()),
-    }
-}
-
 /// Runs (or resumes) the curve: data under `work/data`, runs under
 /// `work/runs`, `curve.json` and `curve.png` in `out`. `fresh` discards a
 /// stored curve and its checkpoints (removed from disk before anything is
@@ -395,11 +387,12 @@ pub fn run_curve(
     let stored: Option<CurveReport> = if fresh {
         // The curve first, then the checkpoints: killed in between, what is
         // left is checkpoints without a curve, which no run resumes from.
-        remove_if_present(&json_path)?;
-        remove_if_present(&out.join("curve.png"))?;
-        for (path, _) in &presets {
-            let run_dir = preset_run_dir(work, &gen_cfg.name, &preset_name(path));
-            remove_if_present(&run_dir.join(CHECKPOINT))?;
+        let mut stale = vec![json_path.clone(), out.join("curve.png")];
+        stale.extend(presets.iter().map(|(path, _)| {
+            preset_run_dir(work, &gen_cfg.name, &preset_name(path)).join(CHECKPOINT)
+        }));
+        for p in &stale {
+            unif_data::output::remove_file_if_present(p).map_err(|e| EvalError::io(p, e))?;
         }
         None
     } else if !json_path.exists() {

@@ -52,10 +52,7 @@ pub fn write_csv(path: &Path, rows: &[EpochLog]) -> std::io::Result<Option<PathB
         // A hard link costs no space, and log.csv stays until the new one
         // is complete (a full disk then loses nothing).
         let b = backup_path(path, old);
-        match std::fs::remove_file(&b) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
-            _ => {}
-        }
+        unif_data::output::remove_file_if_present(&b)?;
         if std::fs::hard_link(path, &b).is_err() {
             std::fs::copy(path, &b)?;
         }

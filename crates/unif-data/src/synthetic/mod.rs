@@ -24,7 +24,7 @@ use unif_core::Skeleton;
 use crate::error::DataError;
 use crate::input::limits::MAX_DOCUMENT_BYTES;
 use crate::manifest::{ClipRole, Manifest};
-use crate::output::atomic_write;
+use crate::output::{atomic_write, remove_file_if_present};
 use crate::rng::mix_seed;
 use crate::sequence::{MANIFEST_FILE, SequenceWriter};
 use crate::splits::SplitConfig;
@@ -317,12 +317,7 @@ pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, D
             .map_err(|e| DataError::io(&stamp_path, e))
     };
     write_stamp(false)?;
-    match std::fs::remove_file(&manifest_path) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-            return Err(DataError::io(&manifest_path, e));
-        }
-        _ => {}
-    }
+    remove_file_if_present(&manifest_path).map_err(|e| DataError::io(&manifest_path, e))?;
     let skeleton = Skeleton::smpl_mean();
     let avatar = body::build_rest_avatar(&skeleton, cfg.outfit.clone(), cfg.mesh_cell_m);
     let mut writer = SequenceWriter::new(dir, &cfg.name, &skeleton)?;
