@@ -420,8 +420,13 @@ fn check_replaceable(dir: &Path) -> Result<(), DataError> {
 }
 
 /// Writes the sequence of `cfg` into `dir` unless a valid one is already
-/// there; returns the manifest path. Safe against concurrent callers: the
-/// sequence is generated in a temporary sibling folder and renamed.
+/// there; returns the manifest path. Safe against concurrent callers
+/// (threads or processes): one at a time generates, holding an exclusive
+/// lock on `.<name>.lock` beside `dir` (the file stays; removing a lock
+/// file others wait on would let two hold it), into a temporary sibling
+/// folder renamed into place; the others wait and find its sequence.
+/// Temporary folders that killed runs left beside `dir` are removed under
+/// the lock.
 ///
 /// An existing `dir` that does not hold a valid sequence of `cfg` is
 /// replaced only when it is empty or this generator made it (it holds a
@@ -431,42 +436,90 @@ pub fn ensure_generated(dir: &Path, cfg: &GeneratorConfig) -> Result<PathBuf, Da
     if is_valid_generated(dir, cfg) {
         return Ok(dir.join(MANIFEST_FILE));
     }
-    check_replaceable(dir)?;
-    let parent = dir.parent().unwrap_or(Path::new("."));
+    // Checked under the lock only: outside it, another caller may be
+    // halfway through removing an old sequence.
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
     std::fs::create_dir_all(parent).map_err(|e| DataError::io(parent, e))?;
-    let tmp = parent.join(format!(
-        ".{}.tmp-{}-{:?}",
-        dir.file_name().and_then(|n| n.to_str()).unwrap_or("seq"),
-        std::process::id(),
-        std::thread::current().id()
-    ));
-    let _ = std::fs::remove_dir_all(&tmp);
-    if let Err(e) = generate_sequence(cfg, &tmp) {
-        let _ = std::fs::remove_dir_all(&tmp);
-        return Err(e);
+    let name = dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or("seq")
+        .to_owned();
+    let _lock = lock_beside(parent, &name)?;
+    // Under the lock: another caller may have finished meanwhile.
+    if is_valid_generated(dir, cfg) {
+        return Ok(dir.join(MANIFEST_FILE));
     }
-    if dir.exists() {
-        if is_valid_generated(dir, cfg) {
-            // Another process finished first.
-            let _ = std::fs::remove_dir_all(&tmp);
-            return Ok(dir.join(MANIFEST_FILE));
-        }
-        if let Err(e) = check_replaceable(dir) {
-            let _ = std::fs::remove_dir_all(&tmp);
-            return Err(e);
-        }
+    check_replaceable(dir)?;
+    remove_stale_temporaries(parent, &name)?;
+    let mut tmp = TempFolder(parent.join(format!("{}{}", temp_prefix(&name), std::process::id())));
+    generate_sequence(cfg, &tmp.0)?;
+    // Files someone put there while this one generated are not replaced.
+    check_replaceable(dir)?;
+    if std::fs::symlink_metadata(dir).is_ok() {
         std::fs::remove_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     }
-    match std::fs::rename(&tmp, dir) {
-        Ok(()) => {}
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
-            if !is_valid_generated(dir, cfg) {
-                return Err(DataError::io(dir, e));
-            }
+    std::fs::rename(&tmp.0, dir).map_err(|e| DataError::io(dir, e))?;
+    tmp.0 = PathBuf::new(); // renamed into place: nothing to remove
+    Ok(dir.join(MANIFEST_FILE))
+}
+
+/// `.<name>.tmp-`: the start of the temporary folders [`ensure_generated`]
+/// generates `name` in (the process id follows).
+fn temp_prefix(name: &str) -> String {
+    format!(".{name}.tmp-")
+}
+
+/// The exclusive lock [`ensure_generated`] holds on `parent/.<name>.lock`
+/// while it replaces `parent/name` (released when the file closes).
+fn lock_beside(parent: &Path, name: &str) -> Result<std::fs::File, DataError> {
+    let path = parent.join(format!(".{name}.lock"));
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| DataError::io(&path, e))?;
+    file.lock().map_err(|e| DataError::io(&path, e))?;
+    Ok(file)
+}
+
+/// Removes `parent`'s `.<name>.tmp-*` folders: with the lock held no other
+/// caller is writing one, so they are what interrupted runs left.
+fn remove_stale_temporaries(parent: &Path, name: &str) -> Result<(), DataError> {
+    let prefix = temp_prefix(name);
+    for entry in std::fs::read_dir(parent).map_err(|e| DataError::io(parent, e))? {
+        let entry = entry.map_err(|e| DataError::io(parent, e))?;
+        if entry
+            .file_name()
+            .to_str()
+            .is_some_and(|n| n.starts_with(&prefix))
+        {
+            let path = entry.path();
+            let removed = if entry.file_type().is_ok_and(|t| t.is_dir()) {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            removed.map_err(|e| DataError::io(&path, e))?;
         }
     }
-    Ok(dir.join(MANIFEST_FILE))
+    Ok(())
+}
+
+/// A folder removed when dropped (an error or a panic on the way); an
+/// empty path once it has been renamed into place.
+struct TempFolder(PathBuf);
+
+impl Drop for TempFolder {
+    fn drop(&mut self) {
+        if !self.0.as_os_str().is_empty() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
 }
 
 /// Writes (or reuses) the embedded demo sequence in `dir`; returns the
@@ -702,6 +755,53 @@ mod tests {
         std::fs::remove_file(ours.join("scans/squat_0000.ply")).unwrap();
         ensure_generated(&ours, &other).unwrap();
         assert!(is_valid_generated(&ours, &other));
+    }
+
+    /// Callers racing on one folder that holds another config's sequence
+    /// (tests and runs sharing the demo cache): each used to generate into
+    /// its own temporary folder, then remove and rename over the others',
+    /// so one could find the folder half removed (its stamp gone, not yet
+    /// empty) and refuse it as a user's, or remove the one another had
+    /// just put there. Now one generates under the lock and the others
+    /// find its sequence; nothing temporary is left beside it.
+    #[test]
+    fn concurrent_callers_all_get_one_sequence() {
+        let root = test_dir("synth-race");
+        let dir = root.join("seq");
+        let old = tiny("race-old", vec![clip(Motion::Squat, 1, 1.0, None)]);
+        let cfg = tiny("race", vec![clip(Motion::Walk, 2, 1.0, None)]);
+        // What a killed run (of this or the previous naming) left.
+        for stale in [".seq.tmp-4000000", ".seq.tmp-4000001-ThreadId(7)"] {
+            std::fs::create_dir_all(root.join(stale).join("scans")).unwrap();
+        }
+        for round in 0..3 {
+            ensure_generated(&dir, &old).unwrap();
+            let results: Vec<Result<PathBuf, DataError>> = std::thread::scope(|s| {
+                let handles: Vec<_> = (0..6)
+                    .map(|_| s.spawn(|| ensure_generated(&dir, &cfg)))
+                    .collect();
+                handles.into_iter().map(|h| h.join().unwrap()).collect()
+            });
+            for r in &results {
+                let m = r.as_ref().unwrap_or_else(|e| panic!("round {round}: {e}"));
+                assert_eq!(m, &dir.join(MANIFEST_FILE));
+            }
+            assert!(is_valid_generated(&dir, &cfg), "round {round}");
+            assert!(!dir.join("scans/squat_0000.ply").exists(), "round {round}");
+            let left: Vec<String> = test_entries(&root)
+                .into_iter()
+                .filter(|n| n.contains(".tmp-"))
+                .collect();
+            assert!(left.is_empty(), "round {round}: {left:?}");
+        }
+        // A generation that fails leaves the sequence there and nothing
+        // temporary.
+        let mut bad = tiny("race-bad", vec![clip(Motion::Walk, 2, 1.0, None)]);
+        bad.scan.min_view_cosine = 1.0;
+        let e = ensure_generated(&dir, &bad).unwrap_err().to_string();
+        assert!(e.contains("no points"), "{e}");
+        assert!(is_valid_generated(&dir, &cfg));
+        assert_eq!(test_entries(&root), [".seq.lock", "seq"]);
     }
 
     /// Validation allowed a million frames, but the loader refuses a
