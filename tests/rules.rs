@@ -103,10 +103,15 @@ fn workspace(meta: &Value) -> BTreeMap<String, Vec<(String, bool)>> {
 /// listed for it and on nothing else of the workspace.
 const LAYERS: &[(&str, &[&str])] = &[
     ("unif-core", &[]),
-    ("unif-mesh", &["unif-core"]),
+    // The machine and statistics benchmarks report (no dependencies).
+    ("unif-host", &[]),
+    ("unif-mesh", &["unif-core", "unif-host"]),
     ("unif-data", &["unif-core", "unif-mesh"]),
-    ("unif-train", &["unif-core", "unif-mesh", "unif-data"]),
-    ("unif-gpu", &["unif-core", "unif-mesh"]),
+    (
+        "unif-train",
+        &["unif-core", "unif-host", "unif-mesh", "unif-data"],
+    ),
+    ("unif-gpu", &["unif-core", "unif-host", "unif-mesh"]),
     (
         "unif-eval",
         &[

@@ -23,6 +23,7 @@ use glam::Vec3;
 use unif_core::init::{InitConfig, init_model};
 use unif_core::{PartTable, Pose, Skeleton};
 use unif_gpu::{GpuContext, GpuField, SdfPipeline, WeightSource};
+use unif_host::min_median;
 use unif_mesh::{Aabb, CpuModel, MeshConfig, UnionField, extract_mesh};
 
 fn main() {
@@ -34,6 +35,7 @@ fn main() {
         }
     };
     println!("device: {}", ctx.describe());
+    println!("host: {}", unif_host::summary());
     let model = match std::env::var("UNIF_MODEL") {
         Ok(path) => {
             let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
@@ -120,7 +122,7 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
             pipeline.evaluate(&xs, &masks).unwrap();
             secs.push(t0.elapsed().as_secs_f64());
         }
-        let (min, med) = min_median(&mut secs);
+        let (min, med) = min_median(&secs);
         println!(
             "all {} parts at {n_rate} points: min {min:.3} s, median {med:.3} s ({:.0} points/s, {:.0} part evaluations/s at the min)",
             model.part_count(),
@@ -135,7 +137,7 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
                 cpu.field(&posed).evaluate(&xs, &masks).unwrap();
                 secs.push(t0.elapsed().as_secs_f64());
             }
-            let (cmin, cmed) = min_median(&mut secs);
+            let (cmin, cmed) = min_median(&secs);
             println!(
                 "  the same on the CPU field: min {cmin:.3} s, median {cmed:.3} s; GPU/CPU {:.2} at the min (load average {})",
                 min / cmin,
@@ -181,9 +183,9 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
         let t = pipeline.timings;
         let (mesh, st) = last.expect("at least one run");
         let wall = walls[walls.len() - 1];
-        let (wmin, wmed) = min_median(&mut walls);
+        let (wmin, wmed) = min_median(&walls);
         if repeat > 1 {
-            let (emin, emed) = min_median(&mut evals);
+            let (emin, emed) = min_median(&evals);
             println!(
                 "{res}³ over {repeat} runs: total min {wmin:.3} s, median {wmed:.3} s; evaluating min {emin:.3} s, median {emed:.3} s"
             );
@@ -233,7 +235,7 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
             );
         }
         if let Some((cpu_mesh, cpu_st)) = cpu_last {
-            let (cmin, cmed) = min_median(&mut cpu_walls);
+            let (cmin, cmed) = min_median(&cpu_walls);
             println!(
                 "{res}³ CPU field ({} rayon threads), alternating with the GPU runs: total min {cmin:.3} s, median {cmed:.3} s; \
                  {} triangles ({} on the GPU field), {} part evaluations",
@@ -252,27 +254,14 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
     }
 }
 
-/// `/proc/loadavg`'s first three fields, or "unknown".
+/// The 1-, 5- and 15-minute load averages, or "unknown".
 fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-        .unwrap_or_else(|_| "unknown".into())
+    unif_host::load_average().map_or("unknown".into(), |[a, b, c]| {
+        format!("{a:.2} {b:.2} {c:.2}")
+    })
 }
 
 /// Threads the CPU field runs on (rayon's global pool).
 fn rayon_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
-}
-
-/// (min, median) of a non-empty list (of an even count, the median is the
-/// mean of the middle two).
-fn min_median(v: &mut [f64]) -> (f64, f64) {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    let median = if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    };
-    (v[0], median)
 }

@@ -15,6 +15,7 @@ use std::time::Instant;
 use glam::Vec3;
 use unif_core::init::{InitConfig, SplitMix64, init_model};
 use unif_core::{PartTable, Pose, Skeleton, UnifModel};
+use unif_host::min_median;
 use unif_mesh::all_parts;
 use unif_mesh::{CpuModel, MeshConfig, ReferenceField, UnionField, extract::Aabb, extract_mesh};
 
@@ -41,6 +42,7 @@ fn load_model() -> (UnifModel, String) {
 }
 
 fn main() {
+    println!("host: {}", unif_host::summary());
     let (model, name) = load_model();
     println!(
         "model: {name}; {} parts, width {}; {} rayon threads",
@@ -125,14 +127,10 @@ fn main() {
         walls.push(t0.elapsed().as_secs_f64());
         evals.push(st.seconds_evaluating);
         if repeat > 1 {
-            walls.sort_by(f64::total_cmp);
-            evals.sort_by(f64::total_cmp);
+            let (wmin, wmed) = min_median(&walls);
+            let (emin, emed) = min_median(&evals);
             println!(
-                "{res}³ on the CPU field over {repeat} runs: total min {:.3} s, median {:.3} s; evaluating min {:.3} s, median {:.3} s",
-                walls[0],
-                walls[repeat / 2],
-                evals[0],
-                evals[repeat / 2]
+                "{res}³ on the CPU field over {repeat} runs: total min {wmin:.3} s, median {wmed:.3} s; evaluating min {emin:.3} s, median {emed:.3} s"
             );
         }
         println!(

@@ -285,24 +285,6 @@ fn the_bench_refuses_a_composite_batch_larger_than_memory() {
     );
 }
 
-/// The bench names the CPU with its family and model numbers (read from
-/// the first processor only), since a virtual machine's model name is
-/// often the brand alone.
-#[test]
-fn the_cpu_model_names_its_family_and_model() {
-    use unif_train::bench::cpu_model_of;
-    let info = "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n\
-                model name\t: AMD EPYC\n\nprocessor\t: 1\ncpu family\t: 25\nmodel\t\t: 1\n\
-                model name\t: Other\n";
-    assert_eq!(cpu_model_of(info), "AMD EPYC (family 26, model 2)");
-    assert_eq!(cpu_model_of("model name\t: Some CPU\n"), "Some CPU");
-    assert!(
-        cpu_model_of("").starts_with("unknown"),
-        "{}",
-        cpu_model_of("")
-    );
-}
-
 /// Training through the composite of burn ops (`model.fused_mlp = false`)
 /// on the CPU with a batch far beyond any machine's memory (4 frames × 3
 /// million points: terabytes by the estimate) is refused with the

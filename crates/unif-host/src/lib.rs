@@ -1,0 +1,16 @@
+//! What every benchmark of the workspace prints beside its figures: the
+//! machine it ran on ([`machine`]: CPU model with family and model
+//! numbers, core clock, load average, memory, this process's resident
+//! memory and CPU time; Linux `/proc`, unknown elsewhere) and the
+//! statistics timings are reported with ([`stats`]: min and median of a
+//! run's steps). No dependencies, so the meshing crates' benchmarks share
+//! it with training's.
+
+pub mod machine;
+pub mod stats;
+
+pub use machine::{
+    available_memory, core_clock_ghz, cpu_model, cpu_model_of, load_average, peak_rss_mib,
+    process_cpu_seconds, reset_peak_rss, rss_mib, summary,
+};
+pub use stats::{median, min, min_median};
