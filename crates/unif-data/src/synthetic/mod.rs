@@ -474,7 +474,8 @@ fn temp_prefix(name: &str) -> String {
 }
 
 /// The exclusive lock [`ensure_generated`] holds on `parent/.<name>.lock`
-/// while it replaces `parent/name` (released when the file closes).
+/// while it replaces `parent/name` (released when the file closes; none
+/// where the file system has no locks).
 fn lock_beside(parent: &Path, name: &str) -> Result<std::fs::File, DataError> {
     let path = parent.join(format!(".{name}.lock"));
     let file = std::fs::OpenOptions::new()
@@ -483,8 +484,11 @@ fn lock_beside(parent: &Path, name: &str) -> Result<std::fs::File, DataError> {
         .write(true)
         .open(&path)
         .map_err(|e| DataError::io(&path, e))?;
-    file.lock().map_err(|e| DataError::io(&path, e))?;
-    Ok(file)
+    match file.lock() {
+        // A file system without locks: generate unlocked, as before locks.
+        Err(e) if e.kind() != std::io::ErrorKind::Unsupported => Err(DataError::io(&path, e)),
+        _ => Ok(file),
+    }
 }
 
 /// Removes `parent`'s `.<name>.tmp-*` folders: with the lock held no other
