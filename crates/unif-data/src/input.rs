@@ -43,6 +43,11 @@ pub mod limits {
     pub const MAX_ROTATION_RAD: f32 = 1.0e3;
     /// Poses: largest root translation component, metres.
     pub const MAX_TRANSLATION_M: f32 = 1.0e4;
+    /// Scans and meshes: largest distance of a vertex from the origin,
+    /// metres, after the unit conversion (1e30 is not a person, and the
+    /// losses would overflow without a word; a millimetre scan some
+    /// loaders read as metres before they rescale it stays far below).
+    pub const MAX_SCAN_COORDINATE_M: f32 = 1.0e6;
     /// Manifests: frames of one sequence.
     pub const MAX_SEQUENCE_FRAMES: usize = 1_000_000;
     /// Shortest frame duration, seconds (pose files, npz frame rates, BVH
@@ -163,7 +168,7 @@ pub fn json_format(path: &Path) -> Result<Option<String>, DataError> {
 /// Reads a whole regular UTF-8 text file of at most `limit` bytes.
 pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String, DataError> {
     let bytes = read_bytes(path, limit, what)?;
-    String::from_utf8(bytes).map_err(|e| {
+    let mut text = String::from_utf8(bytes).map_err(|e| {
         DataError::invalid(
             path,
             format!(
@@ -171,12 +176,30 @@ pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String, DataErro
                 e.utf8_error().valid_up_to()
             ),
         )
-    })
+    })?;
+    // A byte-order mark (editors on Windows write one) is not content: the
+    // JSON and BVH parsers would fail on it with an invisible character.
+    if text.starts_with('\u{feff}') {
+        text.drain(..'\u{feff}'.len_utf8());
+    }
+    Ok(text)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A UTF-8 byte-order mark failed JSON ("expected value at line 1
+    /// column 1") and BVH ("found '\u{feff}HIERARCHY'") while TOML took it.
+    #[test]
+    fn a_byte_order_mark_is_not_content() {
+        let dir = crate::test_dir("input-bom");
+        let path = dir.join("bom.json");
+        std::fs::write(&path, "\u{feff}{\"a\": 1}").unwrap();
+        let text = read_text(&path, 1000, "manifest").unwrap();
+        assert_eq!(text, "{\"a\": 1}");
+        assert_eq!(json_format(&path).unwrap(), None);
+    }
 
     #[test]
     fn special_files_are_refused_before_reading() {

@@ -196,6 +196,16 @@ impl Manifest {
                 return Err(bad(format!("rest joint {j} is not finite")));
             }
         }
+        // `--frame clip:i` and the clip splits find a clip by its name.
+        let mut clip_names = std::collections::HashSet::new();
+        for clip in &self.clips {
+            if !clip_names.insert(clip.name.as_str()) {
+                return Err(bad(format!(
+                    "two clips are named '{}' (clips are picked by name: give each its own)",
+                    clip.name
+                )));
+            }
+        }
         for clip in &self.clips {
             for f in &clip.frames {
                 if f.pose.len() != joints {

@@ -63,6 +63,31 @@ pub enum OutputError {
         /// The path given.
         path: PathBuf,
     },
+    /// An output file path where something other than a regular file
+    /// stands (a FIFO would block the write for good, a device or socket
+    /// takes no file).
+    #[error(
+        "{flag} {path}: exists and is not a regular file (a FIFO, device or socket); give a file path"
+    )]
+    NotAFile {
+        /// The command-line flag the path was given with.
+        flag: &'static str,
+        /// The path given.
+        path: PathBuf,
+    },
+    /// An output file that is one of the command's inputs: writing it
+    /// would destroy what was read.
+    #[error("{flag} {path}: is the same file as {input_flag} {input}, which it would overwrite")]
+    IsAnInput {
+        /// The command-line flag the path was given with.
+        flag: &'static str,
+        /// The path given.
+        path: PathBuf,
+        /// The flag (or argument name) of the input it is.
+        input_flag: &'static str,
+        /// The input's path as given.
+        input: PathBuf,
+    },
 }
 
 /// The lower-case extension of `path`, if any.
@@ -97,11 +122,58 @@ pub fn check_output_file(
             path: path.into(),
         });
     }
+    if std::fs::metadata(path).is_ok_and(|m| !m.is_file()) {
+        return Err(OutputError::NotAFile {
+            flag,
+            path: path.into(),
+        });
+    }
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
     check_writable_folder(&dir, path, flag)
+}
+
+/// `path` (given as `flag`) is not the file of any of `inputs` (each with
+/// its flag): the same file under another name or through a link counts.
+/// A path that does not exist yet is no input.
+pub fn check_not_an_input(
+    path: &Path,
+    flag: &'static str,
+    inputs: &[(&'static str, &Path)],
+) -> Result<(), OutputError> {
+    for &(input_flag, input) in inputs {
+        if same_file(path, input) {
+            return Err(OutputError::IsAnInput {
+                flag,
+                path: path.into(),
+                input_flag,
+                input: input.into(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Whether both paths exist and are one file (device and inode on Unix,
+/// the canonical path elsewhere).
+fn same_file(a: &Path, b: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (std::fs::metadata(a), std::fs::metadata(b)) {
+            (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+            (Ok(x), Ok(y)) => x == y,
+            _ => false,
+        }
+    }
 }
 
 /// `dir` (given as `flag`) is created if missing (with its parents) and
@@ -252,6 +324,44 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "new");
         // No temporary file is left, whatever happened.
         assert_eq!(crate::test_entries(&d), ["a.json"]);
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    /// A FIFO as output blocked the write after all the work; an output
+    /// that is an input (the manifest given again as the report) replaced it.
+    #[test]
+    fn fifos_and_inputs_are_refused_as_outputs() {
+        let d = temp("fifo");
+        let input = d.join("sequence.json");
+        std::fs::write(&input, "{}").unwrap();
+        let e = check_not_an_input(&input, "--out", &[("--manifest", &input)]).unwrap_err();
+        assert!(matches!(e, OutputError::IsAnInput { .. }), "{e}");
+        assert!(e.to_string().contains("--manifest"), "{e}");
+        // The same file by another name.
+        let other = d.join("sub/../sequence.json");
+        std::fs::create_dir_all(d.join("sub")).unwrap();
+        assert!(check_not_an_input(&other, "--out", &[("--manifest", &input)]).is_err());
+        #[cfg(unix)]
+        {
+            let link = d.join("link.json");
+            let _ = std::fs::remove_file(&link);
+            std::os::unix::fs::symlink(&input, &link).unwrap();
+            assert!(check_not_an_input(&link, "--out", &[("--manifest", &input)]).is_err());
+        }
+        // A new file or another file is fine.
+        check_not_an_input(&d.join("report.json"), "--out", &[("--manifest", &input)]).unwrap();
+        std::fs::write(d.join("b.json"), "{}").unwrap();
+        check_not_an_input(&d.join("b.json"), "--out", &[("--manifest", &input)]).unwrap();
+        #[cfg(target_os = "linux")]
+        {
+            let fifo = d.join("fo.ply");
+            let _ = std::fs::remove_file(&fifo);
+            let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+            assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+            let e = check_output_file(&fifo, "--out", &["ply"]).unwrap_err();
+            assert!(matches!(e, OutputError::NotAFile { .. }), "{e}");
+            assert!(e.to_string().contains("FIFO"), "{e}");
+        }
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -163,6 +163,18 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                         .ok_or_else(|| bad(format!("unknown type in '{line}'")))?;
                     Property::Scalar(tok[2].to_string(), t)
                 };
+                let name = match &prop {
+                    Property::Scalar(n, _) | Property::List(n, _, _) => n,
+                };
+                let repeated = el.properties.iter().any(
+                    |p| matches!(p, Property::Scalar(n, _) | Property::List(n, _, _) if n == name),
+                );
+                if repeated {
+                    return Err(bad(format!(
+                        "element '{}' has two properties named '{name}'",
+                        el.name
+                    )));
+                }
                 el.properties.push(prop);
             }
             Some(other) => return Err(bad(format!("unknown header keyword '{other}'"))),
@@ -240,6 +252,20 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<Mesh, DataError> {
                 let rgb = ["red", "green", "blue"].map(prop_index);
                 let has_n = nrm.iter().all(Option::is_some);
                 let has_c = rgb.iter().all(Option::is_some);
+                // Part of a triple would be dropped without a word.
+                for (names, found) in [
+                    ("nx, ny, nz", nrm.iter().filter(|i| i.is_some()).count()),
+                    (
+                        "red, green, blue",
+                        rgb.iter().filter(|i| i.is_some()).count(),
+                    ),
+                ] {
+                    if found != 0 && found != 3 {
+                        return Err(bad(format!(
+                            "vertex element has {found} of the properties {names}: all three or none"
+                        )));
+                    }
+                }
                 // PLY convention: float colours are in [0, 1]; some writers
                 // put 0–255 in floats, so they are scaled only when every
                 // float colour value is at most 1 (decided after the rows).
@@ -679,6 +705,8 @@ mod tests {
             (b"plx\nformat ascii 1.0\nend_header\n".to_vec(), "does not start"),
             (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\n".to_vec(), "end_header"),
             (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n".to_vec(), "lacks x, y or z"),
+            (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 5 2 3\n".to_vec(), "two properties named 'x'"),
+            (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nend_header\n1 2 3 1\n".to_vec(), "1 of the properties nx, ny, nz"),
             (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 abc\n".to_vec(), "cannot parse"),
             (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n1 2 3\n3 0 0 5\n".to_vec(), "vertex 5"),
             (b"ply\nformat binary_middle_endian 1.0\nend_header\n".to_vec(), "unknown format"),

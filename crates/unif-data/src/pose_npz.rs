@@ -31,18 +31,27 @@ pub const SMPLH_WIDTHS: [usize; 3] = [66, 156, 165];
 pub fn read_npz_poses(path: &Path) -> Result<PoseSequence, DataError> {
     let mut npz = open_npz(path)?;
     let names: Vec<String> = npz.array_names().map(str::to_string).collect();
+    // One array of each kind: with two (AMASS's `poses` beside a `pose`)
+    // which one is meant is not known, and the other would be dropped.
     let pick = |candidates: &[&'static str]| -> Result<&'static str, DataError> {
-        candidates
+        let found: Vec<&'static str> = candidates
             .iter()
             .copied()
-            .find(|c| names.iter().any(|n| n == c))
-            .ok_or_else(|| {
-                DataError::malformed(
-                    path,
-                    "npz",
-                    format!("has none of the arrays {candidates:?} (it holds {names:?})"),
-                )
-            })
+            .filter(|c| names.iter().any(|n| n == c))
+            .collect();
+        match found[..] {
+            [one] => Ok(one),
+            [] => Err(DataError::malformed(
+                path,
+                "npz",
+                format!("has none of the arrays {candidates:?} (it holds {names:?})"),
+            )),
+            _ => Err(DataError::malformed(
+                path,
+                "npz",
+                format!("has both arrays {found:?}: keep one of them"),
+            )),
+        }
     };
     let pose_name = pick(&["poses", "pose"])?;
     let trans_name = pick(&["trans", "transl"])?;
@@ -203,6 +212,37 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Both `poses` and `pose` (or `trans` and `transl`): the first was
+    /// read and the other dropped without a word.
+    #[test]
+    fn two_arrays_of_one_kind_are_refused() {
+        let dir = crate::test_dir("pose-npz-both");
+        let path = dir.join("both.npz");
+        write_npz(
+            &path,
+            &[
+                ("poses", vec![1, 72], vec![0.0; 72]),
+                ("pose", vec![72], vec![0.1; 72]),
+                ("trans", vec![1, 3], vec![0.0; 3]),
+            ],
+        );
+        let e = read_npz_poses(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("both.npz") && e.contains("has both arrays [\"poses\", \"pose\"]"),
+            "{e}"
+        );
+        write_npz(
+            &path,
+            &[
+                ("poses", vec![1, 72], vec![0.0; 72]),
+                ("trans", vec![1, 3], vec![0.0; 3]),
+                ("transl", vec![1, 3], vec![0.0; 3]),
+            ],
+        );
+        let e = read_npz_poses(&path).unwrap_err().to_string();
+        assert!(e.contains("[\"trans\", \"transl\"]"), "{e}");
     }
 
     /// npz poses are rotations of SMPL's joints under SMPL's parents: a

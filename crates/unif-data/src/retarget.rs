@@ -151,12 +151,43 @@ pub struct JointMapFile {
     #[serde(default)]
     pub replace_defaults: bool,
     /// BVH joint name → skeleton joint name (`None`: ignore that BVH joint).
-    /// Every key must name a joint of the BVH it is used with.
+    /// Every key must name a joint of the BVH it is used with, once.
+    #[serde(deserialize_with = "unique_keys")]
     pub joints: BTreeMap<String, Option<String>>,
     /// The file it was read from (set by [`JointMapFile::read`]; named in
     /// errors).
     #[serde(skip)]
     pub path: Option<PathBuf>,
+}
+
+/// A JSON object as a map, refusing a key given twice (serde's maps keep
+/// the last, so one of two mappings would vanish without a word).
+fn unique_keys<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<BTreeMap<String, Option<String>>, D::Error> {
+    struct Unique;
+    impl<'de> serde::de::Visitor<'de> for Unique {
+        type Value = BTreeMap<String, Option<String>>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("an object of BVH joint names to SMPL joint names or null")
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(
+            self,
+            mut a: A,
+        ) -> Result<Self::Value, A::Error> {
+            let mut m = BTreeMap::new();
+            while let Some((k, v)) = a.next_entry::<String, Option<String>>()? {
+                if m.contains_key(&k) {
+                    return Err(serde::de::Error::custom(format!(
+                        "joint '{k}' is mapped twice"
+                    )));
+                }
+                m.insert(k, v);
+            }
+            Ok(m)
+        }
+    }
+    d.deserialize_map(Unique)
 }
 
 impl JointMapFile {
@@ -829,6 +860,18 @@ mod tests {
         };
         let (_, summary) = retarget_bvh_with_report(&b, &skel, &cfg, p).unwrap();
         assert_eq!(summary.unused_map_keys, ["NoSuchJoint", "Thingg"]);
+        // A key given twice: serde kept the last and dropped the other.
+        let twice = dir.join("twice.json");
+        std::fs::write(
+            &twice,
+            r#"{"joints": {"Body": "pelvis", "Body": "spine1"}}"#,
+        )
+        .unwrap();
+        let err = unif_core::report::error_report(&JointMapFile::read(&twice).unwrap_err());
+        assert!(
+            err.contains("twice.json") && err.contains("joint 'Body' is mapped twice"),
+            "{err}"
+        );
         let last = summary.lines().pop().unwrap();
         assert!(
             last.contains("joint-map keys this BVH does not have (2")

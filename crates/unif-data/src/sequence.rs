@@ -132,6 +132,23 @@ pub fn read_mesh(path: &Path, to_metres: f32) -> Result<Mesh, DataError> {
             *v *= to_metres;
         }
     }
+    let limit = crate::input::limits::MAX_SCAN_COORDINATE_M;
+    if let Some((i, v)) = mesh
+        .positions
+        .iter()
+        .enumerate()
+        .find(|(_, v)| v.length() > limit)
+    // finite (checked above); inf when its square overflows
+    {
+        return Err(DataError::invalid(
+            path,
+            format!(
+                "vertex {i} is {:.3e} m from the origin, beyond the limit of {limit} m (the \
+                 manifest's units wrong, or a broken file?)",
+                v.length()
+            ),
+        ));
+    }
     Ok(mesh)
 }
 
@@ -338,6 +355,36 @@ impl SequenceWriter {
                 format!(
                     "frame '{name}': pose has {} joints, skeleton {joints}",
                     pose.local_axis_angles.len()
+                ),
+            ));
+        }
+        // The name is the scan's and the mesh's file name: one that leaves
+        // the folder, or that another frame has (ignoring case, as some
+        // file systems do), would put a file elsewhere or overwrite one.
+        let safe = !name.is_empty()
+            && !name.starts_with('.')
+            && !name.contains(['/', '\\', ':'])
+            && !name.chars().any(char::is_control);
+        if !safe {
+            return Err(DataError::invalid(
+                &self.dir,
+                format!(
+                    "frame name {name:?} cannot be a file name (empty, starting with '.', or \
+                     holding '/', '\\', ':' or a control character)"
+                ),
+            ));
+        }
+        let taken = self
+            .manifest
+            .clips
+            .iter()
+            .flat_map(|c| &c.frames)
+            .any(|f| f.name.eq_ignore_ascii_case(name));
+        if taken {
+            return Err(DataError::invalid(
+                &self.dir,
+                format!(
+                    "frame name '{name}' is written twice (its scan would replace the other's)"
                 ),
             ));
         }

@@ -199,5 +199,43 @@ fn bad_manifests_and_scans_are_clear_errors() {
     inf.shrink_to_fit();
     std::fs::write(dir.join("scans/a_2.ply"), inf).unwrap();
     expect_err(&manifest, &["a_2.ply", "not finite"]);
+    // A coordinate no person has (it reached the losses as 5e26).
+    std::fs::write(
+        dir.join("scans/a_2.ply"),
+        b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n1e30 0 0\n",
+    )
+    .unwrap();
+    expect_err(
+        &manifest,
+        &["a_2.ply", "vertex 1", "beyond the limit of 1000000 m"],
+    );
     expect_err(&dir.join("nope.json"), &["nope.json"]);
+    // Two clips of one name (`--frame walk:i` could reach only the first).
+    edit(&|v| v["clips"][1]["name"] = "a".into());
+    expect_err(&manifest, &["sequence.json", "two clips are named 'a'"]);
+}
+
+/// The writer names scan files after frames: a name that leaves the folder
+/// or repeats another (which would replace its scan) is refused.
+#[test]
+fn frame_names_that_are_not_file_names_or_repeat_are_refused() {
+    let dir = test_dir("seq_names");
+    let mut w = SequenceWriter::new(&dir, "names", &Skeleton::smpl_mean()).unwrap();
+    w.begin_clip("a", None);
+    let scan = sphere_scan(50, Vec3::ZERO, 1);
+    w.add_frame("a_0", &scan, &pose(0.0), None).unwrap();
+    for (name, want) in [
+        ("A_0", "written twice"),
+        ("../escape", "cannot be a file name"),
+        ("", "cannot be a file name"),
+        (".hidden", "cannot be a file name"),
+    ] {
+        let e = w
+            .add_frame(name, &scan, &pose(0.0), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(want), "{name:?}: {e}");
+    }
+    assert!(!dir.join("escape.ply").exists());
+    w.finish().unwrap();
 }

@@ -290,8 +290,9 @@ pub fn clip_names(clips: &[ClipSpec]) -> Vec<String> {
 
 /// Generates the sequence into `dir` and returns the manifest path.
 ///
-/// `dir` is created if missing (a non-folder there is refused before any
-/// work). Before the first frame is written an old `sequence.json` is
+/// `dir` is created if missing; a non-folder there, or a folder that is
+/// not empty and was not made by this generator (no `generator.json`: a
+/// user's sequence, say), is refused before any work. Before the first frame is written an old `sequence.json` is
 /// removed and `generator.json` is replaced by a stamp marked incomplete
 /// (the folder stays the generator's, so [`ensure_generated`] may replace
 /// it, but no run reads it as valid); the manifest and the complete stamp
@@ -302,6 +303,8 @@ pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, D
     if dir.exists() && !dir.is_dir() {
         return Err(DataError::invalid(dir, "is not a folder"));
     }
+    // A user's sequence (or anything else) is not overwritten.
+    check_replaceable(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     let manifest_path = dir.join(MANIFEST_FILE);
     let stamp_path = dir.join(STAMP_FILE);
@@ -414,7 +417,7 @@ fn check_replaceable(dir: &Path) -> Result<(), DataError> {
         format!(
             "the folder is not empty and was not made by the synthetic generator (it has no \
              {STAMP_FILE}), so it is left as it is instead of being replaced by a generated \
-             sequence; give an empty or new folder (e.g. another UNIF_DEMO_DIR)"
+             sequence; give an empty or new folder (for the demo: another UNIF_DEMO_DIR)"
         ),
     ))
 }
@@ -759,6 +762,24 @@ mod tests {
         std::fs::remove_file(ours.join("scans/squat_0000.ply")).unwrap();
         ensure_generated(&ours, &other).unwrap();
         assert!(is_valid_generated(&ours, &other));
+    }
+
+    /// `unif-synth generate --out` into a folder holding someone's own
+    /// sequence replaced its manifest and scans.
+    #[test]
+    fn generation_leaves_a_folder_it_did_not_make() {
+        let dir = test_dir("synth-theirs");
+        std::fs::create_dir_all(dir.join("scans")).unwrap();
+        std::fs::write(dir.join(MANIFEST_FILE), "{\"theirs\": true}").unwrap();
+        let cfg = tiny("theirs", vec![clip(Motion::Walk, 1, 1.0, None)]);
+        let e = generate_sequence(&cfg, &dir).unwrap_err().to_string();
+        assert!(e.contains("not made by the synthetic generator"), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(dir.join(MANIFEST_FILE)).unwrap(),
+            "{\"theirs\": true}"
+        );
+        assert_eq!(test_entries(&dir), ["scans", MANIFEST_FILE]);
+        assert!(test_entries(&dir.join("scans")).is_empty());
     }
 
     /// Callers racing on one folder that holds another config's sequence
