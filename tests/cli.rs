@@ -682,6 +682,19 @@ fn outputs_are_checked_before_meshing() {
             &["check", "--json", "/no/such/folder/r.json"],
             "the folder /no/such/folder does not exist",
         ),
+        // Options nothing would read (they used to be ignored).
+        (
+            &["mesh", "--out", "x.ply", "--frame", "3"],
+            "--frame picks a frame of a pose source, and no --pose is given",
+        ),
+        (
+            &["mesh", "--out", "x.ply", "--z-up"],
+            "--z-up applies to a pose source, and no --pose is given",
+        ),
+        (
+            &["export-rig", "--out", "x.glb", "--bvh-scale", "0.01"],
+            "--bvh-scale applies to a pose source, and no --motion is given",
+        ),
     ];
     for (args, want) in cases {
         let mut full: Vec<&str> = vec![args[0], s(&model)];
@@ -712,6 +725,48 @@ fn outputs_are_checked_before_meshing() {
         "{err}"
     );
     assert!(!err.contains("meshing at"), "{err}");
+    // BVH options on a pose file, and an output that is the input.
+    let poses = write_poses(&dir);
+    let before = std::fs::read(&poses).unwrap();
+    let (success, err) = unif(&[
+        "joints",
+        s(&model),
+        "--pose",
+        s(&poses),
+        "--joint-map",
+        "map.json",
+    ]);
+    assert!(!success);
+    assert!(
+        err.contains("--joint-map applies to BVH files only, and --pose")
+            && err.contains("two.poses.json is not a .bvh"),
+        "{err}"
+    );
+    let (success, err) = unif(&["joints", s(&model), "--pose", s(&poses), "--out", s(&poses)]);
+    assert!(!success);
+    assert!(err.contains("is the same file as --pose"), "{err}");
+    assert_eq!(
+        std::fs::read(&poses).unwrap(),
+        before,
+        "the pose file was overwritten"
+    );
+    // A FIFO as output: refused at once (writing it used to block for good).
+    let fifo = dir.join("fo.ply");
+    if std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .is_ok_and(|st| st.success())
+    {
+        let (success, err) = unif(&["mesh", s(&model), "--out", s(&fifo), "--field", "cpu"]);
+        assert!(!success);
+        assert!(err.contains("is not a regular file (a FIFO"), "{err}");
+        assert!(!err.contains("meshing at"), "{err}");
+    } else {
+        unif_core::fixtures::unavailable(
+            "outputs_are_checked_before_meshing (the FIFO case)",
+            "mkfifo failed",
+        );
+    }
 }
 
 /// `unif joints` prints the posed joints: the rest pose gives the rest

@@ -19,11 +19,11 @@ use unif_mesh::{Mesh, MeshError, Mesher};
 /// Why a check could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckError {
-    /// The check's motions are poses of SMPL's 24 joints.
+    /// The check's motions are poses of SMPL's 24 joints (names and tree).
     #[error(
-        "the check's motions pose SMPL's 24 joints; the model's skeleton has {0} (retarget it or check with `unif mesh`)"
+        "the check's motions pose SMPL's 24 joints, and the model's skeleton differs: {0} (retarget it or check with `unif mesh`)"
     )]
-    Skeleton(usize),
+    Skeleton(String),
     /// A frame meshed to nothing: the surface does not cross the body box
     /// (the shell, cavity and reach checks would pass vacuously).
     #[error("{frame}: empty mesh (the model's surface does not cross the body box)")]
@@ -464,8 +464,10 @@ pub fn check_model<E: From<CheckError>>(
     mesher: &mut Mesher<'_>,
     mut on_frame: impl FnMut(&CheckFrame, &FrameCheck, &Mesh) -> Result<(), E>,
 ) -> Result<CheckReport, E> {
-    if model.skeleton.len() != 24 {
-        return Err(CheckError::Skeleton(model.skeleton.len()).into());
+    // Poses are local rotations by joint index: another skeleton with 24
+    // joints would be posed joint by joint as SMPL's, wrongly.
+    if let Some(why) = unif_core::Skeleton::smpl_mean().pose_mismatch(&model.skeleton) {
+        return Err(CheckError::Skeleton(why).into());
     }
     let mut frames: Vec<FrameCheck> = Vec::new();
     let mut rest_reach: Option<Vec<ReachReport>> = None;

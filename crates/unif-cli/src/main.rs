@@ -104,6 +104,9 @@ enum LookArg {
     Clay,
 }
 
+/// A GIF frame's longest delay: 65 535 hundredths of a second.
+const MAX_GIF_FRAME_MS: u32 = 655_350;
+
 /// Free margin around the framed box at every side, as a fraction of the
 /// picture's width.
 const PICTURE_MARGIN: f32 = 0.04;
@@ -136,9 +139,9 @@ struct MeshArgs {
     #[arg(long)]
     pose: Option<PathBuf>,
     /// Frame of the pose source: a global index (a manifest's frames count
-    /// on across its clips, in manifest order) or clip:index.
-    #[arg(long, default_value = "0")]
-    frame: FrameSpec,
+    /// on across its clips, in manifest order) or clip:index [default: 0].
+    #[arg(long)]
+    frame: Option<FrameSpec>,
     /// Output mesh: .ply, .obj or .glb.
     #[arg(long)]
     out: PathBuf,
@@ -252,9 +255,9 @@ struct JointsArgs {
     /// Pose source (default: the rest pose).
     #[arg(long)]
     pose: Option<PathBuf>,
-    /// Frame of the pose source: a global index or clip:index.
-    #[arg(long, default_value = "0")]
-    frame: FrameSpec,
+    /// Frame of the pose source: a global index or clip:index [default: 0].
+    #[arg(long)]
+    frame: Option<FrameSpec>,
     /// Write the JSON here instead of standard output.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -286,14 +289,54 @@ fn check_model_args(m: &ModelArgs) -> Result<MeshConfig> {
     Ok(cfg)
 }
 
-fn check_source_args(s: &SourceArgs) -> Result<()> {
+/// The pose-source options, given the source (its flag and path) if any:
+/// an option nothing would read is an error, not ignored.
+fn check_source_args(s: &SourceArgs, source: (&str, Option<&Path>)) -> Result<()> {
     if let Some(k) = s.bvh_scale {
         ensure!(
             k.is_finite() && k > 0.0,
             "--bvh-scale {k}: metres per BVH unit must be a finite number > 0"
         );
     }
+    let bvh_only = [
+        ("--bvh-scale", s.bvh_scale.is_some()),
+        ("--joint-map", s.joint_map.is_some()),
+    ];
+    let (source_flag, path) = source;
+    let Some(path) = path else {
+        for (flag, given) in bvh_only.into_iter().chain([("--z-up", s.z_up)]) {
+            ensure!(
+                !given,
+                "{flag} applies to a pose source, and no {source_flag} is given"
+            );
+        }
+        return Ok(());
+    };
+    if unif_cli::output::extension(path).as_deref() != Some("bvh") {
+        for (flag, given) in bvh_only {
+            ensure!(
+                !given,
+                "{flag} applies to BVH files only, and {source_flag} {} is not a .bvh",
+                path.display()
+            );
+        }
+    }
     Ok(())
+}
+
+/// `--frame`, which only a pose source has: frame 0 when not given.
+fn frame_of(
+    frame: &Option<FrameSpec>,
+    source: Option<&Path>,
+    source_flag: &str,
+) -> Result<FrameSpec> {
+    match (frame, source) {
+        (Some(_), None) => {
+            anyhow::bail!("--frame picks a frame of a pose source, and no {source_flag} is given")
+        }
+        (Some(f), Some(_)) => Ok(f.clone()),
+        (None, _) => Ok(FrameSpec::Global(0)),
+    }
 }
 
 fn check_picture_args(p: &PictureArgs) -> Result<()> {
@@ -427,7 +470,8 @@ fn picture_camera(meshes: &[Mesh], p: &PictureArgs) -> Result<Camera> {
 
 fn run_mesh(a: MeshArgs) -> Result<()> {
     let cfg = check_model_args(&a.model)?;
-    check_source_args(&a.source)?;
+    check_source_args(&a.source, ("--pose", a.pose.as_deref()))?;
+    let frame = frame_of(&a.frame, a.pose.as_deref(), "--pose")?;
     check_picture_args(&a.picture)?;
     check_output_file(&a.out, "--out", &["ply", "obj", "glb"])?;
     if let Some(png) = &a.png {
@@ -436,7 +480,7 @@ fn run_mesh(a: MeshArgs) -> Result<()> {
     let model = load_model(&a.model.model)?;
     let (pose, name) = match &a.pose {
         Some(p) => {
-            let set = load_source(p, &model, &a.source)?.frame(&a.frame, p)?;
+            let set = load_source(p, &model, &a.source)?.frame(&frame, p)?;
             (set.poses[0].clone(), set.names[0].clone())
         }
         None => (Pose::rest(model.skeleton.len()), "rest pose".to_string()),
@@ -462,7 +506,7 @@ fn run_mesh(a: MeshArgs) -> Result<()> {
 
 fn run_animate(a: AnimateArgs) -> Result<()> {
     let cfg = check_model_args(&a.model)?;
-    check_source_args(&a.source)?;
+    check_source_args(&a.source, ("--poses", Some(&a.poses)))?;
     check_picture_args(&a.picture)?;
     ensure!(a.every >= 1, "--every {}: must be at least 1", a.every);
     if let Some(glb) = &a.glb {
@@ -520,6 +564,15 @@ fn run_animate(a: AnimateArgs) -> Result<()> {
             .map(|mesh| r.render(mesh, &camera, &cfg))
             .collect::<Result<Vec<_>, _>>()?;
         let frame_ms = (set.frame_seconds * 1000.0).round().max(20.0) as u32;
+        if frame_ms > MAX_GIF_FRAME_MS {
+            eprintln!(
+                "warning: {}: a GIF frame lasts at most {:.2} s, so the source's {} s frames play at that",
+                gif.display(),
+                MAX_GIF_FRAME_MS as f64 / 1000.0,
+                set.frame_seconds
+            );
+        }
+        let frame_ms = frame_ms.min(MAX_GIF_FRAME_MS);
         write_gif(&frames, frame_ms, gif)?;
         eprintln!("wrote {}", gif.display());
     }
@@ -545,7 +598,7 @@ fn skinning_error_mm(
 
 fn run_export_rig(a: RigArgs) -> Result<()> {
     let cfg = check_model_args(&a.model)?;
-    check_source_args(&a.source)?;
+    check_source_args(&a.source, ("--motion", a.motion.as_deref()))?;
     ensure!(a.every >= 1, "--every {}: must be at least 1", a.every);
     ensure!(
         a.skin_sharpness.is_finite() && a.skin_sharpness > 0.0,
@@ -633,14 +686,18 @@ fn run_export_rig(a: RigArgs) -> Result<()> {
 }
 
 fn run_joints(a: JointsArgs) -> Result<()> {
-    check_source_args(&a.source)?;
+    check_source_args(&a.source, ("--pose", a.pose.as_deref()))?;
+    let frame = frame_of(&a.frame, a.pose.as_deref(), "--pose")?;
     if let Some(out) = &a.out {
         check_output_file(out, "--out", &["json"])?;
+        let mut inputs = vec![("the model", a.model.as_path())];
+        inputs.extend(a.pose.as_deref().map(|p| ("--pose", p)));
+        unif_cli::output::check_not_an_input(out, "--out", &inputs)?;
     }
     let model = load_model(&a.model)?;
     let (pose, name) = match &a.pose {
         Some(p) => {
-            let set = load_source(p, &model, &a.source)?.frame(&a.frame, p)?;
+            let set = load_source(p, &model, &a.source)?.frame(&frame, p)?;
             (set.poses[0].clone(), set.names[0].clone())
         }
         None => (Pose::rest(model.skeleton.len()), "rest pose".to_string()),
@@ -663,7 +720,7 @@ fn run_joints(a: JointsArgs) -> Result<()> {
         .collect();
     let doc = serde_json::json!({
         "frame": name,
-        "frame_spec": a.pose.as_ref().map(|_| a.frame.to_string()),
+        "frame_spec": a.pose.as_ref().map(|_| frame.to_string()),
         "root_translation_m": pose.root_translation.to_array(),
         "frame_convention": "world: metres, y up, +x the body's left (SMPL)",
         "joints": joints,

@@ -144,7 +144,9 @@ impl PoseSet {
 
     /// File-name stems for the frames: the names with every character other
     /// than ASCII letters, digits, `-`, `_` and `.` replaced by `_`, made
-    /// unique by appending `_<index>` where two would coincide.
+    /// unique by appending `_<index>` where two would coincide (ignoring
+    /// case, as macOS and Windows file systems do), and `_<k>` after that
+    /// where a suffixed stem is another frame's name.
     pub fn file_stems(&self) -> Vec<String> {
         let clean: Vec<String> = self
             .names
@@ -164,19 +166,31 @@ impl PoseSet {
                 if s.is_empty() { "frame".to_string() } else { s }
             })
             .collect();
-        let mut seen = std::collections::HashMap::<&str, usize>::new();
+        let key = |s: &str| s.to_ascii_lowercase();
+        let mut seen = std::collections::HashMap::<String, usize>::new();
         for s in &clean {
-            *seen.entry(s.as_str()).or_default() += 1;
+            *seen.entry(key(s)).or_default() += 1;
         }
+        // Names that are unique keep themselves; the others take what is free.
+        let mut taken: std::collections::HashSet<String> = clean
+            .iter()
+            .filter(|s| seen[&key(s)] == 1)
+            .map(|s| key(s))
+            .collect();
         clean
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                if seen[s.as_str()] > 1 {
-                    format!("{s}_{i:04}")
-                } else {
-                    s.clone()
+                if seen[&key(s)] == 1 {
+                    return s.clone();
                 }
+                let mut stem = format!("{s}_{i:04}");
+                let mut k = 1;
+                while !taken.insert(key(&stem)) {
+                    stem = format!("{s}_{i:04}_{k}");
+                    k += 1;
+                }
+                stem
             })
             .collect()
     }
@@ -356,6 +370,16 @@ mod tests {
                 "squat_0_0003",
                 "squat_2"
             ]
+        );
+        // A suffixed name that is another frame's own name, and names
+        // that differ only in case (one file on macOS): each frame its file.
+        let mut other = set_with_clips();
+        other.names = ["x", "x", "x_0001", "Walk", "walk"]
+            .map(String::from)
+            .to_vec();
+        assert_eq!(
+            other.file_stems(),
+            ["x_0000", "x_0001_1", "x_0001", "Walk_0003", "walk_0004"]
         );
         // Sampling keeps names with their frames.
         let every = set.every(2);
