@@ -97,7 +97,18 @@ impl Sequence {
     /// The ground-truth mesh of frame `i` (metres, world frame), if any.
     pub fn ground_truth_mesh(&self, i: usize) -> Result<Option<Mesh>, DataError> {
         match &self.frame_info[i].mesh_path {
-            Some(p) => read_mesh(p, 1.0).map(Some),
+            Some(p) => {
+                let mesh = read_mesh(p, 1.0)?;
+                // A point cloud gave GT-CD ∞ and IoU 0 without a word.
+                if mesh.triangles.is_empty() {
+                    return Err(DataError::invalid(
+                        p,
+                        "the ground-truth mesh has no faces (a point cloud?): the ground-truth \
+                         metrics and the IoU need a triangle mesh",
+                    ));
+                }
+                Ok(Some(mesh))
+            }
             None => Ok(None),
         }
     }

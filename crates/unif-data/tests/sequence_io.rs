@@ -87,6 +87,14 @@ fn written_sequences_load_back_exactly() {
             );
         }
         assert!(seq.ground_truth_mesh(3).unwrap().is_none());
+        // A ground-truth "mesh" without faces is refused, naming it.
+        std::fs::copy(
+            seq.frame_info[0].scan_path.clone(),
+            seq.frame_info[0].mesh_path.clone().unwrap(),
+        )
+        .unwrap();
+        let e = seq.ground_truth_mesh(0).unwrap_err().to_string();
+        assert!(e.contains("a_0.ply") && e.contains("has no faces"), "{e}");
         let split = seq.split(None);
         assert_eq!(split.train, vec![0]);
         assert_eq!(split.interpolation, Vec::<usize>::new());

@@ -156,6 +156,13 @@ impl EvalConfig {
                 self.iou_points
             ));
         }
+        if self.resolution < 2 {
+            return Err(format!(
+                "--resolution {}: at least 2 cells (2 to 32, or 32 × a power of two up to {})",
+                self.resolution,
+                unif_mesh::extract::MAX_RESOLUTION
+            ));
+        }
         self.mesh_config()
             .refinements()
             .map_err(|e| format!("--resolution {}: {e}", self.resolution))?;
@@ -541,6 +548,13 @@ pub fn evaluate_frame(
         })
     })?;
     let mut warnings = Vec::new();
+    if mesh.triangles.is_empty() {
+        warnings.push(format!(
+            "frame {i} ({}): the model meshed to nothing (no surface crosses the meshing box), \
+             so its distances are infinite and its normal consistency undefined",
+            frame.name
+        ));
+    }
     let clipped_edges = mesh.boundary_edge_count();
     warnings.extend(clipping_warning(i, clipped_edges));
     let (iou_value, nc, gt_metrics) = match gt {

@@ -181,6 +181,11 @@ fn run(args: Args) -> Result<()> {
             cfg.validate().map_err(anyhow::Error::msg)?;
             // The report's folder must exist before minutes of meshing.
             unif_data::output::check_output_file(&out, "--out", &["json"])?;
+            unif_data::output::check_not_an_input(
+                &out,
+                "--out",
+                &[("--manifest", &manifest), ("the model", &model)],
+            )?;
             let bytes = unif_data::input::read_bytes(
                 &model,
                 unif_data::input::limits::MAX_MODEL_FILE_BYTES,
@@ -465,7 +470,13 @@ fn long_sleeves(subject: &str) -> Result<bool> {
     }
 }
 
+// Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
+#[allow(unsafe_code)]
 fn main() -> ExitCode {
+    // SAFETY: the first statement, so no other thread exists to read the
+    // environment (wgpu's Vulkan instance would print libwayland's false
+    // "XDG_RUNTIME_DIR is invalid" error without it; unif_host::runtime_dir).
+    unsafe { unif_gpu::runtime_dir::ensure_xdg_runtime_dir() };
     // Before any thread: the curve's resumed optimizer state is loaded on
     // the CPU it trains on (unif_train::device).
     unif_train::device::cpu_as_burn_default_device();

@@ -75,6 +75,10 @@ fn settings_and_the_report_folder_are_checked_before_meshing() {
         ),
         (vec!["--iou-points", "10000000000000"], "--iou-points"),
         (vec!["--resolution", "48"], "--resolution 48"),
+        (
+            vec!["--resolution", "0"],
+            "--resolution 0: at least 2 cells",
+        ),
         (vec!["--tau-mm=-1"], "--tau-mm -1"),
     ] {
         let (ok, text) = eval(&model, &manifest, &out, &args);
@@ -85,6 +89,16 @@ fn settings_and_the_report_folder_are_checked_before_meshing() {
     let (ok, text) = eval(&model, &manifest, &missing, &[]);
     assert!(!ok && text.contains("does not exist"), "{text}");
     assert!(!text.contains("CD "), "meshed before refusing: {text}");
+    // The report over the manifest it reads (it replaced the manifest).
+    let copy = dir.join("sequence.json");
+    std::fs::copy(&manifest, &copy).unwrap();
+    let before = std::fs::read(&copy).unwrap();
+    let (ok, text) = eval(&model, &copy, &copy, &[]);
+    assert!(
+        !ok && text.contains("is the same file as --manifest"),
+        "{text}"
+    );
+    assert_eq!(std::fs::read(&copy).unwrap(), before);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -186,6 +200,30 @@ fn a_clothseq_model_is_split_by_the_clothseq_protocol() {
         text.contains("1 of the 1 frames") && text.contains("are not among the manifest's"),
         "{text}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A model with no surface anywhere (every part's last bias +100 m) gave
+/// infinite distances and a NaN normal consistency without a word.
+#[test]
+fn a_model_that_meshes_to_nothing_is_said() {
+    let dir = scratch("empty");
+    let manifest = unif_data::synthetic::demo_manifest().unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/demo.unif");
+    let decoded = unif_core::model_file::decode_file(&std::fs::read(shipped).unwrap()).unwrap();
+    let mut m = decoded.model;
+    for b in &mut m.sdf.layers.last_mut().unwrap().bias {
+        *b = 100.0;
+    }
+    let model = dir.join("outside.unif");
+    std::fs::write(&model, unif_core::model_file::encode(&m, decoded.metadata)).unwrap();
+    let out = dir.join("r.json");
+    let (ok, text) = eval(&model, &manifest, &out, &["--max-frames", "1"]);
+    assert!(ok, "{text}");
+    assert!(text.contains("the model meshed to nothing"), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(report.to_string().contains("meshed to nothing"), "{report}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -142,7 +142,12 @@ impl MeshConfig {
                 "resolution {r} is above the limit of {MAX_RESOLUTION} cells"
             )));
         }
-        if c < 2 || r < c || r % c != 0 || !(r / c).is_power_of_two() {
+        if c < 2 {
+            return Err(MeshError::Config(format!(
+                "the coarse grid has {c} cells, fewer than 2 (resolution {r})"
+            )));
+        }
+        if r < c || r % c != 0 || !(r / c).is_power_of_two() {
             return Err(MeshError::Config(format!(
                 "resolution {r} must be the coarse grid's {c} cells (≥ 2) times a power of \
                  two ({c}, {}, {}, ...; refined by halving)",
