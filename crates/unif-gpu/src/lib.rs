@@ -20,7 +20,8 @@ pub mod context;
 pub mod error;
 pub mod layout;
 pub mod render;
-pub mod runtime_dir;
+/// Re-exported from unif-host, where the training binaries reach it too.
+pub use unif_host::runtime_dir;
 pub mod wgsl_field;
 
 pub use context::GpuContext;

@@ -3,10 +3,12 @@
 //! numbers, core clock, load average, memory, this process's resident
 //! memory and CPU time; Linux `/proc`, unknown elsewhere) and the
 //! statistics timings are reported with ([`stats`]: min and median of a
-//! run's steps). No dependencies, so the meshing crates' benchmarks share
-//! it with training's.
+//! run's steps). And [`runtime_dir`]: the private `XDG_RUNTIME_DIR` every
+//! binary that opens a Vulkan instance sets on a headless Linux machine.
+//! No dependencies, so the meshing crates and training share it.
 
 pub mod machine;
+pub mod runtime_dir;
 pub mod stats;
 
 pub use machine::{

@@ -77,6 +77,13 @@ fn run(args: Args) -> Result<()> {
             cfg.model.width
         );
     }
+    if cfg.run.out_dir.exists() && !cfg.run.out_dir.is_dir() {
+        anyhow::bail!(
+            "{}: run.out_dir {} is a file, not a folder (the run's files go in a folder)",
+            args.config.display(),
+            cfg.run.out_dir.display()
+        );
+    }
     std::fs::create_dir_all(&cfg.run.out_dir)
         .with_context(|| format!("creating run folder {}", cfg.run.out_dir.display()))?;
     // One run per folder: taken before anything in it is written.
@@ -219,7 +226,28 @@ fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
+/// Whether the run trains on wgpu: `--device`, else the config's
+/// `run.device` (a config that does not load says so later, in `run`).
+fn trains_on_wgpu(args: &Args) -> bool {
+    let device = args
+        .device
+        .or_else(|| TrainConfig::load(&args.config).ok().map(|c| c.run.device));
+    device == Some(DeviceChoice::Wgpu)
+}
+
+// Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
+#[allow(unsafe_code)]
 fn main() -> ExitCode {
+    let args = Args::parse();
+    // A wgpu run's Vulkan instance would print libwayland's false
+    // "XDG_RUNTIME_DIR is invalid" error on a headless host
+    // (unif_host::runtime_dir). Only for wgpu: on the CPU no Vulkan device
+    // opens, and the tests see one opened by mistake by that error.
+    if trains_on_wgpu(&args) {
+        // SAFETY: no other thread exists yet (only parsing has run), so
+        // no one reads the environment concurrently.
+        unsafe { unif_host::runtime_dir::ensure_xdg_runtime_dir() };
+    }
     // Before any thread: a resume's optimizer state is loaded on the CPU,
     // not on a GPU the run does not use (unif_train::device).
     unif_train::device::cpu_as_burn_default_device();
@@ -227,7 +255,6 @@ fn main() -> ExitCode {
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
         .init();
-    let args = Args::parse();
     // Freed step buffers stay in malloc's heap for the next step instead of
     // being unmapped and page-faulted in again (unif_train::allocator).
     unif_train::allocator::keep_freed_memory();

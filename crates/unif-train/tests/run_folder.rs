@@ -60,6 +60,22 @@ fn train_in(cwd: &Path, config: &Path, args: &[&str]) -> (bool, String, String) 
     (o.status.success(), out, err)
 }
 
+/// A file where the run folder should be: said in words, not as
+/// "File exists (os error 17)".
+#[test]
+fn a_file_as_the_run_folder_is_refused_in_words() {
+    let dir = scratch("file-folder");
+    std::fs::write(dir.join("run"), "not a folder").unwrap();
+    let (ok, _, err) = train_in(&dir, &config(&dir, "a.toml", 16, ""), &[]);
+    assert!(!ok);
+    assert!(err.contains("is a file, not a folder"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("run")).unwrap(),
+        "not a folder"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn a_refused_resume_leaves_the_folder_as_it_was() {
     let dir = scratch("refused");

@@ -236,11 +236,15 @@ fn an_unavailable_wgpu_adapter_is_a_clear_error_at_start() {
             .arg(&out)
             .envs(vars.iter().copied())
             .env_remove("VK_DRIVER_FILES")
+            // As in a headless shell: a wgpu run sets a private one, so
+            // libwayland's false "XDG_RUNTIME_DIR is invalid" stays away.
+            .env_remove("XDG_RUNTIME_DIR")
             .output()
             .unwrap();
         let stderr = String::from_utf8_lossy(&o.stderr);
         let _ = writeln!(std::io::stderr(), "{vars:?}: {}", stderr.trim());
         assert!(!o.status.success(), "{vars:?}: {stderr}");
+        assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{vars:?}: {stderr}");
         assert!(
             stderr.contains("device 'wgpu' was asked for, but it cannot be opened")
                 && stderr.contains(names),

@@ -252,7 +252,13 @@ impl Pinned {
     }
 }
 
+// Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
+#[allow(unsafe_code)]
 fn main() -> Result<()> {
+    // SAFETY: the first statement, so no other thread exists to read the
+    // environment (wgpu's Vulkan instance would print libwayland's false
+    // "XDG_RUNTIME_DIR is invalid" error without it; unif_host::runtime_dir).
+    unsafe { unif_host::runtime_dir::ensure_xdg_runtime_dir() };
     let args = Args::parse();
     // First, while this is the only thread: every thread started later
     // (rayon's pool, burn's) inherits the affinity.
