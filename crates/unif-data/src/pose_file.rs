@@ -22,9 +22,39 @@ pub const POSE_FORMAT_VERSION: u32 = 1;
 #[serde(deny_unknown_fields)]
 pub struct PoseFrameEntry {
     /// Axis-angle per joint, in `joint_names` order, radians (joint 0: global orientation).
+    #[serde(deserialize_with = "triples")]
     pub local_axis_angles: Vec<[f32; 3]>,
     /// Root translation, metres, world frame.
+    #[serde(deserialize_with = "triple")]
     pub root_translation_m: [f32; 3],
+}
+
+/// Three numbers, or an error that says three were expected and how many
+/// came (serde's own for four was "trailing characters").
+fn triple<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f32; 3], D::Error> {
+    let v = Vec::<f32>::deserialize(d)?;
+    <[f32; 3]>::try_from(v.as_slice()).map_err(|_| {
+        serde::de::Error::custom(format!(
+            "expected 3 numbers (x, y, z), found {}: {v:?}",
+            v.len()
+        ))
+    })
+}
+
+/// A list of [`triple`]s; the error names the joint's position in it.
+fn triples<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<[f32; 3]>, D::Error> {
+    let v = Vec::<Vec<f32>>::deserialize(d)?;
+    v.iter()
+        .enumerate()
+        .map(|(j, a)| {
+            <[f32; 3]>::try_from(a.as_slice()).map_err(|_| {
+                serde::de::Error::custom(format!(
+                    "rotation {j}: expected 3 numbers (an axis-angle, radians), found {}: {a:?}",
+                    a.len()
+                ))
+            })
+        })
+        .collect()
 }
 
 /// The file as stored.
@@ -455,6 +485,22 @@ mod tests {
             .report();
         assert!(
             err.contains("bad.poses.json") && err.contains("frame 1 has 23 joint rotations"),
+            "{err}"
+        );
+        // Four numbers for a rotation, two for a translation.
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["frames"][1]["local_axis_angles"][5] = serde_json::json!([0.0, 0.0, 0.0, 0.0]);
+        let err = parse_pose_file(&v.to_string(), p).unwrap_err().report();
+        assert!(
+            err.contains("bad.poses.json")
+                && err.contains("rotation 5: expected 3 numbers (an axis-angle, radians), found 4"),
+            "{err}"
+        );
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["frames"][0]["root_translation_m"] = serde_json::json!([0.0, 1.0]);
+        let err = parse_pose_file(&v.to_string(), p).unwrap_err().report();
+        assert!(
+            err.contains("expected 3 numbers (x, y, z), found 2"),
             "{err}"
         );
         // NaN is not JSON; a huge number overflows to infinity in f32.
