@@ -540,6 +540,16 @@ impl TrainConfig {
             0,
             MAX_MILESTONES,
         )?;
+        // Each milestone decays once: a repeated one decays twice at one
+        // epoch, and epoch 0 decays before any training.
+        if s.lr_milestones.first().is_some_and(|&m| m == 0)
+            || s.lr_milestones.windows(2).any(|w| w[0] >= w[1])
+        {
+            return Err(format!(
+                "schedule.lr_milestones = {:?}: epochs ≥ 1 in increasing order, each once",
+                s.lr_milestones
+            ));
+        }
         let m = &self.model;
         int("model.width", m.width, 8, MAX_WIDTH)?;
         int("model.latent", m.latent, 1, MAX_LATENT)?;
@@ -723,6 +733,16 @@ mod tests {
         let base = "[data]\nkind = \"synthetic_demo\"\n";
         for (section, line, key) in [
             ("schedule", "lr_decay = -0.3", "schedule.lr_decay"),
+            (
+                "schedule",
+                "lr_milestones = [5, 2, 2]",
+                "schedule.lr_milestones = [5, 2, 2]",
+            ),
+            (
+                "schedule",
+                "lr_milestones = [0, 3]",
+                "epochs ≥ 1 in increasing order",
+            ),
             ("schedule", "lr_decay = nan", "schedule.lr_decay"),
             ("schedule", "lr = inf", "schedule.lr"),
             ("schedule", "adam_epsilon = -1e-8", "schedule.adam_epsilon"),

@@ -95,6 +95,35 @@ fn run(args: Args) -> Result<()> {
     let csv = out.join("log.csv");
     let ckpt = Trainer::checkpoint_path(&out);
     let model_path = out.join(format!("{}.unif", cfg.run.name));
+    // The config in the run folder as its config.toml: the run rewrites
+    // that file as resolved, so a hand-written one would lose its comments
+    // and relative paths. Running a saved (resolved) one again is fine.
+    if unif_data::output::check_not_an_input(
+        &config_path,
+        "config.toml",
+        &[("config", &args.config)],
+    )
+    .is_err()
+        && std::fs::read_to_string(&config_path).ok() != Some(toml::to_string(&cfg)?)
+    {
+        anyhow::bail!(
+            "{}: the config is the run folder's config.toml, which the run rewrites as resolved \
+             (its comments and relative paths would be lost): keep the config outside \
+             run.out_dir",
+            args.config.display()
+        );
+    }
+    // What the run writes after training must take a file: found now, not
+    // after hours (a FIFO as log.csv hung, a folder failed at the end).
+    unif_train::log::existing_rows(&csv).with_context(|| format!("checking {}", csv.display()))?;
+    for p in [&model_path, &ckpt] {
+        if std::fs::metadata(p).is_ok_and(|m| !m.is_file()) {
+            anyhow::bail!(
+                "{}: exists and is not a regular file, so the run cannot write it",
+                p.display()
+            );
+        }
+    }
     // Only this run's own temporaries: a user's `*.tmp` in the folder stays.
     for p in unif_train::run_dir::remove_stale_temp_files(
         &out,

@@ -140,6 +140,20 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         !stdout.contains("device "),
         "--steps 0 opened the device: {stdout}"
     );
+    // A JSON path whose folder is missing: refused before any variant
+    // runs (it was found when writing, after all of them).
+    let o = run_bench(&["--json", "/nonexistent/unif/x.json", "--sgemm-seconds", "0"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "{stdout}");
+    assert!(
+        stderr.contains("--json /nonexistent/unif/x.json"),
+        "{stderr}"
+    );
+    assert!(
+        !stdout.contains("device "),
+        "the device was opened first: {stdout}"
+    );
 }
 
 /// `--cores 1` pins the whole process (rayon's pool, burn's device) to one

@@ -297,6 +297,10 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
     if args.rounds == 0 {
         bail!("--rounds 0: nothing would run");
     }
+    // The JSON is written after every variant has run (minutes).
+    if let Some(path) = &args.json {
+        unif_data::output::check_output_file(path, "--json", &["json"])?;
+    }
     let opened = device::open(args.device)?;
     println!("device {}", opened.description);
     if opened.software_adapter {
