@@ -467,7 +467,31 @@ pub fn run_benchmark(
         what: format!("the {} budget", budget.name),
         message,
     })?;
+    // A subject twice trained every variant twice into one run folder.
+    if let Some(long) = budget
+        .subjects
+        .iter()
+        .enumerate()
+        .find_map(|(i, s)| budget.subjects[..i].contains(s).then_some(s))
+    {
+        return Err(EvalError::Invalid {
+            what: "the subjects".into(),
+            message: format!(
+                "the {} subject is asked for twice; give each once",
+                if *long { "long-sleeve" } else { "short-sleeve" }
+            ),
+        });
+    }
     std::fs::create_dir_all(out).map_err(|e| EvalError::io(out, e))?;
+    // Where the results go must take them: found now, not after the runs.
+    for name in ["table.md", "benchmark.json"] {
+        unif_data::output::check_output_file(&out.join(name), "--out", &["md", "json"]).map_err(
+            |e| EvalError::Invalid {
+                what: out.join(name).display().to_string(),
+                message: e.to_string(),
+            },
+        )?;
+    }
     let mut entries = Vec::new();
     let mut subjects = Vec::new();
     for &long in &budget.subjects {

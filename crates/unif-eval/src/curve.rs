@@ -398,8 +398,21 @@ pub fn run_curve(
     } else if !json_path.exists() {
         None
     } else {
-        let text = std::fs::read_to_string(&json_path).map_err(|e| EvalError::io(&json_path, e))?;
-        let r: CurveReport = serde_json::from_str(&text)?;
+        let text = unif_data::input::read_text(
+            &json_path,
+            unif_data::input::limits::MAX_DOCUMENT_BYTES,
+            "curve",
+        )
+        .map_err(|source| EvalError::Data {
+            what: format!("resuming the curve in {}", out.display()),
+            source,
+        })?;
+        let r: CurveReport = serde_json::from_str(&text).map_err(|e| EvalError::Invalid {
+            what: json_path.display().to_string(),
+            message: format!(
+                "not a curve this can resume ({e}); pass --fresh to start over or another --out"
+            ),
+        })?;
         if r.config != cfg.clone() {
             return Err(EvalError::Invalid {
                 what: json_path.display().to_string(),
@@ -995,6 +1008,23 @@ mod tests {
         let back = read_curve(&out);
         assert!(back.presets[0].finished);
         assert_eq!(back.presets[0].points.len(), p.points.len());
+        // A curve.json that is not one (garbage, truncated): the error names
+        // it and says what to do ("encoding the report" named nothing).
+        for text in ["", "{}", "garbage"] {
+            std::fs::write(out.join("curve.json"), text).unwrap();
+            let e = run_curve(&cfg, &work, &out, false, |_| {}).unwrap_err();
+            let e = unif_core::report::error_report(&e);
+            assert!(
+                e.contains("curve.json")
+                    && e.contains("not a curve this can resume")
+                    && e.contains("--fresh"),
+                "{text:?}: {e}"
+            );
+            assert_eq!(
+                std::fs::read_to_string(out.join("curve.json")).unwrap(),
+                text
+            );
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -404,9 +404,21 @@ fn run(args: Args) -> Result<()> {
                     model,
                     ..SpeedConfig::default()
                 };
-                // speed.json is written after minutes of timing.
+                // speed.json is written after minutes of timing: its
+                // folder and the model are checked first.
                 std::fs::create_dir_all(&out)
                     .with_context(|| format!("creating {}", out.display()))?;
+                let path = out.join("speed.json");
+                unif_data::output::check_output_file(&path, "--out", &["json"])?;
+                if let Some(m) = &cfg.model {
+                    let bytes = unif_data::input::read_bytes(
+                        m,
+                        unif_data::input::limits::MAX_MODEL_FILE_BYTES,
+                        "model",
+                    )?;
+                    unif_core::model_file::decode_file(&bytes)
+                        .with_context(|| format!("{}: not a readable .unif model", m.display()))?;
+                }
                 let r = run_speed(&cfg, |l| eprintln!("{l}"))?;
                 println!(
                     "training step at {} frames × {} points (width {}): median {:.2} s; peak RSS {:.0} MiB; {} threads",
@@ -423,8 +435,8 @@ fn run(args: Args) -> Result<()> {
                         m.resolution, field, m.seconds_per_pose, m.points_evaluated_per_pose
                     );
                 }
-                let path = out.join("speed.json");
-                std::fs::write(&path, serde_json::to_string_pretty(&r)?)?;
+                std::fs::write(&path, serde_json::to_string_pretty(&r)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
                 println!("json: {}", path.display());
                 return Ok(());
             }

@@ -255,5 +255,33 @@ fn bench_refuses_a_training_config_unif_train_would_refuse() {
         );
         assert!(!out.exists() && !work.exists(), "{epochs}: wrote files");
     }
+    // A subject twice (every variant trained twice into one folder) and a
+    // table.md that cannot be written (found after all the training).
+    let bench = |extra: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_unif-eval"))
+            .args(["bench", "--budget", "tiny", "--out"])
+            .arg(&out)
+            .arg("--work")
+            .arg(&work)
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (ok, text) = bench(&["--subject", "long", "--subject", "long"]);
+    assert!(
+        !ok && text.contains("the long-sleeve subject is asked for twice"),
+        "{text}"
+    );
+    std::fs::create_dir_all(out.join("table.md")).unwrap();
+    let (ok, text) = bench(&[]);
+    assert!(
+        !ok && text.contains("table.md") && text.contains("is a folder"),
+        "{text}"
+    );
+    assert!(!work.exists(), "generated before refusing: {text}");
     std::fs::remove_dir_all(&dir).ok();
 }
