@@ -43,7 +43,7 @@ pub mod limits {
     pub const MAX_ROTATION_RAD: f32 = 1.0e3;
     /// Poses: largest root translation component, metres.
     pub const MAX_TRANSLATION_M: f32 = 1.0e4;
-    /// Scans and meshes: largest distance of a vertex from the origin,
+    /// Scans and meshes: largest absolute vertex coordinate,
     /// metres, after the unit conversion (1e30 is not a person, and the
     /// losses would overflow without a word; a millimetre scan some
     /// loaders read as metres before they rescale it stays far below).

@@ -144,19 +144,19 @@ pub fn read_mesh(path: &Path, to_metres: f32) -> Result<Mesh, DataError> {
         }
     }
     let limit = crate::input::limits::MAX_SCAN_COORDINATE_M;
+    // The largest coordinate, not the length (1e30's square overflows).
     if let Some((i, v)) = mesh
         .positions
         .iter()
         .enumerate()
-        .find(|(_, v)| v.length() > limit)
-    // finite (checked above); inf when its square overflows
+        .find(|(_, v)| v.abs().max_element() > limit)
     {
         return Err(DataError::invalid(
             path,
             format!(
-                "vertex {i} is {:.3e} m from the origin, beyond the limit of {limit} m (the \
+                "vertex {i} has a coordinate of {:.3e} m, beyond the limit of {limit} m (the \
                  manifest's units wrong, or a broken file?)",
-                v.length()
+                v.abs().max_element()
             ),
         ));
     }
@@ -258,7 +258,9 @@ pub fn load_sequence_filtered(
             };
             let scan_path = root.join(&f.scan);
             let (frame, source) = if keep(g) {
-                load_scan_frame(&scan_path, m.units, &skeleton, pose, f.name.clone())?
+                let loaded = load_scan_frame(&scan_path, m.units, &skeleton, pose, f.name.clone())?;
+                check_scale(&scan_path, &loaded.0, &skeleton, m.units)?;
+                loaded
             } else {
                 let frame = ScanFrame {
                     points: Vec::new(),
@@ -290,6 +292,55 @@ pub fn load_sequence_filtered(
         split_config: m.split,
         manifest_path: manifest_path.to_path_buf(),
     })
+}
+
+/// Most a frame's scan may differ in size from its posed skeleton (either
+/// way), as the ratio of their boxes' diagonals: a scan of part of the body
+/// is a few times smaller; one in the wrong `units` is 100 or 1000 times.
+pub const MAX_SCAN_SKELETON_RATIO: f32 = 20.0;
+
+/// A scan whose box is [`MAX_SCAN_SKELETON_RATIO`] times smaller or larger
+/// than its posed skeleton's: scans in another unit than the manifest says
+/// trained with every point far off the surface, without a word.
+fn check_scale(
+    path: &Path,
+    frame: &ScanFrame,
+    skeleton: &Skeleton,
+    units: Units,
+) -> Result<(), DataError> {
+    let Ok(posed) = skeleton.forward_kinematics(&frame.pose) else {
+        return Ok(()); // the pose's own checks say what is wrong
+    };
+    let diagonal = |v: &[Vec3]| {
+        let (lo, hi) = v.iter().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(lo, hi), &p| (lo.min(p), hi.max(p)),
+        );
+        (hi - lo).length()
+    };
+    let (scan, bones) = (diagonal(&frame.points), diagonal(&posed.joints));
+    if !(bones > 0.0 && scan > 0.0) {
+        return Ok(()); // one point, or one joint: nothing to compare
+    }
+    let ratio = scan / bones;
+    if (1.0 / MAX_SCAN_SKELETON_RATIO..=MAX_SCAN_SKELETON_RATIO).contains(&ratio) {
+        return Ok(());
+    }
+    Err(DataError::invalid(
+        path,
+        format!(
+            "the scan is {:.3} m across (read as {units:?}) and its posed skeleton {:.3} m: {} \
+             times {}; are the manifest's units right?",
+            scan,
+            bones,
+            if ratio < 1.0 {
+                format!("{:.0}", 1.0 / ratio)
+            } else {
+                format!("{ratio:.0}")
+            },
+            if ratio < 1.0 { "smaller" } else { "larger" }
+        ),
+    ))
 }
 
 /// Writes a sequence frame by frame: scans (binary PLY with normals) under

@@ -109,6 +109,16 @@ fn millimetre_scans_without_normals_are_scaled_and_get_estimated_outward_normals
     let mut m = Manifest::read(&manifest).unwrap();
     m.units = unif_data::manifest::Units::Millimetres;
     m.write(&manifest).unwrap();
+    // The other frames' scans in millimetres too (in metres, labelled mm,
+    // they are 1000 times smaller than the skeleton: refused).
+    for name in ["a_1", "a_2", "b_0"] {
+        let path = dir.join(format!("scans/{name}.ply"));
+        let mut scan = unif_data::ply::read_ply(&path).unwrap();
+        for p in &mut scan.positions {
+            *p *= 1000.0;
+        }
+        write_ply(&path, &scan, PlyFormat::BinaryLittleEndian).unwrap();
+    }
     // Replace frame 0's scan by a sleeve around the left forearm (rest
     // pose), in millimetres, without normals.
     let skel = Skeleton::smpl_mean();
@@ -218,6 +228,24 @@ fn bad_manifests_and_scans_are_clear_errors() {
         &["a_2.ply", "vertex 1", "beyond the limit of 1000000 m"],
     );
     expect_err(&dir.join("nope.json"), &["nope.json"]);
+    // Scans in metres labelled millimetres: 1000 times smaller than the
+    // skeleton (it trained with every point off the surface, silently).
+    write_ply(
+        &dir.join("scans/a_2.ply"),
+        &sphere_scan(300, Vec3::new(0.0, 2.0, 0.0), 2),
+        PlyFormat::BinaryLittleEndian,
+    )
+    .unwrap();
+    edit(&|v| v["units"] = "mm".into());
+    expect_err(
+        &manifest,
+        &[
+            "seq_bad",
+            ".ply",
+            "times smaller",
+            "are the manifest's units right",
+        ],
+    );
     // Two clips of one name (`--frame walk:i` could reach only the first).
     edit(&|v| v["clips"][1]["name"] = "a".into());
     expect_err(&manifest, &["sequence.json", "two clips are named 'a'"]);
