@@ -695,6 +695,14 @@ fn outputs_are_checked_before_meshing() {
             &["export-rig", "--out", "x.glb", "--bvh-scale", "0.01"],
             "--bvh-scale applies to a pose source, and no --motion is given",
         ),
+        (
+            &["export-rig", "--out", "x.glb", "--every", "3"],
+            "--every applies only with --motion, and it is not given",
+        ),
+        (
+            &["check", "--size", "64"],
+            "--size applies only with --out-dir (the pictures go there)",
+        ),
     ];
     for (args, want) in cases {
         let mut full: Vec<&str> = vec![args[0], s(&model)];

@@ -813,13 +813,53 @@ fn yes_no(b: bool) -> &'static str {
     if b { "yes" } else { "no" }
 }
 
+/// Options given on the command line that the command would not use
+/// (they have defaults, so only the parse knows they were typed): an
+/// error, not ignored.
+fn check_unused_options(matches: &clap::ArgMatches) -> Result<()> {
+    use clap::parser::ValueSource;
+    let Some((sub, m)) = matches.subcommand() else {
+        return Ok(());
+    };
+    let given = |id: &str| m.value_source(id) == Some(ValueSource::CommandLine);
+    let (needs, unused): (&str, &[(&str, &str)]) = match sub {
+        "export-rig" if !given("motion") => (
+            "--motion",
+            &[("every", "--every"), ("check_frames", "--check-frames")],
+        ),
+        "check" if !given("out_dir") => (
+            "--out-dir (the pictures go there)",
+            &[
+                ("size", "--size"),
+                ("azimuth", "--azimuth"),
+                ("elevation", "--elevation"),
+                ("look", "--look"),
+            ],
+        ),
+        _ => return Ok(()),
+    };
+    for (id, flag) in unused {
+        ensure!(
+            !given(id),
+            "{flag} applies only with {needs}, and it is not given"
+        );
+    }
+    Ok(())
+}
+
 // Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
 #[allow(unsafe_code)]
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    use clap::{CommandFactory, FromArgMatches};
+    let matches = Cli::command().get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     // SAFETY: no other thread exists yet (clap has parsed, nothing else
     // has started), so no one reads the environment concurrently.
     unsafe { unif_gpu::runtime_dir::ensure_xdg_runtime_dir() };
+    if let Err(e) = check_unused_options(&matches) {
+        eprintln!("error: {}", unif_core::report::error_report(e.as_ref()));
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Mesh(a) => run_mesh(a),
         Command::Animate(a) => run_animate(a),

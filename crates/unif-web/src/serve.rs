@@ -197,6 +197,15 @@ pub fn serve_with(root: &Path, addr: SocketAddr, limits: ServeLimits) -> io::Res
             format!("{addr} is not a loopback address; this server only serves 127.0.0.1"),
         ));
     }
+    if !root.is_dir() {
+        return Err(io::Error::new(
+            io::ErrorKind::NotFound,
+            format!(
+                "{} is not a folder (give the folder the page was built in, scripts/build-web.sh)",
+                root.display()
+            ),
+        ));
+    }
     if !root.join("index.html").is_file() {
         return Err(io::Error::new(
             io::ErrorKind::NotFound,

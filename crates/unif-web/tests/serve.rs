@@ -372,3 +372,16 @@ fn help_prints_usage_instead_of_serving_a_folder_named_help() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown option"));
 }
+
+/// A file given as the folder: said as such, not as a folder without an
+/// index.html.
+#[test]
+fn a_file_as_the_folder_is_said() {
+    let dir = site("afile");
+    let file = dir.join("index.html");
+    let e = unif_web::serve::serve(&file, "127.0.0.1:0".parse().unwrap())
+        .err()
+        .expect("a file is no folder")
+        .to_string();
+    assert!(e.contains("is not a folder"), "{e}");
+}

@@ -96,7 +96,24 @@ fn parse_args(args: impl IntoIterator<Item = String>) -> anyhow::Result<Command>
         }
         Ok(n)
     };
+    let mut seen: Vec<String> = Vec::new();
     while let Some(a) = args.next() {
+        // An option twice (or --cpu with --gpu): the last would win unseen.
+        if a.starts_with("--") {
+            let key = if a == "--gpu" {
+                "--cpu".to_string()
+            } else {
+                a.clone()
+            };
+            if seen.contains(&key) {
+                bail!(if key == "--cpu" {
+                    "give one of --cpu and --gpu".to_string()
+                } else {
+                    format!("{a} is given twice")
+                });
+            }
+            seen.push(key);
+        }
         match a.as_str() {
             "--motion" => {
                 opts.motion_path =
@@ -122,9 +139,19 @@ fn parse_args(args: impl IntoIterator<Item = String>) -> anyhow::Result<Command>
             }
         }
     }
-    if let Ok(p) = std::env::var("UNIF_VIEWER_SCREENSHOT") {
-        opts.automation = Some(Automation::Screenshot(PathBuf::from(p)));
-    } else if let Ok(s) = std::env::var("UNIF_VIEWER_POSE_BENCH") {
+    let screenshot = std::env::var("UNIF_VIEWER_SCREENSHOT");
+    let bench = std::env::var("UNIF_VIEWER_POSE_BENCH");
+    if screenshot.is_ok() && bench.is_ok() {
+        bail!(
+            "UNIF_VIEWER_SCREENSHOT and UNIF_VIEWER_POSE_BENCH are both set: one scripted run at a time"
+        );
+    }
+    if let Ok(p) = screenshot {
+        let path = PathBuf::from(p);
+        // Before the window opens, not when the picture is taken.
+        unif_data::output::check_output_file(&path, "UNIF_VIEWER_SCREENSHOT", &["png"])?;
+        opts.automation = Some(Automation::Screenshot(path));
+    } else if let Ok(s) = bench {
         let seconds: f32 = s
             .parse()
             .ok()
@@ -148,6 +175,7 @@ fn run(args: Args) -> anyhow::Result<Option<String>> {
         size,
     } = args;
     let scripted = opts.automation.is_some();
+    let motion_asked = opts.motion_path.clone();
     let app = ViewerApp::new(opts).context("opening the viewer")?;
     // What opening said (a fallback model, a motion's frames, a BVH's
     // scale and joints, a motion that failed) also goes to the terminal.
@@ -157,6 +185,13 @@ fn run(args: Args) -> anyhow::Result<Option<String>> {
         } else {
             println!("unif-viewer: {line}");
         }
+    }
+    // A motion named on the command line that did not open: stop here
+    // (the window would open without it, the error only in its log).
+    if let Some(p) = &motion_asked
+        && app.motion.is_none()
+    {
+        bail!("--motion {}: could not be opened (above)", p.display());
     }
     let outcome = app.outcome();
     let mut native = eframe::NativeOptions {
@@ -275,6 +310,14 @@ mod tests {
         assert!(e.contains("--bogus"), "{e}");
         let e = args(&["a.unif", "b.unif"]).err().unwrap().to_string();
         assert!(e.contains("a.unif") && e.contains("b.unif"), "{e}");
+        // The last of two used to win without a word.
+        let e = args(&["--cpu", "--gpu"]).err().unwrap().to_string();
+        assert!(e.contains("give one of --cpu and --gpu"), "{e}");
+        let e = args(&["--res", "32", "--res", "64"])
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("--res is given twice"), "{e}");
         for flag in [
             "--motion", "--size", "--res", "--refine", "--z-up", "--cpu", "--gpu",
         ] {
