@@ -84,6 +84,10 @@ fn run(args: Args) -> Result<()> {
             cfg.run.out_dir.display()
         );
     }
+    // The data before the folder: a manifest or scan that does not load
+    // leaves no run folder behind (it left one holding only run.lock).
+    let loaded = unif_train::data::load(&cfg)?;
+    let data = loaded.train_data()?;
     std::fs::create_dir_all(&cfg.run.out_dir)
         .with_context(|| format!("creating run folder {}", cfg.run.out_dir.display()))?;
     // One run per folder: taken before anything in it is written.
@@ -132,8 +136,6 @@ fn run(args: Args) -> Result<()> {
         eprintln!("removed {} (left by an earlier run)", p.display());
     }
 
-    let loaded = unif_train::data::load(&cfg)?;
-    let data = loaded.train_data()?;
     eprintln!(
         "data: {} ({} frames, {} for training); device {}",
         loaded.sequence.manifest_path.display(),

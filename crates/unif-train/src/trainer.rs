@@ -519,7 +519,7 @@ impl Trainer {
         let optimizer = self
             .optim
             .into_bytes()
-            .map_err(|e| TrainError::Resume(format!("optimizer state: {e:?}")))?
+            .map_err(|e| TrainError::Resume(format!("optimizer state: {e}")))?
             .to_vec();
         Checkpoint {
             epoch: self.epoch,
@@ -648,7 +648,7 @@ impl Trainer {
             .init();
         self.optim = optim
             .from_bytes(Bytes::from_bytes_vec(c.optimizer))
-            .map_err(|e| TrainError::Resume(format!("optimizer state: {e:?}")))?;
+            .map_err(|e| TrainError::Resume(format!("optimizer state: {e}")))?;
         self.epoch = c.epoch;
         self.step = c.step;
         self.log = c.log;

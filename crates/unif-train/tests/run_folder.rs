@@ -76,6 +76,24 @@ fn a_file_as_the_run_folder_is_refused_in_words() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Data that does not load (here a manifest that is not there) leaves no
+/// run folder: it used to leave one holding only run.lock.
+#[test]
+fn data_that_does_not_load_leaves_no_run_folder() {
+    let dir = scratch("no-data");
+    let cfg = dir.join("missing.toml");
+    std::fs::write(
+        &cfg,
+        "[data]\nkind = \"sequence\"\nmanifest = \"nope/sequence.json\"\n\
+         [run]\nname = \"tiny\"\nout_dir = \"run\"\n",
+    )
+    .unwrap();
+    let (ok, _, err) = train_in(&dir, &cfg, &[]);
+    assert!(!ok && err.contains("nope/sequence.json"), "{err}");
+    assert!(!dir.join("run").exists(), "a run folder was left: {err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 #[test]
 fn a_refused_resume_leaves_the_folder_as_it_was() {
     let dir = scratch("refused");

@@ -178,6 +178,18 @@ fn loss_falls_and_resume_is_exact() {
     let mut other = trainer(8, Device::flex().autodiff());
     let e = other.resume(&ckpt).unwrap_err().to_string();
     assert!(e.contains("another model or seed"), "{e}");
+    // Garbage optimizer bytes under a valid checksum: burn's error in
+    // words (it printed as `Io("Invalid magic number")`).
+    let mut c = unif_train::checkpoint::Checkpoint::load(&ckpt).unwrap();
+    c.optimizer = b"not an optimizer record".to_vec();
+    let bad = dir.join("bad.ckpt");
+    c.save(&bad).unwrap();
+    let e = trainer(7, Device::flex().autodiff())
+        .resume(&bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("optimizer state: Record I/O error"), "{e}");
+    assert!(!e.contains("Io(\""), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
