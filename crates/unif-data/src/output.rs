@@ -158,7 +158,7 @@ pub fn check_not_an_input(
 
 /// Whether both paths exist and are one file (device and inode on Unix,
 /// the canonical path elsewhere).
-fn same_file(a: &Path, b: &Path) -> bool {
+pub fn same_file(a: &Path, b: &Path) -> bool {
     #[cfg(unix)]
     {
         use std::os::unix::fs::MetadataExt;

@@ -311,13 +311,7 @@ fn check_scale(
     let Ok(posed) = skeleton.forward_kinematics(&frame.pose) else {
         return Ok(()); // the pose's own checks say what is wrong
     };
-    let diagonal = |v: &[Vec3]| {
-        let (lo, hi) = v.iter().fold(
-            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
-            |(lo, hi), &p| (lo.min(p), hi.max(p)),
-        );
-        (hi - lo).length()
-    };
+    let diagonal = |v: &[Vec3]| unif_mesh::Aabb::around(v, 0.0).size().length();
     let (scan, bones) = (diagonal(&frame.points), diagonal(&posed.joints));
     if !(bones > 0.0 && scan > 0.0) {
         return Ok(()); // one point, or one joint: nothing to compare

@@ -141,7 +141,7 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
             println!(
                 "  the same on the CPU field: min {cmin:.3} s, median {cmed:.3} s; GPU/CPU {:.2} at the min (load average {})",
                 min / cmin,
-                load_average()
+                unif_host::load_average_text()
             );
         }
     }
@@ -159,7 +159,10 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
     let bounds = Aabb::body(&posed.joints);
     for res in resolutions {
         let cfg = MeshConfig::with_resolution(res);
-        println!("load average before {res}³: {}", load_average());
+        println!(
+            "load average before {res}³: {}",
+            unif_host::load_average_text()
+        );
         let mut walls = Vec::new();
         let mut evals = Vec::new();
         let mut cpu_walls = Vec::new();
@@ -248,17 +251,10 @@ fn run(model: &unif_core::UnifModel, pose: &Pose, repeat: usize, pipeline: &mut 
                 "{res}³ GPU/CPU time ratio: {:.2} at the min, {:.2} at the median (load average after: {})",
                 wmin / cmin,
                 wmed / cmed,
-                load_average()
+                unif_host::load_average_text()
             );
         }
     }
-}
-
-/// The 1-, 5- and 15-minute load averages, or "unknown".
-fn load_average() -> String {
-    unif_host::load_average().map_or("unknown".into(), |[a, b, c]| {
-        format!("{a:.2} {b:.2} {c:.2}")
-    })
 }
 
 /// Threads the CPU field runs on (rayon's global pool).

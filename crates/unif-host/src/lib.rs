@@ -12,7 +12,7 @@ pub mod runtime_dir;
 pub mod stats;
 
 pub use machine::{
-    available_memory, core_clock_ghz, cpu_model, cpu_model_of, load_average, peak_rss_mib,
-    process_cpu_seconds, reset_peak_rss, rss_mib, summary,
+    available_memory, core_clock_ghz, cpu_model, cpu_model_of, load_average, load_average_text,
+    peak_rss_mib, process_cpu_seconds, reset_peak_rss, rss_mib, summary,
 };
 pub use stats::{median, min, min_median};

@@ -143,6 +143,15 @@ pub fn load_average() -> Option<[f64; 3]> {
     Some([it.next()??, it.next()??, it.next()??])
 }
 
+/// [`load_average`] for a report line: `a / b / c (1 / 5 / 15 min)`, or
+/// `unknown (no /proc/loadavg)`.
+pub fn load_average_text() -> String {
+    match load_average() {
+        Some([a, b, c]) => format!("{a:.2} / {b:.2} / {c:.2} (1 / 5 / 15 min)"),
+        None => "unknown (no /proc/loadavg)".into(),
+    }
+}
+
 /// User + system CPU seconds of this process, all threads (`/proc/self/stat`
 /// in USER_HZ = 100 ticks a second; NaN where unavailable).
 pub fn process_cpu_seconds() -> f64 {
@@ -163,9 +172,7 @@ pub fn process_cpu_seconds() -> f64 {
 /// cannot be read; the clock measured over about 0.2 s).
 pub fn summary() -> String {
     let (model, cpus) = cpu_model();
-    let load = load_average().map_or("unknown".into(), |[a, b, c]| {
-        format!("{a:.2} / {b:.2} / {c:.2}")
-    });
+    let load = load_average_text();
     let clock = core_clock_ghz(0.2).map_or("unknown".into(), |g| format!("{g:.2} GHz"));
     format!("cpu {model}, {cpus} logical CPUs; load average {load}; core clock {clock}")
 }

@@ -19,8 +19,8 @@ use crate::trainer::{TrainData, TrainError, Trainer};
 /// benchmarks share them): re-exported where the training benchmarks
 /// always found them.
 pub use unif_host::{
-    available_memory, core_clock_ghz, cpu_model, cpu_model_of, load_average, median, peak_rss_mib,
-    process_cpu_seconds, reset_peak_rss, rss_mib,
+    available_memory, core_clock_ghz, cpu_model, cpu_model_of, load_average, load_average_text,
+    median, peak_rss_mib, process_cpu_seconds, reset_peak_rss, rss_mib,
 };
 
 /// Batch shape of the benchmark (paper: 4 frames × 5000 of each point kind, width 64).

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
-use unif_train::config::{DeviceChoice, TrainConfig};
+use unif_train::config::{ConfigError, DeviceChoice, TrainConfig};
 use unif_train::losses::TERM_NAMES;
 use unif_train::trainer::Trainer;
 
@@ -36,8 +36,9 @@ struct Args {
     out_dir: Option<PathBuf>,
 }
 
-fn run(args: Args) -> Result<()> {
-    let mut cfg = TrainConfig::load(&args.config)?;
+/// Trains as `args` and the config (`loaded`, read once in `main`) say.
+fn run(args: Args, loaded: Result<TrainConfig, ConfigError>) -> Result<()> {
+    let mut cfg = loaded?;
     if let Some(e) = args.epochs {
         cfg.schedule.epochs = e;
     }
@@ -102,12 +103,7 @@ fn run(args: Args) -> Result<()> {
     // The config in the run folder as its config.toml: the run rewrites
     // that file as resolved, so a hand-written one would lose its comments
     // and relative paths. Running a saved (resolved) one again is fine.
-    if unif_data::output::check_not_an_input(
-        &config_path,
-        "config.toml",
-        &[("config", &args.config)],
-    )
-    .is_err()
+    if unif_data::output::same_file(&config_path, &args.config)
         && std::fs::read_to_string(&config_path).ok() != Some(toml::to_string(&cfg)?)
     {
         anyhow::bail!(
@@ -257,24 +253,21 @@ fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// Whether the run trains on wgpu: `--device`, else the config's
-/// `run.device` (a config that does not load says so later, in `run`).
-fn trains_on_wgpu(args: &Args) -> bool {
-    let device = args
-        .device
-        .or_else(|| TrainConfig::load(&args.config).ok().map(|c| c.run.device));
-    device == Some(DeviceChoice::Wgpu)
-}
-
 // Unsafe: the private XDG_RUNTIME_DIR is set before any thread exists.
 #[allow(unsafe_code)]
 fn main() -> ExitCode {
     let args = Args::parse();
+    // Read here, before any thread, to know the device (a config that does
+    // not load says so in `run`).
+    let loaded = TrainConfig::load(&args.config);
+    let device = args
+        .device
+        .or_else(|| loaded.as_ref().ok().map(|c| c.run.device));
     // A wgpu run's Vulkan instance would print libwayland's false
     // "XDG_RUNTIME_DIR is invalid" error on a headless host
     // (unif_host::runtime_dir). Only for wgpu: on the CPU no Vulkan device
     // opens, and the tests see one opened by mistake by that error.
-    if trains_on_wgpu(&args) {
+    if device == Some(DeviceChoice::Wgpu) {
         // SAFETY: no other thread exists yet (only parsing has run), so
         // no one reads the environment concurrently.
         unsafe { unif_host::runtime_dir::ensure_xdg_runtime_dir() };
@@ -291,7 +284,7 @@ fn main() -> ExitCode {
     unif_train::allocator::keep_freed_memory();
     // FTZ/DAZ for the whole training run (this binary's explicit opt-in;
     // see unif_train::runtime), undone when it ends.
-    match unif_train::runtime::with_flushed_subnormals(|| run(args)) {
+    match unif_train::runtime::with_flushed_subnormals(|| run(args, loaded)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", unif_core::report::error_report(e.as_ref()));

@@ -300,10 +300,7 @@ pub fn clip_names(clips: &[ClipSpec]) -> Vec<String> {
 /// stamp last), so an interrupted run leaves nothing describing its frames.
 pub fn generate_sequence(cfg: &GeneratorConfig, dir: &Path) -> Result<PathBuf, DataError> {
     cfg.validate()?;
-    if dir.exists() && !dir.is_dir() {
-        return Err(DataError::invalid(dir, "is not a folder"));
-    }
-    // A user's sequence (or anything else) is not overwritten.
+    // A non-folder, or a user's sequence (or anything else), is left alone.
     check_replaceable(dir)?;
     std::fs::create_dir_all(dir).map_err(|e| DataError::io(dir, e))?;
     let manifest_path = dir.join(MANIFEST_FILE);

@@ -38,8 +38,8 @@
 use anyhow::{Result, bail};
 use clap::{Parser, ValueEnum};
 use unif_train::bench::{
-    StepBench, StepTimes, available_memory, core_clock_ghz, cpu_model, load_average, peak_rss_mib,
-    reset_peak_rss, rss_mib, run_step_bench_on,
+    StepBench, StepTimes, available_memory, core_clock_ghz, cpu_model, load_average,
+    load_average_text, peak_rss_mib, reset_peak_rss, rss_mib, run_step_bench_on,
 };
 use unif_train::config::DeviceChoice;
 use unif_train::cores;
@@ -178,13 +178,6 @@ fn clock_string(ghz: Option<f64>) -> String {
             "{g:.2} GHz (a chain of dependent integer adds, one a cycle; a shared host's clock varies, so compare runs at the same clock)"
         ),
         None => "not measured on this architecture".into(),
-    }
-}
-
-fn load_string() -> String {
-    match load_average() {
-        Some([a, b, c]) => format!("{a:.2} / {b:.2} / {c:.2} (1 / 5 / 15 min)"),
-        None => "unknown (no /proc/loadavg)".into(),
     }
 }
 
@@ -349,7 +342,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
     );
     println!(
         "load average before: {} — the machine may be shared; figures include that load",
-        load_string()
+        load_average_text()
     );
     let clock_before = core_clock_ghz(0.3);
     println!("core clock before: {}", clock_string(clock_before));
@@ -573,7 +566,7 @@ fn bench(args: Args, kept_freed_memory: bool, pinned: Option<Pinned>) -> Result<
             );
         }
         let load_after = load_average();
-        println!("load average after {name}: {}", load_string());
+        println!("load average after {name}: {}", load_average_text());
         runs.push(Run {
             name,
             setup,
