@@ -220,29 +220,22 @@ mod tests {
     fn two_arrays_of_one_kind_are_refused() {
         let dir = crate::test_dir("pose-npz-both");
         let path = dir.join("both.npz");
-        write_npz(
-            &path,
-            &[
-                ("poses", vec![1, 72], vec![0.0; 72]),
-                ("pose", vec![72], vec![0.1; 72]),
-                ("trans", vec![1, 3], vec![0.0; 3]),
-            ],
-        );
-        let e = read_npz_poses(&path).unwrap_err().to_string();
-        assert!(
-            e.contains("both.npz") && e.contains("has both arrays [\"poses\", \"pose\"]"),
-            "{e}"
-        );
-        write_npz(
-            &path,
-            &[
-                ("poses", vec![1, 72], vec![0.0; 72]),
-                ("trans", vec![1, 3], vec![0.0; 3]),
+        let poses = ("poses", vec![1, 72], vec![0.0; 72]);
+        let trans = ("trans", vec![1, 3], vec![0.0; 3]);
+        for (extra, says) in [
+            (("pose", vec![72], vec![0.1; 72]), r#"["poses", "pose"]"#),
+            (
                 ("transl", vec![1, 3], vec![0.0; 3]),
-            ],
-        );
-        let e = read_npz_poses(&path).unwrap_err().to_string();
-        assert!(e.contains("[\"trans\", \"transl\"]"), "{e}");
+                r#"["trans", "transl"]"#,
+            ),
+        ] {
+            write_npz(&path, &[poses.clone(), trans.clone(), extra]);
+            let e = read_npz_poses(&path).unwrap_err().to_string();
+            assert!(
+                e.contains("both.npz") && e.contains(&format!("has both arrays {says}")),
+                "{e}"
+            );
+        }
     }
 
     /// npz poses are rotations of SMPL's joints under SMPL's parents: a

@@ -126,34 +126,26 @@ fn the_bench_refuses_an_empty_batch_before_measuring() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
         assert!(!stdout.contains("step 0"), "{args:?}: a step ran: {stdout}");
     }
-    // --steps 0 (the loop above times one step) is refused before the
-    // device is opened.
-    let o = run_bench(&["--steps", "0", "--sgemm-seconds", "0"]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(!o.status.success(), "--steps 0: {stdout}");
-    assert!(
-        stderr.contains("--steps 0: no step would be timed"),
-        "{stderr}"
-    );
-    assert!(
-        !stdout.contains("device "),
-        "--steps 0 opened the device: {stdout}"
-    );
-    // A JSON path whose folder is missing: refused before any variant
-    // runs (it was found when writing, after all of them).
-    let o = run_bench(&["--json", "/nonexistent/unif/x.json", "--sgemm-seconds", "0"]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(!o.status.success(), "{stdout}");
-    assert!(
-        stderr.contains("--json /nonexistent/unif/x.json"),
-        "{stderr}"
-    );
-    assert!(
-        !stdout.contains("device "),
-        "the device was opened first: {stdout}"
-    );
+    // Refused before the device is opened: --steps 0 (the loop above
+    // times one step), and a JSON path whose folder is missing (it was
+    // found when writing, after every variant had run).
+    for (args, says) in [
+        (&["--steps", "0"][..], "--steps 0: no step would be timed"),
+        (
+            &["--json", "/nonexistent/unif/x.json"][..],
+            "--json /nonexistent/unif/x.json",
+        ),
+    ] {
+        let o = run_bench(&[args, &["--sgemm-seconds", "0"]].concat());
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(!o.status.success(), "{args:?}: {stdout}");
+        assert!(stderr.contains(says), "{args:?}: {stderr}");
+        assert!(
+            !stdout.contains("device "),
+            "{args:?} opened the device: {stdout}"
+        );
+    }
 }
 
 /// `--cores 1` pins the whole process (rayon's pool, burn's device) to one
